@@ -1,0 +1,12 @@
+//! The photoservo application: configuration, the servo loop over devices, the scenario
+//! runner (and, to come, the lab server).
+//!
+//! - [`config`]: TOML configuration and scenario files, raw → validated, errors naming fields.
+//! - [`sim`]: the simulated lab's devices built from a validated config.
+//! - [`servo_loop`]: acquire → process → step → check → move → settle, over any devices.
+//! - [`scenario`]: `photoservo scenario`, trials, the result table, JSON and CSV.
+
+pub mod config;
+pub mod scenario;
+pub mod servo_loop;
+pub mod sim;

@@ -1,0 +1,119 @@
+//! The `photoservo` binary.
+
+use anyhow::{Context, bail};
+use clap::{Parser, Subcommand};
+use photoservo::config::{PoseUmDeg, ScenarioFile};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "photoservo", version, about = "6-DoF photometric visual servoing of a hexapod under a microscope")]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a servo task headless in the simulated lab and report the result.
+    Scenario {
+        /// The scenario file (TOML).
+        file: PathBuf,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Write per-iteration telemetry as CSV to this file.
+        #[arg(long, value_name = "OUT")]
+        csv: Option<PathBuf>,
+        /// Initial pose: x_um,y_um,z_um,rx_deg,ry_deg,rz_deg.
+        #[arg(long, value_name = "x_um,y_um,z_um,rx_deg,ry_deg,rz_deg", allow_hyphen_values = true)]
+        initial: Option<String>,
+        /// Specimen texture (PNG or JPEG).
+        #[arg(long, value_name = "PATH")]
+        texture: Option<PathBuf>,
+        /// Sensor noise σ per frame, grey levels.
+        #[arg(long, value_name = "S")]
+        noise_sigma: Option<f64>,
+        /// Seed of the trial draws and the sensor noise.
+        #[arg(long, value_name = "N")]
+        seed: Option<u64>,
+        /// Number of trials.
+        #[arg(long, value_name = "K")]
+        trials: Option<usize>,
+    },
+}
+
+fn parse_initial(s: &str) -> anyhow::Result<PoseUmDeg> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--initial: {s:?} is not six comma-separated numbers"))?;
+    if v.len() != 6 {
+        bail!("--initial: expected 6 values x_um,y_um,z_um,rx_deg,ry_deg,rz_deg, got {}", v.len());
+    }
+    Ok(PoseUmDeg::from_array([v[0], v[1], v[2], v[3], v[4], v[5]]))
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Some(Command::Scenario { file, json, csv, initial, texture, noise_sigma, seed, trials }) => {
+            scenario(file, json, csv, initial, texture, noise_sigma, seed, trials)
+        }
+        None => Err(anyhow::anyhow!(
+            "the lab server (`photoservo serve`) is not built yet; run `photoservo scenario FILE` (see --help)"
+        )),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("photoservo: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn scenario(
+    file: PathBuf,
+    json: bool,
+    csv: Option<PathBuf>,
+    initial: Option<String>,
+    texture: Option<PathBuf>,
+    noise_sigma: Option<f64>,
+    seed: Option<u64>,
+    trials: Option<usize>,
+) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&file).with_context(|| format!("cannot read {}", file.display()))?;
+    let mut sf = ScenarioFile::parse(&text).with_context(|| format!("{}", file.display()))?;
+    if let Some(s) = initial {
+        sf.initial = Some(parse_initial(&s)?);
+    }
+    if let Some(t) = texture {
+        // Relative to the working directory, as any command-line path.
+        sf.lab.texture = Some(std::env::current_dir()?.join(t));
+    }
+    if let Some(s) = noise_sigma {
+        sf.lab.sensor.noise_sigma = Some(s);
+    }
+    if let Some(s) = seed {
+        sf.seed = Some(s);
+    }
+    if let Some(k) = trials {
+        sf.trials = Some(k);
+    }
+    let base = file.parent().map(|p| p.to_path_buf()).unwrap_or_default();
+    let sc = sf.resolve(&base).with_context(|| format!("{}", file.display()))?;
+    let name = file.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let report = photoservo::scenario::run(&sc, &name)?;
+    if let Some(out) = csv {
+        std::fs::write(&out, report.csv(sc.servo.period_s)).with_context(|| format!("cannot write {}", out.display()))?;
+    }
+    if json {
+        println!("{}", report.json());
+    } else {
+        print!("{}", report.table());
+    }
+    Ok(())
+}

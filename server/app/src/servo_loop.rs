@@ -1,0 +1,208 @@
+//! The servo loop over devices: acquire, process, step, check, move, settle. Used by the
+//! scenario runner (and the server's control thread).
+//!
+//! Per iteration: read the stage pose q; grab n frames and average them (eq. 16); median
+//! (eq. 17) and Gaussian filters; one [`Servo::step`]; the [`Monitor`] decides whether to go
+//! on; the step is added to q, checked against the travel, commanded, and waited for. Every
+//! buffer is allocated before the loop.
+
+use photoservo_core::criteria::{Monitor, Observation, Verdict};
+use photoservo_core::filters::{Scratch, gaussian, median};
+use photoservo_core::servo::{Servo, StepReport};
+use photoservo_core::{FrameAverager, ImageF32, ImageU8, Pose};
+use photoservo_hw::{Camera, CameraError, Stage, StageError};
+use std::time::{Duration, Instant};
+
+/// Image processing of section III-B.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Processing {
+    pub median_window: Option<usize>,
+    pub gaussian_sigma: Option<f64>,
+}
+
+/// Acquisition and processing buffers.
+pub struct Processor {
+    pub processing: Processing,
+    avg: FrameAverager,
+    frame: ImageU8,
+    a: ImageF32,
+    b: ImageF32,
+    scratch: Scratch,
+}
+
+impl Processor {
+    pub fn new(width: usize, height: usize, processing: Processing) -> Self {
+        Processor {
+            processing,
+            avg: FrameAverager::new(width, height),
+            frame: ImageU8::new(width, height),
+            a: ImageF32::new(width, height),
+            b: ImageF32::new(width, height),
+            scratch: Scratch::default(),
+        }
+    }
+    /// Grabs `n` frames, averages them and filters the mean; returns the processed image.
+    pub fn acquire(&mut self, cam: &mut dyn Camera, n: u32) -> Result<&ImageF32, CameraError> {
+        self.avg.clear();
+        for _ in 0..n.max(1) {
+            cam.grab(&mut self.frame)?;
+            self.avg.add(&self.frame);
+        }
+        self.avg.mean_into(&mut self.a);
+        Ok(self.process_in_place())
+    }
+    /// The last raw frame grabbed.
+    pub fn last_frame(&self) -> &ImageU8 {
+        &self.frame
+    }
+    fn process_in_place(&mut self) -> &ImageF32 {
+        if let Some(w) = self.processing.median_window {
+            median(&self.a, w, &mut self.b, &mut self.scratch);
+            std::mem::swap(&mut self.a, &mut self.b);
+        }
+        if let Some(s) = self.processing.gaussian_sigma {
+            gaussian(&self.a, s, &mut self.b, &mut self.scratch);
+            std::mem::swap(&mut self.a, &mut self.b);
+        }
+        &self.a
+    }
+}
+
+/// One iteration as recorded and reported.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Iteration {
+    pub iteration: usize,
+    /// Seconds since the run started (wall clock).
+    pub t_s: f64,
+    /// The believed pose when the image was taken.
+    pub pose: Pose,
+    /// Believed pose minus desired pose.
+    pub pose_error: Pose,
+    pub report: StepReport,
+    /// Milliseconds spent in processing and the servo step (not waiting for devices).
+    pub compute_ms: f64,
+    /// Milliseconds for the whole iteration, device waits included.
+    pub total_ms: f64,
+}
+
+/// How a run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Outcome {
+    Converged(String),
+    MaxIterations,
+    Diverged(String),
+    Stopped,
+    Failed(String),
+}
+
+impl Outcome {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Outcome::Converged(_) => "converged",
+            Outcome::MaxIterations => "max_iterations",
+            Outcome::Diverged(_) => "diverged",
+            Outcome::Stopped => "stopped",
+            Outcome::Failed(_) => "failed",
+        }
+    }
+    pub fn detail(&self) -> String {
+        match self {
+            Outcome::Converged(s) | Outcome::Diverged(s) | Outcome::Failed(s) => s.clone(),
+            Outcome::MaxIterations => "reached the iteration limit".into(),
+            Outcome::Stopped => "stopped on request".into(),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+enum LoopError {
+    #[error("stage: {0}")]
+    Stage(#[from] StageError),
+    #[error("camera: {0}")]
+    Camera(#[from] CameraError),
+}
+
+/// What the caller's per-iteration hook tells the loop.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Control {
+    Continue,
+    Stop,
+}
+
+pub struct LoopConfig {
+    pub frames: u32,
+    pub bound: [f64; 6],
+    pub settle_timeout: Duration,
+}
+
+/// Runs the servo until the monitor ends it, the hook asks to stop, or a device fails. On any
+/// end but convergence-by-design the stage is told to stop; the stage is never commanded
+/// outside its travel.
+pub fn run(
+    stage: &mut dyn Stage,
+    cam: &mut dyn Camera,
+    servo: &mut Servo,
+    monitor: &mut Monitor,
+    proc: &mut Processor,
+    cfg: &LoopConfig,
+    hook: &mut dyn FnMut(&Iteration) -> Control,
+) -> Outcome {
+    let start = Instant::now();
+    let desired = *servo.desired_pose();
+    let mut iteration = 0usize;
+    let result: Result<Outcome, LoopError> = (|| loop {
+        let t0 = Instant::now();
+        let q = stage.pose()?;
+        let tc = Instant::now();
+        let img = proc.acquire(cam, cfg.frames)?;
+        let report = servo.step(img, &q);
+        let compute_ms = tc.elapsed().as_secs_f64() * 1e3;
+        iteration += 1;
+        let pose_error = q.minus(&desired);
+        let verdict = monitor.observe(&Observation {
+            step: &report.step,
+            rms: report.rms,
+            pose_error: &pose_error,
+            bound: &cfg.bound,
+            fine: report.level == 0,
+        });
+        let end = match &verdict {
+            Verdict::Continue => None,
+            Verdict::Converged(r) => Some(Outcome::Converged(format!("{r:?}"))),
+            Verdict::MaxIterations => Some(Outcome::MaxIterations),
+            Verdict::Diverged(d) => Some(Outcome::Diverged(d.to_string())),
+        };
+        let mut it = Iteration {
+            iteration,
+            t_s: start.elapsed().as_secs_f64(),
+            pose: q,
+            pose_error,
+            report,
+            compute_ms,
+            total_ms: 0.0,
+        };
+        if let Some(o) = end {
+            it.total_ms = t0.elapsed().as_secs_f64() * 1e3;
+            hook(&it);
+            return Ok(o);
+        }
+        let target = q.plus(&report.step);
+        stage.move_to(&target)?;
+        stage.wait_settled(cfg.settle_timeout)?;
+        it.total_ms = t0.elapsed().as_secs_f64() * 1e3;
+        if hook(&it) == Control::Stop {
+            return Ok(Outcome::Stopped);
+        }
+    })();
+    match result {
+        Ok(Outcome::Converged(s)) => Outcome::Converged(s),
+        Ok(o) => {
+            let _ = stage.stop();
+            o
+        }
+        Err(e) => {
+            let _ = stage.stop();
+            Outcome::Failed(e.to_string())
+        }
+    }
+}

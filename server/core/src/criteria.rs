@@ -1,0 +1,157 @@
+//! Stop criteria and divergence detection, evaluated once per iteration by a [`Monitor`].
+//!
+//! A run ends
+//! - converged, when every axis of the step stays below its threshold for `consecutive`
+//!   iterations (the threshold of an axis is max(step_threshold, bound_factor × precision
+//!   bound): no step can be resolved below the noise), or when the image error RMS per pixel
+//!   falls below `cost_threshold`;
+//! - at `max_iterations`;
+//! - diverged, when the RMS image error rises by more than `rise_tolerance` (relative) for
+//!   `rising_iterations` iterations in a row, or when the pose leaves the allowed box around the
+//!   desired pose.
+
+use crate::pose::{AXES, Pose};
+use nalgebra::Vector6;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StopCriteria {
+    /// Per-axis step thresholds, SI (m, rad).
+    pub step_threshold: [f64; 6],
+    /// Multiple of the precision bound below which a step counts as small.
+    pub bound_factor: f64,
+    pub consecutive: usize,
+    /// Image error RMS per pixel (grey levels) below which the run has converged.
+    pub cost_threshold: Option<f64>,
+    pub max_iterations: usize,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DivergenceCriteria {
+    pub rising_iterations: usize,
+    pub rise_tolerance: f64,
+    /// Half-widths of the allowed box around the desired pose, SI.
+    pub allowed_box: Option<[f64; 6]>,
+}
+
+/// Why a run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Verdict {
+    Continue,
+    Converged(StopReason),
+    MaxIterations,
+    Diverged(DivergeReason),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StopReason {
+    SmallStep,
+    LowCost,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum DivergeReason {
+    CostRising { iterations: usize },
+    LeftBox { axis: &'static str, error: f64, limit: f64 },
+}
+
+impl std::fmt::Display for DivergeReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            DivergeReason::CostRising { iterations } => {
+                write!(f, "image error rose for {iterations} iterations in a row")
+            }
+            DivergeReason::LeftBox { axis, error, limit } => {
+                let (e, l, unit) = if axis.starts_with('r') {
+                    (error.to_degrees(), limit.to_degrees(), "deg")
+                } else {
+                    (error * 1e6, limit * 1e6, "um")
+                };
+                write!(f, "pose error on {axis} is {e:.3} {unit}, outside the allowed ±{l:.3} {unit}")
+            }
+        }
+    }
+}
+
+/// What the monitor sees of one iteration.
+#[derive(Clone, Copy, Debug)]
+pub struct Observation<'a> {
+    /// The step just computed, SI.
+    pub step: &'a Vector6<f64>,
+    /// Image error RMS per pixel after processing, grey levels.
+    pub rms: f64,
+    /// Believed pose minus desired pose.
+    pub pose_error: &'a Pose,
+    /// Current precision bound per axis, SI (∞ when unknown).
+    pub bound: &'a [f64; 6],
+    /// Whether the servo works at full resolution (stop criteria only apply there).
+    pub fine: bool,
+}
+
+#[derive(Clone, Debug)]
+pub struct Monitor {
+    pub stop: StopCriteria,
+    pub divergence: DivergenceCriteria,
+    iterations: usize,
+    small: usize,
+    rising: usize,
+    last_rms: Option<f64>,
+}
+
+impl Monitor {
+    pub fn new(stop: StopCriteria, divergence: DivergenceCriteria) -> Self {
+        Monitor { stop, divergence, iterations: 0, small: 0, rising: 0, last_rms: None }
+    }
+
+    pub fn iterations(&self) -> usize {
+        self.iterations
+    }
+
+    pub fn observe(&mut self, o: &Observation) -> Verdict {
+        self.iterations += 1;
+        let err = o.pose_error.to_array();
+        if let Some(b) = &self.divergence.allowed_box {
+            for i in 0..6 {
+                if err[i].abs() > b[i] || !err[i].is_finite() {
+                    return Verdict::Diverged(DivergeReason::LeftBox {
+                        axis: AXES[i],
+                        error: err[i],
+                        limit: b[i],
+                    });
+                }
+            }
+        }
+        if let Some(last) = self.last_rms {
+            if o.rms > last * (1.0 + self.divergence.rise_tolerance) {
+                self.rising += 1;
+            } else {
+                self.rising = 0;
+            }
+        }
+        self.last_rms = Some(o.rms);
+        if self.divergence.rising_iterations > 0 && self.rising >= self.divergence.rising_iterations {
+            return Verdict::Diverged(DivergeReason::CostRising { iterations: self.rising });
+        }
+        if o.fine {
+            if let Some(c) = self.stop.cost_threshold {
+                if o.rms < c {
+                    return Verdict::Converged(StopReason::LowCost);
+                }
+            }
+            let small = (0..6).all(|i| {
+                let b = if o.bound[i].is_finite() { o.bound[i] } else { 0.0 };
+                let t = self.stop.step_threshold[i].max(self.stop.bound_factor * b);
+                o.step[i].abs() < t
+            });
+            self.small = if small { self.small + 1 } else { 0 };
+            if self.small >= self.stop.consecutive.max(1) {
+                return Verdict::Converged(StopReason::SmallStep);
+            }
+        } else {
+            self.small = 0;
+        }
+        if self.iterations >= self.stop.max_iterations {
+            return Verdict::MaxIterations;
+        }
+        Verdict::Continue
+    }
+}

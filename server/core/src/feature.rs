@@ -1,0 +1,280 @@
+//! The photometric feature and its interaction matrix (eq. 8, 10-14).
+//!
+//! For a pixel at normalised coordinates (x, y) with image gradient (I_x, I_y) in grey levels
+//! per normalised unit (I_x = p_x ∂I/∂u, I_y = p_y ∂I/∂v), the interaction row is
+//! L_I = -(I_x L_x + I_y L_y) (eq. 13) with L_x, L_y the rows of eq. 10:
+//!
+//! perspective, with 1/Z from the [`DepthField`]:
+//! L_I = ( I_x/Z, I_y/Z, -(x I_x + y I_y)/Z, -x y I_x - (1 + y²) I_y, (1 + x²) I_x + x y I_y,
+//!         x I_y - y I_x )
+//!
+//! parallel (x, y in metres, Z from the depth field):
+//! L_I = ( I_x, I_y, 0, -Z I_y, Z I_x, x I_y - y I_x )
+//!
+//! The servo never forms the N x 6 stack of eq. 14: it accumulates the 6 x 6 normal equations
+//! H_L = Σ L_Iᵀ L_I and g_L = Σ L_Iᵀ e, e = I - I* (eq. 8), pixel by pixel, eight lanes at a time,
+//! in f32 along a row and in f64 across rows. With J_s = -L_I M (eq. 4, see
+//! [`crate::jacobian`]) the pose-space terms follow exactly: J_sᵀJ_s = Mᵀ H_L M,
+//! J_sᵀ e = -Mᵀ g_L.
+
+use crate::camera::{CameraModel, DepthField, Projection};
+use crate::filters::Roi;
+use crate::image::ImageF32;
+use nalgebra::{Matrix6, Vector6};
+
+/// One interaction row (eq. 13), in f64, for reference and tests.
+pub fn interaction_row(
+    projection: Projection,
+    ix: f64,
+    iy: f64,
+    x: f64,
+    y: f64,
+    depth: f64,
+) -> [f64; 6] {
+    match projection {
+        Projection::Perspective => {
+            let iz = depth;
+            [
+                ix * iz,
+                iy * iz,
+                -(x * ix + y * iy) * iz,
+                -x * y * ix - (1.0 + y * y) * iy,
+                (1.0 + x * x) * ix + x * y * iy,
+                x * iy - y * ix,
+            ]
+        }
+        Projection::Parallel => {
+            let z = depth;
+            [ix, iy, 0.0, -z * iy, z * ix, x * iy - y * ix]
+        }
+    }
+}
+
+/// The photometric normal equations in camera-twist space, plus what the servo reports.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NormalEquations {
+    /// H_L = Σ L_Iᵀ L_I.
+    pub h: Matrix6<f64>,
+    /// g_L = Σ L_Iᵀ e.
+    pub g: Vector6<f64>,
+    /// Σ e².
+    pub cost: f64,
+    /// Σ (∂I/∂u)² + (∂I/∂v)², in grey levels² per pixel²: turns H into image motion in pixels.
+    pub grad2: f64,
+    /// Number of pixels accumulated.
+    pub n: usize,
+}
+
+impl Default for NormalEquations {
+    fn default() -> Self {
+        NormalEquations { h: Matrix6::zeros(), g: Vector6::zeros(), cost: 0.0, grad2: 0.0, n: 0 }
+    }
+}
+
+const LANES: usize = 8;
+
+/// Interaction rows of eight pixels of one row, lane by lane.
+#[inline(always)]
+fn rows8(
+    perspective: bool,
+    ix: &[f32; LANES],
+    iy: &[f32; LANES],
+    x: &[f32; LANES],
+    y: f32,
+    dz: &[f32; LANES],
+) -> [[f32; LANES]; 6] {
+    let mut l = [[0f32; LANES]; 6];
+    if perspective {
+        for k in 0..LANES {
+            let (gx, gy, xx, iz) = (ix[k], iy[k], x[k], dz[k]);
+            l[0][k] = gx * iz;
+            l[1][k] = gy * iz;
+            l[2][k] = -(xx * gx + y * gy) * iz;
+            l[3][k] = -xx * y * gx - (1.0 + y * y) * gy;
+            l[4][k] = (1.0 + xx * xx) * gx + xx * y * gy;
+            l[5][k] = xx * gy - y * gx;
+        }
+    } else {
+        for k in 0..LANES {
+            let (gx, gy, xx, z) = (ix[k], iy[k], x[k], dz[k]);
+            l[0][k] = gx;
+            l[1][k] = gy;
+            l[2][k] = 0.0;
+            l[3][k] = -z * gy;
+            l[4][k] = z * gx;
+            l[5][k] = xx * gy - y * gx;
+        }
+    }
+    l
+}
+
+/// Accumulates the normal equations over `roi` from the gradient images `gx`, `gy` (grey levels
+/// per pixel, see [`crate::filters::gradient`]) and the error `cur - des`, with the depth of
+/// the specimen plane `depth`. Overwrites `out`.
+#[allow(clippy::too_many_arguments)]
+pub fn accumulate(
+    cam: &CameraModel,
+    depth: &DepthField,
+    roi: &Roi,
+    gx: &ImageF32,
+    gy: &ImageF32,
+    cur: &ImageF32,
+    des: &ImageF32,
+    out: &mut NormalEquations,
+) {
+    let k = &cam.intrinsics;
+    let perspective = cam.projection == Projection::Perspective;
+    let w = gx.width;
+    let mut h = [0f64; 21];
+    let mut g = [0f64; 6];
+    let (mut cost, mut grad2) = (0f64, 0f64);
+    let (px, py) = (k.px as f32, k.py as f32);
+    let dx = 1.0 / k.px;
+    for v in roi.y0..roi.y1 {
+        let y = (v as f64 - k.v0) / k.py;
+        let x0 = (roi.x0 as f64 - k.u0) / k.px;
+        let base = v * w;
+        let mut ah = [[0f32; LANES]; 21];
+        let mut ag = [[0f32; LANES]; 6];
+        let mut ac = [0f32; LANES];
+        let mut ad = [0f32; LANES];
+        let n = roi.x1 - roi.x0;
+        let full = n / LANES * LANES;
+        let mut i = 0;
+        while i < n {
+            let lanes = if i < full { LANES } else { n - i };
+            let mut ix = [0f32; LANES];
+            let mut iy = [0f32; LANES];
+            let mut xs = [0f32; LANES];
+            let mut dz = [0f32; LANES];
+            let mut e = [0f32; LANES];
+            for l in 0..lanes {
+                let p = base + roi.x0 + i + l;
+                let xx = x0 + (i + l) as f64 * dx;
+                let (a, b) = (gx.data[p], gy.data[p]);
+                ad[l] += a * a + b * b;
+                ix[l] = px * a;
+                iy[l] = py * b;
+                xs[l] = xx as f32;
+                dz[l] = depth.at(xx, y) as f32;
+                e[l] = cur.data[p] - des.data[p];
+            }
+            let rows = rows8(perspective, &ix, &iy, &xs, y as f32, &dz);
+            let mut m = 0;
+            for r in 0..6 {
+                for c in r..6 {
+                    for l in 0..LANES {
+                        ah[m][l] += rows[r][l] * rows[c][l];
+                    }
+                    m += 1;
+                }
+                for l in 0..LANES {
+                    ag[r][l] += rows[r][l] * e[l];
+                }
+            }
+            for l in 0..LANES {
+                ac[l] += e[l] * e[l];
+            }
+            i += LANES;
+        }
+        for m in 0..21 {
+            h[m] += ah[m].iter().map(|&v| v as f64).sum::<f64>();
+        }
+        for r in 0..6 {
+            g[r] += ag[r].iter().map(|&v| v as f64).sum::<f64>();
+        }
+        cost += ac.iter().map(|&v| v as f64).sum::<f64>();
+        grad2 += ad.iter().map(|&v| v as f64).sum::<f64>();
+    }
+    let mut hm = Matrix6::zeros();
+    let mut m = 0;
+    for r in 0..6 {
+        for c in r..6 {
+            hm[(r, c)] = h[m];
+            hm[(c, r)] = h[m];
+            m += 1;
+        }
+    }
+    *out = NormalEquations { h: hm, g: Vector6::from(g), cost, grad2, n: roi.count() };
+}
+
+/// The interaction rows of the desired image, stored once (six planes over the ROI) so that
+/// the desired-image law needs only g_L = Σ L*ᵀ e per iteration.
+#[derive(Clone, Debug)]
+pub struct DesiredRows {
+    roi: Roi,
+    planes: Vec<f32>,
+    /// The normal equations at the desired image (H_L*, with e = 0).
+    pub normal: NormalEquations,
+}
+
+impl DesiredRows {
+    /// Precomputes L* over `roi` from the desired image's gradient.
+    pub fn new(cam: &CameraModel, depth: &DepthField, roi: &Roi, gx: &ImageF32, gy: &ImageF32) -> Self {
+        let k = &cam.intrinsics;
+        let n = roi.count();
+        let mut planes = vec![0f32; 6 * n];
+        let mut idx = 0;
+        for v in roi.y0..roi.y1 {
+            let y = (v as f64 - k.v0) / k.py;
+            for u in roi.x0..roi.x1 {
+                let x = (u as f64 - k.u0) / k.px;
+                let p = v * gx.width + u;
+                let row = interaction_row(
+                    cam.projection,
+                    k.px * gx.data[p] as f64,
+                    k.py * gy.data[p] as f64,
+                    x,
+                    y,
+                    depth.at(x, y),
+                );
+                for (c, val) in row.iter().enumerate() {
+                    planes[c * n + idx] = *val as f32;
+                }
+                idx += 1;
+            }
+        }
+        let mut normal = NormalEquations::default();
+        accumulate(cam, depth, roi, gx, gy, gx, gx, &mut normal);
+        DesiredRows { roi: *roi, planes, normal }
+    }
+
+    /// g_L = Σ L*ᵀ (cur - des) and Σ (cur - des)² over the stored ROI.
+    pub fn accumulate_error(&self, cur: &ImageF32, des: &ImageF32) -> (Vector6<f64>, f64) {
+        let roi = &self.roi;
+        let n = roi.count();
+        let w = cur.width;
+        let mut g = [0f64; 6];
+        let mut cost = 0f64;
+        let cols = roi.x1 - roi.x0;
+        let mut idx = 0;
+        for v in roi.y0..roi.y1 {
+            let c = &cur.data[v * w + roi.x0..v * w + roi.x1];
+            let d = &des.data[v * w + roi.x0..v * w + roi.x1];
+            let mut ag = [[0f32; LANES]; 6];
+            let mut ac = [0f32; LANES];
+            let mut e = [0f32; LANES];
+            let mut i = 0;
+            while i < cols {
+                let lanes = LANES.min(cols - i);
+                for l in 0..LANES {
+                    e[l] = if l < lanes { c[i + l] - d[i + l] } else { 0.0 };
+                    ac[l] += e[l] * e[l];
+                }
+                for (r, a) in ag.iter_mut().enumerate() {
+                    let plane = &self.planes[r * n + idx + i..];
+                    for l in 0..lanes {
+                        a[l] += plane[l] * e[l];
+                    }
+                }
+                i += LANES;
+            }
+            for r in 0..6 {
+                g[r] += ag[r].iter().map(|&v| v as f64).sum::<f64>();
+            }
+            cost += ac.iter().map(|&v| v as f64).sum::<f64>();
+            idx += cols;
+        }
+        (Vector6::from(g), cost)
+    }
+}

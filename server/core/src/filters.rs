@@ -1,0 +1,221 @@
+//! Image filters of the seed's section III-B, all writing into caller-owned buffers.
+//!
+//! Every filter treats pixels beyond the border as copies of the nearest border pixel
+//! (clamp-to-edge); the servo then excludes a border where results are not trustworthy
+//! ([`Roi::inset`]).
+//! - [`median`]: w x w median, eq. 17, w odd in 3..=9. The 3x3 case uses the exact
+//!   column-sort identity med = med3(max of column minima, med of column medians, min of column
+//!   maxima); larger windows select the median of the gathered window.
+//! - [`gaussian`]: separable Gaussian with radius ceil(3σ), σ ≤ 10 pixels.
+//! - [`gradient`]: the five-point central difference
+//!   I'(u) ≈ (I(u-2) - 8 I(u-1) + 8 I(u+1) - I(u+2)) / 12, exact for polynomials up to degree 4,
+//!   in grey levels per pixel, along u and along v.
+//! - [`downsample2`]: 2x2 box average (one pyramid level).
+
+use crate::image::ImageF32;
+
+/// A rectangle of pixels, `x0..x1` by `y0..y1` (end exclusive).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Roi {
+    pub x0: usize,
+    pub y0: usize,
+    pub x1: usize,
+    pub y1: usize,
+}
+
+impl Roi {
+    /// The whole image less a border of `b` pixels on each side.
+    pub fn inset(width: usize, height: usize, b: usize) -> Roi {
+        let b = b.min(width / 2).min(height / 2);
+        Roi { x0: b, y0: b, x1: width - b, y1: height - b }
+    }
+    pub fn count(&self) -> usize {
+        (self.x1 - self.x0) * (self.y1 - self.y0)
+    }
+}
+
+/// Reusable scratch memory for the filters; it grows once and is then reused.
+#[derive(Default, Debug, Clone)]
+pub struct Scratch {
+    a: Vec<f32>,
+    b: Vec<f32>,
+    c: Vec<f32>,
+}
+
+fn ensure(v: &mut Vec<f32>, n: usize) {
+    if v.len() < n {
+        v.resize(n, 0.0);
+    }
+}
+
+#[inline]
+fn clampi(i: isize, n: usize) -> usize {
+    i.clamp(0, n as isize - 1) as usize
+}
+
+#[inline]
+fn med3(a: f32, b: f32, c: f32) -> f32 {
+    a.min(b).max(a.max(b).min(c))
+}
+
+/// w x w median filter (eq. 17), w odd in 3..=9. Panics on another w: validate configs first.
+pub fn median(src: &ImageF32, w: usize, dst: &mut ImageF32, scratch: &mut Scratch) {
+    assert!(w % 2 == 1 && (3..=9).contains(&w), "median window must be odd, 3..=9");
+    assert!(src.same_size(dst));
+    if w == 3 {
+        median3(src, dst, scratch)
+    } else {
+        median_general(src, w, dst)
+    }
+}
+
+fn median3(src: &ImageF32, dst: &mut ImageF32, s: &mut Scratch) {
+    let (w, h) = (src.width, src.height);
+    let n = w + 2;
+    ensure(&mut s.a, n);
+    ensure(&mut s.b, n);
+    ensure(&mut s.c, n);
+    for v in 0..h {
+        let ra = src.row(clampi(v as isize - 1, h));
+        let rb = src.row(v);
+        let rc = src.row(clampi(v as isize + 1, h));
+        let (lo, mid, hi) = (&mut s.a[..n], &mut s.b[..n], &mut s.c[..n]);
+        // Sorted column triples, padded with the replicated edge columns at 0 and w+1.
+        for i in 0..w {
+            let (a, b, c) = (ra[i], rb[i], rc[i]);
+            let l = a.min(b);
+            let m = a.max(b);
+            lo[i + 1] = l.min(c);
+            hi[i + 1] = m.max(c);
+            mid[i + 1] = l.max(m.min(c));
+        }
+        lo[0] = lo[1];
+        mid[0] = mid[1];
+        hi[0] = hi[1];
+        lo[w + 1] = lo[w];
+        mid[w + 1] = mid[w];
+        hi[w + 1] = hi[w];
+        let out = &mut dst.data[v * w..(v + 1) * w];
+        for i in 0..w {
+            let maxlo = lo[i].max(lo[i + 1]).max(lo[i + 2]);
+            let minhi = hi[i].min(hi[i + 1]).min(hi[i + 2]);
+            let medmid = med3(mid[i], mid[i + 1], mid[i + 2]);
+            out[i] = med3(maxlo, medmid, minhi);
+        }
+    }
+}
+
+fn median_general(src: &ImageF32, w: usize, dst: &mut ImageF32) {
+    let (wd, ht) = (src.width, src.height);
+    let r = (w / 2) as isize;
+    let mut win = [0f32; 81];
+    let k = w * w;
+    for v in 0..ht {
+        for u in 0..wd {
+            let mut n = 0;
+            for dv in -r..=r {
+                let row = src.row(clampi(v as isize + dv, ht));
+                for du in -r..=r {
+                    win[n] = row[clampi(u as isize + du, wd)];
+                    n += 1;
+                }
+            }
+            let (_, m, _) = win[..k].select_nth_unstable_by(k / 2, |a, b| a.total_cmp(b));
+            dst.data[v * wd + u] = *m;
+        }
+    }
+}
+
+/// Separable Gaussian filter of standard deviation `sigma` pixels (0 < σ ≤ 10), radius ⌈3σ⌉.
+pub fn gaussian(src: &ImageF32, sigma: f64, dst: &mut ImageF32, s: &mut Scratch) {
+    assert!(sigma > 0.0 && sigma <= 10.0, "gaussian sigma must be in (0, 10]");
+    assert!(src.same_size(dst));
+    let (w, h) = (src.width, src.height);
+    let r = (3.0 * sigma).ceil() as usize;
+    let mut kernel = [0f32; 31];
+    let mut total = 0.0f64;
+    for (i, k) in kernel.iter_mut().enumerate().take(r + 1) {
+        let x = i as f64;
+        let g = (-x * x / (2.0 * sigma * sigma)).exp();
+        *k = g as f32;
+        total += if i == 0 { g } else { 2.0 * g };
+    }
+    for k in kernel.iter_mut().take(r + 1) {
+        *k = (*k as f64 / total) as f32;
+    }
+    ensure(&mut s.a, w * h);
+    let tmp = &mut s.a[..w * h];
+    // Horizontal pass into tmp.
+    for v in 0..h {
+        let row = src.row(v);
+        let out = &mut tmp[v * w..(v + 1) * w];
+        for u in 0..w {
+            let mut acc = kernel[0] * row[u];
+            for (i, &k) in kernel.iter().enumerate().take(r + 1).skip(1) {
+                let a = row[clampi(u as isize - i as isize, w)];
+                let b = row[clampi(u as isize + i as isize, w)];
+                acc += k * (a + b);
+            }
+            out[u] = acc;
+        }
+    }
+    // Vertical pass into dst, a row at a time so that the inner loop runs along memory.
+    for v in 0..h {
+        let out = &mut dst.data[v * w..(v + 1) * w];
+        let c = &tmp[v * w..(v + 1) * w];
+        for u in 0..w {
+            out[u] = kernel[0] * c[u];
+        }
+        for (i, &k) in kernel.iter().enumerate().take(r + 1).skip(1) {
+            let a = clampi(v as isize - i as isize, h);
+            let b = clampi(v as isize + i as isize, h);
+            let (ra, rb) = (&tmp[a * w..(a + 1) * w], &tmp[b * w..(b + 1) * w]);
+            for u in 0..w {
+                out[u] += k * (ra[u] + rb[u]);
+            }
+        }
+    }
+}
+
+/// Five-point central-difference gradient in grey levels per pixel: `gx` along u, `gy` along v.
+pub fn gradient(src: &ImageF32, gx: &mut ImageF32, gy: &mut ImageF32) {
+    assert!(src.same_size(gx) && src.same_size(gy));
+    let (w, h) = (src.width, src.height);
+    const K: f32 = 1.0 / 12.0;
+    for v in 0..h {
+        let row = src.row(v);
+        let out = &mut gx.data[v * w..(v + 1) * w];
+        if w >= 5 {
+            for u in 2..w - 2 {
+                out[u] = K * ((row[u - 2] - row[u + 2]) + 8.0 * (row[u + 1] - row[u - 1]));
+            }
+        }
+        for u in (0..w.min(2)).chain(w.saturating_sub(2).max(2)..w) {
+            let at = |d: isize| row[clampi(u as isize + d, w)];
+            out[u] = K * ((at(-2) - at(2)) + 8.0 * (at(1) - at(-1)));
+        }
+    }
+    for v in 0..h {
+        let r = |d: isize| clampi(v as isize + d, h);
+        let (m2, m1, p1, p2) = (src.row(r(-2)), src.row(r(-1)), src.row(r(1)), src.row(r(2)));
+        let out = &mut gy.data[v * w..(v + 1) * w];
+        for u in 0..w {
+            out[u] = K * ((m2[u] - p2[u]) + 8.0 * (p1[u] - m1[u]));
+        }
+    }
+}
+
+/// 2x2 box average: `dst` must be (src.width / 2) x (src.height / 2).
+pub fn downsample2(src: &ImageF32, dst: &mut ImageF32) {
+    assert!(dst.width == src.width / 2 && dst.height == src.height / 2);
+    let w = src.width;
+    for j in 0..dst.height {
+        let (r0, r1) = (src.row(2 * j), src.row(2 * j + 1));
+        let out = &mut dst.data[j * dst.width..(j + 1) * dst.width];
+        for (i, o) in out.iter_mut().enumerate() {
+            let k = 2 * i;
+            debug_assert!(k + 1 < w);
+            *o = 0.25 * (r0[k] + r0[k + 1] + r1[k] + r1[k + 1]);
+        }
+    }
+}

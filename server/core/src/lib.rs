@@ -1,0 +1,53 @@
+//! photoservo-core: the pure mathematics of 6-DoF photometric visual servoing
+//! (Cui, Marchand, Haliyo, Régnier, AIM 2014 — "the seed"; equation numbers are the seed's).
+//!
+//! No devices, no I/O, no async: everything here is a function of its arguments, and the
+//! functions that run once per servo iteration write into buffers their caller owns.
+//!
+//! # What lives where
+//! - [`pose`]: the stage pose q = (x, y, z, θx, θy, θz), the SmarPod rotation convention, and
+//!   the plate's motion `stage_from_plate(q)` about the pivot point.
+//! - [`camera`]: perspective (eq. 5-7) and parallel projection, intrinsics, the depth of the
+//!   specimen plane per pixel, and the plane-to-image homography.
+//! - [`image`]: image buffers and the mean of n frames (eq. 16).
+//! - [`filters`]: w x w median (eq. 17), Gaussian, the image gradient, 2x downsampling.
+//! - [`jacobian`]: the eye-to-hand Jacobian of eq. 4 (`camera_from_stage`, pivot, pose rates
+//!   to plate twist) and velocity-screw transforms `V(a_from_b)`.
+//! - [`feature`]: the photometric feature's interaction matrix L_I (eq. 10-14) and its normal
+//!   equations, accumulated without forming the N x 6 matrix.
+//! - [`control`]: Gauss-Newton (eq. 3) and Levenberg-Marquardt-like (eq. 15) steps, saturation.
+//! - [`criteria`]: stop criteria and divergence detection.
+//! - [`precision`]: the per-axis precision bound sqrt(diag(σ_eff² (J_sᵀJ_s)⁻¹)).
+//! - [`render`]: the exact image of a textured plane (a homography, or an affine map under
+//!   parallel projection) with bilinear interpolation.
+//! - [`servo`]: the servo engine that ties these together, coarse-to-fine over an image
+//!   pyramid, allocation-free per iteration.
+//!
+//! # Conventions (stated once, tested in `tests/conventions.rs`)
+//! - SI units inside: metres, radians, seconds. µm and degrees only at the edges.
+//! - Transforms are named `a_from_b`: they map a point expressed in frame b into frame a.
+//! - Frames: F the hexapod base (fixed, z up), P the top plate (moves with q), o the specimen
+//!   (fixed on P), c the camera (fixed, eye-to-hand, optical axis z_c toward the specimen).
+//! - 6-vectors over pose coordinates are ordered (x, y, z, θx, θy, θz) ([`pose::AXES`]).
+//! - Twists are (v, ω): v the velocity of the point at the frame's origin, ω angular velocity.
+//! - The interaction matrix L_I uses the usual camera-velocity convention of eq. 10 (a camera
+//!   moving with twist v sees a static point move); the eye-to-hand case moves the object, hence
+//!   the minus sign of eq. 4.
+//! - Pixel (i, j) has its centre at u = i, v = j; `u` grows along a row, `v` down the columns.
+
+pub mod camera;
+pub mod control;
+pub mod criteria;
+pub mod feature;
+pub mod filters;
+pub mod image;
+pub mod jacobian;
+pub mod pose;
+pub mod precision;
+pub mod render;
+pub mod servo;
+
+pub use camera::{CameraModel, DepthField, Intrinsics, Projection};
+pub use image::{FrameAverager, Image, ImageF32, ImageU8};
+pub use jacobian::{EyeToHand, PivotMode};
+pub use pose::Pose;

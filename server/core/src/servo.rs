@@ -1,0 +1,355 @@
+//! The servo engine: from a processed current image and the believed stage pose to the next
+//! pose step, coarse-to-fine, with no allocation per iteration.
+//!
+//! [`Servo::new`] allocates everything once: an image pyramid of `pyramid_levels` levels (2x2
+//! box averages, intrinsics halved per level, see [`CameraModel::downsampled`]) holding the
+//! desired image, its gradient and the normal equations at the desired image, and the work
+//! buffers for the current image. Each [`Servo::step`]:
+//! 1. builds the current pyramid down to the active level;
+//! 2. forms the photometric normal equations there ([`crate::feature`]) with the interaction
+//!    matrix at the desired image (constant: L* is stored), at the current image, or at their
+//!    mean (ESM-like: gradient of (I + I*)/2, depth of the desired pose);
+//! 3. maps them to pose space through M(q) = V(camera_from_stage) FJ_n(q) (eq. 4) and solves
+//!    for Δq with the configured law ([`crate::control`]), saturated per axis;
+//! 4. predicts the RMS image motion of that step in the active level's pixels,
+//!    sqrt(2 ΔqᵀHΔq / Σ|∇I|²), and moves one level finer when it falls below
+//!    `level_switch_px` or the level has had `level_max_iterations` iterations.
+
+use crate::camera::{CameraModel, DepthField};
+use crate::control::{self, Law};
+use crate::feature::{DesiredRows, NormalEquations, accumulate};
+use crate::filters::{Roi, Scratch, downsample2, gaussian, gradient};
+use crate::image::ImageF32;
+use crate::jacobian::EyeToHand;
+use crate::pose::Pose;
+use crate::precision;
+use nalgebra::{Isometry3, Matrix6, Vector6};
+
+/// Where the interaction matrix is evaluated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MatrixAt {
+    Desired,
+    Current,
+    Mean,
+}
+
+/// The depth used in L_I.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DepthModel {
+    /// 1/Z = A x + B y + C from the specimen plane (exact for a planar specimen).
+    Plane,
+    /// A constant Z*, the plane's depth at the principal point.
+    Constant,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ServoParams {
+    pub law: Law,
+    pub matrix: MatrixAt,
+    pub lambda: f64,
+    /// Per-axis step limits, SI.
+    pub max_step: [f64; 6],
+    pub pyramid_levels: usize,
+    pub level_switch_px: f64,
+    pub level_max_iterations: usize,
+    /// Gaussian σ (in the level's pixels) applied to both images at every level but the finest,
+    /// widening the basin of convergence there; 0 for none.
+    pub coarse_blur_sigma: f64,
+    /// Pixels excluded at each border of the full-resolution image.
+    pub border: usize,
+    pub depth: DepthModel,
+}
+
+/// What the servo believes of the bench: camera, eye-to-hand geometry, specimen placement.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Geometry {
+    pub camera: CameraModel,
+    pub eye: EyeToHand,
+    pub plate_from_specimen: Isometry3<f64>,
+}
+
+impl Geometry {
+    pub fn camera_from_specimen(&self, q: &Pose) -> Isometry3<f64> {
+        self.eye.camera_from_plate(q) * self.plate_from_specimen
+    }
+}
+
+/// The result of one iteration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepReport {
+    /// The step to command, after saturation, SI.
+    pub step: Vector6<f64>,
+    /// Image error RMS per pixel at full resolution over the ROI, grey levels.
+    pub rms: f64,
+    /// Predicted RMS image motion of the step, in pixels of the active level.
+    pub motion_px: f64,
+    /// The pyramid level used (0 = full resolution).
+    pub level: usize,
+    pub mu: f64,
+    /// Whether saturation shortened the step.
+    pub saturated: bool,
+}
+
+struct Level {
+    cam: CameraModel,
+    roi: Roi,
+    /// The desired image at this level, before the level's blur (the pyramid chain).
+    des_raw: ImageF32,
+    /// The desired image as the servo uses it at this level (blurred at coarse levels).
+    des: ImageF32,
+    /// The current image at this level, before the blur (the pyramid chain).
+    cur_raw: ImageF32,
+    /// The current image as used (blurred at coarse levels).
+    cur: ImageF32,
+    blur: Option<f64>,
+    work: ImageF32,
+    gx: ImageF32,
+    gy: ImageF32,
+    desired_normal: NormalEquations,
+    rows: Option<DesiredRows>,
+}
+
+/// The servo engine (see the module doc).
+pub struct Servo {
+    params: ServoParams,
+    geometry: Geometry,
+    desired_pose: Pose,
+    desired_depth: DepthField,
+    levels: Vec<Level>,
+    scratch: Scratch,
+    active: usize,
+    level_iterations: usize,
+    mu: f64,
+    last_cost: Option<f64>,
+}
+
+impl Servo {
+    /// Prepares a servo towards `desired` (already processed: averaged and filtered as the
+    /// current images will be), captured at `desired_pose` (believed).
+    pub fn new(params: ServoParams, geometry: Geometry, desired: &ImageF32, desired_pose: Pose) -> Self {
+        assert!(
+            desired.width == geometry.camera.width && desired.height == geometry.camera.height,
+            "desired image size differs from the camera's"
+        );
+        let desired_depth = depth_field(&geometry, &params, &desired_pose);
+        let mut levels: Vec<Level> = Vec::new();
+        let mut scratch = Scratch::default();
+        let mut cam = geometry.camera;
+        let nlev = params.pyramid_levels.max(1);
+        for l in 0..nlev {
+            if l > 0 {
+                if cam.width / 2 < 16 || cam.height / 2 < 16 {
+                    break;
+                }
+                cam = cam.downsampled();
+            }
+            let (w, h) = (cam.width, cam.height);
+            let mut des_raw = ImageF32::new(w, h);
+            if l == 0 {
+                des_raw.data.copy_from_slice(&desired.data);
+            } else {
+                downsample2(&levels[l - 1].des_raw, &mut des_raw);
+            }
+            let blur = (l > 0 && params.coarse_blur_sigma > 0.0).then_some(params.coarse_blur_sigma);
+            let mut des = des_raw.clone();
+            if let Some(sigma) = blur {
+                gaussian(&des_raw, sigma, &mut des, &mut scratch);
+            }
+            let mut dgx = ImageF32::new(w, h);
+            let mut dgy = ImageF32::new(w, h);
+            gradient(&des, &mut dgx, &mut dgy);
+            let roi = Roi::inset(w, h, (params.border >> l).max(3));
+            let rows = if params.matrix == MatrixAt::Desired {
+                Some(DesiredRows::new(&cam, &desired_depth, &roi, &dgx, &dgy))
+            } else {
+                None
+            };
+            let mut desired_normal = NormalEquations::default();
+            accumulate(&cam, &desired_depth, &roi, &dgx, &dgy, &des, &des, &mut desired_normal);
+            levels.push(Level {
+                cam,
+                roi,
+                des_raw,
+                des,
+                cur_raw: ImageF32::new(w, h),
+                cur: ImageF32::new(w, h),
+                blur,
+                work: ImageF32::new(w, h),
+                gx: ImageF32::new(w, h),
+                gy: ImageF32::new(w, h),
+                desired_normal,
+                rows,
+            });
+        }
+        if std::env::var("PS_DEBUG").is_ok() {
+            let m = geometry.eye.camera_twist_from_pose_rate(&desired_pose);
+            for l in &levels {
+                let h = m.transpose() * l.desired_normal.h * m;
+                let d = nalgebra::Vector6::from_fn(|i, _| 1.0 / h[(i, i)].sqrt());
+                let s = Matrix6::from_fn(|i, j| h[(i, j)] * d[i] * d[j]);
+                let e = nalgebra::SymmetricEigen::new(s);
+                eprintln!("level {}x{}: {:?}", l.cam.width, l.cam.height, e.eigenvalues.as_slice());
+            }
+        }
+        let mu = match params.law {
+            Law::GaussNewton => 0.0,
+            Law::LevenbergMarquardt { mu, .. } => mu,
+        };
+        let active = levels.len() - 1;
+        Servo {
+            params,
+            geometry,
+            desired_pose,
+            desired_depth,
+            levels,
+            scratch,
+            active,
+            level_iterations: 0,
+            mu,
+            last_cost: None,
+        }
+    }
+
+    pub fn params(&self) -> &ServoParams {
+        &self.params
+    }
+    pub fn geometry(&self) -> &Geometry {
+        &self.geometry
+    }
+    pub fn desired_pose(&self) -> &Pose {
+        &self.desired_pose
+    }
+    pub fn levels(&self) -> usize {
+        self.levels.len()
+    }
+    pub fn active_level(&self) -> usize {
+        self.active
+    }
+    /// The processed desired image at full resolution.
+    pub fn desired(&self) -> &ImageF32 {
+        &self.levels[0].des_raw
+    }
+    /// The region of the full-resolution image the servo uses.
+    pub fn roi(&self) -> Roi {
+        self.levels[0].roi
+    }
+
+    /// J_sᵀJ_s at the desired image and pose, full resolution (pose units).
+    pub fn desired_hessian(&self) -> Matrix6<f64> {
+        let m = self.geometry.eye.camera_twist_from_pose_rate(&self.desired_pose);
+        m.transpose() * self.levels[0].desired_normal.h * m
+    }
+
+    /// The precision bound per axis (SI) for per-frame noise σ and n, n* frames averaged.
+    pub fn precision_bound(&self, sigma: f64, frames: u32, desired_frames: u32) -> [f64; 6] {
+        precision::bound(
+            &self.desired_hessian(),
+            precision::effective_variance(sigma, frames, desired_frames),
+        )
+    }
+
+    /// One iteration: `current` is the processed current image, `q` the believed stage pose.
+    pub fn step(&mut self, current: &ImageF32, q: &Pose) -> StepReport {
+        assert!(current.same_size(&self.levels[0].cur), "current image size");
+        self.levels[0].cur_raw.data.copy_from_slice(&current.data);
+        self.levels[0].cur.data.copy_from_slice(&current.data);
+        for l in 1..=self.active {
+            let (fine, coarse) = self.levels.split_at_mut(l);
+            let lev = &mut coarse[0];
+            downsample2(&fine[l - 1].cur_raw, &mut lev.cur_raw);
+            match lev.blur {
+                Some(sigma) => gaussian(&lev.cur_raw, sigma, &mut lev.cur, &mut self.scratch),
+                None => lev.cur.data.copy_from_slice(&lev.cur_raw.data),
+            }
+        }
+        let rms = {
+            let l0 = &self.levels[0];
+            roi_rms(&l0.cur, &l0.des, &l0.roi)
+        };
+
+        let depth_now = depth_field(&self.geometry, &self.params, q);
+        let lev = &mut self.levels[self.active];
+        let mut ne = NormalEquations::default();
+        match self.params.matrix {
+            MatrixAt::Desired => {
+                let rows = lev.rows.as_ref().expect("desired rows exist in desired mode");
+                let (g, cost) = rows.accumulate_error(&lev.cur, &lev.des);
+                ne = NormalEquations { g, cost, ..rows.normal };
+            }
+            MatrixAt::Current => {
+                gradient(&lev.cur, &mut lev.gx, &mut lev.gy);
+                accumulate(&lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, &lev.cur, &lev.des, &mut ne);
+            }
+            MatrixAt::Mean => {
+                for ((w, &c), &d) in lev.work.data.iter_mut().zip(&lev.cur.data).zip(&lev.des.data) {
+                    *w = 0.5 * (c + d);
+                }
+                gradient(&lev.work, &mut lev.gx, &mut lev.gy);
+                let depth = self.desired_depth;
+                accumulate(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, &lev.cur, &lev.des, &mut ne);
+            }
+        }
+
+        let m = self.geometry.eye.camera_twist_from_pose_rate(q);
+        let mt = m.transpose();
+        let h = mt * ne.h * m;
+        let jte = -(mt * ne.g);
+        let cost = ne.cost / ne.n.max(1) as f64;
+
+        if let Law::LevenbergMarquardt { adaptive: Some(a), .. } = self.params.law {
+            if let Some(last) = self.last_cost {
+                self.mu = a.update(self.mu, cost > last);
+            }
+        }
+        self.last_cost = Some(cost);
+        let mu = match self.params.law {
+            Law::GaussNewton => 0.0,
+            Law::LevenbergMarquardt { .. } => self.mu,
+        };
+        let mut step = control::step(&h, &jte, mu, self.params.lambda);
+        let scale = control::saturate(&mut step, &self.params.max_step);
+        let motion2 = (step.transpose() * h * step)[(0, 0)];
+        let motion_px = (2.0 * motion2.max(0.0) / ne.grad2.max(1e-30)).sqrt();
+
+        let level = self.active;
+        self.level_iterations += 1;
+        if self.active > 0
+            && (motion_px < self.params.level_switch_px
+                || self.level_iterations >= self.params.level_max_iterations)
+        {
+            self.active -= 1;
+            self.level_iterations = 0;
+            self.last_cost = None;
+        }
+        StepReport { step, rms, motion_px, level, mu, saturated: scale < 1.0 }
+    }
+}
+
+fn depth_field(geometry: &Geometry, params: &ServoParams, q: &Pose) -> DepthField {
+    let plane = geometry.camera.depth_field(&geometry.camera_from_specimen(q));
+    match params.depth {
+        DepthModel::Plane => plane,
+        DepthModel::Constant => {
+            let z = plane.c; // at the principal point x = y = 0
+            DepthField { a: 0.0, b: 0.0, c: z }
+        }
+    }
+}
+
+/// RMS of `a - b` over `roi`.
+pub fn roi_rms(a: &ImageF32, b: &ImageF32, roi: &Roi) -> f64 {
+    let w = a.width;
+    let mut s = 0f64;
+    for v in roi.y0..roi.y1 {
+        let (ra, rb) = (&a.data[v * w + roi.x0..v * w + roi.x1], &b.data[v * w + roi.x0..v * w + roi.x1]);
+        let mut acc = [0f32; 8];
+        for (ca, cb) in ra.chunks(8).zip(rb.chunks(8)) {
+            for k in 0..ca.len() {
+                let d = ca[k] - cb[k];
+                acc[k] += d * d;
+            }
+        }
+        s += acc.iter().map(|&x| x as f64).sum::<f64>();
+    }
+    (s / roi.count().max(1) as f64).sqrt()
+}

@@ -1,0 +1,24 @@
+//! The camera trait and its errors.
+
+use photoservo_core::ImageU8;
+use std::time::Duration;
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CameraError {
+    #[error("no frame within {0:?}")]
+    Timeout(Duration),
+    #[error("camera disconnected: {0}")]
+    Disconnected(String),
+    #[error("frame is {got_width}x{got_height}, expected {width}x{height}")]
+    Size { width: usize, height: usize, got_width: usize, got_height: usize },
+    #[error("camera: {0}")]
+    Other(String),
+}
+
+/// A grey-level camera delivering 8-bit frames of a fixed size.
+pub trait Camera: Send {
+    /// (width, height) in pixels.
+    fn size(&self) -> (usize, usize);
+    /// Grabs the next frame into `out`, which has the camera's size.
+    fn grab(&mut self, out: &mut ImageU8) -> Result<(), CameraError>;
+}

@@ -1,0 +1,169 @@
+//! The simulated microscope: it renders the specimen where the simulated (or any) stage has
+//! put it, then applies the sensor model, in this order:
+//! 1. exact render of the specimen plane at the plate's true pose (core's renderer);
+//! 2. optional optical blur (Gaussian, `blur_sigma_px`);
+//! 3. optional lighting drift: I ← g(t) I + o(t), g(t) = 1 + a_g sin(2π t / T),
+//!    o(t) = a_o sin(2π t / T), t = frame index / frame rate;
+//! 4. additive Gaussian noise of standard deviation `noise_sigma` per pixel and frame;
+//! 5. 8-bit quantisation (round, clamp to 0..=255).
+//!
+//! With `realtime`, grabs are paced at the frame rate like a real camera; otherwise they
+//! return as soon as the frame is computed (headless scenarios).
+
+use crate::camera::{Camera, CameraError};
+use crate::rng::Rng;
+use photoservo_core::filters::{Scratch, gaussian};
+use photoservo_core::render::{Texture, render};
+use photoservo_core::servo::Geometry;
+use photoservo_core::{ImageF32, ImageU8, Pose};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Global lighting drift (see the module doc).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Drift {
+    pub gain_amplitude: f64,
+    pub offset_amplitude: f64,
+    pub period_s: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SensorModel {
+    pub noise_sigma: f64,
+    pub blur_sigma_px: f64,
+    pub drift: Option<Drift>,
+    pub fps: f64,
+    pub realtime: bool,
+}
+
+/// What the simulated microscope looks at: the true geometry and the specimen.
+#[derive(Clone, Debug)]
+pub struct SimScene {
+    pub truth: Geometry,
+    pub texture: Texture,
+    /// Grey level of the plate around the specimen.
+    pub background: f32,
+}
+
+/// Where the plate truly is: a simulated stage's handle, or a pose read back from a real
+/// controller (for closed loops through a driver and an emulator).
+pub trait PoseSource: Send {
+    fn true_pose(&mut self) -> Result<Pose, CameraError>;
+}
+
+impl PoseSource for crate::sim_stage::SimStageHandle {
+    fn true_pose(&mut self) -> Result<Pose, CameraError> {
+        Ok(crate::sim_stage::SimStageHandle::true_pose(self))
+    }
+}
+
+/// An extra per-frame disturbance applied after the drift and before the noise (used by
+/// scenarios for dust and glints).
+pub trait FrameEffect: Send {
+    fn apply(&mut self, frame_index: u64, image: &mut ImageF32);
+}
+
+pub struct SimCamera {
+    scene: Arc<SimScene>,
+    sensor: SensorModel,
+    source: Box<dyn PoseSource>,
+    effect: Option<Box<dyn FrameEffect>>,
+    rng: Rng,
+    img: ImageF32,
+    tmp: ImageF32,
+    noise: Vec<f32>,
+    scratch: Scratch,
+    frame: u64,
+    next_due: Option<Instant>,
+}
+
+impl SimCamera {
+    pub fn new(scene: Arc<SimScene>, sensor: SensorModel, source: Box<dyn PoseSource>, seed: u64) -> Self {
+        let (w, h) = (scene.truth.camera.width, scene.truth.camera.height);
+        SimCamera {
+            scene,
+            sensor,
+            source,
+            effect: None,
+            rng: Rng::new(seed),
+            img: ImageF32::new(w, h),
+            tmp: ImageF32::new(w, h),
+            noise: vec![0.0; w * h],
+            scratch: Scratch::default(),
+            frame: 0,
+            next_due: None,
+        }
+    }
+    pub fn with_effect(mut self, effect: Box<dyn FrameEffect>) -> Self {
+        self.effect = Some(effect);
+        self
+    }
+    pub fn sensor(&self) -> &SensorModel {
+        &self.sensor
+    }
+    pub fn scene(&self) -> &SimScene {
+        &self.scene
+    }
+    /// Frames grabbed so far.
+    pub fn frames(&self) -> u64 {
+        self.frame
+    }
+
+    /// Renders the noise-free, unquantised image at pose `q` (for tests and ground truth).
+    pub fn render_clean(&mut self, q: &Pose, out: &mut ImageF32) {
+        let s = &self.scene;
+        render(&s.truth.camera, &s.truth.camera_from_specimen(q), &s.texture, s.background, out);
+    }
+}
+
+impl Camera for SimCamera {
+    fn size(&self) -> (usize, usize) {
+        (self.img.width, self.img.height)
+    }
+
+    fn grab(&mut self, out: &mut ImageU8) -> Result<(), CameraError> {
+        if !self.img.same_size(out) {
+            return Err(CameraError::Size {
+                width: self.img.width,
+                height: self.img.height,
+                got_width: out.width,
+                got_height: out.height,
+            });
+        }
+        if self.sensor.realtime && self.sensor.fps > 0.0 {
+            let period = Duration::from_secs_f64(1.0 / self.sensor.fps);
+            let now = Instant::now();
+            let due = self.next_due.unwrap_or(now);
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+            self.next_due = Some(due.max(now) + period);
+        }
+        let q = self.source.true_pose()?;
+        let s = &self.scene;
+        render(&s.truth.camera, &s.truth.camera_from_specimen(&q), &s.texture, s.background, &mut self.img);
+        if self.sensor.blur_sigma_px > 0.0 {
+            gaussian(&self.img, self.sensor.blur_sigma_px, &mut self.tmp, &mut self.scratch);
+            std::mem::swap(&mut self.img, &mut self.tmp);
+        }
+        if let Some(d) = self.sensor.drift {
+            let t = self.frame as f64 / self.sensor.fps.max(1e-9);
+            let ph = (2.0 * std::f64::consts::PI * t / d.period_s).sin();
+            let (g, o) = ((1.0 + d.gain_amplitude * ph) as f32, (d.offset_amplitude * ph) as f32);
+            self.img.data.iter_mut().for_each(|p| *p = g * *p + o);
+        }
+        if let Some(e) = self.effect.as_mut() {
+            e.apply(self.frame, &mut self.img);
+        }
+        if self.sensor.noise_sigma > 0.0 {
+            self.rng.fill_gaussian(self.sensor.noise_sigma as f32, &mut self.noise);
+            for ((o, &p), &n) in out.data.iter_mut().zip(&self.img.data).zip(&self.noise) {
+                *o = (p + n).round().clamp(0.0, 255.0) as u8;
+            }
+        } else {
+            self.img.to_u8_into(out);
+        }
+        self.frame += 1;
+        Ok(())
+    }
+}

@@ -1,0 +1,111 @@
+//! The stage trait, its travel limits and its errors.
+
+use photoservo_core::Pose;
+use photoservo_core::pose::AXES;
+use std::time::{Duration, Instant};
+
+/// What the stage is doing (the SmarPod's `mst?` states).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MotionState {
+    Stopped,
+    Holding,
+    Moving,
+    Calibrating,
+    Referencing,
+    Standby,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StageError {
+    #[error("{axis} = {value_edge:.4} {unit} is outside the travel [{min_edge:.4}, {max_edge:.4}] {unit}")]
+    OutOfTravel { axis: &'static str, value_edge: f64, min_edge: f64, max_edge: f64, unit: &'static str },
+    #[error("pose unreachable by the stage")]
+    Unreachable,
+    #[error("stage is not referenced")]
+    NotReferenced,
+    #[error("stage did not answer within {0:?}")]
+    Timeout(Duration),
+    #[error("stage disconnected: {0}")]
+    Disconnected(String),
+    #[error("stage controller error {code}: {text}")]
+    Controller { code: i32, text: String },
+    #[error("stage reports an end stop")]
+    EndStop,
+}
+
+/// Travel and closed-loop resolution per axis, SI, in the order x, y, z, θx, θy, θz.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TravelLimits {
+    pub min: [f64; 6],
+    pub max: [f64; 6],
+    pub resolution: [f64; 6],
+}
+
+impl TravelLimits {
+    /// The seed's Table I (SmarPod 70.42-S-HV): ±6 mm x/y, ±3 mm z, ±10° θx/θy, ±20° θz;
+    /// 1 nm and 1 µrad closed-loop resolution.
+    pub fn table1() -> Self {
+        let (mm, deg) = (1e-3, std::f64::consts::PI / 180.0);
+        let max = [6.0 * mm, 6.0 * mm, 3.0 * mm, 10.0 * deg, 10.0 * deg, 20.0 * deg];
+        TravelLimits {
+            min: max.map(|v| -v),
+            max,
+            resolution: [1e-9, 1e-9, 1e-9, 1e-6, 1e-6, 1e-6],
+        }
+    }
+
+    /// Err naming the first axis outside the travel (values reported in µm and degrees).
+    pub fn check(&self, q: &Pose) -> Result<(), StageError> {
+        let a = q.to_array();
+        for i in 0..6 {
+            if !(a[i] >= self.min[i] && a[i] <= self.max[i]) {
+                let (k, unit) = if i < 3 { (1e6, "um") } else { (180.0 / std::f64::consts::PI, "deg") };
+                return Err(StageError::OutOfTravel {
+                    axis: AXES[i],
+                    value_edge: a[i] * k,
+                    min_edge: self.min[i] * k,
+                    max_edge: self.max[i] * k,
+                    unit,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The pose the stage can actually hold: each axis rounded to its resolution.
+    pub fn quantize(&self, q: &Pose) -> Pose {
+        let a = q.to_array();
+        let mut o = [0.0; 6];
+        for i in 0..6 {
+            o[i] = (a[i] / self.resolution[i]).round() * self.resolution[i];
+        }
+        Pose::from_array(o)
+    }
+}
+
+/// A 6-DoF positioning stage. `move_to` returns once the move is commanded; poll
+/// [`Stage::motion`] or call [`Stage::wait_settled`] to know when it is done.
+pub trait Stage: Send {
+    fn limits(&self) -> TravelLimits;
+    /// The pose read back from the stage.
+    fn pose(&mut self) -> Result<Pose, StageError>;
+    /// Commands a move to `target`; refuses poses outside the travel.
+    fn move_to(&mut self, target: &Pose) -> Result<(), StageError>;
+    fn motion(&mut self) -> Result<MotionState, StageError>;
+    /// Stops any motion at once.
+    fn stop(&mut self) -> Result<(), StageError>;
+    /// Polls until the stage no longer moves, at most `timeout`.
+    fn wait_settled(&mut self, timeout: Duration) -> Result<(), StageError> {
+        let start = Instant::now();
+        loop {
+            match self.motion()? {
+                MotionState::Moving | MotionState::Calibrating | MotionState::Referencing => {}
+                _ => return Ok(()),
+            }
+            if start.elapsed() > timeout {
+                return Err(StageError::Timeout(timeout));
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}
