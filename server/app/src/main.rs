@@ -7,7 +7,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "photoservo", version, about = "6-DoF photometric visual servoing of a hexapod under a microscope")]
+#[command(
+    name = "photoservo",
+    version,
+    about = "6-DoF photometric visual servoing of a hexapod under a microscope"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
@@ -26,7 +30,11 @@ enum Command {
         #[arg(long, value_name = "OUT")]
         csv: Option<PathBuf>,
         /// Initial pose: x_um,y_um,z_um,rx_deg,ry_deg,rz_deg.
-        #[arg(long, value_name = "x_um,y_um,z_um,rx_deg,ry_deg,rz_deg", allow_hyphen_values = true)]
+        #[arg(
+            long,
+            value_name = "x_um,y_um,z_um,rx_deg,ry_deg,rz_deg",
+            allow_hyphen_values = true
+        )]
         initial: Option<String>,
         /// Specimen texture (PNG or JPEG).
         #[arg(long, value_name = "PATH")]
@@ -40,6 +48,9 @@ enum Command {
         /// Number of trials.
         #[arg(long, value_name = "K")]
         trials: Option<usize>,
+        /// Override the file's method: "default" or "seed".
+        #[arg(long, value_name = "METHOD")]
+        method: Option<String>,
     },
 }
 
@@ -50,7 +61,10 @@ fn parse_initial(s: &str) -> anyhow::Result<PoseUmDeg> {
         .collect::<Result<_, _>>()
         .with_context(|| format!("--initial: {s:?} is not six comma-separated numbers"))?;
     if v.len() != 6 {
-        bail!("--initial: expected 6 values x_um,y_um,z_um,rx_deg,ry_deg,rz_deg, got {}", v.len());
+        bail!(
+            "--initial: expected 6 values x_um,y_um,z_um,rx_deg,ry_deg,rz_deg, got {}",
+            v.len()
+        );
     }
     Ok(PoseUmDeg::from_array([v[0], v[1], v[2], v[3], v[4], v[5]]))
 }
@@ -58,9 +72,27 @@ fn parse_initial(s: &str) -> anyhow::Result<PoseUmDeg> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Some(Command::Scenario { file, json, csv, initial, texture, noise_sigma, seed, trials }) => {
-            scenario(file, json, csv, initial, texture, noise_sigma, seed, trials)
-        }
+        Some(Command::Scenario {
+            file,
+            json,
+            csv,
+            initial,
+            texture,
+            noise_sigma,
+            seed,
+            trials,
+            method,
+        }) => scenario(
+            file,
+            json,
+            csv,
+            initial,
+            texture,
+            noise_sigma,
+            seed,
+            trials,
+            method,
+        ),
         None => Err(anyhow::anyhow!(
             "the lab server (`photoservo serve`) is not built yet; run `photoservo scenario FILE` (see --help)"
         )),
@@ -84,8 +116,10 @@ fn scenario(
     noise_sigma: Option<f64>,
     seed: Option<u64>,
     trials: Option<usize>,
+    method: Option<String>,
 ) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(&file).with_context(|| format!("cannot read {}", file.display()))?;
+    let text = std::fs::read_to_string(&file)
+        .with_context(|| format!("cannot read {}", file.display()))?;
     let mut sf = ScenarioFile::parse(&text).with_context(|| format!("{}", file.display()))?;
     if let Some(s) = initial {
         sf.initial = Some(parse_initial(&s)?);
@@ -103,12 +137,21 @@ fn scenario(
     if let Some(k) = trials {
         sf.trials = Some(k);
     }
+    if let Some(m) = method {
+        sf.method = Some(m);
+    }
     let base = file.parent().map(|p| p.to_path_buf()).unwrap_or_default();
-    let sc = sf.resolve(&base).with_context(|| format!("{}", file.display()))?;
-    let name = file.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let sc = sf
+        .resolve(&base)
+        .with_context(|| format!("{}", file.display()))?;
+    let name = file
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let report = photoservo::scenario::run(&sc, &name)?;
     if let Some(out) = csv {
-        std::fs::write(&out, report.csv(sc.servo.period_s)).with_context(|| format!("cannot write {}", out.display()))?;
+        std::fs::write(&out, report.csv(sc.servo.period_s))
+            .with_context(|| format!("cannot write {}", out.display()))?;
     }
     if json {
         println!("{}", report.json());

@@ -159,8 +159,11 @@ pub fn run(
         let compute_ms = tc.elapsed().as_secs_f64() * 1e3;
         iteration += 1;
         let pose_error = q.minus(&desired);
+        // The stop criterion judges the full correction the law predicts (step / λ), so that a
+        // small gain does not stop a run that is still far from the goal.
+        let correction = report.step / servo.params().lambda;
         let verdict = monitor.observe(&Observation {
-            step: &report.step,
+            step: &correction,
             rms: report.rms,
             pose_error: &pose_error,
             bound: &cfg.bound,

@@ -102,8 +102,16 @@ impl CameraModel {
         let n = camera_from_plane.rotation * Vector3::z();
         let d = n.dot(&camera_from_plane.translation.vector);
         match self.projection {
-            Projection::Perspective => DepthField { a: n.x / d, b: n.y / d, c: n.z / d },
-            Projection::Parallel => DepthField { a: -n.x / n.z, b: -n.y / n.z, c: d / n.z },
+            Projection::Perspective => DepthField {
+                a: n.x / d,
+                b: n.y / d,
+                c: n.z / d,
+            },
+            Projection::Parallel => DepthField {
+                a: -n.x / n.z,
+                b: -n.y / n.z,
+                c: d / n.z,
+            },
         }
     }
 
@@ -129,8 +137,16 @@ impl DepthField {
     /// A constant depth Z* under the given projection.
     pub fn constant(projection: Projection, z: f64) -> Self {
         match projection {
-            Projection::Perspective => DepthField { a: 0.0, b: 0.0, c: 1.0 / z },
-            Projection::Parallel => DepthField { a: 0.0, b: 0.0, c: z },
+            Projection::Perspective => DepthField {
+                a: 0.0,
+                b: 0.0,
+                c: 1.0 / z,
+            },
+            Projection::Parallel => DepthField {
+                a: 0.0,
+                b: 0.0,
+                c: z,
+            },
         }
     }
     #[inline]

@@ -15,7 +15,10 @@ use nalgebra::{Matrix6, SymmetricEigen, Vector6};
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Law {
     GaussNewton,
-    LevenbergMarquardt { mu: f64, adaptive: Option<AdaptiveMu> },
+    LevenbergMarquardt {
+        mu: f64,
+        adaptive: Option<AdaptiveMu>,
+    },
 }
 
 /// μ ← μ · factor when the cost rose, μ ← μ / factor when it fell, within [min, max].
@@ -28,7 +31,11 @@ pub struct AdaptiveMu {
 
 impl AdaptiveMu {
     pub fn update(&self, mu: f64, cost_rose: bool) -> f64 {
-        let m = if cost_rose { mu * self.factor } else { mu / self.factor };
+        let m = if cost_rose {
+            mu * self.factor
+        } else {
+            mu / self.factor
+        };
         m.clamp(self.min, self.max)
     }
 }
@@ -38,7 +45,11 @@ pub fn solve_psd(a: &Matrix6<f64>, b: &Vector6<f64>) -> Vector6<f64> {
     let mut d = Vector6::zeros();
     for i in 0..6 {
         let aii = a[(i, i)];
-        d[i] = if aii > 0.0 && aii.is_finite() { 1.0 / aii.sqrt() } else { 0.0 };
+        d[i] = if aii > 0.0 && aii.is_finite() {
+            1.0 / aii.sqrt()
+        } else {
+            0.0
+        };
     }
     let mut s = *a;
     for i in 0..6 {

@@ -50,8 +50,14 @@ pub enum StopReason {
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum DivergeReason {
-    CostRising { iterations: usize },
-    LeftBox { axis: &'static str, error: f64, limit: f64 },
+    CostRising {
+        iterations: usize,
+    },
+    LeftBox {
+        axis: &'static str,
+        error: f64,
+        limit: f64,
+    },
 }
 
 impl std::fmt::Display for DivergeReason {
@@ -66,7 +72,10 @@ impl std::fmt::Display for DivergeReason {
                 } else {
                     (error * 1e6, limit * 1e6, "um")
                 };
-                write!(f, "pose error on {axis} is {e:.3} {unit}, outside the allowed ±{l:.3} {unit}")
+                write!(
+                    f,
+                    "pose error on {axis} is {e:.3} {unit}, outside the allowed ±{l:.3} {unit}"
+                )
             }
         }
     }
@@ -75,7 +84,7 @@ impl std::fmt::Display for DivergeReason {
 /// What the monitor sees of one iteration.
 #[derive(Clone, Copy, Debug)]
 pub struct Observation<'a> {
-    /// The step just computed, SI.
+    /// The predicted correction of this iteration (the step before the gain λ), SI.
     pub step: &'a Vector6<f64>,
     /// Image error RMS per pixel after processing, grey levels.
     pub rms: f64,
@@ -99,7 +108,14 @@ pub struct Monitor {
 
 impl Monitor {
     pub fn new(stop: StopCriteria, divergence: DivergenceCriteria) -> Self {
-        Monitor { stop, divergence, iterations: 0, small: 0, rising: 0, last_rms: None }
+        Monitor {
+            stop,
+            divergence,
+            iterations: 0,
+            small: 0,
+            rising: 0,
+            last_rms: None,
+        }
     }
 
     pub fn iterations(&self) -> usize {
@@ -128,8 +144,11 @@ impl Monitor {
             }
         }
         self.last_rms = Some(o.rms);
-        if self.divergence.rising_iterations > 0 && self.rising >= self.divergence.rising_iterations {
-            return Verdict::Diverged(DivergeReason::CostRising { iterations: self.rising });
+        if self.divergence.rising_iterations > 0 && self.rising >= self.divergence.rising_iterations
+        {
+            return Verdict::Diverged(DivergeReason::CostRising {
+                iterations: self.rising,
+            });
         }
         if o.fine {
             if let Some(c) = self.stop.cost_threshold {
@@ -138,7 +157,11 @@ impl Monitor {
                 }
             }
             let small = (0..6).all(|i| {
-                let b = if o.bound[i].is_finite() { o.bound[i] } else { 0.0 };
+                let b = if o.bound[i].is_finite() {
+                    o.bound[i]
+                } else {
+                    0.0
+                };
                 let t = self.stop.step_threshold[i].max(self.stop.bound_factor * b);
                 o.step[i].abs() < t
             });

@@ -67,7 +67,13 @@ pub struct NormalEquations {
 
 impl Default for NormalEquations {
     fn default() -> Self {
-        NormalEquations { h: Matrix6::zeros(), g: Vector6::zeros(), cost: 0.0, grad2: 0.0, n: 0 }
+        NormalEquations {
+            h: Matrix6::zeros(),
+            g: Vector6::zeros(),
+            cost: 0.0,
+            grad2: 0.0,
+            n: 0,
+        }
     }
 }
 
@@ -195,7 +201,13 @@ pub fn accumulate(
             m += 1;
         }
     }
-    *out = NormalEquations { h: hm, g: Vector6::from(g), cost, grad2, n: roi.count() };
+    *out = NormalEquations {
+        h: hm,
+        g: Vector6::from(g),
+        cost,
+        grad2,
+        n: roi.count(),
+    };
 }
 
 /// The interaction rows of the desired image, stored once (six planes over the ROI) so that
@@ -210,7 +222,13 @@ pub struct DesiredRows {
 
 impl DesiredRows {
     /// Precomputes L* over `roi` from the desired image's gradient.
-    pub fn new(cam: &CameraModel, depth: &DepthField, roi: &Roi, gx: &ImageF32, gy: &ImageF32) -> Self {
+    pub fn new(
+        cam: &CameraModel,
+        depth: &DepthField,
+        roi: &Roi,
+        gx: &ImageF32,
+        gy: &ImageF32,
+    ) -> Self {
         let k = &cam.intrinsics;
         let n = roi.count();
         let mut planes = vec![0f32; 6 * n];
@@ -236,7 +254,11 @@ impl DesiredRows {
         }
         let mut normal = NormalEquations::default();
         accumulate(cam, depth, roi, gx, gy, gx, gx, &mut normal);
-        DesiredRows { roi: *roi, planes, normal }
+        DesiredRows {
+            roi: *roi,
+            planes,
+            normal,
+        }
     }
 
     /// g_L = Σ L*ᵀ (cur - des) and Σ (cur - des)² over the stored ROI.

@@ -27,7 +27,12 @@ impl Roi {
     /// The whole image less a border of `b` pixels on each side.
     pub fn inset(width: usize, height: usize, b: usize) -> Roi {
         let b = b.min(width / 2).min(height / 2);
-        Roi { x0: b, y0: b, x1: width - b, y1: height - b }
+        Roi {
+            x0: b,
+            y0: b,
+            x1: width - b,
+            y1: height - b,
+        }
     }
     pub fn count(&self) -> usize {
         (self.x1 - self.x0) * (self.y1 - self.y0)
@@ -60,7 +65,10 @@ fn med3(a: f32, b: f32, c: f32) -> f32 {
 
 /// w x w median filter (eq. 17), w odd in 3..=9. Panics on another w: validate configs first.
 pub fn median(src: &ImageF32, w: usize, dst: &mut ImageF32, scratch: &mut Scratch) {
-    assert!(w % 2 == 1 && (3..=9).contains(&w), "median window must be odd, 3..=9");
+    assert!(
+        w % 2 == 1 && (3..=9).contains(&w),
+        "median window must be odd, 3..=9"
+    );
     assert!(src.same_size(dst));
     if w == 3 {
         median3(src, dst, scratch)
@@ -128,7 +136,10 @@ fn median_general(src: &ImageF32, w: usize, dst: &mut ImageF32) {
 
 /// Separable Gaussian filter of standard deviation `sigma` pixels (0 < σ ≤ 10), radius ⌈3σ⌉.
 pub fn gaussian(src: &ImageF32, sigma: f64, dst: &mut ImageF32, s: &mut Scratch) {
-    assert!(sigma > 0.0 && sigma <= 10.0, "gaussian sigma must be in (0, 10]");
+    assert!(
+        sigma > 0.0 && sigma <= 10.0,
+        "gaussian sigma must be in (0, 10]"
+    );
     assert!(src.same_size(dst));
     let (w, h) = (src.width, src.height);
     let r = (3.0 * sigma).ceil() as usize;

@@ -27,10 +27,24 @@ pub struct Pose {
 }
 
 impl Pose {
-    pub const ZERO: Pose = Pose { x: 0.0, y: 0.0, z: 0.0, rx: 0.0, ry: 0.0, rz: 0.0 };
+    pub const ZERO: Pose = Pose {
+        x: 0.0,
+        y: 0.0,
+        z: 0.0,
+        rx: 0.0,
+        ry: 0.0,
+        rz: 0.0,
+    };
 
     pub fn from_array(a: [f64; 6]) -> Self {
-        Pose { x: a[0], y: a[1], z: a[2], rx: a[3], ry: a[4], rz: a[5] }
+        Pose {
+            x: a[0],
+            y: a[1],
+            z: a[2],
+            rx: a[3],
+            ry: a[4],
+            rz: a[5],
+        }
     }
     pub fn to_array(&self) -> [f64; 6] {
         [self.x, self.y, self.z, self.rx, self.ry, self.rz]

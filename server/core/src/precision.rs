@@ -25,10 +25,16 @@ pub fn bound(h: &Matrix6<f64>, sigma_eff2: f64) -> [f64; 6] {
         return out;
     }
     let s = Matrix6::from_fn(|i, j| h[(i, j)] * d[i] * d[j]);
-    let Some(inv) = s.try_inverse() else { return out };
+    let Some(inv) = s.try_inverse() else {
+        return out;
+    };
     for i in 0..6 {
         let v = inv[(i, i)] * d[i] * d[i] * sigma_eff2;
-        out[i] = if v.is_finite() && v >= 0.0 && inv[(i, i)] < 1e12 { v.sqrt() } else { f64::INFINITY };
+        out[i] = if v.is_finite() && v >= 0.0 && inv[(i, i)] < 1e12 {
+            v.sqrt()
+        } else {
+            f64::INFINITY
+        };
     }
     out
 }

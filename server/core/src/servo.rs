@@ -126,7 +126,12 @@ pub struct Servo {
 impl Servo {
     /// Prepares a servo towards `desired` (already processed: averaged and filtered as the
     /// current images will be), captured at `desired_pose` (believed).
-    pub fn new(params: ServoParams, geometry: Geometry, desired: &ImageF32, desired_pose: Pose) -> Self {
+    pub fn new(
+        params: ServoParams,
+        geometry: Geometry,
+        desired: &ImageF32,
+        desired_pose: Pose,
+    ) -> Self {
         assert!(
             desired.width == geometry.camera.width && desired.height == geometry.camera.height,
             "desired image size differs from the camera's"
@@ -150,7 +155,8 @@ impl Servo {
             } else {
                 downsample2(&levels[l - 1].des_raw, &mut des_raw);
             }
-            let blur = (l > 0 && params.coarse_blur_sigma > 0.0).then_some(params.coarse_blur_sigma);
+            let blur =
+                (l > 0 && params.coarse_blur_sigma > 0.0).then_some(params.coarse_blur_sigma);
             let mut des = des_raw.clone();
             if let Some(sigma) = blur {
                 gaussian(&des_raw, sigma, &mut des, &mut scratch);
@@ -165,7 +171,16 @@ impl Servo {
                 None
             };
             let mut desired_normal = NormalEquations::default();
-            accumulate(&cam, &desired_depth, &roi, &dgx, &dgy, &des, &des, &mut desired_normal);
+            accumulate(
+                &cam,
+                &desired_depth,
+                &roi,
+                &dgx,
+                &dgy,
+                &des,
+                &des,
+                &mut desired_normal,
+            );
             levels.push(Level {
                 cam,
                 roi,
@@ -188,7 +203,12 @@ impl Servo {
                 let d = nalgebra::Vector6::from_fn(|i, _| 1.0 / h[(i, i)].sqrt());
                 let s = Matrix6::from_fn(|i, j| h[(i, j)] * d[i] * d[j]);
                 let e = nalgebra::SymmetricEigen::new(s);
-                eprintln!("level {}x{}: {:?}", l.cam.width, l.cam.height, e.eigenvalues.as_slice());
+                eprintln!(
+                    "level {}x{}: {:?}",
+                    l.cam.width,
+                    l.cam.height,
+                    e.eigenvalues.as_slice()
+                );
             }
         }
         let mu = match params.law {
@@ -236,7 +256,10 @@ impl Servo {
 
     /// J_sᵀJ_s at the desired image and pose, full resolution (pose units).
     pub fn desired_hessian(&self) -> Matrix6<f64> {
-        let m = self.geometry.eye.camera_twist_from_pose_rate(&self.desired_pose);
+        let m = self
+            .geometry
+            .eye
+            .camera_twist_from_pose_rate(&self.desired_pose);
         m.transpose() * self.levels[0].desired_normal.h * m
     }
 
@@ -272,21 +295,38 @@ impl Servo {
         let mut ne = NormalEquations::default();
         match self.params.matrix {
             MatrixAt::Desired => {
-                let rows = lev.rows.as_ref().expect("desired rows exist in desired mode");
+                let rows = lev
+                    .rows
+                    .as_ref()
+                    .expect("desired rows exist in desired mode");
                 let (g, cost) = rows.accumulate_error(&lev.cur, &lev.des);
-                ne = NormalEquations { g, cost, ..rows.normal };
+                ne = NormalEquations {
+                    g,
+                    cost,
+                    ..rows.normal
+                };
             }
             MatrixAt::Current => {
                 gradient(&lev.cur, &mut lev.gx, &mut lev.gy);
-                accumulate(&lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, &lev.cur, &lev.des, &mut ne);
+                accumulate(
+                    &lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, &lev.cur, &lev.des, &mut ne,
+                );
             }
             MatrixAt::Mean => {
-                for ((w, &c), &d) in lev.work.data.iter_mut().zip(&lev.cur.data).zip(&lev.des.data) {
+                for ((w, &c), &d) in lev
+                    .work
+                    .data
+                    .iter_mut()
+                    .zip(&lev.cur.data)
+                    .zip(&lev.des.data)
+                {
                     *w = 0.5 * (c + d);
                 }
                 gradient(&lev.work, &mut lev.gx, &mut lev.gy);
                 let depth = self.desired_depth;
-                accumulate(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, &lev.cur, &lev.des, &mut ne);
+                accumulate(
+                    &lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, &lev.cur, &lev.des, &mut ne,
+                );
             }
         }
 
@@ -296,7 +336,10 @@ impl Servo {
         let jte = -(mt * ne.g);
         let cost = ne.cost / ne.n.max(1) as f64;
 
-        if let Law::LevenbergMarquardt { adaptive: Some(a), .. } = self.params.law {
+        if let Law::LevenbergMarquardt {
+            adaptive: Some(a), ..
+        } = self.params.law
+        {
             if let Some(last) = self.last_cost {
                 self.mu = a.update(self.mu, cost > last);
             }
@@ -321,17 +364,30 @@ impl Servo {
             self.level_iterations = 0;
             self.last_cost = None;
         }
-        StepReport { step, rms, motion_px, level, mu, saturated: scale < 1.0 }
+        StepReport {
+            step,
+            rms,
+            motion_px,
+            level,
+            mu,
+            saturated: scale < 1.0,
+        }
     }
 }
 
 fn depth_field(geometry: &Geometry, params: &ServoParams, q: &Pose) -> DepthField {
-    let plane = geometry.camera.depth_field(&geometry.camera_from_specimen(q));
+    let plane = geometry
+        .camera
+        .depth_field(&geometry.camera_from_specimen(q));
     match params.depth {
         DepthModel::Plane => plane,
         DepthModel::Constant => {
             let z = plane.c; // at the principal point x = y = 0
-            DepthField { a: 0.0, b: 0.0, c: z }
+            DepthField {
+                a: 0.0,
+                b: 0.0,
+                c: z,
+            }
         }
     }
 }
@@ -341,7 +397,10 @@ pub fn roi_rms(a: &ImageF32, b: &ImageF32, roi: &Roi) -> f64 {
     let w = a.width;
     let mut s = 0f64;
     for v in roi.y0..roi.y1 {
-        let (ra, rb) = (&a.data[v * w + roi.x0..v * w + roi.x1], &b.data[v * w + roi.x0..v * w + roi.x1]);
+        let (ra, rb) = (
+            &a.data[v * w + roi.x0..v * w + roi.x1],
+            &b.data[v * w + roi.x0..v * w + roi.x1],
+        );
         let mut acc = [0f32; 8];
         for (ca, cb) in ra.chunks(8).zip(rb.chunks(8)) {
             for k in 0..ca.len() {

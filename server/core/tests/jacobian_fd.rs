@@ -24,7 +24,11 @@ fn check(proj: Projection, mode: PivotMode, seed: u64) {
     // Steps of about half a pixel of image motion: large enough to average over the texture's
     // bilinear cells, small enough that the second-order terms stay negligible.
     let steps = [10e-6, 10e-6, 50e-6, 2e-3, 2e-3, 5e-3];
-    let (mut img, mut gx, mut gy) = (ImageF32::new(size, size), ImageF32::new(size, size), ImageF32::new(size, size));
+    let (mut img, mut gx, mut gy) = (
+        ImageF32::new(size, size),
+        ImageF32::new(size, size),
+        ImageF32::new(size, size),
+    );
     let (mut ip, mut im) = (ImageF32::new(size, size), ImageF32::new(size, size));
     let mut worst = [0f64; 6];
     for _ in 0..20 {
@@ -45,8 +49,20 @@ fn check(proj: Projection, mode: PivotMode, seed: u64) {
             let mut d = [0.0; 6];
             d[axis] = steps[axis];
             let dq = nalgebra::Vector6::from(d);
-            render(cam, &g.camera_from_specimen(&q.plus(&dq)), &tex, 0.0, &mut ip);
-            render(cam, &g.camera_from_specimen(&q.plus(&-dq)), &tex, 0.0, &mut im);
+            render(
+                cam,
+                &g.camera_from_specimen(&q.plus(&dq)),
+                &tex,
+                0.0,
+                &mut ip,
+            );
+            render(
+                cam,
+                &g.camera_from_specimen(&q.plus(&-dq)),
+                &tex,
+                0.0,
+                &mut im,
+            );
             let (mut num, mut den) = (0f64, 0f64);
             for v in roi.y0..roi.y1 {
                 for u in roi.x0..roi.x1 {
@@ -73,7 +89,11 @@ fn check(proj: Projection, mode: PivotMode, seed: u64) {
     }
     for (axis, w) in worst.iter().enumerate() {
         eprintln!("{proj:?} {mode:?} column {axis}: {:.3}%", w * 100.0);
-        assert!(*w < 0.03, "{proj:?} {mode:?}: column {axis} differs by {:.2}% from finite differences", w * 100.0);
+        assert!(
+            *w < 0.03,
+            "{proj:?} {mode:?}: column {axis} differs by {:.2}% from finite differences",
+            w * 100.0
+        );
     }
 }
 
