@@ -18,7 +18,11 @@ fn scenario(path: &str, extra: &[&str]) -> Value {
         .args(extra)
         .output()
         .expect("run photoservo");
-    assert!(out.status.success(), "scenario {path} failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "scenario {path} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).expect("one JSON object")
 }
 
@@ -49,7 +53,10 @@ fn seed_fig5_converges_within_targets_in_at_most_40_iterations() {
 /// Under σ = 2 noise, each of three trials ends within 3x the precision bound on every axis.
 #[test]
 fn seed_fig5_noise_ends_within_three_bounds() {
-    let v = scenario("configs/scenarios/seed-fig5-noise.toml", &["--trials", "3", "--seed", "5"]);
+    let v = scenario(
+        "configs/scenarios/seed-fig5-noise.toml",
+        &["--trials", "3", "--seed", "5"],
+    );
     assert_eq!(v["trials"], 3);
     for t in v["per_trial"].as_array().unwrap() {
         assert_eq!(t["converged"], true, "{t}");
@@ -72,21 +79,49 @@ fn fails_naming(file: &Path, needle: &str) {
     let out = bin().arg("scenario").arg(file).output().unwrap();
     assert!(!out.status.success(), "{} should fail", file.display());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains(needle), "message {err:?} does not name {needle:?}");
+    assert!(
+        err.contains(needle),
+        "message {err:?} does not name {needle:?}"
+    );
 }
 
 #[test]
 fn bad_scenario_files_fail_naming_the_field() {
     let dir = std::env::temp_dir().join(format!("photoservo-bad-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    fails_naming(&write(&dir, "unknown.toml", "[initial]\nx_um = 1\nfoo = 2\n"), "foo");
-    fails_naming(&write(&dir, "range.toml", "[initial]\nrz_deg = 25\n"), "initial.rz_deg");
-    fails_naming(&write(&dir, "frames.toml", "[servo]\nframes = 0\n"), "servo.frames");
-    fails_naming(&write(&dir, "median.toml", "[servo]\nmedian_window = 4\n"), "servo.median_window");
-    fails_naming(&write(&dir, "texture.toml", "[lab]\ntexture = \"no-such.png\"\n"), "lab.texture");
-    fails_naming(&write(&dir, "type.toml", "[initial]\nx_um = \"far\"\n"), "x_um");
-    fails_naming(&write(&dir, "method.toml", "method = \"magic\"\n"), "method");
-    let out = bin().arg("scenario").arg(dir.join("absent.toml")).output().unwrap();
+    fails_naming(
+        &write(&dir, "unknown.toml", "[initial]\nx_um = 1\nfoo = 2\n"),
+        "foo",
+    );
+    fails_naming(
+        &write(&dir, "range.toml", "[initial]\nrz_deg = 25\n"),
+        "initial.rz_deg",
+    );
+    fails_naming(
+        &write(&dir, "frames.toml", "[servo]\nframes = 0\n"),
+        "servo.frames",
+    );
+    fails_naming(
+        &write(&dir, "median.toml", "[servo]\nmedian_window = 4\n"),
+        "servo.median_window",
+    );
+    fails_naming(
+        &write(&dir, "texture.toml", "[lab]\ntexture = \"no-such.png\"\n"),
+        "lab.texture",
+    );
+    fails_naming(
+        &write(&dir, "type.toml", "[initial]\nx_um = \"far\"\n"),
+        "x_um",
+    );
+    fails_naming(
+        &write(&dir, "method.toml", "method = \"magic\"\n"),
+        "method",
+    );
+    let out = bin()
+        .arg("scenario")
+        .arg(dir.join("absent.toml"))
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -772,18 +772,25 @@ impl ScenarioFile {
 pub fn toml_error(text: &str, e: &toml::de::Error) -> ConfigError {
     let msg = e.message().to_string();
     let Some(span) = e.span() else {
-        return ConfigError { field: "file".into(), message: msg };
+        return ConfigError {
+            field: "file".into(),
+            message: msg,
+        };
     };
     let start = span.start.min(text.len());
     let line_no = text[..start].matches('\n').count();
     let lines: Vec<&str> = text.lines().collect();
-    let key = lines.get(line_no).and_then(|l| l.split_once('=')).map(|(k, _)| k.trim().to_string());
+    let key = lines
+        .get(line_no)
+        .and_then(|l| l.split_once('='))
+        .map(|(k, _)| k.trim().to_string());
     let section = lines[..line_no.min(lines.len())]
         .iter()
         .rev()
         .find_map(|l| {
             let t = l.trim();
-            (t.starts_with('[') && t.ends_with(']')).then(|| t.trim_matches(|c| c == '[' || c == ']').to_string())
+            (t.starts_with('[') && t.ends_with(']'))
+                .then(|| t.trim_matches(|c| c == '[' || c == ']').to_string())
         });
     let field = match (section, key) {
         (Some(s), Some(k)) => format!("{s}.{k}"),
@@ -791,5 +798,8 @@ pub fn toml_error(text: &str, e: &toml::de::Error) -> ConfigError {
         (Some(s), None) => s,
         (None, None) => "file".into(),
     };
-    ConfigError { field, message: format!("{msg} (line {})", line_no + 1) }
+    ConfigError {
+        field,
+        message: format!("{msg} (line {})", line_no + 1),
+    }
 }

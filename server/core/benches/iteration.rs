@@ -1,1 +1,194 @@
-fn main() {}
+//! Cost of one servo iteration at 512 x 512, by stage, single-threaded:
+//! render, 3x3 median, gradient, normal equations (interaction matrix + accumulation),
+//! the 6x6 pose-space products, the solve, and whole steps with the matrix at the desired image
+//! and at the mean. Run: `cargo bench -p photoservo-core --bench iteration`.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::{Isometry3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
+use photoservo_core::control::{self, Law};
+use photoservo_core::feature::{NormalEquations, accumulate};
+use photoservo_core::filters::{Roi, Scratch, gradient, median};
+use photoservo_core::render::{Texture, render};
+use photoservo_core::servo::{DepthModel, Geometry, MatrixAt, Servo, ServoParams};
+use photoservo_core::{CameraModel, EyeToHand, ImageF32, Intrinsics, PivotMode, Pose, Projection};
+use std::hint::black_box;
+
+fn texture() -> Texture {
+    // 15 mm x 11 mm at 10 µm: sums of smooth bumps, enough structure for realistic gathers.
+    let (w, h) = (1500usize, 1100usize);
+    let mut img = ImageF32::new(w, h);
+    for j in 0..h {
+        for i in 0..w {
+            let (x, y) = (i as f32 * 0.05, j as f32 * 0.043);
+            img.data[j * w + i] =
+                128.0 + 40.0 * (x.sin() * y.cos()) + 20.0 * (0.37 * x + 0.21 * y).sin();
+        }
+    }
+    Texture {
+        image: img,
+        texel_x: 10e-6,
+        texel_y: 10e-6,
+    }
+}
+
+fn geometry() -> Geometry {
+    let down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+    let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 3f64.to_radians())
+        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 1f64.to_radians());
+    let r = turn * down.inverse();
+    let t = -(r * Vector3::new(0.0, 0.0, 50.8e-3));
+    Geometry {
+        camera: CameraModel {
+            projection: Projection::Perspective,
+            intrinsics: Intrinsics {
+                px: 2500.0,
+                py: 2500.0,
+                u0: 255.5,
+                v0: 255.5,
+            },
+            width: 512,
+            height: 512,
+        },
+        eye: EyeToHand {
+            camera_from_stage: Isometry3::from_parts(Translation3::from(t), r),
+            pivot: Vector3::zeros(),
+            pivot_mode: PivotMode::Relative,
+        },
+        plate_from_specimen: Isometry3::translation(0.0, 0.0, 0.8e-3),
+    }
+}
+
+fn params(matrix: MatrixAt) -> ServoParams {
+    ServoParams {
+        law: Law::LevenbergMarquardt {
+            mu: 1e-3,
+            adaptive: None,
+        },
+        matrix,
+        lambda: 0.1,
+        max_step: [1e-3, 1e-3, 2e-3, 0.03, 0.03, 0.06],
+        pyramid_levels: 1,
+        level_switch_px: 0.3,
+        level_max_iterations: 6,
+        coarse_blur_sigma: 0.0,
+        border: 8,
+        depth: DepthModel::Plane,
+    }
+}
+
+fn bench(c: &mut Criterion) {
+    let g = geometry();
+    let tex = texture();
+    let cam = g.camera;
+    let q0 = Pose::ZERO;
+    let q = Pose {
+        x: 20e-6,
+        y: -10e-6,
+        rz: 0.002,
+        ..Pose::ZERO
+    };
+    let mut des = ImageF32::new(512, 512);
+    render(&cam, &g.camera_from_specimen(&q0), &tex, 60.0, &mut des);
+    let mut cur = ImageF32::new(512, 512);
+    let mut filt = ImageF32::new(512, 512);
+    let (mut gx, mut gy) = (ImageF32::new(512, 512), ImageF32::new(512, 512));
+    let mut scratch = Scratch::default();
+    let roi = Roi::inset(512, 512, 8);
+    let depth = cam.depth_field(&g.camera_from_specimen(&q0));
+
+    c.bench_function("render 512x512", |b| {
+        b.iter(|| {
+            render(
+                &cam,
+                &g.camera_from_specimen(black_box(&q)),
+                &tex,
+                60.0,
+                &mut cur,
+            )
+        })
+    });
+    let small = Texture {
+        image: ImageF32::from_vec(375, 275, (0..375 * 275).map(|i| (i % 251) as f32).collect()),
+        texel_x: 40e-6,
+        texel_y: 40e-6,
+    };
+    c.bench_function("render 512x512, 400 kB texture (cache-resident)", |b| {
+        b.iter(|| {
+            render(
+                &cam,
+                &g.camera_from_specimen(black_box(&q)),
+                &small,
+                60.0,
+                &mut cur,
+            )
+        })
+    });
+    c.bench_function("median 3x3", |b| {
+        b.iter(|| median(black_box(&cur), 3, &mut filt, &mut scratch))
+    });
+    c.bench_function("gradient (5-point)", |b| {
+        b.iter(|| gradient(black_box(&filt), &mut gx, &mut gy))
+    });
+    let mut ne = NormalEquations::default();
+    c.bench_function("interaction matrix + normal equations", |b| {
+        b.iter(|| {
+            accumulate(
+                &cam,
+                &depth,
+                &roi,
+                &gx,
+                &gy,
+                black_box(&filt),
+                &des,
+                &mut ne,
+            )
+        })
+    });
+    let m = g.eye.camera_twist_from_pose_rate(&q);
+    let hl = ne.h;
+    c.bench_function("J^T J = M^T H_L M", |b| {
+        b.iter(|| {
+            let m = g.eye.camera_twist_from_pose_rate(black_box(&q));
+            m.transpose() * black_box(hl) * m
+        })
+    });
+    let h: Matrix6<f64> = m.transpose() * hl * m;
+    let jte: Vector6<f64> = -(m.transpose() * ne.g);
+    c.bench_function("solve (eq. 15)", |b| {
+        b.iter(|| control::step(black_box(&h), black_box(&jte), 1e-3, 0.1))
+    });
+
+    for (name, matrix) in [
+        ("desired", MatrixAt::Desired),
+        ("mean", MatrixAt::Mean),
+        ("current", MatrixAt::Current),
+    ] {
+        let mut servo = Servo::new(params(matrix), g, &des, q0);
+        c.bench_function(&format!("step, matrix at {name}"), |b| {
+            b.iter(|| servo.step(black_box(&filt), &q))
+        });
+        c.bench_function(
+            &format!("render + median 3x3 + step, matrix at {name}"),
+            |b| {
+                b.iter(|| {
+                    render(
+                        &cam,
+                        &g.camera_from_specimen(black_box(&q)),
+                        &tex,
+                        60.0,
+                        &mut cur,
+                    );
+                    median(&cur, 3, &mut filt, &mut scratch);
+                    servo.step(&filt, &q)
+                })
+            },
+        );
+    }
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(30).warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(2));
+    targets = bench
+}
+criterion_main!(benches);

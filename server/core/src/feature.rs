@@ -17,6 +17,9 @@
 //! [`crate::jacobian`]) the pose-space terms follow exactly: J_sᵀJ_s = Mᵀ H_L M,
 //! J_sᵀ e = -Mᵀ g_L.
 
+// Lane loops index several arrays in step: that form is what the compiler vectorises.
+#![allow(clippy::needless_range_loop)]
+
 use crate::camera::{CameraModel, DepthField, Projection};
 use crate::filters::Roi;
 use crate::image::ImageF32;
@@ -114,6 +117,76 @@ fn rows8(
     l
 }
 
+/// Lane accumulators of one row: the 21 upper-triangle entries of H_L, g_L, Σe², Σ|∇I|².
+struct RowAcc {
+    h: [[f32; LANES]; 21],
+    g: [[f32; LANES]; 6],
+    cost: [f32; LANES],
+    grad2: [f32; LANES],
+}
+
+impl RowAcc {
+    fn new() -> Self {
+        RowAcc {
+            h: [[0.0; LANES]; 21],
+            g: [[0.0; LANES]; 6],
+            cost: [0.0; LANES],
+            grad2: [0.0; LANES],
+        }
+    }
+
+    /// Adds eight pixels: gradients in grey levels per pixel, x normalised, depth term, error.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn add(
+        &mut self,
+        perspective: bool,
+        (px, py): (f32, f32),
+        gx: &[f32; LANES],
+        gy: &[f32; LANES],
+        xs: &[f32; LANES],
+        y: f32,
+        dz: &[f32; LANES],
+        e: &[f32; LANES],
+    ) {
+        let mut ix = [0f32; LANES];
+        let mut iy = [0f32; LANES];
+        for l in 0..LANES {
+            ix[l] = px * gx[l];
+            iy[l] = py * gy[l];
+            self.grad2[l] += gx[l] * gx[l] + gy[l] * gy[l];
+            self.cost[l] += e[l] * e[l];
+        }
+        let rows = rows8(perspective, &ix, &iy, xs, y, dz);
+        let mut m = 0;
+        for r in 0..6 {
+            for c in r..6 {
+                for l in 0..LANES {
+                    self.h[m][l] += rows[r][l] * rows[c][l];
+                }
+                m += 1;
+            }
+            for l in 0..LANES {
+                self.g[r][l] += rows[r][l] * e[l];
+            }
+        }
+    }
+}
+
+/// Eight lanes from `v[i..]`, zero-padded past the end (a plain load for full chunks).
+#[inline(always)]
+fn lanes(v: &[f32], i: usize) -> [f32; LANES] {
+    match v.get(i..i + LANES) {
+        Some(s) => s.try_into().expect("eight lanes"),
+        None => {
+            let mut a = [0f32; LANES];
+            let rest = &v[i..];
+            a[..rest.len()].copy_from_slice(rest);
+            a
+        }
+    }
+}
+
 /// Accumulates the normal equations over `roi` from the gradient images `gx`, `gy` (grey levels
 /// per pixel, see [`crate::filters::gradient`]) and the error `cur - des`, with the depth of
 /// the specimen plane `depth`. Overwrites `out`.
@@ -134,63 +207,50 @@ pub fn accumulate(
     let mut h = [0f64; 21];
     let mut g = [0f64; 6];
     let (mut cost, mut grad2) = (0f64, 0f64);
-    let (px, py) = (k.px as f32, k.py as f32);
-    let dx = 1.0 / k.px;
+    let p = (k.px as f32, k.py as f32);
+    let dx = (1.0 / k.px) as f32;
+    let x0 = ((roi.x0 as f64 - k.u0) / k.px) as f32;
+    let da = depth.a as f32;
+    let n = roi.x1 - roi.x0;
+    let mut offs = [0f32; LANES];
+    for (l, o) in offs.iter_mut().enumerate() {
+        *o = l as f32;
+    }
     for v in roi.y0..roi.y1 {
         let y = (v as f64 - k.v0) / k.py;
-        let x0 = (roi.x0 as f64 - k.u0) / k.px;
-        let base = v * w;
-        let mut ah = [[0f32; LANES]; 21];
-        let mut ag = [[0f32; LANES]; 6];
-        let mut ac = [0f32; LANES];
-        let mut ad = [0f32; LANES];
-        let n = roi.x1 - roi.x0;
-        let full = n / LANES * LANES;
+        let dc = (depth.b * y + depth.c) as f32;
+        let r = v * w + roi.x0..v * w + roi.x1;
+        let (rgx, rgy, rc, rd) = (
+            &gx.data[r.clone()],
+            &gy.data[r.clone()],
+            &cur.data[r.clone()],
+            &des.data[r],
+        );
+        let mut acc = RowAcc::new();
         let mut i = 0;
         while i < n {
-            let lanes = if i < full { LANES } else { n - i };
-            let mut ix = [0f32; LANES];
-            let mut iy = [0f32; LANES];
+            let (cgx, cgy) = (lanes(rgx, i), lanes(rgy, i));
+            let (cc, cd) = (lanes(rc, i), lanes(rd, i));
             let mut xs = [0f32; LANES];
             let mut dz = [0f32; LANES];
             let mut e = [0f32; LANES];
-            for l in 0..lanes {
-                let p = base + roi.x0 + i + l;
-                let xx = x0 + (i + l) as f64 * dx;
-                let (a, b) = (gx.data[p], gy.data[p]);
-                ad[l] += a * a + b * b;
-                ix[l] = px * a;
-                iy[l] = py * b;
-                xs[l] = xx as f32;
-                dz[l] = depth.at(xx, y) as f32;
-                e[l] = cur.data[p] - des.data[p];
-            }
-            let rows = rows8(perspective, &ix, &iy, &xs, y as f32, &dz);
-            let mut m = 0;
-            for r in 0..6 {
-                for c in r..6 {
-                    for l in 0..LANES {
-                        ah[m][l] += rows[r][l] * rows[c][l];
-                    }
-                    m += 1;
-                }
-                for l in 0..LANES {
-                    ag[r][l] += rows[r][l] * e[l];
-                }
-            }
             for l in 0..LANES {
-                ac[l] += e[l] * e[l];
+                xs[l] = x0 + (i as f32 + offs[l]) * dx;
+                dz[l] = da * xs[l] + dc;
+                e[l] = cc[l] - cd[l];
             }
+            // Lanes past the row's end have zero gradient and error: they add nothing.
+            acc.add(perspective, p, &cgx, &cgy, &xs, y as f32, &dz, &e);
             i += LANES;
         }
         for m in 0..21 {
-            h[m] += ah[m].iter().map(|&v| v as f64).sum::<f64>();
+            h[m] += acc.h[m].iter().map(|&v| v as f64).sum::<f64>();
         }
         for r in 0..6 {
-            g[r] += ag[r].iter().map(|&v| v as f64).sum::<f64>();
+            g[r] += acc.g[r].iter().map(|&v| v as f64).sum::<f64>();
         }
-        cost += ac.iter().map(|&v| v as f64).sum::<f64>();
-        grad2 += ad.iter().map(|&v| v as f64).sum::<f64>();
+        cost += acc.cost.iter().map(|&v| v as f64).sum::<f64>();
+        grad2 += acc.grad2.iter().map(|&v| v as f64).sum::<f64>();
     }
     let mut hm = Matrix6::zeros();
     let mut m = 0;
@@ -266,27 +326,28 @@ impl DesiredRows {
         let roi = &self.roi;
         let n = roi.count();
         let w = cur.width;
+        let cols = roi.x1 - roi.x0;
         let mut g = [0f64; 6];
         let mut cost = 0f64;
-        let cols = roi.x1 - roi.x0;
-        let mut idx = 0;
-        for v in roi.y0..roi.y1 {
+        for (row, v) in (roi.y0..roi.y1).enumerate() {
             let c = &cur.data[v * w + roi.x0..v * w + roi.x1];
             let d = &des.data[v * w + roi.x0..v * w + roi.x1];
+            let planes: [&[f32]; 6] =
+                std::array::from_fn(|r| &self.planes[r * n + row * cols..r * n + (row + 1) * cols]);
             let mut ag = [[0f32; LANES]; 6];
             let mut ac = [0f32; LANES];
-            let mut e = [0f32; LANES];
             let mut i = 0;
             while i < cols {
-                let lanes = LANES.min(cols - i);
+                let (cc, cd) = (lanes(c, i), lanes(d, i));
+                let mut e = [0f32; LANES];
                 for l in 0..LANES {
-                    e[l] = if l < lanes { c[i + l] - d[i + l] } else { 0.0 };
+                    e[l] = cc[l] - cd[l];
                     ac[l] += e[l] * e[l];
                 }
-                for (r, a) in ag.iter_mut().enumerate() {
-                    let plane = &self.planes[r * n + idx + i..];
-                    for l in 0..lanes {
-                        a[l] += plane[l] * e[l];
+                for r in 0..6 {
+                    let pl = lanes(planes[r], i);
+                    for l in 0..LANES {
+                        ag[r][l] += pl[l] * e[l];
                     }
                 }
                 i += LANES;
@@ -295,7 +356,6 @@ impl DesiredRows {
                 g[r] += ag[r].iter().map(|&v| v as f64).sum::<f64>();
             }
             cost += ac.iter().map(|&v| v as f64).sum::<f64>();
-            idx += cols;
         }
         (Vector6::from(g), cost)
     }

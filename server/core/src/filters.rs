@@ -58,9 +58,19 @@ fn clampi(i: isize, n: usize) -> usize {
     i.clamp(0, n as isize - 1) as usize
 }
 
-#[inline]
+// Plain comparisons compile to single min/max instructions and vectorise (f32::min's NaN
+// handling does not); images hold no NaN.
+#[inline(always)]
+fn fmin(a: f32, b: f32) -> f32 {
+    if a < b { a } else { b }
+}
+#[inline(always)]
+fn fmax(a: f32, b: f32) -> f32 {
+    if a > b { a } else { b }
+}
+#[inline(always)]
 fn med3(a: f32, b: f32, c: f32) -> f32 {
-    a.min(b).max(a.max(b).min(c))
+    fmax(fmin(a, b), fmin(fmax(a, b), c))
 }
 
 /// w x w median filter (eq. 17), w odd in 3..=9. Panics on another w: validate configs first.
@@ -89,13 +99,17 @@ fn median3(src: &ImageF32, dst: &mut ImageF32, s: &mut Scratch) {
         let rc = src.row(clampi(v as isize + 1, h));
         let (lo, mid, hi) = (&mut s.a[..n], &mut s.b[..n], &mut s.c[..n]);
         // Sorted column triples, padded with the replicated edge columns at 0 and w+1.
-        for i in 0..w {
-            let (a, b, c) = (ra[i], rb[i], rc[i]);
-            let l = a.min(b);
-            let m = a.max(b);
-            lo[i + 1] = l.min(c);
-            hi[i + 1] = m.max(c);
-            mid[i + 1] = l.max(m.min(c));
+        for ((((l, m), h), (&a, &b)), &c) in lo[1..=w]
+            .iter_mut()
+            .zip(mid[1..=w].iter_mut())
+            .zip(hi[1..=w].iter_mut())
+            .zip(ra.iter().zip(rb))
+            .zip(rc)
+        {
+            let (x, y) = (fmin(a, b), fmax(a, b));
+            *l = fmin(x, c);
+            *h = fmax(y, c);
+            *m = fmax(x, fmin(y, c));
         }
         lo[0] = lo[1];
         mid[0] = mid[1];
@@ -104,10 +118,13 @@ fn median3(src: &ImageF32, dst: &mut ImageF32, s: &mut Scratch) {
         mid[w + 1] = mid[w];
         hi[w + 1] = hi[w];
         let out = &mut dst.data[v * w..(v + 1) * w];
+        let (l0, l1, l2) = (&lo[0..w], &lo[1..w + 1], &lo[2..w + 2]);
+        let (m0, m1, m2) = (&mid[0..w], &mid[1..w + 1], &mid[2..w + 2]);
+        let (h0, h1, h2) = (&hi[0..w], &hi[1..w + 1], &hi[2..w + 2]);
         for i in 0..w {
-            let maxlo = lo[i].max(lo[i + 1]).max(lo[i + 2]);
-            let minhi = hi[i].min(hi[i + 1]).min(hi[i + 2]);
-            let medmid = med3(mid[i], mid[i + 1], mid[i + 2]);
+            let maxlo = fmax(fmax(l0[i], l1[i]), l2[i]);
+            let minhi = fmin(fmin(h0[i], h1[i]), h2[i]);
+            let medmid = med3(m0[i], m1[i], m2[i]);
             out[i] = med3(maxlo, medmid, minhi);
         }
     }

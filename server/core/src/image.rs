@@ -64,7 +64,7 @@ impl ImageF32 {
     pub fn to_u8_into(&self, out: &mut ImageU8) {
         assert!(self.same_size(out));
         for (o, &v) in out.data.iter_mut().zip(&self.data) {
-            *o = v.round().clamp(0.0, 255.0) as u8;
+            *o = quantize(v);
         }
     }
 }
@@ -113,4 +113,11 @@ impl FrameAverager {
             *o = s * k;
         }
     }
+}
+
+/// Rounds to the nearest 8-bit level (halves up), clamping to 0..=255; NaN gives 0.
+#[inline]
+pub fn quantize(v: f32) -> u8 {
+    // `as` saturates, so the clamp is free; adding 0.5 then truncating rounds non-negatives.
+    (v + 0.5).max(0.0) as u8
 }

@@ -79,37 +79,67 @@ pub fn render(
     let tw = texture.image.width;
     let th = texture.image.height;
     let tex = &texture.image.data;
+    // Strictly inside the last texel line, so that the 2x2 neighbourhood always exists.
     let (maxx, maxy) = ((tw - 1) as f64, (th - 1) as f64);
+    const CHUNK: usize = 64;
+    const MAGIC: f32 = 8_388_608.0; // 2^23
+    let offsets: [f32; CHUNK] = std::array::from_fn(|k| k as f32);
+    // Texel coordinates of a chunk of pixels; -1 marks a pixel that sees the plate.
+    let mut cis = [0i32; CHUNK];
+    let mut cjs = [0i32; CHUNK];
+    let mut fxs = [0f32; CHUNK];
+    let mut fys = [0f32; CHUNK];
+    let (maxx, maxy) = (maxx as f32, maxy as f32);
     for v in 0..cam.height {
         let vf = v as f64;
-        // Row start and per-pixel increment of the homogeneous texel coordinates.
-        let (mut a, mut b, mut c) = (
-            m[(0, 1)] * vf + m[(0, 2)],
-            m[(1, 1)] * vf + m[(1, 2)],
-            m[(2, 1)] * vf + m[(2, 2)],
-        );
-        let (da, db, dc) = (m[(0, 0)], m[(1, 0)], m[(2, 0)]);
         let row = &mut out.data[v * cam.width..(v + 1) * cam.width];
-        for px in row.iter_mut() {
-            let iw = 1.0 / c;
-            let (tx, ty) = (a * iw, b * iw);
-            *px = if c > 0.0 && tx >= 0.0 && ty >= 0.0 && tx <= maxx && ty <= maxy {
-                let (x0, y0) = (tx.floor(), ty.floor());
-                let (fx, fy) = ((tx - x0) as f32, (ty - y0) as f32);
-                let (i, j) = (x0 as usize, y0 as usize);
-                let i1 = (i + 1).min(tw - 1);
-                let j1 = (j + 1).min(th - 1);
-                let (p00, p10) = (tex[j * tw + i], tex[j * tw + i1]);
-                let (p01, p11) = (tex[j1 * tw + i], tex[j1 * tw + i1]);
-                let top = p00 + fx * (p10 - p00);
-                let bot = p01 + fx * (p11 - p01);
-                top + fy * (bot - top)
-            } else {
-                background
-            };
-            a += da;
-            b += db;
-            c += dc;
+        for (chunk_index, chunk) in row.chunks_mut(CHUNK).enumerate() {
+            // Homogeneous texel coordinates at the chunk's first pixel, in f64, then f32 steps
+            // from there (rounding ≤ 1e-4 texel, far below the stage's 1 nm).
+            let uf = (chunk_index * CHUNK) as f64;
+            let a = (m[(0, 0)] * uf + m[(0, 1)] * vf + m[(0, 2)]) as f32;
+            let b = (m[(1, 0)] * uf + m[(1, 1)] * vf + m[(1, 2)]) as f32;
+            let c = (m[(2, 0)] * uf + m[(2, 1)] * vf + m[(2, 2)]) as f32;
+            let (da, db, dc) = (m[(0, 0)] as f32, m[(1, 0)] as f32, m[(2, 0)] as f32);
+            // Pass 1 (vectorised): perspective division, the inside test, cells and weights.
+            for k in 0..CHUNK {
+                let kf = offsets[k];
+                let cc = c + kf * dc;
+                let iw = 1.0 / cc;
+                let (tx, ty) = ((a + kf * da) * iw, (b + kf * db) * iw);
+                let inside = cc > 0.0 && tx >= 0.0 && ty >= 0.0 && tx < maxx && ty < maxy;
+                // floor() by float arithmetic (exact for 0 <= t < 2^23), so that the loop stays
+                // vectorised: round to nearest through 2^23, then step down where it rounded up.
+                let (txc, tyc) = if inside { (tx, ty) } else { (0.0, 0.0) };
+                let (rx, ry) = ((txc + MAGIC) - MAGIC, (tyc + MAGIC) - MAGIC);
+                let fxl = if rx > txc { rx - 1.0 } else { rx };
+                let fyl = if ry > tyc { ry - 1.0 } else { ry };
+                fxs[k] = txc - fxl;
+                fys[k] = tyc - fyl;
+                // The integer value of fxl, fyl from their bits (exact below 2^23): a float to
+                // integer cast here would not vectorise.
+                let (ib, jb) = ((fxl + MAGIC).to_bits(), (fyl + MAGIC).to_bits());
+                cis[k] = if inside {
+                    (ib - MAGIC.to_bits()) as i32
+                } else {
+                    -1
+                };
+                cjs[k] = (jb - MAGIC.to_bits()) as i32;
+            }
+            // Pass 2: the four texels and the bilinear blend.
+            for (k, px) in chunk.iter_mut().enumerate() {
+                *px = if cis[k] >= 0 {
+                    let (fx, fy) = (fxs[k], fys[k]);
+                    let idx = cjs[k] as usize * tw + cis[k] as usize;
+                    let top = &tex[idx..idx + 2];
+                    let bot = &tex[idx + tw..idx + tw + 2];
+                    let t = top[0] + fx * (top[1] - top[0]);
+                    let b = bot[0] + fx * (bot[1] - bot[0]);
+                    t + fy * (b - t)
+                } else {
+                    background
+                };
+            }
         }
     }
 }

@@ -186,8 +186,17 @@ impl Servo {
                 roi,
                 des_raw,
                 des,
-                cur_raw: ImageF32::new(w, h),
-                cur: ImageF32::new(w, h),
+                // Level 0 works on the caller's image directly.
+                cur_raw: if l == 0 {
+                    ImageF32::new(0, 0)
+                } else {
+                    ImageF32::new(w, h)
+                },
+                cur: if l == 0 {
+                    ImageF32::new(0, 0)
+                } else {
+                    ImageF32::new(w, h)
+                },
                 blur,
                 work: ImageF32::new(w, h),
                 gx: ImageF32::new(w, h),
@@ -195,21 +204,6 @@ impl Servo {
                 desired_normal,
                 rows,
             });
-        }
-        if std::env::var("PS_DEBUG").is_ok() {
-            let m = geometry.eye.camera_twist_from_pose_rate(&desired_pose);
-            for l in &levels {
-                let h = m.transpose() * l.desired_normal.h * m;
-                let d = nalgebra::Vector6::from_fn(|i, _| 1.0 / h[(i, i)].sqrt());
-                let s = Matrix6::from_fn(|i, j| h[(i, j)] * d[i] * d[j]);
-                let e = nalgebra::SymmetricEigen::new(s);
-                eprintln!(
-                    "level {}x{}: {:?}",
-                    l.cam.width,
-                    l.cam.height,
-                    e.eigenvalues.as_slice()
-                );
-            }
         }
         let mu = match params.law {
             Law::GaussNewton => 0.0,
@@ -273,25 +267,31 @@ impl Servo {
 
     /// One iteration: `current` is the processed current image, `q` the believed stage pose.
     pub fn step(&mut self, current: &ImageF32, q: &Pose) -> StepReport {
-        assert!(current.same_size(&self.levels[0].cur), "current image size");
-        self.levels[0].cur_raw.data.copy_from_slice(&current.data);
-        self.levels[0].cur.data.copy_from_slice(&current.data);
+        assert!(current.same_size(&self.levels[0].des), "current image size");
         for l in 1..=self.active {
             let (fine, coarse) = self.levels.split_at_mut(l);
             let lev = &mut coarse[0];
-            downsample2(&fine[l - 1].cur_raw, &mut lev.cur_raw);
+            let src = if l == 1 {
+                current
+            } else {
+                &fine[l - 1].cur_raw
+            };
+            downsample2(src, &mut lev.cur_raw);
             match lev.blur {
                 Some(sigma) => gaussian(&lev.cur_raw, sigma, &mut lev.cur, &mut self.scratch),
                 None => lev.cur.data.copy_from_slice(&lev.cur_raw.data),
             }
         }
-        let rms = {
+        // The full-resolution image error; at level 0 the normal equations give it for free.
+        let rms_full = (self.active > 0).then(|| {
             let l0 = &self.levels[0];
-            roi_rms(&l0.cur, &l0.des, &l0.roi)
-        };
+            roi_rms(current, &l0.des, &l0.roi)
+        });
 
         let depth_now = depth_field(&self.geometry, &self.params, q);
-        let lev = &mut self.levels[self.active];
+        let active = self.active;
+        let lev = &mut self.levels[active];
+        let cur: &ImageF32 = if active == 0 { current } else { &lev.cur };
         let mut ne = NormalEquations::default();
         match self.params.matrix {
             MatrixAt::Desired => {
@@ -299,7 +299,7 @@ impl Servo {
                     .rows
                     .as_ref()
                     .expect("desired rows exist in desired mode");
-                let (g, cost) = rows.accumulate_error(&lev.cur, &lev.des);
+                let (g, cost) = rows.accumulate_error(cur, &lev.des);
                 ne = NormalEquations {
                     g,
                     cost,
@@ -307,28 +307,23 @@ impl Servo {
                 };
             }
             MatrixAt::Current => {
-                gradient(&lev.cur, &mut lev.gx, &mut lev.gy);
+                gradient(cur, &mut lev.gx, &mut lev.gy);
                 accumulate(
-                    &lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, &lev.cur, &lev.des, &mut ne,
+                    &lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, cur, &lev.des, &mut ne,
                 );
             }
             MatrixAt::Mean => {
-                for ((w, &c), &d) in lev
-                    .work
-                    .data
-                    .iter_mut()
-                    .zip(&lev.cur.data)
-                    .zip(&lev.des.data)
-                {
+                for ((w, &c), &d) in lev.work.data.iter_mut().zip(&cur.data).zip(&lev.des.data) {
                     *w = 0.5 * (c + d);
                 }
                 gradient(&lev.work, &mut lev.gx, &mut lev.gy);
                 let depth = self.desired_depth;
                 accumulate(
-                    &lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, &lev.cur, &lev.des, &mut ne,
+                    &lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, cur, &lev.des, &mut ne,
                 );
             }
         }
+        let rms = rms_full.unwrap_or_else(|| (ne.cost / ne.n.max(1) as f64).sqrt());
 
         let m = self.geometry.eye.camera_twist_from_pose_rate(q);
         let mt = m.transpose();

@@ -184,7 +184,7 @@ impl Camera for SimCamera {
             self.rng
                 .fill_gaussian(self.sensor.noise_sigma as f32, &mut self.noise);
             for ((o, &p), &n) in out.data.iter_mut().zip(&self.img.data).zip(&self.noise) {
-                *o = (p + n).round().clamp(0.0, 255.0) as u8;
+                *o = photoservo_core::image::quantize(p + n);
             }
         } else {
             self.img.to_u8_into(out);
