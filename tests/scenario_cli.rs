@@ -69,6 +69,56 @@ fn seed_fig5_noise_ends_within_three_bounds() {
     assert!(v["success_rate"].as_f64().is_some() && v["iterations_median"].as_f64().is_some());
 }
 
+/// Calibration error changes the path, not the end: the fixed point is I = I*.
+#[test]
+fn calibration_error_still_reaches_the_desired_pose() {
+    let v = scenario("configs/scenarios/calibration-error.toml", &[]);
+    assert_eq!(v["converged"], true, "{v}");
+    assert_eq!(v["success"], true, "{v}");
+}
+
+/// Under parallel projection the observable axes converge; the unobservable ones are reported
+/// as such (a null bound) instead of being driven away.
+#[test]
+fn parallel_projection_converges_on_what_it_observes() {
+    let v = scenario("configs/scenarios/parallel-xy-rz.toml", &[]);
+    assert_eq!(v["converged"], true, "{v}");
+    assert_eq!(v["success"], true, "{v}");
+    assert!(v["precision_bound"]["z_um"].is_null(), "{v}");
+    assert!(
+        v["final_error"]["z_um"].as_f64().unwrap().abs() < 50.0,
+        "{v}"
+    );
+}
+
+/// A texture from an image file (PNG, colour converted to grey) drives the same loop.
+#[test]
+fn texture_from_a_png_file() {
+    let dir = std::env::temp_dir().join(format!("photoservo-tex-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (w, h) = (600u32, 440u32);
+    let img = image::RgbImage::from_fn(w, h, |x, y| {
+        let (fx, fy) = (x as f64, y as f64);
+        let v = 128.0
+            + 50.0 * ((fx / 23.0).sin() * (fy / 17.0).cos())
+            + 30.0 * ((fx + 2.0 * fy) / 41.0).sin();
+        image::Rgb([v as u8, (v * 0.9) as u8, (255.0 - v) as u8])
+    });
+    let png = dir.join("specimen.png");
+    img.save(&png).unwrap();
+    let v = scenario(
+        "configs/scenarios/seed-fig4.toml",
+        &[
+            "--texture",
+            png.to_str().unwrap(),
+            "--initial",
+            "100,-80,-200,0.5,0.3,-0.5",
+        ],
+    );
+    assert_eq!(v["converged"], true, "{v}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();

@@ -6,7 +6,8 @@
 //!
 //! Both solve a 6 x 6 symmetric system, in Jacobi-scaled form (D A D with D = diag(A)^-1/2, which
 //! makes metres and radians commensurate) through a symmetric eigendecomposition, dropping
-//! eigenvalues below 1e-12 of the largest: the pseudo-inverse of eq. 3, which stays defined when
+//! eigenvalues below 1e-6 of the largest (directions the image cannot resolve within the f32
+//! accumulation of the normal equations): the pseudo-inverse of eq. 3, which stays defined when
 //! an axis is unobservable (z under parallel projection).
 
 use nalgebra::{Matrix6, SymmetricEigen, Vector6};
@@ -40,7 +41,18 @@ impl AdaptiveMu {
     }
 }
 
-/// x = A⁺ b for a symmetric positive semi-definite A, Jacobi-scaled.
+/// The length that makes translations and rotations commensurate when choosing among
+/// equally good steps: a rotation of 1 rad counts as much as a 10 mm translation (a field of
+/// view). See [`solve_psd`].
+pub const METRIC_LENGTH_M: f64 = 10e-3;
+
+/// x = A⁺ b for a symmetric positive semi-definite A.
+///
+/// Solved Jacobi-scaled (well conditioned whatever the units). When A is rank deficient (an
+/// axis the image cannot observe), the dropped directions N are removed from x in the physical
+/// metric W = diag(1/ℓ², 1/ℓ², 1/ℓ², 1, 1, 1), ℓ = [`METRIC_LENGTH_M`]: of all the steps that fit
+/// the image equally well, the smallest physical motion — not the smallest in scaled units,
+/// which would send an axis that barely shows in the image far away.
 pub fn solve_psd(a: &Matrix6<f64>, b: &Vector6<f64>) -> Vector6<f64> {
     let mut d = Vector6::zeros();
     for i in 0..6 {
@@ -61,14 +73,46 @@ pub fn solve_psd(a: &Matrix6<f64>, b: &Vector6<f64>) -> Vector6<f64> {
     let max = eig.eigenvalues.iter().cloned().fold(0.0f64, f64::max);
     let db = b.component_mul(&d);
     let mut y = Vector6::zeros();
+    // W-orthonormal basis of the dropped directions, in original coordinates.
+    let mut null = [Vector6::<f64>::zeros(); 6];
+    let mut n_null = 0;
+    let w = Vector6::new(
+        1.0 / (METRIC_LENGTH_M * METRIC_LENGTH_M),
+        1.0 / (METRIC_LENGTH_M * METRIC_LENGTH_M),
+        1.0 / (METRIC_LENGTH_M * METRIC_LENGTH_M),
+        1.0,
+        1.0,
+        1.0,
+    );
+    let wdot = |p: &Vector6<f64>, q: &Vector6<f64>| p.component_mul(&w).dot(q);
     for k in 0..6 {
         let l = eig.eigenvalues[k];
-        if l > 1e-12 * max {
-            let vk = eig.eigenvectors.column(k);
+        let vk = eig.eigenvectors.column(k);
+        if l > 1e-6 * max {
             y += vk * (vk.dot(&db) / l);
+        } else {
+            // An axis with no diagonal (d = 0) has its unit vector as null direction.
+            let mut n: Vector6<f64> = vk.component_mul(&d);
+            for i in 0..6 {
+                if d[i] == 0.0 && vk[i].abs() > 0.5 {
+                    n[i] = 1.0;
+                }
+            }
+            for m in null.iter().take(n_null) {
+                n -= m * wdot(m, &n);
+            }
+            let norm = wdot(&n, &n).sqrt();
+            if norm > 0.0 {
+                null[n_null] = n / norm;
+                n_null += 1;
+            }
         }
     }
-    y.component_mul(&d)
+    let mut x = y.component_mul(&d);
+    for n in null.iter().take(n_null) {
+        x -= n * wdot(n, &x);
+    }
+    x
 }
 
 /// The pose step Δq = -λ (H + μ diag H)⁺ J_sᵀe (μ = 0 for Gauss-Newton).
@@ -94,4 +138,61 @@ pub fn saturate(step: &mut Vector6<f64>, max_step: &[f64; 6]) -> f64 {
         *step *= scale;
     }
     scale
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spd(seed: u64) -> Matrix6<f64> {
+        let mut x = seed;
+        let mut next = || {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let j =
+            nalgebra::SMatrix::<f64, 20, 6>::from_fn(|_, c| next() * if c < 3 { 1e5 } else { 1e3 });
+        j.transpose() * j
+    }
+
+    /// On a well-posed system the pseudo-inverse is the inverse.
+    #[test]
+    fn full_rank_solve_is_the_inverse() {
+        let a = spd(1);
+        let b = Vector6::new(1.0, -2.0, 0.5, 3.0, -1.0, 2.0);
+        let x = solve_psd(&a, &b);
+        let direct = a.try_inverse().unwrap() * b;
+        assert!((x - direct).norm() < 1e-9 * direct.norm());
+    }
+
+    /// An axis that only shows through another (column z = 0.017 × column y, as stage z seen by
+    /// a parallel camera tilted 1°) gets the smallest physical share of the motion.
+    #[test]
+    fn rank_deficient_solve_takes_the_smallest_physical_step() {
+        let mut j =
+            nalgebra::SMatrix::<f64, 20, 6>::from_fn(|r, c| ((r * 7 + c * 13) % 11) as f64 - 5.0);
+        let ycol = j.column(1).into_owned();
+        j.set_column(2, &(ycol * 0.017));
+        let a = j.transpose() * j;
+        let target = Vector6::new(0.0, 1e-4, 0.0, 0.0, 0.0, 0.0); // 100 µm in y
+        let b = a * target;
+        let x = solve_psd(&a, &b);
+        // The fit is exact, and z carries only its 1.7% share (min of y² + z² given y + 0.017 z).
+        assert!((a * x - b).norm() < 1e-9 * b.norm());
+        assert!((x[2] / x[1] - 0.017).abs() < 1e-6, "y {} z {}", x[1], x[2]);
+    }
+
+    #[test]
+    fn saturation_keeps_the_direction() {
+        let mut s = Vector6::new(2e-3, -1e-3, 0.0, 0.01, 0.0, 0.0);
+        let k = saturate(&mut s, &[1e-3, 1e-3, 1e-3, 0.1, 0.1, 0.1]);
+        assert!((k - 0.5).abs() < 1e-12);
+        assert!(
+            (s[0] - 1e-3).abs() < 1e-15
+                && (s[1] + 0.5e-3).abs() < 1e-15
+                && (s[3] - 0.005).abs() < 1e-15
+        );
+    }
 }
