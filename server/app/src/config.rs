@@ -29,7 +29,7 @@ fn err<T>(field: &str, message: impl Into<String>) -> Result<T, ConfigError> {
 }
 
 /// A pose (or per-axis quantity) at the edge: µm and degrees.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PoseUmDeg {
     pub x_um: f64,
@@ -183,9 +183,12 @@ pub struct LabConfig {
 }
 
 /// Servo settings; absent fields take the `method` preset's value.
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ServoConfig {
+    /// "default" or "seed": the preset the other fields override (a scenario's top-level
+    /// `method` when absent).
+    pub method: Option<String>,
     /// "gn" (Gauss-Newton, eq. 3) or "lm" (eq. 15).
     pub law: Option<String>,
     pub mu: Option<f64>,
@@ -283,6 +286,28 @@ fn nonneg(v: f64, field: &str) -> Result<f64, ConfigError> {
 }
 
 impl ServoConfig {
+    /// `over`'s fields where it has them, `self`'s elsewhere.
+    pub fn overlay(&self, over: &ServoConfig) -> ServoConfig {
+        let mut base = serde_json::to_value(self).expect("servo config serialises");
+        let top = serde_json::to_value(over).expect("servo config serialises");
+        if let (Some(b), Some(t)) = (base.as_object_mut(), top.as_object()) {
+            for (k, v) in t {
+                if !v.is_null() {
+                    b.insert(k.clone(), v.clone());
+                }
+            }
+        }
+        serde_json::from_value(base).expect("merged servo config deserialises")
+    }
+
+    /// The method: this config's own, else `fallback`.
+    pub fn method(&self, fallback: Method, prefix: &str) -> Result<Method, ConfigError> {
+        match &self.method {
+            Some(m) => Method::parse(m, &format!("{prefix}method")),
+            None => Ok(fallback),
+        }
+    }
+
     /// Resolves the settings: the method's preset, overridden field by field.
     pub fn resolve(&self, method: Method, prefix: &str) -> Result<ServoSettings, ConfigError> {
         let f = |name: &str| format!("{prefix}{name}");
@@ -721,6 +746,7 @@ impl ScenarioFile {
 
     pub fn resolve(&self, base: &Path) -> Result<Scenario, ConfigError> {
         let method = Method::parse(self.method.as_deref().unwrap_or("default"), "method")?;
+        let method = self.servo.method(method, "servo.")?;
         let initial = self.initial.unwrap_or_default();
         initial.check_finite("initial")?;
         let desired = self.desired.unwrap_or_default();
@@ -801,5 +827,118 @@ pub fn toml_error(text: &str, e: &toml::de::Error) -> ConfigError {
     ConfigError {
         field,
         message: format!("{msg} (line {})", line_no + 1),
+    }
+}
+
+/// Authentication settings of the server.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AuthConfig {
+    /// Bearer token required on every /api route but health (or PHOTOSERVO_TOKEN).
+    pub token: Option<String>,
+}
+
+/// Streaming settings of the server.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StreamConfig {
+    /// Most current and error images per second on the WebSocket, each (10).
+    pub image_rate_hz: Option<f64>,
+}
+
+/// The server's configuration file (`photoservo serve --config FILE`).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServeFile {
+    /// Address to listen on (127.0.0.1:8080).
+    pub listen: Option<String>,
+    /// Where run records live (./data, relative to the working directory).
+    pub data_dir: Option<PathBuf>,
+    /// The stage pose at start-up (zero).
+    pub initial: Option<PoseUmDeg>,
+    pub auth: AuthConfig,
+    pub stream: StreamConfig,
+    pub lab: LabConfig,
+    /// Defaults for runs; a run's request overrides them field by field.
+    pub servo: ServoConfig,
+}
+
+/// The validated server configuration.
+#[derive(Clone, Debug)]
+pub struct Serve {
+    pub listen: std::net::SocketAddr,
+    pub data_dir: PathBuf,
+    pub initial: Pose,
+    pub token: Option<String>,
+    pub image_rate_hz: f64,
+    pub lab: Lab,
+    pub servo: ServoConfig,
+}
+
+impl ServeFile {
+    pub fn parse(text: &str) -> Result<Self, ConfigError> {
+        toml::from_str(text).map_err(|e| toml_error(text, &e))
+    }
+
+    /// `base` resolves relative paths inside the file; `env_token` is PHOTOSERVO_TOKEN.
+    pub fn resolve(&self, base: &Path, env_token: Option<String>) -> Result<Serve, ConfigError> {
+        let listen_s = self
+            .listen
+            .clone()
+            .unwrap_or_else(|| "127.0.0.1:8080".into());
+        let listen: std::net::SocketAddr = match listen_s.parse() {
+            Ok(a) => a,
+            Err(_) => {
+                return err(
+                    "listen",
+                    format!("{listen_s:?} is not an address like 127.0.0.1:8080"),
+                );
+            }
+        };
+        let token = env_token
+            .filter(|t| !t.is_empty())
+            .or_else(|| self.auth.token.clone().filter(|t| !t.is_empty()));
+        if let Some(t) = &token {
+            if t.len() < 16 {
+                return err("auth.token", "must be at least 16 characters");
+            }
+        }
+        if !listen.ip().is_loopback() && token.is_none() {
+            return err(
+                "listen",
+                format!(
+                    "{listen} is reachable beyond this machine and no auth.token (or PHOTOSERVO_TOKEN) is set: \
+                     anyone could move the stage. Set a token, or listen on 127.0.0.1."
+                ),
+            );
+        }
+        let rate = positive(
+            self.stream.image_rate_hz.unwrap_or(10.0),
+            "stream.image_rate_hz",
+        )?;
+        if rate > 60.0 {
+            return err("stream.image_rate_hz", "must be at most 60");
+        }
+        let initial = self.initial.unwrap_or_default();
+        initial.check_finite("initial")?;
+        let lab = self.lab.resolve(base)?;
+        if let Err(e) = lab.limits.check(&initial.to_pose()) {
+            return err("initial", e.to_string());
+        }
+        // Validate the run defaults now, so that a bad file fails at start-up.
+        self.servo
+            .resolve(self.servo.method(Method::Default, "servo.")?, "servo.")?;
+        Ok(Serve {
+            listen,
+            data_dir: self
+                .data_dir
+                .clone()
+                .unwrap_or_else(|| PathBuf::from("data")),
+            initial: initial.to_pose(),
+            token,
+            image_rate_hz: rate,
+            lab,
+            servo: self.servo.clone(),
+        })
     }
 }

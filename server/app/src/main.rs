@@ -19,6 +19,22 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Serve the lab: devices, servo loop, REST API, WebSocket streams and the dashboard
+    /// (the default command).
+    Serve {
+        /// Configuration file (default: configs/sim.toml, the simulated lab).
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Address to listen on, overriding the file's (port 0 picks a free port).
+        #[arg(long, value_name = "ADDR")]
+        listen: Option<String>,
+        /// Directory of the dashboard's files (default: ./static).
+        #[arg(long, value_name = "DIR")]
+        static_dir: Option<PathBuf>,
+        /// Where run records live, overriding the file's.
+        #[arg(long, value_name = "DIR")]
+        data_dir: Option<PathBuf>,
+    },
     /// Run a servo task headless in the simulated lab and report the result.
     Scenario {
         /// The scenario file (TOML).
@@ -93,9 +109,13 @@ fn main() -> ExitCode {
             trials,
             method,
         ),
-        None => Err(anyhow::anyhow!(
-            "the lab server (`photoservo serve`) is not built yet; run `photoservo scenario FILE` (see --help)"
-        )),
+        Some(Command::Serve {
+            config,
+            listen,
+            static_dir,
+            data_dir,
+        }) => serve(config, listen, static_dir, data_dir),
+        None => serve(None, None, None, None),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -159,4 +179,62 @@ fn scenario(
         print!("{}", report.table());
     }
     Ok(())
+}
+
+fn serve(
+    config: Option<PathBuf>,
+    listen: Option<String>,
+    static_dir: Option<PathBuf>,
+    data_dir: Option<PathBuf>,
+) -> anyhow::Result<()> {
+    use photoservo::config::ServeFile;
+    let default = PathBuf::from("configs/sim.toml");
+    let (file, text) = match config {
+        Some(p) => {
+            let t = std::fs::read_to_string(&p)
+                .with_context(|| format!("cannot read {}", p.display()))?;
+            (Some(p), t)
+        }
+        None if default.is_file() => (Some(default.clone()), std::fs::read_to_string(&default)?),
+        None => (None, String::new()),
+    };
+    let name = file
+        .as_ref()
+        .map(|p| p.display().to_string())
+        .unwrap_or_else(|| "built-in defaults".into());
+    let mut sf = ServeFile::parse(&text).with_context(|| name.clone())?;
+    if let Some(l) = listen {
+        sf.listen = Some(l);
+    }
+    if let Some(d) = data_dir {
+        sf.data_dir = Some(d);
+    }
+    let base = file
+        .as_ref()
+        .and_then(|p| p.parent().map(|d| d.to_path_buf()))
+        .unwrap_or_default();
+    let cfg = sf
+        .resolve(&base, std::env::var("PHOTOSERVO_TOKEN").ok())
+        .with_context(|| name.clone())?;
+    let static_dir = static_dir.unwrap_or_else(|| {
+        let here = PathBuf::from("static");
+        if here.is_dir() {
+            here
+        } else {
+            PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/static"))
+        }
+    });
+    let texture = std::sync::Arc::new(photoservo::sim::texture(&cfg.lab)?);
+    let (stage, camera) =
+        photoservo::sim::devices(&cfg.lab, texture, cfg.initial, cfg.lab.sensor_seed);
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    rt.block_on(photoservo::server::serve(
+        cfg,
+        Box::new(stage),
+        Box::new(camera),
+        static_dir,
+    ))
 }

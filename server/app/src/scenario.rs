@@ -96,10 +96,11 @@ pub fn run_trial(
         &mut monitor,
         &mut proc,
         &cfg,
-        &mut |it| {
+        &mut |it, _| {
             telemetry.push(*it);
             Control::Continue
         },
+        &mut || Control::Continue,
     );
     let final_pose = stage.pose()?;
     let final_error = final_pose.minus(&sc.desired);

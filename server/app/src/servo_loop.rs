@@ -6,11 +6,11 @@
 //! on; the step is added to q, checked against the travel, commanded, and waited for. Every
 //! buffer is allocated before the loop.
 
-use photoservo_core::criteria::{Monitor, Observation, Verdict};
+use photoservo_core::criteria::{Monitor, Observation, StopReason, Verdict};
 use photoservo_core::filters::{Scratch, gaussian, median};
 use photoservo_core::servo::{Servo, StepReport};
 use photoservo_core::{FrameAverager, ImageF32, ImageU8, Pose};
-use photoservo_hw::{Camera, CameraError, Stage, StageError};
+use photoservo_hw::{Camera, CameraError, MotionState, Stage, StageError};
 use std::time::{Duration, Instant};
 
 /// Image processing of section III-B.
@@ -54,6 +54,15 @@ impl Processor {
     /// The last raw frame grabbed.
     pub fn last_frame(&self) -> &ImageU8 {
         &self.frame
+    }
+    /// The last processed image.
+    pub fn processed(&self) -> &ImageF32 {
+        &self.a
+    }
+    /// Filters an already averaged image (a desired image captured earlier).
+    pub fn process(&mut self, mean: &ImageF32) -> &ImageF32 {
+        self.a.data.copy_from_slice(&mean.data);
+        self.process_in_place()
     }
     fn process_in_place(&mut self) -> &ImageF32 {
         if let Some(w) = self.processing.median_window {
@@ -135,9 +144,11 @@ pub struct LoopConfig {
     pub settle_timeout: Duration,
 }
 
-/// Runs the servo until the monitor ends it, the hook asks to stop, or a device fails. On any
-/// end but convergence-by-design the stage is told to stop; the stage is never commanded
-/// outside its travel.
+/// Runs the servo until the monitor ends it, the hook asks to stop, or a device fails. `hook`
+/// sees every iteration and its processed image; `poll` is asked while the stage settles, so that a halt acts at once.
+/// On any end but convergence the stage is told to stop; it is never commanded outside its
+/// travel (the stage refuses, and the run fails naming the axis).
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     stage: &mut dyn Stage,
     cam: &mut dyn Camera,
@@ -145,7 +156,8 @@ pub fn run(
     monitor: &mut Monitor,
     proc: &mut Processor,
     cfg: &LoopConfig,
-    hook: &mut dyn FnMut(&Iteration) -> Control,
+    hook: &mut dyn FnMut(&Iteration, &ImageF32) -> Control,
+    poll: &mut dyn FnMut() -> Control,
 ) -> Outcome {
     let start = Instant::now();
     let desired = *servo.desired_pose();
@@ -171,7 +183,12 @@ pub fn run(
         });
         let end = match &verdict {
             Verdict::Continue => None,
-            Verdict::Converged(r) => Some(Outcome::Converged(format!("{r:?}"))),
+            Verdict::Converged(StopReason::SmallStep) => Some(Outcome::Converged(
+                "the predicted correction stayed below the step thresholds (or the precision bound)".into(),
+            )),
+            Verdict::Converged(StopReason::LowCost) => {
+                Some(Outcome::Converged("the image error fell below cost_threshold".into()))
+            }
             Verdict::MaxIterations => Some(Outcome::MaxIterations),
             Verdict::Diverged(d) => Some(Outcome::Diverged(d.to_string())),
         };
@@ -186,14 +203,26 @@ pub fn run(
         };
         if let Some(o) = end {
             it.total_ms = t0.elapsed().as_secs_f64() * 1e3;
-            hook(&it);
+            hook(&it, proc.processed());
             return Ok(o);
         }
         let target = q.plus(&report.step);
         stage.move_to(&target)?;
-        stage.wait_settled(cfg.settle_timeout)?;
+        // Wait for the stage, but let a halt through at once.
+        let settle_start = Instant::now();
+        while let MotionState::Moving | MotionState::Calibrating | MotionState::Referencing =
+            stage.motion()?
+        {
+            if poll() == Control::Stop {
+                return Ok(Outcome::Stopped);
+            }
+            if settle_start.elapsed() > cfg.settle_timeout {
+                return Err(StageError::Timeout(cfg.settle_timeout).into());
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
         it.total_ms = t0.elapsed().as_secs_f64() * 1e3;
-        if hook(&it) == Control::Stop {
+        if hook(&it, proc.processed()) == Control::Stop {
             return Ok(Outcome::Stopped);
         }
     })();

@@ -1,0 +1,511 @@
+//! REST handlers. Every body is JSON with unknown fields rejected; every 4xx carries
+//! `{error, field?}`; the unit is in every field name.
+//!
+//! Status codes: 400 malformed JSON or path, 401 missing or wrong token, 404 unknown route or
+//! id, 409 a run is active (or not, for stop), 412 no desired image, 413 body too large,
+//! 422 a value out of range or of the wrong type (the body names the field), 503 a device or
+//! the record store failed.
+
+use super::AppState;
+use super::control::{Command, CommandError};
+use super::store;
+use crate::config::{PoseUmDeg, ServoConfig};
+use axum::body::Bytes;
+use axum::extract::{FromRequest, Path, Query, Request, State};
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use serde::de::DeserializeOwned;
+use serde_json::{Value, json};
+use std::time::Duration;
+use tokio::sync::oneshot;
+
+/// An error response: status and `{error, field?}`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ApiError {
+    pub status: StatusCode,
+    pub error: String,
+    pub field: Option<String>,
+}
+
+impl ApiError {
+    pub fn new(status: StatusCode, error: impl Into<String>) -> Self {
+        ApiError {
+            status,
+            error: error.into(),
+            field: None,
+        }
+    }
+    pub fn field(status: StatusCode, field: impl Into<String>, error: impl Into<String>) -> Self {
+        ApiError {
+            status,
+            error: error.into(),
+            field: Some(field.into()),
+        }
+    }
+    pub fn not_found(what: impl Into<String>) -> Self {
+        Self::new(StatusCode::NOT_FOUND, what)
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let mut body = json!({"error": self.error});
+        if let Some(f) = self.field {
+            body["field"] = json!(f);
+        }
+        (self.status, axum::Json(body)).into_response()
+    }
+}
+
+impl From<CommandError> for ApiError {
+    fn from(e: CommandError) -> Self {
+        match e {
+            CommandError::Busy(m) => ApiError::new(StatusCode::CONFLICT, m),
+            CommandError::Precondition(m) => ApiError::new(StatusCode::PRECONDITION_FAILED, m),
+            CommandError::Invalid { field, message } => {
+                ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, field, message)
+            }
+            CommandError::NotFound(m) => ApiError::not_found(m),
+            CommandError::Unavailable(m) => ApiError::new(StatusCode::SERVICE_UNAVAILABLE, m),
+        }
+    }
+}
+
+impl From<store::StoreError> for ApiError {
+    fn from(e: store::StoreError) -> Self {
+        ApiError::new(StatusCode::SERVICE_UNAVAILABLE, e.to_string())
+    }
+}
+
+/// A JSON body: malformed → 400, wrong types or unknown fields → 422 naming the field,
+/// too large → 413. An empty body is `{}`.
+pub struct Body<T>(pub T);
+
+impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for Body<T> {
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+        let bytes = Bytes::from_request(req, state).await.map_err(|e| {
+            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "request body too large")
+            } else {
+                ApiError::new(
+                    StatusCode::BAD_REQUEST,
+                    format!("cannot read the body: {e}"),
+                )
+            }
+        })?;
+        parse_body(&bytes).map(Body)
+    }
+}
+
+/// Parses a request body (see [`Body`]).
+pub fn parse_body<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
+    let text: &[u8] = if bytes.iter().all(|b| b.is_ascii_whitespace()) {
+        b"{}"
+    } else {
+        bytes
+    };
+    let de = &mut serde_json::Deserializer::from_slice(text);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.inner();
+        match inner.classify() {
+            serde_json::error::Category::Data => {
+                let msg = inner.to_string();
+                // Unknown fields are named in the message, not the path.
+                let field = if msg.starts_with("unknown field") {
+                    let name = msg.split('`').nth(1).unwrap_or("").to_string();
+                    if path == "."
+                        || path.is_empty()
+                        || path == name
+                        || path.ends_with(&format!(".{name}"))
+                    {
+                        if path.is_empty() || path == "." {
+                            name
+                        } else {
+                            path
+                        }
+                    } else {
+                        format!("{path}.{name}")
+                    }
+                } else {
+                    path
+                };
+                ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, field, msg)
+            }
+            _ => ApiError::new(StatusCode::BAD_REQUEST, format!("malformed JSON: {inner}")),
+        }
+    })
+}
+
+/// Sends a command to the control thread and waits for its answer.
+async fn ask<T>(
+    st: &AppState,
+    make: impl FnOnce(oneshot::Sender<Result<T, CommandError>>) -> Command,
+) -> Result<T, ApiError> {
+    let (tx, rx) = oneshot::channel();
+    st.control.send(make(tx)).map_err(|_| {
+        ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "the control thread has stopped",
+        )
+    })?;
+    match tokio::time::timeout(Duration::from_secs(300), rx).await {
+        Ok(Ok(r)) => r.map_err(ApiError::from),
+        Ok(Err(_)) => Err(ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "the control thread dropped the request",
+        )),
+        Err(_) => Err(ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "the control thread did not answer in time",
+        )),
+    }
+}
+
+/// Read-only database work off the async runtime.
+async fn db<T: Send + 'static>(
+    st: &AppState,
+    f: impl FnOnce(&rusqlite::Connection) -> Result<T, ApiError> + Send + 'static,
+) -> Result<T, ApiError> {
+    let dir = st.data_dir.clone();
+    tokio::task::spawn_blocking(move || {
+        let c = store::open_reader(&dir)?;
+        f(&c)
+    })
+    .await
+    .map_err(|e| {
+        ApiError::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            format!("database task: {e}"),
+        )
+    })?
+}
+
+pub async fn health() -> Response {
+    axum::Json(json!({"status": "ok", "version": env!("CARGO_PKG_VERSION")})).into_response()
+}
+
+pub async fn state(State(st): State<AppState>) -> Response {
+    let snap = st.state.borrow().clone();
+    let lim = st.limits;
+    let edge = |a: [f64; 6]| PoseUmDeg::from_pose(&photoservo_core::Pose::from_array(a));
+    let mut v = serde_json::to_value(&snap).unwrap_or(Value::Null);
+    v["limits"] =
+        json!({"min": edge(lim.min), "max": edge(lim.max), "resolution": edge(lim.resolution)});
+    v["precision_bound"] = snap
+        .desired
+        .as_ref()
+        .and_then(|d| d.precision_bound)
+        .map(|b| json!(b))
+        .unwrap_or(Value::Null);
+    axum::Json(v).into_response()
+}
+
+#[derive(Deserialize, Default, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct DesiredRequest {
+    pub frames: Option<u32>,
+    pub median_window: Option<usize>,
+    pub gaussian_sigma: Option<f64>,
+}
+
+pub async fn capture_desired(
+    State(st): State<AppState>,
+    Body(req): Body<DesiredRequest>,
+) -> Result<Response, ApiError> {
+    let frames = req.frames.unwrap_or(st.default_desired_frames);
+    if !(1..=1000).contains(&frames) {
+        return Err(ApiError::field(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "frames",
+            "must be 1 to 1000",
+        ));
+    }
+    let median_window = match req.median_window {
+        None | Some(0) | Some(1) => None,
+        Some(w) if w % 2 == 1 && (3..=9).contains(&w) => Some(w),
+        Some(w) => {
+            return Err(ApiError::field(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "median_window",
+                format!("must be odd, from 3 to 9, or 0 for none (got {w})"),
+            ));
+        }
+    };
+    let gaussian_sigma = match req.gaussian_sigma {
+        None => None,
+        Some(0.0) => None,
+        Some(s) if s.is_finite() && s > 0.0 && s <= 10.0 => Some(s),
+        Some(s) => {
+            return Err(ApiError::field(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "gaussian_sigma",
+                format!("must be in (0, 10] (got {s})"),
+            ));
+        }
+    };
+    let info = ask(&st, |reply| Command::CaptureDesired {
+        frames,
+        median_window,
+        gaussian_sigma,
+        reply,
+    })
+    .await?;
+    Ok((StatusCode::CREATED, axum::Json(info)).into_response())
+}
+
+#[derive(Deserialize, Default, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct MoveRequest {
+    pub x_um: Option<f64>,
+    pub y_um: Option<f64>,
+    pub z_um: Option<f64>,
+    pub rx_deg: Option<f64>,
+    pub ry_deg: Option<f64>,
+    pub rz_deg: Option<f64>,
+    /// Relative to the current pose (absent axes: no motion); absolute otherwise (absent axes:
+    /// where they are).
+    pub relative: Option<bool>,
+}
+
+pub async fn stage_move(
+    State(st): State<AppState>,
+    Body(req): Body<MoveRequest>,
+) -> Result<Response, ApiError> {
+    let vals = [
+        req.x_um, req.y_um, req.z_um, req.rx_deg, req.ry_deg, req.rz_deg,
+    ];
+    let mut a = [0.0; 6];
+    let mut given = [false; 6];
+    for i in 0..6 {
+        if let Some(v) = vals[i] {
+            if !v.is_finite() {
+                return Err(ApiError::field(
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    PoseUmDeg::FIELDS[i],
+                    "must be a finite number",
+                ));
+            }
+            a[i] = v;
+            given[i] = true;
+        }
+    }
+    let relative = req.relative.unwrap_or(false);
+    let target = ask(&st, |reply| Command::Move {
+        target: PoseUmDeg::from_array(a),
+        relative,
+        given,
+        reply,
+    })
+    .await?;
+    Ok(axum::Json(json!({"target": target})).into_response())
+}
+
+pub async fn stage_halt(State(st): State<AppState>) -> Result<Response, ApiError> {
+    ask(&st, |reply| Command::Halt { reply }).await?;
+    Ok(axum::Json(json!({"halted": true})).into_response())
+}
+
+pub async fn start_run(
+    State(st): State<AppState>,
+    Body(req): Body<ServoConfig>,
+) -> Result<Response, ApiError> {
+    let id = ask(&st, |reply| Command::StartRun {
+        request: Box::new(req),
+        reply,
+    })
+    .await?;
+    Ok((
+        StatusCode::CREATED,
+        [(header::LOCATION, format!("/api/runs/{id}"))],
+        axum::Json(json!({"id": id})),
+    )
+        .into_response())
+}
+
+fn parse_id(s: &str) -> Result<i64, ApiError> {
+    s.parse::<i64>()
+        .ok()
+        .filter(|v| *v > 0)
+        .ok_or_else(|| ApiError::not_found(format!("no run {s:?}")))
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ListQuery {
+    pub limit: Option<u32>,
+    pub before: Option<i64>,
+}
+
+pub async fn list_runs(
+    State(st): State<AppState>,
+    q: Result<Query<ListQuery>, axum::extract::rejection::QueryRejection>,
+) -> Result<Response, ApiError> {
+    let Query(q) =
+        q.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("bad query: {e}")))?;
+    let limit = q.limit.unwrap_or(20);
+    if !(1..=500).contains(&limit) {
+        return Err(ApiError::field(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "limit",
+            "must be 1 to 500",
+        ));
+    }
+    let runs = db(&st, move |c| Ok(store::list_runs(c, limit, q.before)?)).await?;
+    let next = if runs.len() == limit as usize {
+        runs.last().and_then(|r| r["id"].as_i64())
+    } else {
+        None
+    };
+    Ok(axum::Json(json!({"runs": runs, "next_before": next})).into_response())
+}
+
+pub async fn get_run(
+    State(st): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
+    let id = parse_id(&id)?;
+    let run = db(&st, move |c| {
+        store::get_run(c, id)?.ok_or_else(|| ApiError::not_found(format!("no run {id}")))
+    })
+    .await?;
+    Ok(axum::Json(run).into_response())
+}
+
+pub async fn stop_run(
+    State(st): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
+    let id = parse_id(&id)?;
+    let exists = db(&st, move |c| Ok(store::get_run(c, id)?.is_some())).await?;
+    if !exists {
+        return Err(ApiError::not_found(format!("no run {id}")));
+    }
+    ask(&st, |reply| Command::StopRun { id, reply }).await?;
+    Ok(axum::Json(json!({"id": id, "stopping": true})).into_response())
+}
+
+pub async fn run_file(
+    State(st): State<AppState>,
+    Path((id, file)): Path<(String, String)>,
+) -> Result<Response, ApiError> {
+    let id = parse_id(&id)?;
+    let (rows, exists) = db(&st, move |c| {
+        Ok((store::telemetry(c, id)?, store::get_run(c, id)?.is_some()))
+    })
+    .await?;
+    if !exists {
+        return Err(ApiError::not_found(format!("no run {id}")));
+    }
+    match file.as_str() {
+        "telemetry.json" => {
+            Ok(axum::Json(json!({"run_id": id, "telemetry": rows})).into_response())
+        }
+        "telemetry.csv" => Ok((
+            [
+                (header::CONTENT_TYPE, "text/csv; charset=utf-8"),
+                (
+                    header::CONTENT_DISPOSITION,
+                    "attachment; filename=\"telemetry.csv\"",
+                ),
+            ],
+            store::telemetry_csv(&rows),
+        )
+            .into_response()),
+        _ => Err(ApiError::not_found(format!(
+            "no file {file:?} for run {id}"
+        ))),
+    }
+}
+
+fn png(bytes: Vec<u8>) -> Response {
+    (
+        [
+            (header::CONTENT_TYPE, "image/png"),
+            (header::CACHE_CONTROL, "no-store"),
+        ],
+        bytes,
+    )
+        .into_response()
+}
+
+pub async fn run_image(
+    State(st): State<AppState>,
+    Path((id, name)): Path<(String, String)>,
+) -> Result<Response, ApiError> {
+    let id = parse_id(&id)?;
+    let kind = match name.as_str() {
+        "desired.png" => "desired",
+        "initial.png" => "initial",
+        "final.png" => "final",
+        _ => {
+            return Err(ApiError::not_found(format!(
+                "no image {name:?} (desired.png, initial.png, final.png)"
+            )));
+        }
+    };
+    let img = db(&st, move |c| Ok(store::image(c, id, kind)?)).await?;
+    img.filter(|b| !b.is_empty())
+        .map(png)
+        .ok_or_else(|| ApiError::not_found(format!("run {id} has no {kind} image")))
+}
+
+pub async fn live_image(
+    State(st): State<AppState>,
+    Path(name): Path<String>,
+) -> Result<Response, ApiError> {
+    let bytes = match name.as_str() {
+        "desired.png" => st.images.desired_png().map(|b| (*b).clone()),
+        "current.png" => st.images.latest().map(|f| (*f.current).clone()),
+        "error.png" => st
+            .images
+            .latest()
+            .and_then(|f| f.error.as_ref().map(|e| (**e).clone())),
+        "noise.png" => st.images.noise_png().map(|b| (*b).clone()),
+        _ => {
+            return Err(ApiError::not_found(format!(
+                "no image {name:?} (desired, current, error, noise .png)"
+            )));
+        }
+    };
+    bytes
+        .map(png)
+        .ok_or_else(|| ApiError::not_found(format!("{name} is not available yet")))
+}
+
+#[derive(Deserialize, Default, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct NoiseRequest {
+    pub frames: Option<u32>,
+}
+
+pub async fn noise_map(
+    State(st): State<AppState>,
+    Body(req): Body<NoiseRequest>,
+) -> Result<Response, ApiError> {
+    let frames = req.frames.unwrap_or(50);
+    let v = ask(&st, |reply| Command::NoiseMap { frames, reply }).await?;
+    Ok(axum::Json(v).into_response())
+}
+
+pub async fn metrics(State(st): State<AppState>) -> Response {
+    (
+        [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
+        st.metrics.render(),
+    )
+        .into_response()
+}
+
+pub async fn api_not_found() -> ApiError {
+    ApiError::not_found("no such route (see /api/openapi.json)")
+}
+
+pub async fn method_not_allowed() -> ApiError {
+    ApiError::new(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "method not allowed on this route (see /api/openapi.json)",
+    )
+}

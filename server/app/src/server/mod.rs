@@ -1,0 +1,292 @@
+//! The lab server: `photoservo serve`.
+//!
+//! - [`control`]: the control thread, sole owner of the stage and the camera; runs, moves,
+//!   captures, the run state machine.
+//! - [`store`]: SQLite run records, written by one thread; events are streamed after commit.
+//! - [`images`]: the encoder thread and the shared PNG frames.
+//! - [`api`]: REST handlers, the JSON body extractor and `ApiError`.
+//! - [`ws`]: the WebSocket stream.
+//! - [`openapi`]: the OpenAPI description, from the route table.
+//! - [`metrics`], [`state`]: counters and the published state.
+//!
+//! Threads: the tokio runtime (HTTP, WebSocket; no device I/O, no image math, no lock held
+//! across an await), the control thread, the store writer, the image encoder.
+
+pub mod api;
+pub mod control;
+pub mod images;
+pub mod metrics;
+pub mod openapi;
+pub mod state;
+pub mod store;
+pub mod ws;
+
+use crate::config::Serve;
+use axum::Router;
+use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::http::{StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use control::{Command, ControlParts};
+use images::ImageSlot;
+use metrics::Metrics;
+use photoservo_hw::{Camera, Stage, TravelLimits};
+use state::StateSnapshot;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::mpsc::Sender;
+use tokio::sync::{broadcast, watch};
+
+/// Largest request body accepted.
+pub const BODY_LIMIT: usize = 64 * 1024;
+
+/// What every handler shares. Cheap to clone.
+#[derive(Clone)]
+pub struct AppState {
+    pub control: Sender<Command>,
+    pub state: watch::Receiver<StateSnapshot>,
+    pub events: broadcast::Sender<Arc<str>>,
+    pub images: Arc<ImageSlot>,
+    pub metrics: Arc<Metrics>,
+    pub data_dir: PathBuf,
+    pub token: Option<Arc<str>>,
+    pub limits: TravelLimits,
+    pub image_rate_hz: f64,
+    pub default_desired_frames: u32,
+    pub shutdown: watch::Receiver<bool>,
+    pub static_dir: PathBuf,
+}
+
+/// Compares in time independent of where the strings differ.
+pub fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    let mut diff = (a.len() ^ b.len()) as u8;
+    for i in 0..a.len().max(b.len()) {
+        let x = a.get(i).copied().unwrap_or(0);
+        let y = b.get(i).copied().unwrap_or(0);
+        diff |= x ^ y;
+    }
+    diff == 0
+}
+
+fn presented_token(req: &Request) -> Option<String> {
+    if let Some(v) = req
+        .headers()
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+    {
+        if let Some(t) = v.strip_prefix("Bearer ") {
+            return Some(t.trim().to_string());
+        }
+    }
+    // The WebSocket: a `token` query parameter or a `bearer.<token>` subprotocol.
+    if let Some(q) = req.uri().query() {
+        for pair in q.split('&') {
+            if let Some(t) = pair.strip_prefix("token=") {
+                return Some(t.to_string());
+            }
+        }
+    }
+    if let Some(p) = req
+        .headers()
+        .get(header::SEC_WEBSOCKET_PROTOCOL)
+        .and_then(|v| v.to_str().ok())
+    {
+        for proto in p.split(',') {
+            if let Some(t) = proto.trim().strip_prefix("bearer.") {
+                return Some(t.to_string());
+            }
+        }
+    }
+    None
+}
+
+async fn auth(State(st): State<AppState>, req: Request, next: Next) -> Response {
+    st.metrics
+        .http_requests
+        .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let path = req.uri().path();
+    let guarded = path.starts_with("/api/") && path != "/api/health";
+    if let (true, Some(token)) = (guarded, st.token.as_ref()) {
+        let ok =
+            presented_token(&req).is_some_and(|t| constant_time_eq(t.as_bytes(), token.as_bytes()));
+        if !ok {
+            let mut r =
+                api::ApiError::new(StatusCode::UNAUTHORIZED, "missing or wrong bearer token")
+                    .into_response();
+            r.headers_mut().insert(
+                header::WWW_AUTHENTICATE,
+                header::HeaderValue::from_static("Bearer"),
+            );
+            return r;
+        }
+    }
+    next.run(req).await
+}
+
+async fn openapi_json() -> Response {
+    axum::Json(openapi::document()).into_response()
+}
+
+/// The whole HTTP surface.
+pub fn router(st: AppState) -> Router {
+    let api = Router::new()
+        .route("/api/health", get(api::health))
+        .route("/api/state", get(api::state))
+        .route("/api/desired", post(api::capture_desired))
+        .route("/api/images/{name}", get(api::live_image))
+        .route("/api/stage/move", post(api::stage_move))
+        .route("/api/stage/halt", post(api::stage_halt))
+        .route("/api/runs", post(api::start_run).get(api::list_runs))
+        .route("/api/runs/{id}", get(api::get_run))
+        .route("/api/runs/{id}/stop", post(api::stop_run))
+        .route("/api/runs/{id}/{file}", get(api::run_file))
+        .route("/api/runs/{id}/images/{name}", get(api::run_image))
+        .route("/api/noise-map", post(api::noise_map))
+        .route("/api/openapi.json", get(openapi_json))
+        .route("/api/ws", get(ws::upgrade))
+        .route("/api/{*rest}", axum::routing::any(api::api_not_found))
+        .route("/metrics", get(api::metrics))
+        .method_not_allowed_fallback(api::method_not_allowed);
+    let static_files =
+        tower_http::services::ServeDir::new(&st.static_dir).append_index_html_on_directories(true);
+    api.fallback_service(static_files)
+        .layer(DefaultBodyLimit::max(BODY_LIMIT))
+        .layer(middleware::from_fn_with_state(st.clone(), auth))
+        .with_state(st)
+}
+
+/// The running server's parts (for `serve` and the tests).
+pub struct Lab {
+    pub state: AppState,
+    pub control_thread: std::thread::JoinHandle<()>,
+    pub store_thread: std::thread::JoinHandle<()>,
+    pub shutdown_tx: watch::Sender<bool>,
+}
+
+/// Builds the devices, the threads and the shared state.
+pub fn start(
+    cfg: &Serve,
+    stage: Box<dyn Stage>,
+    camera: Box<dyn Camera>,
+    static_dir: PathBuf,
+) -> anyhow::Result<Lab> {
+    let conn = store::open_writer(&cfg.data_dir)?;
+    let (events, _) = broadcast::channel(1024);
+    let (store_tx, store_rx) = std::sync::mpsc::channel();
+    let store_thread = {
+        let events = events.clone();
+        std::thread::Builder::new()
+            .name("photoservo-store".into())
+            .spawn(move || store::writer(conn, store_rx, events))?
+    };
+    let (w, h) = camera.size();
+    let images = ImageSlot::new(w, h);
+    {
+        let images = images.clone();
+        std::thread::Builder::new()
+            .name("photoservo-images".into())
+            .spawn(move || images.run_encoder())?;
+    }
+    let metrics = Arc::new(Metrics::default());
+    let (state_tx, state_rx) = watch::channel(StateSnapshot::default());
+    let (control_tx, control_rx) = std::sync::mpsc::channel();
+    let limits = stage.limits();
+    let default_desired_frames = cfg
+        .servo
+        .desired_frames
+        .or(cfg.servo.frames)
+        .unwrap_or(1)
+        .max(1);
+    let parts = ControlParts {
+        stage,
+        camera,
+        lab: cfg.lab.clone(),
+        servo_defaults: cfg.servo.clone(),
+        image_rate_hz: cfg.image_rate_hz,
+        state: state_tx,
+        store: store_tx,
+        images: images.clone(),
+        metrics: metrics.clone(),
+    };
+    let control_thread = control::spawn(parts, control_rx);
+    let (shutdown_tx, shutdown_rx) = watch::channel(false);
+    let state = AppState {
+        control: control_tx,
+        state: state_rx,
+        events,
+        images,
+        metrics,
+        data_dir: cfg.data_dir.clone(),
+        token: cfg.token.clone().map(Arc::from),
+        limits,
+        image_rate_hz: cfg.image_rate_hz,
+        default_desired_frames,
+        shutdown: shutdown_rx,
+        static_dir,
+    };
+    Ok(Lab {
+        state,
+        control_thread,
+        store_thread,
+        shutdown_tx,
+    })
+}
+
+/// Serves until SIGINT or SIGTERM: then the stage stops, a run in flight is recorded as
+/// stopped, WebSocket clients are closed.
+pub async fn serve(
+    cfg: Serve,
+    stage: Box<dyn Stage>,
+    camera: Box<dyn Camera>,
+    static_dir: PathBuf,
+) -> anyhow::Result<()> {
+    let lab = start(&cfg, stage, camera, static_dir)?;
+    let listener = tokio::net::TcpListener::bind(cfg.listen)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", cfg.listen))?;
+    let addr = listener.local_addr()?;
+    // The line tests and scripts wait for.
+    println!("photoservo listening on http://{addr}");
+    let app = router(lab.state.clone());
+    let control = lab.state.control.clone();
+    let shutdown_tx = lab.shutdown_tx;
+    let images = lab.state.images.clone();
+    let signal = async move {
+        wait_for_signal().await;
+        eprintln!("photoservo: shutting down");
+        let _ = control.send(Command::Shutdown);
+        let _ = shutdown_tx.send(true);
+    };
+    axum::serve(listener, app)
+        .with_graceful_shutdown(signal)
+        .await?;
+    let (control_thread, store_thread) = (lab.control_thread, lab.store_thread);
+    // The control thread ends the run and stops the stage; the store then drains (its last
+    // sender was the control thread's) and records it.
+    tokio::task::spawn_blocking(move || {
+        let _ = control_thread.join();
+        let _ = store_thread.join();
+    })
+    .await
+    .ok();
+    images.close();
+    Ok(())
+}
+
+async fn wait_for_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+            .expect("SIGTERM handler");
+        tokio::select! {
+            _ = ctrl_c => {}
+            _ = term.recv() => {}
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
+}

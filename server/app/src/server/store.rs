@@ -1,0 +1,336 @@
+//! Run records in SQLite, written by one thread off the servo loop.
+//!
+//! The control thread sends [`StoreMsg`]s; the writer commits each one and only then publishes
+//! the matching event (telemetry, run lifecycle) to the WebSocket broadcast. So every iteration
+//! a client has seen is in the database, even after `kill -9`. On open, runs left `running` by a
+//! previous process are marked `interrupted`.
+//!
+//! Schema: `runs` (one row per run: parameters, state, outcome, summary as JSON text),
+//! `iterations` (run_id, iteration, telemetry JSON), `run_images` (run_id, kind, PNG).
+
+use rusqlite::{Connection, OptionalExtension, params};
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, Sender};
+use tokio::sync::broadcast;
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("database {path}: {source}")]
+    Open {
+        path: String,
+        source: rusqlite::Error,
+    },
+    #[error("database: {0}")]
+    Sql(#[from] rusqlite::Error),
+    #[error("run records cannot be written: {0}")]
+    Unwritable(String),
+}
+
+/// What the writer records.
+pub enum StoreMsg {
+    CreateRun {
+        method: String,
+        params: Value,
+        desired_pose: Value,
+        initial_pose: Value,
+        precision_bound: Value,
+        desired_png: Vec<u8>,
+        initial_png: Vec<u8>,
+        reply: Sender<Result<i64, String>>,
+    },
+    /// One iteration; recorded, then streamed as its JSON.
+    Iteration(super::control::Telemetry),
+    EndRun {
+        run_id: i64,
+        state: String,
+        detail: String,
+        iterations: usize,
+        final_error: Value,
+        ms_per_iteration_median: f64,
+        final_png: Vec<u8>,
+    },
+    /// An event that needs no record (stage state), published in order with the others.
+    Publish(Arc<str>),
+    /// Replies once everything before it is committed.
+    Flush(Sender<()>),
+}
+
+pub fn db_path(data_dir: &Path) -> PathBuf {
+    data_dir.join("photoservo.sqlite")
+}
+
+fn open(path: &Path) -> Result<Connection, StoreError> {
+    let c = Connection::open(path).map_err(|source| StoreError::Open {
+        path: path.display().to_string(),
+        source,
+    })?;
+    c.busy_timeout(std::time::Duration::from_secs(5))?;
+    Ok(c)
+}
+
+/// Opens (creating) the database, marks interrupted runs, and returns the writer's connection.
+pub fn open_writer(data_dir: &Path) -> Result<Connection, StoreError> {
+    std::fs::create_dir_all(data_dir)
+        .map_err(|e| StoreError::Unwritable(format!("{}: {e}", data_dir.display())))?;
+    let c = open(&db_path(data_dir))?;
+    c.execute_batch(
+        "PRAGMA journal_mode = WAL;
+         PRAGMA synchronous = NORMAL;
+         CREATE TABLE IF NOT EXISTS runs (
+            id INTEGER PRIMARY KEY,
+            created_at REAL NOT NULL,
+            ended_at REAL,
+            state TEXT NOT NULL,
+            detail TEXT,
+            method TEXT NOT NULL,
+            params TEXT NOT NULL,
+            desired_pose TEXT,
+            initial_pose TEXT,
+            precision_bound TEXT,
+            final_error TEXT,
+            iterations INTEGER NOT NULL DEFAULT 0,
+            ms_per_iteration_median REAL
+         );
+         CREATE TABLE IF NOT EXISTS iterations (
+            run_id INTEGER NOT NULL,
+            iteration INTEGER NOT NULL,
+            telemetry TEXT NOT NULL,
+            PRIMARY KEY (run_id, iteration)
+         );
+         CREATE TABLE IF NOT EXISTS run_images (
+            run_id INTEGER NOT NULL,
+            kind TEXT NOT NULL,
+            png BLOB NOT NULL,
+            PRIMARY KEY (run_id, kind)
+         );",
+    )?;
+    c.execute(
+        "UPDATE runs SET state = 'interrupted', detail = 'the server stopped during the run', ended_at = ?1,
+         iterations = (SELECT COUNT(*) FROM iterations WHERE run_id = runs.id)
+         WHERE state = 'running'",
+        params![now()],
+    )?;
+    Ok(c)
+}
+
+/// A read-only connection for request handlers.
+pub fn open_reader(data_dir: &Path) -> Result<Connection, StoreError> {
+    let c = Connection::open_with_flags(
+        db_path(data_dir),
+        rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY,
+    )
+    .map_err(|source| StoreError::Open {
+        path: db_path(data_dir).display().to_string(),
+        source,
+    })?;
+    c.busy_timeout(std::time::Duration::from_secs(5))?;
+    Ok(c)
+}
+
+pub fn now() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+fn event_run(id: i64, state: &str, detail: &str) -> Arc<str> {
+    json!({"type": "run", "run_id": id, "state": state, "detail": detail})
+        .to_string()
+        .into()
+}
+
+/// The writer loop: commits each message, then publishes its event.
+pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sender<Arc<str>>) {
+    for msg in rx {
+        match msg {
+            StoreMsg::CreateRun {
+                method,
+                params,
+                desired_pose,
+                initial_pose,
+                precision_bound,
+                desired_png,
+                initial_png,
+                reply,
+            } => {
+                let r = (|| -> Result<i64, rusqlite::Error> {
+                    let tx = conn.unchecked_transaction()?;
+                    tx.execute(
+                        "INSERT INTO runs (created_at, state, method, params, desired_pose, initial_pose, precision_bound)
+                         VALUES (?1, 'running', ?2, ?3, ?4, ?5, ?6)",
+                        params![now(), method, params.to_string(), desired_pose.to_string(), initial_pose.to_string(), precision_bound.to_string()],
+                    )?;
+                    let id = tx.last_insert_rowid();
+                    for (kind, png) in [("desired", &desired_png), ("initial", &initial_png)] {
+                        tx.execute(
+                            "INSERT INTO run_images (run_id, kind, png) VALUES (?1, ?2, ?3)",
+                            params![id, kind, png],
+                        )?;
+                    }
+                    tx.commit()?;
+                    Ok(id)
+                })();
+                let r = r.map_err(|e| format!("run records cannot be written: {e}"));
+                if let Ok(id) = r {
+                    let _ = events.send(event_run(id, "running", "started"));
+                }
+                let _ = reply.send(r);
+            }
+            StoreMsg::Iteration(t) => {
+                let (run_id, iteration) = (t.run_id, t.iteration);
+                let json: Arc<str> = t.json().into();
+                let r = conn.execute(
+                    "INSERT OR REPLACE INTO iterations (run_id, iteration, telemetry) VALUES (?1, ?2, ?3)",
+                    params![run_id, iteration as i64, &*json],
+                );
+                match r {
+                    Ok(_) => {
+                        let _ = events.send(json);
+                    }
+                    Err(e) => eprintln!(
+                        "photoservo: cannot record iteration {iteration} of run {run_id}: {e}"
+                    ),
+                }
+            }
+            StoreMsg::EndRun {
+                run_id,
+                state,
+                detail,
+                iterations,
+                final_error,
+                ms_per_iteration_median,
+                final_png,
+            } => {
+                let r = (|| -> Result<(), rusqlite::Error> {
+                    let tx = conn.unchecked_transaction()?;
+                    tx.execute(
+                        "UPDATE runs SET state = ?2, detail = ?3, iterations = ?4, final_error = ?5,
+                         ms_per_iteration_median = ?6, ended_at = ?7 WHERE id = ?1",
+                        params![run_id, state, detail, iterations as i64, final_error.to_string(), ms_per_iteration_median, now()],
+                    )?;
+                    tx.execute("INSERT OR REPLACE INTO run_images (run_id, kind, png) VALUES (?1, 'final', ?2)", params![run_id, final_png])?;
+                    tx.commit()
+                })();
+                if let Err(e) = r {
+                    eprintln!("photoservo: cannot record the end of run {run_id}: {e}");
+                }
+                let _ = events.send(event_run(run_id, &state, &detail));
+            }
+            StoreMsg::Publish(ev) => {
+                let _ = events.send(ev);
+            }
+            StoreMsg::Flush(reply) => {
+                let _ = reply.send(());
+            }
+        }
+    }
+}
+
+fn parse(s: Option<String>) -> Value {
+    s.and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(Value::Null)
+}
+
+fn run_row(r: &rusqlite::Row) -> rusqlite::Result<Value> {
+    Ok(json!({
+        "id": r.get::<_, i64>(0)?,
+        "created_at": r.get::<_, f64>(1)?,
+        "ended_at": r.get::<_, Option<f64>>(2)?,
+        "state": r.get::<_, String>(3)?,
+        "detail": r.get::<_, Option<String>>(4)?,
+        "method": r.get::<_, String>(5)?,
+        "params": parse(r.get(6)?),
+        "desired_pose": parse(r.get(7)?),
+        "initial_pose": parse(r.get(8)?),
+        "precision_bound": parse(r.get(9)?),
+        "final_error": parse(r.get(10)?),
+        "iterations": r.get::<_, i64>(11)?,
+        "ms_per_iteration_median": r.get::<_, Option<f64>>(12)?,
+    }))
+}
+
+const RUN_COLUMNS: &str =
+    "id, created_at, ended_at, state, detail, method, params, desired_pose, initial_pose,
+    precision_bound, final_error, iterations, ms_per_iteration_median";
+
+/// Runs newest first, `limit` of them with id below `before` (if given).
+pub fn list_runs(
+    c: &Connection,
+    limit: u32,
+    before: Option<i64>,
+) -> Result<Vec<Value>, StoreError> {
+    let mut st = c.prepare(&format!(
+        "SELECT {RUN_COLUMNS} FROM runs WHERE id < ?1 ORDER BY id DESC LIMIT ?2"
+    ))?;
+    let rows = st.query_map(params![before.unwrap_or(i64::MAX), limit], run_row)?;
+    Ok(rows.collect::<Result<_, _>>()?)
+}
+
+pub fn get_run(c: &Connection, id: i64) -> Result<Option<Value>, StoreError> {
+    Ok(c.query_row(
+        &format!("SELECT {RUN_COLUMNS} FROM runs WHERE id = ?1"),
+        params![id],
+        run_row,
+    )
+    .optional()?)
+}
+
+/// The run's telemetry messages in order.
+pub fn telemetry(c: &Connection, id: i64) -> Result<Vec<Value>, StoreError> {
+    let mut st =
+        c.prepare("SELECT telemetry FROM iterations WHERE run_id = ?1 ORDER BY iteration")?;
+    let rows = st.query_map(params![id], |r| r.get::<_, String>(0))?;
+    let mut out = Vec::new();
+    for r in rows {
+        out.push(serde_json::from_str(&r?).unwrap_or(Value::Null));
+    }
+    Ok(out)
+}
+
+pub fn image(c: &Connection, id: i64, kind: &str) -> Result<Option<Vec<u8>>, StoreError> {
+    Ok(c.query_row(
+        "SELECT png FROM run_images WHERE run_id = ?1 AND kind = ?2",
+        params![id, kind],
+        |r| r.get(0),
+    )
+    .optional()?)
+}
+
+/// Per-iteration telemetry as CSV.
+pub fn telemetry_csv(rows: &[Value]) -> String {
+    use std::fmt::Write;
+    const P: [&str; 6] = ["x_um", "y_um", "z_um", "rx_deg", "ry_deg", "rz_deg"];
+    const V: [&str; 6] = [
+        "x_um_s", "y_um_s", "z_um_s", "rx_deg_s", "ry_deg_s", "rz_deg_s",
+    ];
+    let mut s = String::from("iteration,t_s");
+    for p in P {
+        let _ = write!(s, ",pose_error_{p}");
+    }
+    for v in V {
+        let _ = write!(s, ",velocity_{v}");
+    }
+    s.push_str(",image_error_rms,cost,mu,level\n");
+    let num = |v: &Value| v.as_f64().map(|f| f.to_string()).unwrap_or_default();
+    for r in rows {
+        let _ = write!(s, "{},{}", num(&r["iteration"]), num(&r["t_s"]));
+        for p in P {
+            let _ = write!(s, ",{}", num(&r["pose_error"][p]));
+        }
+        for v in V {
+            let _ = write!(s, ",{}", num(&r["velocity"][v]));
+        }
+        let _ = writeln!(
+            s,
+            ",{},{},{},{}",
+            num(&r["image_error_rms"]),
+            num(&r["cost"]),
+            num(&r["mu"]),
+            num(&r["level"])
+        );
+    }
+    s
+}

@@ -1,0 +1,209 @@
+//! `GET /api/ws`: the live stream.
+//!
+//! Text frames are JSON: `{"type": "hello", ...}` on connect; `telemetry` per iteration (see
+//! `Telemetry::json`); `run` lifecycle events; `stage` when the pose or the motion changes;
+//! `lagged` `{skipped}` when this client fell behind and missed messages; `error` for a bad
+//! client message. Binary frames are images (header in [`super::images`]), at most
+//! `image_rate_hz` per second each, encoded once and shared by every client.
+//!
+//! A client may send `{"subscribe": ["telemetry", "runs", "stage", "images"]}` to receive only
+//! those. A slow client skips messages and is told how many; it never slows the loop or the
+//! other clients (the broadcast never waits, images are "latest only"). A client that accepts
+//! nothing for 10 s is dropped.
+
+use super::AppState;
+use super::images::{KIND_CURRENT, KIND_DESIRED, KIND_ERROR, ws_frame};
+use axum::extract::State;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::response::Response;
+use serde_json::{Value, json};
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+use tokio::sync::broadcast::error::RecvError;
+
+#[derive(Clone, Copy)]
+struct Subs {
+    telemetry: bool,
+    runs: bool,
+    stage: bool,
+    images: bool,
+}
+
+impl Subs {
+    const ALL: Subs = Subs {
+        telemetry: true,
+        runs: true,
+        stage: true,
+        images: true,
+    };
+    fn wants(&self, event: &str) -> bool {
+        // Events are produced by this server: their type is the first field.
+        if event.starts_with("{\"type\":\"telemetry\"") {
+            self.telemetry
+        } else if event.starts_with("{\"type\":\"run\"") {
+            self.runs
+        } else {
+            self.stage
+        }
+    }
+}
+
+pub async fn upgrade(State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
+    ws.max_message_size(64 * 1024)
+        .max_frame_size(64 * 1024)
+        .on_upgrade(move |socket| client(socket, st))
+}
+
+async fn send(socket: &mut WebSocket, msg: Message) -> bool {
+    matches!(
+        tokio::time::timeout(Duration::from_secs(10), socket.send(msg)).await,
+        Ok(Ok(()))
+    )
+}
+
+fn stage_event(st: &AppState) -> String {
+    let s = st.state.borrow();
+    json!({"type": "stage", "pose": s.pose, "motion": s.motion, "run": s.run}).to_string()
+}
+
+async fn client(mut socket: WebSocket, st: AppState) {
+    st.metrics.ws_clients.fetch_add(1, Ordering::Relaxed);
+    let mut events = st.events.subscribe();
+    let mut images = st.images.subscribe();
+    let mut state = st.state.clone();
+    let mut shutdown = st.shutdown.clone();
+    let mut subs = Subs::ALL;
+    let period = Duration::from_secs_f64(1.0 / st.image_rate_hz);
+    let mut last_image = Instant::now() - period;
+    let mut desired_sent: Option<usize> = None;
+    let hello = json!({"type": "hello", "version": env!("CARGO_PKG_VERSION"), "image_rate_hz": st.image_rate_hz,
+                       "image_header": "PSIM kind:u8 format:u8 reserved:u16 seq:u32 run:u32 iteration:u32 scale:f32, little-endian"});
+    let mut ok = send(&mut socket, Message::Text(hello.to_string().into())).await
+        && send(&mut socket, Message::Text(stage_event(&st).into())).await;
+    while ok {
+        tokio::select! {
+            ev = events.recv() => match ev {
+                Ok(text) => {
+                    if subs.wants(&text) {
+                        ok = send(&mut socket, Message::Text((*text).into())).await;
+                    }
+                }
+                Err(RecvError::Lagged(n)) => {
+                    st.metrics.ws_frames_dropped.fetch_add(n, Ordering::Relaxed);
+                    ok = send(&mut socket, Message::Text(json!({"type": "lagged", "skipped": n}).to_string().into())).await;
+                }
+                Err(RecvError::Closed) => break,
+            },
+            changed = images.changed() => {
+                if changed.is_err() {
+                    break;
+                }
+                let frame = images.borrow_and_update().clone();
+                if !subs.images || last_image.elapsed() < period {
+                    continue;
+                }
+                last_image = Instant::now();
+                if let Some(f) = frame {
+                    // The desired image once per change, then current and error.
+                    if let Some(d) = st.images.desired_png() {
+                        let key = std::sync::Arc::as_ptr(&d) as usize;
+                        if desired_sent != Some(key) {
+                            desired_sent = Some(key);
+                            ok = send(&mut socket, Message::Binary(ws_frame(KIND_DESIRED, f.seq, f.run_id, f.iteration, 0.0, &d).into())).await;
+                        }
+                    }
+                    if ok {
+                        ok = send(&mut socket, Message::Binary(ws_frame(KIND_CURRENT, f.seq, f.run_id, f.iteration, 0.0, &f.current).into())).await;
+                    }
+                    if ok {
+                        if let Some(e) = &f.error {
+                            ok = send(&mut socket, Message::Binary(ws_frame(KIND_ERROR, f.seq, f.run_id, f.iteration, f.error_scale, e).into())).await;
+                        }
+                    }
+                }
+            },
+            changed = state.changed() => {
+                if changed.is_err() {
+                    break;
+                }
+                state.borrow_and_update();
+                if subs.stage {
+                    ok = send(&mut socket, Message::Text(stage_event(&st).into())).await;
+                }
+            },
+            msg = socket.recv() => match msg {
+                Some(Ok(Message::Text(t))) => {
+                    match parse_subscribe(t.as_str()) {
+                        Ok(s) => {
+                            subs = s;
+                            ok = send(&mut socket, Message::Text(json!({"type": "subscribed", "topics": topics(&s)}).to_string().into())).await;
+                        }
+                        Err(e) => {
+                            ok = send(&mut socket, Message::Text(json!({"type": "error", "error": e}).to_string().into())).await;
+                        }
+                    }
+                }
+                Some(Ok(Message::Binary(_))) => {
+                    ok = send(&mut socket, Message::Text(json!({"type": "error", "error": "binary messages are not accepted"}).to_string().into())).await;
+                }
+                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
+                Some(Ok(_)) => {}
+            },
+            _ = shutdown.changed() => {
+                let _ = send(&mut socket, Message::Close(Some(axum::extract::ws::CloseFrame { code: 1001, reason: "server shutting down".into() }))).await;
+                break;
+            }
+        }
+    }
+    st.metrics.ws_clients.fetch_sub(1, Ordering::Relaxed);
+}
+
+fn topics(s: &Subs) -> Vec<&'static str> {
+    let mut v = Vec::new();
+    for (on, name) in [
+        (s.telemetry, "telemetry"),
+        (s.runs, "runs"),
+        (s.stage, "stage"),
+        (s.images, "images"),
+    ] {
+        if on {
+            v.push(name);
+        }
+    }
+    v
+}
+
+/// `{"subscribe": [topics]}` → the subscription, or a message saying what is wrong.
+fn parse_subscribe(text: &str) -> Result<Subs, String> {
+    let v: Value = serde_json::from_str(text).map_err(|e| format!("malformed JSON: {e}"))?;
+    let obj = v
+        .as_object()
+        .ok_or("expected an object {\"subscribe\": [...]}")?;
+    if let Some(k) = obj.keys().find(|k| *k != "subscribe") {
+        return Err(format!("unknown field {k:?} (expected \"subscribe\")"));
+    }
+    let list = obj
+        .get("subscribe")
+        .and_then(|l| l.as_array())
+        .ok_or("\"subscribe\" must be a list of topics")?;
+    let mut s = Subs {
+        telemetry: false,
+        runs: false,
+        stage: false,
+        images: false,
+    };
+    for t in list {
+        match t.as_str() {
+            Some("telemetry") => s.telemetry = true,
+            Some("runs") => s.runs = true,
+            Some("stage") => s.stage = true,
+            Some("images") => s.images = true,
+            _ => {
+                return Err(format!(
+                    "unknown topic {t} (telemetry, runs, stage, images)"
+                ));
+            }
+        }
+    }
+    Ok(s)
+}
