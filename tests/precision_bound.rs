@@ -26,20 +26,14 @@ fn one_step_spread_matches_the_bound() {
         median_window = 0
         lambda = 1.0
     "#;
-    let sc = ScenarioFile::parse(text)
-        .unwrap()
-        .resolve(std::path::Path::new("."))
-        .unwrap();
+    let sc = ScenarioFile::parse(text).unwrap().resolve(std::path::Path::new(".")).unwrap();
     let lab = &sc.lab;
     let texture = Arc::new(sim::texture(lab).unwrap());
     let q0 = Pose::ZERO;
     let n = 60;
     let mut est: Vec<[f64; 6]> = Vec::new();
     let mut bound = [0.0; 6];
-    let processing = Processing {
-        median_window: None,
-        gaussian_sigma: None,
-    };
+    let processing = Processing { median_window: None, gaussian_sigma: None };
     let mut proc = Processor::new(lab.truth.camera.width, lab.truth.camera.height, processing);
     for k in 0..n {
         let (mut stage, mut cam) = sim::devices(lab, texture.clone(), q0, 1000 + k);
@@ -59,13 +53,7 @@ fn one_step_spread_matches_the_bound() {
         let m = est.iter().map(|e| e[axis]).sum::<f64>() / n as f64;
         let sd = (est.iter().map(|e| (e[axis] - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
         let ratio = sd / bound[axis];
-        eprintln!(
-            "axis {axis}: spread {sd:.3e}, bound {:.3e}, ratio {ratio:.3}",
-            bound[axis]
-        );
-        assert!(
-            (0.7..=1.35).contains(&ratio),
-            "axis {axis}: spread/bound = {ratio:.3}"
-        );
+        eprintln!("axis {axis}: spread {sd:.3e}, bound {:.3e}, ratio {ratio:.3}", bound[axis]);
+        assert!((0.7..=1.35).contains(&ratio), "axis {axis}: spread/bound = {ratio:.3}");
     }
 }

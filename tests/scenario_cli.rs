@@ -11,18 +11,8 @@ fn bin() -> Command {
 
 fn scenario(path: &str, extra: &[&str]) -> Value {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let out = bin()
-        .arg("scenario")
-        .arg(root.join(path))
-        .arg("--json")
-        .args(extra)
-        .output()
-        .expect("run photoservo");
-    assert!(
-        out.status.success(),
-        "scenario {path} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = bin().arg("scenario").arg(root.join(path)).arg("--json").args(extra).output().expect("run photoservo");
+    assert!(out.status.success(), "scenario {path} failed: {}", String::from_utf8_lossy(&out.stderr));
     serde_json::from_slice(&out.stdout).expect("one JSON object")
 }
 
@@ -53,10 +43,7 @@ fn seed_fig5_converges_within_targets_in_at_most_40_iterations() {
 /// Under σ = 2 noise, each of three trials ends within 3x the precision bound on every axis.
 #[test]
 fn seed_fig5_noise_ends_within_three_bounds() {
-    let v = scenario(
-        "configs/scenarios/seed-fig5-noise.toml",
-        &["--trials", "3", "--seed", "5"],
-    );
+    let v = scenario("configs/scenarios/seed-fig5-noise.toml", &["--trials", "3", "--seed", "5"]);
     assert_eq!(v["trials"], 3);
     for t in v["per_trial"].as_array().unwrap() {
         assert_eq!(t["converged"], true, "{t}");
@@ -85,10 +72,7 @@ fn parallel_projection_converges_on_what_it_observes() {
     assert_eq!(v["converged"], true, "{v}");
     assert_eq!(v["success"], true, "{v}");
     assert!(v["precision_bound"]["z_um"].is_null(), "{v}");
-    assert!(
-        v["final_error"]["z_um"].as_f64().unwrap().abs() < 50.0,
-        "{v}"
-    );
+    assert!(v["final_error"]["z_um"].as_f64().unwrap().abs() < 50.0, "{v}");
 }
 
 /// A texture from an image file (PNG, colour converted to grey) drives the same loop.
@@ -99,21 +83,14 @@ fn texture_from_a_png_file() {
     let (w, h) = (600u32, 440u32);
     let img = image::RgbImage::from_fn(w, h, |x, y| {
         let (fx, fy) = (x as f64, y as f64);
-        let v = 128.0
-            + 50.0 * ((fx / 23.0).sin() * (fy / 17.0).cos())
-            + 30.0 * ((fx + 2.0 * fy) / 41.0).sin();
+        let v = 128.0 + 50.0 * ((fx / 23.0).sin() * (fy / 17.0).cos()) + 30.0 * ((fx + 2.0 * fy) / 41.0).sin();
         image::Rgb([v as u8, (v * 0.9) as u8, (255.0 - v) as u8])
     });
     let png = dir.join("specimen.png");
     img.save(&png).unwrap();
     let v = scenario(
         "configs/scenarios/seed-fig4.toml",
-        &[
-            "--texture",
-            png.to_str().unwrap(),
-            "--initial",
-            "100,-80,-200,0.5,0.3,-0.5",
-        ],
+        &["--texture", png.to_str().unwrap(), "--initial", "100,-80,-200,0.5,0.3,-0.5"],
     );
     assert_eq!(v["converged"], true, "{v}");
     std::fs::remove_dir_all(&dir).ok();
@@ -129,49 +106,21 @@ fn fails_naming(file: &Path, needle: &str) {
     let out = bin().arg("scenario").arg(file).output().unwrap();
     assert!(!out.status.success(), "{} should fail", file.display());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains(needle),
-        "message {err:?} does not name {needle:?}"
-    );
+    assert!(err.contains(needle), "message {err:?} does not name {needle:?}");
 }
 
 #[test]
 fn bad_scenario_files_fail_naming_the_field() {
     let dir = std::env::temp_dir().join(format!("photoservo-bad-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    fails_naming(
-        &write(&dir, "unknown.toml", "[initial]\nx_um = 1\nfoo = 2\n"),
-        "foo",
-    );
-    fails_naming(
-        &write(&dir, "range.toml", "[initial]\nrz_deg = 25\n"),
-        "initial.rz_deg",
-    );
-    fails_naming(
-        &write(&dir, "frames.toml", "[servo]\nframes = 0\n"),
-        "servo.frames",
-    );
-    fails_naming(
-        &write(&dir, "median.toml", "[servo]\nmedian_window = 4\n"),
-        "servo.median_window",
-    );
-    fails_naming(
-        &write(&dir, "texture.toml", "[lab]\ntexture = \"no-such.png\"\n"),
-        "lab.texture",
-    );
-    fails_naming(
-        &write(&dir, "type.toml", "[initial]\nx_um = \"far\"\n"),
-        "x_um",
-    );
-    fails_naming(
-        &write(&dir, "method.toml", "method = \"magic\"\n"),
-        "method",
-    );
-    let out = bin()
-        .arg("scenario")
-        .arg(dir.join("absent.toml"))
-        .output()
-        .unwrap();
+    fails_naming(&write(&dir, "unknown.toml", "[initial]\nx_um = 1\nfoo = 2\n"), "foo");
+    fails_naming(&write(&dir, "range.toml", "[initial]\nrz_deg = 25\n"), "initial.rz_deg");
+    fails_naming(&write(&dir, "frames.toml", "[servo]\nframes = 0\n"), "servo.frames");
+    fails_naming(&write(&dir, "median.toml", "[servo]\nmedian_window = 4\n"), "servo.median_window");
+    fails_naming(&write(&dir, "texture.toml", "[lab]\ntexture = \"no-such.png\"\n"), "lab.texture");
+    fails_naming(&write(&dir, "type.toml", "[initial]\nx_um = \"far\"\n"), "x_um");
+    fails_naming(&write(&dir, "method.toml", "method = \"magic\"\n"), "method");
+    let out = bin().arg("scenario").arg(dir.join("absent.toml")).output().unwrap();
     assert!(!out.status.success());
     std::fs::remove_dir_all(&dir).ok();
 }

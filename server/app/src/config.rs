@@ -22,10 +22,7 @@ pub struct ConfigError {
 }
 
 fn err<T>(field: &str, message: impl Into<String>) -> Result<T, ConfigError> {
-    Err(ConfigError {
-        field: field.to_string(),
-        message: message.into(),
-    })
+    Err(ConfigError { field: field.to_string(), message: message.into() })
 }
 
 /// A pose (or per-axis quantity) at the edge: µm and degrees.
@@ -42,24 +39,10 @@ pub struct PoseUmDeg {
 
 impl PoseUmDeg {
     pub fn to_array(&self) -> [f64; 6] {
-        [
-            self.x_um,
-            self.y_um,
-            self.z_um,
-            self.rx_deg,
-            self.ry_deg,
-            self.rz_deg,
-        ]
+        [self.x_um, self.y_um, self.z_um, self.rx_deg, self.ry_deg, self.rz_deg]
     }
     pub fn from_array(a: [f64; 6]) -> Self {
-        PoseUmDeg {
-            x_um: a[0],
-            y_um: a[1],
-            z_um: a[2],
-            rx_deg: a[3],
-            ry_deg: a[4],
-            rz_deg: a[5],
-        }
+        PoseUmDeg { x_um: a[0], y_um: a[1], z_um: a[2], rx_deg: a[3], ry_deg: a[4], rz_deg: a[5] }
     }
     pub fn to_pose(&self) -> Pose {
         Pose::from_um_deg(self.to_array())
@@ -75,10 +58,7 @@ impl PoseUmDeg {
     fn check_finite(&self, field: &str) -> Result<(), ConfigError> {
         for (i, v) in self.to_array().iter().enumerate() {
             if !v.is_finite() {
-                return err(
-                    &format!("{field}.{}", Self::FIELDS[i]),
-                    "must be a finite number",
-                );
+                return err(&format!("{field}.{}", Self::FIELDS[i]), "must be a finite number");
             }
         }
         Ok(())
@@ -87,10 +67,7 @@ impl PoseUmDeg {
         self.check_finite(field)?;
         for (i, v) in self.to_array().iter().enumerate() {
             if *v <= 0.0 {
-                return err(
-                    &format!("{field}.{}", Self::FIELDS[i]),
-                    format!("must be > 0 (got {v})"),
-                );
+                return err(&format!("{field}.{}", Self::FIELDS[i]), format!("must be > 0 (got {v})"));
             }
         }
         Ok(())
@@ -256,10 +233,7 @@ impl Method {
         match s {
             "default" => Ok(Method::Default),
             "seed" => Ok(Method::Seed),
-            _ => err(
-                field,
-                format!("unknown method {s:?} (expected \"default\" or \"seed\")"),
-            ),
+            _ => err(field, format!("unknown method {s:?} (expected \"default\" or \"seed\")")),
         }
     }
     pub fn name(&self) -> &'static str {
@@ -271,18 +245,10 @@ impl Method {
 }
 
 fn positive(v: f64, field: &str) -> Result<f64, ConfigError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(v)
-    } else {
-        err(field, format!("must be a finite number > 0 (got {v})"))
-    }
+    if v.is_finite() && v > 0.0 { Ok(v) } else { err(field, format!("must be a finite number > 0 (got {v})")) }
 }
 fn nonneg(v: f64, field: &str) -> Result<f64, ConfigError> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(v)
-    } else {
-        err(field, format!("must be a finite number >= 0 (got {v})"))
-    }
+    if v.is_finite() && v >= 0.0 { Ok(v) } else { err(field, format!("must be a finite number >= 0 (got {v})")) }
 }
 
 impl ServoConfig {
@@ -312,58 +278,35 @@ impl ServoConfig {
     pub fn resolve(&self, method: Method, prefix: &str) -> Result<ServoSettings, ConfigError> {
         let f = |name: &str| format!("{prefix}{name}");
         let seed = method == Method::Seed;
-        let law_name = self
-            .law
-            .clone()
-            .unwrap_or(if seed { "lm" } else { "gn" }.into());
+        let law_name = self.law.clone().unwrap_or(if seed { "lm" } else { "gn" }.into());
         let mu = nonneg(self.mu.unwrap_or(if seed { 1e-3 } else { 1e-4 }), &f("mu"))?;
         let adaptive = self.mu_adaptive.unwrap_or(false);
         let law = match law_name.as_str() {
             "gn" => Law::GaussNewton,
             "lm" => Law::LevenbergMarquardt {
                 mu,
-                adaptive: adaptive.then_some(AdaptiveMu {
-                    min: mu * 1e-3,
-                    max: mu * 1e4,
-                    factor: 10.0,
-                }),
+                adaptive: adaptive.then_some(AdaptiveMu { min: mu * 1e-3, max: mu * 1e4, factor: 10.0 }),
             },
             other => {
-                return err(
-                    &f("law"),
-                    format!("unknown law {other:?} (expected \"gn\" or \"lm\")"),
-                );
+                return err(&f("law"), format!("unknown law {other:?} (expected \"gn\" or \"lm\")"));
             }
         };
-        let matrix = match self
-            .matrix
-            .as_deref()
-            .unwrap_or(if seed { "desired" } else { "mean" })
-        {
+        let matrix = match self.matrix.as_deref().unwrap_or(if seed { "desired" } else { "mean" }) {
             "desired" => MatrixAt::Desired,
             "current" => MatrixAt::Current,
             "mean" => MatrixAt::Mean,
             other => {
-                return err(
-                    &f("matrix"),
-                    format!("unknown matrix {other:?} (expected desired, current or mean)"),
-                );
+                return err(&f("matrix"), format!("unknown matrix {other:?} (expected desired, current or mean)"));
             }
         };
         let depth = match self.depth.as_deref().unwrap_or("plane") {
             "plane" => DepthModel::Plane,
             "constant" => DepthModel::Constant,
             other => {
-                return err(
-                    &f("depth"),
-                    format!("unknown depth {other:?} (expected plane or constant)"),
-                );
+                return err(&f("depth"), format!("unknown depth {other:?} (expected plane or constant)"));
             }
         };
-        let lambda = positive(
-            self.lambda.unwrap_or(if seed { 0.1 } else { 1.0 }),
-            &f("lambda"),
-        )?;
+        let lambda = positive(self.lambda.unwrap_or(if seed { 0.1 } else { 1.0 }), &f("lambda"))?;
         let frames = self.frames.unwrap_or(1);
         if frames == 0 {
             return err(&f("frames"), "must be at least 1");
@@ -376,40 +319,26 @@ impl ServoConfig {
             0 | 1 => None,
             w if w % 2 == 1 && (3..=9).contains(&w) => Some(w),
             w => {
-                return err(
-                    &f("median_window"),
-                    format!("must be odd, from 3 to 9, or 0 for none (got {w})"),
-                );
+                return err(&f("median_window"), format!("must be odd, from 3 to 9, or 0 for none (got {w})"));
             }
         };
         let gaussian_sigma = match self.gaussian_sigma.unwrap_or(0.0) {
             0.0 => None,
             s if s.is_finite() && s > 0.0 && s <= 10.0 => Some(s),
             s => {
-                return err(
-                    &f("gaussian_sigma"),
-                    format!("must be in (0, 10] pixels, or 0 for none (got {s})"),
-                );
+                return err(&f("gaussian_sigma"), format!("must be in (0, 10] pixels, or 0 for none (got {s})"));
             }
         };
         let pyramid_levels = self.pyramid_levels.unwrap_or(if seed { 1 } else { 4 });
         if !(1..=6).contains(&pyramid_levels) {
-            return err(
-                &f("pyramid_levels"),
-                format!("must be 1 to 6 (got {pyramid_levels})"),
-            );
+            return err(&f("pyramid_levels"), format!("must be 1 to 6 (got {pyramid_levels})"));
         }
-        let max_step = self.max_step.unwrap_or(PoseUmDeg::from_array([
-            1000.0, 1000.0, 2000.0, 2.0, 2.0, 4.0,
-        ]));
+        let max_step = self.max_step.unwrap_or(PoseUmDeg::from_array([1000.0, 1000.0, 2000.0, 2.0, 2.0, 4.0]));
         max_step.check_positive(&f("max_step"))?;
-        let step_threshold = self.step_threshold.unwrap_or(PoseUmDeg::from_array([
-            0.002, 0.002, 0.02, 0.00005, 0.00005, 0.00002,
-        ]));
+        let step_threshold =
+            self.step_threshold.unwrap_or(PoseUmDeg::from_array([0.002, 0.002, 0.02, 0.00005, 0.00005, 0.00002]));
         step_threshold.check_positive(&f("step_threshold"))?;
-        let allowed_box = self.allowed_box.unwrap_or(PoseUmDeg::from_array([
-            3000.0, 3000.0, 3000.0, 8.0, 8.0, 15.0,
-        ]));
+        let allowed_box = self.allowed_box.unwrap_or(PoseUmDeg::from_array([3000.0, 3000.0, 3000.0, 8.0, 8.0, 15.0]));
         allowed_box.check_positive(&f("allowed_box"))?;
         let max_iterations = self.max_iterations.unwrap_or(if seed { 2000 } else { 200 });
         if max_iterations == 0 {
@@ -431,15 +360,9 @@ impl ServoConfig {
                 lambda,
                 max_step: max_step.to_si(),
                 pyramid_levels,
-                level_switch_px: positive(
-                    self.level_switch_px.unwrap_or(0.3),
-                    &f("level_switch_px"),
-                )?,
+                level_switch_px: positive(self.level_switch_px.unwrap_or(0.3), &f("level_switch_px"))?,
                 level_max_iterations: self.level_max_iterations.unwrap_or(6).max(1),
-                coarse_blur_sigma: nonneg(
-                    self.coarse_blur_sigma.unwrap_or(2.0),
-                    &f("coarse_blur_sigma"),
-                )?,
+                coarse_blur_sigma: nonneg(self.coarse_blur_sigma.unwrap_or(2.0), &f("coarse_blur_sigma"))?,
                 border: self.border_px.unwrap_or(8),
                 depth,
             },
@@ -493,32 +416,20 @@ fn geometry(
     let width = cam.width.unwrap_or(512);
     let height = cam.height.unwrap_or(512);
     if !(32..=4096).contains(&width) {
-        return err(
-            &f("width"),
-            format!("must be 32 to 4096 pixels (got {width})"),
-        );
+        return err(&f("width"), format!("must be 32 to 4096 pixels (got {width})"));
     }
     if !(32..=4096).contains(&height) {
-        return err(
-            &f("height"),
-            format!("must be 32 to 4096 pixels (got {height})"),
-        );
+        return err(&f("height"), format!("must be 32 to 4096 pixels (got {height})"));
     }
     let projection = match cam.projection.as_deref().unwrap_or("perspective") {
         "perspective" => Projection::Perspective,
         "parallel" => Projection::Parallel,
         other => {
-            return err(
-                &f("projection"),
-                format!("unknown projection {other:?} (perspective or parallel)"),
-            );
+            return err(&f("projection"), format!("unknown projection {other:?} (perspective or parallel)"));
         }
     };
     let pitch = positive(cam.pixel_um.unwrap_or(20.0), &f("pixel_um"))? * 1e-6;
-    let wd = positive(
-        cam.working_distance_mm.unwrap_or(50.0),
-        &f("working_distance_mm"),
-    )? * 1e-3;
+    let wd = positive(cam.working_distance_mm.unwrap_or(50.0), &f("working_distance_mm"))? * 1e-3;
     let p = match projection {
         Projection::Perspective => wd / pitch,
         Projection::Parallel => 1.0 / pitch,
@@ -549,17 +460,7 @@ fn geometry(
     let centre = target - axis_in_stage * wd;
     let t = -(camera_from_stage_rot * centre);
     Ok(Geometry {
-        camera: CameraModel {
-            projection,
-            intrinsics: Intrinsics {
-                px: p,
-                py: p,
-                u0,
-                v0,
-            },
-            width,
-            height,
-        },
+        camera: CameraModel { projection, intrinsics: Intrinsics { px: p, py: p, u0, v0 }, width, height },
         eye: EyeToHand {
             camera_from_stage: Isometry3::from_parts(Translation3::from(t), camera_from_stage_rot),
             pivot,
@@ -572,40 +473,23 @@ fn geometry(
 impl LabConfig {
     /// `base` resolves relative texture paths (the config file's folder).
     pub fn resolve(&self, base: &Path) -> Result<Lab, ConfigError> {
-        let texture = self.texture.as_ref().map(|p| {
-            if p.is_absolute() {
-                p.clone()
-            } else {
-                base.join(p)
-            }
-        });
+        let texture = self.texture.as_ref().map(|p| if p.is_absolute() { p.clone() } else { base.join(p) });
         if let Some(p) = &texture {
             if !p.is_file() {
                 return err("lab.texture", format!("no such file: {}", p.display()));
             }
         }
-        let thickness = nonneg(
-            self.specimen_thickness_mm.unwrap_or(0.8),
-            "lab.specimen_thickness_mm",
-        )? * 1e-3;
-        let sw = positive(
-            self.specimen_width_mm.unwrap_or(15.0),
-            "lab.specimen_width_mm",
-        )? * 1e-3;
-        let sh = positive(
-            self.specimen_height_mm.unwrap_or(11.0),
-            "lab.specimen_height_mm",
-        )? * 1e-3;
+        let thickness = nonneg(self.specimen_thickness_mm.unwrap_or(0.8), "lab.specimen_thickness_mm")? * 1e-3;
+        let sw = positive(self.specimen_width_mm.unwrap_or(15.0), "lab.specimen_width_mm")? * 1e-3;
+        let sh = positive(self.specimen_height_mm.unwrap_or(11.0), "lab.specimen_height_mm")? * 1e-3;
         let texel = positive(self.texel_um.unwrap_or(10.0), "lab.texel_um")? * 1e-6;
         if sw / texel * sh / texel > 1e8 {
             return err("lab.texel_um", "texture would exceed 10^8 texels");
         }
         let st = &self.stage;
-        let pivot = Vector3::new(
-            st.pivot_x_um.unwrap_or(0.0),
-            st.pivot_y_um.unwrap_or(0.0),
-            st.pivot_z_um.unwrap_or(0.0),
-        ) * 1e-6;
+        let pivot =
+            Vector3::new(st.pivot_x_um.unwrap_or(0.0), st.pivot_y_um.unwrap_or(0.0), st.pivot_z_um.unwrap_or(0.0))
+                * 1e-6;
         if !pivot.iter().all(|v| v.is_finite()) {
             return err("lab.stage.pivot_x_um", "pivot must be finite");
         }
@@ -613,10 +497,7 @@ impl LabConfig {
             "relative" => PivotMode::Relative,
             "fixed" => PivotMode::Fixed,
             other => {
-                return err(
-                    "lab.stage.pivot_mode",
-                    format!("unknown pivot mode {other:?} (relative or fixed)"),
-                );
+                return err("lab.stage.pivot_mode", format!("unknown pivot mode {other:?} (relative or fixed)"));
             }
         };
         let truth = geometry(&self.camera, pivot, mode, thickness, "lab.camera.")?;
@@ -627,18 +508,11 @@ impl LabConfig {
             b.pivot_y_um.unwrap_or(pivot.y * 1e6),
             b.pivot_z_um.unwrap_or(pivot.z * 1e6),
         ) * 1e-6;
-        let bthick = nonneg(
-            b.specimen_thickness_mm.unwrap_or(thickness * 1e3),
-            "lab.believed.specimen_thickness_mm",
-        )? * 1e-3;
+        let bthick =
+            nonneg(b.specimen_thickness_mm.unwrap_or(thickness * 1e3), "lab.believed.specimen_thickness_mm")? * 1e-3;
         let believed = geometry(&bcam, bpivot, mode, bthick, "lab.believed.camera.")?;
-        if believed.camera.width != truth.camera.width
-            || believed.camera.height != truth.camera.height
-        {
-            return err(
-                "lab.believed.camera.width",
-                "the believed image size must equal the camera's",
-            );
+        if believed.camera.width != truth.camera.width || believed.camera.height != truth.camera.height {
+            return err("lab.believed.camera.width", "the believed image size must equal the camera's");
         }
         let s = &self.sensor;
         let noise_sigma = nonneg(s.noise_sigma.unwrap_or(0.0), "lab.sensor.noise_sigma")?;
@@ -652,10 +526,7 @@ impl LabConfig {
             Some(Drift {
                 gain_amplitude: gain,
                 offset_amplitude: offset,
-                period_s: positive(
-                    s.drift_period_s.unwrap_or(10.0),
-                    "lab.sensor.drift_period_s",
-                )?,
+                period_s: positive(s.drift_period_s.unwrap_or(10.0), "lab.sensor.drift_period_s")?,
             })
         } else {
             None
@@ -663,11 +534,7 @@ impl LabConfig {
         let fps = positive(s.fps.unwrap_or(30.0), "lab.sensor.fps")?;
         let speed = StageSpeed {
             linear_m_s: nonneg(st.speed_mm_s.unwrap_or(0.0), "lab.stage.speed_mm_s")? * 1e-3,
-            angular_rad_s: nonneg(
-                st.angular_speed_deg_s.unwrap_or(0.0),
-                "lab.stage.angular_speed_deg_s",
-            )?
-            .to_radians(),
+            angular_rad_s: nonneg(st.angular_speed_deg_s.unwrap_or(0.0), "lab.stage.angular_speed_deg_s")?.to_radians(),
         };
         Ok(Lab {
             texture,
@@ -677,20 +544,11 @@ impl LabConfig {
             background: nonneg(self.background.unwrap_or(60.0), "lab.background")? as f32,
             truth,
             believed,
-            sensor: SensorModel {
-                noise_sigma,
-                blur_sigma_px: blur,
-                drift,
-                fps,
-                realtime: s.realtime.unwrap_or(false),
-            },
+            sensor: SensorModel { noise_sigma, blur_sigma_px: blur, drift, fps, realtime: s.realtime.unwrap_or(false) },
             sensor_seed: s.seed.unwrap_or(1),
             limits: TravelLimits::table1(),
             speed,
-            settle_timeout_s: positive(
-                st.settle_timeout_s.unwrap_or(10.0),
-                "lab.stage.settle_timeout_s",
-            )?,
+            settle_timeout_s: positive(st.settle_timeout_s.unwrap_or(10.0), "lab.stage.settle_timeout_s")?,
         })
     }
 }
@@ -752,19 +610,13 @@ impl ScenarioFile {
         let desired = self.desired.unwrap_or_default();
         desired.check_finite("desired")?;
         let lab = self.lab.resolve(base)?;
-        for (name, p) in [
-            ("initial", initial.to_pose()),
-            ("desired", desired.to_pose()),
-        ] {
+        for (name, p) in [("initial", initial.to_pose()), ("desired", desired.to_pose())] {
             if let Err(e) = lab.limits.check(&p) {
                 let axis = match &e {
                     photoservo_hw::StageError::OutOfTravel { axis, .. } => *axis,
                     _ => "x",
                 };
-                let i = photoservo_core::pose::AXES
-                    .iter()
-                    .position(|a| *a == axis)
-                    .unwrap_or(0);
+                let i = photoservo_core::pose::AXES.iter().position(|a| *a == axis).unwrap_or(0);
                 return err(&format!("{name}.{}", PoseUmDeg::FIELDS[i]), e.to_string());
             }
         }
@@ -772,10 +624,7 @@ impl ScenarioFile {
         if trials == 0 || trials > 100_000 {
             return err("trials", format!("must be 1 to 100000 (got {trials})"));
         }
-        let target = self
-            .success
-            .target
-            .unwrap_or(PoseUmDeg::from_array(SEED_FIG5_TARGET));
+        let target = self.success.target.unwrap_or(PoseUmDeg::from_array(SEED_FIG5_TARGET));
         target.check_positive("success.target")?;
         Ok(Scenario {
             description: self.description.clone().unwrap_or_default(),
@@ -784,10 +633,7 @@ impl ScenarioFile {
             trials,
             seed: self.seed.unwrap_or(1),
             target: target.to_array(),
-            success_bound_factor: nonneg(
-                self.success.bound_factor.unwrap_or(0.0),
-                "success.bound_factor",
-            )?,
+            success_bound_factor: nonneg(self.success.bound_factor.unwrap_or(0.0), "success.bound_factor")?,
             lab,
             servo: self.servo.resolve(method, "servo.")?,
         })
@@ -798,36 +644,23 @@ impl ScenarioFile {
 pub fn toml_error(text: &str, e: &toml::de::Error) -> ConfigError {
     let msg = e.message().to_string();
     let Some(span) = e.span() else {
-        return ConfigError {
-            field: "file".into(),
-            message: msg,
-        };
+        return ConfigError { field: "file".into(), message: msg };
     };
     let start = span.start.min(text.len());
     let line_no = text[..start].matches('\n').count();
     let lines: Vec<&str> = text.lines().collect();
-    let key = lines
-        .get(line_no)
-        .and_then(|l| l.split_once('='))
-        .map(|(k, _)| k.trim().to_string());
-    let section = lines[..line_no.min(lines.len())]
-        .iter()
-        .rev()
-        .find_map(|l| {
-            let t = l.trim();
-            (t.starts_with('[') && t.ends_with(']'))
-                .then(|| t.trim_matches(|c| c == '[' || c == ']').to_string())
-        });
+    let key = lines.get(line_no).and_then(|l| l.split_once('=')).map(|(k, _)| k.trim().to_string());
+    let section = lines[..line_no.min(lines.len())].iter().rev().find_map(|l| {
+        let t = l.trim();
+        (t.starts_with('[') && t.ends_with(']')).then(|| t.trim_matches(|c| c == '[' || c == ']').to_string())
+    });
     let field = match (section, key) {
         (Some(s), Some(k)) => format!("{s}.{k}"),
         (None, Some(k)) => k,
         (Some(s), None) => s,
         (None, None) => "file".into(),
     };
-    ConfigError {
-        field,
-        message: format!("{msg} (line {})", line_no + 1),
-    }
+    ConfigError { field, message: format!("{msg} (line {})", line_no + 1) }
 }
 
 /// Authentication settings of the server.
@@ -882,22 +715,14 @@ impl ServeFile {
 
     /// `base` resolves relative paths inside the file; `env_token` is PHOTOSERVO_TOKEN.
     pub fn resolve(&self, base: &Path, env_token: Option<String>) -> Result<Serve, ConfigError> {
-        let listen_s = self
-            .listen
-            .clone()
-            .unwrap_or_else(|| "127.0.0.1:8080".into());
+        let listen_s = self.listen.clone().unwrap_or_else(|| "127.0.0.1:8080".into());
         let listen: std::net::SocketAddr = match listen_s.parse() {
             Ok(a) => a,
             Err(_) => {
-                return err(
-                    "listen",
-                    format!("{listen_s:?} is not an address like 127.0.0.1:8080"),
-                );
+                return err("listen", format!("{listen_s:?} is not an address like 127.0.0.1:8080"));
             }
         };
-        let token = env_token
-            .filter(|t| !t.is_empty())
-            .or_else(|| self.auth.token.clone().filter(|t| !t.is_empty()));
+        let token = env_token.filter(|t| !t.is_empty()).or_else(|| self.auth.token.clone().filter(|t| !t.is_empty()));
         if let Some(t) = &token {
             if t.len() < 16 {
                 return err("auth.token", "must be at least 16 characters");
@@ -912,10 +737,7 @@ impl ServeFile {
                 ),
             );
         }
-        let rate = positive(
-            self.stream.image_rate_hz.unwrap_or(10.0),
-            "stream.image_rate_hz",
-        )?;
+        let rate = positive(self.stream.image_rate_hz.unwrap_or(10.0), "stream.image_rate_hz")?;
         if rate > 60.0 {
             return err("stream.image_rate_hz", "must be at most 60");
         }
@@ -926,14 +748,10 @@ impl ServeFile {
             return err("initial", e.to_string());
         }
         // Validate the run defaults now, so that a bad file fails at start-up.
-        self.servo
-            .resolve(self.servo.method(Method::Default, "servo.")?, "servo.")?;
+        self.servo.resolve(self.servo.method(Method::Default, "servo.")?, "servo.")?;
         Ok(Serve {
             listen,
-            data_dir: self
-                .data_dir
-                .clone()
-                .unwrap_or_else(|| PathBuf::from("data")),
+            data_dir: self.data_dir.clone().unwrap_or_else(|| PathBuf::from("data")),
             initial: initial.to_pose(),
             token,
             image_rate_hz: rate,

@@ -7,11 +7,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(
-    name = "photoservo",
-    version,
-    about = "6-DoF photometric visual servoing of a hexapod under a microscope"
-)]
+#[command(name = "photoservo", version, about = "6-DoF photometric visual servoing of a hexapod under a microscope")]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
@@ -46,11 +42,7 @@ enum Command {
         #[arg(long, value_name = "OUT")]
         csv: Option<PathBuf>,
         /// Initial pose: x_um,y_um,z_um,rx_deg,ry_deg,rz_deg.
-        #[arg(
-            long,
-            value_name = "x_um,y_um,z_um,rx_deg,ry_deg,rz_deg",
-            allow_hyphen_values = true
-        )]
+        #[arg(long, value_name = "x_um,y_um,z_um,rx_deg,ry_deg,rz_deg", allow_hyphen_values = true)]
         initial: Option<String>,
         /// Specimen texture (PNG or JPEG).
         #[arg(long, value_name = "PATH")]
@@ -77,10 +69,7 @@ fn parse_initial(s: &str) -> anyhow::Result<PoseUmDeg> {
         .collect::<Result<_, _>>()
         .with_context(|| format!("--initial: {s:?} is not six comma-separated numbers"))?;
     if v.len() != 6 {
-        bail!(
-            "--initial: expected 6 values x_um,y_um,z_um,rx_deg,ry_deg,rz_deg, got {}",
-            v.len()
-        );
+        bail!("--initial: expected 6 values x_um,y_um,z_um,rx_deg,ry_deg,rz_deg, got {}", v.len());
     }
     Ok(PoseUmDeg::from_array([v[0], v[1], v[2], v[3], v[4], v[5]]))
 }
@@ -88,33 +77,10 @@ fn parse_initial(s: &str) -> anyhow::Result<PoseUmDeg> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Some(Command::Scenario {
-            file,
-            json,
-            csv,
-            initial,
-            texture,
-            noise_sigma,
-            seed,
-            trials,
-            method,
-        }) => scenario(
-            file,
-            json,
-            csv,
-            initial,
-            texture,
-            noise_sigma,
-            seed,
-            trials,
-            method,
-        ),
-        Some(Command::Serve {
-            config,
-            listen,
-            static_dir,
-            data_dir,
-        }) => serve(config, listen, static_dir, data_dir),
+        Some(Command::Scenario { file, json, csv, initial, texture, noise_sigma, seed, trials, method }) => {
+            scenario(file, json, csv, initial, texture, noise_sigma, seed, trials, method)
+        }
+        Some(Command::Serve { config, listen, static_dir, data_dir }) => serve(config, listen, static_dir, data_dir),
         None => serve(None, None, None, None),
     };
     match result {
@@ -138,8 +104,7 @@ fn scenario(
     trials: Option<usize>,
     method: Option<String>,
 ) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(&file)
-        .with_context(|| format!("cannot read {}", file.display()))?;
+    let text = std::fs::read_to_string(&file).with_context(|| format!("cannot read {}", file.display()))?;
     let mut sf = ScenarioFile::parse(&text).with_context(|| format!("{}", file.display()))?;
     if let Some(s) = initial {
         sf.initial = Some(parse_initial(&s)?);
@@ -161,13 +126,8 @@ fn scenario(
         sf.method = Some(m);
     }
     let base = file.parent().map(|p| p.to_path_buf()).unwrap_or_default();
-    let sc = sf
-        .resolve(&base)
-        .with_context(|| format!("{}", file.display()))?;
-    let name = file
-        .file_name()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
+    let sc = sf.resolve(&base).with_context(|| format!("{}", file.display()))?;
+    let name = file.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let report = photoservo::scenario::run(&sc, &name)?;
     if let Some(out) = csv {
         std::fs::write(&out, report.csv(sc.servo.period_s))
@@ -191,17 +151,13 @@ fn serve(
     let default = PathBuf::from("configs/sim.toml");
     let (file, text) = match config {
         Some(p) => {
-            let t = std::fs::read_to_string(&p)
-                .with_context(|| format!("cannot read {}", p.display()))?;
+            let t = std::fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
             (Some(p), t)
         }
         None if default.is_file() => (Some(default.clone()), std::fs::read_to_string(&default)?),
         None => (None, String::new()),
     };
-    let name = file
-        .as_ref()
-        .map(|p| p.display().to_string())
-        .unwrap_or_else(|| "built-in defaults".into());
+    let name = file.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "built-in defaults".into());
     let mut sf = ServeFile::parse(&text).with_context(|| name.clone())?;
     if let Some(l) = listen {
         sf.listen = Some(l);
@@ -209,32 +165,14 @@ fn serve(
     if let Some(d) = data_dir {
         sf.data_dir = Some(d);
     }
-    let base = file
-        .as_ref()
-        .and_then(|p| p.parent().map(|d| d.to_path_buf()))
-        .unwrap_or_default();
-    let cfg = sf
-        .resolve(&base, std::env::var("PHOTOSERVO_TOKEN").ok())
-        .with_context(|| name.clone())?;
+    let base = file.as_ref().and_then(|p| p.parent().map(|d| d.to_path_buf())).unwrap_or_default();
+    let cfg = sf.resolve(&base, std::env::var("PHOTOSERVO_TOKEN").ok()).with_context(|| name.clone())?;
     let static_dir = static_dir.unwrap_or_else(|| {
         let here = PathBuf::from("static");
-        if here.is_dir() {
-            here
-        } else {
-            PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/static"))
-        }
+        if here.is_dir() { here } else { PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/static")) }
     });
     let texture = std::sync::Arc::new(photoservo::sim::texture(&cfg.lab)?);
-    let (stage, camera) =
-        photoservo::sim::devices(&cfg.lab, texture, cfg.initial, cfg.lab.sensor_seed);
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()?;
-    rt.block_on(photoservo::server::serve(
-        cfg,
-        Box::new(stage),
-        Box::new(camera),
-        static_dir,
-    ))
+    let (stage, camera) = photoservo::sim::devices(&cfg.lab, texture, cfg.initial, cfg.lab.sensor_seed);
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    rt.block_on(photoservo::server::serve(cfg, Box::new(stage), Box::new(camera), static_dir))
 }

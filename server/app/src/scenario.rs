@@ -37,9 +37,7 @@ pub struct TrialResult {
 /// Per-frame noise σ the precision bound assumes: configured, or the simulated sensor's σ
 /// with 8-bit quantisation counted as noise of variance 1/12.
 pub fn bound_sigma(sc: &Scenario) -> f64 {
-    sc.servo
-        .noise_sigma
-        .unwrap_or_else(|| (sc.lab.sensor.noise_sigma.powi(2) + 1.0 / 12.0).sqrt())
+    sc.servo.noise_sigma.unwrap_or_else(|| (sc.lab.sensor.noise_sigma.powi(2) + 1.0 / 12.0).sqrt())
 }
 
 pub fn median(v: &mut [f64]) -> f64 {
@@ -48,11 +46,7 @@ pub fn median(v: &mut [f64]) -> f64 {
     }
     v.sort_by(|a, b| a.total_cmp(b));
     let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
+    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
 }
 
 /// Runs one trial from `initial`.
@@ -63,16 +57,10 @@ pub fn run_trial(
     trial: usize,
 ) -> anyhow::Result<TrialResult> {
     let lab = &sc.lab;
-    let seed = lab
-        .sensor_seed
-        .wrapping_add(sc.seed.wrapping_mul(1000))
-        .wrapping_add(trial as u64);
+    let seed = lab.sensor_seed.wrapping_add(sc.seed.wrapping_mul(1000)).wrapping_add(trial as u64);
     let (mut stage, mut cam) = sim::devices(lab, texture, sc.desired, seed);
     let (w, h) = cam.size();
-    let processing = Processing {
-        median_window: sc.servo.median_window,
-        gaussian_sigma: sc.servo.gaussian_sigma,
-    };
+    let processing = Processing { median_window: sc.servo.median_window, gaussian_sigma: sc.servo.gaussian_sigma };
     let mut proc = Processor::new(w, h, processing);
     stage.move_to(&sc.desired)?;
     stage.wait_settled(Duration::from_secs_f64(lab.settle_timeout_s))?;
@@ -83,11 +71,8 @@ pub fn run_trial(
     stage.move_to(&initial)?;
     stage.wait_settled(Duration::from_secs_f64(lab.settle_timeout_s))?;
     let mut monitor = Monitor::new(sc.servo.stop, sc.servo.divergence);
-    let cfg = LoopConfig {
-        frames: sc.servo.frames,
-        bound,
-        settle_timeout: Duration::from_secs_f64(lab.settle_timeout_s),
-    };
+    let cfg =
+        LoopConfig { frames: sc.servo.frames, bound, settle_timeout: Duration::from_secs_f64(lab.settle_timeout_s) };
     let mut telemetry = Vec::with_capacity(sc.servo.stop.max_iterations);
     let outcome = servo_loop::run(
         &mut stage,
@@ -112,8 +97,7 @@ pub fn run_trial(
     let err = final_error.to_um_deg();
     let bound_edge = Pose::from_array(bound).to_um_deg();
     let success = matches!(outcome, Outcome::Converged(_))
-        && (0..6)
-            .all(|i| err[i].abs() <= sc.target[i].max(sc.success_bound_factor * bound_edge[i]));
+        && (0..6).all(|i| err[i].abs() <= sc.target[i].max(sc.success_bound_factor * bound_edge[i]));
     Ok(TrialResult {
         initial,
         iterations: telemetry.len(),
@@ -163,20 +147,13 @@ pub fn run(sc: &Scenario, name: &str) -> anyhow::Result<Report> {
             let done = k + 1;
             let ok = trials.iter().filter(|t| t.success).count();
             let left = start.elapsed().as_secs_f64() / done as f64 * (sc.trials - done) as f64;
-            eprint!(
-                "\rtrials {done}/{}  success {ok}/{done}  ~{left:.0} s left   ",
-                sc.trials
-            );
+            eprint!("\rtrials {done}/{}  success {ok}/{done}  ~{left:.0} s left   ", sc.trials);
         }
     }
     if tty {
         eprintln!();
     }
-    Ok(Report {
-        trials,
-        method: sc.servo.method,
-        name: name.to_string(),
-    })
+    Ok(Report { trials, method: sc.servo.method, name: name.to_string() })
 }
 
 fn pose_json(a: [f64; 6]) -> Value {
@@ -213,26 +190,14 @@ impl Report {
         let mut abs_err = [0.0; 6];
         let mut max_err = [0.0f64; 6];
         for i in 0..6 {
-            let mut col: Vec<f64> = self
-                .trials
-                .iter()
-                .map(|t| t.final_error.to_um_deg()[i].abs())
-                .collect();
+            let mut col: Vec<f64> = self.trials.iter().map(|t| t.final_error.to_um_deg()[i].abs()).collect();
             max_err[i] = col.iter().cloned().fold(0.0, f64::max);
             abs_err[i] = median(&mut col);
         }
         let mut its: Vec<f64> = self.trials.iter().map(|t| t.iterations as f64).collect();
         let mut rms: Vec<f64> = self.trials.iter().map(|t| t.image_error_rms).collect();
-        let mut ms: Vec<f64> = self
-            .trials
-            .iter()
-            .flat_map(|t| t.telemetry.iter().map(|i| i.total_ms))
-            .collect();
-        let mut cms: Vec<f64> = self
-            .trials
-            .iter()
-            .flat_map(|t| t.telemetry.iter().map(|i| i.compute_ms))
-            .collect();
+        let mut ms: Vec<f64> = self.trials.iter().flat_map(|t| t.telemetry.iter().map(|i| i.total_ms)).collect();
+        let mut cms: Vec<f64> = self.trials.iter().flat_map(|t| t.telemetry.iter().map(|i| i.compute_ms)).collect();
         json!({
             "scenario": self.name,
             "method": self.method.name(),
@@ -266,11 +231,8 @@ impl Report {
                 j["converged_count"],
                 j["iterations_median"]
             );
-            let _ = writeln!(
-                s,
-                "{:<4} {:>16} {:>16} {:>16}",
-                "axis", "median |error|", "max |error|", "precision bound"
-            );
+            let _ =
+                writeln!(s, "{:<4} {:>16} {:>16} {:>16}", "axis", "median |error|", "max |error|", "precision bound");
             let names = ["x", "y", "z", "rx", "ry", "rz"];
             for (i, name) in names.iter().enumerate() {
                 let k = PoseUmDeg::FIELDS[i];
@@ -302,20 +264,12 @@ impl Report {
             t.iterations,
             t.success
         );
-        let _ = writeln!(
-            s,
-            "{:<4} {:>16} {:>16}",
-            "axis", "final error", "precision bound"
-        );
+        let _ = writeln!(s, "{:<4} {:>16} {:>16}", "axis", "final error", "precision bound");
         let e = t.final_error.to_um_deg();
         let b = Pose::from_array(t.bound).to_um_deg();
         for (i, name) in ["x", "y", "z", "rx", "ry", "rz"].iter().enumerate() {
             let unit = if i < 3 { "um" } else { "deg" };
-            let _ = writeln!(
-                s,
-                "{:<4} {:>12.5} {unit:<3} {:>12.5} {unit:<3}",
-                name, e[i], b[i]
-            );
+            let _ = writeln!(s, "{:<4} {:>12.5} {unit:<3} {:>12.5} {unit:<3}", name, e[i], b[i]);
         }
         let _ = writeln!(
             s,

@@ -210,9 +210,7 @@ pub fn run(
         stage.move_to(&target)?;
         // Wait for the stage, but let a halt through at once.
         let settle_start = Instant::now();
-        while let MotionState::Moving | MotionState::Calibrating | MotionState::Referencing =
-            stage.motion()?
-        {
+        while let MotionState::Moving | MotionState::Calibrating | MotionState::Referencing = stage.motion()? {
             if poll() == Control::Stop {
                 return Ok(Outcome::Stopped);
             }

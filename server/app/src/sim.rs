@@ -12,28 +12,14 @@ use std::sync::Arc;
 pub fn texture(lab: &Lab) -> Result<Texture, TextureError> {
     match &lab.texture {
         Some(p) => texture::from_file(p, lab.specimen_m.0, lab.specimen_m.1),
-        None => Ok(texture::procedural(
-            lab.texture_seed,
-            lab.specimen_m.0,
-            lab.specimen_m.1,
-            lab.texel_m,
-        )),
+        None => Ok(texture::procedural(lab.texture_seed, lab.specimen_m.0, lab.specimen_m.1, lab.texel_m)),
     }
 }
 
 /// The simulated stage (at `initial`) and a camera that watches it.
-pub fn devices(
-    lab: &Lab,
-    texture: Arc<Texture>,
-    initial: Pose,
-    camera_seed: u64,
-) -> (SimStage, SimCamera) {
+pub fn devices(lab: &Lab, texture: Arc<Texture>, initial: Pose, camera_seed: u64) -> (SimStage, SimCamera) {
     let stage = SimStage::new(lab.limits, lab.speed, initial);
-    let scene = Arc::new(SimScene {
-        truth: lab.truth,
-        texture: (*texture).clone(),
-        background: lab.background,
-    });
+    let scene = Arc::new(SimScene { truth: lab.truth, texture: (*texture).clone(), background: lab.background });
     let cam = SimCamera::new(scene, lab.sensor, Box::new(stage.handle()), camera_seed);
     (stage, cam)
 }

@@ -20,15 +20,10 @@ fn texture() -> Texture {
     for j in 0..h {
         for i in 0..w {
             let (x, y) = (i as f32 * 0.05, j as f32 * 0.043);
-            img.data[j * w + i] =
-                128.0 + 40.0 * (x.sin() * y.cos()) + 20.0 * (0.37 * x + 0.21 * y).sin();
+            img.data[j * w + i] = 128.0 + 40.0 * (x.sin() * y.cos()) + 20.0 * (0.37 * x + 0.21 * y).sin();
         }
     }
-    Texture {
-        image: img,
-        texel_x: 10e-6,
-        texel_y: 10e-6,
-    }
+    Texture { image: img, texel_x: 10e-6, texel_y: 10e-6 }
 }
 
 fn geometry() -> Geometry {
@@ -40,12 +35,7 @@ fn geometry() -> Geometry {
     Geometry {
         camera: CameraModel {
             projection: Projection::Perspective,
-            intrinsics: Intrinsics {
-                px: 2500.0,
-                py: 2500.0,
-                u0: 255.5,
-                v0: 255.5,
-            },
+            intrinsics: Intrinsics { px: 2500.0, py: 2500.0, u0: 255.5, v0: 255.5 },
             width: 512,
             height: 512,
         },
@@ -60,10 +50,7 @@ fn geometry() -> Geometry {
 
 fn params(matrix: MatrixAt) -> ServoParams {
     ServoParams {
-        law: Law::LevenbergMarquardt {
-            mu: 1e-3,
-            adaptive: None,
-        },
+        law: Law::LevenbergMarquardt { mu: 1e-3, adaptive: None },
         matrix,
         lambda: 0.1,
         max_step: [1e-3, 1e-3, 2e-3, 0.03, 0.03, 0.06],
@@ -81,12 +68,7 @@ fn bench(c: &mut Criterion) {
     let tex = texture();
     let cam = g.camera;
     let q0 = Pose::ZERO;
-    let q = Pose {
-        x: 20e-6,
-        y: -10e-6,
-        rz: 0.002,
-        ..Pose::ZERO
-    };
+    let q = Pose { x: 20e-6, y: -10e-6, rz: 0.002, ..Pose::ZERO };
     let mut des = ImageF32::new(512, 512);
     render(&cam, &g.camera_from_specimen(&q0), &tex, 60.0, &mut des);
     let mut cur = ImageF32::new(512, 512);
@@ -97,15 +79,7 @@ fn bench(c: &mut Criterion) {
     let depth = cam.depth_field(&g.camera_from_specimen(&q0));
 
     c.bench_function("render 512x512", |b| {
-        b.iter(|| {
-            render(
-                &cam,
-                &g.camera_from_specimen(black_box(&q)),
-                &tex,
-                60.0,
-                &mut cur,
-            )
-        })
+        b.iter(|| render(&cam, &g.camera_from_specimen(black_box(&q)), &tex, 60.0, &mut cur))
     });
     let small = Texture {
         image: ImageF32::from_vec(375, 275, (0..375 * 275).map(|i| (i % 251) as f32).collect()),
@@ -113,36 +87,13 @@ fn bench(c: &mut Criterion) {
         texel_y: 40e-6,
     };
     c.bench_function("render 512x512, 400 kB texture (cache-resident)", |b| {
-        b.iter(|| {
-            render(
-                &cam,
-                &g.camera_from_specimen(black_box(&q)),
-                &small,
-                60.0,
-                &mut cur,
-            )
-        })
+        b.iter(|| render(&cam, &g.camera_from_specimen(black_box(&q)), &small, 60.0, &mut cur))
     });
-    c.bench_function("median 3x3", |b| {
-        b.iter(|| median(black_box(&cur), 3, &mut filt, &mut scratch))
-    });
-    c.bench_function("gradient (5-point)", |b| {
-        b.iter(|| gradient(black_box(&filt), &mut gx, &mut gy))
-    });
+    c.bench_function("median 3x3", |b| b.iter(|| median(black_box(&cur), 3, &mut filt, &mut scratch)));
+    c.bench_function("gradient (5-point)", |b| b.iter(|| gradient(black_box(&filt), &mut gx, &mut gy)));
     let mut ne = NormalEquations::default();
     c.bench_function("interaction matrix + normal equations", |b| {
-        b.iter(|| {
-            accumulate(
-                &cam,
-                &depth,
-                &roi,
-                &gx,
-                &gy,
-                black_box(&filt),
-                &des,
-                &mut ne,
-            )
-        })
+        b.iter(|| accumulate(&cam, &depth, &roi, &gx, &gy, black_box(&filt), &des, &mut ne))
     });
     let m = g.eye.camera_twist_from_pose_rate(&q);
     let hl = ne.h;
@@ -154,35 +105,18 @@ fn bench(c: &mut Criterion) {
     });
     let h: Matrix6<f64> = m.transpose() * hl * m;
     let jte: Vector6<f64> = -(m.transpose() * ne.g);
-    c.bench_function("solve (eq. 15)", |b| {
-        b.iter(|| control::step(black_box(&h), black_box(&jte), 1e-3, 0.1))
-    });
+    c.bench_function("solve (eq. 15)", |b| b.iter(|| control::step(black_box(&h), black_box(&jte), 1e-3, 0.1)));
 
-    for (name, matrix) in [
-        ("desired", MatrixAt::Desired),
-        ("mean", MatrixAt::Mean),
-        ("current", MatrixAt::Current),
-    ] {
+    for (name, matrix) in [("desired", MatrixAt::Desired), ("mean", MatrixAt::Mean), ("current", MatrixAt::Current)] {
         let mut servo = Servo::new(params(matrix), g, &des, q0);
-        c.bench_function(&format!("step, matrix at {name}"), |b| {
-            b.iter(|| servo.step(black_box(&filt), &q))
+        c.bench_function(&format!("step, matrix at {name}"), |b| b.iter(|| servo.step(black_box(&filt), &q)));
+        c.bench_function(&format!("render + median 3x3 + step, matrix at {name}"), |b| {
+            b.iter(|| {
+                render(&cam, &g.camera_from_specimen(black_box(&q)), &tex, 60.0, &mut cur);
+                median(&cur, 3, &mut filt, &mut scratch);
+                servo.step(&filt, &q)
+            })
         });
-        c.bench_function(
-            &format!("render + median 3x3 + step, matrix at {name}"),
-            |b| {
-                b.iter(|| {
-                    render(
-                        &cam,
-                        &g.camera_from_specimen(black_box(&q)),
-                        &tex,
-                        60.0,
-                        &mut cur,
-                    );
-                    median(&cur, 3, &mut filt, &mut scratch);
-                    servo.step(&filt, &q)
-                })
-            },
-        );
     }
 }
 

@@ -81,17 +81,7 @@ impl CameraModel {
                 kmat * m
             }
             Projection::Parallel => {
-                let m = Matrix3::new(
-                    r[(0, 0)],
-                    r[(0, 1)],
-                    t.x,
-                    r[(1, 0)],
-                    r[(1, 1)],
-                    t.y,
-                    0.0,
-                    0.0,
-                    1.0,
-                );
+                let m = Matrix3::new(r[(0, 0)], r[(0, 1)], t.x, r[(1, 0)], r[(1, 1)], t.y, 0.0, 0.0, 1.0);
                 kmat * m
             }
         }
@@ -102,16 +92,8 @@ impl CameraModel {
         let n = camera_from_plane.rotation * Vector3::z();
         let d = n.dot(&camera_from_plane.translation.vector);
         match self.projection {
-            Projection::Perspective => DepthField {
-                a: n.x / d,
-                b: n.y / d,
-                c: n.z / d,
-            },
-            Projection::Parallel => DepthField {
-                a: -n.x / n.z,
-                b: -n.y / n.z,
-                c: d / n.z,
-            },
+            Projection::Perspective => DepthField { a: n.x / d, b: n.y / d, c: n.z / d },
+            Projection::Parallel => DepthField { a: -n.x / n.z, b: -n.y / n.z, c: d / n.z },
         }
     }
 
@@ -121,12 +103,7 @@ impl CameraModel {
         let k = &self.intrinsics;
         CameraModel {
             projection: self.projection,
-            intrinsics: Intrinsics {
-                px: k.px / 2.0,
-                py: k.py / 2.0,
-                u0: (k.u0 - 0.5) / 2.0,
-                v0: (k.v0 - 0.5) / 2.0,
-            },
+            intrinsics: Intrinsics { px: k.px / 2.0, py: k.py / 2.0, u0: (k.u0 - 0.5) / 2.0, v0: (k.v0 - 0.5) / 2.0 },
             width: self.width / 2,
             height: self.height / 2,
         }
@@ -137,16 +114,8 @@ impl DepthField {
     /// A constant depth Z* under the given projection.
     pub fn constant(projection: Projection, z: f64) -> Self {
         match projection {
-            Projection::Perspective => DepthField {
-                a: 0.0,
-                b: 0.0,
-                c: 1.0 / z,
-            },
-            Projection::Parallel => DepthField {
-                a: 0.0,
-                b: 0.0,
-                c: z,
-            },
+            Projection::Perspective => DepthField { a: 0.0, b: 0.0, c: 1.0 / z },
+            Projection::Parallel => DepthField { a: 0.0, b: 0.0, c: z },
         }
     }
     #[inline]

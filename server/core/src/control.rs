@@ -16,10 +16,7 @@ use nalgebra::{Matrix6, SymmetricEigen, Vector6};
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Law {
     GaussNewton,
-    LevenbergMarquardt {
-        mu: f64,
-        adaptive: Option<AdaptiveMu>,
-    },
+    LevenbergMarquardt { mu: f64, adaptive: Option<AdaptiveMu> },
 }
 
 /// μ ← μ · factor when the cost rose, μ ← μ / factor when it fell, within [min, max].
@@ -32,11 +29,7 @@ pub struct AdaptiveMu {
 
 impl AdaptiveMu {
     pub fn update(&self, mu: f64, cost_rose: bool) -> f64 {
-        let m = if cost_rose {
-            mu * self.factor
-        } else {
-            mu / self.factor
-        };
+        let m = if cost_rose { mu * self.factor } else { mu / self.factor };
         m.clamp(self.min, self.max)
     }
 }
@@ -57,11 +50,7 @@ pub fn solve_psd(a: &Matrix6<f64>, b: &Vector6<f64>) -> Vector6<f64> {
     let mut d = Vector6::zeros();
     for i in 0..6 {
         let aii = a[(i, i)];
-        d[i] = if aii > 0.0 && aii.is_finite() {
-            1.0 / aii.sqrt()
-        } else {
-            0.0
-        };
+        d[i] = if aii > 0.0 && aii.is_finite() { 1.0 / aii.sqrt() } else { 0.0 };
     }
     let mut s = *a;
     for i in 0..6 {
@@ -147,13 +136,10 @@ mod tests {
     fn spd(seed: u64) -> Matrix6<f64> {
         let mut x = seed;
         let mut next = || {
-            x = x
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
         };
-        let j =
-            nalgebra::SMatrix::<f64, 20, 6>::from_fn(|_, c| next() * if c < 3 { 1e5 } else { 1e3 });
+        let j = nalgebra::SMatrix::<f64, 20, 6>::from_fn(|_, c| next() * if c < 3 { 1e5 } else { 1e3 });
         j.transpose() * j
     }
 
@@ -171,8 +157,7 @@ mod tests {
     /// a parallel camera tilted 1°) gets the smallest physical share of the motion.
     #[test]
     fn rank_deficient_solve_takes_the_smallest_physical_step() {
-        let mut j =
-            nalgebra::SMatrix::<f64, 20, 6>::from_fn(|r, c| ((r * 7 + c * 13) % 11) as f64 - 5.0);
+        let mut j = nalgebra::SMatrix::<f64, 20, 6>::from_fn(|r, c| ((r * 7 + c * 13) % 11) as f64 - 5.0);
         let ycol = j.column(1).into_owned();
         j.set_column(2, &(ycol * 0.017));
         let a = j.transpose() * j;
@@ -189,10 +174,6 @@ mod tests {
         let mut s = Vector6::new(2e-3, -1e-3, 0.0, 0.01, 0.0, 0.0);
         let k = saturate(&mut s, &[1e-3, 1e-3, 1e-3, 0.1, 0.1, 0.1]);
         assert!((k - 0.5).abs() < 1e-12);
-        assert!(
-            (s[0] - 1e-3).abs() < 1e-15
-                && (s[1] + 0.5e-3).abs() < 1e-15
-                && (s[3] - 0.005).abs() < 1e-15
-        );
+        assert!((s[0] - 1e-3).abs() < 1e-15 && (s[1] + 0.5e-3).abs() < 1e-15 && (s[3] - 0.005).abs() < 1e-15);
     }
 }

@@ -50,14 +50,8 @@ pub enum StopReason {
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum DivergeReason {
-    CostRising {
-        iterations: usize,
-    },
-    LeftBox {
-        axis: &'static str,
-        error: f64,
-        limit: f64,
-    },
+    CostRising { iterations: usize },
+    LeftBox { axis: &'static str, error: f64, limit: f64 },
 }
 
 impl std::fmt::Display for DivergeReason {
@@ -72,10 +66,7 @@ impl std::fmt::Display for DivergeReason {
                 } else {
                     (error * 1e6, limit * 1e6, "um")
                 };
-                write!(
-                    f,
-                    "pose error on {axis} is {e:.3} {unit}, outside the allowed ±{l:.3} {unit}"
-                )
+                write!(f, "pose error on {axis} is {e:.3} {unit}, outside the allowed ±{l:.3} {unit}")
             }
         }
     }
@@ -108,14 +99,7 @@ pub struct Monitor {
 
 impl Monitor {
     pub fn new(stop: StopCriteria, divergence: DivergenceCriteria) -> Self {
-        Monitor {
-            stop,
-            divergence,
-            iterations: 0,
-            small: 0,
-            rising: 0,
-            last_rms: None,
-        }
+        Monitor { stop, divergence, iterations: 0, small: 0, rising: 0, last_rms: None }
     }
 
     pub fn iterations(&self) -> usize {
@@ -128,11 +112,7 @@ impl Monitor {
         if let Some(b) = &self.divergence.allowed_box {
             for i in 0..6 {
                 if err[i].abs() > b[i] || !err[i].is_finite() {
-                    return Verdict::Diverged(DivergeReason::LeftBox {
-                        axis: AXES[i],
-                        error: err[i],
-                        limit: b[i],
-                    });
+                    return Verdict::Diverged(DivergeReason::LeftBox { axis: AXES[i], error: err[i], limit: b[i] });
                 }
             }
         }
@@ -144,11 +124,8 @@ impl Monitor {
             }
         }
         self.last_rms = Some(o.rms);
-        if self.divergence.rising_iterations > 0 && self.rising >= self.divergence.rising_iterations
-        {
-            return Verdict::Diverged(DivergeReason::CostRising {
-                iterations: self.rising,
-            });
+        if self.divergence.rising_iterations > 0 && self.rising >= self.divergence.rising_iterations {
+            return Verdict::Diverged(DivergeReason::CostRising { iterations: self.rising });
         }
         if o.fine {
             if let Some(c) = self.stop.cost_threshold {
@@ -157,11 +134,7 @@ impl Monitor {
                 }
             }
             let small = (0..6).all(|i| {
-                let b = if o.bound[i].is_finite() {
-                    o.bound[i]
-                } else {
-                    0.0
-                };
+                let b = if o.bound[i].is_finite() { o.bound[i] } else { 0.0 };
                 let t = self.stop.step_threshold[i].max(self.stop.bound_factor * b);
                 o.step[i].abs() < t
             });

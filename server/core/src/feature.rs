@@ -26,14 +26,7 @@ use crate::image::ImageF32;
 use nalgebra::{Matrix6, Vector6};
 
 /// One interaction row (eq. 13), in f64, for reference and tests.
-pub fn interaction_row(
-    projection: Projection,
-    ix: f64,
-    iy: f64,
-    x: f64,
-    y: f64,
-    depth: f64,
-) -> [f64; 6] {
+pub fn interaction_row(projection: Projection, ix: f64, iy: f64, x: f64, y: f64, depth: f64) -> [f64; 6] {
     match projection {
         Projection::Perspective => {
             let iz = depth;
@@ -70,13 +63,7 @@ pub struct NormalEquations {
 
 impl Default for NormalEquations {
     fn default() -> Self {
-        NormalEquations {
-            h: Matrix6::zeros(),
-            g: Vector6::zeros(),
-            cost: 0.0,
-            grad2: 0.0,
-            n: 0,
-        }
+        NormalEquations { h: Matrix6::zeros(), g: Vector6::zeros(), cost: 0.0, grad2: 0.0, n: 0 }
     }
 }
 
@@ -127,12 +114,7 @@ struct RowAcc {
 
 impl RowAcc {
     fn new() -> Self {
-        RowAcc {
-            h: [[0.0; LANES]; 21],
-            g: [[0.0; LANES]; 6],
-            cost: [0.0; LANES],
-            grad2: [0.0; LANES],
-        }
+        RowAcc { h: [[0.0; LANES]; 21], g: [[0.0; LANES]; 6], cost: [0.0; LANES], grad2: [0.0; LANES] }
     }
 
     /// Adds eight pixels: gradients in grey levels per pixel, x normalised, depth term, error.
@@ -220,12 +202,7 @@ pub fn accumulate(
         let y = (v as f64 - k.v0) / k.py;
         let dc = (depth.b * y + depth.c) as f32;
         let r = v * w + roi.x0..v * w + roi.x1;
-        let (rgx, rgy, rc, rd) = (
-            &gx.data[r.clone()],
-            &gy.data[r.clone()],
-            &cur.data[r.clone()],
-            &des.data[r],
-        );
+        let (rgx, rgy, rc, rd) = (&gx.data[r.clone()], &gy.data[r.clone()], &cur.data[r.clone()], &des.data[r]);
         let mut acc = RowAcc::new();
         let mut i = 0;
         while i < n {
@@ -261,13 +238,7 @@ pub fn accumulate(
             m += 1;
         }
     }
-    *out = NormalEquations {
-        h: hm,
-        g: Vector6::from(g),
-        cost,
-        grad2,
-        n: roi.count(),
-    };
+    *out = NormalEquations { h: hm, g: Vector6::from(g), cost, grad2, n: roi.count() };
 }
 
 /// The interaction rows of the desired image, stored once (six planes over the ROI) so that
@@ -282,13 +253,7 @@ pub struct DesiredRows {
 
 impl DesiredRows {
     /// Precomputes L* over `roi` from the desired image's gradient.
-    pub fn new(
-        cam: &CameraModel,
-        depth: &DepthField,
-        roi: &Roi,
-        gx: &ImageF32,
-        gy: &ImageF32,
-    ) -> Self {
+    pub fn new(cam: &CameraModel, depth: &DepthField, roi: &Roi, gx: &ImageF32, gy: &ImageF32) -> Self {
         let k = &cam.intrinsics;
         let n = roi.count();
         let mut planes = vec![0f32; 6 * n];
@@ -314,11 +279,7 @@ impl DesiredRows {
         }
         let mut normal = NormalEquations::default();
         accumulate(cam, depth, roi, gx, gy, gx, gx, &mut normal);
-        DesiredRows {
-            roi: *roi,
-            planes,
-            normal,
-        }
+        DesiredRows { roi: *roi, planes, normal }
     }
 
     /// g_L = Σ L*ᵀ (cur - des) and Σ (cur - des)² over the stored ROI.

@@ -27,12 +27,7 @@ impl Roi {
     /// The whole image less a border of `b` pixels on each side.
     pub fn inset(width: usize, height: usize, b: usize) -> Roi {
         let b = b.min(width / 2).min(height / 2);
-        Roi {
-            x0: b,
-            y0: b,
-            x1: width - b,
-            y1: height - b,
-        }
+        Roi { x0: b, y0: b, x1: width - b, y1: height - b }
     }
     pub fn count(&self) -> usize {
         (self.x1 - self.x0) * (self.y1 - self.y0)
@@ -75,16 +70,9 @@ fn med3(a: f32, b: f32, c: f32) -> f32 {
 
 /// w x w median filter (eq. 17), w odd in 3..=9. Panics on another w: validate configs first.
 pub fn median(src: &ImageF32, w: usize, dst: &mut ImageF32, scratch: &mut Scratch) {
-    assert!(
-        w % 2 == 1 && (3..=9).contains(&w),
-        "median window must be odd, 3..=9"
-    );
+    assert!(w % 2 == 1 && (3..=9).contains(&w), "median window must be odd, 3..=9");
     assert!(src.same_size(dst));
-    if w == 3 {
-        median3(src, dst, scratch)
-    } else {
-        median_general(src, w, dst)
-    }
+    if w == 3 { median3(src, dst, scratch) } else { median_general(src, w, dst) }
 }
 
 fn median3(src: &ImageF32, dst: &mut ImageF32, s: &mut Scratch) {
@@ -99,12 +87,8 @@ fn median3(src: &ImageF32, dst: &mut ImageF32, s: &mut Scratch) {
         let rc = src.row(clampi(v as isize + 1, h));
         let (lo, mid, hi) = (&mut s.a[..n], &mut s.b[..n], &mut s.c[..n]);
         // Sorted column triples, padded with the replicated edge columns at 0 and w+1.
-        for ((((l, m), h), (&a, &b)), &c) in lo[1..=w]
-            .iter_mut()
-            .zip(mid[1..=w].iter_mut())
-            .zip(hi[1..=w].iter_mut())
-            .zip(ra.iter().zip(rb))
-            .zip(rc)
+        for ((((l, m), h), (&a, &b)), &c) in
+            lo[1..=w].iter_mut().zip(mid[1..=w].iter_mut()).zip(hi[1..=w].iter_mut()).zip(ra.iter().zip(rb)).zip(rc)
         {
             let (x, y) = (fmin(a, b), fmax(a, b));
             *l = fmin(x, c);
@@ -153,10 +137,7 @@ fn median_general(src: &ImageF32, w: usize, dst: &mut ImageF32) {
 
 /// Separable Gaussian filter of standard deviation `sigma` pixels (0 < σ ≤ 10), radius ⌈3σ⌉.
 pub fn gaussian(src: &ImageF32, sigma: f64, dst: &mut ImageF32, s: &mut Scratch) {
-    assert!(
-        sigma > 0.0 && sigma <= 10.0,
-        "gaussian sigma must be in (0, 10]"
-    );
+    assert!(sigma > 0.0 && sigma <= 10.0, "gaussian sigma must be in (0, 10]");
     assert!(src.same_size(dst));
     let (w, h) = (src.width, src.height);
     let r = (3.0 * sigma).ceil() as usize;

@@ -13,23 +13,11 @@ pub type ImageU8 = Image<u8>;
 
 impl<T: Copy + Default> Image<T> {
     pub fn new(width: usize, height: usize) -> Self {
-        Image {
-            width,
-            height,
-            data: vec![T::default(); width * height],
-        }
+        Image { width, height, data: vec![T::default(); width * height] }
     }
     pub fn from_vec(width: usize, height: usize, data: Vec<T>) -> Self {
-        assert_eq!(
-            data.len(),
-            width * height,
-            "image data does not match its size"
-        );
-        Image {
-            width,
-            height,
-            data,
-        }
+        assert_eq!(data.len(), width * height, "image data does not match its size");
+        Image { width, height, data }
     }
     #[inline]
     pub fn get(&self, u: usize, v: usize) -> T {
@@ -80,12 +68,7 @@ pub struct FrameAverager {
 
 impl FrameAverager {
     pub fn new(width: usize, height: usize) -> Self {
-        FrameAverager {
-            sum: vec![0.0; width * height],
-            count: 0,
-            width,
-            height,
-        }
+        FrameAverager { sum: vec![0.0; width * height], count: 0, width, height }
     }
     pub fn clear(&mut self) {
         self.sum.iter_mut().for_each(|s| *s = 0.0);
@@ -95,10 +78,7 @@ impl FrameAverager {
         self.count
     }
     pub fn add(&mut self, frame: &ImageU8) {
-        assert!(
-            frame.width == self.width && frame.height == self.height,
-            "frame size changed"
-        );
+        assert!(frame.width == self.width && frame.height == self.height, "frame size changed");
         for (s, &p) in self.sum.iter_mut().zip(&frame.data) {
             *s += p as f32;
         }

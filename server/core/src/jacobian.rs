@@ -60,10 +60,7 @@ impl EyeToHand {
             PivotMode::Relative => p + t - r * p,
             PivotMode::Fixed => r * (t - p) + p,
         };
-        Isometry3::from_parts(
-            Translation3::from(trans),
-            UnitQuaternion::from_rotation_matrix(&r),
-        )
+        Isometry3::from_parts(Translation3::from(trans), UnitQuaternion::from_rotation_matrix(&r))
     }
 
     /// camera_from_plate(q) = camera_from_stage · stage_from_plate(q).
@@ -77,16 +74,14 @@ impl EyeToHand {
         let mut j = Matrix6::zeros();
         match self.pivot_mode {
             PivotMode::Relative => {
-                j.fixed_view_mut::<3, 3>(0, 0)
-                    .copy_from(&Matrix3::identity());
+                j.fixed_view_mut::<3, 3>(0, 0).copy_from(&Matrix3::identity());
                 let c = self.pivot + q.translation();
                 j.fixed_view_mut::<3, 3>(0, 3).copy_from(&(skew(&c) * e));
             }
             PivotMode::Fixed => {
                 let r = rotation(q.rx, q.ry, q.rz).into_inner();
                 j.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
-                j.fixed_view_mut::<3, 3>(0, 3)
-                    .copy_from(&(skew(&self.pivot) * e));
+                j.fixed_view_mut::<3, 3>(0, 3).copy_from(&(skew(&self.pivot) * e));
             }
         }
         j.fixed_view_mut::<3, 3>(3, 3).copy_from(&e);

@@ -27,24 +27,10 @@ pub struct Pose {
 }
 
 impl Pose {
-    pub const ZERO: Pose = Pose {
-        x: 0.0,
-        y: 0.0,
-        z: 0.0,
-        rx: 0.0,
-        ry: 0.0,
-        rz: 0.0,
-    };
+    pub const ZERO: Pose = Pose { x: 0.0, y: 0.0, z: 0.0, rx: 0.0, ry: 0.0, rz: 0.0 };
 
     pub fn from_array(a: [f64; 6]) -> Self {
-        Pose {
-            x: a[0],
-            y: a[1],
-            z: a[2],
-            rx: a[3],
-            ry: a[4],
-            rz: a[5],
-        }
+        Pose { x: a[0], y: a[1], z: a[2], rx: a[3], ry: a[4], rz: a[5] }
     }
     pub fn to_array(&self) -> [f64; 6] {
         [self.x, self.y, self.z, self.rx, self.ry, self.rz]
@@ -68,14 +54,7 @@ impl Pose {
     }
     /// To the edge units: µm for translations, degrees for rotations.
     pub fn to_um_deg(&self) -> [f64; 6] {
-        [
-            self.x * 1e6,
-            self.y * 1e6,
-            self.z * 1e6,
-            self.rx.to_degrees(),
-            self.ry.to_degrees(),
-            self.rz.to_degrees(),
-        ]
+        [self.x * 1e6, self.y * 1e6, self.z * 1e6, self.rx.to_degrees(), self.ry.to_degrees(), self.rz.to_degrees()]
     }
     pub fn translation(&self) -> Vector3<f64> {
         Vector3::new(self.x, self.y, self.z)

@@ -30,11 +30,7 @@ pub fn bound(h: &Matrix6<f64>, sigma_eff2: f64) -> [f64; 6] {
     };
     for i in 0..6 {
         let v = inv[(i, i)] * d[i] * d[i] * sigma_eff2;
-        out[i] = if v.is_finite() && v >= 0.0 && inv[(i, i)] < 1e12 {
-            v.sqrt()
-        } else {
-            f64::INFINITY
-        };
+        out[i] = if v.is_finite() && v >= 0.0 && inv[(i, i)] < 1e12 { v.sqrt() } else { f64::INFINITY };
     }
     out
 }

@@ -25,26 +25,13 @@ pub struct Texture {
 impl Texture {
     /// The specimen's size (width, height) in metres.
     pub fn size_m(&self) -> (f64, f64) {
-        (
-            self.image.width as f64 * self.texel_x,
-            self.image.height as f64 * self.texel_y,
-        )
+        (self.image.width as f64 * self.texel_x, self.image.height as f64 * self.texel_y)
     }
     /// The affine map from specimen-plane metres to texel coordinates.
     pub fn texel_from_plane(&self) -> Matrix3<f64> {
         let cx = (self.image.width as f64 - 1.0) / 2.0;
         let cy = (self.image.height as f64 - 1.0) / 2.0;
-        Matrix3::new(
-            1.0 / self.texel_x,
-            0.0,
-            cx,
-            0.0,
-            1.0 / self.texel_y,
-            cy,
-            0.0,
-            0.0,
-            1.0,
-        )
+        Matrix3::new(1.0 / self.texel_x, 0.0, cx, 0.0, 1.0 / self.texel_y, cy, 0.0, 0.0, 1.0)
     }
 }
 
@@ -68,10 +55,7 @@ pub fn render(
     background: f32,
     out: &mut ImageF32,
 ) {
-    assert!(
-        out.width == cam.width && out.height == cam.height,
-        "render target size"
-    );
+    assert!(out.width == cam.width && out.height == cam.height, "render target size");
     let Some(m) = texel_from_pixel(cam, camera_from_specimen, texture) else {
         out.data.iter_mut().for_each(|p| *p = background);
         return;
@@ -119,11 +103,7 @@ pub fn render(
                 // The integer value of fxl, fyl from their bits (exact below 2^23): a float to
                 // integer cast here would not vectorise.
                 let (ib, jb) = ((fxl + MAGIC).to_bits(), (fyl + MAGIC).to_bits());
-                cis[k] = if inside {
-                    (ib - MAGIC.to_bits()) as i32
-                } else {
-                    -1
-                };
+                cis[k] = if inside { (ib - MAGIC.to_bits()) as i32 } else { -1 };
                 cjs[k] = (jb - MAGIC.to_bits()) as i32;
             }
             // Pass 2: the four texels and the bilinear blend.

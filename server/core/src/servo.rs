@@ -126,12 +126,7 @@ pub struct Servo {
 impl Servo {
     /// Prepares a servo towards `desired` (already processed: averaged and filtered as the
     /// current images will be), captured at `desired_pose` (believed).
-    pub fn new(
-        params: ServoParams,
-        geometry: Geometry,
-        desired: &ImageF32,
-        desired_pose: Pose,
-    ) -> Self {
+    pub fn new(params: ServoParams, geometry: Geometry, desired: &ImageF32, desired_pose: Pose) -> Self {
         assert!(
             desired.width == geometry.camera.width && desired.height == geometry.camera.height,
             "desired image size differs from the camera's"
@@ -155,8 +150,7 @@ impl Servo {
             } else {
                 downsample2(&levels[l - 1].des_raw, &mut des_raw);
             }
-            let blur =
-                (l > 0 && params.coarse_blur_sigma > 0.0).then_some(params.coarse_blur_sigma);
+            let blur = (l > 0 && params.coarse_blur_sigma > 0.0).then_some(params.coarse_blur_sigma);
             let mut des = des_raw.clone();
             if let Some(sigma) = blur {
                 gaussian(&des_raw, sigma, &mut des, &mut scratch);
@@ -171,32 +165,15 @@ impl Servo {
                 None
             };
             let mut desired_normal = NormalEquations::default();
-            accumulate(
-                &cam,
-                &desired_depth,
-                &roi,
-                &dgx,
-                &dgy,
-                &des,
-                &des,
-                &mut desired_normal,
-            );
+            accumulate(&cam, &desired_depth, &roi, &dgx, &dgy, &des, &des, &mut desired_normal);
             levels.push(Level {
                 cam,
                 roi,
                 des_raw,
                 des,
                 // Level 0 works on the caller's image directly.
-                cur_raw: if l == 0 {
-                    ImageF32::new(0, 0)
-                } else {
-                    ImageF32::new(w, h)
-                },
-                cur: if l == 0 {
-                    ImageF32::new(0, 0)
-                } else {
-                    ImageF32::new(w, h)
-                },
+                cur_raw: if l == 0 { ImageF32::new(0, 0) } else { ImageF32::new(w, h) },
+                cur: if l == 0 { ImageF32::new(0, 0) } else { ImageF32::new(w, h) },
                 blur,
                 work: ImageF32::new(w, h),
                 gx: ImageF32::new(w, h),
@@ -250,19 +227,13 @@ impl Servo {
 
     /// J_sᵀJ_s at the desired image and pose, full resolution (pose units).
     pub fn desired_hessian(&self) -> Matrix6<f64> {
-        let m = self
-            .geometry
-            .eye
-            .camera_twist_from_pose_rate(&self.desired_pose);
+        let m = self.geometry.eye.camera_twist_from_pose_rate(&self.desired_pose);
         m.transpose() * self.levels[0].desired_normal.h * m
     }
 
     /// The precision bound per axis (SI) for per-frame noise σ and n, n* frames averaged.
     pub fn precision_bound(&self, sigma: f64, frames: u32, desired_frames: u32) -> [f64; 6] {
-        precision::bound(
-            &self.desired_hessian(),
-            precision::effective_variance(sigma, frames, desired_frames),
-        )
+        precision::bound(&self.desired_hessian(), precision::effective_variance(sigma, frames, desired_frames))
     }
 
     /// One iteration: `current` is the processed current image, `q` the believed stage pose.
@@ -271,11 +242,7 @@ impl Servo {
         for l in 1..=self.active {
             let (fine, coarse) = self.levels.split_at_mut(l);
             let lev = &mut coarse[0];
-            let src = if l == 1 {
-                current
-            } else {
-                &fine[l - 1].cur_raw
-            };
+            let src = if l == 1 { current } else { &fine[l - 1].cur_raw };
             downsample2(src, &mut lev.cur_raw);
             match lev.blur {
                 Some(sigma) => gaussian(&lev.cur_raw, sigma, &mut lev.cur, &mut self.scratch),
@@ -295,22 +262,13 @@ impl Servo {
         let mut ne = NormalEquations::default();
         match self.params.matrix {
             MatrixAt::Desired => {
-                let rows = lev
-                    .rows
-                    .as_ref()
-                    .expect("desired rows exist in desired mode");
+                let rows = lev.rows.as_ref().expect("desired rows exist in desired mode");
                 let (g, cost) = rows.accumulate_error(cur, &lev.des);
-                ne = NormalEquations {
-                    g,
-                    cost,
-                    ..rows.normal
-                };
+                ne = NormalEquations { g, cost, ..rows.normal };
             }
             MatrixAt::Current => {
                 gradient(cur, &mut lev.gx, &mut lev.gy);
-                accumulate(
-                    &lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, cur, &lev.des, &mut ne,
-                );
+                accumulate(&lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, cur, &lev.des, &mut ne);
             }
             MatrixAt::Mean => {
                 for ((w, &c), &d) in lev.work.data.iter_mut().zip(&cur.data).zip(&lev.des.data) {
@@ -318,9 +276,7 @@ impl Servo {
                 }
                 gradient(&lev.work, &mut lev.gx, &mut lev.gy);
                 let depth = self.desired_depth;
-                accumulate(
-                    &lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, cur, &lev.des, &mut ne,
-                );
+                accumulate(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, cur, &lev.des, &mut ne);
             }
         }
         let rms = rms_full.unwrap_or_else(|| (ne.cost / ne.n.max(1) as f64).sqrt());
@@ -331,10 +287,7 @@ impl Servo {
         let jte = -(mt * ne.g);
         let cost = ne.cost / ne.n.max(1) as f64;
 
-        if let Law::LevenbergMarquardt {
-            adaptive: Some(a), ..
-        } = self.params.law
-        {
+        if let Law::LevenbergMarquardt { adaptive: Some(a), .. } = self.params.law {
             if let Some(last) = self.last_cost {
                 self.mu = a.update(self.mu, cost > last);
             }
@@ -352,37 +305,23 @@ impl Servo {
         let level = self.active;
         self.level_iterations += 1;
         if self.active > 0
-            && (motion_px < self.params.level_switch_px
-                || self.level_iterations >= self.params.level_max_iterations)
+            && (motion_px < self.params.level_switch_px || self.level_iterations >= self.params.level_max_iterations)
         {
             self.active -= 1;
             self.level_iterations = 0;
             self.last_cost = None;
         }
-        StepReport {
-            step,
-            rms,
-            motion_px,
-            level,
-            mu,
-            saturated: scale < 1.0,
-        }
+        StepReport { step, rms, motion_px, level, mu, saturated: scale < 1.0 }
     }
 }
 
 fn depth_field(geometry: &Geometry, params: &ServoParams, q: &Pose) -> DepthField {
-    let plane = geometry
-        .camera
-        .depth_field(&geometry.camera_from_specimen(q));
+    let plane = geometry.camera.depth_field(&geometry.camera_from_specimen(q));
     match params.depth {
         DepthModel::Plane => plane,
         DepthModel::Constant => {
             let z = plane.c; // at the principal point x = y = 0
-            DepthField {
-                a: 0.0,
-                b: 0.0,
-                c: z,
-            }
+            DepthField { a: 0.0, b: 0.0, c: z }
         }
     }
 }
@@ -392,10 +331,7 @@ pub fn roi_rms(a: &ImageF32, b: &ImageF32, roi: &Roi) -> f64 {
     let w = a.width;
     let mut s = 0f64;
     for v in roi.y0..roi.y1 {
-        let (ra, rb) = (
-            &a.data[v * w + roi.x0..v * w + roi.x1],
-            &b.data[v * w + roi.x0..v * w + roi.x1],
-        );
+        let (ra, rb) = (&a.data[v * w + roi.x0..v * w + roi.x1], &b.data[v * w + roi.x0..v * w + roi.x1]);
         let mut acc = [0f32; 8];
         for (ca, cb) in ra.chunks(8).zip(rb.chunks(8)) {
             for k in 0..ca.len() {

@@ -52,20 +52,10 @@ fn euler_rate_matrix_matches_finite_differences_of_r() {
 fn rotations_are_about_the_pivot() {
     let g = common::geometry(Projection::Perspective, 64, PivotMode::Relative);
     let p = g.eye.pivot;
-    let q = Pose {
-        rx: 0.1,
-        ry: -0.05,
-        rz: 0.2,
-        ..Pose::ZERO
-    };
+    let q = Pose { rx: 0.1, ry: -0.05, rz: 0.2, ..Pose::ZERO };
     let moved = g.eye.stage_from_plate(&q) * nalgebra::Point3::from(p);
     assert!((moved.coords - p).norm() < 1e-15);
-    let q2 = Pose {
-        x: 1e-3,
-        y: -2e-3,
-        z: 0.5e-3,
-        ..q
-    };
+    let q2 = Pose { x: 1e-3, y: -2e-3, z: 0.5e-3, ..q };
     let moved = g.eye.stage_from_plate(&q2) * nalgebra::Point3::from(p);
     assert!((moved.coords - (p + q2.translation())).norm() < 1e-15);
     let gf = common::geometry(Projection::Perspective, 64, PivotMode::Fixed);
@@ -93,10 +83,7 @@ fn pose_rates_map_to_the_camera_frame_twist() {
             let (v, w) = (tw.fixed_rows::<3>(0), tw.fixed_rows::<3>(3));
             let x_c = g.eye.camera_from_plate(&q) * x_p;
             let an = v + w.cross(&x_c.coords);
-            assert!(
-                (fd - an).norm() < 1e-7 * fd.norm().max(1e-3),
-                "{mode:?}: {fd} vs {an}"
-            );
+            assert!((fd - an).norm() < 1e-7 * fd.norm().max(1e-3), "{mode:?}: {fd} vs {an}");
         }
     }
 }
@@ -114,10 +101,7 @@ fn twist_transform_is_the_adjoint() {
     let vel_a = tw_a.fixed_rows::<3>(0) + tw_a.fixed_rows::<3>(3).cross(&x_a.coords);
     assert!((a_from_b.rotation * vel_b - vel_a).norm() < 1e-12);
     let a = Vector3::new(1.0, 2.0, 3.0);
-    assert!(
-        (skew(&a) * Vector3::new(-1.0, 0.5, 2.0) - a.cross(&Vector3::new(-1.0, 0.5, 2.0))).norm()
-            < 1e-12
-    );
+    assert!((skew(&a) * Vector3::new(-1.0, 0.5, 2.0) - a.cross(&Vector3::new(-1.0, 0.5, 2.0))).norm() < 1e-12);
 }
 
 /// The plane-to-image homography, the projection of eq. 5-7 and the depth field agree.
@@ -141,10 +125,7 @@ fn homography_projection_and_depth_agree() {
                 Projection::Perspective => 1.0 / x_c.z,
                 Projection::Parallel => x_c.z,
             };
-            assert!(
-                (depth.at(x, y) - expect).abs() < 1e-9 * expect.abs(),
-                "{proj:?}"
-            );
+            assert!((depth.at(x, y) - expect).abs() < 1e-9 * expect.abs(), "{proj:?}");
         }
     }
 }

@@ -24,11 +24,7 @@ fn check(proj: Projection, mode: PivotMode, seed: u64) {
     // Steps of about half a pixel of image motion: large enough to average over the texture's
     // bilinear cells, small enough that the second-order terms stay negligible.
     let steps = [10e-6, 10e-6, 50e-6, 2e-3, 2e-3, 5e-3];
-    let (mut img, mut gx, mut gy) = (
-        ImageF32::new(size, size),
-        ImageF32::new(size, size),
-        ImageF32::new(size, size),
-    );
+    let (mut img, mut gx, mut gy) = (ImageF32::new(size, size), ImageF32::new(size, size), ImageF32::new(size, size));
     let (mut ip, mut im) = (ImageF32::new(size, size), ImageF32::new(size, size));
     let mut worst = [0f64; 6];
     for _ in 0..20 {
@@ -49,34 +45,16 @@ fn check(proj: Projection, mode: PivotMode, seed: u64) {
             let mut d = [0.0; 6];
             d[axis] = steps[axis];
             let dq = nalgebra::Vector6::from(d);
-            render(
-                cam,
-                &g.camera_from_specimen(&q.plus(&dq)),
-                &tex,
-                0.0,
-                &mut ip,
-            );
-            render(
-                cam,
-                &g.camera_from_specimen(&q.plus(&-dq)),
-                &tex,
-                0.0,
-                &mut im,
-            );
+            render(cam, &g.camera_from_specimen(&q.plus(&dq)), &tex, 0.0, &mut ip);
+            render(cam, &g.camera_from_specimen(&q.plus(&-dq)), &tex, 0.0, &mut im);
             let (mut num, mut den) = (0f64, 0f64);
             for v in roi.y0..roi.y1 {
                 for u in roi.x0..roi.x1 {
                     let p = v * size + u;
                     let fd = (ip.data[p] as f64 - im.data[p] as f64) / (2.0 * steps[axis]);
                     let (x, y) = cam.normalized(u as f64, v as f64);
-                    let l = interaction_row(
-                        proj,
-                        k.px * gx.data[p] as f64,
-                        k.py * gy.data[p] as f64,
-                        x,
-                        y,
-                        depth.at(x, y),
-                    );
+                    let l =
+                        interaction_row(proj, k.px * gx.data[p] as f64, k.py * gy.data[p] as f64, x, y, depth.at(x, y));
                     // J_s = -L_I M: column `axis`.
                     let an: f64 = -(0..6).map(|c| l[c] * m[(c, axis)]).sum::<f64>();
                     num += (an - fd).powi(2);
@@ -89,11 +67,7 @@ fn check(proj: Projection, mode: PivotMode, seed: u64) {
     }
     for (axis, w) in worst.iter().enumerate() {
         eprintln!("{proj:?} {mode:?} column {axis}: {:.3}%", w * 100.0);
-        assert!(
-            *w < 0.03,
-            "{proj:?} {mode:?}: column {axis} differs by {:.2}% from finite differences",
-            w * 100.0
-        );
+        assert!(*w < 0.03, "{proj:?} {mode:?}: column {axis} differs by {:.2}% from finite differences", w * 100.0);
     }
 }
 

@@ -36,27 +36,14 @@ fn servo_iterations_do_not_allocate() {
     let mut des = ImageF32::new(128, 128);
     let mut cur = ImageF32::new(128, 128);
     let q0 = Pose::ZERO;
-    render(
-        &g.camera,
-        &g.camera_from_specimen(&q0),
-        &tex,
-        60.0,
-        &mut des,
-    );
-    let q = Pose {
-        x: 50e-6,
-        rz: 0.01,
-        ..Pose::ZERO
-    };
+    render(&g.camera, &g.camera_from_specimen(&q0), &tex, 60.0, &mut des);
+    let q = Pose { x: 50e-6, rz: 0.01, ..Pose::ZERO };
     render(&g.camera, &g.camera_from_specimen(&q), &tex, 60.0, &mut cur);
     let (mut a, mut b) = (ImageF32::new(128, 128), ImageF32::new(128, 128));
     let mut scratch = Scratch::default();
     for matrix in [MatrixAt::Desired, MatrixAt::Current, MatrixAt::Mean] {
         let params = ServoParams {
-            law: Law::LevenbergMarquardt {
-                mu: 1e-3,
-                adaptive: None,
-            },
+            law: Law::LevenbergMarquardt { mu: 1e-3, adaptive: None },
             matrix,
             lambda: 1.0,
             max_step: [1e-3, 1e-3, 1e-3, 0.03, 0.03, 0.06],
@@ -80,11 +67,6 @@ fn servo_iterations_do_not_allocate() {
             assert!(r.step.iter().all(|v| v.is_finite()));
         }
         let after = ALLOCS.load(Ordering::Relaxed);
-        assert_eq!(
-            after - before,
-            0,
-            "{matrix:?}: {} allocations in 12 iterations",
-            after - before
-        );
+        assert_eq!(after - before, 0, "{matrix:?}: {} allocations in 12 iterations", after - before);
     }
 }

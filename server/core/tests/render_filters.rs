@@ -9,13 +9,7 @@ use photoservo_core::{ImageF32, PivotMode, Pose, Projection};
 
 fn random_image(w: usize, h: usize, seed: u64) -> ImageF32 {
     let mut r = common::Lcg(seed);
-    ImageF32::from_vec(
-        w,
-        h,
-        (0..w * h)
-            .map(|_| (r.next() * 255.0).round() as f32)
-            .collect(),
-    )
+    ImageF32::from_vec(w, h, (0..w * h).map(|_| (r.next() * 255.0).round() as f32).collect())
 }
 
 fn at(img: &ImageF32, u: isize, v: isize) -> f32 {
@@ -134,24 +128,18 @@ fn gaussian_matches_direct_convolution() {
         let mut out = ImageF32::new(41, 29);
         gaussian(&img, sigma, &mut out, &mut s);
         let r = (3.0f64 * sigma).ceil() as isize;
-        let norm: f64 = (-r..=r)
-            .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp())
-            .sum();
+        let norm: f64 = (-r..=r).map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp()).sum();
         for v in 0..29isize {
             for u in 0..41isize {
                 let mut acc = 0.0;
                 for dv in -r..=r {
                     for du in -r..=r {
-                        let g = (-((du * du + dv * dv) as f64) / (2.0 * sigma * sigma)).exp()
-                            / (norm * norm);
+                        let g = (-((du * du + dv * dv) as f64) / (2.0 * sigma * sigma)).exp() / (norm * norm);
                         acc += g * at(&img, u + du, v + dv) as f64;
                     }
                 }
                 let got = out.data[v as usize * 41 + u as usize] as f64;
-                assert!(
-                    (got - acc).abs() < 1e-3,
-                    "sigma {sigma} at ({u},{v}): {got} vs {acc}"
-                );
+                assert!((got - acc).abs() < 1e-3, "sigma {sigma} at ({u},{v}): {got} vs {acc}");
             }
         }
     }
@@ -174,18 +162,11 @@ fn gradient_matches_reference_and_is_exact_on_polynomials() {
     }
     let poly = |x: f64| 1e-4 * x.powi(4) - 0.01 * x.powi(3) + 0.3 * x * x + 2.0 * x;
     let dpoly = |x: f64| 4e-4 * x.powi(3) - 0.03 * x * x + 0.6 * x + 2.0;
-    let img = ImageF32::from_vec(
-        40,
-        8,
-        (0..320).map(|i| poly((i % 40) as f64) as f32).collect(),
-    );
+    let img = ImageF32::from_vec(40, 8, (0..320).map(|i| poly((i % 40) as f64) as f32).collect());
     let (mut gx, mut gy) = (ImageF32::new(40, 8), ImageF32::new(40, 8));
     gradient(&img, &mut gx, &mut gy);
     for u in 2..38 {
-        assert!(
-            (gx.get(u, 4) as f64 - dpoly(u as f64)).abs() < 2e-3,
-            "u = {u}"
-        );
+        assert!((gx.get(u, 4) as f64 - dpoly(u as f64)).abs() < 2e-3, "u = {u}");
         assert!(gy.get(u, 4).abs() < 1e-6);
     }
 }

@@ -10,12 +10,7 @@ pub enum CameraError {
     #[error("camera disconnected: {0}")]
     Disconnected(String),
     #[error("frame is {got_width}x{got_height}, expected {width}x{height}")]
-    Size {
-        width: usize,
-        height: usize,
-        got_width: usize,
-        got_height: usize,
-    },
+    Size { width: usize, height: usize, got_width: usize, got_height: usize },
     #[error("camera: {0}")]
     Other(String),
 }

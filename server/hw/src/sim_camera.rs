@@ -78,12 +78,7 @@ pub struct SimCamera {
 }
 
 impl SimCamera {
-    pub fn new(
-        scene: Arc<SimScene>,
-        sensor: SensorModel,
-        source: Box<dyn PoseSource>,
-        seed: u64,
-    ) -> Self {
+    pub fn new(scene: Arc<SimScene>, sensor: SensorModel, source: Box<dyn PoseSource>, seed: u64) -> Self {
         let (w, h) = (scene.truth.camera.width, scene.truth.camera.height);
         SimCamera {
             scene,
@@ -117,13 +112,7 @@ impl SimCamera {
     /// Renders the noise-free, unquantised image at pose `q` (for tests and ground truth).
     pub fn render_clean(&mut self, q: &Pose, out: &mut ImageF32) {
         let s = &self.scene;
-        render(
-            &s.truth.camera,
-            &s.truth.camera_from_specimen(q),
-            &s.texture,
-            s.background,
-            out,
-        );
+        render(&s.truth.camera, &s.truth.camera_from_specimen(q), &s.texture, s.background, out);
     }
 }
 
@@ -152,37 +141,22 @@ impl Camera for SimCamera {
         }
         let q = self.source.true_pose()?;
         let s = &self.scene;
-        render(
-            &s.truth.camera,
-            &s.truth.camera_from_specimen(&q),
-            &s.texture,
-            s.background,
-            &mut self.img,
-        );
+        render(&s.truth.camera, &s.truth.camera_from_specimen(&q), &s.texture, s.background, &mut self.img);
         if self.sensor.blur_sigma_px > 0.0 {
-            gaussian(
-                &self.img,
-                self.sensor.blur_sigma_px,
-                &mut self.tmp,
-                &mut self.scratch,
-            );
+            gaussian(&self.img, self.sensor.blur_sigma_px, &mut self.tmp, &mut self.scratch);
             std::mem::swap(&mut self.img, &mut self.tmp);
         }
         if let Some(d) = self.sensor.drift {
             let t = self.frame as f64 / self.sensor.fps.max(1e-9);
             let ph = (2.0 * std::f64::consts::PI * t / d.period_s).sin();
-            let (g, o) = (
-                (1.0 + d.gain_amplitude * ph) as f32,
-                (d.offset_amplitude * ph) as f32,
-            );
+            let (g, o) = ((1.0 + d.gain_amplitude * ph) as f32, (d.offset_amplitude * ph) as f32);
             self.img.data.iter_mut().for_each(|p| *p = g * *p + o);
         }
         if let Some(e) = self.effect.as_mut() {
             e.apply(self.frame, &mut self.img);
         }
         if self.sensor.noise_sigma > 0.0 {
-            self.rng
-                .fill_gaussian(self.sensor.noise_sigma as f32, &mut self.noise);
+            self.rng.fill_gaussian(self.sensor.noise_sigma as f32, &mut self.noise);
             for ((o, &p), &n) in out.data.iter_mut().zip(&self.img.data).zip(&self.noise) {
                 *o = photoservo_core::image::quantize(p + n);
             }

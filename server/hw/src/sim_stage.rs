@@ -18,10 +18,7 @@ pub struct StageSpeed {
 }
 
 impl StageSpeed {
-    pub const INSTANT: StageSpeed = StageSpeed {
-        linear_m_s: 0.0,
-        angular_rad_s: 0.0,
-    };
+    pub const INSTANT: StageSpeed = StageSpeed { linear_m_s: 0.0, angular_rad_s: 0.0 };
 }
 
 #[derive(Debug)]
@@ -52,11 +49,7 @@ pub struct SimStageHandle {
 
 impl SimStageHandle {
     pub fn true_pose(&self) -> Pose {
-        self.motion
-            .lock()
-            .expect("sim stage lock")
-            .at(Instant::now())
-            .0
+        self.motion.lock().expect("sim stage lock").at(Instant::now()).0
     }
 }
 
@@ -71,22 +64,11 @@ pub struct SimStage {
 impl SimStage {
     pub fn new(limits: TravelLimits, speed: StageSpeed, initial: Pose) -> Self {
         let q = limits.quantize(&initial);
-        let motion = Motion {
-            from: q,
-            to: q,
-            start: Instant::now(),
-            duration: Duration::ZERO,
-        };
-        SimStage {
-            motion: Arc::new(Mutex::new(motion)),
-            limits,
-            speed,
-        }
+        let motion = Motion { from: q, to: q, start: Instant::now(), duration: Duration::ZERO };
+        SimStage { motion: Arc::new(Mutex::new(motion)), limits, speed }
     }
     pub fn handle(&self) -> SimStageHandle {
-        SimStageHandle {
-            motion: self.motion.clone(),
-        }
+        SimStageHandle { motion: self.motion.clone() }
     }
     fn duration(&self, from: &Pose, to: &Pose) -> Duration {
         let d = to.minus(from);
@@ -108,12 +90,7 @@ impl Stage for SimStage {
         self.limits
     }
     fn pose(&mut self) -> Result<Pose, StageError> {
-        let p = self
-            .motion
-            .lock()
-            .expect("sim stage lock")
-            .at(Instant::now())
-            .0;
+        let p = self.motion.lock().expect("sim stage lock").at(Instant::now()).0;
         Ok(self.limits.quantize(&p))
     }
     fn move_to(&mut self, target: &Pose) -> Result<(), StageError> {
@@ -123,37 +100,18 @@ impl Stage for SimStage {
         let mut m = self.motion.lock().expect("sim stage lock");
         let from = m.at(now).0;
         let duration = self.duration(&from, &to);
-        *m = Motion {
-            from,
-            to,
-            start: now,
-            duration,
-        };
+        *m = Motion { from, to, start: now, duration };
         Ok(())
     }
     fn motion(&mut self) -> Result<MotionState, StageError> {
-        let moving = self
-            .motion
-            .lock()
-            .expect("sim stage lock")
-            .at(Instant::now())
-            .1;
-        Ok(if moving {
-            MotionState::Moving
-        } else {
-            MotionState::Stopped
-        })
+        let moving = self.motion.lock().expect("sim stage lock").at(Instant::now()).1;
+        Ok(if moving { MotionState::Moving } else { MotionState::Stopped })
     }
     fn stop(&mut self) -> Result<(), StageError> {
         let now = Instant::now();
         let mut m = self.motion.lock().expect("sim stage lock");
         let here = self.limits.quantize(&m.at(now).0);
-        *m = Motion {
-            from: here,
-            to: here,
-            start: now,
-            duration: Duration::ZERO,
-        };
+        *m = Motion { from: here, to: here, start: now, duration: Duration::ZERO };
         Ok(())
     }
     fn wait_settled(&mut self, timeout: Duration) -> Result<(), StageError> {
@@ -162,11 +120,7 @@ impl Stage for SimStage {
             let (left, moving) = {
                 let m = self.motion.lock().expect("sim stage lock");
                 let now = Instant::now();
-                (
-                    m.duration
-                        .saturating_sub(now.saturating_duration_since(m.start)),
-                    m.at(now).1,
-                )
+                (m.duration.saturating_sub(now.saturating_duration_since(m.start)), m.at(now).1)
             };
             if !moving {
                 return Ok(());
@@ -174,10 +128,7 @@ impl Stage for SimStage {
             if start.elapsed() >= timeout {
                 return Err(StageError::Timeout(timeout));
             }
-            std::thread::sleep(
-                left.min(timeout.saturating_sub(start.elapsed()))
-                    .max(Duration::from_micros(200)),
-            );
+            std::thread::sleep(left.min(timeout.saturating_sub(start.elapsed())).max(Duration::from_micros(200)));
         }
     }
 }
@@ -195,21 +146,13 @@ mod tests {
             Err(StageError::OutOfTravel { axis, .. }) => assert_eq!(axis, "rz"),
             other => panic!("expected OutOfTravel, got {other:?}"),
         }
-        assert_eq!(
-            s.pose().unwrap(),
-            Pose::ZERO,
-            "a refused move does not move"
-        );
+        assert_eq!(s.pose().unwrap(), Pose::ZERO, "a refused move does not move");
     }
 
     #[test]
     fn holds_poses_at_its_resolution() {
         let mut s = SimStage::new(TravelLimits::table1(), StageSpeed::INSTANT, Pose::ZERO);
-        let q = Pose {
-            x: 1.23456789e-4,
-            rz: 1.0000004e-3,
-            ..Pose::ZERO
-        };
+        let q = Pose { x: 1.23456789e-4, rz: 1.0000004e-3, ..Pose::ZERO };
         s.move_to(&q).unwrap();
         let p = s.pose().unwrap();
         assert!((p.x - 1.23457e-4).abs() < 1e-15);
@@ -218,16 +161,9 @@ mod tests {
 
     #[test]
     fn a_move_takes_distance_over_speed() {
-        let speed = StageSpeed {
-            linear_m_s: 0.01,
-            angular_rad_s: 1.0,
-        };
+        let speed = StageSpeed { linear_m_s: 0.01, angular_rad_s: 1.0 };
         let mut s = SimStage::new(TravelLimits::table1(), speed, Pose::ZERO);
-        s.move_to(&Pose {
-            x: 2e-4,
-            ..Pose::ZERO
-        })
-        .unwrap(); // 20 ms
+        s.move_to(&Pose { x: 2e-4, ..Pose::ZERO }).unwrap(); // 20 ms
         assert_eq!(s.motion().unwrap(), MotionState::Moving);
         s.wait_settled(Duration::from_secs(1)).unwrap();
         assert_eq!(s.motion().unwrap(), MotionState::Stopped);

@@ -17,16 +17,8 @@ pub enum MotionState {
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum StageError {
-    #[error(
-        "{axis} = {value_edge:.4} {unit} is outside the travel [{min_edge:.4}, {max_edge:.4}] {unit}"
-    )]
-    OutOfTravel {
-        axis: &'static str,
-        value_edge: f64,
-        min_edge: f64,
-        max_edge: f64,
-        unit: &'static str,
-    },
+    #[error("{axis} = {value_edge:.4} {unit} is outside the travel [{min_edge:.4}, {max_edge:.4}] {unit}")]
+    OutOfTravel { axis: &'static str, value_edge: f64, min_edge: f64, max_edge: f64, unit: &'static str },
     #[error("pose unreachable by the stage")]
     Unreachable,
     #[error("stage is not referenced")]
@@ -54,19 +46,8 @@ impl TravelLimits {
     /// 1 nm and 1 µrad closed-loop resolution.
     pub fn table1() -> Self {
         let (mm, deg) = (1e-3, std::f64::consts::PI / 180.0);
-        let max = [
-            6.0 * mm,
-            6.0 * mm,
-            3.0 * mm,
-            10.0 * deg,
-            10.0 * deg,
-            20.0 * deg,
-        ];
-        TravelLimits {
-            min: max.map(|v| -v),
-            max,
-            resolution: [1e-9, 1e-9, 1e-9, 1e-6, 1e-6, 1e-6],
-        }
+        let max = [6.0 * mm, 6.0 * mm, 3.0 * mm, 10.0 * deg, 10.0 * deg, 20.0 * deg];
+        TravelLimits { min: max.map(|v| -v), max, resolution: [1e-9, 1e-9, 1e-9, 1e-6, 1e-6, 1e-6] }
     }
 
     /// Err naming the first axis outside the travel (values reported in µm and degrees).
@@ -74,11 +55,7 @@ impl TravelLimits {
         let a = q.to_array();
         for i in 0..6 {
             if !(a[i] >= self.min[i] && a[i] <= self.max[i]) {
-                let (k, unit) = if i < 3 {
-                    (1e6, "um")
-                } else {
-                    (180.0 / std::f64::consts::PI, "deg")
-                };
+                let (k, unit) = if i < 3 { (1e6, "um") } else { (180.0 / std::f64::consts::PI, "deg") };
                 return Err(StageError::OutOfTravel {
                     axis: AXES[i],
                     value_edge: a[i] * k,

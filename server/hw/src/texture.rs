@@ -16,10 +16,7 @@ use std::path::Path;
 #[derive(Debug, thiserror::Error)]
 pub enum TextureError {
     #[error("cannot read texture {path}: {source}")]
-    Read {
-        path: String,
-        source: image::ImageError,
-    },
+    Read { path: String, source: image::ImageError },
     #[error("texture {path} is empty")]
     Empty { path: String },
 }
@@ -30,13 +27,7 @@ pub fn procedural(seed: u64, width_m: f64, height_m: f64, texel_m: f64) -> Textu
     let h = (height_m / texel_m).round().max(2.0) as usize;
     let mut rng = Rng::new(seed ^ 0x5EED_7E87);
     let mut img = ImageF32::new(w, h);
-    let octaves = [
-        (2.4e-3, 1.0),
-        (1.2e-3, 0.8),
-        (0.6e-3, 0.65),
-        (0.3e-3, 0.5),
-        (0.15e-3, 0.4),
-    ];
+    let octaves = [(2.4e-3, 1.0), (1.2e-3, 0.8), (0.6e-3, 0.65), (0.3e-3, 0.5), (0.15e-3, 0.4)];
     for &(cell_m, amp) in &octaves {
         let cell = cell_m / texel_m;
         let gw = (w as f64 / cell).ceil() as usize + 2;
@@ -89,11 +80,7 @@ pub fn procedural(seed: u64, width_m: f64, height_m: f64, texel_m: f64) -> Textu
     let sigma_texels = (20e-6 / texel_m).clamp(0.5, 10.0);
     gaussian(&img, sigma_texels, &mut out, &mut Scratch::default());
     normalise(&mut out, 128.0, 40.0);
-    Texture {
-        image: out,
-        texel_x: texel_m,
-        texel_y: texel_m,
-    }
+    Texture { image: out, texel_x: texel_m, texel_y: texel_m }
 }
 
 fn smooth(t: f32) -> f32 {
@@ -104,14 +91,7 @@ fn smooth(t: f32) -> f32 {
 fn normalise(img: &mut ImageF32, mean: f64, std: f64) {
     let n = img.data.len() as f64;
     let m = img.data.iter().map(|&v| v as f64).sum::<f64>() / n;
-    let s = (img
-        .data
-        .iter()
-        .map(|&v| (v as f64 - m).powi(2))
-        .sum::<f64>()
-        / n)
-        .sqrt()
-        .max(1e-12);
+    let s = (img.data.iter().map(|&v| (v as f64 - m).powi(2)).sum::<f64>() / n).sqrt().max(1e-12);
     for v in img.data.iter_mut() {
         *v = ((*v as f64 - m) / s * std + mean).clamp(2.0, 253.0) as f32;
     }
@@ -120,19 +100,12 @@ fn normalise(img: &mut ImageF32, mean: f64, std: f64) {
 /// A texture from an image file, stretched over `width_m` x `height_m`.
 pub fn from_file(path: &Path, width_m: f64, height_m: f64) -> Result<Texture, TextureError> {
     let p = path.display().to_string();
-    let img = image::open(path).map_err(|source| TextureError::Read {
-        path: p.clone(),
-        source,
-    })?;
+    let img = image::open(path).map_err(|source| TextureError::Read { path: p.clone(), source })?;
     let g = img.to_luma32f();
     let (w, h) = (g.width() as usize, g.height() as usize);
     if w < 2 || h < 2 {
         return Err(TextureError::Empty { path: p });
     }
     let data: Vec<f32> = g.into_raw().into_iter().map(|v| v * 255.0).collect();
-    Ok(Texture {
-        image: ImageF32::from_vec(w, h, data),
-        texel_x: width_m / w as f64,
-        texel_y: height_m / h as f64,
-    })
+    Ok(Texture { image: ImageF32::from_vec(w, h, data), texel_x: width_m / w as f64, texel_y: height_m / h as f64 })
 }

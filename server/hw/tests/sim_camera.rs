@@ -17,12 +17,7 @@ fn scene() -> Arc<SimScene> {
         truth: Geometry {
             camera: CameraModel {
                 projection: Projection::Perspective,
-                intrinsics: Intrinsics {
-                    px: 2500.0,
-                    py: 2500.0,
-                    u0: 63.5,
-                    v0: 63.5,
-                },
+                intrinsics: Intrinsics { px: 2500.0, py: 2500.0, u0: 63.5, v0: 63.5 },
                 width: 128,
                 height: 128,
             },
@@ -43,32 +38,18 @@ fn camera(sensor: SensorModel) -> SimCamera {
     SimCamera::new(scene(), sensor, Box::new(stage.handle()), 9)
 }
 
-const CLEAN: SensorModel = SensorModel {
-    noise_sigma: 0.0,
-    blur_sigma_px: 0.0,
-    drift: None,
-    fps: 30.0,
-    realtime: false,
-};
+const CLEAN: SensorModel =
+    SensorModel { noise_sigma: 0.0, blur_sigma_px: 0.0, drift: None, fps: 30.0, realtime: false };
 
 #[test]
 fn noise_has_the_configured_sigma() {
-    let mut cam = camera(SensorModel {
-        noise_sigma: 2.0,
-        ..CLEAN
-    });
+    let mut cam = camera(SensorModel { noise_sigma: 2.0, ..CLEAN });
     let (mut a, mut b) = (ImageU8::new(128, 128), ImageU8::new(128, 128));
     cam.grab(&mut a).unwrap();
     cam.grab(&mut b).unwrap();
     // The difference of two frames at rest has variance 2σ² (+ quantisation, ≈ 2/12).
     let n = a.data.len() as f64;
-    let var = a
-        .data
-        .iter()
-        .zip(&b.data)
-        .map(|(&x, &y)| (x as f64 - y as f64).powi(2))
-        .sum::<f64>()
-        / n;
+    let var = a.data.iter().zip(&b.data).map(|(&x, &y)| (x as f64 - y as f64).powi(2)).sum::<f64>() / n;
     let sigma = (var / 2.0 - 1.0 / 12.0).sqrt();
     assert!((sigma - 2.0).abs() < 0.1, "measured σ {sigma}");
 }
@@ -90,25 +71,15 @@ fn clean_frames_are_deterministic_and_quantised_render() {
 #[test]
 fn drift_scales_the_image() {
     // A quarter period at 30 fps over a 0.4 s period: frame 3 is at the gain's peak.
-    let drift = Drift {
-        gain_amplitude: 0.3,
-        offset_amplitude: 0.0,
-        period_s: 0.4,
-    };
-    let mut cam = camera(SensorModel {
-        drift: Some(drift),
-        ..CLEAN
-    });
+    let drift = Drift { gain_amplitude: 0.3, offset_amplitude: 0.0, period_s: 0.4 };
+    let mut cam = camera(SensorModel { drift: Some(drift), ..CLEAN });
     let mut frames = vec![ImageU8::new(128, 128); 4];
     for f in frames.iter_mut() {
         cam.grab(f).unwrap();
     }
     // Pixels that the peak gain does not push past 255.
-    let keep: Vec<usize> = (0..frames[0].data.len())
-        .filter(|&i| frames[0].data[i] < 180)
-        .collect();
-    let mean =
-        |i: &ImageU8| keep.iter().map(|&k| i.data[k] as f64).sum::<f64>() / keep.len() as f64;
+    let keep: Vec<usize> = (0..frames[0].data.len()).filter(|&i| frames[0].data[i] < 180).collect();
+    let mean = |i: &ImageU8| keep.iter().map(|&k| i.data[k] as f64).sum::<f64>() / keep.len() as f64;
     let g = 1.0 + 0.3 * (2.0 * std::f64::consts::PI * 3.0 / 30.0 / 0.4).sin();
     let ratio = mean(&frames[3]) / mean(&frames[0]);
     assert!((ratio - g).abs() < 0.01, "ratio {ratio}, expected {g}");
@@ -116,30 +87,19 @@ fn drift_scales_the_image() {
 
 #[test]
 fn realtime_grabs_are_paced_at_the_frame_rate() {
-    let mut cam = camera(SensorModel {
-        fps: 100.0,
-        realtime: true,
-        ..CLEAN
-    });
+    let mut cam = camera(SensorModel { fps: 100.0, realtime: true, ..CLEAN });
     let mut f = ImageU8::new(128, 128);
     cam.grab(&mut f).unwrap();
     let t = Instant::now();
     for _ in 0..5 {
         cam.grab(&mut f).unwrap();
     }
-    assert!(
-        t.elapsed() >= Duration::from_millis(48),
-        "5 frames at 100 fps took {:?}",
-        t.elapsed()
-    );
+    assert!(t.elapsed() >= Duration::from_millis(48), "5 frames at 100 fps took {:?}", t.elapsed());
 }
 
 #[test]
 fn wrong_buffer_size_is_a_typed_error() {
     let mut cam = camera(CLEAN);
     let mut f = ImageU8::new(64, 64);
-    assert!(matches!(
-        cam.grab(&mut f),
-        Err(photoservo_hw::CameraError::Size { .. })
-    ));
+    assert!(matches!(cam.grab(&mut f), Err(photoservo_hw::CameraError::Size { .. })));
 }

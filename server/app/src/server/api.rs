@@ -30,18 +30,10 @@ pub struct ApiError {
 
 impl ApiError {
     pub fn new(status: StatusCode, error: impl Into<String>) -> Self {
-        ApiError {
-            status,
-            error: error.into(),
-            field: None,
-        }
+        ApiError { status, error: error.into(), field: None }
     }
     pub fn field(status: StatusCode, field: impl Into<String>, error: impl Into<String>) -> Self {
-        ApiError {
-            status,
-            error: error.into(),
-            field: Some(field.into()),
-        }
+        ApiError { status, error: error.into(), field: Some(field.into()) }
     }
     pub fn not_found(what: impl Into<String>) -> Self {
         Self::new(StatusCode::NOT_FOUND, what)
@@ -90,10 +82,7 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for Body<T> {
             if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
                 ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "request body too large")
             } else {
-                ApiError::new(
-                    StatusCode::BAD_REQUEST,
-                    format!("cannot read the body: {e}"),
-                )
+                ApiError::new(StatusCode::BAD_REQUEST, format!("cannot read the body: {e}"))
             }
         })?;
         parse_body(&bytes).map(Body)
@@ -102,11 +91,10 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for Body<T> {
 
 /// Parses a request body (see [`Body`]).
 pub fn parse_body<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
-    let text: &[u8] = if bytes.iter().all(|b| b.is_ascii_whitespace()) {
-        b"{}"
-    } else {
-        bytes
-    };
+    let text: &[u8] = if bytes.iter().all(|b| b.is_ascii_whitespace()) { b"{}" } else { bytes };
+    if text.iter().find(|b| !b.is_ascii_whitespace()) != Some(&b'{') {
+        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "the body must be a JSON object"));
+    }
     let de = &mut serde_json::Deserializer::from_slice(text);
     serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
@@ -117,16 +105,8 @@ pub fn parse_body<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
                 // Unknown fields are named in the message, not the path.
                 let field = if msg.starts_with("unknown field") {
                     let name = msg.split('`').nth(1).unwrap_or("").to_string();
-                    if path == "."
-                        || path.is_empty()
-                        || path == name
-                        || path.ends_with(&format!(".{name}"))
-                    {
-                        if path.is_empty() || path == "." {
-                            name
-                        } else {
-                            path
-                        }
+                    if path == "." || path.is_empty() || path == name || path.ends_with(&format!(".{name}")) {
+                        if path.is_empty() || path == "." { name } else { path }
                     } else {
                         format!("{path}.{name}")
                     }
@@ -146,22 +126,13 @@ async fn ask<T>(
     make: impl FnOnce(oneshot::Sender<Result<T, CommandError>>) -> Command,
 ) -> Result<T, ApiError> {
     let (tx, rx) = oneshot::channel();
-    st.control.send(make(tx)).map_err(|_| {
-        ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "the control thread has stopped",
-        )
-    })?;
+    st.control
+        .send(make(tx))
+        .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "the control thread has stopped"))?;
     match tokio::time::timeout(Duration::from_secs(300), rx).await {
         Ok(Ok(r)) => r.map_err(ApiError::from),
-        Ok(Err(_)) => Err(ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "the control thread dropped the request",
-        )),
-        Err(_) => Err(ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "the control thread did not answer in time",
-        )),
+        Ok(Err(_)) => Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "the control thread dropped the request")),
+        Err(_) => Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "the control thread did not answer in time")),
     }
 }
 
@@ -176,12 +147,7 @@ async fn db<T: Send + 'static>(
         f(&c)
     })
     .await
-    .map_err(|e| {
-        ApiError::new(
-            StatusCode::INTERNAL_SERVER_ERROR,
-            format!("database task: {e}"),
-        )
-    })?
+    .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("database task: {e}")))?
 }
 
 pub async fn health() -> Response {
@@ -193,14 +159,9 @@ pub async fn state(State(st): State<AppState>) -> Response {
     let lim = st.limits;
     let edge = |a: [f64; 6]| PoseUmDeg::from_pose(&photoservo_core::Pose::from_array(a));
     let mut v = serde_json::to_value(&snap).unwrap_or(Value::Null);
-    v["limits"] =
-        json!({"min": edge(lim.min), "max": edge(lim.max), "resolution": edge(lim.resolution)});
-    v["precision_bound"] = snap
-        .desired
-        .as_ref()
-        .and_then(|d| d.precision_bound)
-        .map(|b| json!(b))
-        .unwrap_or(Value::Null);
+    v["limits"] = json!({"min": edge(lim.min), "max": edge(lim.max), "resolution": edge(lim.resolution)});
+    v["precision_bound"] =
+        snap.desired.as_ref().and_then(|d| d.precision_bound).map(|b| json!(b)).unwrap_or(Value::Null);
     axum::Json(v).into_response()
 }
 
@@ -218,11 +179,7 @@ pub async fn capture_desired(
 ) -> Result<Response, ApiError> {
     let frames = req.frames.unwrap_or(st.default_desired_frames);
     if !(1..=1000).contains(&frames) {
-        return Err(ApiError::field(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "frames",
-            "must be 1 to 1000",
-        ));
+        return Err(ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, "frames", "must be 1 to 1000"));
     }
     let median_window = match req.median_window {
         None | Some(0) | Some(1) => None,
@@ -247,13 +204,7 @@ pub async fn capture_desired(
             ));
         }
     };
-    let info = ask(&st, |reply| Command::CaptureDesired {
-        frames,
-        median_window,
-        gaussian_sigma,
-        reply,
-    })
-    .await?;
+    let info = ask(&st, |reply| Command::CaptureDesired { frames, median_window, gaussian_sigma, reply }).await?;
     Ok((StatusCode::CREATED, axum::Json(info)).into_response())
 }
 
@@ -271,13 +222,8 @@ pub struct MoveRequest {
     pub relative: Option<bool>,
 }
 
-pub async fn stage_move(
-    State(st): State<AppState>,
-    Body(req): Body<MoveRequest>,
-) -> Result<Response, ApiError> {
-    let vals = [
-        req.x_um, req.y_um, req.z_um, req.rx_deg, req.ry_deg, req.rz_deg,
-    ];
+pub async fn stage_move(State(st): State<AppState>, Body(req): Body<MoveRequest>) -> Result<Response, ApiError> {
+    let vals = [req.x_um, req.y_um, req.z_um, req.rx_deg, req.ry_deg, req.rz_deg];
     let mut a = [0.0; 6];
     let mut given = [false; 6];
     for i in 0..6 {
@@ -294,13 +240,7 @@ pub async fn stage_move(
         }
     }
     let relative = req.relative.unwrap_or(false);
-    let target = ask(&st, |reply| Command::Move {
-        target: PoseUmDeg::from_array(a),
-        relative,
-        given,
-        reply,
-    })
-    .await?;
+    let target = ask(&st, |reply| Command::Move { target: PoseUmDeg::from_array(a), relative, given, reply }).await?;
     Ok(axum::Json(json!({"target": target})).into_response())
 }
 
@@ -309,28 +249,14 @@ pub async fn stage_halt(State(st): State<AppState>) -> Result<Response, ApiError
     Ok(axum::Json(json!({"halted": true})).into_response())
 }
 
-pub async fn start_run(
-    State(st): State<AppState>,
-    Body(req): Body<ServoConfig>,
-) -> Result<Response, ApiError> {
-    let id = ask(&st, |reply| Command::StartRun {
-        request: Box::new(req),
-        reply,
-    })
-    .await?;
-    Ok((
-        StatusCode::CREATED,
-        [(header::LOCATION, format!("/api/runs/{id}"))],
-        axum::Json(json!({"id": id})),
-    )
+pub async fn start_run(State(st): State<AppState>, Body(req): Body<ServoConfig>) -> Result<Response, ApiError> {
+    let id = ask(&st, |reply| Command::StartRun { request: Box::new(req), reply }).await?;
+    Ok((StatusCode::CREATED, [(header::LOCATION, format!("/api/runs/{id}"))], axum::Json(json!({"id": id})))
         .into_response())
 }
 
 fn parse_id(s: &str) -> Result<i64, ApiError> {
-    s.parse::<i64>()
-        .ok()
-        .filter(|v| *v > 0)
-        .ok_or_else(|| ApiError::not_found(format!("no run {s:?}")))
+    s.parse::<i64>().ok().filter(|v| *v > 0).ok_or_else(|| ApiError::not_found(format!("no run {s:?}")))
 }
 
 #[derive(Deserialize)]
@@ -344,41 +270,24 @@ pub async fn list_runs(
     State(st): State<AppState>,
     q: Result<Query<ListQuery>, axum::extract::rejection::QueryRejection>,
 ) -> Result<Response, ApiError> {
-    let Query(q) =
-        q.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("bad query: {e}")))?;
+    let Query(q) = q.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("bad query: {e}")))?;
     let limit = q.limit.unwrap_or(20);
     if !(1..=500).contains(&limit) {
-        return Err(ApiError::field(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "limit",
-            "must be 1 to 500",
-        ));
+        return Err(ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, "limit", "must be 1 to 500"));
     }
     let runs = db(&st, move |c| Ok(store::list_runs(c, limit, q.before)?)).await?;
-    let next = if runs.len() == limit as usize {
-        runs.last().and_then(|r| r["id"].as_i64())
-    } else {
-        None
-    };
+    let next = if runs.len() == limit as usize { runs.last().and_then(|r| r["id"].as_i64()) } else { None };
     Ok(axum::Json(json!({"runs": runs, "next_before": next})).into_response())
 }
 
-pub async fn get_run(
-    State(st): State<AppState>,
-    Path(id): Path<String>,
-) -> Result<Response, ApiError> {
+pub async fn get_run(State(st): State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
     let id = parse_id(&id)?;
-    let run = db(&st, move |c| {
-        store::get_run(c, id)?.ok_or_else(|| ApiError::not_found(format!("no run {id}")))
-    })
-    .await?;
+    let run =
+        db(&st, move |c| store::get_run(c, id)?.ok_or_else(|| ApiError::not_found(format!("no run {id}")))).await?;
     Ok(axum::Json(run).into_response())
 }
 
-pub async fn stop_run(
-    State(st): State<AppState>,
-    Path(id): Path<String>,
-) -> Result<Response, ApiError> {
+pub async fn stop_run(State(st): State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
     let id = parse_id(&id)?;
     let exists = db(&st, move |c| Ok(store::get_run(c, id)?.is_some())).await?;
     if !exists {
@@ -393,43 +302,26 @@ pub async fn run_file(
     Path((id, file)): Path<(String, String)>,
 ) -> Result<Response, ApiError> {
     let id = parse_id(&id)?;
-    let (rows, exists) = db(&st, move |c| {
-        Ok((store::telemetry(c, id)?, store::get_run(c, id)?.is_some()))
-    })
-    .await?;
+    let (rows, exists) = db(&st, move |c| Ok((store::telemetry(c, id)?, store::get_run(c, id)?.is_some()))).await?;
     if !exists {
         return Err(ApiError::not_found(format!("no run {id}")));
     }
     match file.as_str() {
-        "telemetry.json" => {
-            Ok(axum::Json(json!({"run_id": id, "telemetry": rows})).into_response())
-        }
+        "telemetry.json" => Ok(axum::Json(json!({"run_id": id, "telemetry": rows})).into_response()),
         "telemetry.csv" => Ok((
             [
                 (header::CONTENT_TYPE, "text/csv; charset=utf-8"),
-                (
-                    header::CONTENT_DISPOSITION,
-                    "attachment; filename=\"telemetry.csv\"",
-                ),
+                (header::CONTENT_DISPOSITION, "attachment; filename=\"telemetry.csv\""),
             ],
             store::telemetry_csv(&rows),
         )
             .into_response()),
-        _ => Err(ApiError::not_found(format!(
-            "no file {file:?} for run {id}"
-        ))),
+        _ => Err(ApiError::not_found(format!("no file {file:?} for run {id}"))),
     }
 }
 
 fn png(bytes: Vec<u8>) -> Response {
-    (
-        [
-            (header::CONTENT_TYPE, "image/png"),
-            (header::CACHE_CONTROL, "no-store"),
-        ],
-        bytes,
-    )
-        .into_response()
+    ([(header::CONTENT_TYPE, "image/png"), (header::CACHE_CONTROL, "no-store")], bytes).into_response()
 }
 
 pub async fn run_image(
@@ -442,38 +334,24 @@ pub async fn run_image(
         "initial.png" => "initial",
         "final.png" => "final",
         _ => {
-            return Err(ApiError::not_found(format!(
-                "no image {name:?} (desired.png, initial.png, final.png)"
-            )));
+            return Err(ApiError::not_found(format!("no image {name:?} (desired.png, initial.png, final.png)")));
         }
     };
     let img = db(&st, move |c| Ok(store::image(c, id, kind)?)).await?;
-    img.filter(|b| !b.is_empty())
-        .map(png)
-        .ok_or_else(|| ApiError::not_found(format!("run {id} has no {kind} image")))
+    img.filter(|b| !b.is_empty()).map(png).ok_or_else(|| ApiError::not_found(format!("run {id} has no {kind} image")))
 }
 
-pub async fn live_image(
-    State(st): State<AppState>,
-    Path(name): Path<String>,
-) -> Result<Response, ApiError> {
+pub async fn live_image(State(st): State<AppState>, Path(name): Path<String>) -> Result<Response, ApiError> {
     let bytes = match name.as_str() {
         "desired.png" => st.images.desired_png().map(|b| (*b).clone()),
         "current.png" => st.images.latest().map(|f| (*f.current).clone()),
-        "error.png" => st
-            .images
-            .latest()
-            .and_then(|f| f.error.as_ref().map(|e| (**e).clone())),
+        "error.png" => st.images.latest().and_then(|f| f.error.as_ref().map(|e| (**e).clone())),
         "noise.png" => st.images.noise_png().map(|b| (*b).clone()),
         _ => {
-            return Err(ApiError::not_found(format!(
-                "no image {name:?} (desired, current, error, noise .png)"
-            )));
+            return Err(ApiError::not_found(format!("no image {name:?} (desired, current, error, noise .png)")));
         }
     };
-    bytes
-        .map(png)
-        .ok_or_else(|| ApiError::not_found(format!("{name} is not available yet")))
+    bytes.map(png).ok_or_else(|| ApiError::not_found(format!("{name} is not available yet")))
 }
 
 #[derive(Deserialize, Default, schemars::JsonSchema)]
@@ -482,21 +360,14 @@ pub struct NoiseRequest {
     pub frames: Option<u32>,
 }
 
-pub async fn noise_map(
-    State(st): State<AppState>,
-    Body(req): Body<NoiseRequest>,
-) -> Result<Response, ApiError> {
+pub async fn noise_map(State(st): State<AppState>, Body(req): Body<NoiseRequest>) -> Result<Response, ApiError> {
     let frames = req.frames.unwrap_or(50);
     let v = ask(&st, |reply| Command::NoiseMap { frames, reply }).await?;
     Ok(axum::Json(v).into_response())
 }
 
 pub async fn metrics(State(st): State<AppState>) -> Response {
-    (
-        [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
-        st.metrics.render(),
-    )
-        .into_response()
+    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], st.metrics.render()).into_response()
 }
 
 pub async fn api_not_found() -> ApiError {
@@ -504,8 +375,5 @@ pub async fn api_not_found() -> ApiError {
 }
 
 pub async fn method_not_allowed() -> ApiError {
-    ApiError::new(
-        StatusCode::METHOD_NOT_ALLOWED,
-        "method not allowed on this route (see /api/openapi.json)",
-    )
+    ApiError::new(StatusCode::METHOD_NOT_ALLOWED, "method not allowed on this route (see /api/openapi.json)")
 }

@@ -47,33 +47,12 @@ pub type Reply<T> = oneshot::Sender<Result<T, CommandError>>;
 
 /// A request to the control thread.
 pub enum Command {
-    Move {
-        target: PoseUmDeg,
-        relative: bool,
-        given: [bool; 6],
-        reply: Reply<PoseUmDeg>,
-    },
-    Halt {
-        reply: Reply<()>,
-    },
-    CaptureDesired {
-        frames: u32,
-        median_window: Option<usize>,
-        gaussian_sigma: Option<f64>,
-        reply: Reply<DesiredInfo>,
-    },
-    StartRun {
-        request: Box<ServoConfig>,
-        reply: Reply<i64>,
-    },
-    StopRun {
-        id: i64,
-        reply: Reply<()>,
-    },
-    NoiseMap {
-        frames: u32,
-        reply: Reply<Value>,
-    },
+    Move { target: PoseUmDeg, relative: bool, given: [bool; 6], reply: Reply<PoseUmDeg> },
+    Halt { reply: Reply<()> },
+    CaptureDesired { frames: u32, median_window: Option<usize>, gaussian_sigma: Option<f64>, reply: Reply<DesiredInfo> },
+    StartRun { request: Box<ServoConfig>, reply: Reply<i64> },
+    StopRun { id: i64, reply: Reply<()> },
+    NoiseMap { frames: u32, reply: Reply<Value> },
     Shutdown,
 }
 
@@ -116,14 +95,7 @@ pub fn spawn(parts: ControlParts, rx: Receiver<Command>) -> std::thread::JoinHan
         .spawn(move || {
             let (w, h) = parts.camera.size();
             let mut t = Thread {
-                preview: Processor::new(
-                    w,
-                    h,
-                    Processing {
-                        median_window: None,
-                        gaussian_sigma: None,
-                    },
-                ),
+                preview: Processor::new(w, h, Processing { median_window: None, gaussian_sigma: None }),
                 frame: ImageU8::new(w, h),
                 p: parts,
                 rx,
@@ -147,14 +119,8 @@ fn pose_edge(q: &Pose) -> PoseUmDeg {
 fn stage_error(e: StageError) -> CommandError {
     match e {
         StageError::OutOfTravel { axis, .. } => {
-            let i = photoservo_core::pose::AXES
-                .iter()
-                .position(|a| *a == axis)
-                .unwrap_or(0);
-            CommandError::Invalid {
-                field: PoseUmDeg::FIELDS[i].into(),
-                message: e.to_string(),
-            }
+            let i = photoservo_core::pose::AXES.iter().position(|a| *a == axis).unwrap_or(0);
+            CommandError::Invalid { field: PoseUmDeg::FIELDS[i].into(), message: e.to_string() }
         }
         other => CommandError::Unavailable(format!("stage: {other}")),
     }
@@ -179,9 +145,7 @@ impl Thread {
         if self.last_preview.elapsed() >= period {
             self.last_preview = Instant::now();
             if let Ok(img) = self.preview.acquire(self.p.camera.as_mut(), 1) {
-                self.p
-                    .images
-                    .offer(img, self.desired.as_ref().map(|d| &d.shown), 0, 0);
+                self.p.images.offer(img, self.desired.as_ref().map(|d| &d.shown), 0, 0);
             }
         }
     }
@@ -190,10 +154,7 @@ impl Thread {
         let pose = self.p.stage.pose().ok();
         let motion = self.p.stage.motion().ok();
         self.p.state.send_if_modified(|s| {
-            let (np, nm) = (
-                pose.map(|q| pose_edge(&q)),
-                motion.map(|m| format!("{m:?}").to_lowercase()),
-            );
+            let (np, nm) = (pose.map(|q| pose_edge(&q)), motion.map(|m| format!("{m:?}").to_lowercase()));
             let changed = s.pose != np || s.motion != nm;
             s.pose = np;
             s.motion = nm;
@@ -203,12 +164,7 @@ impl Thread {
 
     fn handle_idle(&mut self, cmd: Command) {
         match cmd {
-            Command::Move {
-                target,
-                relative,
-                given,
-                reply,
-            } => {
+            Command::Move { target, relative, given, reply } => {
                 let _ = reply.send(self.do_move(target, relative, given));
             }
             Command::Halt { reply } => {
@@ -216,12 +172,7 @@ impl Thread {
                 self.publish_stage();
                 let _ = reply.send(r);
             }
-            Command::CaptureDesired {
-                frames,
-                median_window,
-                gaussian_sigma,
-                reply,
-            } => {
+            Command::CaptureDesired { frames, median_window, gaussian_sigma, reply } => {
                 let _ = reply.send(self.capture(frames, median_window, gaussian_sigma));
             }
             Command::StartRun { request, reply } => self.start_run(request, reply),
@@ -235,12 +186,7 @@ impl Thread {
         }
     }
 
-    fn do_move(
-        &mut self,
-        target: PoseUmDeg,
-        relative: bool,
-        given: [bool; 6],
-    ) -> Result<PoseUmDeg, CommandError> {
+    fn do_move(&mut self, target: PoseUmDeg, relative: bool, given: [bool; 6]) -> Result<PoseUmDeg, CommandError> {
         let now = self.p.stage.pose().map_err(stage_error)?;
         let cur = pose_edge(&now).to_array();
         let t = target.to_array();
@@ -264,10 +210,7 @@ impl Thread {
         let (w, h) = self.p.camera.size();
         let mut avg = photoservo_core::FrameAverager::new(w, h);
         for _ in 0..frames {
-            self.p
-                .camera
-                .grab(&mut self.frame)
-                .map_err(|e| CommandError::Unavailable(format!("camera: {e}")))?;
+            self.p.camera.grab(&mut self.frame).map_err(|e| CommandError::Unavailable(format!("camera: {e}")))?;
             avg.add(&self.frame);
         }
         let mut mean = ImageF32::new(w, h);
@@ -281,38 +224,20 @@ impl Thread {
         median_window: Option<usize>,
         gaussian_sigma: Option<f64>,
     ) -> Result<DesiredInfo, CommandError> {
-        self.p
-            .stage
-            .wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s))
-            .map_err(stage_error)?;
+        self.p.stage.wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s)).map_err(stage_error)?;
         let pose = self.p.stage.pose().map_err(stage_error)?;
         let mean = self.grab_mean(frames)?;
-        let mut proc = Processor::new(
-            mean.width,
-            mean.height,
-            Processing {
-                median_window,
-                gaussian_sigma,
-            },
-        );
+        let mut proc = Processor::new(mean.width, mean.height, Processing { median_window, gaussian_sigma });
         let shown = proc.process(&mean).clone();
         // The bound for the server's default run settings, with these filters and frames.
         let defaults = self.p.servo_defaults.clone();
-        let bound = match defaults.resolve(
-            defaults
-                .method(Method::Default, "servo.")
-                .unwrap_or(Method::Default),
-            "servo.",
-        ) {
+        let bound = match defaults
+            .resolve(defaults.method(Method::Default, "servo.").unwrap_or(Method::Default), "servo.")
+        {
             Ok(settings) => {
                 let servo = Servo::new(settings.params, self.p.lab.believed, &shown, pose);
-                self.sigma().map(|s| {
-                    PoseUmDeg::from_pose(&Pose::from_array(servo.precision_bound(
-                        s,
-                        settings.frames,
-                        frames,
-                    )))
-                })
+                self.sigma()
+                    .map(|s| PoseUmDeg::from_pose(&Pose::from_array(servo.precision_bound(s, settings.frames, frames))))
             }
             Err(_) => None,
         };
@@ -324,11 +249,7 @@ impl Thread {
             gaussian_sigma,
             precision_bound: bound,
         };
-        self.desired = Some(Desired {
-            mean,
-            shown,
-            info: info.clone(),
-        });
+        self.desired = Some(Desired { mean, shown, info: info.clone() });
         self.p.state.send_modify(|s| s.desired = Some(info.clone()));
         if let Some(d) = &self.desired {
             self.p.images.set_desired(&d.shown);
@@ -339,29 +260,19 @@ impl Thread {
     /// Per-frame noise σ for the precision bound: measured by a noise map, else the simulated
     /// sensor's σ with quantisation.
     fn sigma(&self) -> Option<f64> {
-        self.measured_sigma
-            .or_else(|| Some((self.p.lab.sensor.noise_sigma.powi(2) + 1.0 / 12.0).sqrt()))
+        self.measured_sigma.or_else(|| Some((self.p.lab.sensor.noise_sigma.powi(2) + 1.0 / 12.0).sqrt()))
     }
 
     fn noise_map(&mut self, frames: u32) -> Result<Value, CommandError> {
         if !(2..=1000).contains(&frames) {
-            return Err(CommandError::Invalid {
-                field: "frames".into(),
-                message: "must be 2 to 1000".into(),
-            });
+            return Err(CommandError::Invalid { field: "frames".into(), message: "must be 2 to 1000".into() });
         }
-        self.p
-            .stage
-            .wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s))
-            .map_err(stage_error)?;
+        self.p.stage.wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s)).map_err(stage_error)?;
         let (w, h) = self.p.camera.size();
         let mut sum = vec![0f64; w * h];
         let mut sum2 = vec![0f64; w * h];
         for _ in 0..frames {
-            self.p
-                .camera
-                .grab(&mut self.frame)
-                .map_err(|e| CommandError::Unavailable(format!("camera: {e}")))?;
+            self.p.camera.grab(&mut self.frame).map_err(|e| CommandError::Unavailable(format!("camera: {e}")))?;
             for ((s, s2), &v) in sum.iter_mut().zip(sum2.iter_mut()).zip(&self.frame.data) {
                 let v = v as f64;
                 *s += v;
@@ -369,11 +280,8 @@ impl Thread {
             }
         }
         let n = frames as f64;
-        let sd: Vec<f64> = sum
-            .iter()
-            .zip(&sum2)
-            .map(|(&s, &s2)| ((s2 - s * s / n) / (n - 1.0)).max(0.0).sqrt())
-            .collect();
+        let sd: Vec<f64> =
+            sum.iter().zip(&sum2).map(|(&s, &s2)| ((s2 - s * s / n) / (n - 1.0)).max(0.0).sqrt()).collect();
         let mean_var = sd.iter().map(|v| v * v).sum::<f64>() / sd.len() as f64;
         let mut sorted = sd.clone();
         let med = median(&mut sorted);
@@ -383,9 +291,7 @@ impl Thread {
         let png = super::images::encode_gray(
             w,
             h,
-            &sd.iter()
-                .map(|v| (255.0 - v * scale).round().clamp(0.0, 255.0) as u8)
-                .collect::<Vec<_>>(),
+            &sd.iter().map(|v| (255.0 - v * scale).round().clamp(0.0, 255.0) as u8).collect::<Vec<_>>(),
         );
         // The bound wants the rms σ (quantisation included: frames at rest are 8-bit too).
         let sigma = (mean_var + 1.0 / 12.0).sqrt();
@@ -393,39 +299,27 @@ impl Thread {
         self.p.images.set_noise_map(png);
         let summary = json!({"frames": frames, "mean_sigma": mean_var.sqrt(), "median_sigma": med, "max_sigma": max,
                              "sigma_for_bound": sigma, "image": "/api/images/noise.png"});
-        self.p
-            .state
-            .send_modify(|s| s.noise = Some(summary.clone()));
+        self.p.state.send_modify(|s| s.noise = Some(summary.clone()));
         Ok(summary)
     }
 
     fn start_run(&mut self, request: Box<ServoConfig>, reply: Reply<i64>) {
         let Some(desired) = self.desired.as_ref() else {
-            let _ = reply.send(Err(CommandError::Precondition(
-                "capture a desired image first (POST /api/desired)".into(),
-            )));
+            let _ =
+                reply.send(Err(CommandError::Precondition("capture a desired image first (POST /api/desired)".into())));
             return;
         };
         let merged = self.p.servo_defaults.overlay(&request);
-        let settings = match merged
-            .method(Method::Default, "")
-            .and_then(|m| merged.resolve(m, ""))
-        {
+        let settings = match merged.method(Method::Default, "").and_then(|m| merged.resolve(m, "")) {
             Ok(s) => s,
             Err(e) => {
-                let _ = reply.send(Err(CommandError::Invalid {
-                    field: e.field,
-                    message: e.message,
-                }));
+                let _ = reply.send(Err(CommandError::Invalid { field: e.field, message: e.message }));
                 return;
             }
         };
         // The desired image through this run's filters.
         let (w, h) = (desired.mean.width, desired.mean.height);
-        let processing = Processing {
-            median_window: settings.median_window,
-            gaussian_sigma: settings.gaussian_sigma,
-        };
+        let processing = Processing { median_window: settings.median_window, gaussian_sigma: settings.gaussian_sigma };
         let mut proc = Processor::new(w, h, processing);
         let des = proc.process(&desired.mean).clone();
         let q_star = desired.info.pose.to_pose();
@@ -469,25 +363,15 @@ impl Thread {
                 return;
             }
             None => {
-                let _ = reply.send(Err(CommandError::Unavailable(
-                    "the run store is gone".into(),
-                )));
+                let _ = reply.send(Err(CommandError::Unavailable("the run store is gone".into())));
                 return;
             }
         };
         let _ = reply.send(Ok(id));
         self.p.state.send_modify(|s| {
-            s.run = Some(RunInfo {
-                id,
-                state: "running".into(),
-                iteration: 0,
-                method: settings.method.name().into(),
-            })
+            s.run = Some(RunInfo { id, state: "running".into(), iteration: 0, method: settings.method.name().into() })
         });
-        self.p
-            .metrics
-            .runs_started
-            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.p.metrics.runs_started.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
 
         let mut monitor = Monitor::new(settings.stop, settings.divergence);
         let cfg = LoopConfig {
@@ -499,13 +383,8 @@ impl Thread {
         let frame_period = Duration::from_secs_f64(1.0 / self.p.image_rate_hz);
         let mut last_image = Instant::now() - frame_period;
         let flags = RunFlags::default();
-        let (rx, store, images, state, metrics) = (
-            &self.rx,
-            &self.p.store,
-            &self.p.images,
-            &self.p.state,
-            &self.p.metrics,
-        );
+        let (rx, store, images, state, metrics) =
+            (&self.rx, &self.p.store, &self.p.images, &self.p.state, &self.p.metrics);
         let mut hook = |it: &servo_loop::Iteration, img: &ImageF32| {
             // The step took this iteration's wall time (image, computation, motion).
             let dt = (it.total_ms * 1e-3).max(1e-6);
@@ -523,20 +402,12 @@ impl Thread {
                 images.offer(img, Some(&des), id, it.iteration);
             }
             flags.check(rx, id);
-            if flags.stop.get() {
-                Control::Stop
-            } else {
-                Control::Continue
-            }
+            if flags.stop.get() { Control::Stop } else { Control::Continue }
         };
         // While the stage settles only a halt interrupts; stop finishes the step.
         let mut poll = || {
             flags.check(rx, id);
-            if flags.halted.get() {
-                Control::Stop
-            } else {
-                Control::Continue
-            }
+            if flags.halted.get() { Control::Stop } else { Control::Continue }
         };
         let outcome = servo_loop::run(
             self.p.stage.as_mut(),
@@ -581,12 +452,7 @@ impl Thread {
         let method = settings.method.name().to_string();
         self.p.state.send_modify(|s| {
             s.run = None;
-            s.last_run = Some(RunInfo {
-                id,
-                state: state_name.clone(),
-                iteration: 0,
-                method: method.clone(),
-            });
+            s.last_run = Some(RunInfo { id, state: state_name.clone(), iteration: 0, method: method.clone() });
         });
         self.publish_stage();
     }
@@ -611,9 +477,7 @@ impl RunFlags {
                         self.stop.set(true);
                         let _ = reply.send(Ok(()));
                     } else {
-                        let _ = reply.send(Err(CommandError::Busy(format!(
-                            "run {rid} is not active; run {id} is"
-                        ))));
+                        let _ = reply.send(Err(CommandError::Busy(format!("run {rid} is not active; run {id} is"))));
                     }
                 }
                 Command::Halt { reply } => {

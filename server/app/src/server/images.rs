@@ -33,14 +33,7 @@ pub const KIND_ERROR: u8 = 2;
 pub const KIND_DESIRED: u8 = 3;
 
 /// The binary WebSocket frame for one image (see the module doc).
-pub fn ws_frame(
-    kind: u8,
-    seq: u32,
-    run_id: u32,
-    iteration: u32,
-    scale: f32,
-    png: &[u8],
-) -> Vec<u8> {
+pub fn ws_frame(kind: u8, seq: u32, run_id: u32, iteration: u32, scale: f32, png: &[u8]) -> Vec<u8> {
     let mut v = Vec::with_capacity(24 + png.len());
     v.extend_from_slice(b"PSIM");
     v.extend_from_slice(&[kind, 1, 0, 0]);
@@ -188,34 +181,19 @@ pub fn encode_gray(width: usize, height: usize, data: &[u8]) -> Vec<u8> {
         image::codecs::png::CompressionType::Fast,
         image::codecs::png::FilterType::Sub,
     );
-    enc.write_image(
-        data,
-        width as u32,
-        height as u32,
-        image::ExtendedColorType::L8,
-    )
-    .expect("PNG into memory");
+    enc.write_image(data, width as u32, height as u32, image::ExtendedColorType::L8).expect("PNG into memory");
     out
 }
 
 pub fn encode_f32(img: &ImageF32) -> Vec<u8> {
-    let data: Vec<u8> = img
-        .data
-        .iter()
-        .map(|&v| photoservo_core::image::quantize(v))
-        .collect();
+    let data: Vec<u8> = img.data.iter().map(|&v| photoservo_core::image::quantize(v)).collect();
     encode_gray(img.width, img.height, &data)
 }
 
 /// The signed error I - I* as grey 128 ± 127 · e / scale, scale = the 99th percentile of |e|
 /// (at least 1 grey level). Returns the PNG and the scale.
 pub fn encode_error(cur: &ImageF32, des: &ImageF32) -> (Vec<u8>, f32) {
-    let mut mags: Vec<f32> = cur
-        .data
-        .iter()
-        .zip(&des.data)
-        .map(|(a, b)| (a - b).abs())
-        .collect();
+    let mut mags: Vec<f32> = cur.data.iter().zip(&des.data).map(|(a, b)| (a - b).abs()).collect();
     let k = (mags.len() as f64 * 0.99) as usize;
     let scale = if mags.is_empty() {
         1.0

@@ -70,14 +70,13 @@ pub fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
 }
 
 fn presented_token(req: &Request) -> Option<String> {
-    if let Some(v) = req
-        .headers()
-        .get(header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-    {
+    if let Some(v) = req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()) {
         if let Some(t) = v.strip_prefix("Bearer ") {
             return Some(t.trim().to_string());
         }
+    }
+    if req.uri().path() != "/api/ws" {
+        return None;
     }
     // The WebSocket: a `token` query parameter or a `bearer.<token>` subprotocol.
     if let Some(q) = req.uri().query() {
@@ -87,11 +86,7 @@ fn presented_token(req: &Request) -> Option<String> {
             }
         }
     }
-    if let Some(p) = req
-        .headers()
-        .get(header::SEC_WEBSOCKET_PROTOCOL)
-        .and_then(|v| v.to_str().ok())
-    {
+    if let Some(p) = req.headers().get(header::SEC_WEBSOCKET_PROTOCOL).and_then(|v| v.to_str().ok()) {
         for proto in p.split(',') {
             if let Some(t) = proto.trim().strip_prefix("bearer.") {
                 return Some(t.to_string());
@@ -102,22 +97,14 @@ fn presented_token(req: &Request) -> Option<String> {
 }
 
 async fn auth(State(st): State<AppState>, req: Request, next: Next) -> Response {
-    st.metrics
-        .http_requests
-        .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    st.metrics.http_requests.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let path = req.uri().path();
     let guarded = path.starts_with("/api/") && path != "/api/health";
     if let (true, Some(token)) = (guarded, st.token.as_ref()) {
-        let ok =
-            presented_token(&req).is_some_and(|t| constant_time_eq(t.as_bytes(), token.as_bytes()));
+        let ok = presented_token(&req).is_some_and(|t| constant_time_eq(t.as_bytes(), token.as_bytes()));
         if !ok {
-            let mut r =
-                api::ApiError::new(StatusCode::UNAUTHORIZED, "missing or wrong bearer token")
-                    .into_response();
-            r.headers_mut().insert(
-                header::WWW_AUTHENTICATE,
-                header::HeaderValue::from_static("Bearer"),
-            );
+            let mut r = api::ApiError::new(StatusCode::UNAUTHORIZED, "missing or wrong bearer token").into_response();
+            r.headers_mut().insert(header::WWW_AUTHENTICATE, header::HeaderValue::from_static("Bearer"));
             return r;
         }
     }
@@ -148,8 +135,7 @@ pub fn router(st: AppState) -> Router {
         .route("/api/{*rest}", axum::routing::any(api::api_not_found))
         .route("/metrics", get(api::metrics))
         .method_not_allowed_fallback(api::method_not_allowed);
-    let static_files =
-        tower_http::services::ServeDir::new(&st.static_dir).append_index_html_on_directories(true);
+    let static_files = tower_http::services::ServeDir::new(&st.static_dir).append_index_html_on_directories(true);
     api.fallback_service(static_files)
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
         .layer(middleware::from_fn_with_state(st.clone(), auth))
@@ -165,12 +151,7 @@ pub struct Lab {
 }
 
 /// Builds the devices, the threads and the shared state.
-pub fn start(
-    cfg: &Serve,
-    stage: Box<dyn Stage>,
-    camera: Box<dyn Camera>,
-    static_dir: PathBuf,
-) -> anyhow::Result<Lab> {
+pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static_dir: PathBuf) -> anyhow::Result<Lab> {
     let conn = store::open_writer(&cfg.data_dir)?;
     let (events, _) = broadcast::channel(1024);
     let (store_tx, store_rx) = std::sync::mpsc::channel();
@@ -184,20 +165,13 @@ pub fn start(
     let images = ImageSlot::new(w, h);
     {
         let images = images.clone();
-        std::thread::Builder::new()
-            .name("photoservo-images".into())
-            .spawn(move || images.run_encoder())?;
+        std::thread::Builder::new().name("photoservo-images".into()).spawn(move || images.run_encoder())?;
     }
     let metrics = Arc::new(Metrics::default());
     let (state_tx, state_rx) = watch::channel(StateSnapshot::default());
     let (control_tx, control_rx) = std::sync::mpsc::channel();
     let limits = stage.limits();
-    let default_desired_frames = cfg
-        .servo
-        .desired_frames
-        .or(cfg.servo.frames)
-        .unwrap_or(1)
-        .max(1);
+    let default_desired_frames = cfg.servo.desired_frames.or(cfg.servo.frames).unwrap_or(1).max(1);
     let parts = ControlParts {
         stage,
         camera,
@@ -225,12 +199,7 @@ pub fn start(
         shutdown: shutdown_rx,
         static_dir,
     };
-    Ok(Lab {
-        state,
-        control_thread,
-        store_thread,
-        shutdown_tx,
-    })
+    Ok(Lab { state, control_thread, store_thread, shutdown_tx })
 }
 
 /// Serves until SIGINT or SIGTERM: then the stage stops, a run in flight is recorded as
@@ -258,9 +227,7 @@ pub async fn serve(
         let _ = control.send(Command::Shutdown);
         let _ = shutdown_tx.send(true);
     };
-    axum::serve(listener, app)
-        .with_graceful_shutdown(signal)
-        .await?;
+    axum::serve(listener, app).with_graceful_shutdown(signal).await?;
     let (control_thread, store_thread) = (lab.control_thread, lab.store_thread);
     // The control thread ends the run and stops the stage; the store then drains (its last
     // sender was the control thread's) and records it.
@@ -278,8 +245,8 @@ async fn wait_for_signal() {
     let ctrl_c = tokio::signal::ctrl_c();
     #[cfg(unix)]
     {
-        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-            .expect("SIGTERM handler");
+        let mut term =
+            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
         tokio::select! {
             _ = ctrl_c => {}
             _ = term.recv() => {}

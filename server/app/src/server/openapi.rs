@@ -5,37 +5,13 @@
 use serde_json::{Value, json};
 
 /// (method, path, summary, request body schema, success status).
-pub type Route = (
-    &'static str,
-    &'static str,
-    &'static str,
-    Option<&'static str>,
-    u16,
-);
+pub type Route = (&'static str, &'static str, &'static str, Option<&'static str>, u16);
 
 pub const ROUTES: &[Route] = &[
     ("get", "/api/health", "Liveness; needs no token.", None, 200),
-    (
-        "get",
-        "/api/state",
-        "Stage pose and motion, limits, desired image, active run, precision bound.",
-        None,
-        200,
-    ),
-    (
-        "post",
-        "/api/desired",
-        "Capture the desired image I* at the current pose (eq. 16).",
-        Some("DesiredRequest"),
-        201,
-    ),
-    (
-        "get",
-        "/api/images/{name}",
-        "Live images: desired.png, current.png, error.png, noise.png.",
-        None,
-        200,
-    ),
+    ("get", "/api/state", "Stage pose and motion, limits, desired image, active run, precision bound.", None, 200),
+    ("post", "/api/desired", "Capture the desired image I* at the current pose (eq. 16).", Some("DesiredRequest"), 201),
+    ("get", "/api/images/{name}", "Live images: desired.png, current.png, error.png, noise.png.", None, 200),
     (
         "post",
         "/api/stage/move",
@@ -43,55 +19,13 @@ pub const ROUTES: &[Route] = &[
         Some("MoveRequest"),
         200,
     ),
-    (
-        "post",
-        "/api/stage/halt",
-        "Stop the stage at once; always allowed.",
-        None,
-        200,
-    ),
-    (
-        "post",
-        "/api/runs",
-        "Start a servo run; fields override the server's defaults.",
-        Some("ServoConfig"),
-        201,
-    ),
-    (
-        "get",
-        "/api/runs",
-        "Runs, newest first; ?limit=&before= to page.",
-        None,
-        200,
-    ),
-    (
-        "get",
-        "/api/runs/{id}",
-        "One run: parameters, state, outcome, final error, timings.",
-        None,
-        200,
-    ),
-    (
-        "post",
-        "/api/runs/{id}/stop",
-        "End the run after the current step; the record is kept.",
-        None,
-        200,
-    ),
-    (
-        "get",
-        "/api/runs/{id}/{file}",
-        "telemetry.csv or telemetry.json.",
-        None,
-        200,
-    ),
-    (
-        "get",
-        "/api/runs/{id}/images/{name}",
-        "desired.png, initial.png or final.png of a run.",
-        None,
-        200,
-    ),
+    ("post", "/api/stage/halt", "Stop the stage at once; always allowed.", None, 200),
+    ("post", "/api/runs", "Start a servo run; fields override the server's defaults.", Some("ServoConfig"), 201),
+    ("get", "/api/runs", "Runs, newest first; ?limit=&before= to page.", None, 200),
+    ("get", "/api/runs/{id}", "One run: parameters, state, outcome, final error, timings.", None, 200),
+    ("post", "/api/runs/{id}/stop", "End the run after the current step; the record is kept.", None, 200),
+    ("get", "/api/runs/{id}/{file}", "telemetry.csv or telemetry.json.", None, 200),
+    ("get", "/api/runs/{id}/images/{name}", "desired.png, initial.png or final.png of a run.", None, 200),
     (
         "post",
         "/api/noise-map",
@@ -100,13 +34,7 @@ pub const ROUTES: &[Route] = &[
         200,
     ),
     ("get", "/api/openapi.json", "This document.", None, 200),
-    (
-        "get",
-        "/api/ws",
-        "WebSocket: telemetry, run and stage events as JSON text, images as binary.",
-        None,
-        101,
-    ),
+    ("get", "/api/ws", "WebSocket: telemetry, run and stage events as JSON text, images as binary.", None, 101),
     ("get", "/metrics", "Prometheus metrics.", None, 200),
 ];
 

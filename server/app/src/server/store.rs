@@ -18,10 +18,7 @@ use tokio::sync::broadcast;
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
     #[error("database {path}: {source}")]
-    Open {
-        path: String,
-        source: rusqlite::Error,
-    },
+    Open { path: String, source: rusqlite::Error },
     #[error("database: {0}")]
     Sql(#[from] rusqlite::Error),
     #[error("run records cannot be written: {0}")]
@@ -62,18 +59,14 @@ pub fn db_path(data_dir: &Path) -> PathBuf {
 }
 
 fn open(path: &Path) -> Result<Connection, StoreError> {
-    let c = Connection::open(path).map_err(|source| StoreError::Open {
-        path: path.display().to_string(),
-        source,
-    })?;
+    let c = Connection::open(path).map_err(|source| StoreError::Open { path: path.display().to_string(), source })?;
     c.busy_timeout(std::time::Duration::from_secs(5))?;
     Ok(c)
 }
 
 /// Opens (creating) the database, marks interrupted runs, and returns the writer's connection.
 pub fn open_writer(data_dir: &Path) -> Result<Connection, StoreError> {
-    std::fs::create_dir_all(data_dir)
-        .map_err(|e| StoreError::Unwritable(format!("{}: {e}", data_dir.display())))?;
+    std::fs::create_dir_all(data_dir).map_err(|e| StoreError::Unwritable(format!("{}: {e}", data_dir.display())))?;
     let c = open(&db_path(data_dir))?;
     c.execute_batch(
         "PRAGMA journal_mode = WAL;
@@ -117,29 +110,18 @@ pub fn open_writer(data_dir: &Path) -> Result<Connection, StoreError> {
 
 /// A read-only connection for request handlers.
 pub fn open_reader(data_dir: &Path) -> Result<Connection, StoreError> {
-    let c = Connection::open_with_flags(
-        db_path(data_dir),
-        rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY,
-    )
-    .map_err(|source| StoreError::Open {
-        path: db_path(data_dir).display().to_string(),
-        source,
-    })?;
+    let c = Connection::open_with_flags(db_path(data_dir), rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
+        .map_err(|source| StoreError::Open { path: db_path(data_dir).display().to_string(), source })?;
     c.busy_timeout(std::time::Duration::from_secs(5))?;
     Ok(c)
 }
 
 pub fn now() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
 }
 
 fn event_run(id: i64, state: &str, detail: &str) -> Arc<str> {
-    json!({"type": "run", "run_id": id, "state": state, "detail": detail})
-        .to_string()
-        .into()
+    json!({"type": "run", "run_id": id, "state": state, "detail": detail}).to_string().into()
 }
 
 /// The writer loop: commits each message, then publishes its event.
@@ -190,28 +172,29 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                     Ok(_) => {
                         let _ = events.send(json);
                     }
-                    Err(e) => eprintln!(
-                        "photoservo: cannot record iteration {iteration} of run {run_id}: {e}"
-                    ),
+                    Err(e) => eprintln!("photoservo: cannot record iteration {iteration} of run {run_id}: {e}"),
                 }
             }
-            StoreMsg::EndRun {
-                run_id,
-                state,
-                detail,
-                iterations,
-                final_error,
-                ms_per_iteration_median,
-                final_png,
-            } => {
+            StoreMsg::EndRun { run_id, state, detail, iterations, final_error, ms_per_iteration_median, final_png } => {
                 let r = (|| -> Result<(), rusqlite::Error> {
                     let tx = conn.unchecked_transaction()?;
                     tx.execute(
                         "UPDATE runs SET state = ?2, detail = ?3, iterations = ?4, final_error = ?5,
                          ms_per_iteration_median = ?6, ended_at = ?7 WHERE id = ?1",
-                        params![run_id, state, detail, iterations as i64, final_error.to_string(), ms_per_iteration_median, now()],
+                        params![
+                            run_id,
+                            state,
+                            detail,
+                            iterations as i64,
+                            final_error.to_string(),
+                            ms_per_iteration_median,
+                            now()
+                        ],
                     )?;
-                    tx.execute("INSERT OR REPLACE INTO run_images (run_id, kind, png) VALUES (?1, 'final', ?2)", params![run_id, final_png])?;
+                    tx.execute(
+                        "INSERT OR REPLACE INTO run_images (run_id, kind, png) VALUES (?1, 'final', ?2)",
+                        params![run_id, final_png],
+                    )?;
                     tx.commit()
                 })();
                 if let Err(e) = r {
@@ -230,8 +213,7 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
 }
 
 fn parse(s: Option<String>) -> Value {
-    s.and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or(Value::Null)
+    s.and_then(|t| serde_json::from_str(&t).ok()).unwrap_or(Value::Null)
 }
 
 fn run_row(r: &rusqlite::Row) -> rusqlite::Result<Value> {
@@ -252,36 +234,23 @@ fn run_row(r: &rusqlite::Row) -> rusqlite::Result<Value> {
     }))
 }
 
-const RUN_COLUMNS: &str =
-    "id, created_at, ended_at, state, detail, method, params, desired_pose, initial_pose,
+const RUN_COLUMNS: &str = "id, created_at, ended_at, state, detail, method, params, desired_pose, initial_pose,
     precision_bound, final_error, iterations, ms_per_iteration_median";
 
 /// Runs newest first, `limit` of them with id below `before` (if given).
-pub fn list_runs(
-    c: &Connection,
-    limit: u32,
-    before: Option<i64>,
-) -> Result<Vec<Value>, StoreError> {
-    let mut st = c.prepare(&format!(
-        "SELECT {RUN_COLUMNS} FROM runs WHERE id < ?1 ORDER BY id DESC LIMIT ?2"
-    ))?;
+pub fn list_runs(c: &Connection, limit: u32, before: Option<i64>) -> Result<Vec<Value>, StoreError> {
+    let mut st = c.prepare(&format!("SELECT {RUN_COLUMNS} FROM runs WHERE id < ?1 ORDER BY id DESC LIMIT ?2"))?;
     let rows = st.query_map(params![before.unwrap_or(i64::MAX), limit], run_row)?;
     Ok(rows.collect::<Result<_, _>>()?)
 }
 
 pub fn get_run(c: &Connection, id: i64) -> Result<Option<Value>, StoreError> {
-    Ok(c.query_row(
-        &format!("SELECT {RUN_COLUMNS} FROM runs WHERE id = ?1"),
-        params![id],
-        run_row,
-    )
-    .optional()?)
+    Ok(c.query_row(&format!("SELECT {RUN_COLUMNS} FROM runs WHERE id = ?1"), params![id], run_row).optional()?)
 }
 
 /// The run's telemetry messages in order.
 pub fn telemetry(c: &Connection, id: i64) -> Result<Vec<Value>, StoreError> {
-    let mut st =
-        c.prepare("SELECT telemetry FROM iterations WHERE run_id = ?1 ORDER BY iteration")?;
+    let mut st = c.prepare("SELECT telemetry FROM iterations WHERE run_id = ?1 ORDER BY iteration")?;
     let rows = st.query_map(params![id], |r| r.get::<_, String>(0))?;
     let mut out = Vec::new();
     for r in rows {
@@ -291,21 +260,15 @@ pub fn telemetry(c: &Connection, id: i64) -> Result<Vec<Value>, StoreError> {
 }
 
 pub fn image(c: &Connection, id: i64, kind: &str) -> Result<Option<Vec<u8>>, StoreError> {
-    Ok(c.query_row(
-        "SELECT png FROM run_images WHERE run_id = ?1 AND kind = ?2",
-        params![id, kind],
-        |r| r.get(0),
-    )
-    .optional()?)
+    Ok(c.query_row("SELECT png FROM run_images WHERE run_id = ?1 AND kind = ?2", params![id, kind], |r| r.get(0))
+        .optional()?)
 }
 
 /// Per-iteration telemetry as CSV.
 pub fn telemetry_csv(rows: &[Value]) -> String {
     use std::fmt::Write;
     const P: [&str; 6] = ["x_um", "y_um", "z_um", "rx_deg", "ry_deg", "rz_deg"];
-    const V: [&str; 6] = [
-        "x_um_s", "y_um_s", "z_um_s", "rx_deg_s", "ry_deg_s", "rz_deg_s",
-    ];
+    const V: [&str; 6] = ["x_um_s", "y_um_s", "z_um_s", "rx_deg_s", "ry_deg_s", "rz_deg_s"];
     let mut s = String::from("iteration,t_s");
     for p in P {
         let _ = write!(s, ",pose_error_{p}");
@@ -323,14 +286,8 @@ pub fn telemetry_csv(rows: &[Value]) -> String {
         for v in V {
             let _ = write!(s, ",{}", num(&r["velocity"][v]));
         }
-        let _ = writeln!(
-            s,
-            ",{},{},{},{}",
-            num(&r["image_error_rms"]),
-            num(&r["cost"]),
-            num(&r["mu"]),
-            num(&r["level"])
-        );
+        let _ =
+            writeln!(s, ",{},{},{},{}", num(&r["image_error_rms"]), num(&r["cost"]), num(&r["mu"]), num(&r["level"]));
     }
     s
 }

@@ -30,12 +30,7 @@ struct Subs {
 }
 
 impl Subs {
-    const ALL: Subs = Subs {
-        telemetry: true,
-        runs: true,
-        stage: true,
-        images: true,
-    };
+    const ALL: Subs = Subs { telemetry: true, runs: true, stage: true, images: true };
     fn wants(&self, event: &str) -> bool {
         // Events are produced by this server: their type is the first field.
         if event.starts_with("{\"type\":\"telemetry\"") {
@@ -49,16 +44,11 @@ impl Subs {
 }
 
 pub async fn upgrade(State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
-    ws.max_message_size(64 * 1024)
-        .max_frame_size(64 * 1024)
-        .on_upgrade(move |socket| client(socket, st))
+    ws.max_message_size(64 * 1024).max_frame_size(64 * 1024).on_upgrade(move |socket| client(socket, st))
 }
 
 async fn send(socket: &mut WebSocket, msg: Message) -> bool {
-    matches!(
-        tokio::time::timeout(Duration::from_secs(10), socket.send(msg)).await,
-        Ok(Ok(()))
-    )
+    matches!(tokio::time::timeout(Duration::from_secs(10), socket.send(msg)).await, Ok(Ok(())))
 }
 
 fn stage_event(st: &AppState) -> String {
@@ -160,12 +150,7 @@ async fn client(mut socket: WebSocket, st: AppState) {
 
 fn topics(s: &Subs) -> Vec<&'static str> {
     let mut v = Vec::new();
-    for (on, name) in [
-        (s.telemetry, "telemetry"),
-        (s.runs, "runs"),
-        (s.stage, "stage"),
-        (s.images, "images"),
-    ] {
+    for (on, name) in [(s.telemetry, "telemetry"), (s.runs, "runs"), (s.stage, "stage"), (s.images, "images")] {
         if on {
             v.push(name);
         }
@@ -176,22 +161,12 @@ fn topics(s: &Subs) -> Vec<&'static str> {
 /// `{"subscribe": [topics]}` → the subscription, or a message saying what is wrong.
 fn parse_subscribe(text: &str) -> Result<Subs, String> {
     let v: Value = serde_json::from_str(text).map_err(|e| format!("malformed JSON: {e}"))?;
-    let obj = v
-        .as_object()
-        .ok_or("expected an object {\"subscribe\": [...]}")?;
+    let obj = v.as_object().ok_or("expected an object {\"subscribe\": [...]}")?;
     if let Some(k) = obj.keys().find(|k| *k != "subscribe") {
         return Err(format!("unknown field {k:?} (expected \"subscribe\")"));
     }
-    let list = obj
-        .get("subscribe")
-        .and_then(|l| l.as_array())
-        .ok_or("\"subscribe\" must be a list of topics")?;
-    let mut s = Subs {
-        telemetry: false,
-        runs: false,
-        stage: false,
-        images: false,
-    };
+    let list = obj.get("subscribe").and_then(|l| l.as_array()).ok_or("\"subscribe\" must be a list of topics")?;
+    let mut s = Subs { telemetry: false, runs: false, stage: false, images: false };
     for t in list {
         match t.as_str() {
             Some("telemetry") => s.telemetry = true,
@@ -199,9 +174,7 @@ fn parse_subscribe(text: &str) -> Result<Subs, String> {
             Some("stage") => s.stage = true,
             Some("images") => s.images = true,
             _ => {
-                return Err(format!(
-                    "unknown topic {t} (telemetry, runs, stage, images)"
-                ));
+                return Err(format!("unknown topic {t} (telemetry, runs, stage, images)"));
             }
         }
     }

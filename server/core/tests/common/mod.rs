@@ -11,10 +11,7 @@ use photoservo_core::{CameraModel, EyeToHand, ImageF32, Intrinsics, PivotMode, P
 pub struct Lcg(pub u64);
 impl Lcg {
     pub fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         (self.0 >> 11) as f64 / (1u64 << 53) as f64
     }
     pub fn range(&mut self, a: f64, b: f64) -> f64 {
@@ -32,25 +29,13 @@ pub fn smooth_texture_at(seed: u64, texel_um: f64) -> Texture {
     let (w, h) = ((1200.0 * sc) as usize, (1000.0 * sc) as usize);
     let mut r = Lcg(seed);
     let blobs: Vec<(f64, f64, f64, f64)> = (0..400)
-        .map(|_| {
-            (
-                r.range(0.0, w as f64),
-                r.range(0.0, h as f64),
-                r.range(8.0, 40.0) * sc,
-                r.range(-60.0, 60.0),
-            )
-        })
+        .map(|_| (r.range(0.0, w as f64), r.range(0.0, h as f64), r.range(8.0, 40.0) * sc, r.range(-60.0, 60.0)))
         .collect();
     let waves: Vec<(f64, f64, f64, f64)> = (0..6)
         .map(|_| {
             let a = r.range(0.0, std::f64::consts::PI);
             let k = 2.0 * std::f64::consts::PI / (r.range(30.0, 120.0) * sc);
-            (
-                k * a.cos(),
-                k * a.sin(),
-                r.range(0.0, 6.3),
-                r.range(5.0, 15.0),
-            )
+            (k * a.cos(), k * a.sin(), r.range(0.0, 6.3), r.range(5.0, 15.0))
         })
         .collect();
     let mut img = ImageF32::new(w, h);
@@ -70,11 +55,7 @@ pub fn smooth_texture_at(seed: u64, texel_um: f64) -> Texture {
             img.data[j * w + i] = v as f32;
         }
     }
-    Texture {
-        image: img,
-        texel_x: texel_um * 1e-6,
-        texel_y: texel_um * 1e-6,
-    }
+    Texture { image: img, texel_x: texel_um * 1e-6, texel_y: texel_um * 1e-6 }
 }
 
 pub fn camera(projection: Projection, size: usize) -> CameraModel {
@@ -85,12 +66,7 @@ pub fn camera(projection: Projection, size: usize) -> CameraModel {
     };
     CameraModel {
         projection,
-        intrinsics: Intrinsics {
-            px: p,
-            py: p * 1.01,
-            u0: c + 3.0,
-            v0: c - 2.0,
-        },
+        intrinsics: Intrinsics { px: p, py: p * 1.01, u0: c + 3.0, v0: c - 2.0 },
         width: size,
         height: size,
     }

@@ -1,0 +1,169 @@
+//! The router against an in-process simulated lab, request by request
+//! (`tower::ServiceExt::oneshot`): statuses, JSON error bodies naming the field, auth, the
+//! OpenAPI table matching the routes, one run at a time.
+
+mod common;
+use axum::Router;
+use axum::body::Body;
+use axum::http::{Request, StatusCode};
+use photoservo::server::openapi::ROUTES;
+use serde_json::Value;
+use tower::ServiceExt;
+
+async fn call(app: &Router, method: &str, uri: &str, body: Option<&str>, token: Option<&str>) -> (StatusCode, Value) {
+    let mut b = Request::builder().method(method).uri(uri);
+    if let Some(t) = token {
+        b = b.header("authorization", format!("Bearer {t}"));
+    }
+    let req = b.body(Body::from(body.unwrap_or("").to_string())).unwrap();
+    let resp = app.clone().oneshot(req).await.unwrap();
+    let status = resp.status();
+    let bytes = axum::body::to_bytes(resp.into_body(), 1 << 24).await.unwrap();
+    (status, serde_json::from_slice(&bytes).unwrap_or(Value::Null))
+}
+
+fn app(data: &std::path::Path, extra: &str) -> (Router, photoservo::server::Lab) {
+    let lab = common::lab("fast.toml", extra, data);
+    (photoservo::server::router(lab.state.clone()), lab)
+}
+
+/// Every 4xx has a JSON body with `error`, and `field` where one field is at fault.
+fn assert_error(v: &Value, field: Option<&str>) {
+    assert!(v["error"].as_str().is_some_and(|s| !s.is_empty()), "no error text in {v}");
+    if let Some(f) = field {
+        assert_eq!(v["field"], f, "{v}");
+    }
+}
+
+#[tokio::test]
+async fn health_state_and_preconditions() {
+    let d = common::TempDir::new("router");
+    let (app, _lab) = app(d.path(), "");
+    let (s, v) = call(&app, "GET", "/api/health", None, None).await;
+    assert_eq!((s, v["status"].as_str()), (StatusCode::OK, Some("ok")));
+    let (s, v) = call(&app, "GET", "/api/state", None, None).await;
+    assert_eq!(s, StatusCode::OK);
+    assert_eq!(v["limits"]["max"]["rz_deg"], 20.0);
+    assert!(v["desired"].is_null());
+    let (s, v) = call(&app, "POST", "/api/runs", None, None).await;
+    assert_eq!(s, StatusCode::PRECONDITION_FAILED);
+    assert_error(&v, None);
+}
+
+#[tokio::test]
+async fn bad_input_gets_the_documented_4xx_and_the_server_keeps_serving() {
+    let d = common::TempDir::new("router-bad");
+    let (app, _lab) = app(d.path(), "");
+    let cases: &[(&str, &str, &str, StatusCode, Option<&str>)] = &[
+        ("POST", "/api/stage/move", "{\"x_um\": ", StatusCode::BAD_REQUEST, None),
+        ("POST", "/api/stage/move", "{\"x_um\": \"far\"}", StatusCode::UNPROCESSABLE_ENTITY, Some("x_um")),
+        ("POST", "/api/stage/move", "{\"x_um\": NaN}", StatusCode::BAD_REQUEST, None),
+        ("POST", "/api/stage/move", "{\"x_um\": Infinity}", StatusCode::BAD_REQUEST, None),
+        ("POST", "/api/stage/move", "{\"x_um\": 1e999}", StatusCode::BAD_REQUEST, None),
+        ("POST", "/api/stage/move", "{\"warp\": 9}", StatusCode::UNPROCESSABLE_ENTITY, Some("warp")),
+        ("POST", "/api/stage/move", "{\"rz_deg\": 25}", StatusCode::UNPROCESSABLE_ENTITY, Some("rz_deg")),
+        ("POST", "/api/stage/move", "{\"x_um\": 7000}", StatusCode::UNPROCESSABLE_ENTITY, Some("x_um")),
+        ("POST", "/api/stage/move", "[1, 2]", StatusCode::UNPROCESSABLE_ENTITY, None),
+        ("POST", "/api/desired", "{\"frames\": 0}", StatusCode::UNPROCESSABLE_ENTITY, Some("frames")),
+        ("POST", "/api/desired", "{\"median_window\": 4}", StatusCode::UNPROCESSABLE_ENTITY, Some("median_window")),
+        ("POST", "/api/desired", "{\"frames\": -1}", StatusCode::UNPROCESSABLE_ENTITY, Some("frames")),
+        ("POST", "/api/noise-map", "{\"frames\": 1}", StatusCode::UNPROCESSABLE_ENTITY, Some("frames")),
+        ("GET", "/api/runs/12345", "", StatusCode::NOT_FOUND, None),
+        ("GET", "/api/runs/abc", "", StatusCode::NOT_FOUND, None),
+        ("POST", "/api/runs/777/stop", "", StatusCode::NOT_FOUND, None),
+        ("GET", "/api/runs/1/telemetry.xml", "", StatusCode::NOT_FOUND, None),
+        ("GET", "/api/runs?limit=0", "", StatusCode::UNPROCESSABLE_ENTITY, Some("limit")),
+        ("GET", "/api/runs?limit=x", "", StatusCode::BAD_REQUEST, None),
+        ("GET", "/api/images/secret.png", "", StatusCode::NOT_FOUND, None),
+        ("GET", "/api/nowhere", "", StatusCode::NOT_FOUND, None),
+        ("DELETE", "/api/state", "", StatusCode::METHOD_NOT_ALLOWED, None),
+    ];
+    for (m, uri, body, status, field) in cases {
+        let (s, v) = call(&app, m, uri, Some(body), None).await;
+        assert_eq!(s, *status, "{m} {uri} {body}: {v}");
+        assert_error(&v, *field);
+    }
+    // A body over the limit.
+    let huge = format!("{{\"frames\": 1, \"pad\": \"{}\"}}", "x".repeat(200_000));
+    let (s, v) = call(&app, "POST", "/api/desired", Some(&huge), None).await;
+    assert_eq!(s, StatusCode::PAYLOAD_TOO_LARGE);
+    assert_error(&v, None);
+    // Still serving.
+    assert_eq!(call(&app, "GET", "/api/health", None, None).await.0, StatusCode::OK);
+}
+
+/// Every route of the OpenAPI table is routed, and the document is OpenAPI 3 with schemas.
+#[tokio::test]
+async fn openapi_describes_every_route() {
+    let d = common::TempDir::new("router-openapi");
+    let (app, _lab) = app(d.path(), "");
+    let (s, doc) = call(&app, "GET", "/api/openapi.json", None, None).await;
+    assert_eq!(s, StatusCode::OK);
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
+    for (method, path, _, body, _) in ROUTES {
+        let uri = path.replace("{id}", "1").replace("{name}", "desired.png").replace("{file}", "telemetry.json");
+        assert!(doc["paths"][path][method].is_object(), "{method} {path} missing from the document");
+        if let Some(b) = body {
+            assert!(doc["components"]["schemas"][b].is_object(), "schema {b}");
+        }
+        if *path == "/api/ws" {
+            continue; // an upgrade, checked end to end
+        }
+        let (s, v) = call(&app, &method.to_uppercase(), &uri, Some("{}"), None).await;
+        assert_ne!(s, StatusCode::METHOD_NOT_ALLOWED, "{method} {path}");
+        let unrouted = v["error"].as_str().is_some_and(|e| e.starts_with("no such route"));
+        assert!(!unrouted, "{method} {path} is in the table but not routed");
+    }
+    assert_eq!(doc["components"]["schemas"]["MoveRequest"]["additionalProperties"], false);
+}
+
+#[tokio::test]
+async fn auth_on_guards_every_api_route_but_health() {
+    let d = common::TempDir::new("router-auth");
+    let token = "correct-horse-battery-staple";
+    let (app, _lab) = app(d.path(), &format!("[auth]\ntoken = \"{token}\"\n"));
+    assert_eq!(call(&app, "GET", "/api/health", None, None).await.0, StatusCode::OK);
+    let (s, v) = call(&app, "GET", "/api/state", None, None).await;
+    assert_eq!(s, StatusCode::UNAUTHORIZED);
+    assert_error(&v, None);
+    assert_eq!(
+        call(&app, "GET", "/api/state", None, Some("wrong-token-of-some-length")).await.0,
+        StatusCode::UNAUTHORIZED
+    );
+    assert_eq!(call(&app, "POST", "/api/stage/halt", None, None).await.0, StatusCode::UNAUTHORIZED);
+    assert_eq!(call(&app, "GET", "/api/state", None, Some(token)).await.0, StatusCode::OK);
+    // The WebSocket takes the token as a query parameter (the upgrade itself fails here: no
+    // upgradable connection in a oneshot, but not for want of a token).
+    assert_eq!(call(&app, "GET", "/api/ws?token=nope", None, None).await.0, StatusCode::UNAUTHORIZED);
+    assert_ne!(call(&app, "GET", &format!("/api/ws?token={token}"), None, None).await.0, StatusCode::UNAUTHORIZED);
+    // Elsewhere only the header counts.
+    assert_eq!(call(&app, "GET", &format!("/api/runs?token={token}"), None, None).await.0, StatusCode::UNAUTHORIZED);
+}
+
+#[test]
+fn listening_beyond_loopback_without_a_token_refuses_to_start() {
+    let sf = photoservo::config::ServeFile::parse("listen = \"0.0.0.0:8080\"\n").unwrap();
+    let e = sf.resolve(std::path::Path::new("."), None).unwrap_err();
+    assert_eq!(e.field, "listen");
+    assert!(e.message.contains("token"), "{e}");
+    let sf = photoservo::config::ServeFile::parse("listen = \"0.0.0.0:8080\"\n").unwrap();
+    assert!(sf.resolve(std::path::Path::new("."), Some("a-token-long-enough-1234".into())).is_ok());
+    assert_eq!(photoservo::config::ServeFile::parse("[auth]\ntoken = 5\n").unwrap_err().field, "auth.token");
+}
+
+/// Two runs requested at once: exactly one is created; the other is told a run is active.
+#[tokio::test]
+async fn two_runs_at_once_exactly_one_201() {
+    let d = common::TempDir::new("router-race");
+    let (app, _lab) = app(d.path(), "");
+    assert_eq!(call(&app, "POST", "/api/desired", None, None).await.0, StatusCode::CREATED);
+    assert_eq!(call(&app, "POST", "/api/stage/move", Some(common::FIG5), None).await.0, StatusCode::OK);
+    let a = call(&app, "POST", "/api/runs", Some("{\"max_iterations\": 200}"), None);
+    let b = call(&app, "POST", "/api/runs", Some("{\"max_iterations\": 200}"), None);
+    let ((sa, va), (sb, vb)) = tokio::join!(a, b);
+    let created = [sa, sb].iter().filter(|s| **s == StatusCode::CREATED).count();
+    assert_eq!(created, 1, "{sa} {va} / {sb} {vb}");
+    let other = if sa == StatusCode::CREATED { (sb, vb) } else { (sa, va) };
+    assert_eq!(other.0, StatusCode::CONFLICT, "{}", other.1);
+    assert_error(&other.1, None);
+}
