@@ -529,6 +529,8 @@ pub struct Telemetry {
     pub bound: [f64; 6],
     pub compute_ms: f64,
     pub total_ms: f64,
+    /// Unix time at the end of the iteration (for latency measurements downstream).
+    pub t_unix: f64,
 }
 
 impl Telemetry {
@@ -547,6 +549,7 @@ impl Telemetry {
             bound: *bound,
             compute_ms: it.compute_ms,
             total_ms: it.total_ms,
+            t_unix: super::store::now(),
         }
     }
 
@@ -568,6 +571,7 @@ impl Telemetry {
             "precision_bound": bound_json(&self.bound),
             "compute_ms": self.compute_ms,
             "total_ms": self.total_ms,
+            "t_unix": self.t_unix,
         })
         .to_string()
     }
