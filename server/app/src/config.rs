@@ -244,6 +244,26 @@ impl Method {
     }
 }
 
+/// A median window: odd, 3 to 9, or 0 (or 1) for none.
+pub fn median_window(w: usize, field: &str) -> Result<Option<usize>, ConfigError> {
+    match w {
+        0 | 1 => Ok(None),
+        w if w % 2 == 1 && (3..=9).contains(&w) => Ok(Some(w)),
+        w => err(field, format!("must be odd, from 3 to 9, or 0 for none (got {w})")),
+    }
+}
+
+/// A Gaussian filter σ in pixels: (0, 10], or 0 for none.
+pub fn gaussian_sigma(s: f64, field: &str) -> Result<Option<f64>, ConfigError> {
+    if s == 0.0 {
+        Ok(None)
+    } else if s.is_finite() && s > 0.0 && s <= 10.0 {
+        Ok(Some(s))
+    } else {
+        err(field, format!("must be in (0, 10] pixels, or 0 for none (got {s})"))
+    }
+}
+
 fn positive(v: f64, field: &str) -> Result<f64, ConfigError> {
     if v.is_finite() && v > 0.0 { Ok(v) } else { err(field, format!("must be a finite number > 0 (got {v})")) }
 }
@@ -315,20 +335,8 @@ impl ServoConfig {
         if desired_frames == 0 {
             return err(&f("desired_frames"), "must be at least 1");
         }
-        let median_window = match self.median_window.unwrap_or(if seed { 3 } else { 0 }) {
-            0 | 1 => None,
-            w if w % 2 == 1 && (3..=9).contains(&w) => Some(w),
-            w => {
-                return err(&f("median_window"), format!("must be odd, from 3 to 9, or 0 for none (got {w})"));
-            }
-        };
-        let gaussian_sigma = match self.gaussian_sigma.unwrap_or(0.0) {
-            0.0 => None,
-            s if s.is_finite() && s > 0.0 && s <= 10.0 => Some(s),
-            s => {
-                return err(&f("gaussian_sigma"), format!("must be in (0, 10] pixels, or 0 for none (got {s})"));
-            }
-        };
+        let median_window = median_window(self.median_window.unwrap_or(if seed { 3 } else { 0 }), &f("median_window"))?;
+        let gaussian_sigma = gaussian_sigma(self.gaussian_sigma.unwrap_or(0.0), &f("gaussian_sigma"))?;
         let pyramid_levels = self.pyramid_levels.unwrap_or(if seed { 1 } else { 4 });
         if !(1..=6).contains(&pyramid_levels) {
             return err(&f("pyramid_levels"), format!("must be 1 to 6 (got {pyramid_levels})"));

@@ -181,29 +181,11 @@ pub async fn capture_desired(
     if !(1..=1000).contains(&frames) {
         return Err(ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, "frames", "must be 1 to 1000"));
     }
-    let median_window = match req.median_window {
-        None | Some(0) | Some(1) => None,
-        Some(w) if w % 2 == 1 && (3..=9).contains(&w) => Some(w),
-        Some(w) => {
-            return Err(ApiError::field(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                "median_window",
-                format!("must be odd, from 3 to 9, or 0 for none (got {w})"),
-            ));
-        }
-    };
-    let gaussian_sigma = match req.gaussian_sigma {
-        None => None,
-        Some(0.0) => None,
-        Some(s) if s.is_finite() && s > 0.0 && s <= 10.0 => Some(s),
-        Some(s) => {
-            return Err(ApiError::field(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                "gaussian_sigma",
-                format!("must be in (0, 10] (got {s})"),
-            ));
-        }
-    };
+    let invalid = |e: crate::config::ConfigError| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message);
+    let median_window =
+        crate::config::median_window(req.median_window.unwrap_or(0), "median_window").map_err(invalid)?;
+    let gaussian_sigma =
+        crate::config::gaussian_sigma(req.gaussian_sigma.unwrap_or(0.0), "gaussian_sigma").map_err(invalid)?;
     let info = ask(&st, |reply| Command::CaptureDesired { frames, median_window, gaussian_sigma, reply }).await?;
     Ok((StatusCode::CREATED, axum::Json(info)).into_response())
 }
