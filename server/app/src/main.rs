@@ -15,6 +15,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Print the TypeScript declarations of the wire protocol (web/src/protocol.gen.ts).
+    #[command(hide = true)]
+    ProtocolTs,
     /// Serve the lab: devices, servo loop, REST API, WebSocket streams and the dashboard
     /// (the default command).
     Serve {
@@ -82,6 +85,10 @@ fn main() -> ExitCode {
         }
         Some(Command::Serve { config, listen, static_dir, data_dir }) => serve(config, listen, static_dir, data_dir),
         None => serve(None, None, None, None),
+        Some(Command::ProtocolTs) => {
+            print!("{}", photoservo::server::protocol::typescript());
+            Ok(())
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

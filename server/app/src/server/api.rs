@@ -8,6 +8,7 @@
 
 use super::AppState;
 use super::control::{Command, CommandError};
+use super::protocol::{Limits, RunList, TelemetryList};
 use super::store;
 use crate::config::{PoseUmDeg, ServoConfig};
 use axum::body::Bytes;
@@ -16,7 +17,7 @@ use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use serde::de::DeserializeOwned;
-use serde_json::{Value, json};
+use serde_json::json;
 use std::time::Duration;
 use tokio::sync::oneshot;
 
@@ -155,14 +156,12 @@ pub async fn health() -> Response {
 }
 
 pub async fn state(State(st): State<AppState>) -> Response {
-    let snap = st.state.borrow().clone();
+    let mut snap = st.state.borrow().clone();
     let lim = st.limits;
     let edge = |a: [f64; 6]| PoseUmDeg::from_pose(&photoservo_core::Pose::from_array(a));
-    let mut v = serde_json::to_value(&snap).unwrap_or(Value::Null);
-    v["limits"] = json!({"min": edge(lim.min), "max": edge(lim.max), "resolution": edge(lim.resolution)});
-    v["precision_bound"] =
-        snap.desired.as_ref().and_then(|d| d.precision_bound).map(|b| json!(b)).unwrap_or(Value::Null);
-    axum::Json(v).into_response()
+    snap.limits = Some(Limits { min: edge(lim.min), max: edge(lim.max), resolution: edge(lim.resolution) });
+    snap.precision_bound = snap.desired.as_ref().and_then(|d| d.precision_bound);
+    axum::Json(snap).into_response()
 }
 
 #[derive(Deserialize, Default, schemars::JsonSchema)]
@@ -258,8 +257,8 @@ pub async fn list_runs(
         return Err(ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, "limit", "must be 1 to 500"));
     }
     let runs = db(&st, move |c| Ok(store::list_runs(c, limit, q.before)?)).await?;
-    let next = if runs.len() == limit as usize { runs.last().and_then(|r| r["id"].as_i64()) } else { None };
-    Ok(axum::Json(json!({"runs": runs, "next_before": next})).into_response())
+    let next_before = if runs.len() == limit as usize { runs.last().map(|r| r.id) } else { None };
+    Ok(axum::Json(RunList { runs, next_before }).into_response())
 }
 
 pub async fn get_run(State(st): State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
@@ -289,7 +288,7 @@ pub async fn run_file(
         return Err(ApiError::not_found(format!("no run {id}")));
     }
     match file.as_str() {
-        "telemetry.json" => Ok(axum::Json(json!({"run_id": id, "telemetry": rows})).into_response()),
+        "telemetry.json" => Ok(axum::Json(TelemetryList { run_id: id, telemetry: rows }).into_response()),
         "telemetry.csv" => Ok((
             [
                 (header::CONTENT_TYPE, "text/csv; charset=utf-8"),

@@ -12,6 +12,7 @@
 
 use super::images::ImageSlot;
 use super::metrics::Metrics;
+use super::protocol::{BoundUmDeg, PointMm, ServerMessage, TelemetryMsg, VelocityUmDeg};
 use super::state::{DesiredInfo, RunInfo, StateSnapshot};
 use super::store::StoreMsg;
 use crate::config::{Lab, Method, PoseUmDeg, ServoConfig};
@@ -231,16 +232,14 @@ impl Thread {
         let shown = proc.process(&mean).clone();
         // The bound for the server's default run settings, with these filters and frames.
         let defaults = self.p.servo_defaults.clone();
-        let bound = match defaults
-            .resolve(defaults.method(Method::Default, "servo.").unwrap_or(Method::Default), "servo.")
-        {
-            Ok(settings) => {
-                let servo = Servo::new(settings.params, self.p.lab.believed, &shown, pose);
-                self.sigma()
-                    .map(|s| PoseUmDeg::from_pose(&Pose::from_array(servo.precision_bound(s, settings.frames, frames))))
-            }
-            Err(_) => None,
-        };
+        let bound =
+            match defaults.resolve(defaults.method(Method::Default, "servo.").unwrap_or(Method::Default), "servo.") {
+                Ok(settings) => {
+                    let servo = Servo::new(settings.params, self.p.lab.believed, &shown, pose);
+                    self.sigma().map(|s| BoundUmDeg::from_si(&servo.precision_bound(s, settings.frames, frames)))
+                }
+                Err(_) => None,
+            };
         let info = DesiredInfo {
             captured_at: super::store::now(),
             pose: pose_edge(&pose),
@@ -343,7 +342,7 @@ impl Thread {
                 return;
             }
         };
-        let bound_edge = bound_json(&bound);
+        let bound_edge = serde_json::to_value(BoundUmDeg::from_si(&bound)).unwrap_or(Value::Null);
         let (tx, rx) = std::sync::mpsc::channel();
         let params = serde_json::to_value(&merged).unwrap_or(Value::Null);
         let msg = StoreMsg::CreateRun {
@@ -383,6 +382,7 @@ impl Thread {
         let frame_period = Duration::from_secs_f64(1.0 / self.p.image_rate_hz);
         let mut last_image = Instant::now() - frame_period;
         let flags = RunFlags::default();
+        let believed = self.p.lab.believed;
         let (rx, store, images, state, metrics) =
             (&self.rx, &self.p.store, &self.p.images, &self.p.state, &self.p.metrics);
         let mut hook = |it: &servo_loop::Iteration, img: &ImageF32| {
@@ -390,10 +390,10 @@ impl Thread {
             let dt = (it.total_ms * 1e-3).max(1e-6);
             totals.push(it.total_ms);
             metrics.record_iteration(it.total_ms);
-            let _ = store.send(StoreMsg::Iteration(Telemetry::new(id, it, dt, &bound)));
+            let _ = store.send(StoreMsg::Iteration(Telemetry::new(id, it, dt, &bound, &believed)));
             state.send_modify(|s| {
                 if let Some(r) = s.run.as_mut() {
-                    r.iteration = it.iteration;
+                    r.iteration = it.iteration as u64;
                 }
                 s.pose = Some(pose_edge(&it.pose));
             });
@@ -506,12 +506,6 @@ impl RunFlags {
     }
 }
 
-fn bound_json(b: &[f64; 6]) -> Value {
-    let e = Pose::from_array(*b).to_um_deg();
-    let f = |v: f64| if v.is_finite() { json!(v) } else { Value::Null };
-    json!({"x_um": f(e[0]), "y_um": f(e[1]), "z_um": f(e[2]), "rx_deg": f(e[3]), "ry_deg": f(e[4]), "rz_deg": f(e[5])})
-}
-
 /// One iteration as streamed and recorded: plain data, serialised by the store thread.
 #[derive(Clone, Copy, Debug)]
 pub struct Telemetry {
@@ -531,10 +525,19 @@ pub struct Telemetry {
     pub total_ms: f64,
     /// Unix time at the end of the iteration (for latency measurements downstream).
     pub t_unix: f64,
+    /// The specimen's origin in the camera frame, mm (believed geometry).
+    pub object_camera: [f64; 3],
 }
 
 impl Telemetry {
-    pub fn new(run_id: i64, it: &servo_loop::Iteration, dt: f64, bound: &[f64; 6]) -> Self {
+    pub fn new(
+        run_id: i64,
+        it: &servo_loop::Iteration,
+        dt: f64,
+        bound: &[f64; 6],
+        geometry: &photoservo_core::servo::Geometry,
+    ) -> Self {
+        let o = geometry.camera_from_specimen(&it.pose).translation.vector * 1e3;
         Telemetry {
             run_id,
             iteration: it.iteration,
@@ -550,29 +553,36 @@ impl Telemetry {
             compute_ms: it.compute_ms,
             total_ms: it.total_ms,
             t_unix: super::store::now(),
+            object_camera: [o.x, o.y, o.z],
         }
     }
 
-    pub fn json(&self) -> String {
-        let (v, e, p) = (&self.velocity, &self.pose_error, &self.pose);
-        json!({
-            "type": "telemetry",
-            "run_id": self.run_id,
-            "iteration": self.iteration,
-            "t_s": self.t_s,
-            "velocity": {"x_um_s": v[0], "y_um_s": v[1], "z_um_s": v[2], "rx_deg_s": v[3], "ry_deg_s": v[4], "rz_deg_s": v[5]},
-            "pose_error": {"x_um": e[0], "y_um": e[1], "z_um": e[2], "rx_deg": e[3], "ry_deg": e[4], "rz_deg": e[5]},
-            "pose": {"x_um": p[0], "y_um": p[1], "z_um": p[2], "rx_deg": p[3], "ry_deg": p[4], "rz_deg": p[5]},
-            "image_error_rms": self.image_error_rms,
-            "cost": self.image_error_rms * self.image_error_rms,
-            "mu": self.mu,
-            "level": self.level,
-            "motion_px": self.motion_px,
-            "precision_bound": bound_json(&self.bound),
-            "compute_ms": self.compute_ms,
-            "total_ms": self.total_ms,
-            "t_unix": self.t_unix,
+    pub fn message(&self) -> ServerMessage {
+        let (v, o) = (&self.velocity, &self.object_camera);
+        ServerMessage::Telemetry(TelemetryMsg {
+            run_id: self.run_id,
+            iteration: self.iteration as u64,
+            t_s: self.t_s,
+            t_unix: self.t_unix,
+            velocity: VelocityUmDeg {
+                x_um_s: v[0],
+                y_um_s: v[1],
+                z_um_s: v[2],
+                rx_deg_s: v[3],
+                ry_deg_s: v[4],
+                rz_deg_s: v[5],
+            },
+            pose_error: PoseUmDeg::from_array(self.pose_error),
+            pose: PoseUmDeg::from_array(self.pose),
+            object_camera: PointMm { x_mm: o[0], y_mm: o[1], z_mm: o[2] },
+            image_error_rms: self.image_error_rms,
+            cost: self.image_error_rms * self.image_error_rms,
+            mu: self.mu,
+            level: self.level as u32,
+            motion_px: self.motion_px,
+            precision_bound: BoundUmDeg::from_si(&self.bound),
+            compute_ms: self.compute_ms,
+            total_ms: self.total_ms,
         })
-        .to_string()
     }
 }

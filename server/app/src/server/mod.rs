@@ -7,6 +7,7 @@
 //! - [`api`]: REST handlers, the JSON body extractor and `ApiError`.
 //! - [`ws`]: the WebSocket stream.
 //! - [`openapi`]: the OpenAPI description, from the route table.
+//! - [`protocol`]: the wire types, the single source of the dashboard's TypeScript types.
 //! - [`metrics`], [`state`]: counters and the published state.
 //!
 //! Threads: the tokio runtime (HTTP, WebSocket; no device I/O, no image math, no lock held
@@ -17,6 +18,7 @@ pub mod control;
 pub mod images;
 pub mod metrics;
 pub mod openapi;
+pub mod protocol;
 pub mod state;
 pub mod store;
 pub mod ws;

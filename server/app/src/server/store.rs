@@ -8,8 +8,9 @@
 //! Schema: `runs` (one row per run: parameters, state, outcome, summary as JSON text),
 //! `iterations` (run_id, iteration, telemetry JSON), `run_images` (run_id, kind, PNG).
 
+use super::protocol::{RunRecord, ServerMessage};
 use rusqlite::{Connection, OptionalExtension, params};
-use serde_json::{Value, json};
+use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::mpsc::{Receiver, Sender};
@@ -121,7 +122,7 @@ pub fn now() -> f64 {
 }
 
 fn event_run(id: i64, state: &str, detail: &str) -> Arc<str> {
-    json!({"type": "run", "run_id": id, "state": state, "detail": detail}).to_string().into()
+    ServerMessage::Run { run_id: id, state: state.into(), detail: detail.into() }.to_json().into()
 }
 
 /// The writer loop: commits each message, then publishes its event.
@@ -163,7 +164,7 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
             }
             StoreMsg::Iteration(t) => {
                 let (run_id, iteration) = (t.run_id, t.iteration);
-                let json: Arc<str> = t.json().into();
+                let json: Arc<str> = t.message().to_json().into();
                 let r = conn.execute(
                     "INSERT OR REPLACE INTO iterations (run_id, iteration, telemetry) VALUES (?1, ?2, ?3)",
                     params![run_id, iteration as i64, &*json],
@@ -212,49 +213,51 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
     }
 }
 
-fn parse(s: Option<String>) -> Value {
-    s.and_then(|t| serde_json::from_str(&t).ok()).unwrap_or(Value::Null)
+fn parse<T: serde::de::DeserializeOwned>(s: Option<String>) -> Option<T> {
+    s.and_then(|t| serde_json::from_str(&t).ok())
 }
 
-fn run_row(r: &rusqlite::Row) -> rusqlite::Result<Value> {
-    Ok(json!({
-        "id": r.get::<_, i64>(0)?,
-        "created_at": r.get::<_, f64>(1)?,
-        "ended_at": r.get::<_, Option<f64>>(2)?,
-        "state": r.get::<_, String>(3)?,
-        "detail": r.get::<_, Option<String>>(4)?,
-        "method": r.get::<_, String>(5)?,
-        "params": parse(r.get(6)?),
-        "desired_pose": parse(r.get(7)?),
-        "initial_pose": parse(r.get(8)?),
-        "precision_bound": parse(r.get(9)?),
-        "final_error": parse(r.get(10)?),
-        "iterations": r.get::<_, i64>(11)?,
-        "ms_per_iteration_median": r.get::<_, Option<f64>>(12)?,
-    }))
+fn run_row(r: &rusqlite::Row) -> rusqlite::Result<RunRecord> {
+    Ok(RunRecord {
+        id: r.get(0)?,
+        created_at: r.get(1)?,
+        ended_at: r.get(2)?,
+        state: r.get(3)?,
+        detail: r.get(4)?,
+        method: r.get(5)?,
+        params: parse(r.get(6)?).unwrap_or(Value::Null),
+        desired_pose: parse(r.get(7)?),
+        initial_pose: parse(r.get(8)?),
+        precision_bound: parse(r.get(9)?),
+        final_error: parse(r.get(10)?),
+        iterations: r.get::<_, i64>(11)?.max(0) as u64,
+        ms_per_iteration_median: r.get(12)?,
+    })
 }
 
 const RUN_COLUMNS: &str = "id, created_at, ended_at, state, detail, method, params, desired_pose, initial_pose,
     precision_bound, final_error, iterations, ms_per_iteration_median";
 
 /// Runs newest first, `limit` of them with id below `before` (if given).
-pub fn list_runs(c: &Connection, limit: u32, before: Option<i64>) -> Result<Vec<Value>, StoreError> {
+pub fn list_runs(c: &Connection, limit: u32, before: Option<i64>) -> Result<Vec<RunRecord>, StoreError> {
     let mut st = c.prepare(&format!("SELECT {RUN_COLUMNS} FROM runs WHERE id < ?1 ORDER BY id DESC LIMIT ?2"))?;
     let rows = st.query_map(params![before.unwrap_or(i64::MAX), limit], run_row)?;
     Ok(rows.collect::<Result<_, _>>()?)
 }
 
-pub fn get_run(c: &Connection, id: i64) -> Result<Option<Value>, StoreError> {
+pub fn get_run(c: &Connection, id: i64) -> Result<Option<RunRecord>, StoreError> {
     Ok(c.query_row(&format!("SELECT {RUN_COLUMNS} FROM runs WHERE id = ?1"), params![id], run_row).optional()?)
 }
 
 /// The run's telemetry messages in order.
-pub fn telemetry(c: &Connection, id: i64) -> Result<Vec<Value>, StoreError> {
+pub fn telemetry(c: &Connection, id: i64) -> Result<Vec<ServerMessage>, StoreError> {
     let mut st = c.prepare("SELECT telemetry FROM iterations WHERE run_id = ?1 ORDER BY iteration")?;
     let rows = st.query_map(params![id], |r| r.get::<_, String>(0))?;
     let mut out = Vec::new();
     for r in rows {
-        out.push(serde_json::from_str(&r?).unwrap_or(Value::Null));
+        if let Ok(m) = serde_json::from_str(&r?) {
+            out.push(m);
+        }
     }
     Ok(out)
 }
@@ -265,29 +268,24 @@ pub fn image(c: &Connection, id: i64, kind: &str) -> Result<Option<Vec<u8>>, Sto
 }
 
 /// Per-iteration telemetry as CSV.
-pub fn telemetry_csv(rows: &[Value]) -> String {
+pub fn telemetry_csv(rows: &[ServerMessage]) -> String {
     use std::fmt::Write;
-    const P: [&str; 6] = ["x_um", "y_um", "z_um", "rx_deg", "ry_deg", "rz_deg"];
-    const V: [&str; 6] = ["x_um_s", "y_um_s", "z_um_s", "rx_deg_s", "ry_deg_s", "rz_deg_s"];
-    let mut s = String::from("iteration,t_s");
-    for p in P {
-        let _ = write!(s, ",pose_error_{p}");
-    }
-    for v in V {
-        let _ = write!(s, ",velocity_{v}");
-    }
-    s.push_str(",image_error_rms,cost,mu,level\n");
-    let num = |v: &Value| v.as_f64().map(|f| f.to_string()).unwrap_or_default();
+    let mut s = String::from(
+        "iteration,t_s,pose_error_x_um,pose_error_y_um,pose_error_z_um,pose_error_rx_deg,pose_error_ry_deg,\
+         pose_error_rz_deg,velocity_x_um_s,velocity_y_um_s,velocity_z_um_s,velocity_rx_deg_s,velocity_ry_deg_s,\
+         velocity_rz_deg_s,object_x_mm,object_y_mm,object_z_mm,image_error_rms,cost,mu,level\n",
+    );
     for r in rows {
-        let _ = write!(s, "{},{}", num(&r["iteration"]), num(&r["t_s"]));
-        for p in P {
-            let _ = write!(s, ",{}", num(&r["pose_error"][p]));
+        let ServerMessage::Telemetry(t) = r else { continue };
+        let (e, v, o) = (&t.pose_error, &t.velocity, &t.object_camera);
+        let _ = write!(s, "{},{}", t.iteration, t.t_s);
+        for x in e.to_array() {
+            let _ = write!(s, ",{x}");
         }
-        for v in V {
-            let _ = write!(s, ",{}", num(&r["velocity"][v]));
+        for x in [v.x_um_s, v.y_um_s, v.z_um_s, v.rx_deg_s, v.ry_deg_s, v.rz_deg_s, o.x_mm, o.y_mm, o.z_mm] {
+            let _ = write!(s, ",{x}");
         }
-        let _ =
-            writeln!(s, ",{},{},{},{}", num(&r["image_error_rms"]), num(&r["cost"]), num(&r["mu"]), num(&r["level"]));
+        let _ = writeln!(s, ",{},{},{},{}", t.image_error_rms, t.cost, t.mu, t.level);
     }
     s
 }

@@ -13,10 +13,10 @@
 
 use super::AppState;
 use super::images::{KIND_CURRENT, KIND_DESIRED, KIND_ERROR, ws_frame};
+use super::protocol::{ClientMessage, ServerMessage, Topic};
 use axum::extract::State;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::response::Response;
-use serde_json::{Value, json};
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 use tokio::sync::broadcast::error::RecvError;
@@ -53,7 +53,7 @@ async fn send(socket: &mut WebSocket, msg: Message) -> bool {
 
 fn stage_event(st: &AppState) -> String {
     let s = st.state.borrow();
-    json!({"type": "stage", "pose": s.pose, "motion": s.motion, "run": s.run}).to_string()
+    ServerMessage::Stage { pose: s.pose, motion: s.motion.clone(), run: s.run.clone() }.to_json()
 }
 
 async fn client(mut socket: WebSocket, st: AppState) {
@@ -66,9 +66,13 @@ async fn client(mut socket: WebSocket, st: AppState) {
     let period = Duration::from_secs_f64(1.0 / st.image_rate_hz);
     let mut last_image = Instant::now() - period;
     let mut desired_sent: Option<usize> = None;
-    let hello = json!({"type": "hello", "version": env!("CARGO_PKG_VERSION"), "image_rate_hz": st.image_rate_hz,
-                       "image_header": "PSIM kind:u8 format:u8 reserved:u16 seq:u32 run:u32 iteration:u32 scale:f32, little-endian"});
-    let mut ok = send(&mut socket, Message::Text(hello.to_string().into())).await
+    let hello = ServerMessage::Hello {
+        version: env!("CARGO_PKG_VERSION").into(),
+        image_rate_hz: st.image_rate_hz,
+        image_header: "PSIM kind:u8 format:u8 reserved:u16 seq:u32 run:u32 iteration:u32 scale:f32, little-endian"
+            .into(),
+    };
+    let mut ok = send(&mut socket, Message::Text(hello.to_json().into())).await
         && send(&mut socket, Message::Text(stage_event(&st).into())).await;
     while ok {
         tokio::select! {
@@ -80,7 +84,7 @@ async fn client(mut socket: WebSocket, st: AppState) {
                 }
                 Err(RecvError::Lagged(n)) => {
                     st.metrics.ws_frames_dropped.fetch_add(n, Ordering::Relaxed);
-                    ok = send(&mut socket, Message::Text(json!({"type": "lagged", "skipped": n}).to_string().into())).await;
+                    ok = send(&mut socket, Message::Text(ServerMessage::Lagged { skipped: n }.to_json().into())).await;
                 }
                 Err(RecvError::Closed) => break,
             },
@@ -126,15 +130,15 @@ async fn client(mut socket: WebSocket, st: AppState) {
                     match parse_subscribe(t.as_str()) {
                         Ok(s) => {
                             subs = s;
-                            ok = send(&mut socket, Message::Text(json!({"type": "subscribed", "topics": topics(&s)}).to_string().into())).await;
+                            ok = send(&mut socket, Message::Text(ServerMessage::Subscribed { topics: topics(&s) }.to_json().into())).await;
                         }
                         Err(e) => {
-                            ok = send(&mut socket, Message::Text(json!({"type": "error", "error": e}).to_string().into())).await;
+                            ok = send(&mut socket, Message::Text(ServerMessage::Error { error: e }.to_json().into())).await;
                         }
                     }
                 }
                 Some(Ok(Message::Binary(_))) => {
-                    ok = send(&mut socket, Message::Text(json!({"type": "error", "error": "binary messages are not accepted"}).to_string().into())).await;
+                    ok = send(&mut socket, Message::Text(ServerMessage::Error { error: "binary messages are not accepted".into() }.to_json().into())).await;
                 }
                 Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
                 Some(Ok(_)) => {}
@@ -148,11 +152,13 @@ async fn client(mut socket: WebSocket, st: AppState) {
     st.metrics.ws_clients.fetch_sub(1, Ordering::Relaxed);
 }
 
-fn topics(s: &Subs) -> Vec<&'static str> {
+fn topics(s: &Subs) -> Vec<Topic> {
     let mut v = Vec::new();
-    for (on, name) in [(s.telemetry, "telemetry"), (s.runs, "runs"), (s.stage, "stage"), (s.images, "images")] {
+    for (on, t) in
+        [(s.telemetry, Topic::Telemetry), (s.runs, Topic::Runs), (s.stage, Topic::Stage), (s.images, Topic::Images)]
+    {
         if on {
-            v.push(name);
+            v.push(t);
         }
     }
     v
@@ -160,22 +166,15 @@ fn topics(s: &Subs) -> Vec<&'static str> {
 
 /// `{"subscribe": [topics]}` → the subscription, or a message saying what is wrong.
 fn parse_subscribe(text: &str) -> Result<Subs, String> {
-    let v: Value = serde_json::from_str(text).map_err(|e| format!("malformed JSON: {e}"))?;
-    let obj = v.as_object().ok_or("expected an object {\"subscribe\": [...]}")?;
-    if let Some(k) = obj.keys().find(|k| *k != "subscribe") {
-        return Err(format!("unknown field {k:?} (expected \"subscribe\")"));
-    }
-    let list = obj.get("subscribe").and_then(|l| l.as_array()).ok_or("\"subscribe\" must be a list of topics")?;
+    let m: ClientMessage =
+        serde_json::from_str(text).map_err(|e| format!("expected {{\"subscribe\": [topics]}}: {e}"))?;
     let mut s = Subs { telemetry: false, runs: false, stage: false, images: false };
-    for t in list {
-        match t.as_str() {
-            Some("telemetry") => s.telemetry = true,
-            Some("runs") => s.runs = true,
-            Some("stage") => s.stage = true,
-            Some("images") => s.images = true,
-            _ => {
-                return Err(format!("unknown topic {t} (telemetry, runs, stage, images)"));
-            }
+    for t in m.subscribe {
+        match t {
+            Topic::Telemetry => s.telemetry = true,
+            Topic::Runs => s.runs = true,
+            Topic::Stage => s.stage = true,
+            Topic::Images => s.images = true,
         }
     }
     Ok(s)

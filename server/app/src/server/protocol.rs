@@ -1,0 +1,330 @@
+//! The wire protocol: every message the WebSocket carries and the main REST bodies, as Rust
+//! types. They are the single source of truth: the server serialises exactly these, and
+//! [`typescript`] turns their JSON Schemas into `web/src/protocol.gen.ts`, which the dashboard
+//! compiles against (a test fails when the committed file is not what the types generate, so a
+//! change on one side without the other breaks the build).
+
+use crate::config::PoseUmDeg;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+/// Per-axis velocity, µm/s and degrees/s.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct VelocityUmDeg {
+    pub x_um_s: f64,
+    pub y_um_s: f64,
+    pub z_um_s: f64,
+    pub rx_deg_s: f64,
+    pub ry_deg_s: f64,
+    pub rz_deg_s: f64,
+}
+
+/// Per-axis precision bound, µm and degrees; null where the image cannot observe the axis.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct BoundUmDeg {
+    pub x_um: Option<f64>,
+    pub y_um: Option<f64>,
+    pub z_um: Option<f64>,
+    pub rx_deg: Option<f64>,
+    pub ry_deg: Option<f64>,
+    pub rz_deg: Option<f64>,
+}
+
+impl BoundUmDeg {
+    /// From SI values (m, rad); non-finite entries become null.
+    pub fn from_si(b: &[f64; 6]) -> Self {
+        let e = photoservo_core::Pose::from_array(*b).to_um_deg();
+        let f = |v: f64| v.is_finite().then_some(v);
+        BoundUmDeg { x_um: f(e[0]), y_um: f(e[1]), z_um: f(e[2]), rx_deg: f(e[3]), ry_deg: f(e[4]), rz_deg: f(e[5]) }
+    }
+}
+
+/// A point in millimetres.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct PointMm {
+    pub x_mm: f64,
+    pub y_mm: f64,
+    pub z_mm: f64,
+}
+
+/// One servo iteration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct TelemetryMsg {
+    pub run_id: i64,
+    pub iteration: u64,
+    /// Seconds since the run started.
+    pub t_s: f64,
+    /// Unix time at the end of the iteration.
+    pub t_unix: f64,
+    /// The commanded step over the iteration's duration (joint velocities, as in the seed's Fig. 4a).
+    pub velocity: VelocityUmDeg,
+    /// Believed stage pose minus desired pose.
+    pub pose_error: PoseUmDeg,
+    /// Believed stage pose.
+    pub pose: PoseUmDeg,
+    /// The specimen's origin in the camera frame (believed geometry): the object trajectory of Fig. 5d.
+    pub object_camera: PointMm,
+    /// Image error RMS per pixel, grey levels.
+    pub image_error_rms: f64,
+    /// Squared image error per pixel.
+    pub cost: f64,
+    pub mu: f64,
+    /// Pyramid level used (0 = full resolution).
+    pub level: u32,
+    /// Predicted RMS image motion of the step, in that level's pixels.
+    pub motion_px: f64,
+    pub precision_bound: BoundUmDeg,
+    pub compute_ms: f64,
+    pub total_ms: f64,
+}
+
+/// The active or last run, as the state reports it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RunInfo {
+    pub id: i64,
+    pub state: String,
+    pub iteration: u64,
+    pub method: String,
+}
+
+/// Every text frame the server sends on `/api/ws`, tagged by `type`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ServerMessage {
+    Hello {
+        version: String,
+        image_rate_hz: f64,
+        image_header: String,
+    },
+    Telemetry(TelemetryMsg),
+    /// Run lifecycle: running, then converged, max_iterations, stopped, failed or diverged.
+    Run {
+        run_id: i64,
+        state: String,
+        detail: String,
+    },
+    Stage {
+        pose: Option<PoseUmDeg>,
+        motion: Option<String>,
+        run: Option<RunInfo>,
+    },
+    /// This client fell behind; `skipped` messages were dropped for it.
+    Lagged {
+        skipped: u64,
+    },
+    Error {
+        error: String,
+    },
+    Subscribed {
+        topics: Vec<Topic>,
+    },
+}
+
+impl ServerMessage {
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("protocol messages serialise")
+    }
+}
+
+/// A stream a client can subscribe to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Topic {
+    Telemetry,
+    Runs,
+    Stage,
+    Images,
+}
+
+/// What a client may send: `{"subscribe": [topics]}`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ClientMessage {
+    pub subscribe: Vec<Topic>,
+}
+
+/// `GET /api/runs/{id}` and the entries of `GET /api/runs`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RunRecord {
+    pub id: i64,
+    pub created_at: f64,
+    pub ended_at: Option<f64>,
+    pub state: String,
+    pub detail: Option<String>,
+    pub method: String,
+    /// The run's parameters (servo settings).
+    pub params: Value,
+    pub desired_pose: Option<PoseUmDeg>,
+    pub initial_pose: Option<PoseUmDeg>,
+    pub precision_bound: Option<BoundUmDeg>,
+    pub final_error: Option<PoseUmDeg>,
+    pub iterations: u64,
+    pub ms_per_iteration_median: Option<f64>,
+}
+
+/// `GET /api/runs`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RunList {
+    pub runs: Vec<RunRecord>,
+    pub next_before: Option<i64>,
+}
+
+/// `GET /api/runs/{id}/telemetry.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct TelemetryList {
+    pub run_id: i64,
+    pub telemetry: Vec<ServerMessage>,
+}
+
+/// Travel limits and resolution.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Limits {
+    pub min: PoseUmDeg,
+    pub max: PoseUmDeg,
+    pub resolution: PoseUmDeg,
+}
+
+/// The desired image: when, where, how.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct DesiredInfo {
+    /// Unix time, seconds.
+    pub captured_at: f64,
+    pub pose: PoseUmDeg,
+    pub frames: u32,
+    pub median_window: Option<usize>,
+    pub gaussian_sigma: Option<f64>,
+    /// For the server's default run settings.
+    pub precision_bound: Option<BoundUmDeg>,
+}
+
+/// `GET /api/state`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct StateResponse {
+    pub pose: Option<PoseUmDeg>,
+    /// stopped, holding, moving, calibrating, referencing, standby.
+    pub motion: Option<String>,
+    pub desired: Option<DesiredInfo>,
+    pub run: Option<RunInfo>,
+    pub last_run: Option<RunInfo>,
+    /// The last noise map's summary.
+    pub noise: Option<Value>,
+    pub limits: Option<Limits>,
+    pub precision_bound: Option<BoundUmDeg>,
+}
+
+/// The types the dashboard imports, in the order they are written.
+fn roots() -> Vec<(&'static str, Value)> {
+    fn s<T: JsonSchema>() -> Value {
+        serde_json::to_value(schemars::schema_for!(T)).expect("schema serialises")
+    }
+    vec![
+        ("ServerMessage", s::<ServerMessage>()),
+        ("ClientMessage", s::<ClientMessage>()),
+        ("StateResponse", s::<StateResponse>()),
+        ("RunList", s::<RunList>()),
+        ("TelemetryList", s::<TelemetryList>()),
+        ("MoveRequest", s::<super::api::MoveRequest>()),
+        ("DesiredRequest", s::<super::api::DesiredRequest>()),
+        ("RunRequest", s::<crate::config::ServoConfig>()),
+    ]
+}
+
+fn ts_type(v: &Value, defs: &mut std::collections::BTreeMap<String, Value>) -> String {
+    if let Some(r) = v.get("$ref").and_then(|r| r.as_str()) {
+        let name = r.rsplit('/').next().unwrap_or("unknown").to_string();
+        // A reference with sibling properties (a tagged newtype variant): the intersection.
+        return if v.get("properties").is_some() { format!("{name} & {}", ts_object(v, defs)) } else { name };
+    }
+    if let Some(all) = v.get("allOf").and_then(|a| a.as_array()) {
+        let mut parts: Vec<String> = all.iter().map(|a| ts_type(a, defs)).collect();
+        if v.get("properties").is_some() {
+            parts.push(ts_object(v, defs));
+        }
+        return parts.join(" & ");
+    }
+    if v == &Value::Bool(true) || v.as_object().is_some_and(|o| o.is_empty()) {
+        return "unknown".into();
+    }
+    for key in ["oneOf", "anyOf"] {
+        if let Some(alts) = v.get(key).and_then(|a| a.as_array()) {
+            let parts: Vec<String> = alts.iter().map(|a| ts_type(a, defs)).collect();
+            return parts.join(" | ");
+        }
+    }
+    if let Some(c) = v.get("const") {
+        return c.to_string();
+    }
+    if let Some(e) = v.get("enum").and_then(|e| e.as_array()) {
+        return e.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(" | ");
+    }
+    let types: Vec<String> = match v.get("type") {
+        Some(Value::String(t)) => vec![t.clone()],
+        Some(Value::Array(ts)) => ts.iter().filter_map(|t| t.as_str().map(String::from)).collect(),
+        _ => vec![],
+    };
+    let mut out = Vec::new();
+    for t in &types {
+        out.push(match t.as_str() {
+            "number" | "integer" => "number".to_string(),
+            "string" => "string".into(),
+            "boolean" => "boolean".into(),
+            "null" => "null".into(),
+            "array" => {
+                let item = v.get("items").map(|i| ts_type(i, defs)).unwrap_or("unknown".into());
+                format!("Array<{item}>")
+            }
+            "object" => ts_object(v, defs),
+            _ => "unknown".into(),
+        });
+    }
+    if out.is_empty() { "unknown".into() } else { out.join(" | ") }
+}
+
+fn ts_object(v: &Value, defs: &mut std::collections::BTreeMap<String, Value>) -> String {
+    let Some(props) = v.get("properties").and_then(|p| p.as_object()) else {
+        return "Record<string, unknown>".into();
+    };
+    let required: Vec<&str> = v
+        .get("required")
+        .and_then(|r| r.as_array())
+        .map(|r| r.iter().filter_map(|x| x.as_str()).collect())
+        .unwrap_or_default();
+    let mut s = String::from("{ ");
+    for (k, p) in props {
+        let opt = if required.contains(&k.as_str()) { "" } else { "?" };
+        s.push_str(&format!("{k}{opt}: {}; ", ts_type(p, defs)));
+    }
+    s.push('}');
+    s
+}
+
+/// The TypeScript declarations of the protocol (`web/src/protocol.gen.ts`).
+pub fn typescript() -> String {
+    let mut defs = std::collections::BTreeMap::new();
+    let mut out = String::from(
+        "// Generated from the Rust protocol types (server/app/src/server/protocol.rs) by\n\
+         // `photoservo protocol-ts`. Do not edit: a test fails when this file is stale.\n\n",
+    );
+    let mut roots_ts = Vec::new();
+    for (name, schema) in roots() {
+        if let Some(d) = schema.get("$defs").and_then(|d| d.as_object()) {
+            for (k, v) in d {
+                defs.insert(k.clone(), v.clone());
+            }
+        }
+        let ty = ts_type(&schema, &mut defs);
+        roots_ts.push((name, ty));
+    }
+    let snapshot: Vec<(String, Value)> = defs.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    for (name, v) in snapshot {
+        if roots_ts.iter().any(|(n, _)| *n == name) {
+            continue;
+        }
+        out.push_str(&format!("export type {name} = {};\n", ts_type(&v, &mut defs)));
+    }
+    for (name, ty) in roots_ts {
+        out.push_str(&format!("export type {name} = {ty};\n"));
+    }
+    out
+}
