@@ -91,6 +91,7 @@ pub struct RunInfo {
 /// Every text frame the server sends on `/api/ws`, tagged by `type`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "type", rename_all = "snake_case")]
+#[allow(clippy::large_enum_variant)] // built and serialised at once, never stored in bulk
 pub enum ServerMessage {
     Hello {
         version: String,
