@@ -687,6 +687,49 @@ pub struct StreamConfig {
     pub image_rate_hz: Option<f64>,
 }
 
+/// Which stage the server drives.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StageDevice {
+    /// "sim" (the simulated hexapod, default) or "smarpod" (the SmarAct controller).
+    pub kind: Option<String>,
+    /// "tcp" (default) or "serial".
+    pub transport: Option<String>,
+    /// host:port of the controller over TCP (127.0.0.1:2000).
+    pub address: Option<String>,
+    /// Serial device (e.g. /dev/ttyUSB0).
+    pub port: Option<String>,
+    /// Serial baud rate (115200).
+    pub baud: Option<u32>,
+    /// Per-request timeout, ms (1000).
+    pub timeout_ms: Option<u64>,
+    /// Reference the stage at start-up when it is not (true). Referencing moves the stage.
+    pub reference: Option<bool>,
+}
+
+/// Which camera the server reads.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraDevice {
+    /// "sim" (default; renders where the stage has put the plate), "replay" or "v4l".
+    pub kind: Option<String>,
+    /// replay: the folder of PNG/PGM frames.
+    pub folder: Option<PathBuf>,
+    /// replay: start again after the last frame (true).
+    #[serde(rename = "loop")]
+    pub looped: Option<bool>,
+    /// replay and v4l: frames per second.
+    pub fps: Option<f64>,
+    /// v4l: the device (/dev/video0).
+    pub device: Option<String>,
+    /// v4l: requested size (640 x 480) and pixel format, "yuyv" or "grey" (yuyv).
+    pub width: Option<u32>,
+    pub height: Option<u32>,
+    pub format: Option<String>,
+    /// v4l: exposure (absolute, the driver's units: usually 100 µs); automatic when absent.
+    pub exposure: Option<i64>,
+}
+
 /// The server's configuration file (`photoservo serve --config FILE`).
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -699,6 +742,10 @@ pub struct ServeFile {
     pub initial: Option<PoseUmDeg>,
     pub auth: AuthConfig,
     pub stream: StreamConfig,
+    /// The stage to drive (the simulated one by default).
+    pub stage: StageDevice,
+    /// The camera to read (the simulated one by default).
+    pub camera: CameraDevice,
     pub lab: LabConfig,
     /// Defaults for runs; a run's request overrides them field by field.
     pub servo: ServoConfig,
@@ -712,6 +759,8 @@ pub struct Serve {
     pub initial: Pose,
     pub token: Option<String>,
     pub image_rate_hz: f64,
+    pub stage: StageDevice,
+    pub camera: CameraDevice,
     pub lab: Lab,
     pub servo: ServoConfig,
 }
@@ -755,6 +804,26 @@ impl ServeFile {
         if let Err(e) = lab.limits.check(&initial.to_pose()) {
             return err("initial", e.to_string());
         }
+        match self.stage.kind.as_deref().unwrap_or("sim") {
+            "sim" | "smarpod" => {}
+            k => return err("stage.kind", format!("unknown stage {k:?} (sim or smarpod)")),
+        }
+        match self.stage.transport.as_deref().unwrap_or("tcp") {
+            "tcp" | "serial" => {}
+            t => return err("stage.transport", format!("unknown transport {t:?} (tcp or serial)")),
+        }
+        if self.stage.kind.as_deref() == Some("smarpod")
+            && self.stage.transport.as_deref() == Some("serial")
+            && self.stage.port.is_none()
+        {
+            return err("stage.port", "a serial SmarPod needs its port (e.g. /dev/ttyUSB0)");
+        }
+        match self.camera.kind.as_deref().unwrap_or("sim") {
+            "sim" | "v4l" => {}
+            "replay" if self.camera.folder.is_some() => {}
+            "replay" => return err("camera.folder", "a replay camera needs the folder of its frames"),
+            k => return err("camera.kind", format!("unknown camera {k:?} (sim, replay or v4l)")),
+        }
         // Validate the run defaults now, so that a bad file fails at start-up.
         self.servo.resolve(self.servo.method(Method::Default, "servo.")?, "servo.")?;
         Ok(Serve {
@@ -763,8 +832,21 @@ impl ServeFile {
             initial: initial.to_pose(),
             token,
             image_rate_hz: rate,
+            stage: self.stage.clone(),
+            camera: self.camera.clone().resolve_paths(base),
             lab,
             servo: self.servo.clone(),
         })
+    }
+}
+
+impl CameraDevice {
+    fn resolve_paths(mut self, base: &Path) -> Self {
+        if let Some(f) = &self.folder {
+            if f.is_relative() {
+                self.folder = Some(base.join(f));
+            }
+        }
+        self
     }
 }

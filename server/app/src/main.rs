@@ -15,6 +15,22 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Emulate a SmarPod controller (ASCII command set, Table I limits, finite speed) for labs
+    /// without the hardware, on TCP or on a pseudo-terminal.
+    Emulate {
+        /// Listen on this TCP address (default 127.0.0.1:2000; port 0 picks one).
+        #[arg(long, value_name = "ADDR", conflicts_with = "pty")]
+        tcp: Option<String>,
+        /// Serve on a new pseudo-terminal and print the path a driver opens.
+        #[arg(long)]
+        pty: bool,
+        /// Speed, mm/s (a move takes distance / speed; 0: instantaneous).
+        #[arg(long, value_name = "S", default_value_t = 5.0)]
+        speed_mm_s: f64,
+        /// Start unreferenced, as after power-up (moves answer !550 until `ref`).
+        #[arg(long)]
+        unreferenced: bool,
+    },
     /// Print the TypeScript declarations of the wire protocol (web/src/protocol.gen.ts).
     #[command(hide = true)]
     ProtocolTs,
@@ -85,6 +101,7 @@ fn main() -> ExitCode {
         }
         Some(Command::Serve { config, listen, static_dir, data_dir }) => serve(config, listen, static_dir, data_dir),
         None => serve(None, None, None, None),
+        Some(Command::Emulate { tcp, pty, speed_mm_s, unreferenced }) => emulate(tcp, pty, speed_mm_s, unreferenced),
         Some(Command::ProtocolTs) => {
             print!("{}", photoservo::server::protocol::typescript());
             Ok(())
@@ -178,8 +195,33 @@ fn serve(
         let here = PathBuf::from("static");
         if here.is_dir() { here } else { PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/static")) }
     });
-    let texture = std::sync::Arc::new(photoservo::sim::texture(&cfg.lab)?);
-    let (stage, camera) = photoservo::sim::devices(&cfg.lab, texture, cfg.initial, cfg.lab.sensor_seed);
+    let texture = match cfg.camera.kind.as_deref().unwrap_or("sim") {
+        "sim" => Some(std::sync::Arc::new(photoservo::sim::texture(&cfg.lab)?)),
+        _ => None,
+    };
+    let (stage, camera) = photoservo::devices::build(&cfg, texture)?;
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
-    rt.block_on(photoservo::server::serve(cfg, Box::new(stage), Box::new(camera), static_dir))
+    rt.block_on(photoservo::server::serve(cfg, stage, camera, static_dir))
+}
+
+fn emulate(tcp: Option<String>, pty: bool, speed_mm_s: f64, unreferenced: bool) -> anyhow::Result<()> {
+    use photoservo_hw::emulator::Emulator;
+    use std::sync::{Arc, Mutex};
+    if !(speed_mm_s.is_finite() && speed_mm_s >= 0.0) {
+        bail!("--speed-mm-s must be a number >= 0");
+    }
+    let emu =
+        Arc::new(Mutex::new(Emulator::new(photoservo_hw::TravelLimits::table1(), speed_mm_s * 1e-3, !unreferenced)));
+    if pty {
+        let path = photoservo_hw::emulator::serve_pty(emu)?;
+        println!("photoservo: SmarPod emulator on {path}");
+        loop {
+            std::thread::park();
+        }
+    }
+    let addr = tcp.unwrap_or_else(|| "127.0.0.1:2000".into());
+    let listener = std::net::TcpListener::bind(&addr).with_context(|| format!("cannot listen on {addr}"))?;
+    println!("photoservo: SmarPod emulator on tcp://{}", listener.local_addr()?);
+    photoservo_hw::emulator::serve_tcp(listener, emu);
+    Ok(())
 }

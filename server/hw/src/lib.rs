@@ -11,13 +11,27 @@
 //!   quantisation, a frame rate.
 //! - [`texture`]: specimen textures, procedural (seeded, multi-scale) or from an image file.
 //! - [`rng`]: a small seeded generator and Gaussian sampler for the simulated sensor.
+//! - [`transport`]: line transports (TCP, serial) for controllers that speak ASCII.
+//! - [`smarpod`]: the SmarAct SmarPod driver (ASCII command set) implementing [`Stage`].
+//! - [`emulator`]: an emulator of that controller (TCP or a pseudo-terminal).
+//! - [`tracking`]: a stage wrapper that shares the pose it reads back, so that the simulated
+//!   camera can watch any stage (a real driver and an emulator included).
+//! - [`replay`]: a camera that plays a folder of PNG/PGM frames, once or looped.
+//! - `v4l_camera` (feature `v4l`): a V4L2 camera, luminance of YUYV or GREY.
 
 pub mod camera;
+pub mod emulator;
+pub mod replay;
 pub mod rng;
 pub mod sim_camera;
 pub mod sim_stage;
+pub mod smarpod;
 pub mod stage;
 pub mod texture;
+pub mod tracking;
+pub mod transport;
+#[cfg(feature = "v4l")]
+pub mod v4l_camera;
 
 pub use camera::{Camera, CameraError};
 pub use sim_camera::{Drift, SensorModel, SimCamera, SimScene};

@@ -105,3 +105,24 @@ pub trait Stage: Send {
         }
     }
 }
+
+impl<S: Stage + ?Sized> Stage for Box<S> {
+    fn limits(&self) -> TravelLimits {
+        (**self).limits()
+    }
+    fn pose(&mut self) -> Result<Pose, StageError> {
+        (**self).pose()
+    }
+    fn move_to(&mut self, target: &Pose) -> Result<(), StageError> {
+        (**self).move_to(target)
+    }
+    fn motion(&mut self) -> Result<MotionState, StageError> {
+        (**self).motion()
+    }
+    fn stop(&mut self) -> Result<(), StageError> {
+        (**self).stop()
+    }
+    fn wait_settled(&mut self, timeout: Duration) -> Result<(), StageError> {
+        (**self).wait_settled(timeout)
+    }
+}

@@ -1,0 +1,159 @@
+//! Line transports: a request goes out as one line, replies come back as lines ending in LF or
+//! CRLF. Implemented over TCP and over a serial port (`serialport`, without libudev), both on
+//! the same [`LineReader`], which copes with partial lines, CRLF or LF, and bytes that are not
+//! UTF-8 (replaced, so the parser sees garbage rather than an I/O error).
+
+use std::io::{ErrorKind, Read, Write};
+use std::net::{TcpStream, ToSocketAddrs};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TransportError {
+    #[error("no reply within {0:?}")]
+    Timeout(Duration),
+    #[error("connection closed: {0}")]
+    Disconnected(String),
+    #[error("reply line longer than {0} bytes")]
+    LineTooLong(usize),
+}
+
+/// One request line out, reply lines back, each bounded in time.
+pub trait LineTransport: Send {
+    fn send_line(&mut self, line: &str) -> Result<(), TransportError>;
+    /// The next complete line (without its line ending), waiting at most `timeout`.
+    fn read_line(&mut self, timeout: Duration) -> Result<String, TransportError>;
+    /// Drops whatever is buffered (after a timeout, so a late reply is not taken for the next).
+    fn discard_input(&mut self);
+}
+
+/// Splits a byte stream into lines.
+#[derive(Default, Debug)]
+pub struct LineReader {
+    buf: Vec<u8>,
+}
+
+pub const MAX_LINE: usize = 4096;
+
+impl LineReader {
+    /// A complete line from what is buffered, if there is one.
+    pub fn take_line(&mut self) -> Option<String> {
+        let nl = self.buf.iter().position(|&b| b == b'\n')?;
+        let mut line: Vec<u8> = self.buf.drain(..=nl).collect();
+        line.pop();
+        if line.last() == Some(&b'\r') {
+            line.pop();
+        }
+        Some(String::from_utf8_lossy(&line).into_owned())
+    }
+
+    pub fn push(&mut self, bytes: &[u8]) {
+        self.buf.extend_from_slice(bytes);
+    }
+
+    pub fn clear(&mut self) {
+        self.buf.clear();
+    }
+
+    /// Reads from `src` (whose own read timeout is short) until a line is complete.
+    pub fn read_line<R: Read>(&mut self, src: &mut R, timeout: Duration) -> Result<String, TransportError> {
+        let start = Instant::now();
+        let mut chunk = [0u8; 512];
+        loop {
+            if let Some(l) = self.take_line() {
+                return Ok(l);
+            }
+            if self.buf.len() > MAX_LINE {
+                self.buf.clear();
+                return Err(TransportError::LineTooLong(MAX_LINE));
+            }
+            if start.elapsed() >= timeout {
+                return Err(TransportError::Timeout(timeout));
+            }
+            match src.read(&mut chunk) {
+                Ok(0) => return Err(TransportError::Disconnected("end of stream".into())),
+                Ok(n) => self.push(&chunk[..n]),
+                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted) => {}
+                Err(e) => return Err(TransportError::Disconnected(e.to_string())),
+            }
+        }
+    }
+}
+
+/// A line transport over TCP (the SmarPod's controller listens on port 2000).
+pub struct TcpTransport {
+    stream: TcpStream,
+    reader: LineReader,
+}
+
+impl TcpTransport {
+    pub fn connect(addr: &str, timeout: Duration) -> Result<Self, TransportError> {
+        let sa = addr
+            .to_socket_addrs()
+            .map_err(|e| TransportError::Disconnected(format!("{addr}: {e}")))?
+            .next()
+            .ok_or_else(|| TransportError::Disconnected(format!("{addr}: no address")))?;
+        let stream = TcpStream::connect_timeout(&sa, timeout)
+            .map_err(|e| TransportError::Disconnected(format!("{addr}: {e}")))?;
+        stream.set_nodelay(true).ok();
+        stream.set_read_timeout(Some(Duration::from_millis(20))).ok();
+        stream.set_write_timeout(Some(timeout)).ok();
+        Ok(TcpTransport { stream, reader: LineReader::default() })
+    }
+}
+
+impl LineTransport for TcpTransport {
+    fn send_line(&mut self, line: &str) -> Result<(), TransportError> {
+        let mut b = line.as_bytes().to_vec();
+        b.push(b'\n');
+        self.stream.write_all(&b).map_err(|e| TransportError::Disconnected(e.to_string()))
+    }
+    fn read_line(&mut self, timeout: Duration) -> Result<String, TransportError> {
+        self.reader.read_line(&mut self.stream, timeout)
+    }
+    fn discard_input(&mut self) {
+        self.reader.clear();
+        let mut chunk = [0u8; 512];
+        while let Ok(n) = self.stream.read(&mut chunk) {
+            if n == 0 {
+                break;
+            }
+        }
+    }
+}
+
+/// A line transport over a serial port (or a pseudo-terminal).
+pub struct SerialTransport {
+    port: Box<dyn serialport::SerialPort>,
+    reader: LineReader,
+}
+
+impl SerialTransport {
+    pub fn open(path: &str, baud: u32) -> Result<Self, TransportError> {
+        let port = serialport::new(path, baud)
+            .timeout(Duration::from_millis(20))
+            .open()
+            .map_err(|e| TransportError::Disconnected(format!("{path}: {e}")))?;
+        Ok(SerialTransport { port, reader: LineReader::default() })
+    }
+    /// Wraps an already open port (a pseudo-terminal in tests).
+    pub fn from_port(mut port: Box<dyn serialport::SerialPort>) -> Self {
+        let _ = port.set_timeout(Duration::from_millis(20));
+        SerialTransport { port, reader: LineReader::default() }
+    }
+}
+
+impl LineTransport for SerialTransport {
+    fn send_line(&mut self, line: &str) -> Result<(), TransportError> {
+        let mut b = line.as_bytes().to_vec();
+        b.push(b'\n');
+        self.port.write_all(&b).map_err(|e| TransportError::Disconnected(e.to_string()))?;
+        self.port.flush().map_err(|e| TransportError::Disconnected(e.to_string()))
+    }
+    fn read_line(&mut self, timeout: Duration) -> Result<String, TransportError> {
+        self.reader.read_line(&mut self.port, timeout)
+    }
+    fn discard_input(&mut self) {
+        self.reader.clear();
+        let _ = self.port.clear(serialport::ClearBuffer::Input);
+    }
+}
