@@ -185,6 +185,8 @@ pub struct ServoConfig {
     pub level_max_iterations: Option<usize>,
     /// Gaussian σ applied at the coarse pyramid levels, in their pixels (0 = none).
     pub coarse_blur_sigma: Option<f64>,
+    /// Global first steps (x, y from phase correlation) before the dense law (2 / 0).
+    pub global_steps: Option<usize>,
     pub border_px: Option<usize>,
     /// "plane" or "constant".
     pub depth: Option<String>,
@@ -372,6 +374,7 @@ impl ServoConfig {
                 level_max_iterations: self.level_max_iterations.unwrap_or(6).max(1),
                 coarse_blur_sigma: nonneg(self.coarse_blur_sigma.unwrap_or(2.0), &f("coarse_blur_sigma"))?,
                 border: self.border_px.unwrap_or(8),
+                global_steps: self.global_steps.unwrap_or(if seed { 0 } else { 2 }).min(10),
                 depth,
             },
             stop: StopCriteria {

@@ -59,6 +59,7 @@ fn params(matrix: MatrixAt) -> ServoParams {
         level_max_iterations: 6,
         coarse_blur_sigma: 0.0,
         border: 8,
+        global_steps: 0,
         depth: DepthModel::Plane,
     }
 }

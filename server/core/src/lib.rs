@@ -20,6 +20,7 @@
 //! - [`precision`]: the per-axis precision bound sqrt(diag(σ_eff² (J_sᵀJ_s)⁻¹)).
 //! - [`render`]: the exact image of a textured plane (a homography, or an affine map under
 //!   parallel projection) with bilinear interpolation.
+//! - [`global`]: phase correlation, a global first estimate of the image translation.
 //! - [`servo`]: the servo engine that ties these together, coarse-to-fine over an image
 //!   pyramid, allocation-free per iteration.
 //!
@@ -40,6 +41,7 @@ pub mod control;
 pub mod criteria;
 pub mod feature;
 pub mod filters;
+pub mod global;
 pub mod image;
 pub mod jacobian;
 pub mod pose;

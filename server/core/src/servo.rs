@@ -19,6 +19,7 @@ use crate::camera::{CameraModel, DepthField};
 use crate::control::{self, Law};
 use crate::feature::{DesiredRows, NormalEquations, accumulate};
 use crate::filters::{Roi, Scratch, downsample2, gaussian, gradient};
+use crate::global::PhaseCorrelator;
 use crate::image::ImageF32;
 use crate::jacobian::EyeToHand;
 use crate::pose::Pose;
@@ -57,6 +58,9 @@ pub struct ServoParams {
     pub coarse_blur_sigma: f64,
     /// Pixels excluded at each border of the full-resolution image.
     pub border: usize,
+    /// Global first steps (x, y by phase correlation at the 256-pixel level) before the dense
+    /// law, at most this many; 0 for none.
+    pub global_steps: usize,
     pub depth: DepthModel,
 }
 
@@ -117,6 +121,9 @@ pub struct Servo {
     desired_depth: DepthField,
     levels: Vec<Level>,
     scratch: Scratch,
+    /// The phase correlator and its pyramid level, while global steps remain.
+    global: Option<(PhaseCorrelator, usize)>,
+    global_left: usize,
     active: usize,
     level_iterations: usize,
     mu: f64,
@@ -187,6 +194,10 @@ impl Servo {
             Law::LevenbergMarquardt { mu, .. } => mu,
         };
         let active = levels.len() - 1;
+        let global = (params.global_steps > 0).then(|| {
+            let g = levels.iter().position(|l| l.cam.width <= 256).unwrap_or(levels.len() - 1);
+            (PhaseCorrelator::new(&levels[g].des_raw), g)
+        });
         Servo {
             params,
             geometry,
@@ -194,6 +205,8 @@ impl Servo {
             desired_depth,
             levels,
             scratch,
+            global,
+            global_left: params.global_steps,
             active,
             level_iterations: 0,
             mu,
@@ -239,7 +252,8 @@ impl Servo {
     /// One iteration: `current` is the processed current image, `q` the believed stage pose.
     pub fn step(&mut self, current: &ImageF32, q: &Pose) -> StepReport {
         assert!(current.same_size(&self.levels[0].des), "current image size");
-        for l in 1..=self.active {
+        let deepest = self.active.max(self.global.as_ref().map_or(0, |g| g.1));
+        for l in 1..=deepest {
             let (fine, coarse) = self.levels.split_at_mut(l);
             let lev = &mut coarse[0];
             let src = if l == 1 { current } else { &fine[l - 1].cur_raw };
@@ -248,6 +262,9 @@ impl Servo {
                 Some(sigma) => gaussian(&lev.cur_raw, sigma, &mut lev.cur, &mut self.scratch),
                 None => lev.cur.data.copy_from_slice(&lev.cur_raw.data),
             }
+        }
+        if let Some(r) = self.global_step(current, q) {
+            return r;
         }
         // The full-resolution image error; at level 0 the normal equations give it for free.
         let rms_full = (self.active > 0).then(|| {
@@ -312,6 +329,59 @@ impl Servo {
             self.last_cost = None;
         }
         StepReport { step, rms, motion_px, level, mu, saturated: scale < 1.0 }
+    }
+}
+
+impl Servo {
+    /// A global step: the image translation by phase correlation, turned into the stage x, y
+    /// motion that undoes it (from the image motion of the principal point per unit stage x and
+    /// y, eq. 10 at x = y = 0 with the plane's depth there, through M(q)). None when no global
+    /// step remains, the match is not confident, or the shift is already under a pixel there.
+    fn global_step(&mut self, current: &ImageF32, q: &Pose) -> Option<StepReport> {
+        if self.global_left == 0 {
+            return None;
+        }
+        let (pc, g) = self.global.as_mut()?;
+        let g = *g;
+        let img = if g == 0 { current } else { &self.levels[g].cur_raw };
+        let (du, dv, conf) = pc.shift(img);
+        let shift_px = (du * du + dv * dv).sqrt();
+        if conf < 4.0 || shift_px < 1.0 {
+            self.global_left = 0;
+            return None;
+        }
+        self.global_left -= 1;
+        let cam = &self.levels[g].cam;
+        let k = cam.intrinsics;
+        let m = self.geometry.eye.camera_twist_from_pose_rate(q);
+        let depth = depth_field(&self.geometry, &self.params, q).c;
+        // Rows of L_x at the principal point (camera-velocity convention), both projections.
+        let (lx, ly): ([f64; 6], [f64; 6]) = match cam.projection {
+            crate::camera::Projection::Perspective => {
+                ([-depth, 0.0, 0.0, 0.0, -1.0, 0.0], [0.0, -depth, 0.0, 1.0, 0.0, 0.0])
+            }
+            crate::camera::Projection::Parallel => {
+                ([-1.0, 0.0, 0.0, 0.0, -depth, 0.0], [0.0, -1.0, 0.0, depth, 0.0, 0.0])
+            }
+        };
+        // Image motion (pixels of level g) per unit stage x and y: L_x · (−M e_k).
+        let mut a = nalgebra::Matrix2::zeros();
+        for c in 0..2 {
+            let col = m.column(c);
+            let (mut ux, mut uy) = (0.0, 0.0);
+            for r in 0..6 {
+                ux -= lx[r] * col[r];
+                uy -= ly[r] * col[r];
+            }
+            a[(0, c)] = k.px * ux;
+            a[(1, c)] = k.py * uy;
+        }
+        let inv = a.try_inverse()?;
+        let d = inv * nalgebra::Vector2::new(-du, -dv);
+        let mut step = Vector6::new(d.x, d.y, 0.0, 0.0, 0.0, 0.0);
+        let scale = control::saturate(&mut step, &self.params.max_step);
+        let rms = roi_rms(current, &self.levels[0].des, &self.levels[0].roi);
+        Some(StepReport { step, rms, motion_px: shift_px, level: self.active, mu: self.mu, saturated: scale < 1.0 })
     }
 }
 

@@ -52,6 +52,7 @@ fn servo_iterations_do_not_allocate() {
             level_max_iterations: 2,
             coarse_blur_sigma: 1.5,
             border: 8,
+            global_steps: 2,
             depth: DepthModel::Plane,
         };
         let mut servo = Servo::new(params, g, &des, q0);
