@@ -187,6 +187,8 @@ pub struct ServoConfig {
     pub coarse_blur_sigma: Option<f64>,
     /// Global first steps (x, y from phase correlation) before the dense law (2 / 0).
     pub global_steps: Option<usize>,
+    /// Fit gain and offset of the illumination at each iteration (true / false).
+    pub photometric: Option<bool>,
     pub border_px: Option<usize>,
     /// "plane" or "constant".
     pub depth: Option<String>,
@@ -375,6 +377,7 @@ impl ServoConfig {
                 coarse_blur_sigma: nonneg(self.coarse_blur_sigma.unwrap_or(2.0), &f("coarse_blur_sigma"))?,
                 border: self.border_px.unwrap_or(8),
                 global_steps: self.global_steps.unwrap_or(if seed { 0 } else { 2 }).min(10),
+                photometric: self.photometric.unwrap_or(!seed),
                 depth,
             },
             stop: StopCriteria {

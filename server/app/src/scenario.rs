@@ -91,7 +91,13 @@ pub fn run_trial(
     let final_error = final_pose.minus(&sc.desired);
     // Image error of the final pose, as the loop would see it.
     let final_img = proc.acquire(&mut cam, sc.servo.frames)?;
-    let image_error_rms = photoservo_core::servo::roi_rms(final_img, servo.desired(), &servo.roi());
+    // As the servo measures it: after the photometric fit when the model is on.
+    let image_error_rms = if sc.servo.params.photometric {
+        let (a, b) = photoservo_core::servo::affine_fit(final_img, servo.desired(), &servo.roi());
+        photoservo_core::servo::roi_rms_affine(final_img, servo.desired(), &servo.roi(), a, b)
+    } else {
+        photoservo_core::servo::roi_rms(final_img, servo.desired(), &servo.roi())
+    };
     let mut total: Vec<f64> = telemetry.iter().map(|i| i.total_ms).collect();
     let mut compute: Vec<f64> = telemetry.iter().map(|i| i.compute_ms).collect();
     let err = final_error.to_um_deg();

@@ -60,6 +60,7 @@ fn params(matrix: MatrixAt) -> ServoParams {
         coarse_blur_sigma: 0.0,
         border: 8,
         global_steps: 0,
+        photometric: false,
         depth: DepthModel::Plane,
     }
 }

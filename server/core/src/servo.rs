@@ -61,6 +61,9 @@ pub struct ServoParams {
     /// Global first steps (x, y by phase correlation at the 256-pixel level) before the dense
     /// law, at most this many; 0 for none.
     pub global_steps: usize,
+    /// Affine photometric model: the error is I − (a I* + b), with gain a and offset b fitted by
+    /// least squares at every iteration, so that a change of illumination is not a motion.
+    pub photometric: bool,
     pub depth: DepthModel,
 }
 
@@ -105,6 +108,8 @@ struct Level {
     cur_raw: ImageF32,
     /// The current image as used (blurred at coarse levels).
     cur: ImageF32,
+    /// a I* + b, when the photometric model is on.
+    des_adj: ImageF32,
     blur: Option<f64>,
     work: ImageF32,
     gx: ImageF32,
@@ -181,6 +186,7 @@ impl Servo {
                 // Level 0 works on the caller's image directly.
                 cur_raw: if l == 0 { ImageF32::new(0, 0) } else { ImageF32::new(w, h) },
                 cur: if l == 0 { ImageF32::new(0, 0) } else { ImageF32::new(w, h) },
+                des_adj: if params.photometric { ImageF32::new(w, h) } else { ImageF32::new(0, 0) },
                 blur,
                 work: ImageF32::new(w, h),
                 gx: ImageF32::new(w, h),
@@ -274,28 +280,47 @@ impl Servo {
 
         let depth_now = depth_field(&self.geometry, &self.params, q);
         let active = self.active;
+        let photometric = self.params.photometric;
         let lev = &mut self.levels[active];
         let cur: &ImageF32 = if active == 0 { current } else { &lev.cur };
+        // The photometric model: fit I ≈ a I* + b, then compare with that.
+        let (gain, offset) = if photometric { affine_fit(cur, &lev.des, &lev.roi) } else { (1.0, 0.0) };
+        if photometric {
+            for (o, &d) in lev.des_adj.data.iter_mut().zip(&lev.des.data) {
+                *o = gain as f32 * d + offset as f32;
+            }
+        }
+        let des: &ImageF32 = if photometric { &lev.des_adj } else { &lev.des };
         let mut ne = NormalEquations::default();
         match self.params.matrix {
             MatrixAt::Desired => {
                 let rows = lev.rows.as_ref().expect("desired rows exist in desired mode");
-                let (g, cost) = rows.accumulate_error(cur, &lev.des);
-                ne = NormalEquations { g, cost, ..rows.normal };
+                let (g, cost) = rows.accumulate_error(cur, des);
+                // The image's Jacobian is the desired one scaled by the gain.
+                ne = NormalEquations { g: g * gain, cost, h: rows.normal.h * (gain * gain), ..rows.normal };
             }
             MatrixAt::Current => {
                 gradient(cur, &mut lev.gx, &mut lev.gy);
-                accumulate(&lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, cur, &lev.des, &mut ne);
+                accumulate(&lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, cur, des, &mut ne);
             }
             MatrixAt::Mean => {
-                for ((w, &c), &d) in lev.work.data.iter_mut().zip(&cur.data).zip(&lev.des.data) {
+                for ((w, &c), &d) in lev.work.data.iter_mut().zip(&cur.data).zip(&des.data) {
                     *w = 0.5 * (c + d);
                 }
                 gradient(&lev.work, &mut lev.gx, &mut lev.gy);
                 let depth = self.desired_depth;
-                accumulate(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, cur, &lev.des, &mut ne);
+                accumulate(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, cur, des, &mut ne);
             }
         }
+        // At coarse levels the full-resolution error, compensated the same way.
+        let rms_full = rms_full.map(|r| {
+            if photometric {
+                let l0 = &self.levels[0];
+                roi_rms_affine(current, &l0.des, &l0.roi, gain, offset)
+            } else {
+                r
+            }
+        });
         let rms = rms_full.unwrap_or_else(|| (ne.cost / ne.n.max(1) as f64).sqrt());
 
         let m = self.geometry.eye.camera_twist_from_pose_rate(q);
@@ -394,6 +419,50 @@ fn depth_field(geometry: &Geometry, params: &ServoParams, q: &Pose) -> DepthFiel
             DepthField { a: 0.0, b: 0.0, c: z }
         }
     }
+}
+
+/// Least-squares gain and offset with cur ≈ a · des + b over `roi`.
+pub fn affine_fit(cur: &ImageF32, des: &ImageF32, roi: &Roi) -> (f64, f64) {
+    let w = cur.width;
+    let (mut sd, mut sdd, mut sc, mut scd) = (0f64, 0f64, 0f64, 0f64);
+    for v in roi.y0..roi.y1 {
+        let (rc, rd) = (&cur.data[v * w + roi.x0..v * w + roi.x1], &des.data[v * w + roi.x0..v * w + roi.x1]);
+        let (mut a, mut b, mut c, mut d) = (0f32, 0f32, 0f32, 0f32);
+        for (&x, &y) in rc.iter().zip(rd) {
+            a += y;
+            b += y * y;
+            c += x;
+            d += x * y;
+        }
+        sd += a as f64;
+        sdd += b as f64;
+        sc += c as f64;
+        scd += d as f64;
+    }
+    let n = roi.count().max(1) as f64;
+    let var = sdd / n - (sd / n).powi(2);
+    if var <= 1e-9 {
+        return (1.0, sc / n - sd / n);
+    }
+    let a = (scd / n - sc / n * sd / n) / var;
+    (a, sc / n - a * sd / n)
+}
+
+/// RMS of `cur - (gain · des + offset)` over `roi`.
+pub fn roi_rms_affine(cur: &ImageF32, des: &ImageF32, roi: &Roi, gain: f64, offset: f64) -> f64 {
+    let w = cur.width;
+    let (g, o) = (gain as f32, offset as f32);
+    let mut s = 0f64;
+    for v in roi.y0..roi.y1 {
+        let (rc, rd) = (&cur.data[v * w + roi.x0..v * w + roi.x1], &des.data[v * w + roi.x0..v * w + roi.x1]);
+        let mut acc = 0f32;
+        for (&x, &y) in rc.iter().zip(rd) {
+            let e = x - (g * y + o);
+            acc += e * e;
+        }
+        s += acc as f64;
+    }
+    (s / roi.count().max(1) as f64).sqrt()
 }
 
 /// RMS of `a - b` over `roi`.

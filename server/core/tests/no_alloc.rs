@@ -53,6 +53,7 @@ fn servo_iterations_do_not_allocate() {
             coarse_blur_sigma: 1.5,
             border: 8,
             global_steps: 2,
+            photometric: true,
             depth: DepthModel::Plane,
         };
         let mut servo = Servo::new(params, g, &des, q0);
