@@ -93,7 +93,7 @@ pub fn run_trial(
     let final_img = proc.acquire(&mut cam, sc.servo.frames)?;
     // As the servo measures it: after the photometric fit when the model is on.
     let image_error_rms = if sc.servo.params.photometric {
-        let (a, b) = photoservo_core::servo::affine_fit(final_img, servo.desired(), &servo.roi());
+        let (a, b) = photoservo_core::servo::affine_fit_bounded(final_img, servo.desired(), &servo.roi());
         photoservo_core::servo::roi_rms_affine(final_img, servo.desired(), &servo.roi(), a, b)
     } else {
         photoservo_core::servo::roi_rms(final_img, servo.desired(), &servo.roi())

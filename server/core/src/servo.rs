@@ -284,7 +284,9 @@ impl Servo {
         let lev = &mut self.levels[active];
         let cur: &ImageF32 = if active == 0 { current } else { &lev.cur };
         // The photometric model: fit I ≈ a I* + b, then compare with that.
-        let (gain, offset) = if photometric { affine_fit(cur, &lev.des, &lev.roi) } else { (1.0, 0.0) };
+        // Far from the goal the images decorrelate and the fitted gain falls towards zero; light
+        // does not change by more than a factor of two, so the gain is kept within [0.5, 2].
+        let (gain, offset) = if photometric { affine_fit_bounded(cur, &lev.des, &lev.roi) } else { (1.0, 0.0) };
         if photometric {
             for (o, &d) in lev.des_adj.data.iter_mut().zip(&lev.des.data) {
                 *o = gain as f32 * d + offset as f32;
@@ -446,6 +448,27 @@ pub fn affine_fit(cur: &ImageF32, des: &ImageF32, roi: &Roi) -> (f64, f64) {
     }
     let a = (scd / n - sc / n * sd / n) / var;
     (a, sc / n - a * sd / n)
+}
+
+/// [`affine_fit`] with the gain kept within [0.5, 2] (and the offset refitted for it).
+pub fn affine_fit_bounded(cur: &ImageF32, des: &ImageF32, roi: &Roi) -> (f64, f64) {
+    let (a, b) = affine_fit(cur, des, roi);
+    if (0.5..=2.0).contains(&a) {
+        return (a, b);
+    }
+    let a = a.clamp(0.5, 2.0);
+    // The best offset for that gain: mean(cur) − a mean(des).
+    let (a1, b1) = (a, b + (affine_fit(cur, des, roi).0 - a) * mean(des, roi));
+    (a1, b1)
+}
+
+fn mean(img: &ImageF32, roi: &Roi) -> f64 {
+    let w = img.width;
+    let mut s = 0f64;
+    for v in roi.y0..roi.y1 {
+        s += img.data[v * w + roi.x0..v * w + roi.x1].iter().map(|&x| x as f64).sum::<f64>();
+    }
+    s / roi.count().max(1) as f64
 }
 
 /// RMS of `cur - (gain · des + offset)` over `roi`.
