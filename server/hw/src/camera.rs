@@ -22,3 +22,12 @@ pub trait Camera: Send {
     /// Grabs the next frame into `out`, which has the camera's size.
     fn grab(&mut self, out: &mut ImageU8) -> Result<(), CameraError>;
 }
+
+/// Err unless `out` is `width` x `height`: the check every camera makes before a grab.
+pub fn check_size(width: usize, height: usize, out: &ImageU8) -> Result<(), CameraError> {
+    if out.width == width && out.height == height {
+        Ok(())
+    } else {
+        Err(CameraError::Size { width, height, got_width: out.width, got_height: out.height })
+    }
+}

@@ -61,14 +61,7 @@ impl Camera for ReplayCamera {
     }
 
     fn grab(&mut self, out: &mut ImageU8) -> Result<(), CameraError> {
-        if out.width != self.width || out.height != self.height {
-            return Err(CameraError::Size {
-                width: self.width,
-                height: self.height,
-                got_width: out.width,
-                got_height: out.height,
-            });
-        }
+        crate::camera::check_size(self.width, self.height, out)?;
         if self.next >= self.frames.len() {
             if !self.looped {
                 return Err(CameraError::Disconnected(format!("replay ended after {} frames", self.frames.len())));

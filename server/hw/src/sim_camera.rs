@@ -122,14 +122,7 @@ impl Camera for SimCamera {
     }
 
     fn grab(&mut self, out: &mut ImageU8) -> Result<(), CameraError> {
-        if !self.img.same_size(out) {
-            return Err(CameraError::Size {
-                width: self.img.width,
-                height: self.img.height,
-                got_width: out.width,
-                got_height: out.height,
-            });
-        }
+        crate::camera::check_size(self.img.width, self.img.height, out)?;
         if self.sensor.realtime && self.sensor.fps > 0.0 {
             let period = Duration::from_secs_f64(1.0 / self.sensor.fps);
             let now = Instant::now();

@@ -69,14 +69,7 @@ impl Camera for V4lCamera {
     }
 
     fn grab(&mut self, out: &mut ImageU8) -> Result<(), CameraError> {
-        if out.width != self.width || out.height != self.height {
-            return Err(CameraError::Size {
-                width: self.width,
-                height: self.height,
-                got_width: out.width,
-                got_height: out.height,
-            });
-        }
+        crate::camera::check_size(self.width, self.height, out)?;
         let (buf, _meta) = self.stream.next().map_err(|e| err("frame", e))?;
         let n = self.width * self.height;
         if self.yuyv {
