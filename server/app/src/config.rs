@@ -109,6 +109,9 @@ pub struct SensorConfig {
     pub drift_offset: Option<f64>,
     pub drift_period_s: Option<f64>,
     pub fps: Option<f64>,
+    /// Scenarios: the fraction of pixels covered by dust and glints in the current images (not
+    /// the desired one), 0 to 0.5 (0).
+    pub dust_fraction: Option<f64>,
     /// Pace frames at `fps` like a real camera (the server), or not (headless scenarios).
     pub realtime: Option<bool>,
     pub seed: Option<u64>,
@@ -189,6 +192,8 @@ pub struct ServoConfig {
     pub global_steps: Option<usize>,
     /// Fit gain and offset of the illumination at each iteration (true / false).
     pub photometric: Option<bool>,
+    /// Robust weights against dust and glints (true / false).
+    pub robust: Option<bool>,
     pub border_px: Option<usize>,
     /// "plane" or "constant".
     pub depth: Option<String>,
@@ -378,6 +383,7 @@ impl ServoConfig {
                 border: self.border_px.unwrap_or(8),
                 global_steps: self.global_steps.unwrap_or(if seed { 0 } else { 2 }).min(10),
                 photometric: self.photometric.unwrap_or(!seed),
+                robust: self.robust.unwrap_or(!seed),
                 depth,
             },
             stop: StopCriteria {
@@ -414,6 +420,7 @@ pub struct Lab {
     pub believed: Geometry,
     pub sensor: SensorModel,
     pub sensor_seed: u64,
+    pub dust_fraction: f64,
     pub limits: TravelLimits,
     pub speed: StageSpeed,
     pub settle_timeout_s: f64,
@@ -560,6 +567,13 @@ impl LabConfig {
             believed,
             sensor: SensorModel { noise_sigma, blur_sigma_px: blur, drift, fps, realtime: s.realtime.unwrap_or(false) },
             sensor_seed: s.seed.unwrap_or(1),
+            dust_fraction: {
+                let d = nonneg(s.dust_fraction.unwrap_or(0.0), "lab.sensor.dust_fraction")?;
+                if d > 0.5 {
+                    return err("lab.sensor.dust_fraction", "must be at most 0.5");
+                }
+                d
+            },
             limits: TravelLimits::table1(),
             speed,
             settle_timeout_s: positive(st.settle_timeout_s.unwrap_or(10.0), "lab.stage.settle_timeout_s")?,

@@ -66,6 +66,9 @@ pub fn run_trial(
     stage.wait_settled(Duration::from_secs_f64(lab.settle_timeout_s))?;
     let desired_img: ImageF32 = proc.acquire(&mut cam, sc.servo.desired_frames)?.clone();
     let q_star = stage.pose()?;
+    if lab.dust_fraction > 0.0 {
+        cam.set_effect(Some(Box::new(photoservo_hw::sim_camera::Dust::new(w, h, lab.dust_fraction, seed))));
+    }
     let mut servo = Servo::new(sc.servo.params, lab.believed, &desired_img, q_star);
     let bound = servo.precision_bound(bound_sigma(sc), sc.servo.frames, sc.servo.desired_frames);
     stage.move_to(&initial)?;
@@ -93,7 +96,7 @@ pub fn run_trial(
     let final_img = proc.acquire(&mut cam, sc.servo.frames)?;
     // As the servo measures it: after the photometric fit when the model is on.
     let image_error_rms = if sc.servo.params.photometric {
-        let (a, b) = photoservo_core::servo::affine_fit_bounded(final_img, servo.desired(), &servo.roi());
+        let (a, b) = photoservo_core::servo::affine_fit_bounded(final_img, servo.desired(), &servo.roi(), None);
         photoservo_core::servo::roi_rms_affine(final_img, servo.desired(), &servo.roi(), a, b)
     } else {
         photoservo_core::servo::roi_rms(final_img, servo.desired(), &servo.roi())

@@ -61,6 +61,7 @@ fn params(matrix: MatrixAt) -> ServoParams {
         border: 8,
         global_steps: 0,
         photometric: false,
+        robust: false,
         depth: DepthModel::Plane,
     }
 }

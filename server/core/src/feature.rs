@@ -183,6 +183,23 @@ pub fn accumulate(
     des: &ImageF32,
     out: &mut NormalEquations,
 ) {
+    accumulate_weighted(cam, depth, roi, gx, gy, cur, des, None, out)
+}
+
+/// [`accumulate`] with per-pixel weights w given as sqrt(w) (an M-estimator's): each pixel adds
+/// w L_IᵀL_I to H_L, w L_Iᵀe to g_L and w e² to the cost.
+#[allow(clippy::too_many_arguments)]
+pub fn accumulate_weighted(
+    cam: &CameraModel,
+    depth: &DepthField,
+    roi: &Roi,
+    gx: &ImageF32,
+    gy: &ImageF32,
+    cur: &ImageF32,
+    des: &ImageF32,
+    sqrt_w: Option<&ImageF32>,
+    out: &mut NormalEquations,
+) {
     let k = &cam.intrinsics;
     let perspective = cam.projection == Projection::Perspective;
     let w = gx.width;
@@ -202,19 +219,26 @@ pub fn accumulate(
         let y = (v as f64 - k.v0) / k.py;
         let dc = (depth.b * y + depth.c) as f32;
         let r = v * w + roi.x0..v * w + roi.x1;
+        let rw = sqrt_w.map(|w| &w.data[r.clone()]);
         let (rgx, rgy, rc, rd) = (&gx.data[r.clone()], &gy.data[r.clone()], &cur.data[r.clone()], &des.data[r]);
         let mut acc = RowAcc::new();
         let mut i = 0;
         while i < n {
-            let (cgx, cgy) = (lanes(rgx, i), lanes(rgy, i));
+            let (mut cgx, mut cgy) = (lanes(rgx, i), lanes(rgy, i));
             let (cc, cd) = (lanes(rc, i), lanes(rd, i));
+            let cw = match rw {
+                Some(rw) => lanes(rw, i),
+                None => [1.0; LANES],
+            };
             let mut xs = [0f32; LANES];
             let mut dz = [0f32; LANES];
             let mut e = [0f32; LANES];
             for l in 0..LANES {
                 xs[l] = x0 + (i as f32 + offs[l]) * dx;
                 dz[l] = da * xs[l] + dc;
-                e[l] = cc[l] - cd[l];
+                e[l] = (cc[l] - cd[l]) * cw[l];
+                cgx[l] *= cw[l];
+                cgy[l] *= cw[l];
             }
             // Lanes past the row's end have zero gradient and error: they add nothing.
             acc.add(perspective, p, &cgx, &cgy, &xs, y as f32, &dz, &e);

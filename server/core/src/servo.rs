@@ -17,7 +17,7 @@
 
 use crate::camera::{CameraModel, DepthField};
 use crate::control::{self, Law};
-use crate::feature::{DesiredRows, NormalEquations, accumulate};
+use crate::feature::{DesiredRows, NormalEquations, accumulate, accumulate_weighted};
 use crate::filters::{Roi, Scratch, downsample2, gaussian, gradient};
 use crate::global::PhaseCorrelator;
 use crate::image::ImageF32;
@@ -64,6 +64,9 @@ pub struct ServoParams {
     /// Affine photometric model: the error is I − (a I* + b), with gain a and offset b fitted by
     /// least squares at every iteration, so that a change of illumination is not a motion.
     pub photometric: bool,
+    /// Robust weights (Tukey's biweight on the residual, scale from its median absolute
+    /// deviation), so that dust and glints do not bias the pose; current and mean matrices only.
+    pub robust: bool,
     pub depth: DepthModel,
 }
 
@@ -110,6 +113,10 @@ struct Level {
     cur: ImageF32,
     /// a I* + b, when the photometric model is on.
     des_adj: ImageF32,
+    /// sqrt of the robust weights, when on.
+    sqrt_w: ImageF32,
+    /// A subsample of |e| for the robust scale.
+    mad: Vec<f32>,
     blur: Option<f64>,
     work: ImageF32,
     gx: ImageF32,
@@ -187,6 +194,8 @@ impl Servo {
                 cur_raw: if l == 0 { ImageF32::new(0, 0) } else { ImageF32::new(w, h) },
                 cur: if l == 0 { ImageF32::new(0, 0) } else { ImageF32::new(w, h) },
                 des_adj: if params.photometric { ImageF32::new(w, h) } else { ImageF32::new(0, 0) },
+                sqrt_w: if params.robust { ImageF32::new(w, h) } else { ImageF32::new(0, 0) },
+                mad: if params.robust { Vec::with_capacity(roi.count() / MAD_STRIDE + 1) } else { Vec::new() },
                 blur,
                 work: ImageF32::new(w, h),
                 gx: ImageF32::new(w, h),
@@ -286,10 +295,20 @@ impl Servo {
         // The photometric model: fit I ≈ a I* + b, then compare with that.
         // Far from the goal the images decorrelate and the fitted gain falls towards zero; light
         // does not change by more than a factor of two, so the gain is kept within [0.5, 2].
-        let (gain, offset) = if photometric { affine_fit_bounded(cur, &lev.des, &lev.roi) } else { (1.0, 0.0) };
+        let (mut gain, mut offset) =
+            if photometric { affine_fit_bounded(cur, &lev.des, &lev.roi, None) } else { (1.0, 0.0) };
         if photometric {
             for (o, &d) in lev.des_adj.data.iter_mut().zip(&lev.des.data) {
                 *o = gain as f32 * d + offset as f32;
+            }
+            // With robust weights, refit the light on the pixels they keep (dust would bias it).
+            if self.params.robust
+                && robust_weights(true, cur, &lev.des_adj, &lev.roi, &mut lev.sqrt_w, &mut lev.mad).is_some()
+            {
+                (gain, offset) = affine_fit_bounded(cur, &lev.des, &lev.roi, Some(&lev.sqrt_w));
+                for (o, &d) in lev.des_adj.data.iter_mut().zip(&lev.des.data) {
+                    *o = gain as f32 * d + offset as f32;
+                }
             }
         }
         let des: &ImageF32 = if photometric { &lev.des_adj } else { &lev.des };
@@ -303,7 +322,8 @@ impl Servo {
             }
             MatrixAt::Current => {
                 gradient(cur, &mut lev.gx, &mut lev.gy);
-                accumulate(&lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, cur, des, &mut ne);
+                let w = robust_weights(self.params.robust, cur, des, &lev.roi, &mut lev.sqrt_w, &mut lev.mad);
+                accumulate_weighted(&lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, cur, des, w, &mut ne);
             }
             MatrixAt::Mean => {
                 for ((w, &c), &d) in lev.work.data.iter_mut().zip(&cur.data).zip(&des.data) {
@@ -311,7 +331,8 @@ impl Servo {
                 }
                 gradient(&lev.work, &mut lev.gx, &mut lev.gy);
                 let depth = self.desired_depth;
-                accumulate(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, cur, des, &mut ne);
+                let w = robust_weights(self.params.robust, cur, des, &lev.roi, &mut lev.sqrt_w, &mut lev.mad);
+                accumulate_weighted(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, cur, des, w, &mut ne);
             }
         }
         // At coarse levels the full-resolution error, compensated the same way.
@@ -423,25 +444,87 @@ fn depth_field(geometry: &Geometry, params: &ServoParams, q: &Pose) -> DepthFiel
     }
 }
 
-/// Least-squares gain and offset with cur ≈ a · des + b over `roi`.
-pub fn affine_fit(cur: &ImageF32, des: &ImageF32, roi: &Roi) -> (f64, f64) {
+/// Every how many pixels the robust scale samples |e|.
+const MAD_STRIDE: usize = 7;
+
+/// Tukey's biweight, stored as sqrt(w) = 1 − (e/c)² for |e| < c (0 beyond), with
+/// c = 4.685 · max(1.4826 · median|e|, 0.5 grey level): the residual's scale from its median
+/// absolute deviation (on every 7th pixel), floored at the quantisation level. Returns the
+/// weights when `on`, else None.
+fn robust_weights<'a>(
+    on: bool,
+    cur: &ImageF32,
+    des: &ImageF32,
+    roi: &Roi,
+    sqrt_w: &'a mut ImageF32,
+    mad: &mut Vec<f32>,
+) -> Option<&'a ImageF32> {
+    if !on {
+        return None;
+    }
     let w = cur.width;
-    let (mut sd, mut sdd, mut sc, mut scd) = (0f64, 0f64, 0f64, 0f64);
+    mad.clear();
+    let mut k = 0usize;
     for v in roi.y0..roi.y1 {
-        let (rc, rd) = (&cur.data[v * w + roi.x0..v * w + roi.x1], &des.data[v * w + roi.x0..v * w + roi.x1]);
-        let (mut a, mut b, mut c, mut d) = (0f32, 0f32, 0f32, 0f32);
-        for (&x, &y) in rc.iter().zip(rd) {
-            a += y;
-            b += y * y;
-            c += x;
-            d += x * y;
+        for u in roi.x0..roi.x1 {
+            if k % MAD_STRIDE == 0 && mad.len() < mad.capacity() {
+                mad.push((cur.data[v * w + u] - des.data[v * w + u]).abs());
+            }
+            k += 1;
         }
+    }
+    let med = if mad.is_empty() {
+        0.0
+    } else {
+        let m = mad.len() / 2;
+        *mad.select_nth_unstable_by(m, |a, b| a.total_cmp(b)).1
+    };
+    let c = 4.685 * (1.4826 * med).max(0.5);
+    let inv = 1.0 / c;
+    for ((o, &a), &b) in sqrt_w.data.iter_mut().zip(&cur.data).zip(&des.data) {
+        let r = (a - b) * inv;
+        *o = if r.abs() < 1.0 { 1.0 - r * r } else { 0.0 };
+    }
+    Some(sqrt_w)
+}
+
+/// Least-squares gain and offset with cur ≈ a · des + b over `roi`, each pixel weighted by
+/// w = sqrt_w² when weights are given.
+pub fn affine_fit(cur: &ImageF32, des: &ImageF32, roi: &Roi, sqrt_w: Option<&ImageF32>) -> (f64, f64) {
+    let w = cur.width;
+    let (mut sw, mut sd, mut sdd, mut sc, mut scd) = (0f64, 0f64, 0f64, 0f64, 0f64);
+    for v in roi.y0..roi.y1 {
+        let r = v * w + roi.x0..v * w + roi.x1;
+        let (rc, rd) = (&cur.data[r.clone()], &des.data[r.clone()]);
+        let (mut a0, mut a, mut b, mut c, mut d) = (0f32, 0f32, 0f32, 0f32, 0f32);
+        match sqrt_w {
+            None => {
+                for (&x, &y) in rc.iter().zip(rd) {
+                    a0 += 1.0;
+                    a += y;
+                    b += y * y;
+                    c += x;
+                    d += x * y;
+                }
+            }
+            Some(sq) => {
+                for ((&x, &y), &q) in rc.iter().zip(rd).zip(&sq.data[r]) {
+                    let k = q * q;
+                    a0 += k;
+                    a += k * y;
+                    b += k * y * y;
+                    c += k * x;
+                    d += k * x * y;
+                }
+            }
+        }
+        sw += a0 as f64;
         sd += a as f64;
         sdd += b as f64;
         sc += c as f64;
         scd += d as f64;
     }
-    let n = roi.count().max(1) as f64;
+    let n = sw.max(1e-9);
     let var = sdd / n - (sd / n).powi(2);
     if var <= 1e-9 {
         return (1.0, sc / n - sd / n);
@@ -451,15 +534,14 @@ pub fn affine_fit(cur: &ImageF32, des: &ImageF32, roi: &Roi) -> (f64, f64) {
 }
 
 /// [`affine_fit`] with the gain kept within [0.5, 2] (and the offset refitted for it).
-pub fn affine_fit_bounded(cur: &ImageF32, des: &ImageF32, roi: &Roi) -> (f64, f64) {
-    let (a, b) = affine_fit(cur, des, roi);
+pub fn affine_fit_bounded(cur: &ImageF32, des: &ImageF32, roi: &Roi, sqrt_w: Option<&ImageF32>) -> (f64, f64) {
+    let (a, b) = affine_fit(cur, des, roi, sqrt_w);
     if (0.5..=2.0).contains(&a) {
         return (a, b);
     }
-    let a = a.clamp(0.5, 2.0);
-    // The best offset for that gain: mean(cur) − a mean(des).
-    let (a1, b1) = (a, b + (affine_fit(cur, des, roi).0 - a) * mean(des, roi));
-    (a1, b1)
+    let clamped = a.clamp(0.5, 2.0);
+    // The best offset for that gain: b + (a − clamped) · mean(des).
+    (clamped, b + (a - clamped) * mean(des, roi))
 }
 
 fn mean(img: &ImageF32, roi: &Roi) -> f64 {

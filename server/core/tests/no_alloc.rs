@@ -54,6 +54,7 @@ fn servo_iterations_do_not_allocate() {
             border: 8,
             global_steps: 2,
             photometric: true,
+            robust: true,
             depth: DepthModel::Plane,
         };
         let mut servo = Servo::new(params, g, &des, q0);

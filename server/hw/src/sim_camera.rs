@@ -98,6 +98,10 @@ impl SimCamera {
         self.effect = Some(effect);
         self
     }
+    /// Sets (or clears) the per-frame disturbance from now on.
+    pub fn set_effect(&mut self, effect: Option<Box<dyn FrameEffect>>) {
+        self.effect = effect;
+    }
     pub fn sensor(&self) -> &SensorModel {
         &self.sensor
     }
@@ -158,5 +162,58 @@ impl Camera for SimCamera {
         }
         self.frame += 1;
         Ok(())
+    }
+}
+
+/// Dust and glints: random blobs (discs of 2 to 12 pixels radius, dark specks or saturated
+/// glints) fixed in the image, covering `fraction` of the pixels.
+pub struct Dust {
+    /// Grey level per pixel, or a negative value where the image is clean.
+    overlay: Vec<f32>,
+    width: usize,
+}
+
+impl Dust {
+    pub fn new(width: usize, height: usize, fraction: f64, seed: u64) -> Self {
+        let mut rng = Rng::new(seed ^ 0xD057);
+        let mut overlay = vec![-1f32; width * height];
+        let target = (fraction.clamp(0.0, 0.9) * (width * height) as f64) as usize;
+        let mut covered = 0usize;
+        while covered < target {
+            let (cx, cy) = (rng.range(0.0, width as f64), rng.range(0.0, height as f64));
+            let r = rng.range(2.0, 12.0);
+            let level = if rng.uniform() < 0.7 { rng.range(5.0, 50.0) } else { rng.range(235.0, 255.0) } as f32;
+            let (x0, x1) = ((cx - r).max(0.0) as usize, ((cx + r) as usize + 1).min(width));
+            let (y0, y1) = ((cy - r).max(0.0) as usize, ((cy + r) as usize + 1).min(height));
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    let (dx, dy) = (x as f64 - cx, y as f64 - cy);
+                    if dx * dx + dy * dy <= r * r {
+                        let o = &mut overlay[y * width + x];
+                        if *o < 0.0 {
+                            covered += 1;
+                        }
+                        *o = level;
+                    }
+                }
+            }
+        }
+        Dust { overlay, width }
+    }
+
+    /// The fraction of pixels covered.
+    pub fn coverage(&self) -> f64 {
+        self.overlay.iter().filter(|&&v| v >= 0.0).count() as f64 / self.overlay.len().max(1) as f64
+    }
+}
+
+impl FrameEffect for Dust {
+    fn apply(&mut self, _frame_index: u64, image: &mut ImageF32) {
+        debug_assert_eq!(image.width, self.width);
+        for (p, &o) in image.data.iter_mut().zip(&self.overlay) {
+            if o >= 0.0 {
+                *p = o;
+            }
+        }
     }
 }
