@@ -51,10 +51,6 @@ impl Processor {
         self.avg.mean_into(&mut self.a);
         Ok(self.process_in_place())
     }
-    /// The last raw frame grabbed.
-    pub fn last_frame(&self) -> &ImageU8 {
-        &self.frame
-    }
     /// The last processed image.
     pub fn processed(&self) -> &ImageF32 {
         &self.a

@@ -8,21 +8,13 @@
 //! nothing for S seconds).
 
 use crate::smarpod::{error_text, format_pose};
-use crate::stage::TravelLimits;
+use crate::stage::{LinearMove, TravelLimits};
 use crate::transport::LineReader;
 use photoservo_core::Pose;
 use std::io::{ErrorKind, Read, Write};
 use std::net::TcpListener;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-
-#[derive(Debug)]
-struct Motion {
-    from: Pose,
-    to: Pose,
-    start: Instant,
-    duration: Duration,
-}
 
 /// The emulated controller's state.
 #[derive(Debug)]
@@ -36,7 +28,7 @@ pub struct Emulator {
     calibrating_until: Option<Instant>,
     pivot: [f64; 3],
     pivot_fixed: bool,
-    motion: Motion,
+    motion: LinearMove,
     inject: Option<i32>,
     muted_until: Option<Instant>,
 }
@@ -56,20 +48,14 @@ impl Emulator {
             calibrating_until: None,
             pivot: [0.0; 3],
             pivot_fixed: false,
-            motion: Motion { from: Pose::ZERO, to: Pose::ZERO, start: Instant::now(), duration: Duration::ZERO },
+            motion: LinearMove::hold(Pose::ZERO),
             inject: None,
             muted_until: None,
         }
     }
 
     fn now_pose(&self) -> (Pose, bool) {
-        let m = &self.motion;
-        let el = m.start.elapsed();
-        if el >= m.duration || m.duration.is_zero() {
-            return (m.to, false);
-        }
-        let f = el.as_secs_f64() / m.duration.as_secs_f64();
-        (m.from.plus(&(m.to.minus(&m.from).to_vector() * f)), true)
+        self.motion.at(Instant::now())
     }
 
     /// The true pose of the plate (for a simulated camera watching the emulated stage).
@@ -156,7 +142,8 @@ impl Emulator {
                     return "!551".into();
                 }
                 let from = self.now_pose().0;
-                self.motion = Motion { from, to: q, start: Instant::now(), duration: self.move_duration(&from, &q) };
+                self.motion =
+                    LinearMove { from, to: q, start: Instant::now(), duration: self.move_duration(&from, &q) };
                 ok
             }
             ("mst?", []) => match state {
@@ -171,7 +158,7 @@ impl Emulator {
             },
             ("stop", []) => {
                 let here = self.now_pose().0;
-                self.motion = Motion { from: here, to: here, start: Instant::now(), duration: Duration::ZERO };
+                self.motion = LinearMove::hold(here);
                 self.referencing_until = None;
                 self.calibrating_until = None;
                 ok

@@ -5,7 +5,7 @@
 //! max(|Δtranslation| / linear speed, |Δangle| / angular speed); a speed of 0 makes moves
 //! instantaneous (headless scenarios). Poses are held at the stage's resolution.
 
-use crate::stage::{MotionState, Stage, StageError, TravelLimits};
+use crate::stage::{LinearMove, MotionState, Stage, StageError, TravelLimits};
 use photoservo_core::Pose;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -21,30 +21,10 @@ impl StageSpeed {
     pub const INSTANT: StageSpeed = StageSpeed { linear_m_s: 0.0, angular_rad_s: 0.0 };
 }
 
-#[derive(Debug)]
-struct Motion {
-    from: Pose,
-    to: Pose,
-    start: Instant,
-    duration: Duration,
-}
-
-impl Motion {
-    fn at(&self, now: Instant) -> (Pose, bool) {
-        let el = now.saturating_duration_since(self.start);
-        if el >= self.duration || self.duration.is_zero() {
-            return (self.to, false);
-        }
-        let f = el.as_secs_f64() / self.duration.as_secs_f64();
-        let d = self.to.minus(&self.from).to_vector();
-        (self.from.plus(&(d * f)), true)
-    }
-}
-
 /// A handle on the simulated plate's true pose, for the simulated camera.
 #[derive(Clone, Debug)]
 pub struct SimStageHandle {
-    motion: Arc<Mutex<Motion>>,
+    motion: Arc<Mutex<LinearMove>>,
 }
 
 impl SimStageHandle {
@@ -56,7 +36,7 @@ impl SimStageHandle {
 /// The simulated stage.
 #[derive(Debug)]
 pub struct SimStage {
-    motion: Arc<Mutex<Motion>>,
+    motion: Arc<Mutex<LinearMove>>,
     limits: TravelLimits,
     speed: StageSpeed,
 }
@@ -64,7 +44,7 @@ pub struct SimStage {
 impl SimStage {
     pub fn new(limits: TravelLimits, speed: StageSpeed, initial: Pose) -> Self {
         let q = limits.quantize(&initial);
-        let motion = Motion { from: q, to: q, start: Instant::now(), duration: Duration::ZERO };
+        let motion = LinearMove::hold(q);
         SimStage { motion: Arc::new(Mutex::new(motion)), limits, speed }
     }
     pub fn handle(&self) -> SimStageHandle {
@@ -100,7 +80,7 @@ impl Stage for SimStage {
         let mut m = self.motion.lock().expect("sim stage lock");
         let from = m.at(now).0;
         let duration = self.duration(&from, &to);
-        *m = Motion { from, to, start: now, duration };
+        *m = LinearMove { from, to, start: now, duration };
         Ok(())
     }
     fn motion(&mut self) -> Result<MotionState, StageError> {
@@ -111,7 +91,7 @@ impl Stage for SimStage {
         let now = Instant::now();
         let mut m = self.motion.lock().expect("sim stage lock");
         let here = self.limits.quantize(&m.at(now).0);
-        *m = Motion { from: here, to: here, start: now, duration: Duration::ZERO };
+        *m = LinearMove::hold(here);
         Ok(())
     }
     fn wait_settled(&mut self, timeout: Duration) -> Result<(), StageError> {

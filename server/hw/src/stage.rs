@@ -79,6 +79,32 @@ impl TravelLimits {
     }
 }
 
+/// A move in a straight line in pose space from `from` to `to`, starting at `start` and taking
+/// `duration` (zero: instantaneous). Shared by the simulated stage and the controller emulator.
+#[derive(Clone, Copy, Debug)]
+pub struct LinearMove {
+    pub from: Pose,
+    pub to: Pose,
+    pub start: Instant,
+    pub duration: Duration,
+}
+
+impl LinearMove {
+    /// Standing still at `q`.
+    pub fn hold(q: Pose) -> Self {
+        LinearMove { from: q, to: q, start: Instant::now(), duration: Duration::ZERO }
+    }
+    /// Where the plate is at `now`, and whether it is still moving.
+    pub fn at(&self, now: Instant) -> (Pose, bool) {
+        let el = now.saturating_duration_since(self.start);
+        if el >= self.duration || self.duration.is_zero() {
+            return (self.to, false);
+        }
+        let f = el.as_secs_f64() / self.duration.as_secs_f64();
+        (self.from.plus(&(self.to.minus(&self.from).to_vector() * f)), true)
+    }
+}
+
 /// A 6-DoF positioning stage. `move_to` returns once the move is commanded; poll
 /// [`Stage::motion`] or call [`Stage::wait_settled`] to know when it is done.
 pub trait Stage: Send {
