@@ -179,6 +179,9 @@ pub struct ServoConfig {
     /// Frames averaged per current image (n, eq. 16) and for the desired image (n*).
     pub frames: Option<u32>,
     pub desired_frames: Option<u32>,
+    /// Frames averaged per current image once the predicted image motion is under a pixel at
+    /// full resolution: few frames far from the goal, more near it.
+    pub frames_fine: Option<u32>,
     /// Median window w (odd, 3..9; 0 or 1 = off).
     pub median_window: Option<usize>,
     /// Gaussian filter σ, pixels (0 = off).
@@ -213,6 +216,9 @@ pub struct ServoConfig {
     pub period_s: Option<f64>,
 }
 
+/// The most frames averaged for one image.
+pub const MAX_FRAMES: u32 = 1000;
+
 /// The validated servo settings.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ServoSettings {
@@ -221,6 +227,7 @@ pub struct ServoSettings {
     pub stop: StopCriteria,
     pub divergence: DivergenceCriteria,
     pub frames: u32,
+    pub frames_fine: u32,
     pub desired_frames: u32,
     pub median_window: Option<usize>,
     pub gaussian_sigma: Option<f64>,
@@ -340,9 +347,18 @@ impl ServoConfig {
         if frames == 0 {
             return err(&f("frames"), "must be at least 1");
         }
-        let desired_frames = self.desired_frames.unwrap_or(frames);
-        if desired_frames == 0 {
-            return err(&f("desired_frames"), "must be at least 1");
+        if frames > MAX_FRAMES {
+            return err(&f("frames"), format!("must be at most {MAX_FRAMES}"));
+        }
+        // The desired image is taken once: average it well. Near the goal the noise decides the
+        // accuracy: average more there (the seed's law keeps one n throughout).
+        let desired_frames = self.desired_frames.unwrap_or(if seed { frames } else { frames.max(8) });
+        if !(1..=MAX_FRAMES).contains(&desired_frames) {
+            return err(&f("desired_frames"), format!("must be 1 to {MAX_FRAMES}"));
+        }
+        let frames_fine = self.frames_fine.unwrap_or(if seed { frames } else { frames.max(4) });
+        if !(1..=MAX_FRAMES).contains(&frames_fine) {
+            return err(&f("frames_fine"), format!("must be 1 to {MAX_FRAMES}"));
         }
         let median_window = median_window(self.median_window.unwrap_or(if seed { 3 } else { 0 }), &f("median_window"))?;
         let gaussian_sigma = gaussian_sigma(self.gaussian_sigma.unwrap_or(0.0), &f("gaussian_sigma"))?;
@@ -399,6 +415,7 @@ impl ServoConfig {
                 allowed_box: Some(allowed_box.to_si()),
             },
             frames,
+            frames_fine,
             desired_frames,
             median_window,
             gaussian_sigma,

@@ -78,6 +78,10 @@ enum Command {
         /// Override the file's method: "default" or "seed".
         #[arg(long, value_name = "METHOD")]
         method: Option<String>,
+        /// Turn the file's disturbances off (lighting drift, dust): the clean reference on the
+        /// same trials, poses and noise.
+        #[arg(long)]
+        clean: bool,
     },
 }
 
@@ -96,8 +100,8 @@ fn parse_initial(s: &str) -> anyhow::Result<PoseUmDeg> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Some(Command::Scenario { file, json, csv, initial, texture, noise_sigma, seed, trials, method }) => {
-            scenario(file, json, csv, initial, texture, noise_sigma, seed, trials, method)
+        Some(Command::Scenario { file, json, csv, initial, texture, noise_sigma, seed, trials, method, clean }) => {
+            scenario(file, json, csv, initial, texture, noise_sigma, seed, trials, method, clean)
         }
         Some(Command::Serve { config, listen, static_dir, data_dir }) => serve(config, listen, static_dir, data_dir),
         None => serve(None, None, None, None),
@@ -127,6 +131,7 @@ fn scenario(
     seed: Option<u64>,
     trials: Option<usize>,
     method: Option<String>,
+    clean: bool,
 ) -> anyhow::Result<()> {
     let text = std::fs::read_to_string(&file).with_context(|| format!("cannot read {}", file.display()))?;
     let mut sf = ScenarioFile::parse(&text).with_context(|| format!("{}", file.display()))?;
@@ -148,6 +153,10 @@ fn scenario(
     }
     if let Some(m) = method {
         sf.method = Some(m);
+    }
+    if clean {
+        let s = &mut sf.lab.sensor;
+        (s.drift_gain, s.drift_offset, s.dust_fraction) = (None, None, None);
     }
     let base = file.parent().map(|p| p.to_path_buf()).unwrap_or_default();
     let sc = sf.resolve(&base).with_context(|| format!("{}", file.display()))?;

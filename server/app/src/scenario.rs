@@ -70,12 +70,19 @@ pub fn run_trial(
         cam.set_effect(Some(Box::new(photoservo_hw::sim_camera::Dust::new(w, h, lab.dust_fraction, seed))));
     }
     let mut servo = Servo::new(sc.servo.params, lab.believed, &desired_img, q_star);
-    let bound = servo.precision_bound(bound_sigma(sc), sc.servo.frames, sc.servo.desired_frames);
+    let bound_far = servo.precision_bound(bound_sigma(sc), sc.servo.frames, sc.servo.desired_frames);
+    // The final images average frames_fine frames: their bound is the one the result is held to.
+    let bound = servo.precision_bound(bound_sigma(sc), sc.servo.frames_fine, sc.servo.desired_frames);
     stage.move_to(&initial)?;
     stage.wait_settled(Duration::from_secs_f64(lab.settle_timeout_s))?;
     let mut monitor = Monitor::new(sc.servo.stop, sc.servo.divergence);
-    let cfg =
-        LoopConfig { frames: sc.servo.frames, bound, settle_timeout: Duration::from_secs_f64(lab.settle_timeout_s) };
+    let cfg = LoopConfig {
+        frames: sc.servo.frames,
+        bound: bound_far,
+        frames_fine: sc.servo.frames_fine,
+        bound_fine: bound,
+        settle_timeout: Duration::from_secs_f64(lab.settle_timeout_s),
+    };
     let mut telemetry = Vec::with_capacity(sc.servo.stop.max_iterations);
     let outcome = servo_loop::run(
         &mut stage,
@@ -93,7 +100,7 @@ pub fn run_trial(
     let final_pose = stage.pose()?;
     let final_error = final_pose.minus(&sc.desired);
     // Image error of the final pose, as the loop would see it.
-    let final_img = proc.acquire(&mut cam, sc.servo.frames)?;
+    let final_img = proc.acquire(&mut cam, sc.servo.frames_fine)?;
     // As the servo measures it: after the photometric fit when the model is on.
     let image_error_rms = if sc.servo.params.photometric {
         let (a, b) = photoservo_core::servo::affine_fit_bounded(final_img, servo.desired(), &servo.roi(), None);

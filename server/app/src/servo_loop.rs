@@ -5,6 +5,11 @@
 //! (eq. 17) and Gaussian filters; one [`Servo::step`]; the [`Monitor`] decides whether to go
 //! on; the step is added to q, checked against the travel, commanded, and waited for. Every
 //! buffer is allocated before the loop.
+//!
+//! Precision-aware acquisition: n = `frames` while far from the goal, n = `frames_fine` once
+//! the previous step predicted less than [`FINE_MOTION_PX`] of image motion at full
+//! resolution, where the noise, not the distance, limits the accuracy. The precision bound the
+//! stop criterion uses is the one for the n of each iteration.
 
 use photoservo_core::criteria::{Monitor, Observation, StopReason, Verdict};
 use photoservo_core::filters::{Scratch, gaussian, median};
@@ -73,10 +78,18 @@ impl Processor {
     }
 }
 
+/// Predicted image motion (pixels, full resolution) under which the loop averages
+/// `frames_fine` frames.
+pub const FINE_MOTION_PX: f64 = 1.0;
+
 /// One iteration as recorded and reported.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Iteration {
     pub iteration: usize,
+    /// Frames averaged for this iteration's image.
+    pub frames: u32,
+    /// The precision bound for those frames, SI.
+    pub bound: [f64; 6],
     /// Seconds since the run started (wall clock).
     pub t_s: f64,
     /// The believed pose when the image was taken.
@@ -136,7 +149,11 @@ pub enum Control {
 
 pub struct LoopConfig {
     pub frames: u32,
+    /// The precision bound with `frames` per image, SI.
     pub bound: [f64; 6],
+    /// Frames near the goal, and the bound with them.
+    pub frames_fine: u32,
+    pub bound_fine: [f64; 6],
     pub settle_timeout: Duration,
 }
 
@@ -158,11 +175,13 @@ pub fn run(
     let start = Instant::now();
     let desired = *servo.desired_pose();
     let mut iteration = 0usize;
+    let mut near = false;
     let result: Result<Outcome, LoopError> = (|| loop {
         let t0 = Instant::now();
         let q = stage.pose()?;
         let tc = Instant::now();
-        let img = proc.acquire(cam, cfg.frames)?;
+        let (frames, bound) = if near { (cfg.frames_fine, &cfg.bound_fine) } else { (cfg.frames, &cfg.bound) };
+        let img = proc.acquire(cam, frames)?;
         let report = servo.step(img, &q);
         let compute_ms = tc.elapsed().as_secs_f64() * 1e3;
         iteration += 1;
@@ -174,9 +193,10 @@ pub fn run(
             step: &correction,
             rms: report.rms,
             pose_error: &pose_error,
-            bound: &cfg.bound,
+            bound,
             fine: report.level == 0,
         });
+        near = report.level == 0 && report.motion_px < FINE_MOTION_PX;
         let end = match &verdict {
             Verdict::Continue => None,
             Verdict::Converged(StopReason::SmallStep) => Some(Outcome::Converged(
@@ -190,6 +210,8 @@ pub fn run(
         };
         let mut it = Iteration {
             iteration,
+            frames,
+            bound: *bound,
             t_s: start.elapsed().as_secs_f64(),
             pose: q,
             pose_error,

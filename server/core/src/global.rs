@@ -10,9 +10,9 @@
 use crate::image::ImageF32;
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-struct C {
-    re: f32,
-    im: f32,
+pub(crate) struct C {
+    pub(crate) re: f32,
+    pub(crate) im: f32,
 }
 
 impl C {
@@ -22,10 +22,78 @@ impl C {
     fn conj(self) -> C {
         C { re: self.re, im: -self.im }
     }
+    pub(crate) fn norm(self) -> f32 {
+        (self.re * self.re + self.im * self.im).sqrt()
+    }
+}
+
+/// A 2-D FFT of n x n (n a power of two) with its twiddles, a column buffer and a Hann window.
+pub(crate) struct Fft2 {
+    pub(crate) n: usize,
+    window: Vec<f32>,
+    tw: Vec<C>,
+    col: Vec<C>,
+}
+
+impl Fft2 {
+    /// For the largest power of two n ≤ min(width, height, 256).
+    pub(crate) fn fitting(width: usize, height: usize) -> Self {
+        let side = width.min(height).min(256);
+        let n = if side.is_power_of_two() { side } else { side.next_power_of_two() / 2 };
+        let hann = |i: usize| 0.5 - 0.5 * (2.0 * std::f32::consts::PI * i as f32 / n as f32).cos();
+        let mut window = vec![0f32; n * n];
+        for j in 0..n {
+            for i in 0..n {
+                window[j * n + i] = hann(i) * hann(j);
+            }
+        }
+        let tw: Vec<C> = (0..n / 2)
+            .map(|k| {
+                let a = -2.0 * std::f64::consts::PI * k as f64 / n as f64;
+                C { re: a.cos() as f32, im: a.sin() as f32 }
+            })
+            .collect();
+        Fft2 { n, window, tw, col: vec![C::default(); n] }
+    }
+
+    /// The central n x n crop of `img`, mean removed and Hann-windowed, into `buf`.
+    pub(crate) fn load(&self, img: &ImageF32, buf: &mut [C]) {
+        let n = self.n;
+        let (x0, y0) = ((img.width - n) / 2, (img.height - n) / 2);
+        let mut mean = 0f64;
+        for j in 0..n {
+            for i in 0..n {
+                mean += img.get(x0 + i, y0 + j) as f64;
+            }
+        }
+        let mean = (mean / (n * n) as f64) as f32;
+        for j in 0..n {
+            for i in 0..n {
+                buf[j * n + i] = C { re: (img.get(x0 + i, y0 + j) - mean) * self.window[j * n + i], im: 0.0 };
+            }
+        }
+    }
+
+    /// Rows then columns, in place.
+    pub(crate) fn run(&mut self, buf: &mut [C], inverse: bool) {
+        let n = self.n;
+        for row in buf.chunks_exact_mut(n) {
+            fft(row, &self.tw, inverse);
+        }
+        for i in 0..n {
+            for j in 0..n {
+                self.col[j] = buf[j * n + i];
+            }
+            fft(&mut self.col, &self.tw, inverse);
+            for j in 0..n {
+                buf[j * n + i] = self.col[j];
+            }
+        }
+    }
 }
 
 /// In-place radix-2 FFT of `a` (length a power of two), with precomputed twiddles.
-fn fft(a: &mut [C], tw: &[C], inverse: bool) {
+pub(crate) fn fft(a: &mut [C], tw: &[C], inverse: bool) {
     let n = a.len();
     let mut j = 0;
     for i in 1..n {
@@ -58,98 +126,40 @@ fn fft(a: &mut [C], tw: &[C], inverse: bool) {
 
 /// Phase correlation against a fixed reference image.
 pub struct PhaseCorrelator {
-    n: usize,
-    window: Vec<f32>,
-    tw: Vec<C>,
+    fft: Fft2,
     reference: Vec<C>,
     buf: Vec<C>,
-    col: Vec<C>,
 }
 
 impl PhaseCorrelator {
     /// The correlator for `reference`, on its central n x n with n the largest power of two
     /// that fits (at most 256).
     pub fn new(reference: &ImageF32) -> Self {
-        let side = reference.width.min(reference.height).min(256);
-        let n = if side.is_power_of_two() { side } else { side.next_power_of_two() / 2 };
-        let hann = |i: usize| 0.5 - 0.5 * (2.0 * std::f32::consts::PI * i as f32 / n as f32).cos();
-        let mut window = vec![0f32; n * n];
-        for j in 0..n {
-            for i in 0..n {
-                window[j * n + i] = hann(i) * hann(j);
-            }
-        }
-        let tw: Vec<C> = (0..n / 2)
-            .map(|k| {
-                let a = -2.0 * std::f64::consts::PI * k as f64 / n as f64;
-                C { re: a.cos() as f32, im: a.sin() as f32 }
-            })
-            .collect();
-        let mut pc = PhaseCorrelator {
-            n,
-            window,
-            tw,
-            reference: vec![C::default(); n * n],
-            buf: vec![C::default(); n * n],
-            col: vec![C::default(); n],
-        };
-        pc.load(reference);
-        pc.fft2(false);
-        std::mem::swap(&mut pc.reference, &mut pc.buf);
-        pc
+        let mut fft = Fft2::fitting(reference.width, reference.height);
+        let n = fft.n;
+        let mut r = vec![C::default(); n * n];
+        fft.load(reference, &mut r);
+        fft.run(&mut r, false);
+        PhaseCorrelator { fft, reference: r, buf: vec![C::default(); n * n] }
     }
 
     pub fn size(&self) -> usize {
-        self.n
-    }
-
-    /// Central crop, mean removed, windowed, into `buf`.
-    fn load(&mut self, img: &ImageF32) {
-        let n = self.n;
-        let (x0, y0) = ((img.width - n) / 2, (img.height - n) / 2);
-        let mut mean = 0f64;
-        for j in 0..n {
-            for i in 0..n {
-                mean += img.get(x0 + i, y0 + j) as f64;
-            }
-        }
-        let mean = (mean / (n * n) as f64) as f32;
-        for j in 0..n {
-            for i in 0..n {
-                self.buf[j * n + i] = C { re: (img.get(x0 + i, y0 + j) - mean) * self.window[j * n + i], im: 0.0 };
-            }
-        }
-    }
-
-    fn fft2(&mut self, inverse: bool) {
-        let n = self.n;
-        for row in self.buf.chunks_exact_mut(n) {
-            fft(row, &self.tw, inverse);
-        }
-        for i in 0..n {
-            for j in 0..n {
-                self.col[j] = self.buf[j * n + i];
-            }
-            fft(&mut self.col, &self.tw, inverse);
-            for j in 0..n {
-                self.buf[j * n + i] = self.col[j];
-            }
-        }
+        self.fft.n
     }
 
     /// The shift (du, dv) in pixels with current(u) ≈ reference(u − s), and the peak's height
     /// over the surface's mean magnitude (a confidence: noise gives about 1, a clean match
     /// tens to hundreds).
     pub fn shift(&mut self, current: &ImageF32) -> (f64, f64, f64) {
-        let n = self.n;
-        self.load(current);
-        self.fft2(false);
+        let n = self.fft.n;
+        self.fft.load(current, &mut self.buf);
+        self.fft.run(&mut self.buf, false);
         for (b, r) in self.buf.iter_mut().zip(&self.reference) {
             let x = b.mul(r.conj());
             let m = (x.re * x.re + x.im * x.im).sqrt().max(1e-20);
             *b = C { re: x.re / m, im: x.im / m };
         }
-        self.fft2(true);
+        self.fft.run(&mut self.buf, true);
         let (mut best, mut at, mut sum) = (f32::MIN, 0usize, 0f64);
         for (k, c) in self.buf.iter().enumerate() {
             sum += c.re.abs() as f64;
@@ -173,11 +183,11 @@ impl PhaseCorrelator {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    /// A broadband pattern (many random Gaussian bumps), evaluated continuously at (u - dx, v - dy).
-    fn texture(w: usize, h: usize, dx: f64, dy: f64) -> ImageF32 {
+    /// A broadband pattern (many random Gaussian bumps), as a function of continuous (u, v).
+    pub(crate) fn bumps() -> impl Fn(f64, f64) -> f64 {
         let mut seed = 12345u64;
         let mut rnd = || {
             seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -186,13 +196,18 @@ mod tests {
         let bumps: Vec<(f64, f64, f64, f64)> = (0..600)
             .map(|_| (rnd() * 220.0 - 30.0, rnd() * 200.0 - 30.0, 1.5 + rnd() * 4.0, rnd() * 80.0 - 40.0))
             .collect();
-        let f = |x: f64, y: f64| {
+        move |x: f64, y: f64| {
             128.0
                 + bumps
                     .iter()
                     .map(|&(cx, cy, s, a)| a * (-((x - cx).powi(2) + (y - cy).powi(2)) / (2.0 * s * s)).exp())
                     .sum::<f64>()
-        };
+        }
+    }
+
+    /// The pattern at (u - dx, v - dy).
+    fn texture(w: usize, h: usize, dx: f64, dy: f64) -> ImageF32 {
+        let f = bumps();
         ImageF32::from_vec(w, h, (0..w * h).map(|k| f((k % w) as f64 - dx, (k / w) as f64 - dy) as f32).collect())
     }
 

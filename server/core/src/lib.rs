@@ -20,7 +20,10 @@
 //! - [`precision`]: the per-axis precision bound sqrt(diag(σ_eff² (J_sᵀJ_s)⁻¹)).
 //! - [`render`]: the exact image of a textured plane (a homography, or an affine map under
 //!   parallel projection) with bilinear interpolation.
-//! - [`global`]: phase correlation, a global first estimate of the image translation.
+//! - [`global`]: FFT and phase correlation, a global first estimate of the image translation.
+//! - [`fourier_mellin`]: a global estimate of rotation, scale and translation (log-polar
+//!   phase correlation of magnitude spectra).
+//! - [`robust`]: robust per-pixel weights (Tukey, clipping, rejection of blob edges).
 //! - [`servo`]: the servo engine that ties these together, coarse-to-fine over an image
 //!   pyramid, allocation-free per iteration.
 //!
@@ -41,12 +44,14 @@ pub mod control;
 pub mod criteria;
 pub mod feature;
 pub mod filters;
+pub mod fourier_mellin;
 pub mod global;
 pub mod image;
 pub mod jacobian;
 pub mod pose;
 pub mod precision;
 pub mod render;
+pub mod robust;
 pub mod servo;
 
 pub use camera::{CameraModel, DepthField, Intrinsics, Projection};

@@ -5,8 +5,11 @@
 //! box averages, intrinsics halved per level, see [`CameraModel::downsampled`]) holding the
 //! desired image, its gradient and the normal equations at the desired image, and the work
 //! buffers for the current image. Each [`Servo::step`]:
-//! 1. builds the current pyramid down to the active level;
-//! 2. forms the photometric normal equations there ([`crate::feature`]) with the interaction
+//! 1. builds the current pyramid down to the active level; while `global_steps` remain, a
+//!    global step replaces the dense law: the best of three hypotheses (no motion, a shift by
+//!    phase correlation, a similarity by Fourier-Mellin, [`crate::fourier_mellin`]) at the
+//!    coarsest level of at most 256 pixels, turned into stage x, y, z, θz;
+//! 2. fits the photometric gain and offset and the robust weights when on; forms the photometric normal equations there ([`crate::feature`]) with the interaction
 //!    matrix at the desired image (constant: L* is stored), at the current image, or at their
 //!    mean (ESM-like: gradient of (I + I*)/2, depth of the desired pose);
 //! 3. maps them to pose space through M(q) = V(camera_from_stage) FJ_n(q) (eq. 4) and solves
@@ -19,11 +22,12 @@ use crate::camera::{CameraModel, DepthField};
 use crate::control::{self, Law};
 use crate::feature::{DesiredRows, NormalEquations, accumulate, accumulate_weighted};
 use crate::filters::{Roi, Scratch, downsample2, gaussian, gradient};
-use crate::global::PhaseCorrelator;
+use crate::fourier_mellin::{FourierMellin, Similarity, centre};
 use crate::image::ImageF32;
 use crate::jacobian::EyeToHand;
 use crate::pose::Pose;
 use crate::precision;
+use crate::robust::RobustWeights;
 use nalgebra::{Isometry3, Matrix6, Vector6};
 
 /// Where the interaction matrix is evaluated.
@@ -64,8 +68,9 @@ pub struct ServoParams {
     /// Affine photometric model: the error is I − (a I* + b), with gain a and offset b fitted by
     /// least squares at every iteration, so that a change of illumination is not a motion.
     pub photometric: bool,
-    /// Robust weights (Tukey's biweight on the residual, scale from its median absolute
-    /// deviation), so that dust and glints do not bias the pose; current and mean matrices only.
+    /// Robust weights ([`crate::robust`]: Tukey's biweight on the residual, clipped pixels and
+    /// blob edges rejected), so that dust and glints do not bias the pose; current and mean
+    /// matrices only.
     pub robust: bool,
     pub depth: DepthModel,
 }
@@ -113,10 +118,8 @@ struct Level {
     cur: ImageF32,
     /// a I* + b, when the photometric model is on.
     des_adj: ImageF32,
-    /// sqrt of the robust weights, when on.
-    sqrt_w: ImageF32,
-    /// A subsample of |e| for the robust scale.
-    mad: Vec<f32>,
+    /// The robust weights, when on.
+    weights: RobustWeights,
     blur: Option<f64>,
     work: ImageF32,
     gx: ImageF32,
@@ -133,8 +136,8 @@ pub struct Servo {
     desired_depth: DepthField,
     levels: Vec<Level>,
     scratch: Scratch,
-    /// The phase correlator and its pyramid level, while global steps remain.
-    global: Option<(PhaseCorrelator, usize)>,
+    /// The Fourier-Mellin registration and its pyramid level, while global steps remain.
+    global: Option<(Box<FourierMellin>, usize)>,
     global_left: usize,
     active: usize,
     level_iterations: usize,
@@ -194,8 +197,7 @@ impl Servo {
                 cur_raw: if l == 0 { ImageF32::new(0, 0) } else { ImageF32::new(w, h) },
                 cur: if l == 0 { ImageF32::new(0, 0) } else { ImageF32::new(w, h) },
                 des_adj: if params.photometric { ImageF32::new(w, h) } else { ImageF32::new(0, 0) },
-                sqrt_w: if params.robust { ImageF32::new(w, h) } else { ImageF32::new(0, 0) },
-                mad: if params.robust { Vec::with_capacity(roi.count() / MAD_STRIDE + 1) } else { Vec::new() },
+                weights: if params.robust { RobustWeights::new(w, h, &roi) } else { RobustWeights::none() },
                 blur,
                 work: ImageF32::new(w, h),
                 gx: ImageF32::new(w, h),
@@ -211,7 +213,7 @@ impl Servo {
         let active = levels.len() - 1;
         let global = (params.global_steps > 0).then(|| {
             let g = levels.iter().position(|l| l.cam.width <= 256).unwrap_or(levels.len() - 1);
-            (PhaseCorrelator::new(&levels[g].des_raw), g)
+            (Box::new(FourierMellin::new(&levels[g].des_raw)), g)
         });
         Servo {
             params,
@@ -302,10 +304,9 @@ impl Servo {
                 *o = gain as f32 * d + offset as f32;
             }
             // With robust weights, refit the light on the pixels they keep (dust would bias it).
-            if self.params.robust
-                && robust_weights(true, cur, &lev.des_adj, &lev.roi, &mut lev.sqrt_w, &mut lev.mad).is_some()
-            {
-                (gain, offset) = affine_fit_bounded(cur, &lev.des, &lev.roi, Some(&lev.sqrt_w));
+            if self.params.robust {
+                let w = lev.weights.compute(cur, &lev.des_adj, &lev.des, &lev.roi, active == 0);
+                (gain, offset) = affine_fit_bounded(cur, &lev.des, &lev.roi, Some(w));
                 for (o, &d) in lev.des_adj.data.iter_mut().zip(&lev.des.data) {
                     *o = gain as f32 * d + offset as f32;
                 }
@@ -322,7 +323,11 @@ impl Servo {
             }
             MatrixAt::Current => {
                 gradient(cur, &mut lev.gx, &mut lev.gy);
-                let w = robust_weights(self.params.robust, cur, des, &lev.roi, &mut lev.sqrt_w, &mut lev.mad);
+                let w = if self.params.robust {
+                    Some(lev.weights.compute(cur, des, &lev.des, &lev.roi, active == 0))
+                } else {
+                    None
+                };
                 accumulate_weighted(&lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, cur, des, w, &mut ne);
             }
             MatrixAt::Mean => {
@@ -331,7 +336,11 @@ impl Servo {
                 }
                 gradient(&lev.work, &mut lev.gx, &mut lev.gy);
                 let depth = self.desired_depth;
-                let w = robust_weights(self.params.robust, cur, des, &lev.roi, &mut lev.sqrt_w, &mut lev.mad);
+                let w = if self.params.robust {
+                    Some(lev.weights.compute(cur, des, &lev.des, &lev.roi, active == 0))
+                } else {
+                    None
+                };
                 accumulate_weighted(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, cur, des, w, &mut ne);
             }
         }
@@ -381,55 +390,110 @@ impl Servo {
 }
 
 impl Servo {
-    /// A global step: the image translation by phase correlation, turned into the stage x, y
-    /// motion that undoes it (from the image motion of the principal point per unit stage x and
-    /// y, eq. 10 at x = y = 0 with the plane's depth there, through M(q)). None when no global
-    /// step remains, the match is not confident, or the shift is already under a pixel there.
+    /// A global step: the similarity (rotation about the optical axis, scale, translation) from
+    /// the desired to the current image by Fourier-Mellin registration at a coarse level, turned
+    /// into the stage x, y, z, θz step whose first-order image motion best undoes it. At 5 x 5
+    /// points p of the level's region the wanted motion is S⁻¹(p) − p; a stage step Δq moves the
+    /// image of p by K L_x(p) (−M(q) Δq) (eq. 10 with the plane's depth at p, eq. 4); Δq is
+    /// the least-squares fit over the four axes (θx, θy stay: they barely show globally; z
+    /// stays too under parallel projection, where it does not zoom).
+    /// None when no global step remains, the match is not confident, or the image is already
+    /// within a pixel there.
     fn global_step(&mut self, current: &ImageF32, q: &Pose) -> Option<StepReport> {
         if self.global_left == 0 {
             return None;
         }
-        let (pc, g) = self.global.as_mut()?;
+        let (fm, g) = self.global.as_mut()?;
         let g = *g;
         let img = if g == 0 { current } else { &self.levels[g].cur_raw };
-        let (du, dv, conf) = pc.shift(img);
-        let shift_px = (du * du + dv * dv).sqrt();
-        if conf < 4.0 || shift_px < 1.0 {
+        // Three hypotheses, the best explanation of the image wins: nothing to do, a shift, or
+        // the full similarity (which dust or strong tilts can mislead).
+        let full = fm.estimate(img, GLOBAL_MIN_CONFIDENCE);
+        let shift = fm.translation_only(img);
+        let mut sim = Similarity::IDENTITY;
+        let mut best = fm.score(img, &sim);
+        for h in [shift, full] {
+            let score = if h.translation_confidence >= GLOBAL_MIN_CONFIDENCE { fm.score(img, &h) } else { -1.0 };
+            if score > best {
+                (sim, best) = (h, score);
+            }
+        }
+        let lev = &self.levels[g];
+        let c = centre(lev.cam.width, lev.cam.height);
+        let roi = lev.roi;
+        let grid = |k: usize, lo: usize, hi: usize| lo as f64 + (hi - 1 - lo) as f64 * k as f64 / 4.0;
+        let mut motion_px = 0f64;
+        for j in 0..5 {
+            for i in 0..5 {
+                let p = (grid(i, roi.x0, roi.x1), grid(j, roi.y0, roi.y1));
+                let t = sim.inverse_apply(c, p);
+                motion_px = motion_px.max(((t.0 - p.0).powi(2) + (t.1 - p.1).powi(2)).sqrt());
+            }
+        }
+        if motion_px < 1.0 {
             self.global_left = 0;
             return None;
         }
         self.global_left -= 1;
-        let cam = &self.levels[g].cam;
+        let cam = &lev.cam;
         let k = cam.intrinsics;
         let m = self.geometry.eye.camera_twist_from_pose_rate(q);
-        let depth = depth_field(&self.geometry, &self.params, q).c;
-        // Rows of L_x at the principal point (camera-velocity convention), both projections.
-        let (lx, ly): ([f64; 6], [f64; 6]) = match cam.projection {
-            crate::camera::Projection::Perspective => {
-                ([-depth, 0.0, 0.0, 0.0, -1.0, 0.0], [0.0, -depth, 0.0, 1.0, 0.0, 0.0])
+        let depth = depth_field(&self.geometry, &self.params, q);
+        // Under parallel projection stage z does not zoom: leave it to the dense law.
+        let zoom = cam.projection == crate::camera::Projection::Perspective;
+        let mut h = Matrix6::zeros();
+        let mut b = Vector6::zeros();
+        for j in 0..5 {
+            for i in 0..5 {
+                let p = (grid(i, roi.x0, roi.x1), grid(j, roi.y0, roi.y1));
+                let t = sim.inverse_apply(c, p);
+                let (x, y) = cam.normalized(p.0, p.1);
+                let (lx, ly) = point_rows(cam.projection, x, y, depth.at(x, y));
+                // Image motion (pixels of level g) per unit of each stage axis: K L_x (−M e_k).
+                let mut a = [[0f64; 6]; 2];
+                for (ax, col) in m.column_iter().enumerate() {
+                    if ax == 3 || ax == 4 || (ax == 2 && !zoom) {
+                        continue;
+                    }
+                    let (mut ux, mut uy) = (0.0, 0.0);
+                    for r in 0..6 {
+                        ux -= lx[r] * col[r];
+                        uy -= ly[r] * col[r];
+                    }
+                    a[0][ax] = k.px * ux;
+                    a[1][ax] = k.py * uy;
+                }
+                let want = [t.0 - p.0, t.1 - p.1];
+                for r in 0..2 {
+                    for u in 0..6 {
+                        b[u] += a[r][u] * want[r];
+                        for v in 0..6 {
+                            h[(u, v)] += a[r][u] * a[r][v];
+                        }
+                    }
+                }
             }
-            crate::camera::Projection::Parallel => {
-                ([-1.0, 0.0, 0.0, 0.0, -depth, 0.0], [0.0, -1.0, 0.0, depth, 0.0, 0.0])
-            }
-        };
-        // Image motion (pixels of level g) per unit stage x and y: L_x · (−M e_k).
-        let mut a = nalgebra::Matrix2::zeros();
-        for c in 0..2 {
-            let col = m.column(c);
-            let (mut ux, mut uy) = (0.0, 0.0);
-            for r in 0..6 {
-                ux -= lx[r] * col[r];
-                uy -= ly[r] * col[r];
-            }
-            a[(0, c)] = k.px * ux;
-            a[(1, c)] = k.py * uy;
         }
-        let inv = a.try_inverse()?;
-        let d = inv * nalgebra::Vector2::new(-du, -dv);
-        let mut step = Vector6::new(d.x, d.y, 0.0, 0.0, 0.0, 0.0);
+        let mut step = control::solve_psd(&h, &b);
         let scale = control::saturate(&mut step, &self.params.max_step);
         let rms = roi_rms(current, &self.levels[0].des, &self.levels[0].roi);
-        Some(StepReport { step, rms, motion_px: shift_px, level: self.active, mu: self.mu, saturated: scale < 1.0 })
+        Some(StepReport { step, rms, motion_px, level: self.active, mu: self.mu, saturated: scale < 1.0 })
+    }
+}
+
+/// Peak-to-mean ratio below which a global correlation is not trusted (noise gives about 1).
+const GLOBAL_MIN_CONFIDENCE: f64 = 4.0;
+
+/// The rows L_x, L_y of eq. 10 for an image point (camera-velocity convention): under
+/// perspective with `depth` = 1/Z, L_x = (−1/Z, 0, x/Z, xy, −(1 + x²), y),
+/// L_y = (0, −1/Z, y/Z, 1 + y², −xy, −x); under parallel projection with `depth` = Z,
+/// L_x = (−1, 0, 0, 0, −Z, y), L_y = (0, −1, 0, Z, 0, −x).
+fn point_rows(projection: crate::camera::Projection, x: f64, y: f64, depth: f64) -> ([f64; 6], [f64; 6]) {
+    match projection {
+        crate::camera::Projection::Perspective => {
+            ([-depth, 0.0, x * depth, x * y, -(1.0 + x * x), y], [0.0, -depth, y * depth, 1.0 + y * y, -x * y, -x])
+        }
+        crate::camera::Projection::Parallel => ([-1.0, 0.0, 0.0, 0.0, -depth, y], [0.0, -1.0, 0.0, depth, 0.0, -x]),
     }
 }
 
@@ -442,50 +506,6 @@ fn depth_field(geometry: &Geometry, params: &ServoParams, q: &Pose) -> DepthFiel
             DepthField { a: 0.0, b: 0.0, c: z }
         }
     }
-}
-
-/// Every how many pixels the robust scale samples |e|.
-const MAD_STRIDE: usize = 7;
-
-/// Tukey's biweight, stored as sqrt(w) = 1 − (e/c)² for |e| < c (0 beyond), with
-/// c = 4.685 · max(1.4826 · median|e|, 0.5 grey level): the residual's scale from its median
-/// absolute deviation (on every 7th pixel), floored at the quantisation level. Returns the
-/// weights when `on`, else None.
-fn robust_weights<'a>(
-    on: bool,
-    cur: &ImageF32,
-    des: &ImageF32,
-    roi: &Roi,
-    sqrt_w: &'a mut ImageF32,
-    mad: &mut Vec<f32>,
-) -> Option<&'a ImageF32> {
-    if !on {
-        return None;
-    }
-    let w = cur.width;
-    mad.clear();
-    let mut k = 0usize;
-    for v in roi.y0..roi.y1 {
-        for u in roi.x0..roi.x1 {
-            if k % MAD_STRIDE == 0 && mad.len() < mad.capacity() {
-                mad.push((cur.data[v * w + u] - des.data[v * w + u]).abs());
-            }
-            k += 1;
-        }
-    }
-    let med = if mad.is_empty() {
-        0.0
-    } else {
-        let m = mad.len() / 2;
-        *mad.select_nth_unstable_by(m, |a, b| a.total_cmp(b)).1
-    };
-    let c = 4.685 * (1.4826 * med).max(0.5);
-    let inv = 1.0 / c;
-    for ((o, &a), &b) in sqrt_w.data.iter_mut().zip(&cur.data).zip(&des.data) {
-        let r = (a - b) * inv;
-        *o = if r.abs() < 1.0 { 1.0 - r * r } else { 0.0 };
-    }
-    Some(sqrt_w)
 }
 
 /// Least-squares gain and offset with cur ≈ a · des + b over `roi`, each pixel weighted by

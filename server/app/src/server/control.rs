@@ -236,7 +236,7 @@ impl Thread {
             match defaults.resolve(defaults.method(Method::Default, "servo.").unwrap_or(Method::Default), "servo.") {
                 Ok(settings) => {
                     let servo = Servo::new(settings.params, self.p.lab.believed, &shown, pose);
-                    self.sigma().map(|s| BoundUmDeg::from_si(&servo.precision_bound(s, settings.frames, frames)))
+                    self.sigma().map(|s| BoundUmDeg::from_si(&servo.precision_bound(s, settings.frames_fine, frames)))
                 }
                 Err(_) => None,
             };
@@ -324,10 +324,10 @@ impl Thread {
         let q_star = desired.info.pose.to_pose();
         let mut servo = Servo::new(settings.params, self.p.lab.believed, &des, q_star);
         let desired_frames = desired.info.frames;
-        let bound = self
-            .sigma()
-            .map(|s| servo.precision_bound(s, settings.frames, desired_frames))
-            .unwrap_or([f64::INFINITY; 6]);
+        let bound_for =
+            |n: u32| self.sigma().map(|s| servo.precision_bound(s, n, desired_frames)).unwrap_or([f64::INFINITY; 6]);
+        // The run is held to the bound of its final, finely averaged images.
+        let (bound_far, bound) = (bound_for(settings.frames), bound_for(settings.frames_fine));
         let initial_pose = match self.p.stage.pose() {
             Ok(q) => q,
             Err(e) => {
@@ -375,7 +375,9 @@ impl Thread {
         let mut monitor = Monitor::new(settings.stop, settings.divergence);
         let cfg = LoopConfig {
             frames: settings.frames,
-            bound,
+            bound: bound_far,
+            frames_fine: settings.frames_fine,
+            bound_fine: bound,
             settle_timeout: Duration::from_secs_f64(self.p.lab.settle_timeout_s),
         };
         let mut totals: Vec<f64> = Vec::with_capacity(settings.stop.max_iterations);
@@ -390,7 +392,7 @@ impl Thread {
             let dt = (it.total_ms * 1e-3).max(1e-6);
             totals.push(it.total_ms);
             metrics.record_iteration(it.total_ms);
-            let _ = store.send(StoreMsg::Iteration(Telemetry::new(id, it, dt, &bound, &believed)));
+            let _ = store.send(StoreMsg::Iteration(Telemetry::new(id, it, dt, &it.bound, &believed)));
             state.send_modify(|s| {
                 if let Some(r) = s.run.as_mut() {
                     r.iteration = it.iteration as u64;

@@ -173,7 +173,13 @@ pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static
     let (state_tx, state_rx) = watch::channel(StateSnapshot::default());
     let (control_tx, control_rx) = std::sync::mpsc::channel();
     let limits = stage.limits();
-    let default_desired_frames = cfg.servo.desired_frames.or(cfg.servo.frames).unwrap_or(1).max(1);
+    // The default run's n*: validated when the config was read.
+    let default_desired_frames = cfg
+        .servo
+        .method(crate::config::Method::Default, "servo.")
+        .and_then(|m| cfg.servo.resolve(m, "servo."))
+        .map(|s| s.desired_frames)
+        .unwrap_or(1);
     let parts = ControlParts {
         stage,
         camera,

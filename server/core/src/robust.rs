@@ -1,0 +1,173 @@
+//! Robust per-pixel weights against dust, glints and clipped pixels (iteratively reweighted
+//! least squares: the servo recomputes them from each iteration's residual).
+//!
+//! - Tukey's biweight, stored as sqrt(w) = 1 − (e/c)² for |e| < c (0 beyond), with
+//!   c = 4.685 · max(1.4826 · median|e|, 0.5 grey level): the residual's scale from its median
+//!   absolute deviation (on every 7th pixel), floored at the quantisation level.
+//! - A pixel clipped by the 8-bit sensor (0 or 255, in the current or the desired image) gets
+//!   weight 0: it says nothing about the pose or the light.
+//! - At full resolution, every pixel within [`REJECT_REACH`] of a rejected one is rejected too:
+//!   the 5-point gradient there describes the blob's edge, not the specimen, and such rows
+//!   would only add noise to the normal equations.
+
+use crate::filters::Roi;
+use crate::image::ImageF32;
+
+/// Grey levels inside which a pixel is not clipped by the 8-bit sensor.
+const SATURATION: (f32, f32) = (0.5, 254.5);
+
+/// Every how many pixels the robust scale samples |e|.
+const MAD_STRIDE: usize = 7;
+
+/// How far (pixels) a rejected pixel also rejects its neighbours: the reach of the 5-point
+/// gradient.
+pub const REJECT_REACH: usize = 2;
+
+/// The weights' buffers, allocated once per pyramid level.
+pub struct RobustWeights {
+    sqrt_w: ImageF32,
+    mad: Vec<f32>,
+}
+
+impl RobustWeights {
+    pub fn new(width: usize, height: usize, roi: &Roi) -> Self {
+        RobustWeights { sqrt_w: ImageF32::new(width, height), mad: Vec::with_capacity(roi.count() / MAD_STRIDE + 1) }
+    }
+
+    /// No buffers, for a servo without robust weights.
+    pub fn none() -> Self {
+        RobustWeights { sqrt_w: ImageF32::new(0, 0), mad: Vec::new() }
+    }
+
+    /// sqrt(w) per pixel for the residual `cur − des` (see the module doc); `reference` is the
+    /// desired image before any photometric adjustment, checked for clipping; `dilate` spreads
+    /// rejections by [`REJECT_REACH`].
+    pub fn compute(
+        &mut self,
+        cur: &ImageF32,
+        des: &ImageF32,
+        reference: &ImageF32,
+        roi: &Roi,
+        dilate: bool,
+    ) -> &ImageF32 {
+        let w = cur.width;
+        let mad = &mut self.mad;
+        mad.clear();
+        let mut k = 0usize;
+        for v in roi.y0..roi.y1 {
+            for u in roi.x0..roi.x1 {
+                if k % MAD_STRIDE == 0 && mad.len() < mad.capacity() {
+                    mad.push((cur.data[v * w + u] - des.data[v * w + u]).abs());
+                }
+                k += 1;
+            }
+        }
+        let med = if mad.is_empty() {
+            0.0
+        } else {
+            let m = mad.len() / 2;
+            *mad.select_nth_unstable_by(m, |a, b| a.total_cmp(b)).1
+        };
+        let c = 4.685 * (1.4826 * med).max(0.5);
+        let inv = 1.0 / c;
+        let ok = |x: f32| (SATURATION.0..=SATURATION.1).contains(&x);
+        for (((o, &a), &b), &d) in self.sqrt_w.data.iter_mut().zip(&cur.data).zip(&des.data).zip(&reference.data) {
+            let r = (a - b) * inv;
+            *o = if r.abs() < 1.0 && ok(a) && ok(d) { 1.0 - r * r } else { 0.0 };
+        }
+        if dilate {
+            dilate_rejections(&mut self.sqrt_w);
+        }
+        &self.sqrt_w
+    }
+}
+
+/// Sets to zero every weight within [`REJECT_REACH`] pixels (a square) of a zero weight, in
+/// place: a row pass then a column pass, each marking new zeros with a negative sentinel so
+/// that only the pass's own sources spread.
+pub fn dilate_rejections(w: &mut ImageF32) {
+    let (width, height) = (w.width, w.height);
+    let mark = |data: &mut [f32], at: &dyn Fn(usize) -> usize, len: usize, source: &dyn Fn(f32) -> bool, m: f32| {
+        let mut last: Option<usize> = None;
+        for i in 0..len {
+            if source(data[at(i)]) {
+                last = Some(i);
+            } else if last.is_some_and(|l| i - l <= REJECT_REACH) {
+                data[at(i)] = m;
+            }
+        }
+        let mut next: Option<usize> = None;
+        for i in (0..len).rev() {
+            if source(data[at(i)]) {
+                next = Some(i);
+            } else if data[at(i)] > 0.0 && next.is_some_and(|n| n - i <= REJECT_REACH) {
+                data[at(i)] = m;
+            }
+        }
+    };
+    for v in 0..height {
+        mark(&mut w.data, &|i| v * width + i, width, &|x| x == 0.0, -1.0);
+    }
+    for u in 0..width {
+        mark(&mut w.data, &|j| j * width + u, height, &|x| x == 0.0 || x == -1.0, -2.0);
+    }
+    for x in w.data.iter_mut() {
+        *x = x.max(0.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Dilation zeroes exactly the (2·reach + 1)² square around an isolated rejection, checked
+    /// against a direct search, and keeps the other weights.
+    #[test]
+    fn dilation_matches_a_direct_square_search() {
+        let (w, h) = (23, 17);
+        let mut img = ImageF32::from_vec(w, h, (0..w * h).map(|k| 0.25 + (k % 7) as f32 * 0.1).collect());
+        for &(u, v) in &[(3usize, 4usize), (12, 0), (22, 16), (13, 9)] {
+            img.data[v * w + u] = 0.0;
+        }
+        let orig = img.clone();
+        dilate_rejections(&mut img);
+        let r = REJECT_REACH as i64;
+        for v in 0..h as i64 {
+            for u in 0..w as i64 {
+                let near = (-r..=r).any(|dv| {
+                    (-r..=r).any(|du| {
+                        let (x, y) = (u + du, v + dv);
+                        x >= 0
+                            && y >= 0
+                            && x < w as i64
+                            && y < h as i64
+                            && orig.data[(y * w as i64 + x) as usize] == 0.0
+                    })
+                });
+                let k = (v * w as i64 + u) as usize;
+                let want = if near { 0.0 } else { orig.data[k] };
+                assert_eq!(img.data[k], want, "pixel ({u}, {v})");
+            }
+        }
+    }
+
+    /// A blob far off the residual's scale and a clipped pixel get weight 0; clean pixels keep
+    /// weights near 1.
+    #[test]
+    fn outliers_and_clipped_pixels_are_rejected() {
+        let (w, h) = (40, 40);
+        let des = ImageF32::from_vec(w, h, (0..w * h).map(|k| 100.0 + (k % 13) as f32).collect());
+        let mut cur = des.clone();
+        for k in 0..w * h {
+            cur.data[k] += if k % 2 == 0 { 0.3 } else { -0.3 };
+        }
+        cur.data[20 * w + 20] = 10.0; // a dark speck
+        cur.data[5 * w + 30] = 255.0; // a glint
+        let roi = Roi::inset(w, h, 0);
+        let mut rw = RobustWeights::new(w, h, &roi);
+        let sw = rw.compute(&cur, &des, &des, &roi, false);
+        assert_eq!(sw.data[20 * w + 20], 0.0);
+        assert_eq!(sw.data[5 * w + 30], 0.0);
+        assert!(sw.data[10 * w + 10] > 0.9);
+    }
+}
