@@ -78,6 +78,35 @@ impl Server {
             line.trim().rsplit("http://").next().unwrap().parse().unwrap_or_else(|_| panic!("no address in {line:?}"));
         Server { child, addr }
     }
+    /// As [`Server::start`], with the server's stdout (after the address line) and stderr
+    /// written to `log`.
+    pub fn start_logged(config: &Path, data: &Path, log: &Path) -> Server {
+        let err = std::fs::File::create(log).unwrap();
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_photoservo"));
+        cmd.arg("serve")
+            .arg("--config")
+            .arg(config)
+            .arg("--listen")
+            .arg("127.0.0.1:0")
+            .arg("--data-dir")
+            .arg(data)
+            .current_dir(root())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::from(err));
+        let mut child = cmd.spawn().expect("start photoservo serve");
+        let out = child.stdout.take().unwrap();
+        let mut reader = BufReader::new(out);
+        let mut line = String::new();
+        reader.read_line(&mut line).unwrap();
+        let addr =
+            line.trim().rsplit("http://").next().unwrap().parse().unwrap_or_else(|_| panic!("no address in {line:?}"));
+        let mut rest = std::fs::OpenOptions::new().append(true).open(log).unwrap();
+        std::io::Write::write_all(&mut rest, line.as_bytes()).unwrap();
+        std::thread::spawn(move || {
+            let _ = std::io::copy(&mut reader, &mut rest);
+        });
+        Server { child, addr }
+    }
     pub fn kill9(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
@@ -162,3 +191,124 @@ pub async fn json(addr: SocketAddr, method: &str, path: &str, body: Option<&str>
 }
 
 pub const FIG5: &str = r#"{"x_um": 500, "y_um": 500, "z_um": -1000, "rx_deg": 2, "ry_deg": -2, "rz_deg": -2}"#;
+
+/// One request through the router in-process, with extra headers; returns status, headers and
+/// the body's bytes.
+pub async fn call_raw(
+    app: &axum::Router,
+    method: &str,
+    uri: &str,
+    body: Vec<u8>,
+    headers: &[(&str, &str)],
+) -> (axum::http::StatusCode, axum::http::HeaderMap, Vec<u8>) {
+    use tower::ServiceExt;
+    let mut b = axum::http::Request::builder().method(method).uri(uri);
+    for (k, v) in headers {
+        b = b.header(*k, *v);
+    }
+    let req = b.body(axum::body::Body::from(body)).unwrap();
+    let resp = app.clone().oneshot(req).await.unwrap();
+    let (status, headers) = (resp.status(), resp.headers().clone());
+    let bytes = axum::body::to_bytes(resp.into_body(), 1 << 26).await.unwrap();
+    (status, headers, bytes.to_vec())
+}
+
+/// Every 4xx and 5xx of the API carries a JSON object with a non-empty `error` string.
+pub fn assert_json_error(status: axum::http::StatusCode, body: &[u8], context: &str) {
+    let v: Value = serde_json::from_slice(body)
+        .unwrap_or_else(|_| panic!("{context}: {status} without a JSON body: {:?}", String::from_utf8_lossy(body)));
+    assert!(v["error"].as_str().is_some_and(|s| !s.is_empty()), "{context}: {status} body {v} has no error text");
+}
+
+pub const OPERATOR: &str = "operator-token-0123456789";
+pub const VIEWER: &str = "viewer-token-0123456789ab";
+
+/// A camera whose frames stop when told, like an unplugged USB camera: the simulated camera
+/// inside; while `stalled`, each grab waits `timeout` and fails with a timeout, as the V4L2
+/// camera's poll does.
+pub struct StallingCamera {
+    pub inner: photoservo_hw::sim_camera::SimCamera,
+    pub stalled: Arc<std::sync::atomic::AtomicBool>,
+    pub timeout: std::time::Duration,
+}
+
+impl photoservo_hw::Camera for StallingCamera {
+    fn size(&self) -> (usize, usize) {
+        self.inner.size()
+    }
+    fn grab(&mut self, out: &mut photoservo_core::ImageU8) -> Result<(), photoservo_hw::CameraError> {
+        if self.stalled.load(std::sync::atomic::Ordering::Relaxed) {
+            std::thread::sleep(self.timeout);
+            return Err(photoservo_hw::CameraError::Timeout(self.timeout));
+        }
+        self.inner.grab(out)
+    }
+}
+
+/// An in-process lab whose camera can be stalled.
+pub fn lab_with_stalling_camera(config: &str, extra: &str, data: &Path) -> (Lab, Arc<std::sync::atomic::AtomicBool>) {
+    let text = std::fs::read_to_string(root().join("tests/configs").join(config)).unwrap() + "\n" + extra;
+    let mut sf = ServeFile::parse(&text).unwrap();
+    sf.data_dir = Some(data.to_path_buf());
+    let cfg = sf.resolve(&root(), None).unwrap();
+    let tex = Arc::new(photoservo::sim::texture(&cfg.lab).unwrap());
+    let (stage, cam) = photoservo::sim::devices(&cfg.lab, tex, cfg.initial, 7);
+    let stalled = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let cam = StallingCamera { inner: cam, stalled: stalled.clone(), timeout: std::time::Duration::from_millis(300) };
+    (server::start(&cfg, Box::new(stage), Box::new(cam), root().join("static")).unwrap(), stalled)
+}
+
+/// A tmpfs of `size_mb` mounted on `dir`, unmounted on drop. None when this process may not
+/// mount (not root): the caller says so and skips; as root a failure to mount panics.
+pub struct Tmpfs(pub PathBuf);
+impl Tmpfs {
+    pub fn mount(dir: &Path, size_mb: u32) -> Option<Tmpfs> {
+        std::fs::create_dir_all(dir).unwrap();
+        let ok = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size_mb}m"), "tmpfs"])
+            .arg(dir)
+            .status()
+            .is_ok_and(|s| s.success());
+        if !ok {
+            let root_user = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.starts_with(b"0"));
+            assert!(!root_user, "running as root but cannot mount a tmpfs on {}", dir.display());
+            eprintln!("skipped: mounting a tmpfs needs root");
+            return None;
+        }
+        Some(Tmpfs(dir.to_path_buf()))
+    }
+    pub fn remount_read_only(&self) {
+        let s = Command::new("mount").args(["-o", "remount,ro"]).arg(&self.0).status().unwrap();
+        assert!(s.success(), "remount read-only");
+    }
+}
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg("-l").arg(&self.0).status();
+    }
+}
+
+/// Fills the file system holding `dir` until fewer than `leave_bytes` remain (a file `fill`).
+pub fn fill_disk(dir: &Path, leave_bytes: u64) {
+    use std::io::Write;
+    let mut f = std::fs::File::create(dir.join("fill")).unwrap();
+    let chunk = vec![0x5au8; 64 * 1024];
+    loop {
+        let free = fs_free(dir);
+        if free <= leave_bytes {
+            break;
+        }
+        let n = ((free - leave_bytes) as usize).min(chunk.len());
+        if f.write_all(&chunk[..n]).is_err() {
+            break;
+        }
+        let _ = f.flush();
+    }
+    let _ = f.sync_all();
+}
+
+/// Bytes available on the file system holding `dir` (df).
+pub fn fs_free(dir: &Path) -> u64 {
+    let out = Command::new("df").args(["-B1", "--output=avail"]).arg(dir).output().unwrap();
+    String::from_utf8_lossy(&out.stdout).lines().nth(1).and_then(|l| l.trim().parse().ok()).unwrap_or(0)
+}

@@ -712,8 +712,21 @@ pub fn toml_error(text: &str, e: &toml::de::Error) -> ConfigError {
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AuthConfig {
-    /// Bearer token required on every /api route but health (or PHOTOSERVO_TOKEN).
+    /// The operator's bearer token, required on every /api route but health and on /metrics
+    /// (or PHOTOSERVO_TOKEN): everything, moving the hardware included.
     pub token: Option<String>,
+    /// A viewer's token (or PHOTOSERVO_VIEWER_TOKEN): read-only routes, /metrics and the
+    /// WebSocket stream; never a move, a capture or a run.
+    pub viewer_token: Option<String>,
+}
+
+/// HTTP settings of the server.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HttpConfig {
+    /// Browser origins ("https://host[:port]"), besides the server's own, allowed to call the API
+    /// and open the WebSocket; only these get CORS headers (none by default).
+    pub allowed_origins: Vec<String>,
 }
 
 /// Streaming settings of the server.
@@ -765,6 +778,8 @@ pub struct CameraDevice {
     pub format: Option<String>,
     /// v4l: exposure (absolute, the driver's units: usually 100 µs); automatic when absent.
     pub exposure: Option<i64>,
+    /// v4l: a grab with no frame within this many ms fails (2000); a run fails with it.
+    pub timeout_ms: Option<u64>,
 }
 
 /// The server's configuration file (`photoservo serve --config FILE`).
@@ -775,9 +790,12 @@ pub struct ServeFile {
     pub listen: Option<String>,
     /// Where run records live (./data, relative to the working directory).
     pub data_dir: Option<PathBuf>,
+    /// Free space the data directory must have for a run to start, MB (64).
+    pub min_free_mb: Option<u64>,
     /// The stage pose at start-up (zero).
     pub initial: Option<PoseUmDeg>,
     pub auth: AuthConfig,
+    pub http: HttpConfig,
     pub stream: StreamConfig,
     /// The stage to drive (the simulated one by default).
     pub stage: StageDevice,
@@ -793,8 +811,11 @@ pub struct ServeFile {
 pub struct Serve {
     pub listen: std::net::SocketAddr,
     pub data_dir: PathBuf,
+    pub min_free_bytes: u64,
     pub initial: Pose,
     pub token: Option<String>,
+    pub viewer_token: Option<String>,
+    pub allowed_origins: Vec<String>,
     pub image_rate_hz: f64,
     pub stage: StageDevice,
     pub camera: CameraDevice,
@@ -820,6 +841,28 @@ impl ServeFile {
         if let Some(t) = &token {
             if t.len() < 16 {
                 return err("auth.token", "must be at least 16 characters");
+            }
+        }
+        let viewer_token = self.auth.viewer_token.clone().filter(|t| !t.is_empty());
+        if let Some(v) = &viewer_token {
+            if v.len() < 16 {
+                return err("auth.viewer_token", "must be at least 16 characters");
+            }
+            match &token {
+                None => {
+                    return err("auth.viewer_token", "a viewer token needs an operator token (auth.token) too");
+                }
+                Some(t) if t == v => return err("auth.viewer_token", "must differ from the operator's token"),
+                Some(_) => {}
+            }
+        }
+        for (i, o) in self.http.allowed_origins.iter().enumerate() {
+            let rest = o.strip_prefix("https://").or_else(|| o.strip_prefix("http://"));
+            if !rest.is_some_and(|r| !r.is_empty() && !r.contains('/')) {
+                return err(
+                    &format!("http.allowed_origins[{i}]"),
+                    format!("{o:?} is not an origin like https://lab.example or http://10.0.0.5:8080"),
+                );
             }
         }
         if !listen.ip().is_loopback() && token.is_none() {
@@ -866,8 +909,11 @@ impl ServeFile {
         Ok(Serve {
             listen,
             data_dir: self.data_dir.clone().unwrap_or_else(|| PathBuf::from("data")),
+            min_free_bytes: self.min_free_mb.unwrap_or(64).saturating_mul(1_000_000),
             initial: initial.to_pose(),
             token,
+            viewer_token,
+            allowed_origins: self.http.allowed_origins.clone(),
             image_rate_hz: rate,
             stage: self.stage.clone(),
             camera: self.camera.clone().resolve_paths(base),

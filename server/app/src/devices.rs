@@ -101,6 +101,7 @@ fn v4l_camera(cfg: &Serve) -> anyhow::Result<Box<dyn Camera>> {
         c.format.as_deref().unwrap_or("yuyv"),
         c.fps,
         c.exposure,
+        std::time::Duration::from_millis(c.timeout_ms.unwrap_or(2000)),
     )
     .map_err(|e| anyhow::anyhow!("camera: {e}"))?;
     Ok(Box::new(cam))

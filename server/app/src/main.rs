@@ -198,6 +198,9 @@ fn serve(
     if let Some(d) = data_dir {
         sf.data_dir = Some(d);
     }
+    if let Some(v) = std::env::var("PHOTOSERVO_VIEWER_TOKEN").ok().filter(|v| !v.is_empty()) {
+        sf.auth.viewer_token = Some(v);
+    }
     let base = file.as_ref().and_then(|p| p.parent().map(|d| d.to_path_buf())).unwrap_or_default();
     let cfg = sf.resolve(&base, std::env::var("PHOTOSERVO_TOKEN").ok()).with_context(|| name.clone())?;
     let static_dir = static_dir.unwrap_or_else(|| {

@@ -79,9 +79,13 @@ impl LineReader {
     }
 }
 
-/// A line transport over TCP (the SmarPod's controller listens on port 2000).
+/// A line transport over TCP (the SmarPod's controller listens on port 2000). When the
+/// connection breaks, the request fails (the run in flight fails with it) and the next request
+/// connects again: a controller that was power-cycled or unplugged is back without a restart.
 pub struct TcpTransport {
-    stream: TcpStream,
+    addr: std::net::SocketAddr,
+    timeout: Duration,
+    stream: Option<TcpStream>,
     reader: LineReader,
 }
 
@@ -92,12 +96,31 @@ impl TcpTransport {
             .map_err(|e| TransportError::Disconnected(format!("{addr}: {e}")))?
             .next()
             .ok_or_else(|| TransportError::Disconnected(format!("{addr}: no address")))?;
-        let stream = TcpStream::connect_timeout(&sa, timeout)
-            .map_err(|e| TransportError::Disconnected(format!("{addr}: {e}")))?;
-        stream.set_nodelay(true).ok();
-        stream.set_read_timeout(Some(Duration::from_millis(20))).ok();
-        stream.set_write_timeout(Some(timeout)).ok();
-        Ok(TcpTransport { stream, reader: LineReader::default() })
+        let mut t = TcpTransport { addr: sa, timeout, stream: None, reader: LineReader::default() };
+        t.stream()?;
+        Ok(t)
+    }
+
+    /// The open connection, connecting first when there is none.
+    fn stream(&mut self) -> Result<&mut TcpStream, TransportError> {
+        if self.stream.is_none() {
+            let stream = TcpStream::connect_timeout(&self.addr, self.timeout)
+                .map_err(|e| TransportError::Disconnected(format!("{}: {e}", self.addr)))?;
+            stream.set_nodelay(true).ok();
+            stream.set_read_timeout(Some(Duration::from_millis(20))).ok();
+            stream.set_write_timeout(Some(self.timeout)).ok();
+            self.reader.clear();
+            self.stream = Some(stream);
+        }
+        Ok(self.stream.as_mut().expect("connected above"))
+    }
+
+    /// Forgets a broken connection, so that the next request reconnects.
+    fn broken<T>(&mut self, r: Result<T, TransportError>) -> Result<T, TransportError> {
+        if let Err(TransportError::Disconnected(_)) = &r {
+            self.stream = None;
+        }
+        r
     }
 }
 
@@ -105,17 +128,24 @@ impl LineTransport for TcpTransport {
     fn send_line(&mut self, line: &str) -> Result<(), TransportError> {
         let mut b = line.as_bytes().to_vec();
         b.push(b'\n');
-        self.stream.write_all(&b).map_err(|e| TransportError::Disconnected(e.to_string()))
+        let r = self.stream().and_then(|s| s.write_all(&b).map_err(|e| TransportError::Disconnected(e.to_string())));
+        self.broken(r)
     }
     fn read_line(&mut self, timeout: Duration) -> Result<String, TransportError> {
-        self.reader.read_line(&mut self.stream, timeout)
+        let r = match self.stream.as_mut() {
+            Some(s) => self.reader.read_line(s, timeout),
+            None => Err(TransportError::Disconnected("not connected".into())),
+        };
+        self.broken(r)
     }
     fn discard_input(&mut self) {
         self.reader.clear();
         let mut chunk = [0u8; 512];
-        while let Ok(n) = self.stream.read(&mut chunk) {
-            if n == 0 {
-                break;
+        if let Some(s) = self.stream.as_mut() {
+            while let Ok(n) = s.read(&mut chunk) {
+                if n == 0 {
+                    break;
+                }
             }
         }
     }

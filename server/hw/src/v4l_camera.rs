@@ -13,6 +13,7 @@ use v4l::{Device, FourCC};
 pub struct V4lCamera {
     _device: Device,
     stream: Stream<'static>,
+    timeout: std::time::Duration,
     width: usize,
     height: usize,
     yuyv: bool,
@@ -25,6 +26,8 @@ fn err(what: &str, e: std::io::Error) -> CameraError {
 impl V4lCamera {
     /// Opens `path`, asks for `width` x `height` in `format` ("yuyv" or "grey"), at `fps` if
     /// given, with a manual `exposure` if given (the driver's absolute units, usually 100 µs).
+    /// A grab that gets no frame within `timeout` fails with [`CameraError::Timeout`].
+    #[allow(clippy::too_many_arguments)]
     pub fn open(
         path: &str,
         width: u32,
@@ -32,6 +35,7 @@ impl V4lCamera {
         format: &str,
         fps: Option<f64>,
         exposure: Option<i64>,
+        timeout: std::time::Duration,
     ) -> Result<Self, CameraError> {
         let dev = Device::with_path(path).map_err(|e| err(path, e))?;
         let fourcc = match format {
@@ -58,8 +62,9 @@ impl V4lCamera {
                 .map_err(|e| err("exposure mode", e))?;
             dev.set_control(Control { id: 0x009a_0902, value: Value::Integer(x) }).map_err(|e| err("exposure", e))?;
         }
-        let stream = Stream::with_buffers(&dev, Type::VideoCapture, 4).map_err(|e| err("stream", e))?;
-        Ok(V4lCamera { _device: dev, stream, width: fmt.width as usize, height: fmt.height as usize, yuyv })
+        let mut stream = Stream::with_buffers(&dev, Type::VideoCapture, 4).map_err(|e| err("stream", e))?;
+        stream.set_timeout(timeout);
+        Ok(V4lCamera { _device: dev, stream, timeout, width: fmt.width as usize, height: fmt.height as usize, yuyv })
     }
 }
 
@@ -70,7 +75,10 @@ impl Camera for V4lCamera {
 
     fn grab(&mut self, out: &mut ImageU8) -> Result<(), CameraError> {
         crate::camera::check_size(self.width, self.height, out)?;
-        let (buf, _meta) = self.stream.next().map_err(|e| err("frame", e))?;
+        let timeout = self.timeout;
+        let (buf, _meta) = self.stream.next().map_err(|e| {
+            if e.kind() == std::io::ErrorKind::TimedOut { CameraError::Timeout(timeout) } else { err("frame", e) }
+        })?;
         let n = self.width * self.height;
         if self.yuyv {
             if buf.len() < 2 * n {

@@ -61,6 +61,7 @@ impl From<CommandError> for ApiError {
             }
             CommandError::NotFound(m) => ApiError::not_found(m),
             CommandError::Unavailable(m) => ApiError::new(StatusCode::SERVICE_UNAVAILABLE, m),
+            CommandError::Storage(m) => ApiError::new(StatusCode::INSUFFICIENT_STORAGE, m),
         }
     }
 }

@@ -42,6 +42,8 @@ pub enum CommandError {
     NotFound(String),
     /// 503: a device or the store failed.
     Unavailable(String),
+    /// 507: the data directory has no room for the run's records.
+    Storage(String),
 }
 
 pub type Reply<T> = oneshot::Sender<Result<T, CommandError>>;
@@ -68,6 +70,10 @@ pub struct ControlParts {
     pub store: Sender<StoreMsg>,
     pub images: Arc<ImageSlot>,
     pub metrics: Arc<Metrics>,
+    /// Where the records live, and the room a run needs there.
+    pub data_dir: std::path::PathBuf,
+    pub min_free_bytes: u64,
+    pub record_health: super::store::RecordHealth,
 }
 
 struct Desired {
@@ -308,6 +314,10 @@ impl Thread {
                 reply.send(Err(CommandError::Precondition("capture a desired image first (POST /api/desired)".into())));
             return;
         };
+        if let Err(e) = super::store::check_free_space(&self.p.data_dir, self.p.min_free_bytes) {
+            let _ = reply.send(Err(CommandError::Storage(e)));
+            return;
+        }
         let merged = self.p.servo_defaults.overlay(&request);
         let settings = match merged.method(Method::Default, "").and_then(|m| merged.resolve(m, "")) {
             Ok(s) => s,
@@ -385,8 +395,8 @@ impl Thread {
         let mut last_image = Instant::now() - frame_period;
         let flags = RunFlags::default();
         let believed = self.p.lab.believed;
-        let (rx, store, images, state, metrics) =
-            (&self.rx, &self.p.store, &self.p.images, &self.p.state, &self.p.metrics);
+        let (rx, store, images, state, metrics, health) =
+            (&self.rx, &self.p.store, &self.p.images, &self.p.state, &self.p.metrics, &self.p.record_health);
         let mut hook = |it: &servo_loop::Iteration, img: &ImageF32| {
             // The step took this iteration's wall time (image, computation, motion).
             let dt = (it.total_ms * 1e-3).max(1e-6);
@@ -404,6 +414,11 @@ impl Thread {
                 images.offer(img, Some(&des), id, it.iteration);
             }
             flags.check(rx, id);
+            // A run that can no longer be recorded stops: nothing runs unrecorded.
+            if let Some(e) = health.lock().unwrap_or_else(|p| p.into_inner()).clone() {
+                flags.stop.set(true);
+                flags.unrecorded.replace(Some(e));
+            }
             if flags.stop.get() { Control::Stop } else { Control::Continue }
         };
         // While the stage settles only a halt interrupts; stop finishes the step.
@@ -433,8 +448,11 @@ impl Thread {
             Ok(img) => super::images::encode_f32(img),
             Err(_) => Vec::new(),
         };
-        let state_name = outcome.name().to_string();
-        let detail = if flags.halted.get() {
+        let unrecorded = flags.unrecorded.take();
+        let state_name = if unrecorded.is_some() { "failed".to_string() } else { outcome.name().to_string() };
+        let detail = if let Some(e) = unrecorded {
+            format!("stopped: {e}")
+        } else if flags.halted.get() {
             "halted by the operator".to_string()
         } else if flags.shutdown.get() {
             "stopped: the server shut down".to_string()
@@ -442,7 +460,7 @@ impl Thread {
             outcome.detail()
         };
         self.p.metrics.record_outcome(&state_name);
-        let _ = self.p.store.send(StoreMsg::EndRun {
+        let _ = self.p.store.send(StoreMsg::EndRun(super::store::RunEnd {
             run_id: id,
             state: state_name.clone(),
             detail,
@@ -450,7 +468,7 @@ impl Thread {
             final_error: serde_json::to_value(final_error).unwrap_or(Value::Null),
             ms_per_iteration_median: median(&mut totals),
             final_png,
-        });
+        }));
         let method = settings.method.name().to_string();
         self.p.state.send_modify(|s| {
             s.run = None;
@@ -464,6 +482,8 @@ impl Thread {
 #[derive(Default)]
 struct RunFlags {
     stop: Cell<bool>,
+    /// Why the records stopped being written, when they did.
+    unrecorded: std::cell::RefCell<Option<String>>,
     halted: Cell<bool>,
     shutdown: Cell<bool>,
 }

@@ -53,6 +53,9 @@ pub struct AppState {
     pub metrics: Arc<Metrics>,
     pub data_dir: PathBuf,
     pub token: Option<Arc<str>>,
+    pub viewer_token: Option<Arc<str>>,
+    /// Browser origins allowed besides the server's own.
+    pub allowed_origins: Arc<[String]>,
     pub limits: TravelLimits,
     pub image_rate_hz: f64,
     pub default_desired_frames: u32,
@@ -98,16 +101,90 @@ fn presented_token(req: &Request) -> Option<String> {
     None
 }
 
+/// Who presented which token.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    Operator,
+    Viewer,
+}
+
+/// The role of the presented token, compared in constant time against both tokens.
+fn role(st: &AppState, req: &Request) -> Option<Role> {
+    let t = presented_token(req)?;
+    let is = |k: &Option<Arc<str>>| k.as_ref().is_some_and(|k| constant_time_eq(t.as_bytes(), k.as_bytes()));
+    // Both comparisons always run: the time does not tell which token was close.
+    let (op, viewer) = (is(&st.token), is(&st.viewer_token));
+    if op {
+        Some(Role::Operator)
+    } else if viewer {
+        Some(Role::Viewer)
+    } else {
+        None
+    }
+}
+
+/// A browser's Origin is allowed when it is this server's own (same host and port as the Host
+/// header) or listed in `http.allowed_origins`; requests without an Origin (scripts, curl) pass.
+fn origin_allowed(st: &AppState, req: &Request) -> Result<(), String> {
+    let Some(origin) = req.headers().get(header::ORIGIN) else {
+        return Ok(());
+    };
+    let origin = origin.to_str().unwrap_or("");
+    let host = req.headers().get(header::HOST).and_then(|h| h.to_str().ok()).unwrap_or("");
+    let own = origin.split_once("://").is_some_and(|(_, rest)| !host.is_empty() && rest.eq_ignore_ascii_case(host));
+    if own || st.allowed_origins.iter().any(|o| o.eq_ignore_ascii_case(origin)) {
+        Ok(())
+    } else {
+        Err(format!("origin {origin:?} is not allowed (add it to http.allowed_origins)"))
+    }
+}
+
+/// Content types a browser may send cross-site without asking first (a "simple" request): a
+/// JSON API refuses them, so that a web page cannot post to the lab behind its operator's back.
+fn browser_form_type(req: &Request) -> bool {
+    let ct = req.headers().get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("");
+    let ct = ct.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
+    matches!(ct.as_str(), "text/plain" | "application/x-www-form-urlencoded" | "multipart/form-data")
+}
+
+/// Counts the request, then: the Origin check (every guarded route, the WebSocket included),
+/// the refusal of form bodies, and the tokens: the operator's for everything, the viewer's for
+/// GET and HEAD only.
 async fn auth(State(st): State<AppState>, req: Request, next: Next) -> Response {
     st.metrics.http_requests.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let path = req.uri().path();
-    let guarded = path.starts_with("/api/") && path != "/api/health";
-    if let (true, Some(token)) = (guarded, st.token.as_ref()) {
-        let ok = presented_token(&req).is_some_and(|t| constant_time_eq(t.as_bytes(), token.as_bytes()));
-        if !ok {
-            let mut r = api::ApiError::new(StatusCode::UNAUTHORIZED, "missing or wrong bearer token").into_response();
-            r.headers_mut().insert(header::WWW_AUTHENTICATE, header::HeaderValue::from_static("Bearer"));
-            return r;
+    let guarded = (path.starts_with("/api/") && path != "/api/health") || path == "/metrics";
+    if !guarded {
+        return next.run(req).await;
+    }
+    if let Err(e) = origin_allowed(&st, &req) {
+        return api::ApiError::field(StatusCode::FORBIDDEN, "Origin", e).into_response();
+    }
+    let read_only = matches!(*req.method(), axum::http::Method::GET | axum::http::Method::HEAD);
+    if !read_only && browser_form_type(&req) {
+        return api::ApiError::field(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "Content-Type",
+            "send JSON with Content-Type: application/json",
+        )
+        .into_response();
+    }
+    if st.token.is_some() {
+        match role(&st, &req) {
+            None => {
+                let mut r =
+                    api::ApiError::new(StatusCode::UNAUTHORIZED, "missing or wrong bearer token").into_response();
+                r.headers_mut().insert(header::WWW_AUTHENTICATE, header::HeaderValue::from_static("Bearer"));
+                return r;
+            }
+            Some(Role::Viewer) if !read_only => {
+                return api::ApiError::new(
+                    StatusCode::FORBIDDEN,
+                    "this token is read-only: moving, capturing and runs need the operator's token",
+                )
+                .into_response();
+            }
+            Some(_) => {}
         }
     }
     next.run(req).await
@@ -138,10 +215,24 @@ pub fn router(st: AppState) -> Router {
         .route("/metrics", get(api::metrics))
         .method_not_allowed_fallback(api::method_not_allowed);
     let static_files = tower_http::services::ServeDir::new(&st.static_dir).append_index_html_on_directories(true);
-    api.fallback_service(static_files)
+    let app = api
+        .fallback_service(static_files)
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
-        .layer(middleware::from_fn_with_state(st.clone(), auth))
-        .with_state(st)
+        .layer(middleware::from_fn_with_state(st.clone(), auth));
+    // CORS only for the configured origins, outermost so that it answers preflights itself.
+    let app = if st.allowed_origins.is_empty() {
+        app
+    } else {
+        let origins: Vec<header::HeaderValue> =
+            st.allowed_origins.iter().filter_map(|o| header::HeaderValue::from_str(o).ok()).collect();
+        app.layer(
+            tower_http::cors::CorsLayer::new()
+                .allow_origin(tower_http::cors::AllowOrigin::list(origins))
+                .allow_methods([axum::http::Method::GET, axum::http::Method::POST])
+                .allow_headers([header::AUTHORIZATION, header::CONTENT_TYPE]),
+        )
+    };
+    app.with_state(st)
 }
 
 /// The running server's parts (for `serve` and the tests).
@@ -157,11 +248,12 @@ pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static
     let conn = store::open_writer(&cfg.data_dir)?;
     let (events, _) = broadcast::channel(1024);
     let (store_tx, store_rx) = std::sync::mpsc::channel();
+    let record_health = store::RecordHealth::default();
     let store_thread = {
-        let events = events.clone();
+        let (events, health) = (events.clone(), record_health.clone());
         std::thread::Builder::new()
             .name("photoservo-store".into())
-            .spawn(move || store::writer(conn, store_rx, events))?
+            .spawn(move || store::writer(conn, store_rx, events, health))?
     };
     let (w, h) = camera.size();
     let images = ImageSlot::new(w, h);
@@ -190,6 +282,9 @@ pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static
         store: store_tx,
         images: images.clone(),
         metrics: metrics.clone(),
+        data_dir: cfg.data_dir.clone(),
+        min_free_bytes: cfg.min_free_bytes,
+        record_health,
     };
     let control_thread = control::spawn(parts, control_rx);
     let (shutdown_tx, shutdown_rx) = watch::channel(false);
@@ -201,6 +296,8 @@ pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static
         metrics,
         data_dir: cfg.data_dir.clone(),
         token: cfg.token.clone().map(Arc::from),
+        viewer_token: cfg.viewer_token.clone().map(Arc::from),
+        allowed_origins: cfg.allowed_origins.clone().into(),
         limits,
         image_rate_hz: cfg.image_rate_hz,
         default_desired_frames,

@@ -5,6 +5,10 @@
 //! a client has seen is in the database, even after `kill -9`. On open, runs left `running` by a
 //! previous process are marked `interrupted`.
 //!
+//! A failed write (disk full, read-only, I/O error) is kept in the shared [`RecordHealth`]: the
+//! control thread stops a run that can no longer be recorded, and [`check_free_space`] refuses
+//! to start one on a data directory with too little room.
+//!
 //! Schema: `runs` (one row per run: parameters, state, outcome, summary as JSON text),
 //! `iterations` (run_id, iteration, telemetry JSON), `run_images` (run_id, kind, PNG).
 
@@ -40,19 +44,76 @@ pub enum StoreMsg {
     },
     /// One iteration; recorded, then streamed as its JSON.
     Iteration(super::control::Telemetry),
-    EndRun {
-        run_id: i64,
-        state: String,
-        detail: String,
-        iterations: usize,
-        final_error: Value,
-        ms_per_iteration_median: f64,
-        final_png: Vec<u8>,
-    },
+    EndRun(RunEnd),
     /// An event that needs no record (stage state), published in order with the others.
     Publish(Arc<str>),
     /// Replies once everything before it is committed.
     Flush(Sender<()>),
+}
+
+/// The last write failure, if the store could not record something since the last run started.
+pub type RecordHealth = Arc<std::sync::Mutex<Option<String>>>;
+
+/// Refuses when the file system holding `data_dir` has less than `min_free_bytes` available
+/// to this process (statvfs f_bavail · f_frsize).
+pub fn check_free_space(data_dir: &Path, min_free_bytes: u64) -> Result<(), String> {
+    match free_bytes(data_dir) {
+        Some(free) if free < min_free_bytes => Err(format!(
+            "the data directory {} has {:.1} MB free, less than the {:.0} MB a run needs (min_free_mb):              free some space first",
+            data_dir.display(),
+            free as f64 / 1e6,
+            min_free_bytes as f64 / 1e6
+        )),
+        _ => Ok(()),
+    }
+}
+
+#[cfg(unix)]
+fn free_bytes(dir: &Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: `c` is a valid NUL-terminated path and `st` a writable statvfs.
+    let rc = unsafe { libc::statvfs(c.as_ptr(), &mut st) };
+    (rc == 0).then(|| st.f_bavail as u64 * st.f_frsize as u64)
+}
+
+#[cfg(not(unix))]
+fn free_bytes(_dir: &Path) -> Option<u64> {
+    None
+}
+
+/// How a run ended, as recorded.
+pub struct RunEnd {
+    pub run_id: i64,
+    pub state: String,
+    pub detail: String,
+    pub iterations: usize,
+    pub final_error: Value,
+    pub ms_per_iteration_median: f64,
+    pub final_png: Vec<u8>,
+}
+
+fn record_end(conn: &Connection, e: &RunEnd) -> Result<(), rusqlite::Error> {
+    let tx = conn.unchecked_transaction()?;
+    tx.execute(
+        "UPDATE runs SET state = ?2, detail = ?3, iterations = ?4, final_error = ?5,
+         ms_per_iteration_median = ?6, ended_at = ?7 WHERE id = ?1",
+        params![
+            e.run_id,
+            e.state,
+            e.detail,
+            e.iterations as i64,
+            e.final_error.to_string(),
+            e.ms_per_iteration_median,
+            now()
+        ],
+    )?;
+    tx.execute(
+        "INSERT OR REPLACE INTO run_images (run_id, kind, png) VALUES (?1, 'final', ?2)",
+        params![e.run_id, e.final_png],
+    )?;
+    tx.commit()
 }
 
 pub fn db_path(data_dir: &Path) -> PathBuf {
@@ -68,6 +129,11 @@ fn open(path: &Path) -> Result<Connection, StoreError> {
 /// Opens (creating) the database, marks interrupted runs, and returns the writer's connection.
 pub fn open_writer(data_dir: &Path) -> Result<Connection, StoreError> {
     std::fs::create_dir_all(data_dir).map_err(|e| StoreError::Unwritable(format!("{}: {e}", data_dir.display())))?;
+    // Say plainly when the directory cannot be written (SQLite would only say "unable to open").
+    let probe = data_dir.join(".photoservo-write-test");
+    std::fs::write(&probe, b"ok")
+        .map_err(|e| StoreError::Unwritable(format!("{} is not writable: {e}", data_dir.display())))?;
+    let _ = std::fs::remove_file(&probe);
     let c = open(&db_path(data_dir))?;
     c.execute_batch(
         "PRAGMA journal_mode = WAL;
@@ -126,8 +192,30 @@ fn event_run(id: i64, state: &str, detail: &str) -> Arc<str> {
 }
 
 /// The writer loop: commits each message, then publishes its event.
-pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sender<Arc<str>>) {
-    for msg in rx {
+pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sender<Arc<str>>, health: RecordHealth) {
+    let fail = |what: String| {
+        eprintln!("photoservo: {what}");
+        *health.lock().unwrap_or_else(|p| p.into_inner()) = Some(what);
+    };
+    // A run end that could not be written (disk full) is retried until it is: a stopped run keeps
+    // its record once there is room again.
+    let mut pending_end: Option<RunEnd> = None;
+    loop {
+        let msg = match rx.recv_timeout(std::time::Duration::from_secs(1)) {
+            Ok(m) => Some(m),
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => None,
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+        };
+        if let Some(e) = pending_end.take() {
+            match record_end(&conn, &e) {
+                Ok(()) => {
+                    eprintln!("photoservo: recorded the end of run {}", e.run_id);
+                    let _ = events.send(event_run(e.run_id, &e.state, &e.detail));
+                }
+                Err(_) => pending_end = Some(e),
+            }
+        }
+        let Some(msg) = msg else { continue };
         match msg {
             StoreMsg::CreateRun {
                 method,
@@ -157,8 +245,12 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                     Ok(id)
                 })();
                 let r = r.map_err(|e| format!("run records cannot be written: {e}"));
-                if let Ok(id) = r {
-                    let _ = events.send(event_run(id, "running", "started"));
+                match &r {
+                    Ok(id) => {
+                        *health.lock().unwrap_or_else(|p| p.into_inner()) = None;
+                        let _ = events.send(event_run(*id, "running", "started"));
+                    }
+                    Err(e) => fail(e.clone()),
                 }
                 let _ = reply.send(r);
             }
@@ -173,35 +265,16 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                     Ok(_) => {
                         let _ = events.send(json);
                     }
-                    Err(e) => eprintln!("photoservo: cannot record iteration {iteration} of run {run_id}: {e}"),
+                    Err(e) => fail(format!("cannot record iteration {iteration} of run {run_id}: {e}")),
                 }
             }
-            StoreMsg::EndRun { run_id, state, detail, iterations, final_error, ms_per_iteration_median, final_png } => {
-                let r = (|| -> Result<(), rusqlite::Error> {
-                    let tx = conn.unchecked_transaction()?;
-                    tx.execute(
-                        "UPDATE runs SET state = ?2, detail = ?3, iterations = ?4, final_error = ?5,
-                         ms_per_iteration_median = ?6, ended_at = ?7 WHERE id = ?1",
-                        params![
-                            run_id,
-                            state,
-                            detail,
-                            iterations as i64,
-                            final_error.to_string(),
-                            ms_per_iteration_median,
-                            now()
-                        ],
-                    )?;
-                    tx.execute(
-                        "INSERT OR REPLACE INTO run_images (run_id, kind, png) VALUES (?1, 'final', ?2)",
-                        params![run_id, final_png],
-                    )?;
-                    tx.commit()
-                })();
-                if let Err(e) = r {
-                    eprintln!("photoservo: cannot record the end of run {run_id}: {e}");
+            StoreMsg::EndRun(e) => {
+                if let Err(err) = record_end(&conn, &e) {
+                    fail(format!("cannot record the end of run {} (retrying each second): {err}", e.run_id));
+                    pending_end = Some(e);
+                } else {
+                    let _ = events.send(event_run(e.run_id, &e.state, &e.detail));
                 }
-                let _ = events.send(event_run(run_id, &state, &detail));
             }
             StoreMsg::Publish(ev) => {
                 let _ = events.send(ev);
@@ -209,6 +282,11 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
             StoreMsg::Flush(reply) => {
                 let _ = reply.send(());
             }
+        }
+    }
+    if let Some(e) = pending_end {
+        if let Err(err) = record_end(&conn, &e) {
+            eprintln!("photoservo: the end of run {} was not recorded: {err}", e.run_id);
         }
     }
 }
