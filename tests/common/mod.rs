@@ -312,3 +312,5 @@ pub fn fs_free(dir: &Path) -> u64 {
     let out = Command::new("df").args(["-B1", "--output=avail"]).arg(dir).output().unwrap();
     String::from_utf8_lossy(&out.stdout).lines().nth(1).and_then(|l| l.trim().parse().ok()).unwrap_or(0)
 }
+
+pub type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;

@@ -395,8 +395,15 @@ impl ServoConfig {
                 pyramid_levels,
                 level_switch_px: positive(self.level_switch_px.unwrap_or(0.3), &f("level_switch_px"))?,
                 level_max_iterations: self.level_max_iterations.unwrap_or(6).max(1),
-                coarse_blur_sigma: nonneg(self.coarse_blur_sigma.unwrap_or(2.0), &f("coarse_blur_sigma"))?,
-                border: self.border_px.unwrap_or(8),
+                coarse_blur_sigma: self::gaussian_sigma(
+                    self.coarse_blur_sigma.unwrap_or(2.0),
+                    &f("coarse_blur_sigma"),
+                )?
+                .unwrap_or(0.0),
+                border: match self.border_px.unwrap_or(8) {
+                    b @ 0..=64 => b,
+                    b => return err(&f("border_px"), format!("must be 0 to 64 pixels (got {b})")),
+                },
                 global_steps: self.global_steps.unwrap_or(if seed { 0 } else { 2 }).min(10),
                 photometric: self.photometric.unwrap_or(!seed),
                 robust: self.robust.unwrap_or(!seed),

@@ -17,7 +17,7 @@ use super::state::{DesiredInfo, RunInfo, StateSnapshot};
 use super::store::StoreMsg;
 use crate::config::{Lab, Method, PoseUmDeg, ServoConfig};
 use crate::scenario::median;
-use crate::servo_loop::{self, Control, LoopConfig, Processing, Processor};
+use crate::servo_loop::{self, Control, LoopConfig, Outcome, Processing, Processor};
 use photoservo_core::criteria::Monitor;
 use photoservo_core::servo::Servo;
 use photoservo_core::{ImageF32, ImageU8, Pose};
@@ -123,6 +123,11 @@ fn pose_edge(q: &Pose) -> PoseUmDeg {
     PoseUmDeg::from_pose(q)
 }
 
+/// The message of a caught panic.
+fn panic_text(p: &Box<dyn std::any::Any + Send>) -> String {
+    p.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| p.downcast_ref::<String>().cloned()).unwrap_or_default()
+}
+
 fn stage_error(e: StageError) -> CommandError {
     match e {
         StageError::OutOfTravel { axis, .. } => {
@@ -137,7 +142,14 @@ impl Thread {
     fn main_loop(&mut self) {
         while !self.shutting_down {
             match self.rx.recv_timeout(Duration::from_millis(20)) {
-                Ok(cmd) => self.handle_idle(cmd),
+                Ok(cmd) => {
+                    // A bug in one command must not take the lab down: stop the stage, log, go on.
+                    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.handle_idle(cmd)));
+                    if let Err(p) = r {
+                        let _ = self.p.stage.stop();
+                        eprintln!("photoservo: internal error in a command (stage stopped): {}", panic_text(&p));
+                    }
+                }
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => break,
             }
@@ -426,16 +438,22 @@ impl Thread {
             flags.check(rx, id);
             if flags.halted.get() { Control::Stop } else { Control::Continue }
         };
-        let outcome = servo_loop::run(
-            self.p.stage.as_mut(),
-            self.p.camera.as_mut(),
-            &mut servo,
-            &mut monitor,
-            &mut proc,
-            &cfg,
-            &mut hook,
-            &mut poll,
-        );
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            servo_loop::run(
+                self.p.stage.as_mut(),
+                self.p.camera.as_mut(),
+                &mut servo,
+                &mut monitor,
+                &mut proc,
+                &cfg,
+                &mut hook,
+                &mut poll,
+            )
+        }))
+        .unwrap_or_else(|p| {
+            let _ = self.p.stage.stop();
+            Outcome::Failed(format!("internal error (stage stopped): {}", panic_text(&p)))
+        });
         if flags.halted.get() {
             let _ = self.p.stage.stop();
         }

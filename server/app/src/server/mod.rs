@@ -147,11 +147,18 @@ fn browser_form_type(req: &Request) -> bool {
     matches!(ct.as_str(), "text/plain" | "application/x-www-form-urlencoded" | "multipart/form-data")
 }
 
-/// Counts the request, then: the Origin check (every guarded route, the WebSocket included),
+/// Counts the request, refuses a body declared too large, then: the Origin check (every guarded route, the WebSocket included),
 /// the refusal of form bodies, and the tokens: the operator's for everything, the viewer's for
 /// GET and HEAD only.
 async fn auth(State(st): State<AppState>, req: Request, next: Next) -> Response {
     st.metrics.http_requests.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    // A body announced beyond the limit is refused at once, not waited for.
+    let declared = req.headers().get(header::CONTENT_LENGTH).and_then(|v| v.to_str().ok()?.parse::<u64>().ok());
+    if declared.is_some_and(|n| n > BODY_LIMIT as u64) {
+        let mut r = api::ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "request body too large").into_response();
+        r.headers_mut().insert(header::CONNECTION, header::HeaderValue::from_static("close"));
+        return r;
+    }
     let path = req.uri().path();
     let guarded = (path.starts_with("/api/") && path != "/api/health") || path == "/metrics";
     if !guarded {

@@ -71,7 +71,11 @@ pub fn document() -> Value {
         if let Some(b) = body {
             op["requestBody"] = json!({"required": false, "content": {"application/json": {"schema": {"$ref": format!("#/components/schemas/{b}")}}}});
         }
-        if *path != "/api/health" && *path != "/metrics" {
+        if *path == "/api/runs" && *method == "post" {
+            op["responses"]["507"] = error.clone();
+        }
+        if *path != "/api/health" {
+            // With auth.token set; without one (loopback) nothing is asked.
             op["security"] = json!([{"bearer": []}, {}]);
         }
         paths.entry(path.to_string()).or_insert_with(|| json!({}))[*method] = op;
@@ -82,7 +86,8 @@ pub fn document() -> Value {
                  "description": "6-DoF photometric visual servoing lab server. Units are in field names."},
         "paths": paths,
         "components": {
-            "securitySchemes": {"bearer": {"type": "http", "scheme": "bearer"}},
+            "securitySchemes": {"bearer": {"type": "http", "scheme": "bearer",
+                "description": "The operator's token (auth.token): every route. The viewer's (auth.viewer_token): GET routes, /metrics and the WebSocket; other methods get 403."}},
             "schemas": {
                 "Error": {"type": "object", "required": ["error"], "properties": {"error": {"type": "string"}, "field": {"type": "string"}}},
                 "DesiredRequest": schema::<super::api::DesiredRequest>(),

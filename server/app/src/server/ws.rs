@@ -16,7 +16,7 @@ use super::images::{KIND_CURRENT, KIND_DESIRED, KIND_ERROR, ws_frame};
 use super::protocol::{ClientMessage, ServerMessage, Topic};
 use axum::extract::State;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
-use axum::response::Response;
+use axum::response::{IntoResponse, Response};
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 use tokio::sync::broadcast::error::RecvError;
@@ -43,7 +43,18 @@ impl Subs {
     }
 }
 
-pub async fn upgrade(State(st): State<AppState>, ws: WebSocketUpgrade) -> Response {
+pub async fn upgrade(
+    State(st): State<AppState>,
+    ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
+) -> Response {
+    let ws = match ws {
+        Ok(ws) => ws,
+        // Not a WebSocket handshake: the same JSON error as every other route.
+        Err(e) => {
+            return super::api::ApiError::new(e.status(), format!("a WebSocket upgrade is expected: {e}"))
+                .into_response();
+        }
+    };
     ws.max_message_size(64 * 1024).max_frame_size(64 * 1024).on_upgrade(move |socket| client(socket, st))
 }
 
