@@ -212,7 +212,11 @@ fn serve(
         _ => None,
     };
     let (stage, camera) = photoservo::devices::build(&cfg, texture)?;
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .on_thread_start(photoservo::server::yield_to_the_loop)
+        .enable_all()
+        .build()?;
     rt.block_on(photoservo::server::serve(cfg, stage, camera, static_dir))
 }
 

@@ -26,6 +26,10 @@ pub struct EncodedFrames {
     pub current: Arc<Vec<u8>>,
     pub error: Option<Arc<Vec<u8>>>,
     pub error_scale: f32,
+    /// The WebSocket frames of both, built once and shared by every client (a clone is a
+    /// reference count).
+    pub current_ws: axum::body::Bytes,
+    pub error_ws: Option<axum::body::Bytes>,
 }
 
 pub const KIND_CURRENT: u8 = 1;
@@ -160,6 +164,8 @@ impl ImageSlot {
             } else {
                 (None, 0.0)
             };
+            let current_ws = ws_frame(KIND_CURRENT, seq, run_id, iteration, 0.0, &current).into();
+            let error_ws = error.as_ref().map(|e| ws_frame(KIND_ERROR, seq, run_id, iteration, error_scale, e).into());
             self.latest.send_replace(Some(Arc::new(EncodedFrames {
                 seq,
                 run_id,
@@ -167,6 +173,8 @@ impl ImageSlot {
                 current,
                 error,
                 error_scale,
+                current_ws,
+                error_ws,
             })));
         }
     }

@@ -63,6 +63,18 @@ pub struct AppState {
     pub static_dir: PathBuf,
 }
 
+/// Lowers the calling thread's scheduling priority (nice +10, which needs no privilege; on
+/// Linux nice is per thread): HTTP, WebSocket streaming, PNG encoding and the store yield the
+/// CPU to the control thread, which keeps the default, so that watchers cannot slow the loop.
+pub fn yield_to_the_loop() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: plain system calls on the calling thread's own id.
+    unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        libc::setpriority(libc::PRIO_PROCESS, tid, 10);
+    }
+}
+
 /// Compares in time independent of where the strings differ.
 pub fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     let mut diff = (a.len() ^ b.len()) as u8;
@@ -258,15 +270,19 @@ pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static
     let record_health = store::RecordHealth::default();
     let store_thread = {
         let (events, health) = (events.clone(), record_health.clone());
-        std::thread::Builder::new()
-            .name("photoservo-store".into())
-            .spawn(move || store::writer(conn, store_rx, events, health))?
+        std::thread::Builder::new().name("photoservo-store".into()).spawn(move || {
+            yield_to_the_loop();
+            store::writer(conn, store_rx, events, health)
+        })?
     };
     let (w, h) = camera.size();
     let images = ImageSlot::new(w, h);
     {
         let images = images.clone();
-        std::thread::Builder::new().name("photoservo-images".into()).spawn(move || images.run_encoder())?;
+        std::thread::Builder::new().name("photoservo-images".into()).spawn(move || {
+            yield_to_the_loop();
+            images.run_encoder()
+        })?;
     }
     let metrics = Arc::new(Metrics::default());
     let (state_tx, state_rx) = watch::channel(StateSnapshot::default());

@@ -12,7 +12,7 @@
 //! nothing for 10 s is dropped.
 
 use super::AppState;
-use super::images::{KIND_CURRENT, KIND_DESIRED, KIND_ERROR, ws_frame};
+use super::images::{KIND_DESIRED, ws_frame};
 use super::protocol::{ClientMessage, ServerMessage, Topic};
 use axum::extract::State;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
@@ -118,11 +118,11 @@ async fn client(mut socket: WebSocket, st: AppState) {
                         }
                     }
                     if ok {
-                        ok = send(&mut socket, Message::Binary(ws_frame(KIND_CURRENT, f.seq, f.run_id, f.iteration, 0.0, &f.current).into())).await;
+                        ok = send(&mut socket, Message::Binary(f.current_ws.clone())).await;
                     }
                     if ok {
-                        if let Some(e) = &f.error {
-                            ok = send(&mut socket, Message::Binary(ws_frame(KIND_ERROR, f.seq, f.run_id, f.iteration, f.error_scale, e).into())).await;
+                        if let Some(e) = &f.error_ws {
+                            ok = send(&mut socket, Message::Binary(e.clone())).await;
                         }
                     }
                 }
