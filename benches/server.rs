@@ -1,4 +1,4 @@
-//! Server benchmarks (issue 3): servo iterations per second with 0 and with 20 WebSocket
+//! Server benchmarks (issues 3, 7): servo iterations per second with 0, 20 and 50 WebSocket
 //! clients, telemetry latency from the end of an iteration to receipt by a client on loopback
 //! (p50, p99), and resident memory over 10,000 iterations.
 //!
@@ -45,7 +45,8 @@ fn percentile(v: &mut [f64], p: f64) -> f64 {
 async fn measure(clients: usize, iterations: usize) -> (f64, f64, f64, u64, u64) {
     let dir = std::env::temp_dir().join(format!("photoservo-bench-{}-{clients}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let text = "[lab.sensor]\nnoise_sigma = 1.0\nrealtime = false\n[servo]\ndesired_frames = 2\n";
+    // One frame per iteration throughout, so that the loop's own cost is what is measured.
+    let text = "[lab.sensor]\nnoise_sigma = 1.0\nrealtime = false\n[servo]\ndesired_frames = 2\nframes_fine = 1\n";
     let mut sf = ServeFile::parse(text).unwrap();
     sf.data_dir = Some(dir.clone());
     let cfg = sf.resolve(std::path::Path::new("."), None).unwrap();
@@ -112,7 +113,7 @@ async fn measure(clients: usize, iterations: usize) -> (f64, f64, f64, u64, u64)
 fn main() {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     let n: usize = std::env::var("PHOTOSERVO_BENCH_ITERATIONS").ok().and_then(|v| v.parse().ok()).unwrap_or(10_000);
-    for clients in [0usize, 20] {
+    for clients in [0usize, 20, 50] {
         let (rate, p50, p99, rss1, rss2) = rt.block_on(measure(clients, n));
         println!(
             "clients {clients:2}: {rate:7.1} iterations/s over {n} iterations; telemetry latency p50 {p50:.3} ms, p99 {p99:.3} ms; RSS {rss1} KiB at 10%, {rss2} KiB at the end"

@@ -123,9 +123,30 @@ fn bench(c: &mut Criterion) {
     }
 }
 
+/// The default method at full resolution near the goal: mean matrix, Gauss-Newton, photometric
+/// model and robust weights on (what each fine iteration of a default run costs).
+fn bench_default(c: &mut Criterion) {
+    let g = geometry();
+    let tex = texture();
+    let cam = g.camera;
+    let q = Pose { x: 2e-6, y: -1e-6, rz: 0.0002, ..Pose::ZERO };
+    let mut des = ImageF32::new(512, 512);
+    render(&cam, &g.camera_from_specimen(&Pose::ZERO), &tex, 60.0, &mut des);
+    let mut cur = ImageF32::new(512, 512);
+    let params =
+        ServoParams { law: Law::GaussNewton, lambda: 1.0, photometric: true, robust: true, ..params(MatrixAt::Mean) };
+    let mut servo = Servo::new(params, g, &des, Pose::ZERO);
+    c.bench_function("render + step, default method (mean, photometric, robust)", |b| {
+        b.iter(|| {
+            render(&cam, &g.camera_from_specimen(black_box(&q)), &tex, 60.0, &mut cur);
+            servo.step(&cur, &q)
+        })
+    });
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(2));
-    targets = bench
+    targets = bench, bench_default
 }
 criterion_main!(benches);

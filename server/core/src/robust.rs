@@ -27,16 +27,22 @@ pub const REJECT_REACH: usize = 2;
 pub struct RobustWeights {
     sqrt_w: ImageF32,
     mad: Vec<f32>,
+    /// Row-dilated rejections, for [`dilate_rejections`].
+    near: Vec<u8>,
 }
 
 impl RobustWeights {
     pub fn new(width: usize, height: usize, roi: &Roi) -> Self {
-        RobustWeights { sqrt_w: ImageF32::new(width, height), mad: Vec::with_capacity(roi.count() / MAD_STRIDE + 1) }
+        RobustWeights {
+            sqrt_w: ImageF32::new(width, height),
+            mad: Vec::with_capacity(roi.count() / MAD_STRIDE + 1),
+            near: vec![0; width * (height + 1)],
+        }
     }
 
     /// No buffers, for a servo without robust weights.
     pub fn none() -> Self {
-        RobustWeights { sqrt_w: ImageF32::new(0, 0), mad: Vec::new() }
+        RobustWeights { sqrt_w: ImageF32::new(0, 0), mad: Vec::new(), near: Vec::new() }
     }
 
     /// sqrt(w) per pixel for the residual `cur − des` (see the module doc); `reference` is the
@@ -76,43 +82,50 @@ impl RobustWeights {
             *o = if r.abs() < 1.0 && ok(a) && ok(d) { 1.0 - r * r } else { 0.0 };
         }
         if dilate {
-            dilate_rejections(&mut self.sqrt_w);
+            dilate_rejections(&mut self.sqrt_w, &mut self.near);
         }
         &self.sqrt_w
     }
 }
 
-/// Sets to zero every weight within [`REJECT_REACH`] pixels (a square) of a zero weight, in
-/// place: a row pass then a column pass, each marking new zeros with a negative sentinel so
-/// that only the pass's own sources spread.
-pub fn dilate_rejections(w: &mut ImageF32) {
+/// Sets to zero every weight within [`REJECT_REACH`] pixels (a square) of a zero weight:
+/// `near` (the caller's: one byte per pixel and one more row) first marks, row by row, the
+/// pixels within reach of a zero along their row (a forward and a backward scan); a pixel is
+/// then rejected when any row within reach above or below marks it (the rows OR-ed into the
+/// spare row). Plain loops over rows, no allocation; nothing to do without a zero.
+pub fn dilate_rejections(w: &mut ImageF32, near: &mut [u8]) {
     let (width, height) = (w.width, w.height);
-    let mark = |data: &mut [f32], at: &dyn Fn(usize) -> usize, len: usize, source: &dyn Fn(f32) -> bool, m: f32| {
-        let mut last: Option<usize> = None;
-        for i in 0..len {
-            if source(data[at(i)]) {
-                last = Some(i);
-            } else if last.is_some_and(|l| i - l <= REJECT_REACH) {
-                data[at(i)] = m;
-            }
+    assert_eq!(near.len(), width * (height + 1), "mask size: the image's rows and one more");
+    let r = REJECT_REACH;
+    let (rows, acc) = near.split_at_mut(width * height);
+    let mut any = false;
+    for (row, m) in w.data.chunks_exact(width).zip(rows.chunks_exact_mut(width)) {
+        let mut since = usize::MAX / 2;
+        for (x, o) in row.iter().zip(m.iter_mut()) {
+            since = if *x == 0.0 { 0 } else { since + 1 };
+            *o = (since <= r) as u8;
         }
-        let mut next: Option<usize> = None;
-        for i in (0..len).rev() {
-            if source(data[at(i)]) {
-                next = Some(i);
-            } else if data[at(i)] > 0.0 && next.is_some_and(|n| n - i <= REJECT_REACH) {
-                data[at(i)] = m;
-            }
+        let mut since = usize::MAX / 2;
+        for (x, o) in row.iter().zip(m.iter_mut()).rev() {
+            since = if *x == 0.0 { 0 } else { since + 1 };
+            *o |= (since <= r) as u8;
+            any |= since == 0;
         }
-    };
+    }
+    if !any {
+        return;
+    }
     for v in 0..height {
-        mark(&mut w.data, &|i| v * width + i, width, &|x| x == 0.0, -1.0);
-    }
-    for u in 0..width {
-        mark(&mut w.data, &|j| j * width + u, height, &|x| x == 0.0 || x == -1.0, -2.0);
-    }
-    for x in w.data.iter_mut() {
-        *x = x.max(0.0);
+        let (lo, hi) = (v.saturating_sub(r), (v + r).min(height - 1));
+        acc.copy_from_slice(&rows[lo * width..(lo + 1) * width]);
+        for j in lo + 1..=hi {
+            for (a, &m) in acc.iter_mut().zip(&rows[j * width..(j + 1) * width]) {
+                *a |= m;
+            }
+        }
+        for (x, &a) in w.data[v * width..(v + 1) * width].iter_mut().zip(acc.iter()) {
+            *x = if a != 0 { 0.0 } else { *x };
+        }
     }
 }
 
@@ -130,7 +143,7 @@ mod tests {
             img.data[v * w + u] = 0.0;
         }
         let orig = img.clone();
-        dilate_rejections(&mut img);
+        dilate_rejections(&mut img, &mut vec![0; w * (h + 1)]);
         let r = REJECT_REACH as i64;
         for v in 0..h as i64 {
             for u in 0..w as i64 {

@@ -323,6 +323,7 @@ impl Servo {
             }
             MatrixAt::Current => {
                 gradient(cur, &mut lev.gx, &mut lev.gy);
+                // Weights again, on the residual of the refitted light.
                 let w = if self.params.robust {
                     Some(lev.weights.compute(cur, des, &lev.des, &lev.roi, active == 0))
                 } else {
@@ -336,6 +337,7 @@ impl Servo {
                 }
                 gradient(&lev.work, &mut lev.gx, &mut lev.gy);
                 let depth = self.desired_depth;
+                // Weights again, on the residual of the refitted light.
                 let w = if self.params.robust {
                     Some(lev.weights.compute(cur, des, &lev.des, &lev.roi, active == 0))
                 } else {
