@@ -27,8 +27,9 @@ pub const REJECT_REACH: usize = 2;
 pub struct RobustWeights {
     sqrt_w: ImageF32,
     mad: Vec<f32>,
-    /// Row-dilated rejections, for [`dilate_rejections`].
+    /// Row-dilated rejections and rows holding one, for [`dilate_rejections`].
     near: Vec<u8>,
+    has: Vec<bool>,
 }
 
 impl RobustWeights {
@@ -37,12 +38,13 @@ impl RobustWeights {
             sqrt_w: ImageF32::new(width, height),
             mad: Vec::with_capacity(roi.count() / MAD_STRIDE + 1),
             near: vec![0; width * (height + 1)],
+            has: vec![false; height],
         }
     }
 
     /// No buffers, for a servo without robust weights.
     pub fn none() -> Self {
-        RobustWeights { sqrt_w: ImageF32::new(0, 0), mad: Vec::new(), near: Vec::new() }
+        RobustWeights { sqrt_w: ImageF32::new(0, 0), mad: Vec::new(), near: Vec::new(), has: Vec::new() }
     }
 
     /// sqrt(w) per pixel for the residual `cur − des` (see the module doc); `reference` is the
@@ -82,24 +84,29 @@ impl RobustWeights {
             *o = if r.abs() < 1.0 && ok(a) && ok(d) { 1.0 - r * r } else { 0.0 };
         }
         if dilate {
-            dilate_rejections(&mut self.sqrt_w, &mut self.near);
+            dilate_rejections(&mut self.sqrt_w, &mut self.near, &mut self.has);
         }
         &self.sqrt_w
     }
 }
 
-/// Sets to zero every weight within [`REJECT_REACH`] pixels (a square) of a zero weight:
-/// `near` (the caller's: one byte per pixel and one more row) first marks, row by row, the
-/// pixels within reach of a zero along their row (a forward and a backward scan); a pixel is
-/// then rejected when any row within reach above or below marks it (the rows OR-ed into the
-/// spare row). Plain loops over rows, no allocation; nothing to do without a zero.
-pub fn dilate_rejections(w: &mut ImageF32, near: &mut [u8]) {
+/// Sets to zero every weight within [`REJECT_REACH`] pixels (a square) of a zero weight, with
+/// the caller's buffers: `near`, one byte per pixel and one more row, and `has`, one flag per row.
+/// Rows with a zero are marked first, pixel by pixel within reach of a zero along the row (a
+/// forward and a backward scan); a pixel is then rejected when any marked row within reach above
+/// or below marks it (those rows OR-ed into the spare row). Rows far from every zero are not
+/// touched, so a clean image costs one pass. No allocation.
+pub fn dilate_rejections(w: &mut ImageF32, near: &mut [u8], has: &mut [bool]) {
     let (width, height) = (w.width, w.height);
     assert_eq!(near.len(), width * (height + 1), "mask size: the image's rows and one more");
+    assert_eq!(has.len(), height, "one flag per row");
     let r = REJECT_REACH;
     let (rows, acc) = near.split_at_mut(width * height);
-    let mut any = false;
-    for (row, m) in w.data.chunks_exact(width).zip(rows.chunks_exact_mut(width)) {
+    for ((row, m), h) in w.data.chunks_exact(width).zip(rows.chunks_exact_mut(width)).zip(has.iter_mut()) {
+        *h = row.contains(&0.0);
+        if !*h {
+            continue;
+        }
         let mut since = usize::MAX / 2;
         for (x, o) in row.iter().zip(m.iter_mut()) {
             since = if *x == 0.0 { 0 } else { since + 1 };
@@ -109,16 +116,15 @@ pub fn dilate_rejections(w: &mut ImageF32, near: &mut [u8]) {
         for (x, o) in row.iter().zip(m.iter_mut()).rev() {
             since = if *x == 0.0 { 0 } else { since + 1 };
             *o |= (since <= r) as u8;
-            any |= since == 0;
         }
-    }
-    if !any {
-        return;
     }
     for v in 0..height {
         let (lo, hi) = (v.saturating_sub(r), (v + r).min(height - 1));
-        acc.copy_from_slice(&rows[lo * width..(lo + 1) * width]);
-        for j in lo + 1..=hi {
+        if !has[lo..=hi].contains(&true) {
+            continue;
+        }
+        acc.fill(0);
+        for j in (lo..=hi).filter(|&j| has[j]) {
             for (a, &m) in acc.iter_mut().zip(&rows[j * width..(j + 1) * width]) {
                 *a |= m;
             }
@@ -143,7 +149,7 @@ mod tests {
             img.data[v * w + u] = 0.0;
         }
         let orig = img.clone();
-        dilate_rejections(&mut img, &mut vec![0; w * (h + 1)]);
+        dilate_rejections(&mut img, &mut vec![0; w * (h + 1)], &mut vec![false; h]);
         let r = REJECT_REACH as i64;
         for v in 0..h as i64 {
             for u in 0..w as i64 {

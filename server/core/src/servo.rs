@@ -269,7 +269,9 @@ impl Servo {
     /// One iteration: `current` is the processed current image, `q` the believed stage pose.
     pub fn step(&mut self, current: &ImageF32, q: &Pose) -> StepReport {
         assert!(current.same_size(&self.levels[0].des), "current image size");
-        let deepest = self.active.max(self.global.as_ref().map_or(0, |g| g.1));
+        // The global step's level only while global steps remain.
+        let global_level = if self.global_left > 0 { self.global.as_ref().map_or(0, |g| g.1) } else { 0 };
+        let deepest = self.active.max(global_level);
         for l in 1..=deepest {
             let (fine, coarse) = self.levels.split_at_mut(l);
             let lev = &mut coarse[0];
