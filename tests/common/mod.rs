@@ -37,12 +37,17 @@ impl Drop for TempDir {
     }
 }
 
-/// An in-process lab from a config file under tests/configs, with `extra` TOML appended.
-pub fn lab(config: &str, extra: &str, data: &Path) -> Lab {
+/// A config file under tests/configs with `extra` TOML appended, its records in `data`.
+pub fn serve_config(config: &str, extra: &str, data: &Path) -> photoservo::config::Serve {
     let text = std::fs::read_to_string(root().join("tests/configs").join(config)).unwrap() + "\n" + extra;
     let mut sf = ServeFile::parse(&text).unwrap();
     sf.data_dir = Some(data.to_path_buf());
-    let cfg = sf.resolve(&root(), None).unwrap();
+    sf.resolve(&root(), None).unwrap()
+}
+
+/// An in-process lab from a config file under tests/configs, with `extra` TOML appended.
+pub fn lab(config: &str, extra: &str, data: &Path) -> Lab {
+    let cfg = serve_config(config, extra, data);
     let tex = Arc::new(photoservo::sim::texture(&cfg.lab).unwrap());
     let (stage, cam) = photoservo::sim::devices(&cfg.lab, tex, cfg.initial, 7);
     server::start(&cfg, Box::new(stage), Box::new(cam), root().join("static")).unwrap()
@@ -56,32 +61,14 @@ pub struct Server {
 
 impl Server {
     pub fn start(config: &Path, data: &Path, env: &[(&str, &str)]) -> Server {
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_photoservo"));
-        cmd.arg("serve")
-            .arg("--config")
-            .arg(config)
-            .arg("--listen")
-            .arg("127.0.0.1:0")
-            .arg("--data-dir")
-            .arg(data)
-            .current_dir(root())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit());
-        for (k, v) in env {
-            cmd.env(k, v);
-        }
-        let mut child = cmd.spawn().expect("start photoservo serve");
-        let out = child.stdout.take().unwrap();
-        let mut line = String::new();
-        BufReader::new(out).read_line(&mut line).unwrap();
-        let addr =
-            line.trim().rsplit("http://").next().unwrap().parse().unwrap_or_else(|_| panic!("no address in {line:?}"));
-        Server { child, addr }
+        Self::spawn(config, data, env, None)
     }
     /// As [`Server::start`], with the server's stdout (after the address line) and stderr
     /// written to `log`.
     pub fn start_logged(config: &Path, data: &Path, log: &Path) -> Server {
-        let err = std::fs::File::create(log).unwrap();
+        Self::spawn(config, data, &[], Some(log))
+    }
+    fn spawn(config: &Path, data: &Path, env: &[(&str, &str)], log: Option<&Path>) -> Server {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_photoservo"));
         cmd.arg("serve")
             .arg("--config")
@@ -91,20 +78,27 @@ impl Server {
             .arg("--data-dir")
             .arg(data)
             .current_dir(root())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::from(err));
+            .stdout(Stdio::piped());
+        match log {
+            Some(l) => cmd.stderr(Stdio::from(std::fs::File::create(l).unwrap())),
+            None => cmd.stderr(Stdio::inherit()),
+        };
+        for (k, v) in env {
+            cmd.env(k, v);
+        }
         let mut child = cmd.spawn().expect("start photoservo serve");
-        let out = child.stdout.take().unwrap();
-        let mut reader = BufReader::new(out);
+        let mut reader = BufReader::new(child.stdout.take().unwrap());
         let mut line = String::new();
         reader.read_line(&mut line).unwrap();
         let addr =
             line.trim().rsplit("http://").next().unwrap().parse().unwrap_or_else(|_| panic!("no address in {line:?}"));
-        let mut rest = std::fs::OpenOptions::new().append(true).open(log).unwrap();
-        std::io::Write::write_all(&mut rest, line.as_bytes()).unwrap();
-        std::thread::spawn(move || {
-            let _ = std::io::copy(&mut reader, &mut rest);
-        });
+        if let Some(l) = log {
+            let mut rest = std::fs::OpenOptions::new().append(true).open(l).unwrap();
+            std::io::Write::write_all(&mut rest, line.as_bytes()).unwrap();
+            std::thread::spawn(move || {
+                let _ = std::io::copy(&mut reader, &mut rest);
+            });
+        }
         Server { child, addr }
     }
     pub fn kill9(&mut self) {
@@ -247,10 +241,7 @@ impl photoservo_hw::Camera for StallingCamera {
 
 /// An in-process lab whose camera can be stalled.
 pub fn lab_with_stalling_camera(config: &str, extra: &str, data: &Path) -> (Lab, Arc<std::sync::atomic::AtomicBool>) {
-    let text = std::fs::read_to_string(root().join("tests/configs").join(config)).unwrap() + "\n" + extra;
-    let mut sf = ServeFile::parse(&text).unwrap();
-    sf.data_dir = Some(data.to_path_buf());
-    let cfg = sf.resolve(&root(), None).unwrap();
+    let cfg = serve_config(config, extra, data);
     let tex = Arc::new(photoservo::sim::texture(&cfg.lab).unwrap());
     let (stage, cam) = photoservo::sim::devices(&cfg.lab, tex, cfg.initial, 7);
     let stalled = Arc::new(std::sync::atomic::AtomicBool::new(false));
