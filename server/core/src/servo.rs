@@ -9,8 +9,9 @@
 //!    global step replaces the dense law: the best of three hypotheses (no motion, a shift by
 //!    phase correlation, a similarity by Fourier-Mellin, [`crate::fourier_mellin`]) at the
 //!    coarsest level of at most 256 pixels, turned into stage x, y, z, θz;
-//! 2. fits the photometric gain and offset and the robust weights when on; forms the photometric normal equations there ([`crate::feature`]) with the interaction
-//!    matrix at the desired image (constant: L* is stored), at the current image, or at their
+//! 2. fits the photometric gain and offset and the robust weights when on; forms the
+//!    photometric normal equations there ([`crate::feature`]) with the interaction matrix at
+//!    the desired image (constant: L* is stored), at the current image, or at their
 //!    mean (ESM-like: gradient of (I + I*)/2, depth of the desired pose);
 //! 3. maps them to pose space through M(q) = V(camera_from_stage) FJ_n(q) (eq. 4) and solves
 //!    for Δq with the configured law ([`crate::control`]), saturated per axis;
@@ -20,7 +21,7 @@
 
 use crate::camera::{CameraModel, DepthField};
 use crate::control::{self, Law};
-use crate::feature::{DesiredRows, NormalEquations, accumulate, accumulate_weighted};
+use crate::feature::{DesiredRows, NormalEquations, accumulate, accumulate_weighted, interaction_row};
 use crate::filters::{Roi, Scratch, downsample2, gaussian, gradient};
 use crate::fourier_mellin::{FourierMellin, Similarity, centre};
 use crate::image::ImageF32;
@@ -315,6 +316,13 @@ impl Servo {
             }
         }
         let des: &ImageF32 = if photometric { &lev.des_adj } else { &lev.des };
+        // The weights of the normal equations, on the residual after the (refitted) light; the
+        // desired-image matrix takes none.
+        let w = if self.params.robust && self.params.matrix != MatrixAt::Desired {
+            Some(lev.weights.compute(cur, des, &lev.des, &lev.roi, active == 0))
+        } else {
+            None
+        };
         let mut ne = NormalEquations::default();
         match self.params.matrix {
             MatrixAt::Desired => {
@@ -325,12 +333,6 @@ impl Servo {
             }
             MatrixAt::Current => {
                 gradient(cur, &mut lev.gx, &mut lev.gy);
-                // Weights again, on the residual of the refitted light.
-                let w = if self.params.robust {
-                    Some(lev.weights.compute(cur, des, &lev.des, &lev.roi, active == 0))
-                } else {
-                    None
-                };
                 accumulate_weighted(&lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, cur, des, w, &mut ne);
             }
             MatrixAt::Mean => {
@@ -339,12 +341,6 @@ impl Servo {
                 }
                 gradient(&lev.work, &mut lev.gx, &mut lev.gy);
                 let depth = self.desired_depth;
-                // Weights again, on the residual of the refitted light.
-                let w = if self.params.robust {
-                    Some(lev.weights.compute(cur, des, &lev.des, &lev.roi, active == 0))
-                } else {
-                    None
-                };
                 accumulate_weighted(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, cur, des, w, &mut ne);
             }
         }
@@ -401,8 +397,8 @@ impl Servo {
     /// image of p by K L_x(p) (−M(q) Δq) (eq. 10 with the plane's depth at p, eq. 4); Δq is
     /// the least-squares fit over the four axes (θx, θy stay: they barely show globally; z
     /// stays too under parallel projection, where it does not zoom).
-    /// None when no global step remains, the match is not confident, or the image is already
-    /// within a pixel there.
+    /// None when no global step remains or the best hypothesis moves the image by less than a
+    /// pixel there (no motion included, when neither correlation is confident or better).
     fn global_step(&mut self, current: &ImageF32, q: &Pose) -> Option<StepReport> {
         if self.global_left == 0 {
             return None;
@@ -426,14 +422,14 @@ impl Servo {
         let c = centre(lev.cam.width, lev.cam.height);
         let roi = lev.roi;
         let grid = |k: usize, lo: usize, hi: usize| lo as f64 + (hi - 1 - lo) as f64 * k as f64 / 4.0;
-        let mut motion_px = 0f64;
-        for j in 0..5 {
-            for i in 0..5 {
-                let p = (grid(i, roi.x0, roi.x1), grid(j, roi.y0, roi.y1));
-                let t = sim.inverse_apply(c, p);
-                motion_px = motion_px.max(((t.0 - p.0).powi(2) + (t.1 - p.1).powi(2)).sqrt());
-            }
+        // The 5 x 5 points p and where their content belongs, S⁻¹(p).
+        let mut points = [((0.0, 0.0), (0.0, 0.0)); 25];
+        for (n, pt) in points.iter_mut().enumerate() {
+            let p = (grid(n % 5, roi.x0, roi.x1), grid(n / 5, roi.y0, roi.y1));
+            *pt = (p, sim.inverse_apply(c, p));
         }
+        let motion_px =
+            points.iter().map(|(p, t)| ((t.0 - p.0).powi(2) + (t.1 - p.1).powi(2)).sqrt()).fold(0.0, f64::max);
         if motion_px < 1.0 {
             self.global_left = 0;
             return None;
@@ -447,33 +443,32 @@ impl Servo {
         let zoom = cam.projection == crate::camera::Projection::Perspective;
         let mut h = Matrix6::zeros();
         let mut b = Vector6::zeros();
-        for j in 0..5 {
-            for i in 0..5 {
-                let p = (grid(i, roi.x0, roi.x1), grid(j, roi.y0, roi.y1));
-                let t = sim.inverse_apply(c, p);
-                let (x, y) = cam.normalized(p.0, p.1);
-                let (lx, ly) = point_rows(cam.projection, x, y, depth.at(x, y));
-                // Image motion (pixels of level g) per unit of each stage axis: K L_x (−M e_k).
-                let mut a = [[0f64; 6]; 2];
-                for (ax, col) in m.column_iter().enumerate() {
-                    if ax == 3 || ax == 4 || (ax == 2 && !zoom) {
-                        continue;
-                    }
-                    let (mut ux, mut uy) = (0.0, 0.0);
-                    for r in 0..6 {
-                        ux -= lx[r] * col[r];
-                        uy -= ly[r] * col[r];
-                    }
-                    a[0][ax] = k.px * ux;
-                    a[1][ax] = k.py * uy;
+        for (p, t) in &points {
+            let (x, y) = cam.normalized(p.0, p.1);
+            // L_x and L_y of eq. 10 are −L_I for a unit gradient along x and along y (eq. 13).
+            let (dz, proj) = (depth.at(x, y), cam.projection);
+            let lx = interaction_row(proj, 1.0, 0.0, x, y, dz).map(|v| -v);
+            let ly = interaction_row(proj, 0.0, 1.0, x, y, dz).map(|v| -v);
+            // Image motion (pixels of level g) per unit of each stage axis: K L_x (−M e_k).
+            let mut a = [[0f64; 6]; 2];
+            for (ax, col) in m.column_iter().enumerate() {
+                if ax == 3 || ax == 4 || (ax == 2 && !zoom) {
+                    continue;
                 }
-                let want = [t.0 - p.0, t.1 - p.1];
-                for r in 0..2 {
-                    for u in 0..6 {
-                        b[u] += a[r][u] * want[r];
-                        for v in 0..6 {
-                            h[(u, v)] += a[r][u] * a[r][v];
-                        }
+                let (mut ux, mut uy) = (0.0, 0.0);
+                for r in 0..6 {
+                    ux -= lx[r] * col[r];
+                    uy -= ly[r] * col[r];
+                }
+                a[0][ax] = k.px * ux;
+                a[1][ax] = k.py * uy;
+            }
+            let want = [t.0 - p.0, t.1 - p.1];
+            for r in 0..2 {
+                for u in 0..6 {
+                    b[u] += a[r][u] * want[r];
+                    for v in 0..6 {
+                        h[(u, v)] += a[r][u] * a[r][v];
                     }
                 }
             }
@@ -487,19 +482,6 @@ impl Servo {
 
 /// Peak-to-mean ratio below which a global correlation is not trusted (noise gives about 1).
 const GLOBAL_MIN_CONFIDENCE: f64 = 4.0;
-
-/// The rows L_x, L_y of eq. 10 for an image point (camera-velocity convention): under
-/// perspective with `depth` = 1/Z, L_x = (−1/Z, 0, x/Z, xy, −(1 + x²), y),
-/// L_y = (0, −1/Z, y/Z, 1 + y², −xy, −x); under parallel projection with `depth` = Z,
-/// L_x = (−1, 0, 0, 0, −Z, y), L_y = (0, −1, 0, Z, 0, −x).
-fn point_rows(projection: crate::camera::Projection, x: f64, y: f64, depth: f64) -> ([f64; 6], [f64; 6]) {
-    match projection {
-        crate::camera::Projection::Perspective => {
-            ([-depth, 0.0, x * depth, x * y, -(1.0 + x * x), y], [0.0, -depth, y * depth, 1.0 + y * y, -x * y, -x])
-        }
-        crate::camera::Projection::Parallel => ([-1.0, 0.0, 0.0, 0.0, -depth, y], [0.0, -1.0, 0.0, depth, 0.0, -x]),
-    }
-}
 
 fn depth_field(geometry: &Geometry, params: &ServoParams, q: &Pose) -> DepthField {
     let plane = geometry.camera.depth_field(&geometry.camera_from_specimen(q));

@@ -59,7 +59,7 @@ pub type RecordHealth = Arc<std::sync::Mutex<Option<String>>>;
 pub fn check_free_space(data_dir: &Path, min_free_bytes: u64) -> Result<(), String> {
     match free_bytes(data_dir) {
         Some(free) if free < min_free_bytes => Err(format!(
-            "the data directory {} has {:.1} MB free, less than the {:.0} MB a run needs (min_free_mb):              free some space first",
+            "the data directory {} has {:.1} MB free, less than the {:.0} MB a run needs (min_free_mb): free some space first",
             data_dir.display(),
             free as f64 / 1e6,
             min_free_bytes as f64 / 1e6
