@@ -20,8 +20,8 @@ fn bearer(t: &str) -> String {
     format!("Bearer {t}")
 }
 
-/// The viewer reads everything and moves nothing; the operator does both; no token gets 401,
-/// /metrics included.
+/// The viewer reads everything and moves nothing (the halt, which only stops, is allowed: see
+/// `hardening.rs`); the operator does both; no token gets 401, /metrics included.
 #[tokio::test]
 async fn viewer_token_is_read_only_and_operator_token_moves_the_stage() {
     let d = TempDir::new("sec-roles");
@@ -43,7 +43,6 @@ async fn viewer_token_is_read_only_and_operator_token_moves_the_stage() {
     }
     for (path, body) in [
         ("/api/stage/move", mv.clone()),
-        ("/api/stage/halt", vec![]),
         ("/api/desired", b"{}".to_vec()),
         ("/api/runs", b"{}".to_vec()),
         ("/api/noise-map", br#"{"frames": 2}"#.to_vec()),

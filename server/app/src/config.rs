@@ -72,6 +72,14 @@ impl PoseUmDeg {
         }
         Ok(())
     }
+    /// Per-axis magnitudes: each in [`r::AXIS_UM`] or [`r::AXIS_DEG`].
+    fn check_magnitudes(&self, field: &str) -> Result<(), ConfigError> {
+        for (i, v) in self.to_array().iter().enumerate() {
+            let range = if i < 3 { r::AXIS_UM } else { r::AXIS_DEG };
+            range.check(*v, &format!("{field}.{}", Self::FIELDS[i]))?;
+        }
+        Ok(())
+    }
 }
 
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -177,36 +185,47 @@ pub struct ServoConfig {
     pub matrix: Option<String>,
     pub lambda: Option<f64>,
     /// Frames averaged per current image (n, eq. 16) and for the desired image (n*).
+    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
     pub frames: Option<u32>,
+    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
     pub desired_frames: Option<u32>,
     /// Frames averaged per current image once the predicted image motion is under a pixel at
     /// full resolution: few frames far from the goal, more near it.
+    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
     pub frames_fine: Option<u32>,
     /// Median window w (odd, 3..9; 0 or 1 = off).
+    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
     pub median_window: Option<usize>,
     /// Gaussian filter σ, pixels (0 = off).
     pub gaussian_sigma: Option<f64>,
+    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
     pub pyramid_levels: Option<usize>,
     pub level_switch_px: Option<f64>,
+    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
     pub level_max_iterations: Option<usize>,
     /// Gaussian σ applied at the coarse pyramid levels, in their pixels (0 = none).
     pub coarse_blur_sigma: Option<f64>,
     /// Global first steps (x, y from phase correlation) before the dense law (2 / 0).
+    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
     pub global_steps: Option<usize>,
     /// Fit gain and offset of the illumination at each iteration (true / false).
     pub photometric: Option<bool>,
     /// Robust weights against dust and glints (true / false).
     pub robust: Option<bool>,
+    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
     pub border_px: Option<usize>,
     /// "plane" or "constant".
     pub depth: Option<String>,
     pub max_step: Option<PoseUmDeg>,
+    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
     pub max_iterations: Option<usize>,
     pub step_threshold: Option<PoseUmDeg>,
     pub bound_factor: Option<f64>,
+    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
     pub consecutive: Option<usize>,
     /// Image error RMS per pixel below which the run stops.
     pub cost_threshold: Option<f64>,
+    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
     pub rising_iterations: Option<usize>,
     pub allowed_box: Option<PoseUmDeg>,
     /// Per-frame noise σ assumed by the precision bound (default: the simulated sensor's σ with
@@ -216,8 +235,8 @@ pub struct ServoConfig {
     pub period_s: Option<f64>,
 }
 
-/// The most frames averaged for one image.
-pub const MAX_FRAMES: u32 = 1000;
+pub use crate::ranges::MAX_FRAMES;
+use crate::ranges::{self as r, Range};
 
 /// The validated servo settings.
 #[derive(Clone, Debug, PartialEq)]
@@ -260,23 +279,34 @@ impl Method {
     }
 }
 
-/// A median window: odd, 3 to 9, or 0 (or 1) for none.
+/// A median window: odd, 3 to 9, or 0 (or 1) for none ([`r::MEDIAN_WINDOW`]).
 pub fn median_window(w: usize, field: &str) -> Result<Option<usize>, ConfigError> {
     match w {
         0 | 1 => Ok(None),
         w if w % 2 == 1 && (3..=9).contains(&w) => Ok(Some(w)),
-        w => err(field, format!("must be odd, from 3 to 9, or 0 for none (got {w})")),
+        w => err(field, format!("must be {} (got {w})", r::MEDIAN_WINDOW.describe())),
     }
 }
 
-/// A Gaussian filter σ in pixels: (0, 10], or 0 for none.
+/// A Gaussian filter σ in pixels: (0, 10], or 0 for none ([`r::GAUSSIAN_SIGMA`]).
 pub fn gaussian_sigma(s: f64, field: &str) -> Result<Option<f64>, ConfigError> {
-    if s == 0.0 {
-        Ok(None)
-    } else if s.is_finite() && s > 0.0 && s <= 10.0 {
-        Ok(Some(s))
-    } else {
-        err(field, format!("must be in (0, 10] pixels, or 0 for none (got {s})"))
+    let s = r::GAUSSIAN_SIGMA.check(s, field)?;
+    Ok((s > 0.0).then_some(s))
+}
+
+/// An optional real field: the default when absent, else checked against its range.
+fn real(v: Option<f64>, default: f64, range: Range, field: &str) -> Result<f64, ConfigError> {
+    match v {
+        Some(x) => range.check(x, field),
+        None => Ok(default),
+    }
+}
+
+/// An optional integer field: the default when absent, else checked against its range.
+fn int(v: Option<usize>, default: usize, range: Range, field: &str) -> Result<usize, ConfigError> {
+    match v {
+        Some(x) => range.check_usize(x, field),
+        None => Ok(default),
     }
 }
 
@@ -315,7 +345,7 @@ impl ServoConfig {
         let f = |name: &str| format!("{prefix}{name}");
         let seed = method == Method::Seed;
         let law_name = self.law.clone().unwrap_or(if seed { "lm" } else { "gn" }.into());
-        let mu = nonneg(self.mu.unwrap_or(if seed { 1e-3 } else { 1e-4 }), &f("mu"))?;
+        let mu = real(self.mu, if seed { 1e-3 } else { 1e-4 }, r::MU, &f("mu"))?;
         let adaptive = self.mu_adaptive.unwrap_or(false);
         let law = match law_name.as_str() {
             "gn" => Law::GaussNewton,
@@ -342,47 +372,35 @@ impl ServoConfig {
                 return err(&f("depth"), format!("unknown depth {other:?} (expected plane or constant)"));
             }
         };
-        let lambda = positive(self.lambda.unwrap_or(if seed { 0.1 } else { 1.0 }), &f("lambda"))?;
-        let frames = self.frames.unwrap_or(1);
-        if frames == 0 {
-            return err(&f("frames"), "must be at least 1");
-        }
-        if frames > MAX_FRAMES {
-            return err(&f("frames"), format!("must be at most {MAX_FRAMES}"));
-        }
+        let lambda = real(self.lambda, if seed { 0.1 } else { 1.0 }, r::LAMBDA, &f("lambda"))?;
+        let frames = r::FRAMES.check_int(self.frames.unwrap_or(1), &f("frames"))?;
         // The desired image is taken once: average it well. Near the goal the noise decides the
         // accuracy: average more there (the seed's law keeps one n throughout).
-        let desired_frames = self.desired_frames.unwrap_or(if seed { frames } else { frames.max(8) });
-        if !(1..=MAX_FRAMES).contains(&desired_frames) {
-            return err(&f("desired_frames"), format!("must be 1 to {MAX_FRAMES}"));
-        }
-        let frames_fine = self.frames_fine.unwrap_or(if seed { frames } else { frames.max(4) });
-        if !(1..=MAX_FRAMES).contains(&frames_fine) {
-            return err(&f("frames_fine"), format!("must be 1 to {MAX_FRAMES}"));
-        }
+        let desired_frames = r::DESIRED_FRAMES.check_int(
+            self.desired_frames.unwrap_or(if seed { frames } else { frames.max(8) }),
+            &f("desired_frames"),
+        )?;
+        let frames_fine = r::FRAMES_FINE
+            .check_int(self.frames_fine.unwrap_or(if seed { frames } else { frames.max(4) }), &f("frames_fine"))?;
         let median_window = median_window(self.median_window.unwrap_or(if seed { 3 } else { 0 }), &f("median_window"))?;
         let gaussian_sigma = gaussian_sigma(self.gaussian_sigma.unwrap_or(0.0), &f("gaussian_sigma"))?;
-        let pyramid_levels = self.pyramid_levels.unwrap_or(if seed { 1 } else { 4 });
-        if !(1..=6).contains(&pyramid_levels) {
-            return err(&f("pyramid_levels"), format!("must be 1 to 6 (got {pyramid_levels})"));
-        }
+        let pyramid_levels =
+            int(self.pyramid_levels, if seed { 1 } else { 4 }, r::PYRAMID_LEVELS, &f("pyramid_levels"))?;
         let max_step = self.max_step.unwrap_or(PoseUmDeg::from_array([1000.0, 1000.0, 2000.0, 2.0, 2.0, 4.0]));
-        max_step.check_positive(&f("max_step"))?;
+        max_step.check_magnitudes(&f("max_step"))?;
         let step_threshold =
             self.step_threshold.unwrap_or(PoseUmDeg::from_array([0.002, 0.002, 0.02, 0.00005, 0.00005, 0.00002]));
-        step_threshold.check_positive(&f("step_threshold"))?;
+        step_threshold.check_magnitudes(&f("step_threshold"))?;
         let allowed_box = self.allowed_box.unwrap_or(PoseUmDeg::from_array([3000.0, 3000.0, 3000.0, 8.0, 8.0, 15.0]));
-        allowed_box.check_positive(&f("allowed_box"))?;
-        let max_iterations = self.max_iterations.unwrap_or(if seed { 2000 } else { 200 });
-        if max_iterations == 0 {
-            return err(&f("max_iterations"), "must be at least 1");
-        }
+        allowed_box.check_magnitudes(&f("allowed_box"))?;
+        let max_iterations =
+            int(self.max_iterations, if seed { 2000 } else { 200 }, r::MAX_ITERATIONS, &f("max_iterations"))?;
         let cost_threshold = match self.cost_threshold {
-            Some(c) => Some(positive(c, &f("cost_threshold"))?),
+            Some(c) => Some(r::COST_THRESHOLD.check(c, &f("cost_threshold"))?),
             None => None,
         };
         let noise_sigma = match self.noise_sigma {
-            Some(s) => Some(nonneg(s, &f("noise_sigma"))?),
+            Some(s) => Some(r::NOISE_SIGMA.check(s, &f("noise_sigma"))?),
             None => None,
         };
         Ok(ServoSettings {
@@ -393,31 +411,34 @@ impl ServoConfig {
                 lambda,
                 max_step: max_step.to_si(),
                 pyramid_levels,
-                level_switch_px: positive(self.level_switch_px.unwrap_or(0.3), &f("level_switch_px"))?,
-                level_max_iterations: self.level_max_iterations.unwrap_or(6).max(1),
-                coarse_blur_sigma: self::gaussian_sigma(
-                    self.coarse_blur_sigma.unwrap_or(2.0),
-                    &f("coarse_blur_sigma"),
-                )?
-                .unwrap_or(0.0),
-                border: match self.border_px.unwrap_or(8) {
-                    b @ 0..=64 => b,
-                    b => return err(&f("border_px"), format!("must be 0 to 64 pixels (got {b})")),
-                },
-                global_steps: self.global_steps.unwrap_or(if seed { 0 } else { 2 }).min(10),
+                level_switch_px: real(self.level_switch_px, 0.3, r::LEVEL_SWITCH_PX, &f("level_switch_px"))?,
+                level_max_iterations: int(
+                    self.level_max_iterations,
+                    6,
+                    r::LEVEL_MAX_ITERATIONS,
+                    &f("level_max_iterations"),
+                )?,
+                coarse_blur_sigma: real(self.coarse_blur_sigma, 2.0, r::COARSE_BLUR_SIGMA, &f("coarse_blur_sigma"))?,
+                border: int(self.border_px, 8, r::BORDER_PX, &f("border_px"))?,
+                global_steps: int(self.global_steps, if seed { 0 } else { 2 }, r::GLOBAL_STEPS, &f("global_steps"))?,
                 photometric: self.photometric.unwrap_or(!seed),
                 robust: self.robust.unwrap_or(!seed),
                 depth,
             },
             stop: StopCriteria {
                 step_threshold: step_threshold.to_si(),
-                bound_factor: nonneg(self.bound_factor.unwrap_or(2.0), &f("bound_factor"))?,
-                consecutive: self.consecutive.unwrap_or(3).max(1),
+                bound_factor: real(self.bound_factor, 2.0, r::BOUND_FACTOR, &f("bound_factor"))?,
+                consecutive: int(self.consecutive, 3, r::CONSECUTIVE, &f("consecutive"))?,
                 cost_threshold,
                 max_iterations,
             },
             divergence: DivergenceCriteria {
-                rising_iterations: self.rising_iterations.unwrap_or(if seed { 20 } else { 5 }),
+                rising_iterations: int(
+                    self.rising_iterations,
+                    if seed { 20 } else { 5 },
+                    r::RISING_ITERATIONS,
+                    &f("rising_iterations"),
+                )?,
                 rise_tolerance: 0.005,
                 allowed_box: Some(allowed_box.to_si()),
             },
@@ -427,7 +448,7 @@ impl ServoConfig {
             median_window,
             gaussian_sigma,
             noise_sigma,
-            period_s: positive(self.period_s.unwrap_or(0.1), &f("period_s"))?,
+            period_s: real(self.period_s, 0.1, r::PERIOD_S, &f("period_s"))?,
         })
     }
 }
@@ -571,12 +592,12 @@ impl LabConfig {
             Some(Drift {
                 gain_amplitude: gain,
                 offset_amplitude: offset,
-                period_s: positive(s.drift_period_s.unwrap_or(10.0), "lab.sensor.drift_period_s")?,
+                period_s: real(s.drift_period_s, 10.0, r::DRIFT_PERIOD_S, "lab.sensor.drift_period_s")?,
             })
         } else {
             None
         };
-        let fps = positive(s.fps.unwrap_or(30.0), "lab.sensor.fps")?;
+        let fps = real(s.fps, 30.0, r::FPS, "lab.sensor.fps")?;
         let speed = StageSpeed {
             linear_m_s: nonneg(st.speed_mm_s.unwrap_or(0.0), "lab.stage.speed_mm_s")? * 1e-3,
             angular_rad_s: nonneg(st.angular_speed_deg_s.unwrap_or(0.0), "lab.stage.angular_speed_deg_s")?.to_radians(),
@@ -600,7 +621,7 @@ impl LabConfig {
             },
             limits: TravelLimits::table1(),
             speed,
-            settle_timeout_s: positive(st.settle_timeout_s.unwrap_or(10.0), "lab.stage.settle_timeout_s")?,
+            settle_timeout_s: real(st.settle_timeout_s, 10.0, r::SETTLE_TIMEOUT_S, "lab.stage.settle_timeout_s")?,
         })
     }
 }
@@ -672,10 +693,7 @@ impl ScenarioFile {
                 return err(&format!("{name}.{}", PoseUmDeg::FIELDS[i]), e.to_string());
             }
         }
-        let trials = self.trials.unwrap_or(1);
-        if trials == 0 || trials > 100_000 {
-            return err("trials", format!("must be 1 to 100000 (got {trials})"));
-        }
+        let trials = int(self.trials, 1, r::TRIALS, "trials")?;
         let target = self.success.target.unwrap_or(PoseUmDeg::from_array(SEED_FIG5_TARGET));
         target.check_positive("success.target")?;
         Ok(Scenario {
@@ -722,9 +740,13 @@ pub struct AuthConfig {
     /// The operator's bearer token, required on every /api route but health and on /metrics
     /// (or PHOTOSERVO_TOKEN): everything, moving the hardware included.
     pub token: Option<String>,
-    /// A viewer's token (or PHOTOSERVO_VIEWER_TOKEN): read-only routes, /metrics and the
-    /// WebSocket stream; never a move, a capture or a run.
+    /// A viewer's token (or PHOTOSERVO_VIEWER_TOKEN): read-only routes, /metrics, the
+    /// WebSocket stream and the halt; never a move, a capture or a run.
     pub viewer_token: Option<String>,
+    /// Host names the server answers to besides the loopback's (`lab-pc.local`, or with a port,
+    /// `lab-pc.local:8080`). A loopback listener answers only to 127.0.0.1, localhost and [::1]
+    /// and these (against DNS rebinding); another listener, when this is set, only to these.
+    pub allowed_hosts: Vec<String>,
 }
 
 /// HTTP settings of the server.
@@ -823,6 +845,7 @@ pub struct Serve {
     pub token: Option<String>,
     pub viewer_token: Option<String>,
     pub allowed_origins: Vec<String>,
+    pub allowed_hosts: Vec<String>,
     pub image_rate_hz: f64,
     pub stage: StageDevice,
     pub camera: CameraDevice,
@@ -872,6 +895,18 @@ impl ServeFile {
                 );
             }
         }
+        for (i, h) in self.auth.allowed_hosts.iter().enumerate() {
+            let ok = !h.is_empty()
+                && !h.contains("://")
+                && !h.contains('/')
+                && h.bytes().all(|b| b.is_ascii_alphanumeric() || b"-.:[]_".contains(&b));
+            if !ok {
+                return err(
+                    &format!("auth.allowed_hosts[{i}]"),
+                    format!("{h:?} is not a host name like lab-pc.local or lab-pc.local:8080"),
+                );
+            }
+        }
         if !listen.ip().is_loopback() && token.is_none() {
             return err(
                 "listen",
@@ -881,9 +916,17 @@ impl ServeFile {
                 ),
             );
         }
-        let rate = positive(self.stream.image_rate_hz.unwrap_or(10.0), "stream.image_rate_hz")?;
-        if rate > 60.0 {
-            return err("stream.image_rate_hz", "must be at most 60");
+        let rate = real(self.stream.image_rate_hz, 10.0, r::IMAGE_RATE_HZ, "stream.image_rate_hz")?;
+        for (v, field) in [(self.stage.timeout_ms, "stage.timeout_ms"), (self.camera.timeout_ms, "camera.timeout_ms")] {
+            if let Some(ms) = v {
+                r::DEVICE_TIMEOUT_MS.check_int(ms, field)?;
+            }
+        }
+        if let Some(fps) = self.camera.fps {
+            r::FPS.check(fps, "camera.fps")?;
+        }
+        if let Some(mb) = self.min_free_mb {
+            r::MIN_FREE_MB.check_int(mb, "min_free_mb")?;
         }
         let initial = self.initial.unwrap_or_default();
         initial.check_finite("initial")?;
@@ -921,6 +964,7 @@ impl ServeFile {
             token,
             viewer_token,
             allowed_origins: self.http.allowed_origins.clone(),
+            allowed_hosts: self.auth.allowed_hosts.clone(),
             image_rate_hz: rate,
             stage: self.stage.clone(),
             camera: self.camera.clone().resolve_paths(base),

@@ -37,7 +37,10 @@ fn smarpod(cfg: &Serve) -> anyhow::Result<Box<dyn Stage>> {
 }
 
 /// Pivot, pivot mode and speed from the config; referencing if asked and needed.
-fn configure<T: photoservo_hw::transport::LineTransport>(mut d: SmarPod<T>, cfg: &Serve) -> anyhow::Result<SmarPod<T>> {
+fn configure<T: photoservo_hw::transport::LineTransport + 'static>(
+    mut d: SmarPod<T>,
+    cfg: &Serve,
+) -> anyhow::Result<SmarPod<T>> {
     let e = |e: photoservo_hw::StageError| anyhow::anyhow!("stage: {e}");
     let version = d.version().map_err(e)?;
     eprintln!("photoservo: stage: {version}");

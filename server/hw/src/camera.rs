@@ -13,6 +13,9 @@ pub enum CameraError {
     Size { width: usize, height: usize, got_width: usize, got_height: usize },
     #[error("camera: {0}")]
     Other(String),
+    /// The acquisition was abandoned because the operator halted the lab.
+    #[error("acquisition interrupted by a halt")]
+    Interrupted,
 }
 
 /// A grey-level camera delivering 8-bit frames of a fixed size.
@@ -21,6 +24,15 @@ pub trait Camera: Send {
     fn size(&self) -> (usize, usize);
     /// Grabs the next frame into `out`, which has the camera's size.
     fn grab(&mut self, out: &mut ImageU8) -> Result<(), CameraError>;
+}
+
+impl<C: Camera + ?Sized> Camera for Box<C> {
+    fn size(&self) -> (usize, usize) {
+        (**self).size()
+    }
+    fn grab(&mut self, out: &mut ImageU8) -> Result<(), CameraError> {
+        (**self).grab(out)
+    }
 }
 
 /// Err unless `out` is `width` x `height`: the check every camera makes before a grab.

@@ -14,6 +14,8 @@
 //! - [`transport`]: line transports (TCP, serial) for controllers that speak ASCII.
 //! - [`smarpod`]: the SmarAct SmarPod driver (ASCII command set) implementing [`Stage`].
 //! - [`emulator`]: an emulator of that controller (TCP or a pseudo-terminal).
+//! - [`halt`]: the halt latch, and stage and camera wrappers that end any operation once the
+//!   operator halts, from any thread.
 //! - [`tracking`]: a stage wrapper that shares the pose it reads back, so that the simulated
 //!   camera can watch any stage (a real driver and an emulator included).
 //! - [`replay`]: a camera that plays a folder of PNG/PGM frames, once or looped.
@@ -21,6 +23,7 @@
 
 pub mod camera;
 pub mod emulator;
+pub mod halt;
 pub mod replay;
 pub mod rng;
 pub mod sim_camera;

@@ -5,7 +5,7 @@
 //! max(|Δtranslation| / linear speed, |Δangle| / angular speed); a speed of 0 makes moves
 //! instantaneous (headless scenarios). Poses are held at the stage's resolution.
 
-use crate::stage::{LinearMove, MotionState, Stage, StageError, TravelLimits};
+use crate::stage::{Halt, LinearMove, MotionState, Stage, StageError, TravelLimits};
 use photoservo_core::Pose;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -30,6 +30,21 @@ pub struct SimStageHandle {
 impl SimStageHandle {
     pub fn true_pose(&self) -> Pose {
         self.motion.lock().expect("sim stage lock").at(Instant::now()).0
+    }
+}
+
+/// Stops the simulated plate where it is, from any thread.
+struct SimHalt {
+    motion: Arc<Mutex<LinearMove>>,
+    limits: TravelLimits,
+}
+
+impl Halt for SimHalt {
+    fn halt(&self) -> Result<(), StageError> {
+        let mut m = self.motion.lock().unwrap_or_else(|p| p.into_inner());
+        let here = self.limits.quantize(&m.at(Instant::now()).0);
+        *m = LinearMove::hold(here);
+        Ok(())
     }
 }
 
@@ -88,11 +103,10 @@ impl Stage for SimStage {
         Ok(if moving { MotionState::Moving } else { MotionState::Stopped })
     }
     fn stop(&mut self) -> Result<(), StageError> {
-        let now = Instant::now();
-        let mut m = self.motion.lock().expect("sim stage lock");
-        let here = self.limits.quantize(&m.at(now).0);
-        *m = LinearMove::hold(here);
-        Ok(())
+        SimHalt { motion: self.motion.clone(), limits: self.limits }.halt()
+    }
+    fn halt_handle(&self) -> Arc<dyn Halt> {
+        Arc::new(SimHalt { motion: self.motion.clone(), limits: self.limits })
     }
     fn wait_settled(&mut self, timeout: Duration) -> Result<(), StageError> {
         let start = Instant::now();

@@ -14,10 +14,15 @@
 //!
 //! Every request has a timeout; after one, pending input is discarded so that a late reply is
 //! not taken for the next one.
+//!
+//! The transport is shared with the driver's [`Halt`] handle under a lock held for one request
+//! and its reply: a halt from another thread waits at most for the exchange in flight (bounded
+//! by the request timeout), then sends `stop`.
 
-use crate::stage::{MotionState, Stage, StageError, TravelLimits};
+use crate::stage::{Halt, MotionState, Stage, StageError, TravelLimits};
 use crate::transport::{LineTransport, TransportError};
 use photoservo_core::Pose;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// A reply line, classified. Parsing never panics, whatever the bytes.
@@ -104,27 +109,49 @@ pub fn format_pose(q: &Pose) -> String {
 
 /// The driver.
 pub struct SmarPod<T: LineTransport> {
-    transport: T,
+    transport: Arc<Mutex<T>>,
     timeout: Duration,
     limits: TravelLimits,
 }
 
+/// One request line and its reply line, under the transport's lock.
+fn exchange<T: LineTransport>(transport: &Mutex<T>, timeout: Duration, cmd: &str) -> Result<Reply, StageError> {
+    let mut t = transport.lock().unwrap_or_else(|p| p.into_inner());
+    t.send_line(cmd).map_err(|e| transport_error(e, timeout))?;
+    match t.read_line(timeout) {
+        Ok(l) => Ok(parse_reply(&l)),
+        Err(e) => {
+            if matches!(e, TransportError::Timeout(_)) {
+                t.discard_input();
+            }
+            Err(transport_error(e, timeout))
+        }
+    }
+}
+
+/// `stop` from another thread (see the module doc).
+struct SmarPodHalt<T: LineTransport> {
+    transport: Arc<Mutex<T>>,
+    timeout: Duration,
+}
+
+impl<T: LineTransport> Halt for SmarPodHalt<T> {
+    fn halt(&self) -> Result<(), StageError> {
+        match exchange(&self.transport, self.timeout, "stop")? {
+            Reply::Status(0) => Ok(()),
+            Reply::Status(c) => Err(code_error(c)),
+            other => Err(unexpected("stop", &other)),
+        }
+    }
+}
+
 impl<T: LineTransport> SmarPod<T> {
     pub fn new(transport: T, timeout: Duration, limits: TravelLimits) -> Self {
-        SmarPod { transport, timeout, limits }
+        SmarPod { transport: Arc::new(Mutex::new(transport)), timeout, limits }
     }
 
     fn request(&mut self, cmd: &str) -> Result<Reply, StageError> {
-        self.transport.send_line(cmd).map_err(|e| transport_error(e, self.timeout))?;
-        match self.transport.read_line(self.timeout) {
-            Ok(l) => Ok(parse_reply(&l)),
-            Err(e) => {
-                if matches!(e, TransportError::Timeout(_)) {
-                    self.transport.discard_input();
-                }
-                Err(transport_error(e, self.timeout))
-            }
-        }
+        exchange(&self.transport, self.timeout, cmd)
     }
 
     /// A command answered by `!0`.
@@ -205,7 +232,7 @@ fn unexpected(cmd: &str, r: &Reply) -> StageError {
     StageError::Controller { code: -1, text: format!("unexpected reply to {cmd:?}: {r:?}") }
 }
 
-impl<T: LineTransport> Stage for SmarPod<T> {
+impl<T: LineTransport + 'static> Stage for SmarPod<T> {
     fn limits(&self) -> TravelLimits {
         self.limits
     }
@@ -237,6 +264,10 @@ impl<T: LineTransport> Stage for SmarPod<T> {
 
     fn stop(&mut self) -> Result<(), StageError> {
         self.command("stop")
+    }
+
+    fn halt_handle(&self) -> Arc<dyn Halt> {
+        Arc::new(SmarPodHalt { transport: self.transport.clone(), timeout: self.timeout })
     }
 }
 

@@ -2,6 +2,7 @@
 
 use photoservo_core::Pose;
 use photoservo_core::pose::AXES;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// What the stage is doing (the SmarPod's `mst?` states).
@@ -31,6 +32,9 @@ pub enum StageError {
     Controller { code: i32, text: String },
     #[error("stage reports an end stop")]
     EndStop,
+    /// The operator halted the stage while this operation was under way (see [`crate::halt`]).
+    #[error("halted by the operator")]
+    Halted,
 }
 
 /// Travel and closed-loop resolution per axis, SI, in the order x, y, z, θx, θy, θz.
@@ -105,6 +109,13 @@ impl LinearMove {
     }
 }
 
+/// Stops a stage from any thread, while the stage's owner may be in the middle of a call on it
+/// (waiting for a reply, a settle, a camera). Obtained once from [`Stage::halt_handle`].
+pub trait Halt: Send + Sync {
+    /// Stops any motion at once; bounded in time like every device call.
+    fn halt(&self) -> Result<(), StageError>;
+}
+
 /// A 6-DoF positioning stage. `move_to` returns once the move is commanded; poll
 /// [`Stage::motion`] or call [`Stage::wait_settled`] to know when it is done.
 pub trait Stage: Send {
@@ -116,6 +127,8 @@ pub trait Stage: Send {
     fn motion(&mut self) -> Result<MotionState, StageError>;
     /// Stops any motion at once.
     fn stop(&mut self) -> Result<(), StageError>;
+    /// A handle that stops this stage from another thread (the server's halt).
+    fn halt_handle(&self) -> Arc<dyn Halt>;
     /// Polls until the stage no longer moves, at most `timeout`.
     fn wait_settled(&mut self, timeout: Duration) -> Result<(), StageError> {
         let start = Instant::now();
@@ -147,6 +160,9 @@ impl<S: Stage + ?Sized> Stage for Box<S> {
     }
     fn stop(&mut self) -> Result<(), StageError> {
         (**self).stop()
+    }
+    fn halt_handle(&self) -> Arc<dyn Halt> {
+        (**self).halt_handle()
     }
     fn wait_settled(&mut self, timeout: Duration) -> Result<(), StageError> {
         (**self).wait_settled(timeout)

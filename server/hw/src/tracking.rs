@@ -4,7 +4,7 @@
 
 use crate::camera::CameraError;
 use crate::sim_camera::PoseSource;
-use crate::stage::{MotionState, Stage, StageError, TravelLimits};
+use crate::stage::{Halt, MotionState, Stage, StageError, TravelLimits};
 use photoservo_core::Pose;
 use std::sync::{Arc, Mutex};
 
@@ -53,5 +53,8 @@ impl<S: Stage> Stage for TrackingStage<S> {
     }
     fn stop(&mut self) -> Result<(), StageError> {
         self.inner.stop()
+    }
+    fn halt_handle(&self) -> Arc<dyn Halt> {
+        self.inner.halt_handle()
     }
 }

@@ -11,6 +11,7 @@ use super::control::{Command, CommandError};
 use super::protocol::{Limits, RunList, TelemetryList};
 use super::store;
 use crate::config::{PoseUmDeg, ServoConfig};
+use crate::ranges;
 use axum::body::Bytes;
 use axum::extract::{FromRequest, Path, Query, Request, State};
 use axum::http::{StatusCode, header};
@@ -62,6 +63,7 @@ impl From<CommandError> for ApiError {
             CommandError::NotFound(m) => ApiError::not_found(m),
             CommandError::Unavailable(m) => ApiError::new(StatusCode::SERVICE_UNAVAILABLE, m),
             CommandError::Storage(m) => ApiError::new(StatusCode::INSUFFICIENT_STORAGE, m),
+            CommandError::Halted(m) => ApiError::new(StatusCode::CONFLICT, m),
         }
     }
 }
@@ -98,7 +100,7 @@ pub fn parse_body<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
         return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "the body must be a JSON object"));
     }
     let de = &mut serde_json::Deserializer::from_slice(text);
-    serde_path_to_error::deserialize(de).map_err(|e| {
+    let value = serde_path_to_error::deserialize(&mut *de).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.inner();
         match inner.classify() {
@@ -119,7 +121,11 @@ pub fn parse_body<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
             }
             _ => ApiError::new(StatusCode::BAD_REQUEST, format!("malformed JSON: {inner}")),
         }
-    })
+    })?;
+    // One JSON value and nothing after it: `{..}garbage` or two objects are not a request.
+    de.end()
+        .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("malformed JSON: data after the object ({e})")))?;
+    Ok(value)
 }
 
 /// Sends a command to the control thread and waits for its answer.
@@ -168,7 +174,10 @@ pub async fn state(State(st): State<AppState>) -> Response {
 #[derive(Deserialize, Default, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DesiredRequest {
+    /// Frames averaged (n*, eq. 16).
+    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
     pub frames: Option<u32>,
+    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
     pub median_window: Option<usize>,
     pub gaussian_sigma: Option<f64>,
 }
@@ -177,16 +186,16 @@ pub async fn capture_desired(
     State(st): State<AppState>,
     Body(req): Body<DesiredRequest>,
 ) -> Result<Response, ApiError> {
-    let frames = req.frames.unwrap_or(st.default_desired_frames);
-    if !(1..=1000).contains(&frames) {
-        return Err(ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, "frames", "must be 1 to 1000"));
-    }
     let invalid = |e: crate::config::ConfigError| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message);
+    let frames =
+        ranges::FRAMES.check_int(req.frames.unwrap_or(st.default_desired_frames), "frames").map_err(invalid)?;
     let median_window =
         crate::config::median_window(req.median_window.unwrap_or(0), "median_window").map_err(invalid)?;
     let gaussian_sigma =
         crate::config::gaussian_sigma(req.gaussian_sigma.unwrap_or(0.0), "gaussian_sigma").map_err(invalid)?;
-    let info = ask(&st, |reply| Command::CaptureDesired { frames, median_window, gaussian_sigma, reply }).await?;
+    let epoch = st.halt.epoch();
+    let info =
+        ask(&st, |reply| Command::CaptureDesired { frames, median_window, gaussian_sigma, epoch, reply }).await?;
     Ok((StatusCode::CREATED, axum::Json(info)).into_response())
 }
 
@@ -210,29 +219,39 @@ pub async fn stage_move(State(st): State<AppState>, Body(req): Body<MoveRequest>
     let mut given = [false; 6];
     for i in 0..6 {
         if let Some(v) = vals[i] {
-            if !v.is_finite() {
-                return Err(ApiError::field(
-                    StatusCode::UNPROCESSABLE_ENTITY,
-                    PoseUmDeg::FIELDS[i],
-                    "must be a finite number",
-                ));
-            }
+            ranges::MOVE[i]
+                .check(v, PoseUmDeg::FIELDS[i])
+                .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))?;
             a[i] = v;
             given[i] = true;
         }
     }
     let relative = req.relative.unwrap_or(false);
-    let target = ask(&st, |reply| Command::Move { target: PoseUmDeg::from_array(a), relative, given, reply }).await?;
+    let epoch = st.halt.epoch();
+    let target =
+        ask(&st, |reply| Command::Move { target: PoseUmDeg::from_array(a), relative, given, epoch, reply }).await?;
     Ok(axum::Json(json!({"target": target})).into_response())
 }
 
+/// Stops the stage from here, not through the control thread's queue: the halt reaches the
+/// stage while the thread is busy (a capture, a settle, a run), and whatever it was doing ends
+/// at its next device call (see `photoservo_hw::halt`).
 pub async fn stage_halt(State(st): State<AppState>) -> Result<Response, ApiError> {
-    ask(&st, |reply| Command::Halt { reply }).await?;
-    Ok(axum::Json(json!({"halted": true})).into_response())
+    let latch = st.halt.clone();
+    let r = tokio::time::timeout(Duration::from_secs(10), tokio::task::spawn_blocking(move || latch.halt())).await;
+    match r {
+        Ok(Ok(Ok(()))) => Ok(axum::Json(json!({"halted": true})).into_response()),
+        Ok(Ok(Err(e))) => Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, format!("stage: {e}"))),
+        Ok(Err(e)) => Err(ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("halt task: {e}"))),
+        Err(_) => {
+            Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "the stage did not acknowledge the halt within 10 s"))
+        }
+    }
 }
 
 pub async fn start_run(State(st): State<AppState>, Body(req): Body<ServoConfig>) -> Result<Response, ApiError> {
-    let id = ask(&st, |reply| Command::StartRun { request: Box::new(req), reply }).await?;
+    let epoch = st.halt.epoch();
+    let id = ask(&st, |reply| Command::StartRun { request: Box::new(req), epoch, reply }).await?;
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/api/runs/{id}"))], axum::Json(json!({"id": id})))
         .into_response())
 }
@@ -253,10 +272,9 @@ pub async fn list_runs(
     q: Result<Query<ListQuery>, axum::extract::rejection::QueryRejection>,
 ) -> Result<Response, ApiError> {
     let Query(q) = q.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("bad query: {e}")))?;
-    let limit = q.limit.unwrap_or(20);
-    if !(1..=500).contains(&limit) {
-        return Err(ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, "limit", "must be 1 to 500"));
-    }
+    let limit = ranges::LIST_LIMIT
+        .check_int(q.limit.unwrap_or(20), "limit")
+        .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))?;
     let runs = db(&st, move |c| Ok(store::list_runs(c, limit, q.before)?)).await?;
     let next_before = if runs.len() == limit as usize { runs.last().map(|r| r.id) } else { None };
     Ok(axum::Json(RunList { runs, next_before }).into_response())
@@ -339,12 +357,17 @@ pub async fn live_image(State(st): State<AppState>, Path(name): Path<String>) ->
 #[derive(Deserialize, Default, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct NoiseRequest {
+    /// Frames at rest (at least 2 for a standard deviation).
+    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
     pub frames: Option<u32>,
 }
 
 pub async fn noise_map(State(st): State<AppState>, Body(req): Body<NoiseRequest>) -> Result<Response, ApiError> {
-    let frames = req.frames.unwrap_or(50);
-    let v = ask(&st, |reply| Command::NoiseMap { frames, reply }).await?;
+    let frames = ranges::NOISE_FRAMES
+        .check_int(req.frames.unwrap_or(50), "frames")
+        .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))?;
+    let epoch = st.halt.epoch();
+    let v = ask(&st, |reply| Command::NoiseMap { frames, epoch, reply }).await?;
     Ok(axum::Json(v).into_response())
 }
 

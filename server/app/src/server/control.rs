@@ -3,7 +3,14 @@
 //! Handlers send [`Command`]s over a channel and get their answer on a oneshot. The thread runs
 //! at most one servo run at a time, inside itself; during a run it keeps reading commands
 //! between iterations and while the stage settles: `stop` ends the run after the current step,
-//! `halt` stops the stage at once, anything that would touch the devices gets `Busy`.
+//! anything that would touch the devices gets `Busy`.
+//!
+//! A halt does not queue here: the handler stops the stage itself through the
+//! [`HaltLatch`](photoservo_hw::halt::HaltLatch). The thread's stage and camera are
+//! [`Guarded`](photoservo_hw::halt::Guarded), and each command carries the halt epoch of its
+//! request, so that whatever the thread is doing (a capture, a noise map, a settle wait, a run,
+//! a command that was queued before the halt) ends at its next device call, answered
+//! [`CommandError::Halted`] or recorded "halted by the operator".
 //! It publishes the state on a watch channel, hands images to the encoder thread, and sends
 //! every iteration to the store thread, which records it before it is streamed.
 //!
@@ -21,7 +28,8 @@ use crate::servo_loop::{self, Control, LoopConfig, Outcome, Processing, Processo
 use photoservo_core::criteria::Monitor;
 use photoservo_core::servo::Servo;
 use photoservo_core::{ImageF32, ImageU8, Pose};
-use photoservo_hw::{Camera, Stage, StageError};
+use photoservo_hw::halt::HaltGuard;
+use photoservo_hw::{Camera, CameraError, Stage, StageError};
 use serde_json::{Value, json};
 use std::cell::Cell;
 use std::sync::Arc;
@@ -44,25 +52,52 @@ pub enum CommandError {
     Unavailable(String),
     /// 507: the data directory has no room for the run's records.
     Storage(String),
+    /// 409: the operator halted the stage before the operation finished (or before it began).
+    Halted(String),
 }
 
 pub type Reply<T> = oneshot::Sender<Result<T, CommandError>>;
 
 /// A request to the control thread.
+/// `epoch` is the halt epoch when the request arrived: a halt since then refuses it.
 pub enum Command {
-    Move { target: PoseUmDeg, relative: bool, given: [bool; 6], reply: Reply<PoseUmDeg> },
-    Halt { reply: Reply<()> },
-    CaptureDesired { frames: u32, median_window: Option<usize>, gaussian_sigma: Option<f64>, reply: Reply<DesiredInfo> },
-    StartRun { request: Box<ServoConfig>, reply: Reply<i64> },
-    StopRun { id: i64, reply: Reply<()> },
-    NoiseMap { frames: u32, reply: Reply<Value> },
+    Move {
+        target: PoseUmDeg,
+        relative: bool,
+        given: [bool; 6],
+        epoch: u64,
+        reply: Reply<PoseUmDeg>,
+    },
+    CaptureDesired {
+        frames: u32,
+        median_window: Option<usize>,
+        gaussian_sigma: Option<f64>,
+        epoch: u64,
+        reply: Reply<DesiredInfo>,
+    },
+    StartRun {
+        request: Box<ServoConfig>,
+        epoch: u64,
+        reply: Reply<i64>,
+    },
+    StopRun {
+        id: i64,
+        reply: Reply<()>,
+    },
+    NoiseMap {
+        frames: u32,
+        epoch: u64,
+        reply: Reply<Value>,
+    },
     Shutdown,
 }
 
 /// Everything the control thread needs.
 pub struct ControlParts {
+    /// Guarded by `halt` (see the module doc).
     pub stage: Box<dyn Stage>,
     pub camera: Box<dyn Camera>,
+    pub halt: HaltGuard,
     pub lab: Lab,
     pub servo_defaults: ServoConfig,
     pub image_rate_hz: f64,
@@ -134,8 +169,25 @@ fn stage_error(e: StageError) -> CommandError {
             let i = photoservo_core::pose::AXES.iter().position(|a| *a == axis).unwrap_or(0);
             CommandError::Invalid { field: PoseUmDeg::FIELDS[i].into(), message: e.to_string() }
         }
+        StageError::Halted => CommandError::Halted("halted by the operator".into()),
         other => CommandError::Unavailable(format!("stage: {other}")),
     }
+}
+
+fn camera_error(e: CameraError) -> CommandError {
+    match e {
+        CameraError::Interrupted => CommandError::Halted("halted by the operator during the acquisition".into()),
+        other => CommandError::Unavailable(format!("camera: {other}")),
+    }
+}
+
+/// Refuses a command whose request came before a halt.
+fn armed(guard: &HaltGuard, epoch: u64) -> Result<(), CommandError> {
+    guard.arm_at(epoch);
+    if guard.halted() {
+        return Err(CommandError::Halted("the stage was halted after this request was made; send it again".into()));
+    }
+    Ok(())
 }
 
 impl Thread {
@@ -159,6 +211,8 @@ impl Thread {
 
     /// While idle: follow the stage's motion and keep the live view fresh.
     fn idle_tick(&mut self) {
+        // The live view is no operation a halt ends.
+        self.p.halt.arm();
         self.publish_stage();
         let period = Duration::from_secs_f64(1.0 / self.p.image_rate_hz);
         if self.last_preview.elapsed() >= period {
@@ -183,23 +237,27 @@ impl Thread {
 
     fn handle_idle(&mut self, cmd: Command) {
         match cmd {
-            Command::Move { target, relative, given, reply } => {
-                let _ = reply.send(self.do_move(target, relative, given));
-            }
-            Command::Halt { reply } => {
-                let r = self.p.stage.stop().map_err(stage_error);
-                self.publish_stage();
+            Command::Move { target, relative, given, epoch, reply } => {
+                let r = armed(&self.p.halt, epoch).and_then(|_| self.do_move(target, relative, given));
                 let _ = reply.send(r);
             }
-            Command::CaptureDesired { frames, median_window, gaussian_sigma, reply } => {
-                let _ = reply.send(self.capture(frames, median_window, gaussian_sigma));
+            Command::CaptureDesired { frames, median_window, gaussian_sigma, epoch, reply } => {
+                let r = armed(&self.p.halt, epoch).and_then(|_| self.capture(frames, median_window, gaussian_sigma));
+                let _ = reply.send(r);
             }
-            Command::StartRun { request, reply } => self.start_run(request, reply),
+            Command::StartRun { request, epoch, reply } => {
+                if let Err(e) = armed(&self.p.halt, epoch) {
+                    let _ = reply.send(Err(e));
+                } else {
+                    self.start_run(request, reply);
+                }
+            }
             Command::StopRun { id, reply } => {
                 let _ = reply.send(Err(CommandError::Busy(format!("run {id} is not active"))));
             }
-            Command::NoiseMap { frames, reply } => {
-                let _ = reply.send(self.noise_map(frames));
+            Command::NoiseMap { frames, epoch, reply } => {
+                let r = armed(&self.p.halt, epoch).and_then(|_| self.noise_map(frames));
+                let _ = reply.send(r);
             }
             Command::Shutdown => self.shutting_down = true,
         }
@@ -229,7 +287,7 @@ impl Thread {
         let (w, h) = self.p.camera.size();
         let mut avg = photoservo_core::FrameAverager::new(w, h);
         for _ in 0..frames {
-            self.p.camera.grab(&mut self.frame).map_err(|e| CommandError::Unavailable(format!("camera: {e}")))?;
+            self.p.camera.grab(&mut self.frame).map_err(camera_error)?;
             avg.add(&self.frame);
         }
         let mut mean = ImageF32::new(w, h);
@@ -281,15 +339,16 @@ impl Thread {
     }
 
     fn noise_map(&mut self, frames: u32) -> Result<Value, CommandError> {
-        if !(2..=1000).contains(&frames) {
-            return Err(CommandError::Invalid { field: "frames".into(), message: "must be 2 to 1000".into() });
+        // The API checked the range; the buffers below are sized by the camera, not by `frames`.
+        if let Err(e) = crate::ranges::NOISE_FRAMES.check_int(frames, "frames") {
+            return Err(CommandError::Invalid { field: e.field, message: e.message });
         }
         self.p.stage.wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s)).map_err(stage_error)?;
         let (w, h) = self.p.camera.size();
         let mut sum = vec![0f64; w * h];
         let mut sum2 = vec![0f64; w * h];
         for _ in 0..frames {
-            self.p.camera.grab(&mut self.frame).map_err(|e| CommandError::Unavailable(format!("camera: {e}")))?;
+            self.p.camera.grab(&mut self.frame).map_err(camera_error)?;
             for ((s, s2), &v) in sum.iter_mut().zip(sum2.iter_mut()).zip(&self.frame.data) {
                 let v = v as f64;
                 *s += v;
@@ -321,6 +380,15 @@ impl Thread {
     }
 
     fn start_run(&mut self, request: Box<ServoConfig>, reply: Reply<i64>) {
+        // The request is judged first: a bad field is named whatever the lab's state.
+        let merged = self.p.servo_defaults.overlay(&request);
+        let settings = match merged.method(Method::Default, "").and_then(|m| merged.resolve(m, "")) {
+            Ok(s) => s,
+            Err(e) => {
+                let _ = reply.send(Err(CommandError::Invalid { field: e.field, message: e.message }));
+                return;
+            }
+        };
         let Some(desired) = self.desired.as_ref() else {
             let _ =
                 reply.send(Err(CommandError::Precondition("capture a desired image first (POST /api/desired)".into())));
@@ -330,14 +398,6 @@ impl Thread {
             let _ = reply.send(Err(CommandError::Storage(e)));
             return;
         }
-        let merged = self.p.servo_defaults.overlay(&request);
-        let settings = match merged.method(Method::Default, "").and_then(|m| merged.resolve(m, "")) {
-            Ok(s) => s,
-            Err(e) => {
-                let _ = reply.send(Err(CommandError::Invalid { field: e.field, message: e.message }));
-                return;
-            }
-        };
         // The desired image through this run's filters.
         let (w, h) = (desired.mean.width, desired.mean.height);
         let processing = Processing { median_window: settings.median_window, gaussian_sigma: settings.gaussian_sigma };
@@ -360,7 +420,7 @@ impl Thread {
         let initial_img = match proc.acquire(self.p.camera.as_mut(), settings.frames) {
             Ok(i) => i.clone(),
             Err(e) => {
-                let _ = reply.send(Err(CommandError::Unavailable(format!("camera: {e}"))));
+                let _ = reply.send(Err(camera_error(e)));
                 return;
             }
         };
@@ -402,13 +462,21 @@ impl Thread {
             bound_fine: bound,
             settle_timeout: Duration::from_secs_f64(self.p.lab.settle_timeout_s),
         };
+        // Bounded: max_iterations is validated against its range (at most 100 000, 800 kB here).
         let mut totals: Vec<f64> = Vec::with_capacity(settings.stop.max_iterations);
         let frame_period = Duration::from_secs_f64(1.0 / self.p.image_rate_hz);
         let mut last_image = Instant::now() - frame_period;
         let flags = RunFlags::default();
         let believed = self.p.lab.believed;
-        let (rx, store, images, state, metrics, health) =
-            (&self.rx, &self.p.store, &self.p.images, &self.p.state, &self.p.metrics, &self.p.record_health);
+        let (rx, store, images, state, metrics, health, guard) = (
+            &self.rx,
+            &self.p.store,
+            &self.p.images,
+            &self.p.state,
+            &self.p.metrics,
+            &self.p.record_health,
+            &self.p.halt,
+        );
         let mut hook = |it: &servo_loop::Iteration, img: &ImageF32| {
             // The step took this iteration's wall time (image, computation, motion).
             let dt = (it.total_ms * 1e-3).max(1e-6);
@@ -426,6 +494,9 @@ impl Thread {
                 images.offer(img, Some(&des), id, it.iteration);
             }
             flags.check(rx, id);
+            if guard.halted() {
+                flags.stop.set(true);
+            }
             // A run that can no longer be recorded stops: nothing runs unrecorded.
             if let Some(e) = health.lock().unwrap_or_else(|p| p.into_inner()).clone() {
                 flags.stop.set(true);
@@ -436,7 +507,7 @@ impl Thread {
         // While the stage settles only a halt interrupts; stop finishes the step.
         let mut poll = || {
             flags.check(rx, id);
-            if flags.halted.get() { Control::Stop } else { Control::Continue }
+            if guard.halted() { Control::Stop } else { Control::Continue }
         };
         let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             servo_loop::run(
@@ -454,7 +525,8 @@ impl Thread {
             let _ = self.p.stage.stop();
             Outcome::Failed(format!("internal error (stage stopped): {}", panic_text(&p)))
         });
-        if flags.halted.get() {
+        let halted = self.p.halt.halted();
+        if halted {
             let _ = self.p.stage.stop();
         }
         if flags.shutdown.get() {
@@ -462,15 +534,23 @@ impl Thread {
         }
         let final_pose = self.p.stage.pose().unwrap_or(initial_pose);
         let final_error = pose_edge(&final_pose.minus(&q_star));
+        // The final image is taken even after a halt: the guard is re-armed for it (no motion).
+        self.p.halt.arm();
         let final_png = match proc.acquire(self.p.camera.as_mut(), 1) {
             Ok(img) => super::images::encode_f32(img),
             Err(_) => Vec::new(),
         };
         let unrecorded = flags.unrecorded.take();
-        let state_name = if unrecorded.is_some() { "failed".to_string() } else { outcome.name().to_string() };
+        let state_name = if unrecorded.is_some() {
+            "failed".to_string()
+        } else if halted {
+            "stopped".to_string()
+        } else {
+            outcome.name().to_string()
+        };
         let detail = if let Some(e) = unrecorded {
             format!("stopped: {e}")
-        } else if flags.halted.get() {
+        } else if halted {
             "halted by the operator".to_string()
         } else if flags.shutdown.get() {
             "stopped: the server shut down".to_string()
@@ -478,11 +558,12 @@ impl Thread {
             outcome.detail()
         };
         self.p.metrics.record_outcome(&state_name);
+        let iterations = totals.len();
         let _ = self.p.store.send(StoreMsg::EndRun(super::store::RunEnd {
             run_id: id,
             state: state_name.clone(),
             detail,
-            iterations: totals.len(),
+            iterations,
             final_error: serde_json::to_value(final_error).unwrap_or(Value::Null),
             ms_per_iteration_median: median(&mut totals),
             final_png,
@@ -490,7 +571,8 @@ impl Thread {
         let method = settings.method.name().to_string();
         self.p.state.send_modify(|s| {
             s.run = None;
-            s.last_run = Some(RunInfo { id, state: state_name.clone(), iteration: 0, method: method.clone() });
+            s.last_run =
+                Some(RunInfo { id, state: state_name.clone(), iteration: iterations as u64, method: method.clone() });
         });
         self.publish_stage();
     }
@@ -502,12 +584,11 @@ struct RunFlags {
     stop: Cell<bool>,
     /// Why the records stopped being written, when they did.
     unrecorded: std::cell::RefCell<Option<String>>,
-    halted: Cell<bool>,
     shutdown: Cell<bool>,
 }
 
 impl RunFlags {
-    /// Reads pending commands: stop and halt act on the run; the rest are refused as busy.
+    /// Reads pending commands: stop acts on the run; the rest are refused as busy.
     fn check(&self, rx: &Receiver<Command>, id: i64) {
         while let Ok(cmd) = rx.try_recv() {
             let busy = || CommandError::Busy(format!("run {id} is active"));
@@ -519,11 +600,6 @@ impl RunFlags {
                     } else {
                         let _ = reply.send(Err(CommandError::Busy(format!("run {rid} is not active; run {id} is"))));
                     }
-                }
-                Command::Halt { reply } => {
-                    self.stop.set(true);
-                    self.halted.set(true);
-                    let _ = reply.send(Ok(()));
                 }
                 Command::Shutdown => {
                     self.stop.set(true);

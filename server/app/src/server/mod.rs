@@ -6,6 +6,7 @@
 //! - [`images`]: the encoder thread and the shared PNG frames.
 //! - [`api`]: REST handlers, the JSON body extractor and `ApiError`.
 //! - [`ws`]: the WebSocket stream.
+//! - [`listener`]: the HTTP/1.1 listener (header read timeout, connection limit, graceful end).
 //! - [`openapi`]: the OpenAPI description, from the route table.
 //! - [`protocol`]: the wire types, the single source of the dashboard's TypeScript types.
 //! - [`metrics`], [`state`]: counters and the published state.
@@ -16,6 +17,7 @@
 pub mod api;
 pub mod control;
 pub mod images;
+pub mod listener;
 pub mod metrics;
 pub mod openapi;
 pub mod protocol;
@@ -33,6 +35,7 @@ use axum::routing::{get, post};
 use control::{Command, ControlParts};
 use images::ImageSlot;
 use metrics::Metrics;
+use photoservo_hw::halt::{Guarded, HaltGuard, HaltLatch};
 use photoservo_hw::{Camera, Stage, TravelLimits};
 use state::StateSnapshot;
 use std::path::PathBuf;
@@ -56,6 +59,10 @@ pub struct AppState {
     pub viewer_token: Option<Arc<str>>,
     /// Browser origins allowed besides the server's own.
     pub allowed_origins: Arc<[String]>,
+    /// Which Host headers are answered (see [`host_allowed`]).
+    pub hosts: Arc<HostRule>,
+    /// Stops the stage from any handler, whatever the control thread is doing.
+    pub halt: Arc<HaltLatch>,
     pub limits: TravelLimits,
     pub image_rate_hz: f64,
     pub default_desired_frames: u32,
@@ -86,10 +93,17 @@ pub fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     diff == 0
 }
 
+/// The token of an `Authorization: Bearer <token>` header; the scheme is case-insensitive
+/// (RFC 7235 §2.1).
+fn bearer_token(value: &str) -> Option<&str> {
+    let (scheme, token) = value.trim_start().split_once(' ')?;
+    scheme.eq_ignore_ascii_case("bearer").then(|| token.trim())
+}
+
 fn presented_token(req: &Request) -> Option<String> {
     if let Some(v) = req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()) {
-        if let Some(t) = v.strip_prefix("Bearer ") {
-            return Some(t.trim().to_string());
+        if let Some(t) = bearer_token(v) {
+            return Some(t.to_string());
         }
     }
     if req.uri().path() != "/api/ws" {
@@ -135,6 +149,70 @@ fn role(st: &AppState, req: &Request) -> Option<Role> {
     }
 }
 
+/// Which `Host` headers the server answers. A page on any domain that re-points its name at
+/// 127.0.0.1 (DNS rebinding) would otherwise reach a loopback server as its own origin: its
+/// requests carry that domain in Host. So a loopback listener answers only Host values naming
+/// the loopback (127.0.0.1, localhost, [::1], any port) or listed in `auth.allowed_hosts`; a
+/// listener beyond the loopback (which needs a token anyway) checks Host only when
+/// `auth.allowed_hosts` is set. Requests without a Host (not from a browser) pass.
+#[derive(Clone, Debug, Default)]
+pub struct HostRule {
+    pub loopback_only: bool,
+    /// Names (`lab-pc.local`) or names with a port (`lab-pc.local:8080`), lower case.
+    pub allowed: Vec<String>,
+}
+
+impl HostRule {
+    pub fn new(listen: std::net::SocketAddr, allowed: &[String]) -> Self {
+        HostRule {
+            loopback_only: listen.ip().is_loopback(),
+            allowed: allowed.iter().map(|h| h.to_ascii_lowercase()).collect(),
+        }
+    }
+
+    /// Whether a Host header value is answered.
+    pub fn allows(&self, host: &str) -> bool {
+        let host = host.trim().to_ascii_lowercase();
+        // The name without the port: `[::1]:8080` → `[::1]`, `localhost:8080` → `localhost`.
+        let name = if host.starts_with('[') {
+            host.split_inclusive(']').next().unwrap_or("")
+        } else {
+            host.split(':').next().unwrap_or("")
+        };
+        let port_ok = {
+            let rest = &host[name.len()..];
+            rest.is_empty()
+                || rest.strip_prefix(':').is_some_and(|p| !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit()))
+        };
+        if !port_ok {
+            return false;
+        }
+        if self.allowed.iter().any(|a| *a == host || *a == name) {
+            return true;
+        }
+        if self.loopback_only {
+            return matches!(name, "localhost" | "[::1]")
+                || name.parse::<std::net::Ipv4Addr>().is_ok_and(|ip| ip.is_loopback());
+        }
+        self.allowed.is_empty()
+    }
+}
+
+fn host_allowed(st: &AppState, req: &Request) -> Result<(), String> {
+    let Some(host) = req.headers().get(header::HOST) else {
+        return Ok(());
+    };
+    let host = host.to_str().unwrap_or("");
+    if st.hosts.allows(host) {
+        Ok(())
+    } else {
+        Err(format!(
+            "host {host:?} is not served here: this server answers to the loopback names (127.0.0.1, localhost, [::1]) \
+             and to auth.allowed_hosts"
+        ))
+    }
+}
+
 /// A browser's Origin is allowed when it is this server's own (same host and port as the Host
 /// header) or listed in `http.allowed_origins`; requests without an Origin (scripts, curl) pass.
 fn origin_allowed(st: &AppState, req: &Request) -> Result<(), String> {
@@ -159,9 +237,11 @@ fn browser_form_type(req: &Request) -> bool {
     matches!(ct.as_str(), "text/plain" | "application/x-www-form-urlencoded" | "multipart/form-data")
 }
 
-/// Counts the request, refuses a body declared too large, then: the Origin check (every guarded route, the WebSocket included),
-/// the refusal of form bodies, and the tokens: the operator's for everything, the viewer's for
-/// GET and HEAD only.
+/// Counts the request, refuses a body declared too large and a Host the server does not answer
+/// to (every route, the dashboard's files included), then on the guarded routes: the Origin
+/// check (the WebSocket included), the refusal of form bodies, and the tokens: the operator's
+/// for everything, the viewer's for GET and HEAD and for the halt (anyone who may watch the
+/// stage may stop it, like a lab's emergency stop).
 async fn auth(State(st): State<AppState>, req: Request, next: Next) -> Response {
     st.metrics.http_requests.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     // A body announced beyond the limit is refused at once, not waited for.
@@ -170,6 +250,9 @@ async fn auth(State(st): State<AppState>, req: Request, next: Next) -> Response 
         let mut r = api::ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "request body too large").into_response();
         r.headers_mut().insert(header::CONNECTION, header::HeaderValue::from_static("close"));
         return r;
+    }
+    if let Err(e) = host_allowed(&st, &req) {
+        return api::ApiError::field(StatusCode::FORBIDDEN, "Host", e).into_response();
     }
     let path = req.uri().path();
     let guarded = (path.starts_with("/api/") && path != "/api/health") || path == "/metrics";
@@ -196,7 +279,7 @@ async fn auth(State(st): State<AppState>, req: Request, next: Next) -> Response 
                 r.headers_mut().insert(header::WWW_AUTHENTICATE, header::HeaderValue::from_static("Bearer"));
                 return r;
             }
-            Some(Role::Viewer) if !read_only => {
+            Some(Role::Viewer) if !read_only && path != "/api/stage/halt" => {
                 return api::ApiError::new(
                     StatusCode::FORBIDDEN,
                     "this token is read-only: moving, capturing and runs need the operator's token",
@@ -288,6 +371,11 @@ pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static
     let (state_tx, state_rx) = watch::channel(StateSnapshot::default());
     let (control_tx, control_rx) = std::sync::mpsc::channel();
     let limits = stage.limits();
+    // The halt reaches the stage from the handlers; the control thread's devices obey it.
+    let halt = HaltLatch::new(stage.halt_handle());
+    let guard = HaltGuard::new(halt.clone());
+    let stage: Box<dyn Stage> = Box::new(Guarded::new(stage, guard.clone()));
+    let camera: Box<dyn Camera> = Box::new(Guarded::new(camera, guard.clone()));
     // The default run's n*: validated when the config was read.
     let default_desired_frames = cfg
         .servo
@@ -298,6 +386,7 @@ pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static
     let parts = ControlParts {
         stage,
         camera,
+        halt: guard,
         lab: cfg.lab.clone(),
         servo_defaults: cfg.servo.clone(),
         image_rate_hz: cfg.image_rate_hz,
@@ -321,6 +410,8 @@ pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static
         token: cfg.token.clone().map(Arc::from),
         viewer_token: cfg.viewer_token.clone().map(Arc::from),
         allowed_origins: cfg.allowed_origins.clone().into(),
+        hosts: Arc::new(HostRule::new(cfg.listen, &cfg.allowed_hosts)),
+        halt,
         limits,
         image_rate_hz: cfg.image_rate_hz,
         default_desired_frames,
@@ -355,7 +446,7 @@ pub async fn serve(
         let _ = control.send(Command::Shutdown);
         let _ = shutdown_tx.send(true);
     };
-    axum::serve(listener, app).with_graceful_shutdown(signal).await?;
+    listener::serve(listener, app, signal).await;
     let (control_thread, store_thread) = (lab.control_thread, lab.store_thread);
     // The control thread ends the run and stops the stage; the store then drains (its last
     // sender was the control thread's) and records it.

@@ -2,7 +2,8 @@
 //! tests check against) and the request types' JSON Schemas (derived from the same Rust types
 //! the handlers deserialise).
 
-use serde_json::{Value, json};
+use crate::ranges::{self, Range};
+use serde_json::{Map, Value, json};
 
 /// (method, path, summary, request body schema, success status).
 pub type Route = (&'static str, &'static str, &'static str, Option<&'static str>, u16);
@@ -19,7 +20,13 @@ pub const ROUTES: &[Route] = &[
         Some("MoveRequest"),
         200,
     ),
-    ("post", "/api/stage/halt", "Stop the stage at once; always allowed.", None, 200),
+    (
+        "post",
+        "/api/stage/halt",
+        "Stop the stage at once, whatever the lab is doing; allowed with the viewer's token too.",
+        None,
+        200,
+    ),
     ("post", "/api/runs", "Start a servo run; fields override the server's defaults.", Some("ServoConfig"), 201),
     ("get", "/api/runs", "Runs, newest first; ?limit=&before= to page.", None, 200),
     ("get", "/api/runs/{id}", "One run: parameters, state, outcome, final error, timings.", None, 200),
@@ -38,8 +45,59 @@ pub const ROUTES: &[Route] = &[
     ("get", "/metrics", "Prometheus metrics.", None, 200),
 ];
 
-fn schema<T: schemars::JsonSchema>() -> Value {
-    serde_json::to_value(schemars::schema_for!(T)).unwrap_or(Value::Null)
+/// The per-axis magnitudes schema (`max_step`, `step_threshold`, `allowed_box`).
+const AXES_SCHEMA: &str = "AxisMagnitudesUmDeg";
+
+/// A request type's JSON Schema as a component: its `$defs` hoisted into `defs` and every
+/// `#/$defs/X` reference rewritten to resolve from the document's root; each range of
+/// `ranges` stated on its property.
+fn schema<T: schemars::JsonSchema>(ranges: &[Range], defs: &mut Map<String, Value>) -> Value {
+    let mut v = serde_json::to_value(schemars::schema_for!(T)).unwrap_or(Value::Null);
+    if let Some(o) = v.as_object_mut() {
+        o.remove("$schema");
+        if let Some(Value::Object(d)) = o.remove("$defs") {
+            for (k, mut s) in d {
+                rewrite_refs(&mut s);
+                defs.insert(if k == "PoseUmDeg" { AXES_SCHEMA.into() } else { k }, s);
+            }
+        }
+    }
+    rewrite_refs(&mut v);
+    state_ranges(&mut v, ranges);
+    v
+}
+
+fn rewrite_refs(v: &mut Value) {
+    match v {
+        Value::Object(o) => {
+            if let Some(Value::String(r)) = o.get_mut("$ref") {
+                if let Some(name) = r.strip_prefix("#/$defs/") {
+                    let name = if name == "PoseUmDeg" { AXES_SCHEMA } else { name };
+                    *r = format!("#/components/schemas/{name}");
+                }
+            }
+            o.values_mut().for_each(rewrite_refs);
+        }
+        Value::Array(a) => a.iter_mut().for_each(rewrite_refs),
+        _ => {}
+    }
+}
+
+/// Adds `minimum`/`exclusiveMinimum`/`maximum` (and the range in words) to each property named
+/// by a range.
+fn state_ranges(schema: &mut Value, ranges: &[Range]) {
+    for r in ranges {
+        if let Some(Value::Object(p)) = schema.get_mut("properties").and_then(|ps| ps.get_mut(r.name)) {
+            p.remove("minimum");
+            if let Value::Object(extra) = r.schema() {
+                let described = p.get("description").and_then(|d| d.as_str()).map(str::to_string);
+                p.extend(extra);
+                if let Some(d) = described {
+                    p.insert("description".into(), json!(format!("{d} ({})", r.describe())));
+                }
+            }
+        }
+    }
 }
 
 pub fn document() -> Value {
@@ -64,8 +122,8 @@ pub fn document() -> Value {
         }
         if *path == "/api/runs" && *method == "get" {
             op["parameters"] = json!([
-                {"name": "limit", "in": "query", "schema": {"type": "integer", "minimum": 1, "maximum": 500}},
-                {"name": "before", "in": "query", "schema": {"type": "integer"}},
+                {"name": "limit", "in": "query", "schema": {"type": "integer", "minimum": ranges::LIST_LIMIT.min as u64, "maximum": ranges::LIST_LIMIT.max as u64}},
+                {"name": "before", "in": "query", "schema": {"type": "integer", "minimum": 1, "maximum": i64::MAX}},
             ]);
         }
         if let Some(b) = body {
@@ -80,6 +138,29 @@ pub fn document() -> Value {
         }
         paths.entry(path.to_string()).or_insert_with(|| json!({}))[*method] = op;
     }
+    let mut defs = Map::new();
+    let mut schemas = Map::new();
+    schemas.insert(
+        "Error".into(),
+        json!({"type": "object", "required": ["error"], "properties": {"error": {"type": "string"}, "field": {"type": "string"}}}),
+    );
+    schemas.insert("DesiredRequest".into(), schema::<super::api::DesiredRequest>(ranges::DESIRED, &mut defs));
+    schemas.insert("MoveRequest".into(), schema::<super::api::MoveRequest>(&ranges::MOVE, &mut defs));
+    schemas.insert("NoiseRequest".into(), schema::<super::api::NoiseRequest>(ranges::NOISE, &mut defs));
+    schemas.insert("ServoConfig".into(), schema::<crate::config::ServoConfig>(ranges::SERVO, &mut defs));
+    if let Some(axes) = defs.get_mut(AXES_SCHEMA) {
+        let per_axis: Vec<Range> = crate::config::PoseUmDeg::FIELDS
+            .iter()
+            .enumerate()
+            .map(|(i, name)| Range { name, ..if i < 3 { ranges::AXIS_UM } else { ranges::AXIS_DEG } })
+            .collect();
+        state_ranges(axes, &per_axis);
+        axes["description"] = json!("Per-axis magnitudes, µm and degrees: all six, each positive.");
+        axes["required"] = json!(crate::config::PoseUmDeg::FIELDS);
+    }
+    for (k, v) in defs {
+        schemas.entry(k).or_insert(v);
+    }
     json!({
         "openapi": "3.1.0",
         "info": {"title": "photoservo", "version": env!("CARGO_PKG_VERSION"),
@@ -87,14 +168,8 @@ pub fn document() -> Value {
         "paths": paths,
         "components": {
             "securitySchemes": {"bearer": {"type": "http", "scheme": "bearer",
-                "description": "The operator's token (auth.token): every route. The viewer's (auth.viewer_token): GET routes, /metrics and the WebSocket; other methods get 403."}},
-            "schemas": {
-                "Error": {"type": "object", "required": ["error"], "properties": {"error": {"type": "string"}, "field": {"type": "string"}}},
-                "DesiredRequest": schema::<super::api::DesiredRequest>(),
-                "MoveRequest": schema::<super::api::MoveRequest>(),
-                "NoiseRequest": schema::<super::api::NoiseRequest>(),
-                "ServoConfig": schema::<crate::config::ServoConfig>(),
-            },
+                "description": "The operator's token (auth.token): every route. The viewer's (auth.viewer_token): GET routes, /metrics, the WebSocket and the halt; other methods get 403."}},
+            "schemas": schemas,
         },
     })
 }

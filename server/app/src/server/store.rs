@@ -28,6 +28,12 @@ pub enum StoreError {
     Sql(#[from] rusqlite::Error),
     #[error("run records cannot be written: {0}")]
     Unwritable(String),
+    #[error(
+        "database {path} is damaged: {detail}. Nothing was written to it. To recover, move it aside \
+         (mv {path} {path}.damaged; `sqlite3 {path}.damaged .recover` may save its runs) and start again, \
+         or start with --data-dir pointing to another folder"
+    )]
+    Damaged { path: String, detail: String },
 }
 
 /// What the writer records.
@@ -94,20 +100,22 @@ pub struct RunEnd {
     pub final_png: Vec<u8>,
 }
 
+/// Records the end of a run. The record's `iterations` is the number of telemetry rows it holds,
+/// so that the count and the rows always agree; when some iterations ran but could not be
+/// recorded (a full disk), the detail says how many ran.
 fn record_end(conn: &Connection, e: &RunEnd) -> Result<(), rusqlite::Error> {
     let tx = conn.unchecked_transaction()?;
+    let recorded: i64 =
+        tx.query_row("SELECT COUNT(*) FROM iterations WHERE run_id = ?1", params![e.run_id], |r| r.get(0))?;
+    let detail = if recorded as usize == e.iterations {
+        e.detail.clone()
+    } else {
+        format!("{} ({} iterations ran, {recorded} were recorded)", e.detail, e.iterations)
+    };
     tx.execute(
         "UPDATE runs SET state = ?2, detail = ?3, iterations = ?4, final_error = ?5,
          ms_per_iteration_median = ?6, ended_at = ?7 WHERE id = ?1",
-        params![
-            e.run_id,
-            e.state,
-            e.detail,
-            e.iterations as i64,
-            e.final_error.to_string(),
-            e.ms_per_iteration_median,
-            now()
-        ],
+        params![e.run_id, e.state, detail, recorded, e.final_error.to_string(), e.ms_per_iteration_median, now()],
     )?;
     tx.execute(
         "INSERT OR REPLACE INTO run_images (run_id, kind, png) VALUES (?1, 'final', ?2)",
@@ -134,7 +142,16 @@ pub fn open_writer(data_dir: &Path) -> Result<Connection, StoreError> {
     std::fs::write(&probe, b"ok")
         .map_err(|e| StoreError::Unwritable(format!("{} is not writable: {e}", data_dir.display())))?;
     let _ = std::fs::remove_file(&probe);
-    let c = open(&db_path(data_dir))?;
+    let path = db_path(data_dir);
+    if std::fs::metadata(&path).is_ok_and(|m| m.len() == 0) {
+        eprintln!(
+            "photoservo: warning: {} is empty (0 bytes): starting with no run history. If it held runs, \
+             stop the server and restore it from a backup.",
+            path.display()
+        );
+    }
+    let c = open(&path)?;
+    check_integrity(&c, &path)?;
     c.execute_batch(
         "PRAGMA journal_mode = WAL;
          PRAGMA synchronous = NORMAL;
@@ -173,6 +190,18 @@ pub fn open_writer(data_dir: &Path) -> Result<Connection, StoreError> {
         params![now()],
     )?;
     Ok(c)
+}
+
+/// SQLite's own `quick_check` (b-tree structure, page and record formats) before anything is
+/// written: a damaged file is refused, never written into.
+fn check_integrity(c: &Connection, path: &Path) -> Result<(), StoreError> {
+    let damaged = |detail: String| StoreError::Damaged { path: path.display().to_string(), detail };
+    let mut st = c.prepare("PRAGMA quick_check(5)").map_err(|e| damaged(e.to_string()))?;
+    let rows: Vec<String> = st
+        .query_map([], |r| r.get::<_, String>(0))
+        .and_then(|rows| rows.collect())
+        .map_err(|e| damaged(e.to_string()))?;
+    if rows.len() == 1 && rows[0] == "ok" { Ok(()) } else { Err(damaged(format!("quick_check: {}", rows.join("; ")))) }
 }
 
 /// A read-only connection for request handlers.

@@ -43,8 +43,27 @@ impl Subs {
     }
 }
 
+/// The `bearer.<token>` subprotocols the client offered (a browser's only way to send a token
+/// on a WebSocket without putting it in the URL). The server must name one back in
+/// `Sec-WebSocket-Protocol`, or the browser drops the connection (RFC 6455 §4.1).
+fn offered_bearer_protocols(headers: &axum::http::HeaderMap) -> Vec<String> {
+    headers
+        .get_all(axum::http::header::SEC_WEBSOCKET_PROTOCOL)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(','))
+        .map(str::trim)
+        .filter(|p| p.starts_with("bearer."))
+        .map(String::from)
+        .collect()
+}
+
+/// Largest client message; a larger one gets close code 1009 (message too big).
+pub const MAX_CLIENT_MESSAGE: usize = 64 * 1024;
+
 pub async fn upgrade(
     State(st): State<AppState>,
+    headers: axum::http::HeaderMap,
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Response {
     let ws = match ws {
@@ -55,7 +74,11 @@ pub async fn upgrade(
                 .into_response();
         }
     };
-    ws.max_message_size(64 * 1024).max_frame_size(64 * 1024).on_upgrade(move |socket| client(socket, st))
+    // The auth layer has checked the token; echo the protocol that carried it.
+    ws.protocols(offered_bearer_protocols(&headers))
+        .max_message_size(MAX_CLIENT_MESSAGE)
+        .max_frame_size(MAX_CLIENT_MESSAGE)
+        .on_upgrade(move |socket| client(socket, st))
 }
 
 async fn send(socket: &mut WebSocket, msg: Message) -> bool {
@@ -151,7 +174,19 @@ async fn client(mut socket: WebSocket, st: AppState) {
                 Some(Ok(Message::Binary(_))) => {
                     ok = send(&mut socket, Message::Text(ServerMessage::Error { error: "binary messages are not accepted".into() }.to_json().into())).await;
                 }
-                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
+                Some(Err(e)) => {
+                    // Say why before hanging up: 1009 for a message over the limit, 1002 else.
+                    let text = e.to_string();
+                    let too_big = text.contains("Space limit exceeded") || text.contains("too long") || text.contains("too big");
+                    let (code, reason) = if too_big {
+                        (1009, format!("message too big: at most {MAX_CLIENT_MESSAGE} bytes"))
+                    } else {
+                        (1002, "protocol error".to_string())
+                    };
+                    let _ = send(&mut socket, Message::Close(Some(axum::extract::ws::CloseFrame { code, reason: reason.into() }))).await;
+                    break;
+                }
+                Some(Ok(Message::Close(_))) | None => break,
                 Some(Ok(_)) => {}
             },
             _ = shutdown.changed() => {

@@ -1,0 +1,506 @@
+//! Hardening: no request can crash, stall or steer the lab. Each test is the regression test of
+//! one finding of the outside probe (issue 11), checked against something we did not write
+//! where there is one: the OpenAPI document's own ranges, JSON Schema's meaning of `integer`,
+//! RFC 7235's case-insensitive scheme, tungstenite's client-side subprotocol check, SQLite's
+//! own quick_check, the kernel's view of the process (VmRSS) and of the socket (EOF).
+
+mod common;
+use common::{FIG5, Server, TempDir, call_raw, json};
+use futures_util::{SinkExt, StreamExt};
+use serde_json::{Value, json};
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+
+fn app(data: &std::path::Path, extra: &str) -> (axum::Router, photoservo::server::Lab) {
+    let lab = common::lab("fast.toml", extra, data);
+    (photoservo::server::router(lab.state.clone()), lab)
+}
+
+async fn post(app: &axum::Router, path: &str, body: &str) -> (u16, Value) {
+    let (s, _, b) =
+        call_raw(app, "POST", path, body.as_bytes().to_vec(), &[("content-type", "application/json")]).await;
+    (s.as_u16(), serde_json::from_slice(&b).unwrap_or(Value::Null))
+}
+
+fn rss_kb(pid: u32) -> u64 {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    s.lines().find(|l| l.starts_with("VmRSS:")).and_then(|l| l.split_whitespace().nth(1)?.parse().ok()).unwrap_or(0)
+}
+
+/// The request bodies' numeric properties, from the served OpenAPI document: (route, schema
+/// name, property, its schema).
+fn numeric_properties(doc: &Value) -> Vec<(&'static str, &'static str, String, Value)> {
+    let mut out = Vec::new();
+    for (route, name) in [
+        ("/api/runs", "ServoConfig"),
+        ("/api/desired", "DesiredRequest"),
+        ("/api/noise-map", "NoiseRequest"),
+        ("/api/stage/move", "MoveRequest"),
+    ] {
+        let props = doc["components"]["schemas"][name]["properties"].as_object().unwrap();
+        for (k, p) in props {
+            let t = p["type"].to_string();
+            if t.contains("integer") || t.contains("number") {
+                out.push((route, name, k.clone(), p.clone()));
+            }
+        }
+    }
+    out
+}
+
+/// Every numeric field of every request states a range in the OpenAPI document; the values
+/// just outside it (and absurd ones: 1e15, 4e9, -1) are refused with 422 naming the field, never
+/// clamped; both ends are accepted by validation (a run then asks for its desired image: 412).
+#[tokio::test]
+async fn every_numeric_field_has_a_stated_range_and_is_refused_outside_it() {
+    let d = TempDir::new("hard-ranges");
+    let (app, _lab) = app(d.path(), "");
+    let (_, _, doc) = call_raw(&app, "GET", "/api/openapi.json", vec![], &[]).await;
+    let doc: Value = serde_json::from_slice(&doc).unwrap();
+    let props = numeric_properties(&doc);
+    assert!(props.len() >= 25, "{} numeric fields found", props.len());
+    for (route, schema, field, p) in &props {
+        let max = p["maximum"].as_f64().unwrap_or_else(|| panic!("{schema}.{field} has no maximum: {p}"));
+        let (min, exclusive) = match (p["minimum"].as_f64(), p["exclusiveMinimum"].as_f64()) {
+            (Some(m), _) => (m, false),
+            (None, Some(m)) => (m, true),
+            _ => panic!("{schema}.{field} has no minimum: {p}"),
+        };
+        let integer = p["type"].to_string().contains("integer");
+        let step = if integer { 1.0 } else { (max - min).abs() * 1e-3 + 1e-9 };
+        let below = if exclusive { min } else { min - step };
+        let mut outside = vec![below, max + step, 1e15, -1.0];
+        if integer {
+            outside.push(4e9);
+        }
+        for v in outside {
+            if v >= min && v <= max && !(exclusive && v == min) {
+                continue;
+            }
+            let body = json!({ field.as_str(): v }).to_string();
+            let (s, r) = post(&app, route, &body).await;
+            assert_eq!(s, 422, "{route} {body}: {r}");
+            assert_eq!(r["field"], field.as_str(), "{route} {body}: {r}");
+        }
+        if *route == "/api/runs" {
+            let lo = if exclusive { min + step.min(max - min) * 0.5 } else { min };
+            for v in [lo, max] {
+                let v = if integer { v.round() } else { v };
+                let body = json!({ field.as_str(): v }).to_string();
+                let (s, r) = post(&app, route, &body).await;
+                assert_eq!(s, 412, "{body} should pass validation: {r}");
+            }
+        }
+    }
+}
+
+/// `max_iterations: 10^15` crashed the server (a vector sized by it); 4e9 too. Now: 422, and a
+/// burst of such requests on every numeric field changes the server's memory by a few MB at
+/// most, and the server answers the next request.
+#[tokio::test]
+async fn huge_numbers_neither_crash_nor_grow_the_server() {
+    let d = TempDir::new("hard-rss");
+    let srv = Server::start(&common::root().join("tests/configs/fast.toml"), d.path(), &[]);
+    let addr = srv.addr;
+    let (s, v) = json(addr, "POST", "/api/desired", Some("{\"frames\": 2}")).await;
+    assert_eq!(s, 201, "{v}");
+    let (_, doc) = json(addr, "GET", "/api/openapi.json", None).await;
+    let props = numeric_properties(&doc);
+    // Warm up the allocator and the paths, then measure.
+    for _ in 0..3 {
+        json(addr, "POST", "/api/runs", Some("{\"max_iterations\": 1000000000000000}")).await;
+    }
+    let before = rss_kb(srv.child.id());
+    for round in 0..3 {
+        for (route, _, field, _) in &props {
+            for v in ["1000000000000000", "4000000000", "1e308", "18446744073709551615"] {
+                let body = format!("{{\"{field}\": {v}}}");
+                let (s, r) = json(addr, "POST", route, Some(&body)).await;
+                assert!(s == 422 || s == 400, "round {round}: {route} {body}: {s} {r}");
+            }
+        }
+    }
+    let after = rss_kb(srv.child.id());
+    let (s, _) = json(addr, "GET", "/api/health", None).await;
+    assert_eq!(s, 200, "the server still answers");
+    assert!(after < before + 8 * 1024, "memory grew from {before} kB to {after} kB");
+    // And the same request that crashed it is refused naming the field.
+    let (s, r) = json(addr, "POST", "/api/runs", Some("{\"max_iterations\": 1000000000000000}")).await;
+    assert_eq!((s, r["field"].as_str()), (422, Some("max_iterations")), "{r}");
+}
+
+/// Out-of-range values were clamped silently (`global_steps = 11` became 10, `consecutive = 0`
+/// became 1); a whole float is an integer by JSON Schema (`median_window: 284.0` was a type
+/// error, now the range error of the field).
+#[tokio::test]
+async fn no_value_is_clamped_and_whole_floats_are_integers() {
+    let d = TempDir::new("hard-clamp");
+    let (app, _lab) = app(d.path(), "");
+    for (body, field) in [
+        (r#"{"global_steps": 11}"#, "global_steps"),
+        (r#"{"consecutive": 0}"#, "consecutive"),
+        (r#"{"level_max_iterations": 0}"#, "level_max_iterations"),
+        (r#"{"median_window": 284.0}"#, "median_window"),
+    ] {
+        let (s, r) = post(&app, "/api/runs", body).await;
+        assert_eq!((s, r["field"].as_str()), (422, Some(field)), "{body}: {r}");
+        assert!(r["error"].as_str().unwrap().starts_with("must be"), "a range, not a type error: {r}");
+    }
+    // 3.0 is the integer 3: accepted (412: no desired image yet), as 3 is.
+    for body in [r#"{"median_window": 3.0}"#, r#"{"median_window": 3}"#, r#"{"frames": 2e0}"#] {
+        assert_eq!(post(&app, "/api/runs", body).await.0, 412, "{body}");
+    }
+    let (s, r) = post(&app, "/api/runs", r#"{"frames": 2.5}"#).await;
+    assert_eq!((s, r["field"].as_str()), (422, Some("frames")), "{r}");
+}
+
+/// `{"x_um":50}garbage` and two objects moved the stage: the parser never checked the end of
+/// its input. Now 400, and the stage has not moved.
+#[tokio::test]
+async fn trailing_data_after_the_body_is_refused_and_nothing_moves() {
+    let d = TempDir::new("hard-trailing");
+    let (app, _lab) = app(d.path(), "");
+    for body in [r#"{"x_um":50}garbage"#, r#"{"x_um":100} {"y_um":200}"#, "{\"x_um\":1}}", "{\"x_um\":1},"] {
+        let (s, r) = post(&app, "/api/stage/move", body).await;
+        assert_eq!(s, 400, "{body}: {r}");
+        assert!(r["error"].as_str().is_some(), "{r}");
+    }
+    // Whitespace after the object is not data.
+    assert_eq!(post(&app, "/api/stage/move", "{\"x_um\": 0}\r\n \n").await.0, 200);
+    let (_, _, st) = call_raw(&app, "GET", "/api/state", vec![], &[]).await;
+    let st: Value = serde_json::from_slice(&st).unwrap();
+    assert_eq!(st["pose"]["x_um"], 0.0, "{st}");
+    assert_eq!(st["pose"]["y_um"], 0.0, "{st}");
+}
+
+/// DNS rebinding: `Host: evil.example` with a matching Origin moved the stage, read the state
+/// and opened the WebSocket. A loopback listener now answers only loopback names (any port)
+/// and `auth.allowed_hosts`, on every route; requests without a Host (not from a browser) pass.
+#[tokio::test]
+async fn a_loopback_server_answers_only_to_loopback_host_names() {
+    let d = TempDir::new("hard-host");
+    let (app, _lab) = app(d.path(), "[auth]\nallowed_hosts = [\"lab-pc.local\"]\n");
+    let ws_headers = [
+        ("connection", "upgrade"),
+        ("upgrade", "websocket"),
+        ("sec-websocket-version", "13"),
+        ("sec-websocket-key", "dGhlIHNhbXBsZSBub25jZQ=="),
+    ];
+    for host in ["evil.example:8080", "evil.example", "127.0.0.1.evil.example", "localhost.evil:80", "127.0.0.1:80x"] {
+        let origin = format!("http://{host}");
+        let h = [("host", host), ("origin", origin.as_str()), ("content-type", "application/json")];
+        let (s, _, b) = call_raw(&app, "POST", "/api/stage/move", br#"{"x_um": 5}"#.to_vec(), &h).await;
+        assert_eq!(s, 403, "move with Host {host}");
+        let v: Value = serde_json::from_slice(&b).unwrap();
+        assert_eq!(v["field"], "Host", "{v}");
+        for path in ["/api/state", "/", "/index.html"] {
+            assert_eq!(call_raw(&app, "GET", path, vec![], &h[..2]).await.0, 403, "GET {path} with Host {host}");
+        }
+        let mut wh = ws_headers.to_vec();
+        wh.push(("host", host));
+        wh.push(("origin", origin.as_str()));
+        assert_eq!(call_raw(&app, "GET", "/api/ws", vec![], &wh).await.0, 403, "WebSocket with Host {host}");
+    }
+    for host in ["127.0.0.1:8080", "localhost:8080", "LOCALHOST", "[::1]:8080", "127.0.0.2", "lab-pc.local:8080"] {
+        let h = [("host", host)];
+        assert_eq!(call_raw(&app, "GET", "/api/state", vec![], &h).await.0, 200, "Host {host}");
+    }
+    assert_eq!(call_raw(&app, "GET", "/api/state", vec![], &[]).await.0, 200, "no Host");
+    assert_eq!(post(&app, "/api/stage/move", r#"{"x_um": 0}"#).await.0, 200);
+}
+
+/// The rule itself, for a listener beyond the loopback: unrestricted without allowed_hosts (the
+/// token guards it), restricted to them with.
+#[test]
+fn the_host_rule_of_a_lan_listener() {
+    use photoservo::server::HostRule;
+    let lan: std::net::SocketAddr = "0.0.0.0:8080".parse().unwrap();
+    assert!(HostRule::new(lan, &[]).allows("192.168.1.5:8080"));
+    let r = HostRule::new(lan, &["Lab-PC.local".into(), "10.1.2.3:8080".into()]);
+    assert!(r.allows("lab-pc.local:8080") && r.allows("10.1.2.3:8080"));
+    assert!(!r.allows("10.1.2.3:9000") && !r.allows("evil.example") && !r.allows("localhost:8080"));
+    let lo = HostRule::new("127.0.0.1:8080".parse().unwrap(), &[]);
+    assert!(lo.allows("127.0.0.1") && lo.allows("[::1]") && !lo.allows("[::1]x") && !lo.allows(""));
+}
+
+/// A config's allowed_hosts entry that is not a host name is refused at start-up, naming it.
+#[test]
+fn a_bad_allowed_host_is_refused_naming_the_entry() {
+    let sf = photoservo::config::ServeFile::parse("[auth]\nallowed_hosts = [\"lab.local\", \"http://x/\"]\n").unwrap();
+    let e = sf.resolve(&common::root(), None).unwrap_err();
+    assert_eq!(e.field, "auth.allowed_hosts[1]", "{e}");
+}
+
+/// Halt waited for a 100-frame noise map and the stage finished its 10 mm move. Now the halt
+/// reaches the stage at once whatever the control thread is doing: the noise map (or the
+/// capture) in progress ends with 409 "halted", the stage stops where it was, far from the
+/// target, and stays stopped.
+#[tokio::test]
+async fn halt_stops_the_stage_during_a_noise_map_and_a_capture() {
+    let d = TempDir::new("hard-halt");
+    let srv = Server::start(&common::root().join("tests/configs/slow.toml"), d.path(), &[]);
+    let addr = srv.addr;
+    for busy in [("/api/noise-map", "{\"frames\": 100}"), ("/api/desired", "{\"frames\": 100}")] {
+        let (s, v) = json(addr, "POST", "/api/stage/move", Some("{\"x_um\": -500}")).await;
+        assert_eq!(s, 200, "{v}");
+        wait_still(addr).await;
+        // 1 mm at 0.2 mm/s: five seconds of motion.
+        let (s, v) = json(addr, "POST", "/api/stage/move", Some("{\"x_um\": 500}")).await;
+        assert_eq!(s, 200, "{v}");
+        let long = tokio::spawn(async move { json(addr, "POST", busy.0, Some(busy.1)).await });
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let (s, v) = json(addr, "POST", "/api/stage/halt", None).await;
+        assert_eq!(s, 200, "{v}");
+        let (s, v) = long.await.unwrap();
+        assert_eq!(s, 409, "{} ends with the halt: {v}", busy.0);
+        assert!(v["error"].as_str().unwrap().contains("halted"), "{v}");
+        let (_, a) = json(addr, "GET", "/api/state", None).await;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let (_, b) = json(addr, "GET", "/api/state", None).await;
+        let (xa, xb) = (a["pose"]["x_um"].as_f64().unwrap(), b["pose"]["x_um"].as_f64().unwrap());
+        assert_eq!(b["motion"], "stopped", "{b}");
+        assert_eq!(xa, xb, "the stage stays where the halt stopped it");
+        assert!(xb < 300.0, "stopped on the way (x = {xb} µm), not at the 500 µm target");
+        // A request made after the halt goes ahead.
+        let (s, v) = json(addr, "POST", "/api/stage/move", Some("{\"x_um\": 0}")).await;
+        assert_eq!(s, 200, "{v}");
+        wait_still(addr).await;
+    }
+}
+
+async fn wait_still(addr: std::net::SocketAddr) {
+    let t = Instant::now();
+    loop {
+        let (_, st) = json(addr, "GET", "/api/state", None).await;
+        if st["motion"] == "stopped" {
+            return;
+        }
+        assert!(t.elapsed() < Duration::from_secs(30), "still moving: {st}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// A run halted in the middle: the stage stops, the run ends "stopped" with "halted" in its
+/// record, and `last_run.iteration` in the state is the run's recorded iteration count (it
+/// was always 0).
+#[tokio::test]
+async fn a_halted_run_keeps_its_record_and_the_state_its_iteration_count() {
+    let d = TempDir::new("hard-last");
+    let srv = Server::start(&common::root().join("tests/configs/slow.toml"), d.path(), &[]);
+    let addr = srv.addr;
+    assert_eq!(json(addr, "POST", "/api/desired", Some("{\"frames\": 2}")).await.0, 201);
+    assert_eq!(json(addr, "POST", "/api/stage/move", Some(FIG5)).await.0, 200);
+    wait_still(addr).await;
+    let (s, v) = json(addr, "POST", "/api/runs", Some("{}")).await;
+    assert_eq!(s, 201, "{v}");
+    let id = v["id"].as_i64().unwrap();
+    let t = Instant::now();
+    loop {
+        let (_, st) = json(addr, "GET", "/api/state", None).await;
+        if st["run"]["iteration"].as_u64().unwrap_or(0) >= 3 {
+            break;
+        }
+        assert!(t.elapsed() < Duration::from_secs(60), "{st}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert_eq!(json(addr, "POST", "/api/stage/halt", None).await.0, 200);
+    let t = Instant::now();
+    let st = loop {
+        let (_, st) = json(addr, "GET", "/api/state", None).await;
+        if st["run"].is_null() && st["last_run"]["id"] == id {
+            break st;
+        }
+        assert!(t.elapsed() < Duration::from_secs(30), "{st}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    let (_, run) = json(addr, "GET", &format!("/api/runs/{id}"), None).await;
+    assert_eq!(run["state"], "stopped", "{run}");
+    assert!(run["detail"].as_str().unwrap().contains("halted"), "{run}");
+    let n = run["iterations"].as_u64().unwrap();
+    assert!(n >= 3, "{run}");
+    assert_eq!(st["last_run"]["iteration"].as_u64(), Some(n), "{st}");
+    assert_eq!(st["last_run"]["state"], "stopped");
+    let (_, tel) = json(addr, "GET", &format!("/api/runs/{id}/telemetry.json"), None).await;
+    assert_eq!(tel["telemetry"].as_array().unwrap().len() as u64, n, "the count is the rows recorded");
+}
+
+/// `Authorization: bearer <token>` (lower case) was refused: the scheme is case-insensitive
+/// (RFC 7235 §2.1). Halting is allowed with the viewer's token (an emergency stop for anyone
+/// who may watch the stage); moving is not.
+#[tokio::test]
+async fn the_bearer_scheme_is_case_insensitive_and_a_viewer_may_halt() {
+    let d = TempDir::new("hard-bearer");
+    let tokens = "[auth]\ntoken = \"operator-token-0123456789\"\nviewer_token = \"viewer-token-0123456789ab\"\n";
+    let (app, _lab) = app(d.path(), tokens);
+    for scheme in ["Bearer", "bearer", "BEARER", "bEaReR"] {
+        let h = format!("{scheme} {}", common::OPERATOR);
+        assert_eq!(call_raw(&app, "GET", "/api/state", vec![], &[("authorization", &h)]).await.0, 200, "{scheme}");
+    }
+    let viewer = format!("Bearer {}", common::VIEWER);
+    let h = [("authorization", viewer.as_str()), ("content-type", "application/json")];
+    assert_eq!(call_raw(&app, "POST", "/api/stage/halt", vec![], &h).await.0, 200, "a viewer halts");
+    assert_eq!(call_raw(&app, "POST", "/api/stage/move", br#"{"x_um":1}"#.to_vec(), &h).await.0, 403);
+    assert_eq!(call_raw(&app, "POST", "/api/desired", b"{}".to_vec(), &h).await.0, 403);
+    assert_eq!(call_raw(&app, "POST", "/api/stage/halt", vec![], &[]).await.0, 401, "no token, no halt");
+}
+
+/// Every `$ref` of the OpenAPI document resolves from the document's root (three pointed at
+/// `#/$defs/PoseUmDeg`, which exists only inside the embedded schema).
+#[tokio::test]
+async fn every_openapi_reference_resolves_from_the_root() {
+    let d = TempDir::new("hard-refs");
+    let (app, _lab) = app(d.path(), "");
+    let (_, _, doc) = call_raw(&app, "GET", "/api/openapi.json", vec![], &[]).await;
+    let doc: Value = serde_json::from_slice(&doc).unwrap();
+    fn walk(v: &Value, doc: &Value, n: &mut usize) {
+        match v {
+            Value::Object(o) => {
+                if let Some(r) = o.get("$ref").and_then(|r| r.as_str()) {
+                    let ptr = r.strip_prefix('#').unwrap_or_else(|| panic!("external $ref {r}"));
+                    assert!(doc.pointer(ptr).is_some(), "{r} does not resolve");
+                    *n += 1;
+                }
+                o.values().for_each(|x| walk(x, doc, n));
+            }
+            Value::Array(a) => a.iter().for_each(|x| walk(x, doc, n)),
+            _ => {}
+        }
+    }
+    let mut n = 0;
+    walk(&doc, &doc, &mut n);
+    assert!(n >= 10, "{n} references");
+    assert!(!doc.to_string().contains("$defs"), "no nested definitions left");
+}
+
+/// Slow-header connections stayed open forever. Now a connection whose request headers are not
+/// complete within the header timeout is closed by the server (the client reads EOF), and while
+/// 200 such connections are open, a normal request is answered.
+#[tokio::test]
+async fn slow_header_connections_are_closed_and_do_not_block_others() {
+    let d = TempDir::new("hard-slow");
+    let srv = Server::start(&common::root().join("tests/configs/fast.toml"), d.path(), &[]);
+    let addr = srv.addr;
+    let mut conns = Vec::new();
+    for _ in 0..200 {
+        let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+        s.write_all(b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: ").await.unwrap();
+        conns.push(s);
+    }
+    let (s, _) = json(addr, "GET", "/api/health", None).await;
+    assert_eq!(s, 200, "answered while 200 slow clients hold connections");
+    let limit = photoservo::server::listener::HEADER_READ_TIMEOUT + Duration::from_secs(10);
+    for (i, c) in conns.iter_mut().enumerate() {
+        let mut buf = [0u8; 256];
+        let r = tokio::time::timeout(limit, c.read(&mut buf)).await;
+        match r {
+            Ok(Ok(0)) | Ok(Err(_)) => {}
+            Ok(Ok(n)) => {
+                // A 408 before the close is fine too; then the close.
+                let text = String::from_utf8_lossy(&buf[..n]).to_string();
+                assert!(text.starts_with("HTTP/1.1 4"), "connection {i}: {text}");
+            }
+            Err(_) => panic!("connection {i} still open after {limit:?}"),
+        }
+    }
+}
+
+/// The `bearer.<token>` subprotocol was accepted but not echoed, so browsers (and tungstenite,
+/// which checks it the same way) dropped the connection. Now the server names it back.
+#[tokio::test]
+async fn the_websocket_echoes_the_bearer_subprotocol_and_closes_1009_on_oversized_messages() {
+    let d = TempDir::new("hard-ws");
+    let cfg = d.path().join("serve.toml");
+    let fast = std::fs::read_to_string(common::root().join("tests/configs/fast.toml")).unwrap();
+    std::fs::write(&cfg, format!("{fast}\n[auth]\ntoken = \"{}\"\n", common::OPERATOR)).unwrap();
+    let data = d.path().join("data");
+    let srv = Server::start(&cfg, &data, &[]);
+    let mut req = format!("ws://{}/api/ws", srv.addr).into_client_request().unwrap();
+    let proto = format!("bearer.{}", common::OPERATOR);
+    req.headers_mut().insert("sec-websocket-protocol", proto.parse().unwrap());
+    let (mut ws, resp) = tokio_tungstenite::connect_async(req).await.expect("the handshake succeeds");
+    assert_eq!(resp.headers()["sec-websocket-protocol"], proto.as_str());
+    let first = ws.next().await.unwrap().unwrap();
+    assert!(first.to_text().unwrap().contains("\"hello\""), "{first:?}");
+    // A 200 kB message: the server says why it closes (1009, message too big).
+    ws.send(tokio_tungstenite::tungstenite::Message::text("x".repeat(200_000))).await.unwrap();
+    let t = Instant::now();
+    let code = loop {
+        match tokio::time::timeout(Duration::from_secs(10), ws.next()).await.expect("a close frame") {
+            Some(Ok(tokio_tungstenite::tungstenite::Message::Close(Some(f)))) => break u16::from(f.code),
+            Some(Ok(_)) => {}
+            other => panic!("no close frame: {other:?}"),
+        }
+        assert!(t.elapsed() < Duration::from_secs(10));
+    };
+    assert_eq!(code, 1009);
+}
+
+/// A damaged database was used silently. Now start-up runs SQLite's quick_check and refuses a
+/// damaged file with a message naming it and the way out (--data-dir), without writing a byte
+/// to it; a zero-length file starts an empty history with a warning.
+#[tokio::test]
+async fn a_damaged_database_is_refused_and_left_untouched() {
+    let d = TempDir::new("hard-db");
+    let data = d.path().join("data");
+    let fast = common::root().join("tests/configs/fast.toml");
+    {
+        let mut srv = Server::start(&fast, &data, &[]);
+        let addr = srv.addr;
+        assert_eq!(json(addr, "POST", "/api/desired", Some("{\"frames\": 2}")).await.0, 201);
+        assert_eq!(json(addr, "POST", "/api/stage/move", Some("{\"x_um\": 30}")).await.0, 200);
+        assert_eq!(json(addr, "POST", "/api/runs", Some("{}")).await.0, 201);
+        let t = Instant::now();
+        while !json(addr, "GET", "/api/state", None).await.1["run"].is_null() {
+            assert!(t.elapsed() < Duration::from_secs(60));
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        srv.sigterm();
+    }
+    let db = data.join("photoservo.sqlite");
+    // Fold the WAL in with SQLite itself, then damage the b-tree pages' headers.
+    {
+        let c = rusqlite::Connection::open(&db).unwrap();
+        c.execute_batch("PRAGMA wal_checkpoint(TRUNCATE); PRAGMA journal_mode = DELETE;").unwrap();
+    }
+    let mut bytes = std::fs::read(&db).unwrap();
+    let page = u16::from_be_bytes([bytes[16], bytes[17]]) as usize;
+    let page = if page == 1 { 65536 } else { page };
+    assert!(bytes.len() / page >= 3, "a few pages to damage");
+    let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+    for p in 1..bytes.len() / page {
+        for b in &mut bytes[p * page..p * page + 64] {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            *b = seed as u8;
+        }
+    }
+    std::fs::write(&db, &bytes).unwrap();
+    let verdict: String = rusqlite::Connection::open(&db)
+        .and_then(|c| c.query_row("PRAGMA quick_check", [], |r| r.get(0)))
+        .unwrap_or_else(|e| e.to_string());
+    assert_ne!(verdict, "ok", "SQLite itself sees the damage");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_photoservo"))
+        .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
+        .arg(&data)
+        .arg("--config")
+        .arg(&fast)
+        .output()
+        .unwrap();
+    assert!(!out.status.success(), "started on a damaged database");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(&db.display().to_string()) && err.contains("damaged") && err.contains("--data-dir"), "{err}");
+    assert_eq!(std::fs::read(&db).unwrap(), bytes, "not a byte written into the damaged file");
+    assert!(!data.join("photoservo.sqlite-wal").exists() || std::fs::metadata(data.join("photoservo.sqlite-wal")).unwrap().len() == 0);
+
+    // A zero-length file: an empty history, said out loud.
+    std::fs::write(&db, b"").unwrap();
+    let log = d.path().join("log.txt");
+    let mut srv = Server::start_logged(&fast, &data, &log);
+    let (s, runs) = json(srv.addr, "GET", "/api/runs", None).await;
+    assert_eq!(s, 200, "{runs}");
+    srv.sigterm();
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(text.contains("warning") && text.contains("empty"), "{text}");
+}
