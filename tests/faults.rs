@@ -238,6 +238,9 @@ async fn full_data_directory_refuses_runs_and_a_run_in_flight_keeps_its_record()
     let r = ended(addr, id).await;
     assert_eq!(r["state"], "failed", "{r}");
     assert!(r["detail"].as_str().unwrap().contains("cannot record"), "{r}");
+    // The record's count is the rows it holds (it said 27 where 25 rows existed).
+    let (_, tel) = json(addr, "GET", &format!("/api/runs/{id}/telemetry.json"), None).await;
+    assert_eq!(tel["telemetry"].as_array().unwrap().len() as u64, r["iterations"].as_u64().unwrap(), "{r}");
     server.sigterm();
 }
 

@@ -492,7 +492,10 @@ async fn a_damaged_database_is_refused_and_left_untouched() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains(&db.display().to_string()) && err.contains("damaged") && err.contains("--data-dir"), "{err}");
     assert_eq!(std::fs::read(&db).unwrap(), bytes, "not a byte written into the damaged file");
-    assert!(!data.join("photoservo.sqlite-wal").exists() || std::fs::metadata(data.join("photoservo.sqlite-wal")).unwrap().len() == 0);
+    assert!(
+        !data.join("photoservo.sqlite-wal").exists()
+            || std::fs::metadata(data.join("photoservo.sqlite-wal")).unwrap().len() == 0
+    );
 
     // A zero-length file: an empty history, said out loud.
     std::fs::write(&db, b"").unwrap();
@@ -503,4 +506,31 @@ async fn a_damaged_database_is_refused_and_left_untouched() {
     srv.sigterm();
     let text = std::fs::read_to_string(&log).unwrap();
     assert!(text.contains("warning") && text.contains("empty"), "{text}");
+}
+
+/// The README's table states every range as the validation applies it (the same words, from
+/// `Range::describe`), so the document cannot drift from the code.
+#[test]
+fn the_readme_states_every_range() {
+    use photoservo::ranges as r;
+    let readme = std::fs::read_to_string(common::root().join("README.md")).unwrap();
+    let mut named: Vec<r::Range> = r::SERVO.to_vec();
+    named.extend([
+        r::SETTLE_TIMEOUT_S,
+        r::DEVICE_TIMEOUT_MS,
+        r::FPS,
+        r::DRIFT_PERIOD_S,
+        r::IMAGE_RATE_HZ,
+        r::MIN_FREE_MB,
+        r::TRIALS,
+    ]);
+    for range in named {
+        let row = format!("{}` | {} |", range.name, range.describe());
+        assert!(readme.contains(&row), "README lacks the row ending {row:?}");
+    }
+    assert!(readme.contains(&format!("?limit=` | {} |", r::LIST_LIMIT.describe())), "README lacks the list limit");
+    for range in [r::NOISE_FRAMES, r::AXIS_UM, r::AXIS_DEG].iter().chain(r::MOVE.iter()) {
+        let cell = format!("| {} ", range.describe());
+        assert!(readme.contains(&cell), "README lacks the range {cell:?} of {}", range.name);
+    }
 }

@@ -60,10 +60,22 @@ export class Api {
     return URL.createObjectURL(await r.blob());
   }
 
+  /// The WebSocket's URL. The token travels as the `bearer.<token>` subprotocol (see
+  /// `wsProtocols`), which the server echoes, so that it never appears in a URL or a log; a
+  /// token that is not a valid subprotocol name falls back to the `token` query parameter.
   wsUrl(): string {
     const loc = typeof location !== "undefined" ? location : { protocol: "http:", host: "127.0.0.1" };
     const proto = loc.protocol === "https:" ? "wss:" : "ws:";
-    const q = this.token ? `?token=${encodeURIComponent(this.token)}` : "";
+    const q = this.token && !subprotocolSafe(this.token) ? `?token=${encodeURIComponent(this.token)}` : "";
     return `${proto}//${loc.host}/api/ws${q}`;
   }
+
+  wsProtocols(): string[] {
+    return this.token && subprotocolSafe(this.token) ? [`bearer.${this.token}`] : [];
+  }
+}
+
+/// RFC 6455 subprotocols are RFC 7230 tokens.
+export function subprotocolSafe(t: string): boolean {
+  return /^[!#$%&'*+.^_`|~0-9A-Za-z-]+$/.test(t);
 }

@@ -52,6 +52,10 @@ class Dashboard {
       this.errT.setLog(on);
       this.errR.setLog(on);
     });
+    el("btn-token").addEventListener("click", () => {
+      el("token-bar").hidden = false;
+      el<HTMLInputElement>("token").focus();
+    });
     el("token-bar").addEventListener("submit", (e) => {
       e.preventDefault();
       this.api.setToken(el<HTMLInputElement>("token").value.trim() || null);
@@ -87,7 +91,7 @@ class Dashboard {
 
   private connect(): void {
     this.setConn(this.ws ? "reconnecting" : "connecting");
-    const ws = new WebSocket(this.api.wsUrl());
+    const ws = new WebSocket(this.api.wsUrl(), this.api.wsProtocols());
     ws.binaryType = "arraybuffer";
     this.ws = ws;
     ws.onopen = () => {
@@ -214,13 +218,14 @@ class Dashboard {
       el("token-bar").hidden = true;
       this.showPose(poseArray(s.pose), s.motion ?? "");
       this.showLimits(s);
+      this.showAccess(s.access ?? "open");
       const d = s.desired;
       el("desired-info").textContent = d
         ? `captured ${new Date(d.captured_at * 1000).toLocaleTimeString()} at (${poseArray(d.pose).map((v, i) => fmt(v, unitOf(i), 2)).join(", ")}), ${d.frames} frames`
         : "no desired image yet";
       const b = boundArray(s.precision_bound);
       el("bound").textContent = s.precision_bound ? b.map((v, i) => `${POSE_FIELDS[i]} ${fmt(v, "", 4)}`).join("  ") : "—";
-      el("btn-stop").toggleAttribute("disabled", !s.run);
+      if (s.access !== "viewer") el("btn-stop").toggleAttribute("disabled", !s.run);
       if (s.run) this.liveRun = s.run.id;
     } catch (e) {
       if (e instanceof ApiError && e.status === 401) {
@@ -228,6 +233,26 @@ class Dashboard {
         this.setConn("unauthorised");
       }
     }
+  }
+
+  /// A viewer's page says it is read-only and disables what the token cannot do, with the
+  /// reason; HALT stays enabled (the server lets anyone who may watch the stage stop it).
+  private showAccess(access: string): void {
+    const viewer = access === "viewer";
+    document.body.classList.toggle("read-only", viewer);
+    el("access").hidden = !viewer;
+    const reason = "read-only: the viewer's token cannot move the stage, capture or run";
+    document.querySelectorAll<HTMLInputElement | HTMLButtonElement | HTMLSelectElement>("#controls input, #controls button, #controls select").forEach((c) => {
+      if (viewer) {
+        c.disabled = true;
+        c.title = reason;
+        c.dataset["readOnly"] = "1";
+      } else if (c.dataset["readOnly"]) {
+        delete c.dataset["readOnly"];
+        c.title = "";
+        c.disabled = c.id === "btn-stop" ? !this.state?.run : false;
+      }
+    });
   }
 
   private showPose(p: number[], motion: string): void {

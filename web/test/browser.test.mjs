@@ -104,12 +104,51 @@ test("a token prompt appears when the server needs one", { timeout: 60_000 }, as
   const srv = await startServer({ PHOTOSERVO_TOKEN: token });
   try {
     const page = await browser.newPage();
+    const sockets = [];
+    page.on("websocket", (ws) => sockets.push(ws.url()));
     await page.goto(srv.url);
     await page.waitForSelector("#token-bar:not([hidden])");
     await page.fill("#token", token);
     await page.click("#token-bar button");
+    // Chromium drops a WebSocket whose requested subprotocol is not echoed: "connected" proves
+    // the server names `bearer.<token>` back, and the URL carries no token.
     await page.waitForFunction(() => document.getElementById("conn")?.textContent === "connected", null, { timeout: 20_000 });
     await page.waitForFunction(() => document.getElementById("token-bar")?.hidden === true);
+    assert.ok(sockets.length > 0 && sockets.every((u) => !u.includes("token=")), `WebSocket URLs: ${sockets}`);
+    await page.close();
+  } finally {
+    srv.stop();
+  }
+});
+
+test("a viewer's page is read-only but can halt; the operator's token enables the controls", { timeout: 60_000 }, async () => {
+  const operator = "browser-operator-token-0123456789";
+  const viewer = "browser-viewer-token-0123456789";
+  const srv = await startServer({ PHOTOSERVO_TOKEN: operator, PHOTOSERVO_VIEWER_TOKEN: viewer });
+  try {
+    const page = await browser.newPage();
+    await page.goto(srv.url);
+    await page.waitForSelector("#token-bar:not([hidden])");
+    await page.fill("#token", viewer);
+    await page.click("#token-bar button");
+    await page.waitForSelector("#access:not([hidden])");
+    await page.waitForFunction(() => document.getElementById("conn")?.textContent === "connected", null, { timeout: 20_000 });
+    for (const id of ["btn-move", "btn-capture", "btn-start", "mv-x_um", "run-method"]) {
+      assert.ok(await page.$eval(`#${id}`, (e) => e.disabled), `#${id} is disabled for a viewer`);
+      assert.match(await page.$eval(`#${id}`, (e) => e.title), /read-only/, `#${id} says why`);
+    }
+    assert.match(await page.textContent("#access"), /Read-only/);
+    assert.ok(!(await page.$eval("#btn-halt", (e) => e.disabled)), "HALT stays enabled");
+    await page.click("#btn-halt");
+    await page.waitForFunction(() => document.getElementById("message")?.textContent === "halted");
+    await page.screenshot({ path: join(out, "dashboard-viewer-1280.png"), fullPage: true });
+    // Switching to the operator's token without clearing storage by hand.
+    await page.click("#btn-token");
+    await page.fill("#token", operator);
+    await page.click("#token-bar button");
+    await page.waitForSelector("#access[hidden]", { state: "attached" });
+    await page.waitForFunction(() => !document.getElementById("btn-move")?.disabled);
+    assert.equal(await page.$eval("#btn-move", (e) => e.title), "");
     await page.close();
   } finally {
     srv.stop();

@@ -236,3 +236,29 @@ proptest! {
         prop_assert_eq!(got, want);
     }
 }
+
+/// The driver's halt handle stops the controller from another thread while the owner is busy
+/// polling it: the plate stops on the way (not at the 5 mm target) and stays there; the owner's
+/// requests and the halt's `stop` share the line without taking each other's replies.
+#[test]
+fn the_halt_handle_stops_a_move_from_another_thread() {
+    let addr = emulator_tcp(0.001, true); // 1 mm/s: a 5 mm move takes 5 s
+    let mut d = driver(&addr);
+    let halt = d.halt_handle();
+    d.move_to(&Pose { x: 5e-3, ..Pose::ZERO }).unwrap();
+    let halter = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(200));
+        halt.halt()
+    });
+    // The owner keeps polling meanwhile, as the control thread does while a move settles.
+    let t = Instant::now();
+    while d.motion().unwrap() == MotionState::Moving {
+        assert!(t.elapsed() < Duration::from_secs(3), "the halt did not stop the move");
+        let _ = d.pose().unwrap();
+    }
+    halter.join().unwrap().unwrap();
+    let x = d.pose().unwrap().x;
+    assert!(x > 0.0 && x < 2e-3, "stopped on the way: x = {x} m");
+    std::thread::sleep(Duration::from_millis(200));
+    assert_eq!(d.pose().unwrap().x, x, "and stays there");
+}

@@ -162,8 +162,9 @@ pub async fn health() -> Response {
     axum::Json(json!({"status": "ok", "version": env!("CARGO_PKG_VERSION")})).into_response()
 }
 
-pub async fn state(State(st): State<AppState>) -> Response {
+pub async fn state(State(st): State<AppState>, role: Option<axum::Extension<super::Role>>) -> Response {
     let mut snap = st.state.borrow().clone();
+    snap.access = Some(role.map_or("open", |r| r.0.name()).to_string());
     let lim = st.limits;
     let edge = |a: [f64; 6]| PoseUmDeg::from_pose(&photoservo_core::Pose::from_array(a));
     snap.limits = Some(Limits { min: edge(lim.min), max: edge(lim.max), resolution: edge(lim.resolution) });
@@ -275,6 +276,15 @@ pub async fn list_runs(
     let limit = ranges::LIST_LIMIT
         .check_int(q.limit.unwrap_or(20), "limit")
         .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))?;
+    if let Some(b) = q.before {
+        if b < 1 {
+            return Err(ApiError::field(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "before",
+                format!("must be a run id, 1 or more (got {b})"),
+            ));
+        }
+    }
     let runs = db(&st, move |c| Ok(store::list_runs(c, limit, q.before)?)).await?;
     let next_before = if runs.len() == limit as usize { runs.last().map(|r| r.id) } else { None };
     Ok(axum::Json(RunList { runs, next_before }).into_response())

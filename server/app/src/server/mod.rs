@@ -127,11 +127,20 @@ fn presented_token(req: &Request) -> Option<String> {
     None
 }
 
-/// Who presented which token.
+/// Who presented which token (a request extension on guarded routes when tokens are set).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Role {
     Operator,
     Viewer,
+}
+
+impl Role {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Role::Operator => "operator",
+            Role::Viewer => "viewer",
+        }
+    }
 }
 
 /// The role of the presented token, compared in constant time against both tokens.
@@ -286,7 +295,11 @@ async fn auth(State(st): State<AppState>, req: Request, next: Next) -> Response 
                 )
                 .into_response();
             }
-            Some(_) => {}
+            Some(role) => {
+                let mut req = req;
+                req.extensions_mut().insert(role);
+                return next.run(req).await;
+            }
         }
     }
     next.run(req).await

@@ -100,6 +100,17 @@ fn state_ranges(schema: &mut Value, ranges: &[Range]) {
     }
 }
 
+/// The values a path parameter takes.
+fn path_schema(path: &str, name: &str) -> Value {
+    match (path, name) {
+        (_, "id") => json!({"type": "integer", "minimum": 1, "maximum": i64::MAX}),
+        ("/api/images/{name}", _) => json!({"enum": ["desired.png", "current.png", "error.png", "noise.png"]}),
+        (_, "name") => json!({"enum": ["desired.png", "initial.png", "final.png"]}),
+        (_, "file") => json!({"enum": ["telemetry.csv", "telemetry.json"]}),
+        _ => json!({"type": "string"}),
+    }
+}
+
 pub fn document() -> Value {
     let mut paths = serde_json::Map::new();
     let error = json!({"description": "error", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}});
@@ -115,7 +126,10 @@ pub fn document() -> Value {
         let params: Vec<Value> = path
             .split('/')
             .filter(|seg| seg.starts_with('{'))
-            .map(|seg| json!({"name": seg.trim_matches(|c| c == '{' || c == '}'), "in": "path", "required": true, "schema": {"type": "string"}}))
+            .map(|seg| {
+                let name = seg.trim_matches(|c| c == '{' || c == '}');
+                json!({"name": name, "in": "path", "required": true, "schema": path_schema(path, name)})
+            })
             .collect();
         if !params.is_empty() {
             op["parameters"] = json!(params);

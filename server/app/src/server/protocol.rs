@@ -212,6 +212,9 @@ pub struct StateResponse {
     pub noise: Option<Value>,
     pub limits: Option<Limits>,
     pub precision_bound: Option<BoundUmDeg>,
+    /// What the caller's token allows: "operator" (everything), "viewer" (watching and the
+    /// halt), or "open" (no token configured: everything).
+    pub access: Option<String>,
 }
 
 /// The types the dashboard imports, in the order they are written.
