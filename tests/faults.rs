@@ -6,7 +6,7 @@
 //! (the server refuses to start). `kill -9` mid-run is in `server_e2e.rs`.
 
 mod common;
-use common::{FIG5, Server, TempDir, json};
+use common::{FIG5, Server, TempDir, json, wait_stopped};
 use futures_util::StreamExt;
 use serde_json::Value;
 use std::io::{BufRead, Write};
@@ -72,19 +72,6 @@ async fn ended(addr: SocketAddr, id: i64) -> Value {
             return r;
         }
         assert!(t.elapsed() < Duration::from_secs(60), "run {id} never ended: {r}");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-}
-
-async fn wait_stopped(addr: SocketAddr) -> Value {
-    let t = Instant::now();
-    loop {
-        let (s, v) = json(addr, "GET", "/api/state", None).await;
-        assert_eq!(s, 200, "the server keeps serving: {v}");
-        if v["motion"] == "stopped" {
-            return v;
-        }
-        assert!(t.elapsed() < Duration::from_secs(30), "stage never stopped: {v}");
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
 }

@@ -5,7 +5,7 @@
 //! own quick_check, the kernel's view of the process (VmRSS) and of the socket (EOF).
 
 mod common;
-use common::{FIG5, Server, TempDir, call_raw, json};
+use common::{FIG5, Server, TempDir, call_raw, json, wait_stopped};
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{Value, json};
 use std::time::{Duration, Instant};
@@ -244,7 +244,7 @@ async fn halt_stops_the_stage_during_a_noise_map_and_a_capture() {
     for busy in [("/api/noise-map", "{\"frames\": 100}"), ("/api/desired", "{\"frames\": 100}")] {
         let (s, v) = json(addr, "POST", "/api/stage/move", Some("{\"x_um\": -500}")).await;
         assert_eq!(s, 200, "{v}");
-        wait_still(addr).await;
+        wait_stopped(addr).await;
         // 1 mm at 0.2 mm/s: five seconds of motion.
         let (s, v) = json(addr, "POST", "/api/stage/move", Some("{\"x_um\": 500}")).await;
         assert_eq!(s, 200, "{v}");
@@ -265,19 +265,7 @@ async fn halt_stops_the_stage_during_a_noise_map_and_a_capture() {
         // A request made after the halt goes ahead.
         let (s, v) = json(addr, "POST", "/api/stage/move", Some("{\"x_um\": 0}")).await;
         assert_eq!(s, 200, "{v}");
-        wait_still(addr).await;
-    }
-}
-
-async fn wait_still(addr: std::net::SocketAddr) {
-    let t = Instant::now();
-    loop {
-        let (_, st) = json(addr, "GET", "/api/state", None).await;
-        if st["motion"] == "stopped" {
-            return;
-        }
-        assert!(t.elapsed() < Duration::from_secs(30), "still moving: {st}");
-        tokio::time::sleep(Duration::from_millis(50)).await;
+        wait_stopped(addr).await;
     }
 }
 
@@ -291,7 +279,7 @@ async fn a_halted_run_keeps_its_record_and_the_state_its_iteration_count() {
     let addr = srv.addr;
     assert_eq!(json(addr, "POST", "/api/desired", Some("{\"frames\": 2}")).await.0, 201);
     assert_eq!(json(addr, "POST", "/api/stage/move", Some(FIG5)).await.0, 200);
-    wait_still(addr).await;
+    wait_stopped(addr).await;
     let (s, v) = json(addr, "POST", "/api/runs", Some("{}")).await;
     assert_eq!(s, 201, "{v}");
     let id = v["id"].as_i64().unwrap();
@@ -533,4 +521,51 @@ fn the_readme_states_every_range() {
         let cell = format!("| {} ", range.describe());
         assert!(readme.contains(&cell), "README lacks the range {cell:?} of {}", range.name);
     }
+}
+
+/// A camera that takes 1.5 s per frame (a long exposure, a slow device).
+struct SlowCamera(photoservo_hw::sim_camera::SimCamera);
+impl photoservo_hw::Camera for SlowCamera {
+    fn size(&self) -> (usize, usize) {
+        self.0.size()
+    }
+    fn grab(&mut self, out: &mut photoservo_core::ImageU8) -> Result<(), photoservo_hw::CameraError> {
+        std::thread::sleep(Duration::from_millis(1500));
+        self.0.grab(out)
+    }
+}
+
+/// The halt is answered while the control thread is still blocked in a slow device call (a
+/// 1.5 s frame of a capture): it does not wait for that thread. The capture then ends "halted"
+/// after the frame in flight, and the stage, stopped at the halt, has not moved since.
+#[tokio::test]
+async fn halt_does_not_wait_for_a_control_thread_blocked_in_a_slow_device() {
+    let d = TempDir::new("hard-slowdev");
+    let cfg = common::serve_config("slow.toml", "", d.path());
+    let tex = std::sync::Arc::new(photoservo::sim::texture(&cfg.lab).unwrap());
+    let (stage, cam) = photoservo::sim::devices(&cfg.lab, tex, cfg.initial, 7);
+    let lab =
+        photoservo::server::start(&cfg, Box::new(stage), Box::new(SlowCamera(cam)), common::root().join("static"))
+            .unwrap();
+    let app = photoservo::server::router(lab.state.clone());
+    let (s, r) = post(&app, "/api/stage/move", r#"{"x_um": 1000}"#).await;
+    assert_eq!(s, 200, "{r}");
+    let capture = {
+        let app = app.clone();
+        tokio::spawn(async move { post(&app, "/api/desired", r#"{"frames": 3}"#).await })
+    };
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (s, r) = post(&app, "/api/stage/halt", "").await;
+    assert_eq!(s, 200, "{r}");
+    assert!(!capture.is_finished(), "the halt was answered before the control thread's frame ended");
+    let pose = |st: Vec<u8>| serde_json::from_slice::<Value>(&st).unwrap()["pose"]["x_um"].as_f64().unwrap();
+    let (s, r) = capture.await.unwrap();
+    assert_eq!(s, 409, "{r}");
+    // The control thread publishes the pose again once it is back in its idle loop.
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let x1 = pose(call_raw(&app, "GET", "/api/state", vec![], &[]).await.2);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let x2 = pose(call_raw(&app, "GET", "/api/state", vec![], &[]).await.2);
+    assert_eq!(x1, x2, "stopped");
+    assert!(x2 < 500.0, "stopped on the way to 1000 µm, at {x2}");
 }

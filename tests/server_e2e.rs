@@ -2,7 +2,7 @@
 //! it converges; stop and halt in the middle of a run; kill -9 and SIGTERM during a run.
 
 mod common;
-use common::{FIG5, Server, TempDir, http, json};
+use common::{FIG5, Server, TempDir, http, json, wait_stopped};
 use futures_util::{SinkExt, StreamExt};
 use serde_json::Value;
 use std::net::SocketAddr;
@@ -35,18 +35,6 @@ async fn next(w: &mut Ws, deadline: Instant) -> Option<Value> {
 
 fn config(name: &str) -> PathBuf {
     common::root().join(name)
-}
-
-async fn wait_stopped(addr: SocketAddr) {
-    let t = Instant::now();
-    loop {
-        let (_, v) = json(addr, "GET", "/api/state", None).await;
-        if v["motion"] == "stopped" {
-            return;
-        }
-        assert!(t.elapsed() < Duration::from_secs(30), "stage never stopped: {v}");
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
 }
 
 /// Desired image at zero, stage to the seed-fig5 pose, a run started; returns its id.

@@ -184,6 +184,20 @@ pub async fn json(addr: SocketAddr, method: &str, path: &str, body: Option<&str>
     (s, serde_json::from_str(&b).unwrap_or(Value::Null))
 }
 
+/// Polls `GET /api/state` until the stage reports `stopped` (at most 30 s); the last state.
+pub async fn wait_stopped(addr: SocketAddr) -> Value {
+    let t = std::time::Instant::now();
+    loop {
+        let (s, v) = json(addr, "GET", "/api/state", None).await;
+        assert_eq!(s, 200, "the server keeps serving: {v}");
+        if v["motion"] == "stopped" {
+            return v;
+        }
+        assert!(t.elapsed() < std::time::Duration::from_secs(30), "stage never stopped: {v}");
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
+}
+
 pub const FIG5: &str = r#"{"x_um": 500, "y_um": 500, "z_um": -1000, "rx_deg": 2, "ry_deg": -2, "rz_deg": -2}"#;
 
 /// One request through the router in-process, with extra headers; returns status, headers and
