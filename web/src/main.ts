@@ -3,7 +3,8 @@ import { Api, ApiError } from "./api";
 import { colorizeError } from "./colormap";
 import { decodeBinary, decodeText, type ImageFrame } from "./decode";
 import { TimeChart, Trajectory, axisSeries, errorWithBound } from "./plots";
-import type { RunList, RunRecord, ServerMessage, StateResponse, TelemetryList, TelemetryMsg } from "./protocol.gen";
+import type { PoseUmDeg, RunList, RunRecord, ServerMessage, StateResponse, TelemetryList, TelemetryMsg } from "./protocol.gen";
+import { type FieldError, type FieldSpec, localeDecimal, medianRule, readFields } from "./numbers";
 import { POSE_FIELDS, boundArray, fmt, poseArray, unitOf, velocityArray } from "./units";
 
 function el<T extends HTMLElement = HTMLElement>(id: string): T {
@@ -12,11 +13,48 @@ function el<T extends HTMLElement = HTMLElement>(id: string): T {
   return e as T;
 }
 
-function num(id: string): number | undefined {
-  const v = el<HTMLInputElement>(id).value.trim();
-  if (v === "") return undefined;
-  const n = Number(v);
-  return Number.isFinite(n) ? n : Number.NaN;
+/// The forms the operator fills, each field's request key, label and rule.
+type Section = "capture" | "move" | "run" | "halt";
+const AXIS_LABELS = ["x (µm)", "y (µm)", "z (µm)", "θx (°)", "θy (°)", "θz (°)"];
+const FORMS: Record<Exclude<Section, "halt">, FieldSpec[]> = {
+  capture: [
+    { id: "cap-frames", key: "frames", label: "Desired image: frames", integer: true, min: 1, max: 1000 },
+    { id: "cap-median", key: "median_window", label: "Desired image: median window", integer: true, check: medianRule },
+    { id: "cap-gauss", key: "gaussian_sigma", label: "Desired image: Gaussian σ", min: 0, max: 10 },
+  ],
+  move: POSE_FIELDS.map((f, i) => ({ id: `mv-${f}`, key: f, label: `Stage ${AXIS_LABELS[i]}` })),
+  run: [
+    { id: "run-lambda", key: "lambda", label: "Run: λ", min: Number.MIN_VALUE, max: 100 },
+    { id: "run-mu", key: "mu", label: "Run: μ", min: 0, max: 1e6 },
+    { id: "run-frames", key: "frames", label: "Run: frames", integer: true, min: 1, max: 1000 },
+    { id: "run-median", key: "median_window", label: "Run: median window", integer: true, check: medianRule },
+    { id: "run-gauss", key: "gaussian_sigma", label: "Run: Gaussian σ", min: 0, max: 10 },
+    { id: "run-maxit", key: "max_iterations", label: "Run: max iterations", integer: true, min: 1, max: 100000 },
+  ],
+};
+
+/// The server's words for an operator: what went wrong and what to do, without parser or
+/// protocol wording.
+export function humanize(e: ApiError, label?: string): string {
+  const m = e.message;
+  const who = label ? `${label}: ` : "";
+  if (e.status === 401) return "The server needs a token, or this one is wrong.";
+  if (e.status === 403) return "This token is read-only: use the operator's token to do this.";
+  if (e.status === 409) {
+    const run = /run (\d+) is active/.exec(m);
+    if (run) return `A run is active (run ${run[1]}): stop it first.`;
+    if (/halted/.test(m)) return "Halted by the operator before this finished. Send it again if you still want it.";
+    return m.charAt(0).toUpperCase() + m.slice(1);
+  }
+  if (e.status === 412) return "Capture a desired image first.";
+  if (e.status === 422 || e.status === 400) {
+    if (/expected (u32|u64|usize|i64|an? (non-negative )?integer)|whole|fraction|non-negative integer/.test(m)) return `${who}must be a whole number.`;
+    if (/invalid type/.test(m)) return `${who}must be a number.`;
+    return `${who}${m.replace(/ at line \d+ column \d+$/, "")}.`.replace(/\.\.$/, ".");
+  }
+  if (e.status === 507) return `No room for the run's records: ${m}.`;
+  if (e.status >= 500) return `The lab could not do it: ${m}.`;
+  return m;
 }
 
 class Dashboard {
@@ -29,6 +67,16 @@ class Dashboard {
   private dirty = false;
   private state: StateResponse | null = null;
   private urls: Record<string, string> = {};
+  private readonly decimal = localeDecimal(typeof navigator !== "undefined" ? navigator.language : undefined);
+  /// The last iteration plotted of the live run (backfill and stream meet there without a gap
+  /// or a duplicate); messages that arrive during a backfill wait in `pending`.
+  private lastIteration = 0;
+  private backfilling: number | null = null;
+  private pending: TelemetryMsg[] = [];
+  /// The form sent the current motion (its targets are not stale).
+  private formMotion = false;
+  private lastMotion = "";
+  private firstState = true;
 
   private readonly velT = new TimeChart(el("plot-vel-t"), "Joint velocity, translation", "µm/s", axisSeries(["x", "y", "z"], "µm/s"));
   private readonly velR = new TimeChart(el("plot-vel-r"), "Joint velocity, rotation", "°/s", axisSeries(["θx", "θy", "θz"], "°/s"));
@@ -40,11 +88,27 @@ class Dashboard {
 
   init(): void {
     this.buildMoveFields();
-    el("btn-halt").addEventListener("click", () => void this.act(() => this.api.post("/api/stage/halt"), "halted"));
-    el("btn-capture").addEventListener("click", () => void this.capture());
-    el("btn-move").addEventListener("click", () => void this.move());
-    el("btn-start").addEventListener("click", () => void this.startRun());
+    el("btn-halt").addEventListener("click", () => void this.halt());
+    // Enter in a field submits its form; nothing is sent unless every field parses.
+    el("form-capture").addEventListener("submit", (e) => {
+      e.preventDefault();
+      void this.capture();
+    });
+    el("form-move").addEventListener("submit", (e) => {
+      e.preventDefault();
+      void this.move();
+    });
+    el("form-run").addEventListener("submit", (e) => {
+      e.preventDefault();
+      void this.startRun();
+    });
     el("btn-stop").addEventListener("click", () => void this.stopRun());
+    el("btn-fill-current").addEventListener("click", () => this.fillMove(this.state?.pose, "the current pose"));
+    el("btn-fill-desired").addEventListener("click", () => this.fillMove(this.state?.desired?.pose, "the desired image's pose"));
+    document.addEventListener("keydown", (e) => {
+      // Escape halts from anywhere on the page (except while typing a token).
+      if (e.key === "Escape" && (e.target as HTMLElement | null)?.id !== "token") void this.halt();
+    });
     el("btn-live").addEventListener("click", () => this.showLive());
     el("btn-history").addEventListener("click", () => void this.loadHistory());
     el<HTMLInputElement>("log-scale").addEventListener("change", (e) => {
@@ -58,11 +122,7 @@ class Dashboard {
     });
     el("token-bar").addEventListener("submit", (e) => {
       e.preventDefault();
-      this.api.setToken(el<HTMLInputElement>("token").value.trim() || null);
-      el("token-bar").hidden = true;
-      this.ws?.close();
-      void this.refreshState();
-      void this.loadHistory();
+      void this.useToken(el<HTMLInputElement>("token").value.trim());
     });
     window.addEventListener("resize", () => [this.velT, this.velR, this.errT, this.errR, this.img].forEach((c) => c.resize()));
     const frame = (): void => {
@@ -127,15 +187,25 @@ class Dashboard {
         el("run-status").dataset["state"] = m.state;
         el("run-status").dataset["run"] = String(m.run_id);
         if (m.state === "running") {
-          this.liveRun = m.run_id;
-          if (this.viewing === null) this.clearPlots();
+          el("iteration").textContent = "";
+          if (this.liveRun !== m.run_id) {
+            this.liveRun = m.run_id;
+            this.lastIteration = 0;
+            if (this.viewing === null) this.clearPlots();
+          }
+          this.staleMove("a run moves the stage");
         } else {
+          // The run's messages stop being true: say how it ended instead.
+          const bad = ["failed", "diverged", "interrupted"].includes(m.state);
+          this.say("run", `Run ${m.run_id} ${m.state}: ${m.detail}`, bad);
+          this.staleMove("the run moved the stage");
           void this.loadHistory();
           void this.refreshState();
         }
         break;
       case "stage":
         if (m.pose) this.showPose(poseArray(m.pose), m.motion ?? "");
+        this.onMotion(m.motion ?? "");
         break;
       case "lagged":
         el("note").textContent = `this view skipped ${m.skipped} messages (slow connection)`;
@@ -149,14 +219,88 @@ class Dashboard {
   }
 
   private onTelemetry(t: TelemetryMsg): void {
+    el("iteration").textContent = `iteration ${t.iteration}, image error ${fmt(t.image_error_rms, "", 3)} grey levels, level ${t.level}`;
     if (this.viewing !== null) return;
     if (t.run_id !== this.liveRun) {
       this.liveRun = t.run_id;
+      this.lastIteration = 0;
       this.clearPlots();
     }
+    if (this.backfilling === t.run_id) {
+      this.pending.push(t);
+      return;
+    }
+    if (t.iteration <= this.lastIteration) return;
     this.pushTelemetry(t);
-    el("iteration").textContent = `iteration ${t.iteration}, image error ${fmt(t.image_error_rms, "", 3)}, level ${t.level}`;
+    this.lastIteration = t.iteration;
     this.dirty = true;
+  }
+
+  /// A page that joins a run late (a reload, a monitor opened mid-run) plots it from its start:
+  /// the recorded telemetry first, then the stream from the next iteration on.
+  private async backfill(id: number): Promise<void> {
+    if (this.backfilling === id) return;
+    this.backfilling = id;
+    this.pending = [];
+    try {
+      const t = await this.api.get<TelemetryList>(`/api/runs/${id}/telemetry.json`);
+      if (this.viewing !== null || this.liveRun !== id) return;
+      this.clearPlots();
+      this.lastIteration = 0;
+      for (const m of t.telemetry) {
+        if (m.type === "telemetry" && m.iteration > this.lastIteration) {
+          this.pushTelemetry(m);
+          this.lastIteration = m.iteration;
+        }
+      }
+    } catch {
+      /* the stream goes on; the gap stays */
+    } finally {
+      this.backfilling = null;
+      for (const m of this.pending) this.onTelemetry(m);
+      this.pending = [];
+      this.dirty = true;
+    }
+  }
+
+  /// The Move fields' targets are stale after a motion the form did not send (a run, a halt,
+  /// another client): they are cleared, and the form says why, so that "relative" cannot move
+  /// the stage again by the old amount.
+  private staleMove(why: string): void {
+    let had = false;
+    for (const f of POSE_FIELDS) {
+      const i = el<HTMLInputElement>(`mv-${f}`);
+      if (i.value.trim() !== "") had = true;
+      i.value = "";
+      i.classList.remove("invalid");
+    }
+    this.formMotion = false;
+    if (had) this.say("move", `Targets cleared: ${why}. Fill them again, or use Current pose / Desired pose.`);
+  }
+
+  private onMotion(motion: string): void {
+    if (motion === this.lastMotion) return;
+    const was = this.lastMotion;
+    this.lastMotion = motion;
+    if (motion === "moving" && !this.formMotion && was !== "") this.staleMove("the stage moved by other means");
+    if (motion === "stopped" && this.formMotion) {
+      this.formMotion = false;
+      const m = el("msg-move");
+      if (m.textContent === "Moving…") this.say("move", "At the target.");
+    }
+  }
+
+  private fillMove(p: PoseUmDeg | null | undefined, what: string): void {
+    if (!p) {
+      this.say("move", what === "the current pose" ? "The stage's pose is not known yet." : "No desired image yet.", true);
+      return;
+    }
+    const a = poseArray(p);
+    POSE_FIELDS.forEach((f, i) => {
+      el<HTMLInputElement>(`mv-${f}`).value = String(Number(a[i]!.toFixed(i < 3 ? 3 : 5)));
+    });
+    el<HTMLInputElement>("mv-relative").checked = false;
+    this.say("move", `Filled in with ${what} (absolute).`);
   }
 
   private pushTelemetry(t: TelemetryMsg): void {
@@ -219,20 +363,71 @@ class Dashboard {
       this.showPose(poseArray(s.pose), s.motion ?? "");
       this.showLimits(s);
       this.showAccess(s.access ?? "open");
+      this.showRunHeader(s);
       const d = s.desired;
       el("desired-info").textContent = d
         ? `captured ${new Date(d.captured_at * 1000).toLocaleTimeString()} at (${poseArray(d.pose).map((v, i) => fmt(v, unitOf(i), 2)).join(", ")}), ${d.frames} frames`
         : "no desired image yet";
       const b = boundArray(s.precision_bound);
-      el("bound").textContent = s.precision_bound ? b.map((v, i) => `${POSE_FIELDS[i]} ${fmt(v, "", 4)}`).join("  ") : "—";
+      el("bound").textContent = s.precision_bound ? b.map((v, i) => `${AXIS_LABELS[i]!.split(" ")[0]} ${fmt(v, "", 4)}`).join("  ") : "—";
       if (s.access !== "viewer") el("btn-stop").toggleAttribute("disabled", !s.run);
-      if (s.run) this.liveRun = s.run.id;
+      if (s.run && this.viewing === null && (this.liveRun !== s.run.id || this.firstState)) {
+        this.liveRun = s.run.id;
+        void this.backfill(s.run.id);
+      }
+      if (s.run && this.firstState) el<HTMLSelectElement>("run-method").value = s.run.method;
+      this.firstState = false;
     } catch (e) {
       if (e instanceof ApiError && e.status === 401) {
         el("token-bar").hidden = false;
         this.setConn("unauthorised");
       }
     }
+  }
+
+  /// The header tells the truth after a reload: the active run with its method and iteration,
+  /// else how the last one ended.
+  private showRunHeader(s: StateResponse): void {
+    const rs = el("run-status");
+    if (s.run) {
+      rs.textContent = `run ${s.run.id} (${s.run.method}): ${s.run.state}`;
+      rs.dataset["state"] = s.run.state;
+      rs.dataset["run"] = String(s.run.id);
+      if (!el("iteration").textContent) el("iteration").textContent = `iteration ${s.run.iteration}`;
+    } else if (s.last_run) {
+      rs.textContent = `last run ${s.last_run.id} (${s.last_run.method}): ${s.last_run.state}`;
+      rs.dataset["state"] = s.last_run.state;
+      rs.dataset["run"] = String(s.last_run.id);
+      el("iteration").textContent = `after ${s.last_run.iteration} iterations`;
+    } else {
+      rs.textContent = "no run yet";
+      el("iteration").textContent = "";
+    }
+  }
+
+  /// Checks a token before keeping it: a wrong one is said to be wrong and not saved.
+  private async useToken(t: string): Promise<void> {
+    const msg = el("msg-token");
+    msg.textContent = "";
+    if (!t) {
+      msg.textContent = "Enter a token.";
+      return;
+    }
+    const probe = new Api();
+    probe.token = t;
+    try {
+      await probe.get<StateResponse>("/api/state");
+    } catch (e) {
+      msg.textContent = e instanceof ApiError && e.status === 401 ? "Wrong token: not saved." : `Cannot check the token: ${String(e)}`;
+      el<HTMLInputElement>("token").select();
+      return;
+    }
+    this.api.setToken(t);
+    el<HTMLInputElement>("token").value = "";
+    el("token-bar").hidden = true;
+    this.ws?.close();
+    await this.refreshState();
+    void this.loadHistory();
   }
 
   /// A viewer's page says it is read-only and disables what the token cannot do, with the
@@ -244,26 +439,29 @@ class Dashboard {
     const reason = "read-only: the viewer's token cannot move the stage, capture or run";
     document.querySelectorAll<HTMLInputElement | HTMLButtonElement | HTMLSelectElement>("#controls input, #controls button, #controls select").forEach((c) => {
       if (viewer) {
+        if (c.dataset["readOnly"] === undefined) c.dataset["title"] = c.title;
         c.disabled = true;
         c.title = reason;
         c.dataset["readOnly"] = "1";
       } else if (c.dataset["readOnly"]) {
         delete c.dataset["readOnly"];
-        c.title = "";
+        c.title = c.dataset["title"] ?? "";
         c.disabled = c.id === "btn-stop" ? !this.state?.run : false;
       }
     });
   }
 
   private showPose(p: number[], motion: string): void {
-    el("pose").textContent = `${p.map((v, i) => `${POSE_FIELDS[i]} ${fmt(v, "", i < 3 ? 3 : 5)}`).join("  ")} — ${motion}`;
+    const axes = p.map((v, i) => `${AXIS_LABELS[i]!.split(" ")[0]} ${v.toFixed(i < 3 ? 3 : 5)}${i < 3 ? " µm" : "°"}`);
+    el("pose").textContent = `${axes.join(", ")} — ${motion}`;
   }
+
 
   private buildMoveFields(): void {
     const box = el("move-fields");
     POSE_FIELDS.forEach((f, i) => {
       const label = document.createElement("label");
-      label.innerHTML = `<span>${f.replace(/_(um|deg)$/, "")} (${unitOf(i)})</span><input id="mv-${f}" type="number" step="any" inputmode="decimal"><small id="lim-${f}"></small>`;
+      label.innerHTML = `<span>${AXIS_LABELS[i]}</span><input id="mv-${f}" type="text" inputmode="decimal" autocomplete="off"><small id="lim-${f}"></small>`;
       box.appendChild(label);
     });
   }
@@ -274,81 +472,93 @@ class Dashboard {
     const hi = poseArray(s.limits.max);
     POSE_FIELDS.forEach((f, i) => {
       el(`lim-${f}`).textContent = `${fmt(lo[i], "", 0)} … ${fmt(hi[i], "", 0)}`;
-      const input = el<HTMLInputElement>(`mv-${f}`);
-      input.min = String(lo[i]);
-      input.max = String(hi[i]);
     });
   }
 
-  private message(text: string, error = false): void {
-    const m = el("message");
+  /// A message beside the form that caused it; it is replaced when it stops being true.
+  private say(section: Section, text: string, error = false): void {
+    const m = el(`msg-${section}`);
     m.textContent = text;
-    m.className = error ? "message error" : "message";
+    m.className = section === "halt" ? `status${error ? " error" : ""}` : `msg${error ? " error" : ""}`;
   }
 
-  private async act<T>(f: () => Promise<T>, ok: string): Promise<T | undefined> {
-    document.querySelectorAll(".invalid").forEach((x) => x.classList.remove("invalid"));
+  /// Reads a form: the body, or nothing sent and every bad field outlined and named.
+  private read(section: Exclude<Section, "halt">): Record<string, number> | null {
+    const specs = FORMS[section];
+    for (const f of specs) el(f.id).classList.remove("invalid");
+    const r = readFields(specs, (id) => el<HTMLInputElement>(id).value, this.decimal);
+    if (r.ok) return r.body;
+    this.refuse(section, r.errors);
+    return null;
+  }
+
+  private refuse(section: Section, errors: FieldError[]): void {
+    for (const e of errors) el(e.id).classList.add("invalid");
+    el(errors[0]!.id).focus();
+    this.say(section, `Nothing sent. ${errors.map((e) => `${e.label}: ${e.reason}`).join("; ")}.`, true);
+  }
+
+  private async act<T>(section: Section, f: () => Promise<T>, ok: string): Promise<T | undefined> {
+    this.say(section, "");
     try {
       const r = await f();
-      this.message(ok);
+      this.say(section, ok);
       void this.refreshState();
       return r;
     } catch (e) {
       if (e instanceof ApiError) {
-        this.message(`${e.status}: ${e.message}`, true);
-        if (e.field) document.getElementById(`mv-${e.field}`)?.classList.add("invalid");
+        const spec = section === "halt" ? undefined : FORMS[section].find((s) => s.key === e.field);
+        if (spec) el(spec.id).classList.add("invalid");
+        this.say(section, humanize(e, spec?.label), true);
         if (e.status === 401) el("token-bar").hidden = false;
       } else {
-        this.message(String(e), true);
+        this.say(section, `The server could not be reached: ${String(e)}`, true);
       }
       return undefined;
     }
   }
 
+  private async halt(): Promise<void> {
+    await this.act("halt", () => this.api.post("/api/stage/halt"), "halted");
+    this.staleMove("the stage was halted");
+  }
+
   private async capture(): Promise<void> {
-    const body: Record<string, number> = {};
-    for (const [k, id] of [["frames", "cap-frames"], ["median_window", "cap-median"], ["gaussian_sigma", "cap-gauss"]] as const) {
-      const v = num(id);
-      if (v !== undefined) body[k] = v;
-    }
-    await this.act(() => this.api.post("/api/desired", body), "desired image captured");
+    const body = this.read("capture");
+    if (body) await this.act("capture", () => this.api.post("/api/desired", body), "Desired image captured.");
   }
 
   private async move(): Promise<void> {
-    const body: Record<string, number | boolean> = { relative: el<HTMLInputElement>("mv-relative").checked };
-    for (const f of POSE_FIELDS) {
-      const v = num(`mv-${f}`);
-      if (v !== undefined) body[f] = v;
+    const fields = this.read("move");
+    if (!fields) return;
+    const relative = el<HTMLInputElement>("mv-relative").checked;
+    if (Object.keys(fields).length === 0) {
+      this.say("move", "Nothing sent: fill in at least one axis (or use Current pose / Desired pose).", true);
+      return;
     }
-    await this.act(() => this.api.post("/api/stage/move", body), "moving");
+    this.formMotion = true;
+    const r = await this.act("move", () => this.api.post("/api/stage/move", { ...fields, relative }), "Moving…");
+    if (!r) this.formMotion = false;
   }
 
   private async startRun(): Promise<void> {
-    const body: Record<string, number | string> = { method: el<HTMLSelectElement>("run-method").value };
-    const fields = [
-      ["lambda", "run-lambda"],
-      ["mu", "run-mu"],
-      ["frames", "run-frames"],
-      ["median_window", "run-median"],
-      ["gaussian_sigma", "run-gauss"],
-      ["max_iterations", "run-maxit"],
-    ] as const;
-    for (const [k, id] of fields) {
-      const v = num(id);
-      if (v !== undefined) body[k] = v;
-    }
-    const r = await this.act(() => this.api.post<{ id: number }>("/api/runs", body), "run started");
+    const fields = this.read("run");
+    if (!fields) return;
+    const body = { method: el<HTMLSelectElement>("run-method").value, ...fields };
+    const r = await this.act("run", () => this.api.post<{ id: number }>("/api/runs", body), "Run started.");
     if (r) {
+      this.say("run", `Run ${r.id} started.`);
       this.liveRun = r.id;
+      this.lastIteration = 0;
+      el("iteration").textContent = "";
       this.showLive();
-      this.clearPlots();
     }
   }
 
   private async stopRun(): Promise<void> {
     const id = this.state?.run?.id ?? this.liveRun;
     if (id === null || id === undefined) return;
-    await this.act(() => this.api.post(`/api/runs/${id}/stop`), "stopping after this step");
+    await this.act("run", () => this.api.post(`/api/runs/${id}/stop`), `Stopping run ${id} after this step…`);
   }
 
   // ---- history ----
@@ -386,8 +596,13 @@ class Dashboard {
   }
 
   private async viewRun(id: number): Promise<void> {
-    const t = await this.act(() => this.api.get<TelemetryList>(`/api/runs/${id}/telemetry.json`), `showing run ${id}`);
-    if (!t) return;
+    let t: TelemetryList;
+    try {
+      t = await this.api.get<TelemetryList>(`/api/runs/${id}/telemetry.json`);
+    } catch (e) {
+      el("view-title").textContent = `Run ${id} cannot be shown: ${e instanceof ApiError ? humanize(e) : String(e)}`;
+      return;
+    }
     const run = await this.api.get<RunRecord>(`/api/runs/${id}`);
     this.viewing = id;
     this.clearPlots();
@@ -412,6 +627,7 @@ class Dashboard {
     el("downloads").hidden = false;
   }
 
+  /// Back to live: the active run's plots from its start (not an empty chart).
   private showLive(): void {
     this.viewing = null;
     el("view-title").textContent = "Live";
@@ -419,6 +635,9 @@ class Dashboard {
     el("downloads").hidden = true;
     el("run-images").hidden = true;
     this.clearPlots();
+    this.lastIteration = 0;
+    const id = this.state?.run?.id ?? this.liveRun;
+    if (id !== null && id !== undefined) void this.backfill(id);
   }
 }
 

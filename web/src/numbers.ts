@@ -1,0 +1,92 @@
+// Numbers typed by the operator, parsed strictly: a field that is not a number in the user's
+// notation refuses the whole action (it is never dropped, truncated or read with its comma
+// removed, which turned "12,5" into 125 and "1e" into nothing).
+//
+// Accepted: an optional sign, digits with at most one decimal mark, an optional exponent with
+// digits ("1e-3", "2.5E4"). The decimal mark is the point or the user's locale's own (the comma
+// in de-DE, fr-FR, ...). Digit grouping is refused: "1,250" in en-US could mean 1.25 to a
+// colleague in Berlin, and a stage move must not depend on who typed it.
+
+export type Parsed = { ok: true; value: number | undefined } | { ok: false; reason: string };
+
+/// The locale's decimal mark ("." or ",").
+export function localeDecimal(locale?: string): string {
+  try {
+    const part = new Intl.NumberFormat(locale).formatToParts(1.5).find((p) => p.type === "decimal");
+    return part?.value ?? ".";
+  } catch {
+    return ".";
+  }
+}
+
+/// Parses `text`; blank is `undefined` (the field was left empty).
+export function parseDecimal(text: string, decimal = "."): Parsed {
+  const t = text.trim().replace(/\u2212/g, "-");
+  if (t === "") return { ok: true, value: undefined };
+  const marks = decimal === "," ? "[.,]" : "[.]";
+  const re = new RegExp(`^[+-]?(\\d+(${marks}\\d*)?|${marks}\\d+)([eE][+-]?\\d+)?$`);
+  if (!re.test(t)) {
+    if (decimal !== "," && /^[+-]?\d*,\d+$/.test(t)) {
+      return { ok: false, reason: `"${t}" is not a number here: write decimals with a point, and no digit grouping` };
+    }
+    if (/[eE][+-]?$/.test(t)) return { ok: false, reason: `"${t}" is not a number: the exponent has no digits` };
+    return { ok: false, reason: `"${t}" is not a number` };
+  }
+  const v = Number(t.replace(",", "."));
+  if (!Number.isFinite(v)) return { ok: false, reason: `"${t}" is too large` };
+  return { ok: true, value: v };
+}
+
+/// What one form field must hold.
+export interface FieldSpec {
+  /// The input's element id.
+  id: string;
+  /// The request field it fills.
+  key: string;
+  /// How the operator knows it ("Stage x (µm)").
+  label: string;
+  integer?: boolean;
+  min?: number;
+  max?: number;
+  /// Extra rule, e.g. the median window's oddness: a message when broken.
+  check?: (v: number) => string | null;
+}
+
+export interface FieldError {
+  id: string;
+  label: string;
+  reason: string;
+}
+
+/// Reads every field: the request body when all parse and satisfy their specs, else every
+/// field's error (the caller outlines them and sends nothing).
+export function readFields(
+  specs: readonly FieldSpec[],
+  value: (id: string) => string,
+  decimal = ".",
+): { ok: true; body: Record<string, number> } | { ok: false; errors: FieldError[] } {
+  const body: Record<string, number> = {};
+  const errors: FieldError[] = [];
+  for (const s of specs) {
+    const p = parseDecimal(value(s.id), decimal);
+    if (!p.ok) {
+      errors.push({ id: s.id, label: s.label, reason: p.reason });
+      continue;
+    }
+    if (p.value === undefined) continue;
+    const v = p.value;
+    let reason: string | null = null;
+    if (s.integer && !Number.isInteger(v)) reason = "must be a whole number";
+    else if (s.min !== undefined && v < s.min) reason = `must be at least ${s.min}`;
+    else if (s.max !== undefined && v > s.max) reason = `must be at most ${s.max}`;
+    else if (s.check) reason = s.check(v);
+    if (reason) errors.push({ id: s.id, label: s.label, reason });
+    else body[s.key] = v;
+  }
+  return errors.length ? { ok: false, errors } : { ok: true, body };
+}
+
+/// The median window's rule, as the server has it: 0 or 1 (none), or odd from 3 to 9.
+export function medianRule(v: number): string | null {
+  return v === 0 || v === 1 || (v % 2 === 1 && v >= 3 && v <= 9) ? null : "must be 0 (none) or odd: 3, 5, 7 or 9";
+}
