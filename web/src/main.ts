@@ -78,13 +78,14 @@ class Dashboard {
   private lastMotion = "";
   private firstState = true;
 
-  private readonly velT = new TimeChart(el("plot-vel-t"), "Joint velocity, translation", "µm/s", axisSeries(["x", "y", "z"], "µm/s"));
-  private readonly velR = new TimeChart(el("plot-vel-r"), "Joint velocity, rotation", "°/s", axisSeries(["θx", "θy", "θz"], "°/s"));
-  private readonly errT = new TimeChart(el("plot-err-t"), "Pose error, translation (dashed: precision bound)", "µm", errorWithBound(["x", "y", "z"], "µm", 0));
-  private readonly errR = new TimeChart(el("plot-err-r"), "Pose error, rotation (dashed: precision bound)", "°", errorWithBound(["θx", "θy", "θz"], "°", 3));
-  private readonly img = new TimeChart(el("plot-img"), "Image error per pixel", "grey levels", [{ label: "RMS", color: "#333" }]);
-  private readonly trajXY = new Trajectory(el<HTMLCanvasElement>("traj-xy"), "x mm", "y mm");
-  private readonly trajXZ = new Trajectory(el<HTMLCanvasElement>("traj-xz"), "x mm", "z mm");
+  private readonly velT = new TimeChart(el("plot-vel-t"), "Joint velocity, translation", "velocity (µm/s)", axisSeries(["x", "y", "z"], "µm/s"));
+  private readonly velR = new TimeChart(el("plot-vel-r"), "Joint velocity, rotation", "angular velocity (°/s)", axisSeries(["θx", "θy", "θz"], "°/s"));
+  // On the log scale an exact zero is drawn at the stage's resolution: 1 nm, 1 µrad.
+  private readonly errT = new TimeChart(el("plot-err-t"), "Pose error, translation (dashed: precision bound)", "error (µm)", errorWithBound(["x", "y", "z"], "µm", 1e-3));
+  private readonly errR = new TimeChart(el("plot-err-r"), "Pose error, rotation (dashed: precision bound)", "angle error (°)", errorWithBound(["θx", "θy", "θz"], "°", 1e-6 * (180 / Math.PI)));
+  private readonly img = new TimeChart(el("plot-img"), "Image error per pixel", "RMS (grey levels)", [{ label: "RMS (grey levels)", color: "#333" }]);
+  private readonly trajXY = new Trajectory(el<HTMLCanvasElement>("traj-xy"), "x (mm)", "y (mm)");
+  private readonly trajXZ = new Trajectory(el<HTMLCanvasElement>("traj-xz"), "x (mm)", "z (mm)");
 
   init(): void {
     this.buildMoveFields();
@@ -111,20 +112,26 @@ class Dashboard {
     });
     el("btn-live").addEventListener("click", () => this.showLive());
     el("btn-history").addEventListener("click", () => void this.loadHistory());
+    el("btn-older").addEventListener("click", () => void this.loadHistory(true));
     el<HTMLInputElement>("log-scale").addEventListener("change", (e) => {
       const on = (e.target as HTMLInputElement).checked;
       this.errT.setLog(on);
       this.errR.setLog(on);
     });
-    el("btn-token").addEventListener("click", () => {
-      el("token-bar").hidden = false;
-      el<HTMLInputElement>("token").focus();
-    });
+    for (const id of ["btn-token", "btn-change-token"]) {
+      el(id).addEventListener("click", () => {
+        el("token-bar").hidden = false;
+        el<HTMLInputElement>("token").focus();
+      });
+    }
     el("token-bar").addEventListener("submit", (e) => {
       e.preventDefault();
       void this.useToken(el<HTMLInputElement>("token").value.trim());
     });
-    window.addEventListener("resize", () => [this.velT, this.velR, this.errT, this.errR, this.img].forEach((c) => c.resize()));
+    window.addEventListener("resize", () => {
+      [this.velT, this.velR, this.errT, this.errR, this.img].forEach((c) => c.resize());
+      this.dirty = true;
+    });
     const frame = (): void => {
       if (this.dirty) {
         this.dirty = false;
@@ -135,6 +142,9 @@ class Dashboard {
       requestAnimationFrame(frame);
     };
     requestAnimationFrame(frame);
+    // Axes and frames before the first run.
+    this.trajXY.draw();
+    this.trajXZ.draw();
     void this.refreshState();
     void this.loadHistory();
     this.connect();
@@ -360,16 +370,18 @@ class Dashboard {
       const s = await this.api.get<StateResponse>("/api/state");
       this.state = s;
       el("token-bar").hidden = true;
+      el("btn-change-token").hidden = !this.api.token;
       this.showPose(poseArray(s.pose), s.motion ?? "");
       this.showLimits(s);
       this.showAccess(s.access ?? "open");
       this.showRunHeader(s);
       const d = s.desired;
-      el("desired-info").textContent = d
-        ? `captured ${new Date(d.captured_at * 1000).toLocaleTimeString()} at (${poseArray(d.pose).map((v, i) => fmt(v, unitOf(i), 2)).join(", ")}), ${d.frames} frames`
-        : "no desired image yet";
-      const b = boundArray(s.precision_bound);
-      el("bound").textContent = s.precision_bound ? b.map((v, i) => `${AXIS_LABELS[i]!.split(" ")[0]} ${fmt(v, "", 4)}`).join("  ") : "—";
+      if (this.viewing === null) {
+        el("desired-info").textContent = d
+          ? `captured ${new Date(d.captured_at * 1000).toLocaleTimeString()} at (${poseLine(poseArray(d.pose))}), ${d.frames} frames`
+          : "no desired image yet";
+        el("bound").textContent = s.precision_bound ? boundLine(s.precision_bound) : "—";
+      }
       if (s.access !== "viewer") el("btn-stop").toggleAttribute("disabled", !s.run);
       if (s.run && this.viewing === null && (this.liveRun !== s.run.id || this.firstState)) {
         this.liveRun = s.run.id;
@@ -563,12 +575,19 @@ class Dashboard {
 
   // ---- history ----
 
-  private async loadHistory(): Promise<void> {
+  private nextBefore: number | null = null;
+
+  /// The newest runs; "Older runs" pages back through the rest.
+  private async loadHistory(older = false): Promise<void> {
     try {
-      const list = await this.api.get<RunList>("/api/runs?limit=50");
+      const q = older && this.nextBefore !== null ? `&before=${this.nextBefore}` : "";
+      const list = await this.api.get<RunList>(`/api/runs?limit=50${q}`);
       const body = el("history-body");
-      body.innerHTML = "";
+      if (!older) body.innerHTML = "";
       for (const r of list.runs) body.appendChild(this.historyRow(r));
+      this.nextBefore = list.next_before ?? null;
+      el("btn-older").hidden = this.nextBefore === null;
+      this.markViewed();
     } catch {
       /* shown by refreshState */
     }
@@ -577,14 +596,15 @@ class Dashboard {
   private historyRow(r: RunRecord): HTMLTableRowElement {
     const tr = document.createElement("tr");
     tr.dataset["run"] = String(r.id);
-    const e = poseArray(r.final_error);
+    tr.tabIndex = 0;
+    tr.title = `Show run ${r.id} (Enter)`;
     const cells = [
       String(r.id),
-      new Date(r.created_at * 1000).toLocaleString(),
-      r.method,
       r.state,
       String(r.iterations),
-      r.final_error ? e.map((v, i) => fmt(v, unitOf(i), i < 3 ? 3 : 4)).join(", ") : "—",
+      r.method,
+      new Date(r.created_at * 1000).toLocaleString(),
+      r.final_error ? poseLine(poseArray(r.final_error)) : "—",
     ];
     for (const c of cells) {
       const td = document.createElement("td");
@@ -592,10 +612,31 @@ class Dashboard {
       tr.appendChild(td);
     }
     tr.addEventListener("click", () => void this.viewRun(r.id));
+    tr.addEventListener("keydown", (e) => {
+      if (e.key === "Enter" || e.key === " ") {
+        e.preventDefault();
+        void this.viewRun(r.id);
+      }
+    });
     return tr;
   }
 
+  private markViewed(): void {
+    document.querySelectorAll<HTMLElement>("#history-body tr").forEach((tr) => {
+      const on = this.viewing !== null && tr.dataset["run"] === String(this.viewing);
+      tr.classList.toggle("selected", on);
+      tr.setAttribute("aria-selected", String(on));
+    });
+  }
+
+  /// One run from the history: its plots, its images (captioned as the run's), its desired pose
+  /// and bound, its downloads; the view scrolls to it. The live run opens the live view.
   private async viewRun(id: number): Promise<void> {
+    if (this.state?.run?.id === id) {
+      this.showLive();
+      el("plots").scrollIntoView({ block: "start" });
+      return;
+    }
     let t: TelemetryList;
     try {
       t = await this.api.get<TelemetryList>(`/api/runs/${id}/telemetry.json`);
@@ -603,42 +644,71 @@ class Dashboard {
       el("view-title").textContent = `Run ${id} cannot be shown: ${e instanceof ApiError ? humanize(e) : String(e)}`;
       return;
     }
-    const run = await this.api.get<RunRecord>(`/api/runs/${id}`);
+    const run = t.run ?? (await this.api.get<RunRecord>(`/api/runs/${id}`));
     this.viewing = id;
     this.clearPlots();
     for (const m of t.telemetry) if (m.type === "telemetry") this.pushTelemetry(m);
     this.dirty = true;
+    this.markViewed();
+    el("plots").scrollIntoView({ block: "start" });
     el("view-title").textContent = `Run ${id} (${run.method}): ${run.state} after ${run.iterations} iterations — ${run.detail ?? ""}`;
     el("btn-live").hidden = false;
+    el("images-title").textContent = `Images of run ${id}`;
+    el("cap-current").textContent = `initial (run ${id})`;
+    el("cap-desired").textContent = `desired (run ${id})`;
+    el("desired-info").textContent = run.desired_pose ? `run ${id}'s, at (${poseLine(poseArray(run.desired_pose))})` : "—";
+    el("bound").textContent = run.precision_bound ? `run ${id}'s: ${boundLine(run.precision_bound)}` : "—";
+    el("run-images").hidden = true;
     for (const k of ["desired", "initial", "final"] as const) {
       try {
         this.setImage(k === "initial" ? "img-current" : k === "final" ? "img-final" : "img-desired", await this.api.blobUrl(`/api/runs/${id}/images/${k}.png`));
+        if (k === "final") el("run-images").hidden = false;
       } catch {
-        /* a run that failed early may lack an image */
+        /* a run that failed early may lack an image: its figure stays hidden */
       }
     }
-    el("run-images").hidden = false;
     const csv = el<HTMLAnchorElement>("dl-csv");
     csv.href = await this.api.blobUrl(`/api/runs/${id}/telemetry.csv`);
     csv.download = `run-${id}-telemetry.csv`;
     const js = el<HTMLAnchorElement>("dl-json");
     js.href = await this.api.blobUrl(`/api/runs/${id}/telemetry.json`);
-    js.download = `run-${id}-telemetry.json`;
+    js.download = `run-${id}.json`;
     el("downloads").hidden = false;
   }
 
-  /// Back to live: the active run's plots from its start (not an empty chart).
+  /// Back to live: the active run's plots from its start (not an empty chart), live captions.
   private showLive(): void {
     this.viewing = null;
     el("view-title").textContent = "Live";
     el("btn-live").hidden = true;
     el("downloads").hidden = true;
     el("run-images").hidden = true;
+    el("images-title").textContent = "Images (live)";
+    el("cap-current").textContent = "current";
+    el("cap-desired").textContent = "desired";
+    this.markViewed();
     this.clearPlots();
     this.lastIteration = 0;
+    void this.refreshState();
     const id = this.state?.run?.id ?? this.liveRun;
     if (id !== null && id !== undefined) void this.backfill(id);
   }
+}
+
+/// Six axes on one line, one number format for all (never `4.01e-4` beside `0.00149`).
+export function poseLine(a: number[]): string {
+  const finite = a.filter((v) => Number.isFinite(v) && v !== 0).map(Math.abs);
+  const sci = finite.some((v) => v < 1e-3 || v >= 1e6);
+  return a
+    .map((v, i) => {
+      const n = !Number.isFinite(v) ? "—" : sci ? v.toExponential(2) : v.toFixed(i < 3 ? 3 : 4);
+      return `${AXIS_LABELS[i]!.split(" ")[0]} ${n}${i < 3 ? " µm" : "°"}`;
+    })
+    .join(", ");
+}
+
+export function boundLine(b: StateResponse["precision_bound"]): string {
+  return poseLine(boundArray(b));
 }
 
 new Dashboard().init();

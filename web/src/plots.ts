@@ -4,13 +4,20 @@
 import uPlot from "uplot";
 import { SeriesSet } from "./ring";
 
-const COLORS = ["#d62728", "#2ca02c", "#1f77b4", "#ff7f0e", "#9467bd", "#17becf"];
+/// One colour per axis, the same in every plot (x and θx alike): blue, vermillion, purple, each
+/// at least 3:1 against white and told apart without red-green vision (Okabe-Ito based).
+export const AXIS_COLORS = ["#0072b2", "#c75000", "#6a3d9a"] as const;
 export const CAPACITY = 20_000;
+/// Iteration ticks: whole numbers only.
+const ITERATION_INCRS = [1, 2, 5, 10, 20, 25, 50, 100, 200, 250, 500, 1000, 2000, 2500, 5000, 10000, 20000];
 
 export interface SeriesDef {
   label: string;
   color: string;
   dash?: number[];
+  /// On the log scale, |value| is drawn no lower than this (a converged axis at exactly zero,
+  /// e.g. the stage's resolution, stays visible instead of vanishing).
+  floor?: number;
 }
 
 /// A time chart: the x column is the iteration.
@@ -21,36 +28,77 @@ export class TimeChart {
 
   constructor(private readonly el: HTMLElement, private readonly title: string, private readonly yLabel: string, private readonly defs: SeriesDef[]) {
     this.data = new SeriesSet(CAPACITY, defs.map((d) => d.label));
+    this.el.setAttribute("role", "figure");
+    this.el.setAttribute("aria-label", title);
     this.build();
   }
 
   private build(): void {
     this.plot?.destroy();
     const width = Math.max(240, this.el.clientWidth || 360);
+    // Taller on wide screens: 200 px on a phone, up to 360 px at 1920.
+    const height = Math.round(Math.min(360, Math.max(200, width * 0.42)));
+    const empty = (min: number | null, max: number | null, fallback: [number, number]): uPlot.Range.MinMax =>
+      min === null || max === null || !Number.isFinite(min) || !Number.isFinite(max) ? fallback : [min, max];
     const opts: uPlot.Options = {
       title: this.title,
       width,
-      height: 200,
-      scales: { x: { time: false }, y: this.log ? { distr: 3 } : {} },
-      axes: [{ label: "iteration" }, { label: this.yLabel, size: 70 }],
-      series: [{ label: "iteration" }, ...this.defs.map((d) => ({ label: d.label, stroke: d.color, width: 1.5, dash: d.dash ?? [], spanGaps: true }))],
-      legend: { live: false },
+      height,
+      scales: {
+        // Before the first iteration the axes are drawn over a default range.
+        x: { time: false, range: (_u, min, max) => empty(min, max === min ? min + 1 : max, [0, 10]) },
+        y: this.log
+          ? { distr: 3, range: (_u, min, max) => empty(min, max, [1e-4, 1]) }
+          : { range: (_u, min, max) => (min === null || max === null ? [-1, 1] : uPlot.rangeNum(min, max, 0.1, true)) },
+      },
+      axes: [
+        {
+          label: "iteration",
+          incrs: ITERATION_INCRS,
+          values: (_u, vals) => {
+            const labels = vals.map((v) => (Number.isInteger(v) ? String(v) : ""));
+            this.el.dataset["xTicks"] = labels.join(",");
+            return labels;
+          },
+        },
+        { label: this.yLabel, size: 78, values: (_u, vals) => vals.map(tick) },
+      ],
+      series: [{ label: "iteration" }, ...this.defs.map((d) => ({ label: d.label, stroke: d.color, width: d.dash ? 1.25 : 2, dash: d.dash ?? [], spanGaps: true }))],
+      legend: { live: false, markers: { dash: (u, i) => ((u.series[i]?.dash?.length ?? 0) > 0 ? "dashed" : "solid") } },
     };
     this.plot = new uPlot(opts, this.columns() as uPlot.AlignedData, this.el);
     this.el.dataset["points"] = String(this.data.length);
+    // Legend toggles reachable and usable from the keyboard.
+    this.el.querySelectorAll<HTMLElement>(".u-legend .u-series").forEach((row, i) => {
+      if (i === 0) return;
+      row.tabIndex = 0;
+      row.setAttribute("role", "button");
+      row.setAttribute("aria-label", `show or hide ${row.textContent?.trim() ?? "series"}`);
+      row.addEventListener("keydown", (e) => {
+        if (e.key === "Enter" || e.key === " ") {
+          e.preventDefault();
+          (row.querySelector("th") ?? row).dispatchEvent(new MouseEvent("click", { bubbles: true }));
+        }
+      });
+    });
   }
 
   private columns(): number[][] {
     const cols = this.data.columns();
     if (!this.log) return cols;
-    // |value| on the log scale; zeros have no logarithm.
-    return cols.map((c, i) => (i === 0 ? c : c.map((v) => (Number.isFinite(v) && v !== 0 ? Math.abs(v) : Number.NaN))));
+    // |value| on the log scale, floored so that an exact zero stays on the chart.
+    return cols.map((c, i) => {
+      if (i === 0) return c;
+      const floor = this.defs[i - 1]?.floor ?? 0;
+      return c.map((v) => (Number.isFinite(v) ? (Math.abs(v) > floor ? Math.abs(v) : floor > 0 ? floor : Number.NaN) : Number.NaN));
+    });
   }
 
   setLog(on: boolean): void {
     if (on !== this.log) {
       this.log = on;
       this.build();
+      this.redraw();
     }
   }
 
@@ -59,8 +107,11 @@ export class TimeChart {
   }
 
   redraw(): void {
-    this.plot?.setData(this.columns() as uPlot.AlignedData);
+    const cols = this.columns();
+    this.plot?.setData(cols as uPlot.AlignedData);
     this.el.dataset["points"] = String(this.data.length);
+    // How many points of the first series are drawable (the log scale must not drop the tail).
+    this.el.dataset["drawable"] = String((cols[1] ?? []).filter((v) => Number.isFinite(v)).length);
   }
 
   clear(): void {
@@ -73,14 +124,23 @@ export class TimeChart {
   }
 }
 
-export function axisSeries(names: string[], unit: string): SeriesDef[] {
-  return names.map((n, i) => ({ label: `${n} (${unit})`, color: COLORS[i % COLORS.length] as string }));
+/// A y tick label: plain where it reads well, with an exponent below 10^-3 and from 10^5.
+export function tick(v: number): string {
+  if (v === 0) return "0";
+  const a = Math.abs(v);
+  if (a < 1e-3 || a >= 1e5) return v.toExponential(0);
+  return String(Number(v.toPrecision(4)));
 }
 
-/// Error series followed by dashed ±bound series of the same colours.
-export function errorWithBound(names: string[], unit: string, offset: number): SeriesDef[] {
-  const e = names.map((n, i) => ({ label: `${n} (${unit})`, color: COLORS[(i + offset) % COLORS.length] as string }));
-  const b = names.map((n, i) => ({ label: `bound ${n}`, color: COLORS[(i + offset) % COLORS.length] as string, dash: [4, 4] }));
+export function axisSeries(names: string[], unit: string): SeriesDef[] {
+  return names.map((n, i) => ({ label: `${n} (${unit})`, color: AXIS_COLORS[i % 3] as string }));
+}
+
+/// Error series (solid) followed by their precision bounds (dashed, same colour, labelled so),
+/// floored on the log scale at `floor` (the stage's resolution).
+export function errorWithBound(names: string[], unit: string, floor: number): SeriesDef[] {
+  const e = names.map((n, i) => ({ label: `${n} (${unit})`, color: AXIS_COLORS[i % 3] as string, floor }));
+  const b = names.map((n, i) => ({ label: `${n} bound (dashed)`, color: AXIS_COLORS[i % 3] as string, dash: [5, 4], floor }));
   return [...e, ...b];
 }
 
@@ -110,40 +170,81 @@ export class Trajectory {
     return this.xs.length;
   }
 
+  /// Equal scales on both axes, both ends of each axis labelled, the start (hollow circle) and
+  /// the end (filled square) marked and named, drawn at the screen's pixel density.
   draw(): void {
     const c = this.canvas;
-    const w = (c.width = Math.max(200, c.clientWidth || 260));
-    const h = (c.height = 200);
+    const dpr = typeof window !== "undefined" ? window.devicePixelRatio || 1 : 1;
+    const w = Math.max(200, c.clientWidth || 260);
+    const h = Math.max(200, c.clientHeight || 220);
+    c.width = Math.round(w * dpr);
+    c.height = Math.round(h * dpr);
     const g = c.getContext("2d");
     if (!g) return;
+    g.setTransform(dpr, 0, 0, dpr, 0, 0);
     g.fillStyle = "#fff";
     g.fillRect(0, 0, w, h);
-    g.fillStyle = "#333";
-    g.font = "11px sans-serif";
-    g.fillText(`${this.yLabel} vs ${this.xLabel}`, 6, 12);
+    g.fillStyle = "#222";
+    g.font = "12px system-ui, sans-serif";
+    g.fillText(`${this.yLabel} against ${this.xLabel}`, 8, 14);
     c.dataset["points"] = String(this.xs.length);
-    if (this.xs.length === 0) return;
-    const pad = 36;
+    const n = this.xs.length;
+    c.setAttribute("role", "img");
+    const box = { left: 62, right: 12, top: 26, bottom: 40 };
+    const side = Math.max(40, Math.min(w - box.left - box.right, h - box.top - box.bottom));
+    g.strokeStyle = "#999";
+    g.strokeRect(box.left, box.top, side, side);
+    if (n === 0) {
+      g.fillStyle = "#666";
+      g.fillText("no run yet", box.left + 8, box.top + side / 2);
+      c.setAttribute("aria-label", `trajectory, ${this.yLabel} against ${this.xLabel}: no data`);
+      return;
+    }
     let [x0, x1, y0, y1] = [Math.min(...this.xs), Math.max(...this.xs), Math.min(...this.ys), Math.max(...this.ys)];
-    const span = Math.max(x1 - x0, y1 - y0, 1e-6);
+    const span = Math.max(x1 - x0, y1 - y0, 1e-6) * 1.1;
     const [cx, cy] = [(x0 + x1) / 2, (y0 + y1) / 2];
     [x0, x1, y0, y1] = [cx - span / 2, cx + span / 2, cy - span / 2, cy + span / 2];
-    const k = Math.min(w - 2 * pad, h - 2 * pad) / span;
-    const px = (x: number): number => pad + (x - x0) * k;
-    const py = (y: number): number => h - pad - (y - y0) * k;
-    g.strokeStyle = "#bbb";
-    g.strokeRect(pad, pad - 10, span * k, span * k);
-    g.fillText(`${x0.toFixed(3)}`, pad, h - pad + 14);
-    g.fillText(`${x1.toFixed(3)} ${this.xLabel}`, pad + span * k - 60, h - pad + 14);
-    g.fillText(`${y1.toFixed(3)} ${this.yLabel}`, 2, pad - 14);
-    g.strokeStyle = "#1f77b4";
+    const k = side / span;
+    const px = (x: number): number => box.left + (x - x0) * k;
+    const py = (y: number): number => box.top + side - (y - y0) * k;
+    const digits = Math.max(0, Math.min(6, Math.ceil(-Math.log10(span)) + 2));
+    const f = (v: number): string => v.toFixed(digits);
+    g.fillStyle = "#222";
+    g.textAlign = "left";
+    g.fillText(f(x0), box.left, box.top + side + 14);
+    g.textAlign = "right";
+    g.fillText(f(x1), box.left + side, box.top + side + 14);
+    g.textAlign = "center";
+    g.fillText(this.xLabel, box.left + side / 2, box.top + side + 30);
+    g.textAlign = "right";
+    g.fillText(f(y1), box.left - 4, box.top + 10);
+    g.fillText(f(y0), box.left - 4, box.top + side);
+    g.save();
+    g.translate(14, box.top + side / 2);
+    g.rotate(-Math.PI / 2);
+    g.textAlign = "center";
+    g.fillText(this.yLabel, 0, 0);
+    g.restore();
+    g.textAlign = "left";
+    g.strokeStyle = AXIS_COLORS[0];
     g.lineWidth = 1.5;
     g.beginPath();
     this.xs.forEach((x, i) => (i === 0 ? g.moveTo(px(x), py(this.ys[i] as number)) : g.lineTo(px(x), py(this.ys[i] as number))));
     g.stroke();
-    g.fillStyle = "#2ca02c";
-    g.fillRect(px(this.xs[0] as number) - 3, py(this.ys[0] as number) - 3, 6, 6);
-    g.fillStyle = "#d62728";
-    g.fillRect(px(this.xs[this.xs.length - 1] as number) - 3, py(this.ys[this.ys.length - 1] as number) - 3, 6, 6);
+    const [sx, sy] = [px(this.xs[0] as number), py(this.ys[0] as number)];
+    const [ex, ey] = [px(this.xs[n - 1] as number), py(this.ys[n - 1] as number)];
+    g.strokeStyle = "#222";
+    g.lineWidth = 1.5;
+    g.beginPath();
+    g.arc(sx, sy, 4, 0, 2 * Math.PI);
+    g.stroke();
+    g.fillStyle = AXIS_COLORS[1];
+    g.fillRect(ex - 3.5, ey - 3.5, 7, 7);
+    g.fillStyle = "#222";
+    g.fillText("○ start   ■ end", Math.max(box.left, w - 110), 14);
+    c.setAttribute(
+      "aria-label",
+      `trajectory, ${this.yLabel} against ${this.xLabel}, ${n} points, from (${f(this.xs[0] as number)}, ${f(this.ys[0] as number)}) to (${f(this.xs[n - 1] as number)}, ${f(this.ys[n - 1] as number)})`,
+    );
   }
 }

@@ -81,10 +81,26 @@ test("an operator runs the seed-fig5 task from the dashboard and finds it in the
     await page.click("#history-body tr:first-child");
     await page.waitForFunction(() => document.getElementById("view-title")?.textContent?.startsWith("Run 1"));
     await page.waitForFunction(() => Number(document.getElementById("plot-err-t")?.dataset.points ?? 0) > 5);
+    // The history view says it is the run's: captions, the row marked, the view scrolled to it.
+    assert.equal(await page.textContent("#cap-current"), "initial (run 1)");
+    assert.match(await page.textContent("#desired-info"), /^run 1's/);
+    assert.equal(await page.$eval("#history-body tr:first-child", (e) => e.getAttribute("aria-selected")), "true");
+    assert.ok(await page.$eval("#view-title", (e) => { const r = e.getBoundingClientRect(); return r.top >= 0 && r.bottom <= window.innerHeight; }), "the run's title is in view");
     const [download] = await Promise.all([page.waitForEvent("download"), page.click("#dl-csv")]);
     const csv = readFileSync(await download.path(), "utf8").trim().split("\n");
-    assert.ok(csv[0].startsWith("iteration,t_s,pose_error_x_um"), csv[0]);
+    assert.ok(csv[0].startsWith("iteration,t_s,t_unix,pose_error_x_um"), csv[0]);
+    for (const col of ["pose_x_um", "bound_x_um", "desired_rz_deg"]) assert.ok(csv[0].split(",").includes(col), `CSV has ${col}`);
     assert.equal(csv.length - 1, points, "one CSV row per plotted iteration");
+    const [jd] = await Promise.all([page.waitForEvent("download"), page.click("#dl-json")]);
+    const record = JSON.parse(readFileSync(await jd.path(), "utf8"));
+    assert.equal(record.run.id, 1);
+    assert.ok(record.run.params && record.run.desired_pose, "the JSON carries the run's settings and desired pose");
+    // Keyboard: Tab reaches the rows, Enter opens one; back to live restores the live captions.
+    await page.click("#btn-live");
+    assert.equal(await page.textContent("#cap-current"), "current");
+    await page.focus("#history-body tr:first-child");
+    await page.keyboard.press("Enter");
+    await page.waitForFunction(() => document.getElementById("view-title")?.textContent?.startsWith("Run 1"));
     await page.screenshot({ path: join(out, "dashboard-history-1280x800.png"), fullPage: true });
 
     // Tablet width: one column, nothing wider than the screen.
@@ -295,6 +311,83 @@ test("a wrong token is said to be wrong and not kept", { timeout: 60_000 }, asyn
     await page.waitForFunction(() => document.getElementById("token-bar")?.hidden === true);
     assert.equal(await page.evaluate(() => localStorage.getItem("photoservo.token")), token);
     await page.close();
+  } finally {
+    srv.stop();
+  }
+});
+
+/// WCAG relative luminance contrast of a CSS rgb() colour against white.
+function contrastOnWhite(rgb) {
+  const [r, g, b] = rgb.match(/\d+(\.\d+)?/g).slice(0, 3).map(Number).map((c) => {
+    const s = c / 255;
+    return s <= 0.03928 ? s / 12.92 : ((s + 0.055) / 1.055) ** 2.4;
+  });
+  const l = 0.2126 * r + 0.7152 * g + 0.0722 * b;
+  return 1.05 / (l + 0.05);
+}
+
+test("plots, keyboard and layout: axes before a run, whole iterations, the log tail kept, one colour per axis, 390 to 1920 px", { timeout: 150_000 }, async () => {
+  const srv = await startServer();
+  try {
+    const ctx = await browser.newContext({ viewport: { width: 1280, height: 800 } });
+    const page = await ctx.newPage();
+    await page.goto(srv.url);
+    await page.waitForFunction(() => document.getElementById("conn")?.textContent === "connected");
+    // Before the first run: axes with whole-number iteration ticks, framed trajectories.
+    await page.waitForFunction(() => (document.getElementById("plot-err-t")?.dataset.xTicks ?? "") !== "");
+    assert.match(await page.getAttribute("#traj-xy", "aria-label"), /trajectory.*no data/);
+    assert.equal(await page.getAttribute("#run-status", "aria-live"), "polite");
+    // One colour per axis in every plot, each at least 3:1 on white.
+    const markers = async (id) => page.$$eval(`#${id} .u-legend .u-series .u-marker`, (ms) => ms.map((m) => getComputedStyle(m).borderColor));
+    const velR = await markers("plot-vel-r");
+    const errR = await markers("plot-err-r");
+    assert.deepEqual(errR.slice(0, 3), velR.slice(0, 3), "θx, θy, θz keep their colours");
+    assert.deepEqual(velR.slice(0, 3), (await markers("plot-vel-t")).slice(0, 3), "x and θx share a colour");
+    for (const c of velR.slice(0, 3)) assert.ok(contrastOnWhite(c) >= 3, `${c}: ${contrastOnWhite(c).toFixed(2)}:1`);
+    const dashes = await page.$$eval("#plot-err-t .u-legend .u-series .u-marker", (ms) => ms.map((m) => getComputedStyle(m).borderStyle));
+    assert.deepEqual(dashes, ["solid", "solid", "solid", "dashed", "dashed", "dashed"], "bounds have their own (dashed) legend mark");
+    // A run to convergence; then the log scale keeps every point, converged tail included.
+    await page.click("#btn-capture");
+    await page.waitForFunction(() => document.getElementById("msg-capture")?.textContent?.includes("captured"));
+    for (const [k, v] of Object.entries({ x_um: 30, y_um: -20, rz_deg: 0.2 })) await page.fill(`#mv-${k}`, String(v));
+    await page.click("#btn-move");
+    await page.waitForFunction(() => document.getElementById("msg-move")?.textContent === "At the target.", null, { timeout: 20_000 });
+    await page.click("#btn-start");
+    await page.waitForFunction(() => document.getElementById("run-status")?.dataset.state === "converged", null, { timeout: 60_000 });
+    await page.check("#log-scale");
+    await page.waitForFunction(() => {
+      const e = document.getElementById("plot-err-t");
+      return Number(e?.dataset.points) > 3 && e?.dataset.drawable === e?.dataset.points;
+    });
+    const ticks = (await page.$eval("#plot-err-t", (e) => e.dataset.xTicks)).split(",").filter(Boolean);
+    assert.ok(ticks.length > 1 && ticks.every((t) => /^\d+$/.test(t)), `iteration ticks ${ticks}`);
+    // One number format per line.
+    for (const id of ["bound", "desired-info"]) {
+      const text = await page.textContent(`#${id}`);
+      const nums = text.match(/-?\d+(\.\d+)?(e[+-]\d+)?/g) ?? [];
+      const sci = nums.filter((n) => n.includes("e")).length;
+      assert.ok(sci === 0 || sci >= 6, `${id} mixes formats: ${text}`);
+      assert.ok(!/_um|_deg/.test(text), `${id} shows raw field names: ${text}`);
+    }
+    // Keyboard: a legend toggle with Enter.
+    await page.focus("#plot-vel-t .u-legend .u-series:nth-child(2)");
+    await page.keyboard.press("Enter");
+    assert.ok(await page.$eval("#plot-vel-t .u-legend .u-series:nth-child(2)", (e) => e.classList.contains("u-off")), "toggled off by keyboard");
+    // Wide screens: taller plots.
+    await page.setViewportSize({ width: 1920, height: 1080 });
+    await page.waitForFunction(() => (document.querySelector("#plot-err-t canvas")?.getBoundingClientRect().height ?? 0) > 280, null, { timeout: 10_000 })
+      .catch(async () => assert.fail(`plot height at 1920 px: ${await page.$eval("#plot-err-t canvas", (c) => c.getBoundingClientRect().height)}`));
+    // Phones: no sideways scroll, a one-line header with HALT, the outcome column in view.
+    await page.setViewportSize({ width: 390, height: 844 });
+    await page.waitForTimeout(400);
+    const overflow = await page.evaluate(() => document.documentElement.scrollWidth - window.innerWidth);
+    assert.ok(overflow <= 0, `page scrolls sideways by ${overflow}px at 390`);
+    const header = await page.$eval("header", (e) => e.getBoundingClientRect().height);
+    assert.ok(header <= 64, `header is ${header}px tall at 390`);
+    assert.ok(await page.isVisible("#btn-halt"));
+    const outcome = await page.$eval("#history th:nth-child(2)", (e) => e.getBoundingClientRect().right);
+    assert.ok(outcome <= 390, `the outcome column ends at ${outcome}px`);
+    await ctx.close();
   } finally {
     srv.stop();
   }

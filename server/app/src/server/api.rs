@@ -312,18 +312,21 @@ pub async fn run_file(
     Path((id, file)): Path<(String, String)>,
 ) -> Result<Response, ApiError> {
     let id = parse_id(&id)?;
-    let (rows, exists) = db(&st, move |c| Ok((store::telemetry(c, id)?, store::get_run(c, id)?.is_some()))).await?;
-    if !exists {
+    let (rows, run) = db(&st, move |c| Ok((store::telemetry(c, id)?, store::get_run(c, id)?))).await?;
+    let Some(run) = run else {
         return Err(ApiError::not_found(format!("no run {id}")));
-    }
+    };
     match file.as_str() {
-        "telemetry.json" => Ok(axum::Json(TelemetryList { run_id: id, telemetry: rows }).into_response()),
+        "telemetry.json" => {
+            let list = TelemetryList { run_id: id, run: Some(run), telemetry: rows };
+            Ok(axum::Json(list).into_response())
+        }
         "telemetry.csv" => Ok((
             [
                 (header::CONTENT_TYPE, "text/csv; charset=utf-8"),
                 (header::CONTENT_DISPOSITION, "attachment; filename=\"telemetry.csv\""),
             ],
-            store::telemetry_csv(&rows),
+            store::telemetry_csv(&rows, Some(&run)),
         )
             .into_response()),
         _ => Err(ApiError::not_found(format!("no file {file:?} for run {id}"))),

@@ -175,6 +175,8 @@ pub struct RunList {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct TelemetryList {
     pub run_id: i64,
+    /// The run's record: its settings (`params`), desired and initial pose, outcome.
+    pub run: Option<RunRecord>,
     pub telemetry: Vec<ServerMessage>,
 }
 

@@ -375,24 +375,50 @@ pub fn image(c: &Connection, id: i64, kind: &str) -> Result<Option<Vec<u8>>, Sto
 }
 
 /// Per-iteration telemetry as CSV.
-pub fn telemetry_csv(rows: &[ServerMessage]) -> String {
+/// The telemetry as CSV, one row per iteration: errors, velocities, the pose, the precision
+/// bound (empty where unobservable), the object in the camera frame, the image error, Unix time,
+/// and the run's desired pose on every row (so that a row stands alone in a spreadsheet).
+pub fn telemetry_csv(rows: &[ServerMessage], run: Option<&RunRecord>) -> String {
     use std::fmt::Write;
-    let mut s = String::from(
-        "iteration,t_s,pose_error_x_um,pose_error_y_um,pose_error_z_um,pose_error_rx_deg,pose_error_ry_deg,\
-         pose_error_rz_deg,velocity_x_um_s,velocity_y_um_s,velocity_z_um_s,velocity_rx_deg_s,velocity_ry_deg_s,\
-         velocity_rz_deg_s,object_x_mm,object_y_mm,object_z_mm,image_error_rms,cost,mu,level\n",
+    let axes = ["x_um", "y_um", "z_um", "rx_deg", "ry_deg", "rz_deg"];
+    let cols = |prefix: &str, suffix: &str| axes.map(|a| format!("{prefix}{a}{suffix}")).join(",");
+    let mut s = format!(
+        "iteration,t_s,t_unix,{},{},{},{},object_x_mm,object_y_mm,object_z_mm,image_error_rms,cost,mu,level,{}\n",
+        cols("pose_error_", ""),
+        cols("velocity_", "_s"),
+        cols("pose_", ""),
+        cols("bound_", ""),
+        cols("desired_", ""),
     );
+    let desired = run.and_then(|r| r.desired_pose).map(|p| p.to_array());
     for r in rows {
         let ServerMessage::Telemetry(t) = r else { continue };
-        let (e, v, o) = (&t.pose_error, &t.velocity, &t.object_camera);
-        let _ = write!(s, "{},{}", t.iteration, t.t_s);
-        for x in e.to_array() {
+        let (v, o, b) = (&t.velocity, &t.object_camera, &t.precision_bound);
+        let _ = write!(s, "{},{},{}", t.iteration, t.t_s, t.t_unix);
+        for x in t.pose_error.to_array() {
             let _ = write!(s, ",{x}");
         }
-        for x in [v.x_um_s, v.y_um_s, v.z_um_s, v.rx_deg_s, v.ry_deg_s, v.rz_deg_s, o.x_mm, o.y_mm, o.z_mm] {
+        for x in [v.x_um_s, v.y_um_s, v.z_um_s, v.rx_deg_s, v.ry_deg_s, v.rz_deg_s] {
             let _ = write!(s, ",{x}");
         }
-        let _ = writeln!(s, ",{},{},{},{}", t.image_error_rms, t.cost, t.mu, t.level);
+        for x in t.pose.to_array() {
+            let _ = write!(s, ",{x}");
+        }
+        for x in [b.x_um, b.y_um, b.z_um, b.rx_deg, b.ry_deg, b.rz_deg] {
+            match x {
+                Some(x) => write!(s, ",{x}"),
+                None => write!(s, ","),
+            }
+            .ok();
+        }
+        let _ = write!(s, ",{},{},{},{},{},{},{}", o.x_mm, o.y_mm, o.z_mm, t.image_error_rms, t.cost, t.mu, t.level);
+        match desired {
+            Some(d) => d.iter().for_each(|x| {
+                let _ = write!(s, ",{x}");
+            }),
+            None => s.push_str(",,,,,,"),
+        }
+        s.push('\n');
     }
     s
 }

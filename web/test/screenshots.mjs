@@ -1,0 +1,94 @@
+// An operator's day, photographed at 390, 1280 and 1920 px so that anyone can look at what the
+// dashboard shows: the empty lab, a refused input, the desired image and a move, a run in
+// flight, the converged run, the run in the history, and the viewer's read-only page.
+//   node web/test/screenshots.mjs            (needs target/debug/photoservo and Debian's chromium)
+// Writes tests/output/screenshots/<width>-<n>-<step>.png.
+import { spawn } from "node:child_process";
+import { mkdirSync, mkdtempSync, rmSync } from "node:fs";
+import { tmpdir } from "node:os";
+import { join, resolve } from "node:path";
+import { createInterface } from "node:readline";
+import { chromium } from "playwright-core";
+
+const root = resolve(import.meta.dirname, "../..");
+const bin = process.env.PHOTOSERVO_BIN ?? join(root, "target/debug/photoservo");
+const out = join(root, "tests/output/screenshots");
+mkdirSync(out, { recursive: true });
+
+const OPERATOR = "screenshots-operator-token-0123";
+const VIEWER = "screenshots-viewer-token-01234";
+
+async function startServer() {
+  const data = mkdtempSync(join(tmpdir(), "photoservo-shots-"));
+  const env = { ...process.env, PHOTOSERVO_TOKEN: OPERATOR, PHOTOSERVO_VIEWER_TOKEN: VIEWER };
+  const child = spawn(bin, ["serve", "--config", join(root, "configs/sim.toml"), "--listen", "127.0.0.1:0",
+    "--data-dir", data, "--static-dir", join(root, "static")], { env, stdio: ["ignore", "pipe", "inherit"] });
+  const line = await new Promise((ok, fail) => {
+    createInterface({ input: child.stdout }).once("line", ok);
+    child.once("exit", (c) => fail(new Error(`server exited ${c}`)));
+  });
+  return { url: String(line).split(" ").pop(), stop: () => { child.kill("SIGTERM"); rmSync(data, { recursive: true, force: true }); } };
+}
+
+const browser = await chromium.launch({ executablePath: process.env.CHROMIUM ?? "/usr/bin/chromium", headless: true,
+  args: ["--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking"] });
+const written = [];
+try {
+  for (const width of [390, 1280, 1920]) {
+    const srv = await startServer();
+    try {
+      const height = width === 390 ? 844 : width === 1280 ? 800 : 1080;
+      const ctx = await browser.newContext({ viewport: { width, height }, deviceScaleFactor: width === 390 ? 2 : 1 });
+      const page = await ctx.newPage();
+      let n = 0;
+      const shot = async (step) => {
+        n += 1;
+        const path = join(out, `${width}-${n}-${step}.png`);
+        await page.screenshot({ path, fullPage: true });
+        written.push(path);
+      };
+      const connected = () => page.waitForFunction(() => document.getElementById("conn")?.textContent === "connected", null, { timeout: 20_000 });
+      await page.goto(srv.url);
+      await page.waitForSelector("#token-bar:not([hidden])");
+      await shot("token-prompt");
+      await page.fill("#token", OPERATOR);
+      await page.click("#token-bar button");
+      await connected();
+      await shot("empty-lab");
+      await page.fill("#mv-x_um", "12,5");
+      await page.click("#btn-move");
+      await page.waitForFunction(() => document.getElementById("msg-move")?.textContent?.startsWith("Nothing sent"));
+      await shot("refused-input");
+      await page.click("#btn-capture");
+      await page.waitForFunction(() => document.getElementById("msg-capture")?.textContent?.includes("captured"));
+      for (const [k, v] of Object.entries({ x_um: "500", y_um: "500", z_um: "-1000", rx_deg: "2", ry_deg: "-2", rz_deg: "-2" })) await page.fill(`#mv-${k}`, v);
+      await page.click("#btn-move");
+      await page.waitForFunction(() => document.getElementById("msg-move")?.textContent === "At the target.", null, { timeout: 30_000 });
+      await shot("moved");
+      await page.click("#btn-start");
+      await page.waitForFunction(() => Number(document.getElementById("plot-err-t")?.dataset.points ?? 0) >= 5, null, { timeout: 30_000 });
+      await shot("run-in-flight");
+      await page.waitForFunction(() => ["converged", "max_iterations", "diverged", "failed"].includes(document.getElementById("run-status")?.dataset.state ?? ""), null, { timeout: 90_000 });
+      await page.check("#log-scale");
+      await page.waitForTimeout(500);
+      await shot("converged-log");
+      await page.click("#btn-history");
+      await page.waitForSelector("#history-body tr");
+      await page.click("#history-body tr:first-child");
+      await page.waitForFunction(() => document.getElementById("view-title")?.textContent?.startsWith("Run 1"));
+      await page.waitForTimeout(500);
+      await shot("history-run");
+      await page.click("#btn-change-token");
+      await page.fill("#token", VIEWER);
+      await page.click("#token-bar button");
+      await page.waitForSelector("#access:not([hidden])");
+      await shot("viewer");
+      await ctx.close();
+    } finally {
+      srv.stop();
+    }
+  }
+} finally {
+  await browser.close();
+}
+console.log(`${written.length} screenshots in ${out}`);
