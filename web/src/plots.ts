@@ -125,7 +125,9 @@ export class TimeChart {
 }
 
 /// A y tick label: plain where it reads well, with an exponent below 10^-3 and from 10^5.
-export function tick(v: number): string {
+export function tick(v: number | null): string {
+  // uPlot leaves out some ticks of a log axis as null.
+  if (v === null || !Number.isFinite(v)) return "";
   if (v === 0) return "0";
   const a = Math.abs(v);
   if (a < 1e-3 || a >= 1e5) return v.toExponential(0);

@@ -331,6 +331,8 @@ test("plots, keyboard and layout: axes before a run, whole iterations, the log t
   try {
     const ctx = await browser.newContext({ viewport: { width: 1280, height: 800 } });
     const page = await ctx.newPage();
+    const errors = [];
+    page.on("pageerror", (e) => errors.push(String(e)));
     await page.goto(srv.url);
     await page.waitForFunction(() => document.getElementById("conn")?.textContent === "connected");
     // Before the first run: axes with whole-number iteration ticks, framed trajectories.
@@ -387,6 +389,7 @@ test("plots, keyboard and layout: axes before a run, whole iterations, the log t
     assert.ok(await page.isVisible("#btn-halt"));
     const outcome = await page.$eval("#history th:nth-child(2)", (e) => e.getBoundingClientRect().right);
     assert.ok(outcome <= 390, `the outcome column ends at ${outcome}px`);
+    assert.deepEqual(errors, [], "no script errors");
     await ctx.close();
   } finally {
     srv.stop();
