@@ -656,6 +656,8 @@ class Dashboard {
     el("images-title").textContent = `Images of run ${id}`;
     el("cap-current").textContent = `initial (run ${id})`;
     el("cap-desired").textContent = `desired (run ${id})`;
+    // The error image is live only: not shown beside a past run's images.
+    el("fig-error").hidden = true;
     el("desired-info").textContent = run.desired_pose ? `run ${id}'s, at (${poseLine(poseArray(run.desired_pose))})` : "—";
     el("bound").textContent = run.precision_bound ? `run ${id}'s: ${boundLine(run.precision_bound)}` : "—";
     el("run-images").hidden = true;
@@ -686,6 +688,7 @@ class Dashboard {
     el("images-title").textContent = "Images (live)";
     el("cap-current").textContent = "current";
     el("cap-desired").textContent = "desired";
+    el("fig-error").hidden = false;
     this.markViewed();
     this.clearPlots();
     this.lastIteration = 0;

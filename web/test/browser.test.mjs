@@ -83,6 +83,7 @@ test("an operator runs the seed-fig5 task from the dashboard and finds it in the
     await page.waitForFunction(() => Number(document.getElementById("plot-err-t")?.dataset.points ?? 0) > 5);
     // The history view says it is the run's: captions, the row marked, the view scrolled to it.
     assert.equal(await page.textContent("#cap-current"), "initial (run 1)");
+    assert.ok(!(await page.isVisible("#img-error")), "the live error image is not shown beside a past run");
     assert.match(await page.textContent("#desired-info"), /^run 1's/);
     assert.equal(await page.$eval("#history-body tr:first-child", (e) => e.getAttribute("aria-selected")), "true");
     assert.ok(await page.$eval("#view-title", (e) => { const r = e.getBoundingClientRect(); return r.top >= 0 && r.bottom <= window.innerHeight; }), "the run's title is in view");
