@@ -500,7 +500,7 @@ async fn a_damaged_database_is_refused_and_left_untouched() {
 /// `Range::describe`), so the document cannot drift from the code.
 #[test]
 fn the_readme_states_every_range() {
-    use photoservo::ranges as r;
+    use photoservo::config::ranges as r;
     let readme = std::fs::read_to_string(common::root().join("README.md")).unwrap();
     let mut named: Vec<r::Range> = r::SERVO.to_vec();
     named.extend([

@@ -2,7 +2,6 @@
 //! runner and the lab server.
 //!
 //! - [`config`]: TOML configuration and scenario files, raw → validated, errors naming fields.
-//! - [`ranges`]: the range of every number a request or a config can set (validation, OpenAPI).
 //! - [`sim`]: the simulated lab's devices built from a validated config.
 //! - [`devices`]: the stage and camera a server config names (simulated, SmarPod, replay, V4L2).
 //! - [`servo_loop`]: acquire → process → step → check → move → settle, over any devices.
@@ -11,7 +10,6 @@
 
 pub mod config;
 pub mod devices;
-pub mod ranges;
 pub mod scenario;
 pub mod server;
 pub mod servo_loop;

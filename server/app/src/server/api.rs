@@ -10,8 +10,8 @@ use super::AppState;
 use super::control::{Command, CommandError};
 use super::protocol::{Limits, RunList, TelemetryList};
 use super::store;
+use crate::config::ranges;
 use crate::config::{PoseUmDeg, ServoConfig};
-use crate::ranges;
 use axum::body::Bytes;
 use axum::extract::{FromRequest, Path, Query, Request, State};
 use axum::http::{StatusCode, header};
@@ -176,9 +176,9 @@ pub async fn state(State(st): State<AppState>, role: Option<axum::Extension<supe
 #[serde(deny_unknown_fields, default)]
 pub struct DesiredRequest {
     /// Frames averaged (n*, eq. 16).
-    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
     pub frames: Option<u32>,
-    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
     pub median_window: Option<usize>,
     pub gaussian_sigma: Option<f64>,
 }
@@ -371,7 +371,7 @@ pub async fn live_image(State(st): State<AppState>, Path(name): Path<String>) ->
 #[serde(deny_unknown_fields, default)]
 pub struct NoiseRequest {
     /// Frames at rest (at least 2 for a standard deviation).
-    #[serde(default, deserialize_with = "crate::ranges::opt_int")]
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
     pub frames: Option<u32>,
 }
 

@@ -340,7 +340,7 @@ impl Thread {
 
     fn noise_map(&mut self, frames: u32) -> Result<Value, CommandError> {
         // The API checked the range; the buffers below are sized by the camera, not by `frames`.
-        if let Err(e) = crate::ranges::NOISE_FRAMES.check_int(frames, "frames") {
+        if let Err(e) = crate::config::ranges::NOISE_FRAMES.check_int(frames, "frames") {
             return Err(CommandError::Invalid { field: e.field, message: e.message });
         }
         self.p.stage.wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s)).map_err(stage_error)?;

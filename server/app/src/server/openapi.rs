@@ -2,7 +2,7 @@
 //! tests check against) and the request types' JSON Schemas (derived from the same Rust types
 //! the handlers deserialise).
 
-use crate::ranges::{self, Range};
+use crate::config::ranges::{self, Range};
 use serde_json::{Map, Value, json};
 
 /// (method, path, summary, request body schema, success status).

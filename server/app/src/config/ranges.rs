@@ -7,7 +7,7 @@
 //! accept a JSON number with no fractional part (`284.0` is an integer by JSON Schema):
 //! [`opt_int`].
 
-use crate::config::ConfigError;
+use super::error::ConfigError;
 use serde::Deserializer;
 use serde_json::{Value, json};
 

@@ -1,0 +1,273 @@
+//! The simulated lab (`[lab]` of a config or scenario file): the camera, the sensor, the stage
+//! and the servo's believed calibration, raw ([`LabConfig`]) and validated ([`Lab`]), with the
+//! geometry built from them (eq. 4's camera_from_stage, the pivot, the specimen plane).
+
+use super::ranges as r;
+use super::validate::{ConfigError, err, nonneg, positive, real};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use photoservo_core::servo::Geometry;
+use photoservo_core::{CameraModel, EyeToHand, Intrinsics, PivotMode, Projection};
+use photoservo_hw::{Drift, SensorModel, StageSpeed, TravelLimits};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraConfig {
+    pub width: Option<usize>,
+    pub height: Option<usize>,
+    /// "perspective" (default) or "parallel".
+    pub projection: Option<String>,
+    /// Object-side pixel pitch, µm (default 20): p_x = working distance / pitch under
+    /// perspective, 1 / pitch under parallel projection.
+    pub pixel_um: Option<f64>,
+    pub u0: Option<f64>,
+    pub v0: Option<f64>,
+    /// Distance from the camera centre to the specimen surface, mm (default 50).
+    pub working_distance_mm: Option<f64>,
+    /// Rotation of the camera about its optical axis relative to the stage axes, degrees (3).
+    pub rotation_deg: Option<f64>,
+    /// Tilt of the optical axis from the stage's z axis, degrees (1).
+    pub tilt_deg: Option<f64>,
+    /// Where the optical axis meets the specimen surface, in stage coordinates, µm.
+    pub offset_x_um: Option<f64>,
+    pub offset_y_um: Option<f64>,
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorConfig {
+    /// Gaussian noise per pixel and frame, grey levels (seed: 2).
+    pub noise_sigma: Option<f64>,
+    pub blur_sigma_px: Option<f64>,
+    /// Lighting drift: relative gain amplitude (0.3 = ±30%), offset amplitude in grey levels,
+    /// period in seconds of camera time.
+    pub drift_gain: Option<f64>,
+    pub drift_offset: Option<f64>,
+    pub drift_period_s: Option<f64>,
+    pub fps: Option<f64>,
+    /// Scenarios: the fraction of pixels covered by dust and glints in the current images (not
+    /// the desired one), 0 to 0.5 (0).
+    pub dust_fraction: Option<f64>,
+    /// Pace frames at `fps` like a real camera (the server), or not (headless scenarios).
+    pub realtime: Option<bool>,
+    pub seed: Option<u64>,
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StageConfig {
+    /// Linear speed, mm/s (0: instantaneous moves).
+    pub speed_mm_s: Option<f64>,
+    /// Angular speed, degrees/s (0: instantaneous).
+    pub angular_speed_deg_s: Option<f64>,
+    pub pivot_x_um: Option<f64>,
+    pub pivot_y_um: Option<f64>,
+    pub pivot_z_um: Option<f64>,
+    /// "relative" (default, the SmarPod's) or "fixed".
+    pub pivot_mode: Option<String>,
+    pub settle_timeout_s: Option<f64>,
+}
+
+/// The servo's *believed* calibration, where it differs from the truth (calibration error).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BelievedConfig {
+    pub camera: Option<CameraConfig>,
+    pub pivot_x_um: Option<f64>,
+    pub pivot_y_um: Option<f64>,
+    pub pivot_z_um: Option<f64>,
+    pub specimen_thickness_mm: Option<f64>,
+}
+
+/// The simulated lab.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LabConfig {
+    /// Texture image (PNG or JPEG); a seeded procedural texture when absent.
+    pub texture: Option<PathBuf>,
+    pub texture_seed: Option<u64>,
+    pub texel_um: Option<f64>,
+    pub specimen_width_mm: Option<f64>,
+    pub specimen_height_mm: Option<f64>,
+    pub specimen_thickness_mm: Option<f64>,
+    /// Grey level of the plate around the specimen.
+    pub background: Option<f64>,
+    pub camera: CameraConfig,
+    pub sensor: SensorConfig,
+    pub stage: StageConfig,
+    pub believed: BelievedConfig,
+}
+
+/// The validated simulated lab.
+#[derive(Clone, Debug)]
+pub struct Lab {
+    pub texture: Option<PathBuf>,
+    pub texture_seed: u64,
+    pub texel_m: f64,
+    pub specimen_m: (f64, f64),
+    pub background: f32,
+    pub truth: Geometry,
+    pub believed: Geometry,
+    pub sensor: SensorModel,
+    pub sensor_seed: u64,
+    pub dust_fraction: f64,
+    pub limits: TravelLimits,
+    pub speed: StageSpeed,
+    pub settle_timeout_s: f64,
+}
+
+fn geometry(
+    cam: &CameraConfig,
+    pivot: Vector3<f64>,
+    mode: PivotMode,
+    thickness_m: f64,
+    prefix: &str,
+) -> Result<Geometry, ConfigError> {
+    let f = |name: &str| format!("{prefix}{name}");
+    let width = cam.width.unwrap_or(512);
+    let height = cam.height.unwrap_or(512);
+    if !(32..=4096).contains(&width) {
+        return err(&f("width"), format!("must be 32 to 4096 pixels (got {width})"));
+    }
+    if !(32..=4096).contains(&height) {
+        return err(&f("height"), format!("must be 32 to 4096 pixels (got {height})"));
+    }
+    let projection = match cam.projection.as_deref().unwrap_or("perspective") {
+        "perspective" => Projection::Perspective,
+        "parallel" => Projection::Parallel,
+        other => {
+            return err(&f("projection"), format!("unknown projection {other:?} (perspective or parallel)"));
+        }
+    };
+    let pitch = positive(cam.pixel_um.unwrap_or(20.0), &f("pixel_um"))? * 1e-6;
+    let wd = positive(cam.working_distance_mm.unwrap_or(50.0), &f("working_distance_mm"))? * 1e-3;
+    let p = match projection {
+        Projection::Perspective => wd / pitch,
+        Projection::Parallel => 1.0 / pitch,
+    };
+    let u0 = cam.u0.unwrap_or((width as f64 - 1.0) / 2.0);
+    let v0 = cam.v0.unwrap_or((height as f64 - 1.0) / 2.0);
+    if !u0.is_finite() || !v0.is_finite() {
+        return err(&f("u0"), "principal point must be finite");
+    }
+    let rot = cam.rotation_deg.unwrap_or(3.0);
+    let tilt = cam.tilt_deg.unwrap_or(1.0);
+    if !rot.is_finite() || rot.abs() > 180.0 {
+        return err(&f("rotation_deg"), "must be within ±180");
+    }
+    if !tilt.is_finite() || tilt.abs() > 30.0 {
+        return err(&f("tilt_deg"), "must be within ±30");
+    }
+    let ox = cam.offset_x_um.unwrap_or(0.0) * 1e-6;
+    let oy = cam.offset_y_um.unwrap_or(0.0) * 1e-6;
+    // The camera looks down (z_c = -z_F), turned about its axis and tilted about its x axis.
+    let down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+    let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rot.to_radians())
+        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt.to_radians());
+    let camera_from_stage_rot = turn * down.inverse();
+    // The optical axis passes through the specimen surface point (ox, oy, thickness).
+    let target = Vector3::new(ox, oy, thickness_m);
+    let axis_in_stage = camera_from_stage_rot.inverse() * Vector3::z();
+    let centre = target - axis_in_stage * wd;
+    let t = -(camera_from_stage_rot * centre);
+    Ok(Geometry {
+        camera: CameraModel { projection, intrinsics: Intrinsics { px: p, py: p, u0, v0 }, width, height },
+        eye: EyeToHand {
+            camera_from_stage: Isometry3::from_parts(Translation3::from(t), camera_from_stage_rot),
+            pivot,
+            pivot_mode: mode,
+        },
+        plate_from_specimen: Isometry3::translation(0.0, 0.0, thickness_m),
+    })
+}
+
+impl LabConfig {
+    /// `base` resolves relative texture paths (the config file's folder).
+    pub fn resolve(&self, base: &Path) -> Result<Lab, ConfigError> {
+        let texture = self.texture.as_ref().map(|p| if p.is_absolute() { p.clone() } else { base.join(p) });
+        if let Some(p) = &texture {
+            if !p.is_file() {
+                return err("lab.texture", format!("no such file: {}", p.display()));
+            }
+        }
+        let thickness = nonneg(self.specimen_thickness_mm.unwrap_or(0.8), "lab.specimen_thickness_mm")? * 1e-3;
+        let sw = positive(self.specimen_width_mm.unwrap_or(15.0), "lab.specimen_width_mm")? * 1e-3;
+        let sh = positive(self.specimen_height_mm.unwrap_or(11.0), "lab.specimen_height_mm")? * 1e-3;
+        let texel = positive(self.texel_um.unwrap_or(10.0), "lab.texel_um")? * 1e-6;
+        if sw / texel * sh / texel > 1e8 {
+            return err("lab.texel_um", "texture would exceed 10^8 texels");
+        }
+        let st = &self.stage;
+        let pivot =
+            Vector3::new(st.pivot_x_um.unwrap_or(0.0), st.pivot_y_um.unwrap_or(0.0), st.pivot_z_um.unwrap_or(0.0))
+                * 1e-6;
+        if !pivot.iter().all(|v| v.is_finite()) {
+            return err("lab.stage.pivot_x_um", "pivot must be finite");
+        }
+        let mode = match st.pivot_mode.as_deref().unwrap_or("relative") {
+            "relative" => PivotMode::Relative,
+            "fixed" => PivotMode::Fixed,
+            other => {
+                return err("lab.stage.pivot_mode", format!("unknown pivot mode {other:?} (relative or fixed)"));
+            }
+        };
+        let truth = geometry(&self.camera, pivot, mode, thickness, "lab.camera.")?;
+        let b = &self.believed;
+        let bcam = b.camera.clone().unwrap_or_else(|| self.camera.clone());
+        let bpivot = Vector3::new(
+            b.pivot_x_um.unwrap_or(pivot.x * 1e6),
+            b.pivot_y_um.unwrap_or(pivot.y * 1e6),
+            b.pivot_z_um.unwrap_or(pivot.z * 1e6),
+        ) * 1e-6;
+        let bthick =
+            nonneg(b.specimen_thickness_mm.unwrap_or(thickness * 1e3), "lab.believed.specimen_thickness_mm")? * 1e-3;
+        let believed = geometry(&bcam, bpivot, mode, bthick, "lab.believed.camera.")?;
+        if believed.camera.width != truth.camera.width || believed.camera.height != truth.camera.height {
+            return err("lab.believed.camera.width", "the believed image size must equal the camera's");
+        }
+        let s = &self.sensor;
+        let noise_sigma = nonneg(s.noise_sigma.unwrap_or(0.0), "lab.sensor.noise_sigma")?;
+        let blur = nonneg(s.blur_sigma_px.unwrap_or(0.0), "lab.sensor.blur_sigma_px")?;
+        if blur > 10.0 {
+            return err("lab.sensor.blur_sigma_px", "must be at most 10 pixels");
+        }
+        let gain = nonneg(s.drift_gain.unwrap_or(0.0), "lab.sensor.drift_gain")?;
+        let offset = nonneg(s.drift_offset.unwrap_or(0.0), "lab.sensor.drift_offset")?;
+        let drift = if gain > 0.0 || offset > 0.0 {
+            Some(Drift {
+                gain_amplitude: gain,
+                offset_amplitude: offset,
+                period_s: real(s.drift_period_s, 10.0, r::DRIFT_PERIOD_S, "lab.sensor.drift_period_s")?,
+            })
+        } else {
+            None
+        };
+        let fps = real(s.fps, 30.0, r::FPS, "lab.sensor.fps")?;
+        let speed = StageSpeed {
+            linear_m_s: nonneg(st.speed_mm_s.unwrap_or(0.0), "lab.stage.speed_mm_s")? * 1e-3,
+            angular_rad_s: nonneg(st.angular_speed_deg_s.unwrap_or(0.0), "lab.stage.angular_speed_deg_s")?.to_radians(),
+        };
+        Ok(Lab {
+            texture,
+            texture_seed: self.texture_seed.unwrap_or(1),
+            texel_m: texel,
+            specimen_m: (sw, sh),
+            background: nonneg(self.background.unwrap_or(60.0), "lab.background")? as f32,
+            truth,
+            believed,
+            sensor: SensorModel { noise_sigma, blur_sigma_px: blur, drift, fps, realtime: s.realtime.unwrap_or(false) },
+            sensor_seed: s.seed.unwrap_or(1),
+            dust_fraction: {
+                let d = nonneg(s.dust_fraction.unwrap_or(0.0), "lab.sensor.dust_fraction")?;
+                if d > 0.5 {
+                    return err("lab.sensor.dust_fraction", "must be at most 0.5");
+                }
+                d
+            },
+            limits: TravelLimits::table1(),
+            speed,
+            settle_timeout_s: real(st.settle_timeout_s, 10.0, r::SETTLE_TIMEOUT_S, "lab.stage.settle_timeout_s")?,
+        })
+    }
+}

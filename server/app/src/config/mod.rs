@@ -1,0 +1,33 @@
+//! Configuration, one concern a file. Raw serde structs (every field optional, unknown fields
+//! rejected) are validated into the core and hw types; every validation error names its field.
+//! Units at this edge: µm, mm and degrees, with the unit in the field name.
+//!
+//! - [`error`]: [`ConfigError`], which names the field.
+//! - [`ranges`]: the range of every number a request or a file can set (validation, OpenAPI,
+//!   README), and integers that may be written as whole floats.
+//! - [`validate`]: value checks, the filters' rules, TOML errors by field.
+//! - [`units`]: [`PoseUmDeg`], a pose at the edge.
+//! - [`lab`]: the simulated lab `[lab]` and its geometry.
+//! - [`servo`]: `[servo]` and the run request, the method presets, the validated settings.
+//! - [`scenario`]: scenario files.
+//! - [`server`]: the server's file.
+//!
+//! The order is the layering: each file uses only those listed before it.
+
+pub mod error;
+pub mod lab;
+pub mod ranges;
+pub mod scenario;
+pub mod server;
+pub mod servo;
+pub mod units;
+pub mod validate;
+
+pub use error::ConfigError;
+pub use lab::{BelievedConfig, CameraConfig, Lab, LabConfig, SensorConfig, StageConfig};
+pub use ranges::MAX_FRAMES;
+pub use scenario::{SEED_FIG5_TARGET, Scenario, ScenarioFile, SuccessConfig};
+pub use server::{AuthConfig, CameraDevice, HttpConfig, Serve, ServeFile, StageDevice, StreamConfig};
+pub use servo::{Method, ServoConfig, ServoSettings};
+pub use units::PoseUmDeg;
+pub use validate::{gaussian_sigma, median_window, toml_error};

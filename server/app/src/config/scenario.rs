@@ -1,0 +1,95 @@
+//! Scenario files (`photoservo scenario FILE`): the initial and desired poses, trials, success
+//! targets, and the lab and servo sections; raw ([`ScenarioFile`]) and validated ([`Scenario`]).
+
+use super::lab::{Lab, LabConfig};
+use super::ranges as r;
+use super::servo::{Method, ServoConfig, ServoSettings};
+use super::units::PoseUmDeg;
+use super::validate::{ConfigError, err, int, nonneg, toml_error};
+use photoservo_core::Pose;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Success targets of a scenario, per axis (µm, degrees); a trial succeeds when it converged
+/// and |final error| ≤ max(target, bound_factor × precision bound) on every axis.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SuccessConfig {
+    pub target: Option<PoseUmDeg>,
+    pub bound_factor: Option<f64>,
+}
+
+/// A scenario file.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScenarioFile {
+    pub description: Option<String>,
+    pub method: Option<String>,
+    /// The initial stage pose (absolute); with trials, the half-widths of the uniform draw.
+    pub initial: Option<PoseUmDeg>,
+    /// The desired stage pose (absolute), where I* is captured (default zero).
+    pub desired: Option<PoseUmDeg>,
+    pub trials: Option<usize>,
+    pub seed: Option<u64>,
+    pub success: SuccessConfig,
+    pub lab: LabConfig,
+    pub servo: ServoConfig,
+}
+
+/// A validated scenario.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub description: String,
+    pub initial: Pose,
+    pub desired: Pose,
+    pub trials: usize,
+    pub seed: u64,
+    pub target: [f64; 6],
+    pub success_bound_factor: f64,
+    pub lab: Lab,
+    pub servo: ServoSettings,
+}
+
+/// The seed-fig5 accuracy targets of issue 2: a tenth of the seed's simulated accuracy,
+/// floored at the stage's resolution (µm, degrees).
+pub const SEED_FIG5_TARGET: [f64; 6] = [0.046, 0.024, 0.52, 0.0012, 0.003, 0.0001];
+
+impl ScenarioFile {
+    pub fn parse(text: &str) -> Result<Self, ConfigError> {
+        toml::from_str(text).map_err(|e| toml_error(text, &e))
+    }
+
+    pub fn resolve(&self, base: &Path) -> Result<Scenario, ConfigError> {
+        let method = Method::parse(self.method.as_deref().unwrap_or("default"), "method")?;
+        let method = self.servo.method(method, "servo.")?;
+        let initial = self.initial.unwrap_or_default();
+        initial.check_finite("initial")?;
+        let desired = self.desired.unwrap_or_default();
+        desired.check_finite("desired")?;
+        let lab = self.lab.resolve(base)?;
+        for (name, p) in [("initial", initial.to_pose()), ("desired", desired.to_pose())] {
+            if let Err(e) = lab.limits.check(&p) {
+                let axis = match &e {
+                    photoservo_hw::StageError::OutOfTravel { axis, .. } => *axis,
+                    _ => "x",
+                };
+                let i = photoservo_core::pose::AXES.iter().position(|a| *a == axis).unwrap_or(0);
+                return err(&format!("{name}.{}", PoseUmDeg::FIELDS[i]), e.to_string());
+            }
+        }
+        let trials = int(self.trials, 1, r::TRIALS, "trials")?;
+        let target = self.success.target.unwrap_or(PoseUmDeg::from_array(SEED_FIG5_TARGET));
+        target.check_positive("success.target")?;
+        Ok(Scenario {
+            description: self.description.clone().unwrap_or_default(),
+            initial: initial.to_pose(),
+            desired: desired.to_pose(),
+            trials,
+            seed: self.seed.unwrap_or(1),
+            target: target.to_array(),
+            success_bound_factor: nonneg(self.success.bound_factor.unwrap_or(0.0), "success.bound_factor")?,
+            lab,
+            servo: self.servo.resolve(method, "servo.")?,
+        })
+    }
+}

@@ -1,0 +1,253 @@
+//! The servo's settings (`[servo]`, and the body of `POST /api/runs`): raw ([`ServoConfig`],
+//! every field optional), the two method presets ([`Method`]: photoservo's default and the
+//! seed's law), and the validated [`ServoSettings`] the core and the loop take.
+
+use super::ranges::{self as r};
+use super::units::PoseUmDeg;
+use super::validate::{ConfigError, err, gaussian_sigma, int, median_window, real};
+use photoservo_core::control::{AdaptiveMu, Law};
+use photoservo_core::criteria::{DivergenceCriteria, StopCriteria};
+use photoservo_core::servo::{DepthModel, MatrixAt, ServoParams};
+use serde::{Deserialize, Serialize};
+
+/// Servo settings; absent fields take the `method` preset's value.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServoConfig {
+    /// "default" or "seed": the preset the other fields override (a scenario's top-level
+    /// `method` when absent).
+    pub method: Option<String>,
+    /// "gn" (Gauss-Newton, eq. 3) or "lm" (eq. 15).
+    pub law: Option<String>,
+    pub mu: Option<f64>,
+    pub mu_adaptive: Option<bool>,
+    /// "desired", "current" or "mean".
+    pub matrix: Option<String>,
+    pub lambda: Option<f64>,
+    /// Frames averaged per current image (n, eq. 16) and for the desired image (n*).
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub frames: Option<u32>,
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub desired_frames: Option<u32>,
+    /// Frames averaged per current image once the predicted image motion is under a pixel at
+    /// full resolution: few frames far from the goal, more near it.
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub frames_fine: Option<u32>,
+    /// Median window w (odd, 3..9; 0 or 1 = off).
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub median_window: Option<usize>,
+    /// Gaussian filter σ, pixels (0 = off).
+    pub gaussian_sigma: Option<f64>,
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub pyramid_levels: Option<usize>,
+    pub level_switch_px: Option<f64>,
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub level_max_iterations: Option<usize>,
+    /// Gaussian σ applied at the coarse pyramid levels, in their pixels (0 = none).
+    pub coarse_blur_sigma: Option<f64>,
+    /// Global first steps (x, y from phase correlation) before the dense law (2 / 0).
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub global_steps: Option<usize>,
+    /// Fit gain and offset of the illumination at each iteration (true / false).
+    pub photometric: Option<bool>,
+    /// Robust weights against dust and glints (true / false).
+    pub robust: Option<bool>,
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub border_px: Option<usize>,
+    /// "plane" or "constant".
+    pub depth: Option<String>,
+    pub max_step: Option<PoseUmDeg>,
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub max_iterations: Option<usize>,
+    pub step_threshold: Option<PoseUmDeg>,
+    pub bound_factor: Option<f64>,
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub consecutive: Option<usize>,
+    /// Image error RMS per pixel below which the run stops.
+    pub cost_threshold: Option<f64>,
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub rising_iterations: Option<usize>,
+    pub allowed_box: Option<PoseUmDeg>,
+    /// Per-frame noise σ assumed by the precision bound (default: the simulated sensor's σ with
+    /// 8-bit quantisation, sqrt(σ² + 1/12)).
+    pub noise_sigma: Option<f64>,
+    /// Nominal control period Δt, seconds: velocities are steps / Δt.
+    pub period_s: Option<f64>,
+}
+
+/// The validated servo settings.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ServoSettings {
+    pub method: Method,
+    pub params: ServoParams,
+    pub stop: StopCriteria,
+    pub divergence: DivergenceCriteria,
+    pub frames: u32,
+    pub frames_fine: u32,
+    pub desired_frames: u32,
+    pub median_window: Option<usize>,
+    pub gaussian_sigma: Option<f64>,
+    pub noise_sigma: Option<f64>,
+    pub period_s: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// photoservo's best: coarse-to-fine Gauss-Newton with the mean (ESM-like) matrix.
+    Default,
+    /// The seed's law exactly: eq. 15, matrix at the desired image, 3x3 median, full resolution.
+    Seed,
+}
+
+impl Method {
+    pub fn parse(s: &str, field: &str) -> Result<Self, ConfigError> {
+        match s {
+            "default" => Ok(Method::Default),
+            "seed" => Ok(Method::Seed),
+            _ => err(field, format!("unknown method {s:?} (expected \"default\" or \"seed\")")),
+        }
+    }
+    pub fn name(&self) -> &'static str {
+        match self {
+            Method::Default => "default",
+            Method::Seed => "seed",
+        }
+    }
+}
+
+impl ServoConfig {
+    /// `over`'s fields where it has them, `self`'s elsewhere.
+    pub fn overlay(&self, over: &ServoConfig) -> ServoConfig {
+        let mut base = serde_json::to_value(self).expect("servo config serialises");
+        let top = serde_json::to_value(over).expect("servo config serialises");
+        if let (Some(b), Some(t)) = (base.as_object_mut(), top.as_object()) {
+            for (k, v) in t {
+                if !v.is_null() {
+                    b.insert(k.clone(), v.clone());
+                }
+            }
+        }
+        serde_json::from_value(base).expect("merged servo config deserialises")
+    }
+
+    /// The method: this config's own, else `fallback`.
+    pub fn method(&self, fallback: Method, prefix: &str) -> Result<Method, ConfigError> {
+        match &self.method {
+            Some(m) => Method::parse(m, &format!("{prefix}method")),
+            None => Ok(fallback),
+        }
+    }
+
+    /// Resolves the settings: the method's preset, overridden field by field.
+    pub fn resolve(&self, method: Method, prefix: &str) -> Result<ServoSettings, ConfigError> {
+        let f = |name: &str| format!("{prefix}{name}");
+        let seed = method == Method::Seed;
+        let law_name = self.law.clone().unwrap_or(if seed { "lm" } else { "gn" }.into());
+        let mu = real(self.mu, if seed { 1e-3 } else { 1e-4 }, r::MU, &f("mu"))?;
+        let adaptive = self.mu_adaptive.unwrap_or(false);
+        let law = match law_name.as_str() {
+            "gn" => Law::GaussNewton,
+            "lm" => Law::LevenbergMarquardt {
+                mu,
+                adaptive: adaptive.then_some(AdaptiveMu { min: mu * 1e-3, max: mu * 1e4, factor: 10.0 }),
+            },
+            other => {
+                return err(&f("law"), format!("unknown law {other:?} (expected \"gn\" or \"lm\")"));
+            }
+        };
+        let matrix = match self.matrix.as_deref().unwrap_or(if seed { "desired" } else { "mean" }) {
+            "desired" => MatrixAt::Desired,
+            "current" => MatrixAt::Current,
+            "mean" => MatrixAt::Mean,
+            other => {
+                return err(&f("matrix"), format!("unknown matrix {other:?} (expected desired, current or mean)"));
+            }
+        };
+        let depth = match self.depth.as_deref().unwrap_or("plane") {
+            "plane" => DepthModel::Plane,
+            "constant" => DepthModel::Constant,
+            other => {
+                return err(&f("depth"), format!("unknown depth {other:?} (expected plane or constant)"));
+            }
+        };
+        let lambda = real(self.lambda, if seed { 0.1 } else { 1.0 }, r::LAMBDA, &f("lambda"))?;
+        let frames = r::FRAMES.check_int(self.frames.unwrap_or(1), &f("frames"))?;
+        // The desired image is taken once: average it well. Near the goal the noise decides the
+        // accuracy: average more there (the seed's law keeps one n throughout).
+        let desired_frames = r::DESIRED_FRAMES.check_int(
+            self.desired_frames.unwrap_or(if seed { frames } else { frames.max(8) }),
+            &f("desired_frames"),
+        )?;
+        let frames_fine = r::FRAMES_FINE
+            .check_int(self.frames_fine.unwrap_or(if seed { frames } else { frames.max(4) }), &f("frames_fine"))?;
+        let median_window = median_window(self.median_window.unwrap_or(if seed { 3 } else { 0 }), &f("median_window"))?;
+        let gaussian_sigma = gaussian_sigma(self.gaussian_sigma.unwrap_or(0.0), &f("gaussian_sigma"))?;
+        let pyramid_levels =
+            int(self.pyramid_levels, if seed { 1 } else { 4 }, r::PYRAMID_LEVELS, &f("pyramid_levels"))?;
+        let max_step = self.max_step.unwrap_or(PoseUmDeg::from_array([1000.0, 1000.0, 2000.0, 2.0, 2.0, 4.0]));
+        max_step.check_magnitudes(&f("max_step"))?;
+        let step_threshold =
+            self.step_threshold.unwrap_or(PoseUmDeg::from_array([0.002, 0.002, 0.02, 0.00005, 0.00005, 0.00002]));
+        step_threshold.check_magnitudes(&f("step_threshold"))?;
+        let allowed_box = self.allowed_box.unwrap_or(PoseUmDeg::from_array([3000.0, 3000.0, 3000.0, 8.0, 8.0, 15.0]));
+        allowed_box.check_magnitudes(&f("allowed_box"))?;
+        let max_iterations =
+            int(self.max_iterations, if seed { 2000 } else { 200 }, r::MAX_ITERATIONS, &f("max_iterations"))?;
+        let cost_threshold = match self.cost_threshold {
+            Some(c) => Some(r::COST_THRESHOLD.check(c, &f("cost_threshold"))?),
+            None => None,
+        };
+        let noise_sigma = match self.noise_sigma {
+            Some(s) => Some(r::NOISE_SIGMA.check(s, &f("noise_sigma"))?),
+            None => None,
+        };
+        Ok(ServoSettings {
+            method,
+            params: ServoParams {
+                law,
+                matrix,
+                lambda,
+                max_step: max_step.to_si(),
+                pyramid_levels,
+                level_switch_px: real(self.level_switch_px, 0.3, r::LEVEL_SWITCH_PX, &f("level_switch_px"))?,
+                level_max_iterations: int(
+                    self.level_max_iterations,
+                    6,
+                    r::LEVEL_MAX_ITERATIONS,
+                    &f("level_max_iterations"),
+                )?,
+                coarse_blur_sigma: real(self.coarse_blur_sigma, 2.0, r::COARSE_BLUR_SIGMA, &f("coarse_blur_sigma"))?,
+                border: int(self.border_px, 8, r::BORDER_PX, &f("border_px"))?,
+                global_steps: int(self.global_steps, if seed { 0 } else { 2 }, r::GLOBAL_STEPS, &f("global_steps"))?,
+                photometric: self.photometric.unwrap_or(!seed),
+                robust: self.robust.unwrap_or(!seed),
+                depth,
+            },
+            stop: StopCriteria {
+                step_threshold: step_threshold.to_si(),
+                bound_factor: real(self.bound_factor, 2.0, r::BOUND_FACTOR, &f("bound_factor"))?,
+                consecutive: int(self.consecutive, 3, r::CONSECUTIVE, &f("consecutive"))?,
+                cost_threshold,
+                max_iterations,
+            },
+            divergence: DivergenceCriteria {
+                rising_iterations: int(
+                    self.rising_iterations,
+                    if seed { 20 } else { 5 },
+                    r::RISING_ITERATIONS,
+                    &f("rising_iterations"),
+                )?,
+                rise_tolerance: 0.005,
+                allowed_box: Some(allowed_box.to_si()),
+            },
+            frames,
+            frames_fine,
+            desired_frames,
+            median_window,
+            gaussian_sigma,
+            noise_sigma,
+            period_s: real(self.period_s, 0.1, r::PERIOD_S, &f("period_s"))?,
+        })
+    }
+}
