@@ -6,7 +6,8 @@
 
 mod common;
 use photoservo::config::{Method, ScenarioFile, ServeFile, ServoConfig};
-use photoservo::server::api::{DesiredRequest, MoveRequest, NoiseRequest, parse_body};
+use photoservo::server::http::parse_body;
+use photoservo::server::protocol::{DesiredRequest, MoveRequest, NoiseRequest};
 use photoservo_hw::smarpod::parse_reply;
 use photoservo_hw::transport::LineReader;
 use proptest::prelude::*;

@@ -1,132 +1,26 @@
-//! REST handlers. Every body is JSON with unknown fields rejected; every 4xx carries
-//! `{error, field?}`; the unit is in every field name.
+//! REST handlers: each translates HTTP into a control-thread command or a record-store query
+//! and back. Every body is JSON with unknown fields rejected; every 4xx carries
+//! `{error, field?}` ([`ApiError`]); the unit is in every field name.
 //!
 //! Status codes: 400 malformed JSON or path, 401 missing or wrong token, 404 unknown route or
 //! id, 409 a run is active (or not, for stop), 412 no desired image, 413 body too large,
 //! 422 a value out of range or of the wrong type (the body names the field), 503 a device or
 //! the record store failed.
 
-use super::AppState;
 use super::control::{Command, CommandError};
-use super::protocol::{Limits, RunList, TelemetryList};
+use super::http::{ApiError, Body};
+use super::protocol::{DesiredRequest, Limits, MoveRequest, NoiseRequest, RunList, TelemetryList};
+use super::state::AppState;
 use super::store;
 use crate::config::ranges;
 use crate::config::{PoseUmDeg, ServoConfig};
-use axum::body::Bytes;
-use axum::extract::{FromRequest, Path, Query, Request, State};
+use axum::extract::{Path, Query, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
-use serde::de::DeserializeOwned;
 use serde_json::json;
 use std::time::Duration;
 use tokio::sync::oneshot;
-
-/// An error response: status and `{error, field?}`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ApiError {
-    pub status: StatusCode,
-    pub error: String,
-    pub field: Option<String>,
-}
-
-impl ApiError {
-    pub fn new(status: StatusCode, error: impl Into<String>) -> Self {
-        ApiError { status, error: error.into(), field: None }
-    }
-    pub fn field(status: StatusCode, field: impl Into<String>, error: impl Into<String>) -> Self {
-        ApiError { status, error: error.into(), field: Some(field.into()) }
-    }
-    pub fn not_found(what: impl Into<String>) -> Self {
-        Self::new(StatusCode::NOT_FOUND, what)
-    }
-}
-
-impl IntoResponse for ApiError {
-    fn into_response(self) -> Response {
-        let mut body = json!({"error": self.error});
-        if let Some(f) = self.field {
-            body["field"] = json!(f);
-        }
-        (self.status, axum::Json(body)).into_response()
-    }
-}
-
-impl From<CommandError> for ApiError {
-    fn from(e: CommandError) -> Self {
-        match e {
-            CommandError::Busy(m) => ApiError::new(StatusCode::CONFLICT, m),
-            CommandError::Precondition(m) => ApiError::new(StatusCode::PRECONDITION_FAILED, m),
-            CommandError::Invalid { field, message } => {
-                ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, field, message)
-            }
-            CommandError::NotFound(m) => ApiError::not_found(m),
-            CommandError::Unavailable(m) => ApiError::new(StatusCode::SERVICE_UNAVAILABLE, m),
-            CommandError::Storage(m) => ApiError::new(StatusCode::INSUFFICIENT_STORAGE, m),
-            CommandError::Halted(m) => ApiError::new(StatusCode::CONFLICT, m),
-        }
-    }
-}
-
-impl From<store::StoreError> for ApiError {
-    fn from(e: store::StoreError) -> Self {
-        ApiError::new(StatusCode::SERVICE_UNAVAILABLE, e.to_string())
-    }
-}
-
-/// A JSON body: malformed → 400, wrong types or unknown fields → 422 naming the field,
-/// too large → 413. An empty body is `{}`.
-pub struct Body<T>(pub T);
-
-impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for Body<T> {
-    type Rejection = ApiError;
-
-    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
-        let bytes = Bytes::from_request(req, state).await.map_err(|e| {
-            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "request body too large")
-            } else {
-                ApiError::new(StatusCode::BAD_REQUEST, format!("cannot read the body: {e}"))
-            }
-        })?;
-        parse_body(&bytes).map(Body)
-    }
-}
-
-/// Parses a request body (see [`Body`]).
-pub fn parse_body<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
-    let text: &[u8] = if bytes.iter().all(|b| b.is_ascii_whitespace()) { b"{}" } else { bytes };
-    if text.iter().find(|b| !b.is_ascii_whitespace()) != Some(&b'{') {
-        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "the body must be a JSON object"));
-    }
-    let de = &mut serde_json::Deserializer::from_slice(text);
-    let value = serde_path_to_error::deserialize(&mut *de).map_err(|e| {
-        let path = e.path().to_string();
-        let inner = e.inner();
-        match inner.classify() {
-            serde_json::error::Category::Data => {
-                let msg = inner.to_string();
-                // Unknown fields are named in the message, not the path.
-                let field = if msg.starts_with("unknown field") {
-                    let name = msg.split('`').nth(1).unwrap_or("").to_string();
-                    if path == "." || path.is_empty() || path == name || path.ends_with(&format!(".{name}")) {
-                        if path.is_empty() || path == "." { name } else { path }
-                    } else {
-                        format!("{path}.{name}")
-                    }
-                } else {
-                    path
-                };
-                ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, field, msg)
-            }
-            _ => ApiError::new(StatusCode::BAD_REQUEST, format!("malformed JSON: {inner}")),
-        }
-    })?;
-    // One JSON value and nothing after it: `{..}garbage` or two objects are not a request.
-    de.end()
-        .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("malformed JSON: data after the object ({e})")))?;
-    Ok(value)
-}
 
 /// Sends a command to the control thread and waits for its answer.
 async fn ask<T>(
@@ -162,7 +56,7 @@ pub async fn health() -> Response {
     axum::Json(json!({"status": "ok", "version": env!("CARGO_PKG_VERSION")})).into_response()
 }
 
-pub async fn state(State(st): State<AppState>, role: Option<axum::Extension<super::Role>>) -> Response {
+pub async fn state(State(st): State<AppState>, role: Option<axum::Extension<super::auth::Role>>) -> Response {
     let mut snap = st.state.borrow().clone();
     snap.access = Some(role.map_or("open", |r| r.0.name()).to_string());
     let lim = st.limits;
@@ -170,17 +64,6 @@ pub async fn state(State(st): State<AppState>, role: Option<axum::Extension<supe
     snap.limits = Some(Limits { min: edge(lim.min), max: edge(lim.max), resolution: edge(lim.resolution) });
     snap.precision_bound = snap.desired.as_ref().and_then(|d| d.precision_bound);
     axum::Json(snap).into_response()
-}
-
-#[derive(Deserialize, Default, schemars::JsonSchema)]
-#[serde(deny_unknown_fields, default)]
-pub struct DesiredRequest {
-    /// Frames averaged (n*, eq. 16).
-    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
-    pub frames: Option<u32>,
-    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
-    pub median_window: Option<usize>,
-    pub gaussian_sigma: Option<f64>,
 }
 
 pub async fn capture_desired(
@@ -198,20 +81,6 @@ pub async fn capture_desired(
     let info =
         ask(&st, |reply| Command::CaptureDesired { frames, median_window, gaussian_sigma, epoch, reply }).await?;
     Ok((StatusCode::CREATED, axum::Json(info)).into_response())
-}
-
-#[derive(Deserialize, Default, schemars::JsonSchema)]
-#[serde(deny_unknown_fields, default)]
-pub struct MoveRequest {
-    pub x_um: Option<f64>,
-    pub y_um: Option<f64>,
-    pub z_um: Option<f64>,
-    pub rx_deg: Option<f64>,
-    pub ry_deg: Option<f64>,
-    pub rz_deg: Option<f64>,
-    /// Relative to the current pose (absent axes: no motion); absolute otherwise (absent axes:
-    /// where they are).
-    pub relative: Option<bool>,
 }
 
 pub async fn stage_move(State(st): State<AppState>, Body(req): Body<MoveRequest>) -> Result<Response, ApiError> {
@@ -365,14 +234,6 @@ pub async fn live_image(State(st): State<AppState>, Path(name): Path<String>) ->
         }
     };
     bytes.map(png).ok_or_else(|| ApiError::not_found(format!("{name} is not available yet")))
-}
-
-#[derive(Deserialize, Default, schemars::JsonSchema)]
-#[serde(deny_unknown_fields, default)]
-pub struct NoiseRequest {
-    /// Frames at rest (at least 2 for a standard deviation).
-    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
-    pub frames: Option<u32>,
 }
 
 pub async fn noise_map(State(st): State<AppState>, Body(req): Body<NoiseRequest>) -> Result<Response, ApiError> {

@@ -19,9 +19,10 @@
 
 use super::images::ImageSlot;
 use super::metrics::Metrics;
-use super::protocol::{BoundUmDeg, PointMm, ServerMessage, TelemetryMsg, VelocityUmDeg};
-use super::state::{DesiredInfo, RunInfo, StateSnapshot};
+use super::protocol::BoundUmDeg;
+use super::protocol::{DesiredInfo, RunInfo, StateResponse as StateSnapshot};
 use super::store::StoreMsg;
+use super::telemetry::Telemetry;
 use crate::config::{Lab, Method, PoseUmDeg, ServoConfig};
 use crate::scenario::median;
 use crate::servo_loop::{self, Control, LoopConfig, Outcome, Processing, Processor};
@@ -619,86 +620,5 @@ impl RunFlags {
                 }
             }
         }
-    }
-}
-
-/// One iteration as streamed and recorded: plain data, serialised by the store thread.
-#[derive(Clone, Copy, Debug)]
-pub struct Telemetry {
-    pub run_id: i64,
-    pub iteration: usize,
-    pub t_s: f64,
-    /// Step / iteration period, edge units per second.
-    pub velocity: [f64; 6],
-    pub pose_error: [f64; 6],
-    pub pose: [f64; 6],
-    pub image_error_rms: f64,
-    pub mu: f64,
-    pub level: usize,
-    pub motion_px: f64,
-    pub bound: [f64; 6],
-    pub compute_ms: f64,
-    pub total_ms: f64,
-    /// Unix time at the end of the iteration (for latency measurements downstream).
-    pub t_unix: f64,
-    /// The specimen's origin in the camera frame, mm (believed geometry).
-    pub object_camera: [f64; 3],
-}
-
-impl Telemetry {
-    pub fn new(
-        run_id: i64,
-        it: &servo_loop::Iteration,
-        dt: f64,
-        bound: &[f64; 6],
-        geometry: &photoservo_core::servo::Geometry,
-    ) -> Self {
-        let o = geometry.camera_from_specimen(&it.pose).translation.vector * 1e3;
-        Telemetry {
-            run_id,
-            iteration: it.iteration,
-            t_s: it.t_s,
-            velocity: Pose::from_vector(&(it.report.step / dt)).to_um_deg(),
-            pose_error: it.pose_error.to_um_deg(),
-            pose: it.pose.to_um_deg(),
-            image_error_rms: it.report.rms,
-            mu: it.report.mu,
-            level: it.report.level,
-            motion_px: it.report.motion_px,
-            bound: *bound,
-            compute_ms: it.compute_ms,
-            total_ms: it.total_ms,
-            t_unix: super::store::now(),
-            object_camera: [o.x, o.y, o.z],
-        }
-    }
-
-    pub fn message(&self) -> ServerMessage {
-        let (v, o) = (&self.velocity, &self.object_camera);
-        ServerMessage::Telemetry(TelemetryMsg {
-            run_id: self.run_id,
-            iteration: self.iteration as u64,
-            t_s: self.t_s,
-            t_unix: self.t_unix,
-            velocity: VelocityUmDeg {
-                x_um_s: v[0],
-                y_um_s: v[1],
-                z_um_s: v[2],
-                rx_deg_s: v[3],
-                ry_deg_s: v[4],
-                rz_deg_s: v[5],
-            },
-            pose_error: PoseUmDeg::from_array(self.pose_error),
-            pose: PoseUmDeg::from_array(self.pose),
-            object_camera: PointMm { x_mm: o[0], y_mm: o[1], z_mm: o[2] },
-            image_error_rms: self.image_error_rms,
-            cost: self.image_error_rms * self.image_error_rms,
-            mu: self.mu,
-            level: self.level as u32,
-            motion_px: self.motion_px,
-            precision_bound: BoundUmDeg::from_si(&self.bound),
-            compute_ms: self.compute_ms,
-            total_ms: self.total_ms,
-        })
     }
 }

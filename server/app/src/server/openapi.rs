@@ -158,9 +158,9 @@ pub fn document() -> Value {
         "Error".into(),
         json!({"type": "object", "required": ["error"], "properties": {"error": {"type": "string"}, "field": {"type": "string"}}}),
     );
-    schemas.insert("DesiredRequest".into(), schema::<super::api::DesiredRequest>(ranges::DESIRED, &mut defs));
-    schemas.insert("MoveRequest".into(), schema::<super::api::MoveRequest>(&ranges::MOVE, &mut defs));
-    schemas.insert("NoiseRequest".into(), schema::<super::api::NoiseRequest>(ranges::NOISE, &mut defs));
+    schemas.insert("DesiredRequest".into(), schema::<super::protocol::DesiredRequest>(ranges::DESIRED, &mut defs));
+    schemas.insert("MoveRequest".into(), schema::<super::protocol::MoveRequest>(&ranges::MOVE, &mut defs));
+    schemas.insert("NoiseRequest".into(), schema::<super::protocol::NoiseRequest>(ranges::NOISE, &mut defs));
     schemas.insert("ServoConfig".into(), schema::<crate::config::ServoConfig>(ranges::SERVO, &mut defs));
     if let Some(axes) = defs.get_mut(AXES_SCHEMA) {
         let per_axis: Vec<Range> = crate::config::PoseUmDeg::FIELDS

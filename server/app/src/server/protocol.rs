@@ -1,5 +1,5 @@
-//! The wire protocol: every message the WebSocket carries and the main REST bodies, as Rust
-//! types. They are the single source of truth: the server serialises exactly these, and
+//! The wire protocol: every message the WebSocket carries and every REST body, as Rust
+//! types; the bottom layer of the server. They are the single source of truth: the server serialises exactly these, and
 //! [`typescript`] turns their JSON Schemas into `web/src/protocol.gen.ts`, which the dashboard
 //! compiles against (a test fails when the committed file is not what the types generate, so a
 //! change on one side without the other breaks the build).
@@ -8,6 +8,42 @@ use crate::config::PoseUmDeg;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
+
+/// `POST /api/desired`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct DesiredRequest {
+    /// Frames averaged (n*, eq. 16).
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub frames: Option<u32>,
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub median_window: Option<usize>,
+    pub gaussian_sigma: Option<f64>,
+}
+
+/// `POST /api/stage/move`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct MoveRequest {
+    pub x_um: Option<f64>,
+    pub y_um: Option<f64>,
+    pub z_um: Option<f64>,
+    pub rx_deg: Option<f64>,
+    pub ry_deg: Option<f64>,
+    pub rz_deg: Option<f64>,
+    /// Relative to the current pose (absent axes: no motion); absolute otherwise (absent axes:
+    /// where they are).
+    pub relative: Option<bool>,
+}
+
+/// `POST /api/noise-map`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct NoiseRequest {
+    /// Frames at rest (at least 2 for a standard deviation).
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub frames: Option<u32>,
+}
 
 /// Per-axis velocity, µm/s and degrees/s.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -230,8 +266,8 @@ fn roots() -> Vec<(&'static str, Value)> {
         ("StateResponse", s::<StateResponse>()),
         ("RunList", s::<RunList>()),
         ("TelemetryList", s::<TelemetryList>()),
-        ("MoveRequest", s::<super::api::MoveRequest>()),
-        ("DesiredRequest", s::<super::api::DesiredRequest>()),
+        ("MoveRequest", s::<MoveRequest>()),
+        ("DesiredRequest", s::<DesiredRequest>()),
         ("RunRequest", s::<crate::config::ServoConfig>()),
     ]
 }

@@ -49,7 +49,7 @@ pub enum StoreMsg {
         reply: Sender<Result<i64, String>>,
     },
     /// One iteration; recorded, then streamed as its JSON.
-    Iteration(super::control::Telemetry),
+    Iteration(super::telemetry::Telemetry),
     EndRun(RunEnd),
     /// An event that needs no record (stage state), published in order with the others.
     Publish(Arc<str>),
@@ -212,9 +212,7 @@ pub fn open_reader(data_dir: &Path) -> Result<Connection, StoreError> {
     Ok(c)
 }
 
-pub fn now() -> f64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
-}
+pub use super::telemetry::unix_now as now;
 
 fn event_run(id: i64, state: &str, detail: &str) -> Arc<str> {
     ServerMessage::Run { run_id: id, state: state.into(), detail: detail.into() }.to_json().into()

@@ -11,9 +11,9 @@
 //! other clients (the broadcast never waits, images are "latest only"). A client that accepts
 //! nothing for 10 s is dropped.
 
-use super::AppState;
 use super::images::{KIND_DESIRED, ws_frame};
 use super::protocol::{ClientMessage, ServerMessage, Topic};
+use super::state::AppState;
 use axum::extract::State;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::response::{IntoResponse, Response};
@@ -70,7 +70,7 @@ pub async fn upgrade(
         Ok(ws) => ws,
         // Not a WebSocket handshake: the same JSON error as every other route.
         Err(e) => {
-            return super::api::ApiError::new(e.status(), format!("a WebSocket upgrade is expected: {e}"))
+            return super::http::ApiError::new(e.status(), format!("a WebSocket upgrade is expected: {e}"))
                 .into_response();
         }
     };

@@ -1,0 +1,117 @@
+//! HTTP at the edge of the handlers: [`ApiError`] (a status and `{error, field?}`, made from the
+//! control thread's and the record store's errors) and the strict JSON [`Body`] extractor.
+
+use super::control::CommandError;
+use super::store;
+use axum::body::Bytes;
+use axum::extract::{FromRequest, Request};
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use serde::de::DeserializeOwned;
+use serde_json::json;
+
+/// An error response: status and `{error, field?}`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ApiError {
+    pub status: StatusCode,
+    pub error: String,
+    pub field: Option<String>,
+}
+
+impl ApiError {
+    pub fn new(status: StatusCode, error: impl Into<String>) -> Self {
+        ApiError { status, error: error.into(), field: None }
+    }
+    pub fn field(status: StatusCode, field: impl Into<String>, error: impl Into<String>) -> Self {
+        ApiError { status, error: error.into(), field: Some(field.into()) }
+    }
+    pub fn not_found(what: impl Into<String>) -> Self {
+        Self::new(StatusCode::NOT_FOUND, what)
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let mut body = json!({"error": self.error});
+        if let Some(f) = self.field {
+            body["field"] = json!(f);
+        }
+        (self.status, axum::Json(body)).into_response()
+    }
+}
+
+impl From<CommandError> for ApiError {
+    fn from(e: CommandError) -> Self {
+        match e {
+            CommandError::Busy(m) => ApiError::new(StatusCode::CONFLICT, m),
+            CommandError::Precondition(m) => ApiError::new(StatusCode::PRECONDITION_FAILED, m),
+            CommandError::Invalid { field, message } => {
+                ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, field, message)
+            }
+            CommandError::NotFound(m) => ApiError::not_found(m),
+            CommandError::Unavailable(m) => ApiError::new(StatusCode::SERVICE_UNAVAILABLE, m),
+            CommandError::Storage(m) => ApiError::new(StatusCode::INSUFFICIENT_STORAGE, m),
+            CommandError::Halted(m) => ApiError::new(StatusCode::CONFLICT, m),
+        }
+    }
+}
+
+impl From<store::StoreError> for ApiError {
+    fn from(e: store::StoreError) -> Self {
+        ApiError::new(StatusCode::SERVICE_UNAVAILABLE, e.to_string())
+    }
+}
+
+/// A JSON body: malformed → 400, wrong types or unknown fields → 422 naming the field,
+/// too large → 413. An empty body is `{}`.
+pub struct Body<T>(pub T);
+
+impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for Body<T> {
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+        let bytes = Bytes::from_request(req, state).await.map_err(|e| {
+            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "request body too large")
+            } else {
+                ApiError::new(StatusCode::BAD_REQUEST, format!("cannot read the body: {e}"))
+            }
+        })?;
+        parse_body(&bytes).map(Body)
+    }
+}
+
+/// Parses a request body (see [`Body`]).
+pub fn parse_body<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
+    let text: &[u8] = if bytes.iter().all(|b| b.is_ascii_whitespace()) { b"{}" } else { bytes };
+    if text.iter().find(|b| !b.is_ascii_whitespace()) != Some(&b'{') {
+        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "the body must be a JSON object"));
+    }
+    let de = &mut serde_json::Deserializer::from_slice(text);
+    let value = serde_path_to_error::deserialize(&mut *de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.inner();
+        match inner.classify() {
+            serde_json::error::Category::Data => {
+                let msg = inner.to_string();
+                // Unknown fields are named in the message, not the path.
+                let field = if msg.starts_with("unknown field") {
+                    let name = msg.split('`').nth(1).unwrap_or("").to_string();
+                    if path == "." || path.is_empty() || path == name || path.ends_with(&format!(".{name}")) {
+                        if path.is_empty() || path == "." { name } else { path }
+                    } else {
+                        format!("{path}.{name}")
+                    }
+                } else {
+                    path
+                };
+                ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, field, msg)
+            }
+            _ => ApiError::new(StatusCode::BAD_REQUEST, format!("malformed JSON: {inner}")),
+        }
+    })?;
+    // One JSON value and nothing after it: `{..}garbage` or two objects are not a request.
+    de.end()
+        .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("malformed JSON: data after the object ({e})")))?;
+    Ok(value)
+}
