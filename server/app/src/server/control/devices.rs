@@ -1,0 +1,136 @@
+//! Device operations on request: a move (absolute or relative, absent axes kept), the desired
+//! image (the mean of n* frames, eq. 16, then the filters), and the noise map (per-pixel σ over
+//! n frames at rest, the seed's Fig. 6), whose σ feeds the precision bound.
+
+use super::{CommandError, Desired, Thread, camera_error, pose_edge, stage_error};
+use crate::config::{Method, PoseUmDeg};
+use crate::scenario::median;
+use crate::server::protocol::{BoundUmDeg, DesiredInfo};
+use crate::servo_loop::{Processing, Processor};
+use photoservo_core::ImageF32;
+use photoservo_core::servo::Servo;
+use serde_json::{Value, json};
+use std::time::Duration;
+
+impl Thread {
+    pub(super) fn do_move(
+        &mut self,
+        target: PoseUmDeg,
+        relative: bool,
+        given: [bool; 6],
+    ) -> Result<PoseUmDeg, CommandError> {
+        let now = self.p.stage.pose().map_err(stage_error)?;
+        let cur = pose_edge(&now).to_array();
+        let t = target.to_array();
+        let mut goal = [0.0; 6];
+        for i in 0..6 {
+            goal[i] = if relative {
+                cur[i] + if given[i] { t[i] } else { 0.0 }
+            } else if given[i] {
+                t[i]
+            } else {
+                cur[i]
+            };
+        }
+        let goal = PoseUmDeg::from_array(goal);
+        self.p.stage.move_to(&goal.to_pose()).map_err(stage_error)?;
+        self.publish_stage();
+        Ok(goal)
+    }
+
+    pub(super) fn grab_mean(&mut self, frames: u32) -> Result<ImageF32, CommandError> {
+        let (w, h) = self.p.camera.size();
+        let mut avg = photoservo_core::FrameAverager::new(w, h);
+        for _ in 0..frames {
+            self.p.camera.grab(&mut self.frame).map_err(camera_error)?;
+            avg.add(&self.frame);
+        }
+        let mut mean = ImageF32::new(w, h);
+        avg.mean_into(&mut mean);
+        Ok(mean)
+    }
+
+    pub(super) fn capture(
+        &mut self,
+        frames: u32,
+        median_window: Option<usize>,
+        gaussian_sigma: Option<f64>,
+    ) -> Result<DesiredInfo, CommandError> {
+        self.p.stage.wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s)).map_err(stage_error)?;
+        let pose = self.p.stage.pose().map_err(stage_error)?;
+        let mean = self.grab_mean(frames)?;
+        let mut proc = Processor::new(mean.width, mean.height, Processing { median_window, gaussian_sigma });
+        let shown = proc.process(&mean).clone();
+        // The bound for the server's default run settings, with these filters and frames.
+        let defaults = self.p.servo_defaults.clone();
+        let bound =
+            match defaults.resolve(defaults.method(Method::Default, "servo.").unwrap_or(Method::Default), "servo.") {
+                Ok(settings) => {
+                    let servo = Servo::new(settings.params, self.p.lab.believed, &shown, pose);
+                    self.sigma().map(|s| BoundUmDeg::from_si(&servo.precision_bound(s, settings.frames_fine, frames)))
+                }
+                Err(_) => None,
+            };
+        let info = DesiredInfo {
+            captured_at: crate::server::store::now(),
+            pose: pose_edge(&pose),
+            frames,
+            median_window,
+            gaussian_sigma,
+            precision_bound: bound,
+        };
+        self.desired = Some(Desired { mean, shown, info: info.clone() });
+        self.p.state.send_modify(|s| s.desired = Some(info.clone()));
+        if let Some(d) = &self.desired {
+            self.p.images.set_desired(&d.shown);
+        }
+        Ok(info)
+    }
+
+    /// Per-frame noise σ for the precision bound: measured by a noise map, else the simulated
+    /// sensor's σ with quantisation.
+    pub(super) fn sigma(&self) -> Option<f64> {
+        self.measured_sigma.or_else(|| Some((self.p.lab.sensor.noise_sigma.powi(2) + 1.0 / 12.0).sqrt()))
+    }
+
+    pub(super) fn noise_map(&mut self, frames: u32) -> Result<Value, CommandError> {
+        // The API checked the range; the buffers below are sized by the camera, not by `frames`.
+        if let Err(e) = crate::config::ranges::NOISE_FRAMES.check_int(frames, "frames") {
+            return Err(CommandError::Invalid { field: e.field, message: e.message });
+        }
+        self.p.stage.wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s)).map_err(stage_error)?;
+        let (w, h) = self.p.camera.size();
+        let mut sum = vec![0f64; w * h];
+        let mut sum2 = vec![0f64; w * h];
+        for _ in 0..frames {
+            self.p.camera.grab(&mut self.frame).map_err(camera_error)?;
+            for ((s, s2), &v) in sum.iter_mut().zip(sum2.iter_mut()).zip(&self.frame.data) {
+                let v = v as f64;
+                *s += v;
+                *s2 += v * v;
+            }
+        }
+        let n = frames as f64;
+        let sd: Vec<f64> =
+            sum.iter().zip(&sum2).map(|(&s, &s2)| ((s2 - s * s / n) / (n - 1.0)).max(0.0).sqrt()).collect();
+        let mean_var = sd.iter().map(|v| v * v).sum::<f64>() / sd.len() as f64;
+        let mut sorted = sd.clone();
+        let med = median(&mut sorted);
+        let max = sorted.last().copied().unwrap_or(0.0);
+        // The seed's Fig. 6 convention: darker where the intensity varies more.
+        let scale = if max > 0.0 { 255.0 / max } else { 0.0 };
+        let png = crate::server::images::encode_gray(
+            w,
+            h,
+            &sd.iter().map(|v| (255.0 - v * scale).round().clamp(0.0, 255.0) as u8).collect::<Vec<_>>(),
+        );
+        // The bound wants the rms σ (quantisation included: frames at rest are 8-bit too).
+        let sigma = (mean_var + 1.0 / 12.0).sqrt();
+        self.measured_sigma = Some(sigma);
+        self.p.images.set_noise_map(png);
+        let summary = json!({"frames": frames, "mean_sigma": mean_var.sqrt(), "median_sigma": med, "max_sigma": max,
+                             "sigma_for_bound": sigma, "image": "/api/images/noise.png"});
+        self.p.state.send_modify(|s| s.noise = Some(summary.clone()));
+        Ok(summary)
+    }
+}

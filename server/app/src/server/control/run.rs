@@ -1,0 +1,286 @@
+//! The run state machine: idle → running → converged | max_iterations | stopped | failed |
+//! diverged. [`Thread::start_run`] judges the request, prepares the run (the desired image
+//! through the run's filters, the precision bounds, the initial image, the record), answers
+//! with the run's id, drives the servo loop, and records how it ended. During the loop it reads
+//! commands: `stop` ends the run after the current step, a halt (through the guard) at once,
+//! anything else is refused as busy; a run that can no longer be recorded stops.
+
+use super::{Command, CommandError, Reply, Thread, camera_error, panic_text, pose_edge, stage_error};
+use crate::config::{Method, ServoConfig, ServoSettings};
+use crate::scenario::median;
+use crate::server::protocol::{BoundUmDeg, RunInfo};
+use crate::server::store::{RunEnd, StoreMsg};
+use crate::server::telemetry::Telemetry;
+use crate::servo_loop::{self, Control, LoopConfig, Outcome, Processing, Processor};
+use photoservo_core::criteria::Monitor;
+use photoservo_core::servo::Servo;
+use photoservo_core::{ImageF32, Pose};
+use serde_json::Value;
+use std::cell::{Cell, RefCell};
+use std::sync::mpsc::Receiver;
+use std::time::{Duration, Instant};
+
+/// A run ready to go: recorded, with everything the loop needs.
+struct Prepared {
+    id: i64,
+    settings: ServoSettings,
+    proc: Processor,
+    servo: Servo,
+    /// The desired image through the run's filters (shown beside the current one).
+    desired: ImageF32,
+    q_star: Pose,
+    initial_pose: Pose,
+    /// Precision bounds with `frames` and with `frames_fine` per image, SI.
+    bound_far: [f64; 6],
+    bound_fine: [f64; 6],
+}
+
+/// What the loop left behind.
+struct Driven {
+    outcome: Outcome,
+    /// Milliseconds of each iteration.
+    totals: Vec<f64>,
+    unrecorded: Option<String>,
+    shutdown: bool,
+}
+
+impl Thread {
+    pub(super) fn start_run(&mut self, request: Box<ServoConfig>, reply: Reply<i64>) {
+        let mut prepared = match self.prepare_run(&request) {
+            Ok(p) => p,
+            Err(e) => {
+                let _ = reply.send(Err(e));
+                return;
+            }
+        };
+        let _ = reply.send(Ok(prepared.id));
+        let method = prepared.settings.method.name();
+        self.p.state.send_modify(|s| {
+            s.run = Some(RunInfo { id: prepared.id, state: "running".into(), iteration: 0, method: method.into() })
+        });
+        self.p.metrics.runs_started.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let driven = self.drive(&mut prepared);
+        self.finish(prepared, driven);
+    }
+
+    /// The request judged first (a bad field is named whatever the lab's state), then the
+    /// preconditions, the run's images and bounds, and its record.
+    fn prepare_run(&mut self, request: &ServoConfig) -> Result<Prepared, CommandError> {
+        let merged = self.p.servo_defaults.overlay(request);
+        let settings = merged
+            .method(Method::Default, "")
+            .and_then(|m| merged.resolve(m, ""))
+            .map_err(|e| CommandError::Invalid { field: e.field, message: e.message })?;
+        let Some(desired) = self.desired.as_ref() else {
+            return Err(CommandError::Precondition("capture a desired image first (POST /api/desired)".into()));
+        };
+        crate::server::store::check_free_space(&self.p.data_dir, self.p.min_free_bytes)
+            .map_err(CommandError::Storage)?;
+        // The desired image through this run's filters.
+        let (w, h) = (desired.mean.width, desired.mean.height);
+        let processing = Processing { median_window: settings.median_window, gaussian_sigma: settings.gaussian_sigma };
+        let mut proc = Processor::new(w, h, processing);
+        let des = proc.process(&desired.mean).clone();
+        let q_star = desired.info.pose.to_pose();
+        let servo = Servo::new(settings.params, self.p.lab.believed, &des, q_star);
+        let (desired_frames, desired_pose) = (desired.info.frames, desired.info.pose);
+        let sigma = self.sigma();
+        let bound_for =
+            |n: u32| sigma.map(|s| servo.precision_bound(s, n, desired_frames)).unwrap_or([f64::INFINITY; 6]);
+        // The run is held to the bound of its final, finely averaged images.
+        let (bound_far, bound_fine) = (bound_for(settings.frames), bound_for(settings.frames_fine));
+        let initial_pose = self.p.stage.pose().map_err(stage_error)?;
+        let initial_img = proc.acquire(self.p.camera.as_mut(), settings.frames).map_err(camera_error)?.clone();
+        let (tx, rx) = std::sync::mpsc::channel();
+        let json = |v: Result<Value, serde_json::Error>| v.unwrap_or(Value::Null);
+        let msg = StoreMsg::CreateRun {
+            method: settings.method.name().into(),
+            params: json(serde_json::to_value(&merged)),
+            desired_pose: json(serde_json::to_value(desired_pose)),
+            initial_pose: json(serde_json::to_value(pose_edge(&initial_pose))),
+            precision_bound: json(serde_json::to_value(BoundUmDeg::from_si(&bound_fine))),
+            desired_png: crate::server::images::encode_f32(&des),
+            initial_png: crate::server::images::encode_f32(&initial_img),
+            reply: tx,
+        };
+        let id = match self.p.store.send(msg).ok().and_then(|_| rx.recv().ok()) {
+            Some(Ok(id)) => id,
+            Some(Err(e)) => return Err(CommandError::Unavailable(e)),
+            None => return Err(CommandError::Unavailable("the run store is gone".into())),
+        };
+        Ok(Prepared { id, settings, proc, servo, desired: des, q_star, initial_pose, bound_far, bound_fine })
+    }
+
+    /// The servo loop, with every iteration recorded, published and offered to the encoder.
+    fn drive(&mut self, r: &mut Prepared) -> Driven {
+        let id = r.id;
+        let mut monitor = Monitor::new(r.settings.stop, r.settings.divergence);
+        let cfg = LoopConfig {
+            frames: r.settings.frames,
+            bound: r.bound_far,
+            frames_fine: r.settings.frames_fine,
+            bound_fine: r.bound_fine,
+            settle_timeout: Duration::from_secs_f64(self.p.lab.settle_timeout_s),
+        };
+        // Bounded: max_iterations is validated against its range (at most 100 000, 800 kB here).
+        let mut totals: Vec<f64> = Vec::with_capacity(r.settings.stop.max_iterations);
+        let frame_period = Duration::from_secs_f64(1.0 / self.p.image_rate_hz);
+        let mut last_image = Instant::now() - frame_period;
+        let flags = RunFlags::default();
+        let believed = self.p.lab.believed;
+        let (rx, store, images, state, metrics, health, guard) = (
+            &self.rx,
+            &self.p.store,
+            &self.p.images,
+            &self.p.state,
+            &self.p.metrics,
+            &self.p.record_health,
+            &self.p.halt,
+        );
+        let desired = &r.desired;
+        let mut hook = |it: &servo_loop::Iteration, img: &ImageF32| {
+            // The step took this iteration's wall time (image, computation, motion).
+            let dt = (it.total_ms * 1e-3).max(1e-6);
+            totals.push(it.total_ms);
+            metrics.record_iteration(it.total_ms);
+            let _ = store.send(StoreMsg::Iteration(Telemetry::new(id, it, dt, &it.bound, &believed)));
+            state.send_modify(|s| {
+                if let Some(r) = s.run.as_mut() {
+                    r.iteration = it.iteration as u64;
+                }
+                s.pose = Some(pose_edge(&it.pose));
+            });
+            if last_image.elapsed() >= frame_period {
+                last_image = Instant::now();
+                images.offer(img, Some(desired), id, it.iteration);
+            }
+            flags.check(rx, id);
+            if guard.halted() {
+                flags.stop.set(true);
+            }
+            // A run that can no longer be recorded stops: nothing runs unrecorded.
+            if let Some(e) = health.lock().unwrap_or_else(|p| p.into_inner()).clone() {
+                flags.stop.set(true);
+                flags.unrecorded.replace(Some(e));
+            }
+            if flags.stop.get() { Control::Stop } else { Control::Continue }
+        };
+        // While the stage settles only a halt interrupts; stop finishes the step.
+        let mut poll = || {
+            flags.check(rx, id);
+            if guard.halted() { Control::Stop } else { Control::Continue }
+        };
+        let (stage, camera) = (&mut self.p.stage, &mut self.p.camera);
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            servo_loop::run(
+                stage.as_mut(),
+                camera.as_mut(),
+                &mut r.servo,
+                &mut monitor,
+                &mut r.proc,
+                &cfg,
+                &mut hook,
+                &mut poll,
+            )
+        }))
+        .unwrap_or_else(|p| {
+            let _ = self.p.stage.stop();
+            Outcome::Failed(format!("internal error (stage stopped): {}", panic_text(&p)))
+        });
+        Driven { outcome, totals, unrecorded: flags.unrecorded.take(), shutdown: flags.shutdown.get() }
+    }
+
+    /// The stage left stopped, the final image, the record's end, the published last run.
+    fn finish(&mut self, mut r: Prepared, d: Driven) {
+        let halted = self.p.halt.halted();
+        if halted {
+            let _ = self.p.stage.stop();
+        }
+        if d.shutdown {
+            self.shutting_down = true;
+        }
+        let final_pose = self.p.stage.pose().unwrap_or(r.initial_pose);
+        let final_error = pose_edge(&final_pose.minus(&r.q_star));
+        // The final image is taken even after a halt: the guard is re-armed for it (no motion).
+        self.p.halt.arm();
+        let final_png = match r.proc.acquire(self.p.camera.as_mut(), 1) {
+            Ok(img) => crate::server::images::encode_f32(img),
+            Err(_) => Vec::new(),
+        };
+        let state_name = if d.unrecorded.is_some() {
+            "failed".to_string()
+        } else if halted {
+            "stopped".to_string()
+        } else {
+            d.outcome.name().to_string()
+        };
+        let detail = if let Some(e) = &d.unrecorded {
+            format!("stopped: {e}")
+        } else if halted {
+            "halted by the operator".to_string()
+        } else if d.shutdown {
+            "stopped: the server shut down".to_string()
+        } else {
+            d.outcome.detail()
+        };
+        self.p.metrics.record_outcome(&state_name);
+        let mut totals = d.totals;
+        let iterations = totals.len();
+        let _ = self.p.store.send(StoreMsg::EndRun(RunEnd {
+            run_id: r.id,
+            state: state_name.clone(),
+            detail,
+            iterations,
+            final_error: serde_json::to_value(final_error).unwrap_or(Value::Null),
+            ms_per_iteration_median: median(&mut totals),
+            final_png,
+        }));
+        let (id, method) = (r.id, r.settings.method.name().to_string());
+        self.p.state.send_modify(|s| {
+            s.run = None;
+            s.last_run =
+                Some(RunInfo { id, state: state_name.clone(), iteration: iterations as u64, method: method.clone() });
+        });
+        self.publish_stage();
+    }
+}
+
+/// What commands arriving during a run asked for.
+#[derive(Default)]
+struct RunFlags {
+    stop: Cell<bool>,
+    /// Why the records stopped being written, when they did.
+    unrecorded: RefCell<Option<String>>,
+    shutdown: Cell<bool>,
+}
+
+impl RunFlags {
+    /// Reads pending commands: stop acts on the run; the rest are refused as busy.
+    fn check(&self, rx: &Receiver<Command>, id: i64) {
+        while let Ok(cmd) = rx.try_recv() {
+            let busy = CommandError::Busy(format!("run {id} is active"));
+            match cmd {
+                Command::StopRun { id: rid, reply } => {
+                    if rid == id {
+                        self.stop.set(true);
+                        let _ = reply.send(Ok(()));
+                    } else {
+                        let _ = reply.send(Err(CommandError::Busy(format!("run {rid} is not active; run {id} is"))));
+                    }
+                }
+                Command::Shutdown => {
+                    self.stop.set(true);
+                    self.shutdown.set(true);
+                }
+                Command::Move { reply, .. } => busy_reply(reply, busy),
+                Command::CaptureDesired { reply, .. } => busy_reply(reply, busy),
+                Command::StartRun { reply, .. } => busy_reply(reply, busy),
+                Command::NoiseMap { reply, .. } => busy_reply(reply, busy),
+            }
+        }
+    }
+}
+
+fn busy_reply<T>(reply: Reply<T>, e: CommandError) {
+    let _ = reply.send(Err(e));
+}
