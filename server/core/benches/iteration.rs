@@ -4,13 +4,13 @@
 //! and at the mean. Run: `cargo bench -p photoservo-core --bench iteration`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use nalgebra::{Isometry3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Matrix6, Vector6};
 use photoservo_core::control::{self, Law};
 use photoservo_core::feature::{NormalEquations, accumulate};
 use photoservo_core::filters::{Roi, Scratch, gradient, median};
 use photoservo_core::render::{Texture, render};
 use photoservo_core::servo::{DepthModel, Geometry, MatrixAt, Servo, ServoParams};
-use photoservo_core::{CameraModel, EyeToHand, ImageF32, Intrinsics, PivotMode, Pose, Projection};
+use photoservo_core::{ImageF32, Pose};
 use std::hint::black_box;
 
 fn texture() -> Texture {
@@ -27,25 +27,7 @@ fn texture() -> Texture {
 }
 
 fn geometry() -> Geometry {
-    let down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
-    let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 3f64.to_radians())
-        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 1f64.to_radians());
-    let r = turn * down.inverse();
-    let t = -(r * Vector3::new(0.0, 0.0, 50.8e-3));
-    Geometry {
-        camera: CameraModel {
-            projection: Projection::Perspective,
-            intrinsics: Intrinsics { px: 2500.0, py: 2500.0, u0: 255.5, v0: 255.5 },
-            width: 512,
-            height: 512,
-        },
-        eye: EyeToHand {
-            camera_from_stage: Isometry3::from_parts(Translation3::from(t), r),
-            pivot: Vector3::zeros(),
-            pivot_mode: PivotMode::Relative,
-        },
-        plate_from_specimen: Isometry3::translation(0.0, 0.0, 0.8e-3),
-    }
+    photoservo_core::testing::bench_geometry(512, 3.0, 1.0)
 }
 
 fn params(matrix: MatrixAt) -> ServoParams {

@@ -54,6 +54,9 @@ pub mod render;
 pub mod robust;
 pub mod servo;
 
+#[cfg(feature = "testing")]
+pub mod testing;
+
 pub use camera::{CameraModel, DepthField, Intrinsics, Projection};
 pub use image::{FrameAverager, Image, ImageF32, ImageU8};
 pub use jacobian::{EyeToHand, PivotMode};

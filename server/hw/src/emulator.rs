@@ -180,10 +180,7 @@ impl Emulator {
             ("piv", a) if a.len() == 3 => {
                 let v: Option<Vec<f64>> = a.iter().map(|x| x.parse::<f64>().ok().filter(|f| f.is_finite())).collect();
                 match v {
-                    Some(v) if self.now_pose().1 => {
-                        let _ = v;
-                        "!515".into()
-                    }
+                    Some(_) if self.now_pose().1 => "!515".into(),
                     Some(v) => {
                         self.pivot = [v[0], v[1], v[2]];
                         ok

@@ -9,6 +9,7 @@
 //! - [`sim_camera`]: the simulated microscope: the exact render of the specimen plane
 //!   ([`photoservo_core::render`]), optional blur, lighting drift, Gaussian noise, 8-bit
 //!   quantisation, a frame rate.
+//! - [`raster`]: filled discs and rectangles on a pixel grid (specimen pads, dust).
 //! - [`texture`]: specimen textures, procedural (seeded, multi-scale) or from an image file.
 //! - [`rng`]: a small seeded generator and Gaussian sampler for the simulated sensor.
 //! - [`transport`]: line transports (TCP, serial) for controllers that speak ASCII.
@@ -24,6 +25,7 @@
 pub mod camera;
 pub mod emulator;
 pub mod halt;
+pub mod raster;
 pub mod replay;
 pub mod rng;
 pub mod sim_camera;

@@ -183,20 +183,12 @@ impl Dust {
             let (cx, cy) = (rng.range(0.0, width as f64), rng.range(0.0, height as f64));
             let r = rng.range(2.0, 12.0);
             let level = if rng.uniform() < 0.7 { rng.range(5.0, 50.0) } else { rng.range(235.0, 255.0) } as f32;
-            let (x0, x1) = ((cx - r).max(0.0) as usize, ((cx + r) as usize + 1).min(width));
-            let (y0, y1) = ((cy - r).max(0.0) as usize, ((cy + r) as usize + 1).min(height));
-            for y in y0..y1 {
-                for x in x0..x1 {
-                    let (dx, dy) = (x as f64 - cx, y as f64 - cy);
-                    if dx * dx + dy * dy <= r * r {
-                        let o = &mut overlay[y * width + x];
-                        if *o < 0.0 {
-                            covered += 1;
-                        }
-                        *o = level;
-                    }
+            crate::raster::disc(cx, cy, r, width, height, |i| {
+                if overlay[i] < 0.0 {
+                    covered += 1;
                 }
-            }
+                overlay[i] = level;
+            });
         }
         Dust { overlay, width }
     }

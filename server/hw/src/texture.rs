@@ -7,6 +7,7 @@
 //!   not white noise: neighbouring pixels are correlated, as on a real specimen.
 //! - [`from_file`]: a PNG or JPEG image, converted to grey, stretched over the specimen.
 
+use crate::raster;
 use crate::rng::Rng;
 use photoservo_core::ImageF32;
 use photoservo_core::filters::{Scratch, gaussian};
@@ -55,25 +56,10 @@ pub fn procedural(seed: u64, width_m: f64, height_m: f64, texel_m: f64) -> Textu
         if k % 2 == 0 {
             let hw = rng.range(30e-6, 200e-6) / texel_m;
             let hh = rng.range(30e-6, 200e-6) / texel_m;
-            let (x0, x1) = ((cx - hw).max(0.0) as usize, ((cx + hw) as usize).min(w));
-            let (y0, y1) = ((cy - hh).max(0.0) as usize, ((cy + hh) as usize).min(h));
-            for j in y0..y1 {
-                for i in x0..x1 {
-                    img.data[j * w + i] += level;
-                }
-            }
+            raster::rect(cx, cy, hw, hh, w, h, |i| img.data[i] += level);
         } else {
             let r = rng.range(30e-6, 120e-6) / texel_m;
-            let (x0, x1) = ((cx - r).max(0.0) as usize, ((cx + r) as usize + 1).min(w));
-            let (y0, y1) = ((cy - r).max(0.0) as usize, ((cy + r) as usize + 1).min(h));
-            for j in y0..y1 {
-                for i in x0..x1 {
-                    let (dx, dy) = (i as f64 - cx, j as f64 - cy);
-                    if dx * dx + dy * dy <= r * r {
-                        img.data[j * w + i] += level;
-                    }
-                }
-            }
+            raster::disc(cx, cy, r, w, h, |i| img.data[i] += level);
         }
     }
     let mut out = ImageF32::new(w, h);

@@ -1,9 +1,7 @@
 //! The simulated sensor does what its model says: noise of the configured σ (measured
 //! frame-to-frame at rest), lighting drift as a gain, 8-bit quantisation, frame pacing.
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use photoservo_core::servo::Geometry;
-use photoservo_core::{CameraModel, EyeToHand, ImageU8, Intrinsics, PivotMode, Pose, Projection};
+use photoservo_core::{ImageU8, Pose};
 use photoservo_hw::sim_camera::SimScene;
 use photoservo_hw::texture::procedural;
 use photoservo_hw::{Camera, Drift, SensorModel, SimCamera, SimStage, StageSpeed, TravelLimits};
@@ -11,23 +9,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 fn scene() -> Arc<SimScene> {
-    let r = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
-    let t = -(r * Vector3::new(0.0, 0.0, 50.8e-3));
     Arc::new(SimScene {
-        truth: Geometry {
-            camera: CameraModel {
-                projection: Projection::Perspective,
-                intrinsics: Intrinsics { px: 2500.0, py: 2500.0, u0: 63.5, v0: 63.5 },
-                width: 128,
-                height: 128,
-            },
-            eye: EyeToHand {
-                camera_from_stage: Isometry3::from_parts(Translation3::from(t), r),
-                pivot: Vector3::zeros(),
-                pivot_mode: PivotMode::Relative,
-            },
-            plate_from_specimen: Isometry3::translation(0.0, 0.0, 0.8e-3),
-        },
+        truth: photoservo_core::testing::bench_geometry(128, 0.0, 0.0),
         texture: procedural(3, 6e-3, 6e-3, 10e-6),
         background: 60.0,
     })
