@@ -7,6 +7,11 @@
 //! - [`servo_loop`]: acquire → process → step → check → move → settle, over any devices.
 //! - [`scenario`]: `photoservo scenario`, trials, the result table, JSON and CSV.
 //! - [`server`]: `photoservo serve`: control thread, REST, WebSocket, run records.
+//!
+//! Layering, bottom to top: `config` (which knows only the core and hw crates) → `servo_loop`
+//! → `sim`, `devices`, `scenario` → `server` (itself layered, see its doc) → the binary. No
+//! module imports one above it, and none imports, directly or through others, a module that
+//! imports it.
 
 pub mod config;
 pub mod devices;
