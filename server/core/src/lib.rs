@@ -24,6 +24,8 @@
 //! - [`fourier_mellin`]: a global estimate of rotation, scale and translation (log-polar
 //!   phase correlation of magnitude spectra).
 //! - [`robust`]: robust per-pixel weights (Tukey, clipping, rejection of blob edges).
+//! - [`photometric`]: the affine photometric model cur ≈ a · des + b and RMS image errors.
+//! - `testing` (feature `testing`): the bench geometry shared by benches and tests.
 //! - [`servo`]: the servo engine that ties these together, coarse-to-fine over an image
 //!   pyramid, allocation-free per iteration.
 //!
@@ -48,6 +50,7 @@ pub mod fourier_mellin;
 pub mod global;
 pub mod image;
 pub mod jacobian;
+pub mod photometric;
 pub mod pose;
 pub mod precision;
 pub mod render;
