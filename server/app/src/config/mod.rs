@@ -29,5 +29,5 @@ pub use ranges::MAX_FRAMES;
 pub use scenario::{SEED_FIG5_TARGET, Scenario, ScenarioFile, SuccessConfig};
 pub use server::{AuthConfig, CameraDevice, HttpConfig, Serve, ServeFile, StageDevice, StreamConfig};
 pub use servo::{Method, ServoConfig, ServoSettings};
-pub use units::PoseUmDeg;
+pub use units::{Axes, BoundUmDeg, PoseUmDeg};
 pub use validate::{gaussian_sigma, median_window, toml_error};

@@ -1,30 +1,84 @@
 //! Poses and per-axis quantities at the edge, in µm and degrees with the unit in each field
-//! name: [`PoseUmDeg`], and its conversions to and from the SI [`Pose`] inside.
+//! name: one generic [`Axes`] ([`PoseUmDeg`], [`BoundUmDeg`]), and its conversions to and from
+//! the SI [`Pose`] inside.
 
 use super::ranges as r;
 use super::validate::{ConfigError, err};
 use photoservo_core::Pose;
 use serde::{Deserialize, Serialize};
 
-/// A pose (or per-axis quantity) at the edge: µm and degrees.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+/// Six per-axis values at the edge, the unit in each field's name: translations in µm,
+/// rotations in degrees, in the order x, y, z, θx, θy, θz. One type for every such quantity:
+/// [`PoseUmDeg`] (`Axes<f64>`: a pose, an error, a step or a threshold) and [`BoundUmDeg`]
+/// (`Axes<Option<f64>>`: a precision bound, null where the image cannot observe the axis).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct PoseUmDeg {
-    pub x_um: f64,
-    pub y_um: f64,
-    pub z_um: f64,
-    pub rx_deg: f64,
-    pub ry_deg: f64,
-    pub rz_deg: f64,
+pub struct Axes<T> {
+    pub x_um: T,
+    pub y_um: T,
+    pub z_um: T,
+    pub rx_deg: T,
+    pub ry_deg: T,
+    pub rz_deg: T,
+}
+
+/// A pose (or per-axis quantity) at the edge: µm and degrees.
+pub type PoseUmDeg = Axes<f64>;
+/// Per-axis values that may be unknown (null): a precision bound.
+pub type BoundUmDeg = Axes<Option<f64>>;
+
+impl<T: Copy> Axes<T> {
+    pub const FIELDS: [&'static str; 6] = ["x_um", "y_um", "z_um", "rx_deg", "ry_deg", "rz_deg"];
+    pub fn to_array(&self) -> [T; 6] {
+        [self.x_um, self.y_um, self.z_um, self.rx_deg, self.ry_deg, self.rz_deg]
+    }
+    pub fn from_array(a: [T; 6]) -> Self {
+        Axes { x_um: a[0], y_um: a[1], z_um: a[2], rx_deg: a[3], ry_deg: a[4], rz_deg: a[5] }
+    }
+}
+
+/// What names an [`Axes`] in JSON Schema (and so in the OpenAPI document and the dashboard's
+/// generated types).
+pub trait AxisValue: schemars::JsonSchema {
+    const SCHEMA_NAME: &'static str;
+    const DESCRIPTION: &'static str;
+}
+impl AxisValue for f64 {
+    const SCHEMA_NAME: &'static str = "PoseUmDeg";
+    const DESCRIPTION: &'static str = "A pose (or per-axis quantity) at the edge: µm and degrees.";
+}
+impl AxisValue for Option<f64> {
+    const SCHEMA_NAME: &'static str = "BoundUmDeg";
+    const DESCRIPTION: &'static str =
+        "Per-axis precision bound, µm and degrees; null where the image cannot observe the axis.";
+}
+
+impl<T: AxisValue + Copy> schemars::JsonSchema for Axes<T> {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        T::SCHEMA_NAME.into()
+    }
+    fn json_schema(generator: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        let value = serde_json::to_value(generator.subschema_for::<T>()).unwrap_or_default();
+        let properties: serde_json::Map<String, serde_json::Value> =
+            Self::FIELDS.iter().map(|f| (f.to_string(), value.clone())).collect();
+        schemars::json_schema!({
+            "description": T::DESCRIPTION,
+            "type": "object",
+            "properties": properties,
+            "additionalProperties": false,
+        })
+    }
+}
+
+impl BoundUmDeg {
+    /// From SI values (m, rad); non-finite entries become null.
+    pub fn from_si(b: &[f64; 6]) -> Self {
+        let e = Pose::from_array(*b).to_um_deg();
+        Axes::from_array(e.map(|v| v.is_finite().then_some(v)))
+    }
 }
 
 impl PoseUmDeg {
-    pub fn to_array(&self) -> [f64; 6] {
-        [self.x_um, self.y_um, self.z_um, self.rx_deg, self.ry_deg, self.rz_deg]
-    }
-    pub fn from_array(a: [f64; 6]) -> Self {
-        PoseUmDeg { x_um: a[0], y_um: a[1], z_um: a[2], rx_deg: a[3], ry_deg: a[4], rz_deg: a[5] }
-    }
     pub fn to_pose(&self) -> Pose {
         Pose::from_um_deg(self.to_array())
     }
@@ -35,7 +89,6 @@ impl PoseUmDeg {
     pub fn to_si(&self) -> [f64; 6] {
         self.to_pose().to_array()
     }
-    pub const FIELDS: [&'static str; 6] = ["x_um", "y_um", "z_um", "rx_deg", "ry_deg", "rz_deg"];
     pub(crate) fn check_finite(&self, field: &str) -> Result<(), ConfigError> {
         for (i, v) in self.to_array().iter().enumerate() {
             if !v.is_finite() {

@@ -5,6 +5,7 @@
 //! change on one side without the other breaks the build).
 
 use crate::config::PoseUmDeg;
+pub use crate::config::units::BoundUmDeg;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -54,26 +55,6 @@ pub struct VelocityUmDeg {
     pub rx_deg_s: f64,
     pub ry_deg_s: f64,
     pub rz_deg_s: f64,
-}
-
-/// Per-axis precision bound, µm and degrees; null where the image cannot observe the axis.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct BoundUmDeg {
-    pub x_um: Option<f64>,
-    pub y_um: Option<f64>,
-    pub z_um: Option<f64>,
-    pub rx_deg: Option<f64>,
-    pub ry_deg: Option<f64>,
-    pub rz_deg: Option<f64>,
-}
-
-impl BoundUmDeg {
-    /// From SI values (m, rad); non-finite entries become null.
-    pub fn from_si(b: &[f64; 6]) -> Self {
-        let e = photoservo_core::Pose::from_array(*b).to_um_deg();
-        let f = |v: f64| v.is_finite().then_some(v);
-        BoundUmDeg { x_um: f(e[0]), y_um: f(e[1]), z_um: f(e[2]), rx_deg: f(e[3]), ry_deg: f(e[4]), rz_deg: f(e[5]) }
-    }
 }
 
 /// A point in millimetres.
