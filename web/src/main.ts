@@ -77,6 +77,8 @@ class Dashboard {
   private formMotion = false;
   private lastMotion = "";
   private firstState = true;
+  /// The operator opened the token prompt to switch tokens.
+  private switchingToken = false;
 
   private readonly velT = new TimeChart(el("plot-vel-t"), "Joint velocity, translation", "velocity (µm/s)", axisSeries(["x", "y", "z"], "µm/s"));
   private readonly velR = new TimeChart(el("plot-vel-r"), "Joint velocity, rotation", "angular velocity (°/s)", axisSeries(["θx", "θy", "θz"], "°/s"));
@@ -120,6 +122,7 @@ class Dashboard {
     });
     for (const id of ["btn-token", "btn-change-token"]) {
       el(id).addEventListener("click", () => {
+        this.switchingToken = true;
         el("token-bar").hidden = false;
         el<HTMLInputElement>("token").focus();
       });
@@ -369,7 +372,9 @@ class Dashboard {
     try {
       const s = await this.api.get<StateResponse>("/api/state");
       this.state = s;
-      el("token-bar").hidden = true;
+      // A prompt the server caused (401) goes once the state reads; one the operator opened
+      // to switch tokens stays until a token is used.
+      if (!this.switchingToken) el("token-bar").hidden = true;
       el("btn-change-token").hidden = !this.api.token;
       this.showPose(poseArray(s.pose), s.motion ?? "");
       this.showLimits(s);
@@ -435,6 +440,7 @@ class Dashboard {
       return;
     }
     this.api.setToken(t);
+    this.switchingToken = false;
     el<HTMLInputElement>("token").value = "";
     el("token-bar").hidden = true;
     this.ws?.close();

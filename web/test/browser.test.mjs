@@ -160,8 +160,11 @@ test("a viewer's page is read-only but can halt; the operator's token enables th
     await page.click("#btn-halt");
     await page.waitForFunction(() => document.getElementById("msg-halt")?.textContent === "halted");
     await page.screenshot({ path: join(out, "dashboard-viewer-1280.png"), fullPage: true });
-    // Switching to the operator's token without clearing storage by hand.
+    // Switching to the operator's token without clearing storage by hand; the prompt stays
+    // open across the page's periodic refresh until a token is used.
     await page.click("#btn-token");
+    await page.waitForTimeout(2500);
+    assert.ok(await page.isVisible("#token-bar"), "the prompt the operator opened stays open");
     await page.fill("#token", operator);
     await page.click("#token-bar button");
     await page.waitForSelector("#access[hidden]", { state: "attached" });
