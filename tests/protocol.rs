@@ -23,3 +23,21 @@ fn messages_round_trip_with_their_type_tag() {
     assert!(s.starts_with("{\"type\":\"subscribed\""), "{s}");
     assert_eq!(serde_json::from_str::<ServerMessage>(&s).unwrap(), m);
 }
+
+/// A move request is one flat object, however it is held inside: what it serialises to parses
+/// back to the same request; absent and null axes are the same; unknown fields are refused.
+#[test]
+fn move_requests_round_trip_flat_and_refuse_unknown_fields() {
+    use photoservo::server::protocol::{Axes, MoveRequest};
+    let m = MoveRequest {
+        target: Axes::from_array([Some(5.0), None, Some(-1.5), None, None, Some(0.25)]),
+        relative: Some(true),
+    };
+    let s = serde_json::to_string(&m).unwrap();
+    assert!(!s.contains("target"), "flat on the wire: {s}");
+    assert_eq!(serde_json::from_str::<MoveRequest>(&s).unwrap(), m);
+    let sparse: MoveRequest =
+        serde_json::from_str(r#"{"x_um": 5, "z_um": -1.5, "rz_deg": 0.25, "relative": true}"#).unwrap();
+    assert_eq!(sparse, m);
+    assert!(serde_json::from_str::<MoveRequest>(r#"{"x_um": 1, "target": {}}"#).is_err());
+}

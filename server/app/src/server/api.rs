@@ -84,7 +84,7 @@ pub async fn capture_desired(
 }
 
 pub async fn stage_move(State(st): State<AppState>, Body(req): Body<MoveRequest>) -> Result<Response, ApiError> {
-    let vals = [req.x_um, req.y_um, req.z_um, req.rx_deg, req.ry_deg, req.rz_deg];
+    let vals = req.target.to_array();
     let mut a = [0.0; 6];
     let mut given = [false; 6];
     for i in 0..6 {

@@ -5,7 +5,7 @@
 //! change on one side without the other breaks the build).
 
 use crate::config::PoseUmDeg;
-pub use crate::config::units::BoundUmDeg;
+pub use crate::config::units::{Axes, BoundUmDeg};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -22,19 +22,44 @@ pub struct DesiredRequest {
     pub gaussian_sigma: Option<f64>,
 }
 
-/// `POST /api/stage/move`.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(deny_unknown_fields, default)]
+/// `POST /api/stage/move`: the axes to move (absent or null: not named) and whether the values
+/// are offsets. One flat JSON object; any other field is refused by name.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, JsonSchema)]
+#[schemars(deny_unknown_fields)]
 pub struct MoveRequest {
-    pub x_um: Option<f64>,
-    pub y_um: Option<f64>,
-    pub z_um: Option<f64>,
-    pub rx_deg: Option<f64>,
-    pub ry_deg: Option<f64>,
-    pub rz_deg: Option<f64>,
+    #[serde(flatten)]
+    pub target: Axes<Option<f64>>,
     /// Relative to the current pose (absent axes: no motion); absolute otherwise (absent axes:
     /// where they are).
     pub relative: Option<bool>,
+}
+
+/// By hand, because serde's `flatten` cannot refuse unknown fields: each key is an axis or
+/// `relative`, its value read where the error path names it.
+impl<'de> Deserialize<'de> for MoveRequest {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visit;
+        impl<'de> serde::de::Visitor<'de> for Visit {
+            type Value = MoveRequest;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("an object of axes (x_um ... rz_deg) and relative")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, mut m: A) -> Result<MoveRequest, A::Error> {
+                const KNOWN: [&str; 7] = ["x_um", "y_um", "z_um", "rx_deg", "ry_deg", "rz_deg", "relative"];
+                let mut axes = [None; 6];
+                let mut relative = None;
+                while let Some(key) = m.next_key::<String>()? {
+                    match KNOWN.iter().position(|k| *k == key) {
+                        Some(6) => relative = m.next_value()?,
+                        Some(i) => axes[i] = m.next_value()?,
+                        None => return Err(serde::de::Error::unknown_field(&key, &KNOWN)),
+                    }
+                }
+                Ok(MoveRequest { target: Axes::from_array(axes), relative })
+            }
+        }
+        d.deserialize_map(Visit)
+    }
 }
 
 /// `POST /api/noise-map`.
