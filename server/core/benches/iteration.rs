@@ -6,7 +6,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Matrix6, Vector6};
 use photoservo_core::control::{self, Law};
-use photoservo_core::feature::{NormalEquations, accumulate};
+use photoservo_core::feature::{NormalEquations, accumulate_weighted};
 use photoservo_core::filters::{Roi, Scratch, gradient, median};
 use photoservo_core::render::{Texture, render};
 use photoservo_core::servo::{DepthModel, Geometry, MatrixAt, Servo, ServoParams};
@@ -78,7 +78,7 @@ fn bench(c: &mut Criterion) {
     c.bench_function("gradient (5-point)", |b| b.iter(|| gradient(black_box(&filt), &mut gx, &mut gy)));
     let mut ne = NormalEquations::default();
     c.bench_function("interaction matrix + normal equations", |b| {
-        b.iter(|| accumulate(&cam, &depth, &roi, &gx, &gy, black_box(&filt), &des, &mut ne))
+        b.iter(|| accumulate_weighted(&cam, &depth, &roi, &gx, &gy, black_box(&filt), &des, None, &mut ne))
     });
     let m = g.eye.camera_twist_from_pose_rate(&q);
     let hl = ne.h;

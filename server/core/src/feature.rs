@@ -172,21 +172,7 @@ fn lanes(v: &[f32], i: usize) -> [f32; LANES] {
 /// Accumulates the normal equations over `roi` from the gradient images `gx`, `gy` (grey levels
 /// per pixel, see [`crate::filters::gradient`]) and the error `cur - des`, with the depth of
 /// the specimen plane `depth`. Overwrites `out`.
-#[allow(clippy::too_many_arguments)]
-pub fn accumulate(
-    cam: &CameraModel,
-    depth: &DepthField,
-    roi: &Roi,
-    gx: &ImageF32,
-    gy: &ImageF32,
-    cur: &ImageF32,
-    des: &ImageF32,
-    out: &mut NormalEquations,
-) {
-    accumulate_weighted(cam, depth, roi, gx, gy, cur, des, None, out)
-}
-
-/// [`accumulate`] with per-pixel weights w given as sqrt(w) (an M-estimator's): each pixel adds
+/// Per-pixel weights w, when given, come as sqrt(w) (an M-estimator's): each pixel then adds
 /// w L_IᵀL_I to H_L, w L_Iᵀe to g_L and w e² to the cost.
 #[allow(clippy::too_many_arguments)]
 pub fn accumulate_weighted(
@@ -302,7 +288,7 @@ impl DesiredRows {
             }
         }
         let mut normal = NormalEquations::default();
-        accumulate(cam, depth, roi, gx, gy, gx, gx, &mut normal);
+        accumulate_weighted(cam, depth, roi, gx, gy, gx, gx, None, &mut normal);
         DesiredRows { roi: *roi, planes, normal }
     }
 

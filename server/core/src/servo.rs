@@ -21,7 +21,7 @@
 
 use crate::camera::{CameraModel, DepthField};
 use crate::control::{self, Law};
-use crate::feature::{DesiredRows, NormalEquations, accumulate, accumulate_weighted, interaction_row};
+use crate::feature::{DesiredRows, NormalEquations, accumulate_weighted, interaction_row};
 use crate::filters::{Roi, Scratch, downsample2, gaussian, gradient};
 use crate::fourier_mellin::{FourierMellin, Similarity, centre};
 use crate::image::ImageF32;
@@ -188,7 +188,7 @@ impl Servo {
                 None
             };
             let mut desired_normal = NormalEquations::default();
-            accumulate(&cam, &desired_depth, &roi, &dgx, &dgy, &des, &des, &mut desired_normal);
+            accumulate_weighted(&cam, &desired_depth, &roi, &dgx, &dgy, &des, &des, None, &mut desired_normal);
             levels.push(Level {
                 cam,
                 roi,

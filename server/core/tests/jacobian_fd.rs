@@ -9,7 +9,7 @@ mod common;
 use photoservo_core::feature::interaction_row;
 use photoservo_core::filters::{Roi, gradient};
 use photoservo_core::render::render;
-use photoservo_core::{ImageF32, PivotMode, Pose, Projection};
+use photoservo_core::{ImageF32, PivotMode, Projection};
 
 fn check(proj: Projection, mode: PivotMode, seed: u64) {
     let size = 200;
@@ -28,14 +28,7 @@ fn check(proj: Projection, mode: PivotMode, seed: u64) {
     let (mut ip, mut im) = (ImageF32::new(size, size), ImageF32::new(size, size));
     let mut worst = [0f64; 6];
     for _ in 0..20 {
-        let q = Pose::from_array([
-            r.range(-1e-3, 1e-3),
-            r.range(-1e-3, 1e-3),
-            r.range(-1e-3, 1e-3),
-            r.range(-0.05, 0.05),
-            r.range(-0.05, 0.05),
-            r.range(-0.1, 0.1),
-        ]);
+        let q = r.pose(1e-3, 0.05, 0.1);
         let c_from_o = g.camera_from_specimen(&q);
         render(cam, &c_from_o, &tex, 0.0, &mut img);
         gradient(&img, &mut gx, &mut gy);

@@ -5,7 +5,7 @@ mod common;
 use nalgebra::{Isometry3, Vector3};
 use photoservo_core::filters::{Scratch, downsample2, gaussian, gradient, median};
 use photoservo_core::render::{render, texel_from_pixel};
-use photoservo_core::{ImageF32, PivotMode, Pose, Projection};
+use photoservo_core::{ImageF32, PivotMode, Projection};
 
 fn random_image(w: usize, h: usize, seed: u64) -> ImageF32 {
     let mut r = common::Lcg(seed);
@@ -53,14 +53,7 @@ fn homography_round_trip() {
     for proj in [Projection::Perspective, Projection::Parallel] {
         let g = common::geometry(proj, 512, PivotMode::Relative);
         for _ in 0..20 {
-            let q = Pose::from_array([
-                r.range(-1e-3, 1e-3),
-                r.range(-1e-3, 1e-3),
-                r.range(-1e-3, 1e-3),
-                r.range(-0.1, 0.1),
-                r.range(-0.1, 0.1),
-                r.range(-0.3, 0.3),
-            ]);
+            let q = r.pose(1e-3, 0.1, 0.3);
             let c_from_o = g.camera_from_specimen(&q);
             let m = texel_from_pixel(&g.camera, &c_from_o, &tex).unwrap();
             let (u, v) = (r.range(0.0, 511.0), r.range(0.0, 511.0));

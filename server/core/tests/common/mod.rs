@@ -6,7 +6,7 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use photoservo_core::render::Texture;
 use photoservo_core::servo::Geometry;
-use photoservo_core::{CameraModel, EyeToHand, ImageF32, Intrinsics, PivotMode, Projection};
+use photoservo_core::{CameraModel, EyeToHand, ImageF32, Intrinsics, PivotMode, Pose, Projection};
 
 pub struct Lcg(pub u64);
 impl Lcg {
@@ -16,6 +16,17 @@ impl Lcg {
     }
     pub fn range(&mut self, a: f64, b: f64) -> f64 {
         a + (b - a) * self.next()
+    }
+    /// A pose drawn uniformly within ±t (m) in x, y, z, ±rxy (rad) about x and y, ±rz about z.
+    pub fn pose(&mut self, t: f64, rxy: f64, rz: f64) -> Pose {
+        Pose::from_array([
+            self.range(-t, t),
+            self.range(-t, t),
+            self.range(-t, t),
+            self.range(-rxy, rxy),
+            self.range(-rxy, rxy),
+            self.range(-rz, rz),
+        ])
     }
 }
 
