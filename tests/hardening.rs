@@ -167,6 +167,12 @@ async fn trailing_data_after_the_body_is_refused_and_nothing_moves() {
         assert_eq!(s, 400, "{body}: {r}");
         assert!(r["error"].as_str().is_some(), "{r}");
     }
+    // A body of whitespace alone is not JSON either (it started a run); no body at all is `{}`.
+    for body in ["\r", " ", "\n\t"] {
+        let (s, r) = post(&app, "/api/runs", body).await;
+        assert_eq!(s, 400, "{body:?}: {r}");
+    }
+    assert_eq!(post(&app, "/api/runs", "").await.0, 412, "an empty body is {{}} (no desired image yet)");
     // Whitespace after the object is not data.
     assert_eq!(post(&app, "/api/stage/move", "{\"x_um\": 0}\r\n \n").await.0, 200);
     let (_, _, st) = call_raw(&app, "GET", "/api/state", vec![], &[]).await;

@@ -63,7 +63,7 @@ impl From<store::StoreError> for ApiError {
 }
 
 /// A JSON body: malformed → 400, wrong types or unknown fields → 422 naming the field,
-/// too large → 413. An empty body is `{}`.
+/// too large → 413. No body at all is `{}`; only whitespace is malformed.
 pub struct Body<T>(pub T);
 
 impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for Body<T> {
@@ -83,7 +83,15 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for Body<T> {
 
 /// Parses a request body (see [`Body`]).
 pub fn parse_body<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
-    let text: &[u8] = if bytes.iter().all(|b| b.is_ascii_whitespace()) { b"{}" } else { bytes };
+    // No body at all is `{}`; a body that is only whitespace is not JSON (schemathesis found
+    // `\r` starting a run).
+    if !bytes.is_empty() && bytes.iter().all(|b| b.is_ascii_whitespace()) {
+        return Err(ApiError::new(
+            StatusCode::BAD_REQUEST,
+            "malformed JSON: the body is only whitespace (send {} or no body)",
+        ));
+    }
+    let text: &[u8] = if bytes.is_empty() { b"{}" } else { bytes };
     if text.iter().find(|b| !b.is_ascii_whitespace()) != Some(&b'{') {
         return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "the body must be a JSON object"));
     }
