@@ -15,7 +15,8 @@ use photoservo_core::criteria::{Monitor, Observation, StopReason, Verdict};
 use photoservo_core::filters::{Scratch, gaussian, median};
 use photoservo_core::servo::{Servo, StepReport};
 use photoservo_core::{FrameAverager, ImageF32, ImageU8, Pose};
-use photoservo_hw::{Camera, CameraError, MotionState, Stage, StageError};
+use photoservo_hw::stage::poll_settled;
+use photoservo_hw::{Camera, CameraError, Stage, StageError};
 use std::time::{Duration, Instant};
 
 /// Image processing of section III-B.
@@ -227,15 +228,10 @@ pub fn run(
         let target = q.plus(&report.step);
         stage.move_to(&target)?;
         // Wait for the stage, but let a halt through at once.
-        let settle_start = Instant::now();
-        while let MotionState::Moving | MotionState::Calibrating | MotionState::Referencing = stage.motion()? {
-            if poll() == Control::Stop {
-                return Ok(Outcome::Stopped);
-            }
-            if settle_start.elapsed() > cfg.settle_timeout {
-                return Err(StageError::Timeout(cfg.settle_timeout).into());
-            }
-            std::thread::sleep(Duration::from_millis(1));
+        match poll_settled(stage, cfg.settle_timeout, || (poll() == Control::Stop).then_some(StageError::Halted)) {
+            Ok(()) => {}
+            Err(StageError::Halted) => return Ok(Outcome::Stopped),
+            Err(e) => return Err(e.into()),
         }
         it.total_ms = t0.elapsed().as_secs_f64() * 1e3;
         if hook(&it, proc.processed()) == Control::Stop {

@@ -23,7 +23,7 @@ use crate::stage::{Halt, MotionState, Stage, StageError, TravelLimits};
 use photoservo_core::{ImageU8, Pose};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The shared halt: an epoch counter, the gate, and the stage's halt handle.
 pub struct HaltLatch {
@@ -78,9 +78,6 @@ impl HaltGuard {
     pub fn halted(&self) -> bool {
         self.latch.epoch() != self.armed_at.load(Ordering::SeqCst)
     }
-    pub fn latch(&self) -> &Arc<HaltLatch> {
-        &self.latch
-    }
 }
 
 /// A device whose calls stop counting once a halt has come.
@@ -118,22 +115,10 @@ impl<S: Stage> Stage for Guarded<S> {
     fn halt_handle(&self) -> Arc<dyn Halt> {
         self.inner.halt_handle()
     }
-    /// Polls the motion every millisecond; a halt ends the wait at once.
+    /// A halt ends the wait at once.
     fn wait_settled(&mut self, timeout: Duration) -> Result<(), StageError> {
-        let start = Instant::now();
-        loop {
-            if self.guard.halted() {
-                return Err(StageError::Halted);
-            }
-            match self.inner.motion()? {
-                MotionState::Moving | MotionState::Calibrating | MotionState::Referencing => {}
-                _ => return Ok(()),
-            }
-            if start.elapsed() > timeout {
-                return Err(StageError::Timeout(timeout));
-            }
-            std::thread::sleep(Duration::from_millis(1));
-        }
+        let guard = self.guard.clone();
+        crate::stage::poll_settled(&mut self.inner, timeout, || guard.halted().then_some(StageError::Halted))
     }
 }
 
@@ -153,6 +138,7 @@ impl<C: Camera> Camera for Guarded<C> {
 mod tests {
     use super::*;
     use crate::sim_stage::{SimStage, StageSpeed};
+    use std::time::Instant;
 
     fn slow_stage() -> SimStage {
         SimStage::new(TravelLimits::table1(), StageSpeed { linear_m_s: 1e-3, angular_rad_s: 1.0 }, Pose::ZERO)

@@ -131,17 +131,30 @@ pub trait Stage: Send {
     fn halt_handle(&self) -> Arc<dyn Halt>;
     /// Polls until the stage no longer moves, at most `timeout`.
     fn wait_settled(&mut self, timeout: Duration) -> Result<(), StageError> {
-        let start = Instant::now();
-        loop {
-            match self.motion()? {
-                MotionState::Moving | MotionState::Calibrating | MotionState::Referencing => {}
-                _ => return Ok(()),
-            }
-            if start.elapsed() > timeout {
-                return Err(StageError::Timeout(timeout));
-            }
-            std::thread::sleep(Duration::from_millis(1));
+        poll_settled(self, timeout, || None)
+    }
+}
+
+/// Polls `stage.motion()` every millisecond until the stage no longer moves (Ok), `timeout`
+/// passes (Timeout), or `interrupt` returns an error to end the wait with.
+pub fn poll_settled<S: Stage + ?Sized>(
+    stage: &mut S,
+    timeout: Duration,
+    mut interrupt: impl FnMut() -> Option<StageError>,
+) -> Result<(), StageError> {
+    let start = Instant::now();
+    loop {
+        if let Some(e) = interrupt() {
+            return Err(e);
         }
+        match stage.motion()? {
+            MotionState::Moving | MotionState::Calibrating | MotionState::Referencing => {}
+            _ => return Ok(()),
+        }
+        if start.elapsed() > timeout {
+            return Err(StageError::Timeout(timeout));
+        }
+        std::thread::sleep(Duration::from_millis(1));
     }
 }
 
