@@ -199,3 +199,34 @@ async fn sigterm_stops_the_run_and_records_it() {
     let (_, run) = json(srv2.addr, "GET", &format!("/api/runs/{id}"), None).await;
     assert_eq!(run["state"], "stopped", "{run}");
 }
+
+/// Each move's reply carries its number, and the stream's stage messages carry the count: a
+/// client that never sees `moving` (a short move, a slow stream) still knows its move ended.
+/// A refused move (outside the travel) takes no number.
+#[tokio::test]
+async fn moves_are_numbered_in_the_reply_the_state_and_the_stream() {
+    let d = TempDir::new("e2e-moves");
+    let srv = Server::start(&config("configs/sim.toml"), d.path(), &[]);
+    let addr = srv.addr;
+    let mut w = ws(addr).await;
+    let (_, st) = json(addr, "GET", "/api/state", None).await;
+    assert_eq!(st["moves"], 0, "{st}");
+    for (n, body) in [(1, "{\"x_um\": 0.002, \"relative\": true}"), (2, "{\"y_um\": -3}")] {
+        let (s, v) = json(addr, "POST", "/api/stage/move", Some(body)).await;
+        assert_eq!(s, 200, "{v}");
+        assert_eq!(v["move"], n, "{v}");
+        // The stream reaches this move's number with the stage not moving, at the target.
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            let m = next(&mut w, deadline).await.expect("a stage message for the move's end");
+            if m["type"] == "stage" && m["moves"].as_u64().unwrap() >= n && m["motion"] != "moving" {
+                assert_eq!(m["pose"], v["target"], "{m}");
+                break;
+            }
+        }
+    }
+    let (s, _) = json(addr, "POST", "/api/stage/move", Some("{\"x_um\": 1e6}")).await;
+    assert_eq!(s, 422);
+    let (_, st) = json(addr, "GET", "/api/state", None).await;
+    assert_eq!(st["moves"], 2, "{st}");
+}

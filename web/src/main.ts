@@ -1,81 +1,45 @@
 // The operator's dashboard: live images and plots from /api/ws, controls over REST, run history.
+//
+// What lives where: this file joins the page (connection, messages, live plots and images,
+// state, token, access); `forms` reads the forms and says what requests did; `moveform` is the
+// Move form; `history` the table of runs and a past run on display; `plots` the charts.
 import { Api, ApiError } from "./api";
 import { colorizeError } from "./colormap";
 import { decodeBinary, decodeText, type ImageFrame } from "./decode";
+import { el } from "./dom";
+import { AXIS_LABELS, Forms, boundLine, poseLine } from "./forms";
+import { History } from "./history";
+import { MoveForm } from "./moveform";
+import { localeDecimal } from "./numbers";
 import { TimeChart, Trajectory, axisSeries, errorWithBound } from "./plots";
-import type { PoseUmDeg, RunList, RunRecord, ServerMessage, StateResponse, TelemetryList, TelemetryMsg } from "./protocol.gen";
-import { type FieldError, type FieldSpec, localeDecimal, medianRule, readFields } from "./numbers";
-import { POSE_FIELDS, boundArray, fmt, poseArray, unitOf, velocityArray } from "./units";
-
-function el<T extends HTMLElement = HTMLElement>(id: string): T {
-  const e = document.getElementById(id);
-  if (!e) throw new Error(`missing element #${id}`);
-  return e as T;
-}
-
-/// The forms the operator fills, each field's request key, label and rule.
-type Section = "capture" | "move" | "run" | "halt";
-const AXIS_LABELS = ["x (µm)", "y (µm)", "z (µm)", "θx (°)", "θy (°)", "θz (°)"];
-const FORMS: Record<Exclude<Section, "halt">, FieldSpec[]> = {
-  capture: [
-    { id: "cap-frames", key: "frames", label: "Desired image: frames", integer: true, min: 1, max: 1000 },
-    { id: "cap-median", key: "median_window", label: "Desired image: median window", integer: true, check: medianRule },
-    { id: "cap-gauss", key: "gaussian_sigma", label: "Desired image: Gaussian σ", min: 0, max: 10 },
-  ],
-  move: POSE_FIELDS.map((f, i) => ({ id: `mv-${f}`, key: f, label: `Stage ${AXIS_LABELS[i]}` })),
-  run: [
-    { id: "run-lambda", key: "lambda", label: "Run: λ", min: Number.MIN_VALUE, max: 100 },
-    { id: "run-mu", key: "mu", label: "Run: μ", min: 0, max: 1e6 },
-    { id: "run-frames", key: "frames", label: "Run: frames", integer: true, min: 1, max: 1000 },
-    { id: "run-median", key: "median_window", label: "Run: median window", integer: true, check: medianRule },
-    { id: "run-gauss", key: "gaussian_sigma", label: "Run: Gaussian σ", min: 0, max: 10 },
-    { id: "run-maxit", key: "max_iterations", label: "Run: max iterations", integer: true, min: 1, max: 100000 },
-  ],
-};
-
-/// The server's words for an operator: what went wrong and what to do, without parser or
-/// protocol wording.
-export function humanize(e: ApiError, label?: string): string {
-  const m = e.message;
-  const who = label ? `${label}: ` : "";
-  if (e.status === 401) return "The server needs a token, or this one is wrong.";
-  if (e.status === 403) return "This token is read-only: use the operator's token to do this.";
-  if (e.status === 409) {
-    const run = /run (\d+) is active/.exec(m);
-    if (run) return `A run is active (run ${run[1]}): stop it first.`;
-    if (/halted/.test(m)) return "Halted by the operator before this finished. Send it again if you still want it.";
-    return m.charAt(0).toUpperCase() + m.slice(1);
-  }
-  if (e.status === 412) return "Capture a desired image first.";
-  if (e.status === 422 || e.status === 400) {
-    if (/expected (u32|u64|usize|i64|an? (non-negative )?integer)|whole|fraction|non-negative integer/.test(m)) return `${who}must be a whole number.`;
-    if (/invalid type/.test(m)) return `${who}must be a number.`;
-    return `${who}${m.replace(/ at line \d+ column \d+$/, "")}.`.replace(/\.\.$/, ".");
-  }
-  if (e.status === 507) return `No room for the run's records: ${m}.`;
-  if (e.status >= 500) return `The lab could not do it: ${m}.`;
-  return m;
-}
+import type { ServerMessage, StateResponse, TelemetryList, TelemetryMsg } from "./protocol.gen";
+import { boundArray, fmt, poseArray, velocityArray } from "./units";
 
 class Dashboard {
   readonly api = new Api();
+  private readonly forms = new Forms(localeDecimal(typeof navigator !== "undefined" ? navigator.language : undefined), () => void this.refreshState());
+  private readonly moveForm = new MoveForm(this.api, this.forms);
+  private readonly history = new History(this.api, {
+    activeRun: () => this.state?.run?.id,
+    showLive: () => this.showLive(),
+    plot: (t) => {
+      this.clearPlots();
+      for (const m of t) this.pushTelemetry(m);
+      this.dirty = true;
+    },
+    setImage: (id, url) => this.setImage(id, url),
+  });
   private ws: WebSocket | null = null;
   private retryMs = 500;
   private liveRun: number | null = null;
-  /// The history run on display, or null for the live view.
-  private viewing: number | null = null;
   private dirty = false;
   private state: StateResponse | null = null;
   private urls: Record<string, string> = {};
-  private readonly decimal = localeDecimal(typeof navigator !== "undefined" ? navigator.language : undefined);
   /// The last iteration plotted of the live run (backfill and stream meet there without a gap
   /// or a duplicate); messages that arrive during a backfill wait in `pending`.
   private lastIteration = 0;
   private backfilling: number | null = null;
   private pending: TelemetryMsg[] = [];
-  /// The form sent the current motion (its targets are not stale).
-  private formMotion = false;
-  private lastMotion = "";
   private firstState = true;
   /// The operator opened the token prompt to switch tokens.
   private switchingToken = false;
@@ -90,7 +54,7 @@ class Dashboard {
   private readonly trajXZ = new Trajectory(el<HTMLCanvasElement>("traj-xz"), "x (mm)", "z (mm)");
 
   init(): void {
-    this.buildMoveFields();
+    this.moveForm.build();
     el("btn-halt").addEventListener("click", () => void this.halt());
     // Enter in a field submits its form; nothing is sent unless every field parses.
     el("form-capture").addEventListener("submit", (e) => {
@@ -99,22 +63,22 @@ class Dashboard {
     });
     el("form-move").addEventListener("submit", (e) => {
       e.preventDefault();
-      void this.move();
+      void this.moveForm.send();
     });
     el("form-run").addEventListener("submit", (e) => {
       e.preventDefault();
       void this.startRun();
     });
     el("btn-stop").addEventListener("click", () => void this.stopRun());
-    el("btn-fill-current").addEventListener("click", () => this.fillMove(this.state?.pose, "the current pose"));
-    el("btn-fill-desired").addEventListener("click", () => this.fillMove(this.state?.desired?.pose, "the desired image's pose"));
+    el("btn-fill-current").addEventListener("click", () => this.moveForm.fill(this.state?.pose, "the current pose"));
+    el("btn-fill-desired").addEventListener("click", () => this.moveForm.fill(this.state?.desired?.pose, "the desired image's pose"));
     document.addEventListener("keydown", (e) => {
       // Escape halts from anywhere on the page (except while typing a token).
       if (e.key === "Escape" && (e.target as HTMLElement | null)?.id !== "token") void this.halt();
     });
     el("btn-live").addEventListener("click", () => this.showLive());
-    el("btn-history").addEventListener("click", () => void this.loadHistory());
-    el("btn-older").addEventListener("click", () => void this.loadHistory(true));
+    el("btn-history").addEventListener("click", () => void this.history.load());
+    el("btn-older").addEventListener("click", () => void this.history.load(true));
     el<HTMLInputElement>("log-scale").addEventListener("change", (e) => {
       const on = (e.target as HTMLInputElement).checked;
       this.errT.setLog(on);
@@ -149,7 +113,7 @@ class Dashboard {
     this.trajXY.draw();
     this.trajXZ.draw();
     void this.refreshState();
-    void this.loadHistory();
+    void this.history.load();
     this.connect();
     setInterval(() => void this.refreshState(), 2000);
   }
@@ -204,21 +168,21 @@ class Dashboard {
           if (this.liveRun !== m.run_id) {
             this.liveRun = m.run_id;
             this.lastIteration = 0;
-            if (this.viewing === null) this.clearPlots();
+            if (this.history.viewing === null) this.clearPlots();
           }
-          this.staleMove("a run moves the stage");
+          this.moveForm.stale("a run moves the stage");
         } else {
           // The run's messages stop being true: say how it ended instead.
           const bad = ["failed", "diverged", "interrupted"].includes(m.state);
-          this.say("run", `Run ${m.run_id} ${m.state}: ${m.detail}`, bad);
-          this.staleMove("the run moved the stage");
-          void this.loadHistory();
+          this.forms.say("run", `Run ${m.run_id} ${m.state}: ${m.detail}`, bad);
+          this.moveForm.stale("the run moved the stage");
+          void this.history.load();
           void this.refreshState();
         }
         break;
       case "stage":
         if (m.pose) this.showPose(poseArray(m.pose), m.motion ?? "");
-        this.onMotion(m.motion ?? "");
+        this.moveForm.onStage(m.motion, m.moves, m.pose);
         break;
       case "lagged":
         el("note").textContent = `this view skipped ${m.skipped} messages (slow connection)`;
@@ -233,7 +197,7 @@ class Dashboard {
 
   private onTelemetry(t: TelemetryMsg): void {
     el("iteration").textContent = `iteration ${t.iteration}, image error ${fmt(t.image_error_rms, "", 3)} grey levels, level ${t.level}`;
-    if (this.viewing !== null) return;
+    if (this.history.viewing !== null) return;
     if (t.run_id !== this.liveRun) {
       this.liveRun = t.run_id;
       this.lastIteration = 0;
@@ -257,7 +221,7 @@ class Dashboard {
     this.pending = [];
     try {
       const t = await this.api.get<TelemetryList>(`/api/runs/${id}/telemetry.json`);
-      if (this.viewing !== null || this.liveRun !== id) return;
+      if (this.history.viewing !== null || this.liveRun !== id) return;
       this.clearPlots();
       this.lastIteration = 0;
       for (const m of t.telemetry) {
@@ -274,46 +238,6 @@ class Dashboard {
       this.pending = [];
       this.dirty = true;
     }
-  }
-
-  /// The Move fields' targets are stale after a motion the form did not send (a run, a halt,
-  /// another client): they are cleared, and the form says why, so that "relative" cannot move
-  /// the stage again by the old amount.
-  private staleMove(why: string): void {
-    let had = false;
-    for (const f of POSE_FIELDS) {
-      const i = el<HTMLInputElement>(`mv-${f}`);
-      if (i.value.trim() !== "") had = true;
-      i.value = "";
-      i.classList.remove("invalid");
-    }
-    this.formMotion = false;
-    if (had) this.say("move", `Targets cleared: ${why}. Fill them again, or use Current pose / Desired pose.`);
-  }
-
-  private onMotion(motion: string): void {
-    if (motion === this.lastMotion) return;
-    const was = this.lastMotion;
-    this.lastMotion = motion;
-    if (motion === "moving" && !this.formMotion && was !== "") this.staleMove("the stage moved by other means");
-    if (motion === "stopped" && this.formMotion) {
-      this.formMotion = false;
-      const m = el("msg-move");
-      if (m.textContent === "Moving…") this.say("move", "At the target.");
-    }
-  }
-
-  private fillMove(p: PoseUmDeg | null | undefined, what: string): void {
-    if (!p) {
-      this.say("move", what === "the current pose" ? "The stage's pose is not known yet." : "No desired image yet.", true);
-      return;
-    }
-    const a = poseArray(p);
-    POSE_FIELDS.forEach((f, i) => {
-      el<HTMLInputElement>(`mv-${f}`).value = String(Number(a[i]!.toFixed(i < 3 ? 3 : 5)));
-    });
-    el<HTMLInputElement>("mv-relative").checked = false;
-    this.say("move", `Filled in with ${what} (absolute).`);
   }
 
   private pushTelemetry(t: TelemetryMsg): void {
@@ -344,7 +268,7 @@ class Dashboard {
   }
 
   private async onImage(f: ImageFrame): Promise<void> {
-    if (this.viewing !== null) return;
+    if (this.history.viewing !== null) return;
     const blob = new Blob([f.png as BlobPart], { type: "image/png" });
     if (f.kind === "current") this.setImage("img-current", URL.createObjectURL(blob));
     else if (f.kind === "desired") this.setImage("img-desired", URL.createObjectURL(blob));
@@ -377,18 +301,19 @@ class Dashboard {
       if (!this.switchingToken) el("token-bar").hidden = true;
       el("btn-change-token").hidden = !this.api.token;
       this.showPose(poseArray(s.pose), s.motion ?? "");
-      this.showLimits(s);
+      this.moveForm.showLimits(s);
+      this.moveForm.onStage(s.motion, s.moves, s.pose);
       this.showAccess(s.access ?? "open");
       this.showRunHeader(s);
       const d = s.desired;
-      if (this.viewing === null) {
+      if (this.history.viewing === null) {
         el("desired-info").textContent = d
           ? `captured ${new Date(d.captured_at * 1000).toLocaleTimeString()} at (${poseLine(poseArray(d.pose))}), ${d.frames} frames`
           : "no desired image yet";
         el("bound").textContent = s.precision_bound ? boundLine(s.precision_bound) : "—";
       }
       if (s.access !== "viewer") el("btn-stop").toggleAttribute("disabled", !s.run);
-      if (s.run && this.viewing === null && (this.liveRun !== s.run.id || this.firstState)) {
+      if (s.run && this.history.viewing === null && (this.liveRun !== s.run.id || this.firstState)) {
         this.liveRun = s.run.id;
         void this.backfill(s.run.id);
       }
@@ -445,7 +370,7 @@ class Dashboard {
     el("token-bar").hidden = true;
     this.ws?.close();
     await this.refreshState();
-    void this.loadHistory();
+    void this.history.load();
   }
 
   /// A viewer's page says it is read-only and disables what the token cannot do, with the
@@ -475,97 +400,23 @@ class Dashboard {
   }
 
 
-  private buildMoveFields(): void {
-    const box = el("move-fields");
-    POSE_FIELDS.forEach((f, i) => {
-      const label = document.createElement("label");
-      label.innerHTML = `<span>${AXIS_LABELS[i]}</span><input id="mv-${f}" type="text" inputmode="decimal" autocomplete="off"><small id="lim-${f}"></small>`;
-      box.appendChild(label);
-    });
-  }
-
-  private showLimits(s: StateResponse): void {
-    if (!s.limits) return;
-    const lo = poseArray(s.limits.min);
-    const hi = poseArray(s.limits.max);
-    POSE_FIELDS.forEach((f, i) => {
-      el(`lim-${f}`).textContent = `${fmt(lo[i], "", 0)} … ${fmt(hi[i], "", 0)}`;
-    });
-  }
-
-  /// A message beside the form that caused it; it is replaced when it stops being true.
-  private say(section: Section, text: string, error = false): void {
-    const m = el(`msg-${section}`);
-    m.textContent = text;
-    m.className = section === "halt" ? `status${error ? " error" : ""}` : `msg${error ? " error" : ""}`;
-  }
-
-  /// Reads a form: the body, or nothing sent and every bad field outlined and named.
-  private read(section: Exclude<Section, "halt">): Record<string, number> | null {
-    const specs = FORMS[section];
-    for (const f of specs) el(f.id).classList.remove("invalid");
-    const r = readFields(specs, (id) => el<HTMLInputElement>(id).value, this.decimal);
-    if (r.ok) return r.body;
-    this.refuse(section, r.errors);
-    return null;
-  }
-
-  private refuse(section: Section, errors: FieldError[]): void {
-    for (const e of errors) el(e.id).classList.add("invalid");
-    el(errors[0]!.id).focus();
-    this.say(section, `Nothing sent. ${errors.map((e) => `${e.label}: ${e.reason}`).join("; ")}.`, true);
-  }
-
-  private async act<T>(section: Section, f: () => Promise<T>, ok: string): Promise<T | undefined> {
-    this.say(section, "");
-    try {
-      const r = await f();
-      this.say(section, ok);
-      void this.refreshState();
-      return r;
-    } catch (e) {
-      if (e instanceof ApiError) {
-        const spec = section === "halt" ? undefined : FORMS[section].find((s) => s.key === e.field);
-        if (spec) el(spec.id).classList.add("invalid");
-        this.say(section, humanize(e, spec?.label), true);
-        if (e.status === 401) el("token-bar").hidden = false;
-      } else {
-        this.say(section, `The server could not be reached: ${String(e)}`, true);
-      }
-      return undefined;
-    }
-  }
-
   private async halt(): Promise<void> {
-    await this.act("halt", () => this.api.post("/api/stage/halt"), "halted");
-    this.staleMove("the stage was halted");
+    await this.forms.act("halt", () => this.api.post("/api/stage/halt"), "halted");
+    this.moveForm.stale("the stage was halted");
   }
 
   private async capture(): Promise<void> {
-    const body = this.read("capture");
-    if (body) await this.act("capture", () => this.api.post("/api/desired", body), "Desired image captured.");
-  }
-
-  private async move(): Promise<void> {
-    const fields = this.read("move");
-    if (!fields) return;
-    const relative = el<HTMLInputElement>("mv-relative").checked;
-    if (Object.keys(fields).length === 0) {
-      this.say("move", "Nothing sent: fill in at least one axis (or use Current pose / Desired pose).", true);
-      return;
-    }
-    this.formMotion = true;
-    const r = await this.act("move", () => this.api.post("/api/stage/move", { ...fields, relative }), "Moving…");
-    if (!r) this.formMotion = false;
+    const body = this.forms.read("capture");
+    if (body) await this.forms.act("capture", () => this.api.post("/api/desired", body), "Desired image captured.");
   }
 
   private async startRun(): Promise<void> {
-    const fields = this.read("run");
+    const fields = this.forms.read("run");
     if (!fields) return;
     const body = { method: el<HTMLSelectElement>("run-method").value, ...fields };
-    const r = await this.act("run", () => this.api.post<{ id: number }>("/api/runs", body), "Run started.");
+    const r = await this.forms.act("run", () => this.api.post<{ id: number }>("/api/runs", body), "Run started.");
     if (r) {
-      this.say("run", `Run ${r.id} started.`);
+      this.forms.say("run", `Run ${r.id} started.`);
       this.liveRun = r.id;
       this.lastIteration = 0;
       el("iteration").textContent = "";
@@ -576,148 +427,18 @@ class Dashboard {
   private async stopRun(): Promise<void> {
     const id = this.state?.run?.id ?? this.liveRun;
     if (id === null || id === undefined) return;
-    await this.act("run", () => this.api.post(`/api/runs/${id}/stop`), `Stopping run ${id} after this step…`);
-  }
-
-  // ---- history ----
-
-  private nextBefore: number | null = null;
-
-  /// The newest runs; "Older runs" pages back through the rest.
-  private async loadHistory(older = false): Promise<void> {
-    try {
-      const q = older && this.nextBefore !== null ? `&before=${this.nextBefore}` : "";
-      const list = await this.api.get<RunList>(`/api/runs?limit=50${q}`);
-      const body = el("history-body");
-      if (!older) body.innerHTML = "";
-      for (const r of list.runs) body.appendChild(this.historyRow(r));
-      this.nextBefore = list.next_before ?? null;
-      el("btn-older").hidden = this.nextBefore === null;
-      this.markViewed();
-    } catch {
-      /* shown by refreshState */
-    }
-  }
-
-  private historyRow(r: RunRecord): HTMLTableRowElement {
-    const tr = document.createElement("tr");
-    tr.dataset["run"] = String(r.id);
-    tr.tabIndex = 0;
-    tr.title = `Show run ${r.id} (Enter)`;
-    const cells = [
-      String(r.id),
-      r.state,
-      String(r.iterations),
-      r.method,
-      new Date(r.created_at * 1000).toLocaleString(),
-      r.final_error ? poseLine(poseArray(r.final_error)) : "—",
-    ];
-    for (const c of cells) {
-      const td = document.createElement("td");
-      td.textContent = c;
-      tr.appendChild(td);
-    }
-    tr.addEventListener("click", () => void this.viewRun(r.id));
-    tr.addEventListener("keydown", (e) => {
-      if (e.key === "Enter" || e.key === " ") {
-        e.preventDefault();
-        void this.viewRun(r.id);
-      }
-    });
-    return tr;
-  }
-
-  private markViewed(): void {
-    document.querySelectorAll<HTMLElement>("#history-body tr").forEach((tr) => {
-      const on = this.viewing !== null && tr.dataset["run"] === String(this.viewing);
-      tr.classList.toggle("selected", on);
-      tr.setAttribute("aria-selected", String(on));
-    });
-  }
-
-  /// One run from the history: its plots, its images (captioned as the run's), its desired pose
-  /// and bound, its downloads; the view scrolls to it. The live run opens the live view.
-  private async viewRun(id: number): Promise<void> {
-    if (this.state?.run?.id === id) {
-      this.showLive();
-      el("plots").scrollIntoView({ block: "start" });
-      return;
-    }
-    let t: TelemetryList;
-    try {
-      t = await this.api.get<TelemetryList>(`/api/runs/${id}/telemetry.json`);
-    } catch (e) {
-      el("view-title").textContent = `Run ${id} cannot be shown: ${e instanceof ApiError ? humanize(e) : String(e)}`;
-      return;
-    }
-    const run = t.run ?? (await this.api.get<RunRecord>(`/api/runs/${id}`));
-    this.viewing = id;
-    this.clearPlots();
-    for (const m of t.telemetry) if (m.type === "telemetry") this.pushTelemetry(m);
-    this.dirty = true;
-    this.markViewed();
-    el("plots").scrollIntoView({ block: "start" });
-    el("view-title").textContent = `Run ${id} (${run.method}): ${run.state} after ${run.iterations} iterations — ${run.detail ?? ""}`;
-    el("btn-live").hidden = false;
-    el("images-title").textContent = `Images of run ${id}`;
-    el("cap-current").textContent = `initial (run ${id})`;
-    el("cap-desired").textContent = `desired (run ${id})`;
-    // The error image is live only: not shown beside a past run's images.
-    el("fig-error").hidden = true;
-    el("desired-info").textContent = run.desired_pose ? `run ${id}'s, at (${poseLine(poseArray(run.desired_pose))})` : "—";
-    el("bound").textContent = run.precision_bound ? `run ${id}'s: ${boundLine(run.precision_bound)}` : "—";
-    el("run-images").hidden = true;
-    for (const k of ["desired", "initial", "final"] as const) {
-      try {
-        this.setImage(k === "initial" ? "img-current" : k === "final" ? "img-final" : "img-desired", await this.api.blobUrl(`/api/runs/${id}/images/${k}.png`));
-        if (k === "final") el("run-images").hidden = false;
-      } catch {
-        /* a run that failed early may lack an image: its figure stays hidden */
-      }
-    }
-    const csv = el<HTMLAnchorElement>("dl-csv");
-    csv.href = await this.api.blobUrl(`/api/runs/${id}/telemetry.csv`);
-    csv.download = `run-${id}-telemetry.csv`;
-    const js = el<HTMLAnchorElement>("dl-json");
-    js.href = await this.api.blobUrl(`/api/runs/${id}/telemetry.json`);
-    js.download = `run-${id}.json`;
-    el("downloads").hidden = false;
+    await this.forms.act("run", () => this.api.post(`/api/runs/${id}/stop`), `Stopping run ${id} after this step…`);
   }
 
   /// Back to live: the active run's plots from its start (not an empty chart), live captions.
   private showLive(): void {
-    this.viewing = null;
-    el("view-title").textContent = "Live";
-    el("btn-live").hidden = true;
-    el("downloads").hidden = true;
-    el("run-images").hidden = true;
-    el("images-title").textContent = "Images (live)";
-    el("cap-current").textContent = "current";
-    el("cap-desired").textContent = "desired";
-    el("fig-error").hidden = false;
-    this.markViewed();
+    this.history.leave();
     this.clearPlots();
     this.lastIteration = 0;
     void this.refreshState();
     const id = this.state?.run?.id ?? this.liveRun;
     if (id !== null && id !== undefined) void this.backfill(id);
   }
-}
-
-/// Six axes on one line, one number format for all (never `4.01e-4` beside `0.00149`).
-export function poseLine(a: number[]): string {
-  const finite = a.filter((v) => Number.isFinite(v) && v !== 0).map(Math.abs);
-  const sci = finite.some((v) => v < 1e-3 || v >= 1e6);
-  return a
-    .map((v, i) => {
-      const n = !Number.isFinite(v) ? "—" : sci ? v.toExponential(2) : v.toFixed(i < 3 ? 3 : 4);
-      return `${AXIS_LABELS[i]!.split(" ")[0]} ${n}${i < 3 ? " µm" : "°"}`;
-    })
-    .join(", ");
-}
-
-export function boundLine(b: StateResponse["precision_bound"]): string {
-  return poseLine(boundArray(b));
 }
 
 new Dashboard().init();

@@ -263,6 +263,17 @@ test("targets are cleared after a motion the form did not send; current and desi
     assert.equal(await page.inputValue("#mv-x_um"), "0");
     await page.click("#btn-move");
     await waitFor(async () => (await state(srv.url)).pose.x_um === 0, "back at the desired pose");
+    // A move too short for the stream to show it moving still ends, by its number.
+    await page.check("#mv-relative");
+    await page.fill("#mv-x_um", "0.002");
+    await page.click("#btn-move");
+    await page.waitForFunction(() => document.getElementById("msg-move")?.textContent === "At the target.", null, { timeout: 20_000 });
+    // Another client's move makes the form's targets stale.
+    await page.fill("#mv-y_um", "5");
+    const other = await fetch(`${srv.url}/api/stage/move`, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify({ y_um: 30 }) });
+    assert.equal(other.status, 200);
+    await page.waitForFunction(() => document.getElementById("msg-move")?.textContent?.startsWith("Targets cleared: another client moved the stage"));
+    assert.equal(await page.inputValue("#mv-y_um"), "");
     await page.close();
   } finally {
     srv.stop();

@@ -151,6 +151,8 @@ pub enum ServerMessage {
         pose: Option<PoseUmDeg>,
         motion: Option<String>,
         run: Option<RunInfo>,
+        /// See [`StateResponse::moves`].
+        moves: u64,
     },
     /// This client fell behind; `skipped` messages were dropped for it.
     Lagged {
@@ -243,12 +245,29 @@ pub struct DesiredInfo {
     pub precision_bound: Option<BoundUmDeg>,
 }
 
+/// The reply to `POST /api/stage/move`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct MoveResponse {
+    /// The absolute target (a relative move's offsets added to the pose it started from).
+    pub target: PoseUmDeg,
+    /// This move's number: it has ended once the state's `moves` has reached it and `motion`
+    /// is not `moving`.
+    #[serde(rename = "move")]
+    pub number: u64,
+}
+
 /// `GET /api/state`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct StateResponse {
     pub pose: Option<PoseUmDeg>,
     /// stopped, holding, moving, calibrating, referencing, standby.
     pub motion: Option<String>,
+    /// How many moves `POST /api/stage/move` has commanded since the server started; a move's
+    /// reply carries its number. A client knows its move has ended when `moves` has reached
+    /// that number and `motion` is no longer `moving` (the stream may skip the `moving` state of
+    /// a short move: it sends the latest state, not every one).
+    #[serde(default)]
+    pub moves: u64,
     pub desired: Option<DesiredInfo>,
     pub run: Option<RunInfo>,
     pub last_run: Option<RunInfo>,
@@ -273,6 +292,7 @@ fn roots() -> Vec<(&'static str, Value)> {
         ("RunList", s::<RunList>()),
         ("TelemetryList", s::<TelemetryList>()),
         ("MoveRequest", s::<MoveRequest>()),
+        ("MoveResponse", s::<MoveResponse>()),
         ("DesiredRequest", s::<DesiredRequest>()),
         ("RunRequest", s::<crate::config::ServoConfig>()),
     ]

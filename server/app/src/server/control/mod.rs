@@ -63,6 +63,14 @@ pub enum CommandError {
 
 pub type Reply<T> = oneshot::Sender<Result<T, CommandError>>;
 
+/// A move the stage accepted: its absolute target and its number (the state's `moves` once
+/// it was commanded).
+#[derive(Clone, Copy, Debug)]
+pub struct MoveAccepted {
+    pub target: PoseUmDeg,
+    pub number: u64,
+}
+
 /// A request to the control thread.
 /// `epoch` is the halt epoch when the request arrived: a halt since then refuses it.
 pub enum Command {
@@ -71,7 +79,7 @@ pub enum Command {
         relative: bool,
         given: [bool; 6],
         epoch: u64,
-        reply: Reply<PoseUmDeg>,
+        reply: Reply<MoveAccepted>,
     },
     CaptureDesired {
         frames: u32,

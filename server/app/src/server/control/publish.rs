@@ -1,5 +1,6 @@
-//! What the control thread publishes while idle: the stage's pose and motion on the watch
-//! channel (when they change), and the live view at the configured image rate.
+//! What the control thread publishes: the stage's pose and motion on the watch channel (when
+//! they change, and with each move's number), and, while idle, the live view at the configured
+//! image rate.
 
 use super::{Thread, pose_edge};
 use std::time::{Duration, Instant};
@@ -19,15 +20,30 @@ impl Thread {
         }
     }
 
+    /// The stage's pose and motion, sent when either changed.
     pub(super) fn publish_stage(&mut self) {
+        self.publish(false);
+    }
+
+    /// A move was commanded: its number, published with the pose and motion read after the
+    /// command, in one change (no reader sees the new number beside the motion from before).
+    pub(super) fn publish_move(&mut self) -> u64 {
+        self.publish(true)
+    }
+
+    fn publish(&mut self, moved: bool) -> u64 {
         let pose = self.p.stage.pose().ok();
         let motion = self.p.stage.motion().ok();
+        let mut moves = 0;
         self.p.state.send_if_modified(|s| {
             let (np, nm) = (pose.map(|q| pose_edge(&q)), motion.map(|m| format!("{m:?}").to_lowercase()));
-            let changed = s.pose != np || s.motion != nm;
+            let changed = moved || s.pose != np || s.motion != nm;
             s.pose = np;
             s.motion = nm;
+            s.moves += u64::from(moved);
+            moves = s.moves;
             changed
         });
+        moves
     }
 }

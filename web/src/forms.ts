@@ -1,0 +1,125 @@
+// The operator's forms: each field's request key, label and rule; reading a form (nothing is
+// sent unless every field parses); the message beside the form; the server's errors in an
+// operator's words; and the one-line pose and bound format the page uses everywhere.
+import { ApiError } from "./api";
+import { el } from "./dom";
+import { type FieldError, type FieldSpec, medianRule, readFields } from "./numbers";
+import type { StateResponse } from "./protocol.gen";
+import { POSE_FIELDS, boundArray } from "./units";
+
+export type Section = "capture" | "move" | "run" | "halt";
+export const AXIS_LABELS = ["x (µm)", "y (µm)", "z (µm)", "θx (°)", "θy (°)", "θz (°)"];
+export const FORMS: Record<Exclude<Section, "halt">, FieldSpec[]> = {
+  capture: [
+    { id: "cap-frames", key: "frames", label: "Desired image: frames", integer: true, min: 1, max: 1000 },
+    { id: "cap-median", key: "median_window", label: "Desired image: median window", integer: true, check: medianRule },
+    { id: "cap-gauss", key: "gaussian_sigma", label: "Desired image: Gaussian σ", min: 0, max: 10 },
+  ],
+  move: POSE_FIELDS.map((f, i) => ({ id: `mv-${f}`, key: f, label: `Stage ${AXIS_LABELS[i]}` })),
+  run: [
+    { id: "run-lambda", key: "lambda", label: "Run: λ", min: Number.MIN_VALUE, max: 100 },
+    { id: "run-mu", key: "mu", label: "Run: μ", min: 0, max: 1e6 },
+    { id: "run-frames", key: "frames", label: "Run: frames", integer: true, min: 1, max: 1000 },
+    { id: "run-median", key: "median_window", label: "Run: median window", integer: true, check: medianRule },
+    { id: "run-gauss", key: "gaussian_sigma", label: "Run: Gaussian σ", min: 0, max: 10 },
+    { id: "run-maxit", key: "max_iterations", label: "Run: max iterations", integer: true, min: 1, max: 100000 },
+  ],
+};
+
+/// The server's words for an operator: what went wrong and what to do, without parser or
+/// protocol wording.
+export function humanize(e: ApiError, label?: string): string {
+  const m = e.message;
+  const who = label ? `${label}: ` : "";
+  if (e.status === 401) return "The server needs a token, or this one is wrong.";
+  if (e.status === 403) return "This token is read-only: use the operator's token to do this.";
+  if (e.status === 409) {
+    const run = /run (\d+) is active/.exec(m);
+    if (run) return `A run is active (run ${run[1]}): stop it first.`;
+    if (/halted/.test(m)) return "Halted by the operator before this finished. Send it again if you still want it.";
+    return m.charAt(0).toUpperCase() + m.slice(1);
+  }
+  if (e.status === 412) return "Capture a desired image first.";
+  if (e.status === 422 || e.status === 400) {
+    if (/expected (u32|u64|usize|i64|an? (non-negative )?integer)|whole|fraction|non-negative integer/.test(m)) return `${who}must be a whole number.`;
+    if (/invalid type/.test(m)) return `${who}must be a number.`;
+    return `${who}${m.replace(/ at line \d+ column \d+$/, "")}.`.replace(/\.\.$/, ".");
+  }
+  if (e.status === 507) return `No room for the run's records: ${m}.`;
+  if (e.status >= 500) return `The lab could not do it: ${m}.`;
+  return m;
+}
+
+/// Six axes on one line, one number format for all (never `4.01e-4` beside `0.00149`).
+export function poseLine(a: number[]): string {
+  const finite = a.filter((v) => Number.isFinite(v) && v !== 0).map(Math.abs);
+  const sci = finite.some((v) => v < 1e-3 || v >= 1e6);
+  return a
+    .map((v, i) => {
+      const n = !Number.isFinite(v) ? "—" : sci ? v.toExponential(2) : v.toFixed(i < 3 ? 3 : 4);
+      return `${AXIS_LABELS[i]!.split(" ")[0]} ${n}${i < 3 ? " µm" : "°"}`;
+    })
+    .join(", ");
+}
+
+export function boundLine(b: StateResponse["precision_bound"]): string {
+  return poseLine(boundArray(b));
+}
+
+/// The forms' messages and requests: one place says what a request did, beside its form.
+export class Forms {
+  constructor(
+    private readonly decimal: string,
+    /// Called after every request that succeeded (the page re-reads the state).
+    private readonly done: () => void,
+  ) {}
+
+  /// A message beside the form that caused it; it is replaced when it stops being true.
+  say(section: Section, text: string, error = false): void {
+    const m = el(`msg-${section}`);
+    m.textContent = text;
+    m.className = section === "halt" ? `status${error ? " error" : ""}` : `msg${error ? " error" : ""}`;
+  }
+
+  message(section: Section): string {
+    return el(`msg-${section}`).textContent ?? "";
+  }
+
+  /// Reads a form: the body, or nothing sent and every bad field outlined and named.
+  read(section: Exclude<Section, "halt">): Record<string, number> | null {
+    const specs = FORMS[section];
+    for (const f of specs) el(f.id).classList.remove("invalid");
+    const r = readFields(specs, (id) => el<HTMLInputElement>(id).value, this.decimal);
+    if (r.ok) return r.body;
+    this.refuse(section, r.errors);
+    return null;
+  }
+
+  private refuse(section: Section, errors: FieldError[]): void {
+    for (const e of errors) el(e.id).classList.add("invalid");
+    el(errors[0]!.id).focus();
+    this.say(section, `Nothing sent. ${errors.map((e) => `${e.label}: ${e.reason}`).join("; ")}.`, true);
+  }
+
+  /// Sends a request on behalf of a form: `ok` beside it when it succeeds, else the server's
+  /// reason in an operator's words with the field it names outlined.
+  async act<T>(section: Section, f: () => Promise<T>, ok: string): Promise<T | undefined> {
+    this.say(section, "");
+    try {
+      const r = await f();
+      this.say(section, ok);
+      this.done();
+      return r;
+    } catch (e) {
+      if (e instanceof ApiError) {
+        const spec = section === "halt" ? undefined : FORMS[section].find((s) => s.key === e.field);
+        if (spec) el(spec.id).classList.add("invalid");
+        this.say(section, humanize(e, spec?.label), true);
+        if (e.status === 401) el("token-bar").hidden = false;
+      } else {
+        this.say(section, `The server could not be reached: ${String(e)}`, true);
+      }
+      return undefined;
+    }
+  }
+}

@@ -1,0 +1,142 @@
+// The run history: the table of runs (newest first, "Older runs" pages back), and one past run
+// on display in place of the live view: its plots, its images captioned as the run's, its
+// desired pose and bound, its downloads.
+import { type Api, ApiError } from "./api";
+import { el } from "./dom";
+import { boundLine, humanize, poseLine } from "./forms";
+import type { RunList, RunRecord, TelemetryList, TelemetryMsg } from "./protocol.gen";
+import { poseArray } from "./units";
+
+/// What the history needs of the page.
+export interface HistoryHost {
+  /// The active run's id, if one is running.
+  activeRun(): number | undefined;
+  showLive(): void;
+  /// Replaces the plots with these iterations.
+  plot(t: TelemetryMsg[]): void;
+  setImage(id: string, url: string): void;
+}
+
+export class History {
+  /// The past run on display, or null for the live view.
+  viewing: number | null = null;
+  private nextBefore: number | null = null;
+
+  constructor(
+    private readonly api: Api,
+    private readonly host: HistoryHost,
+  ) {}
+
+  /// The newest runs; `older` pages back through the rest.
+  async load(older = false): Promise<void> {
+    try {
+      const q = older && this.nextBefore !== null ? `&before=${this.nextBefore}` : "";
+      const list = await this.api.get<RunList>(`/api/runs?limit=50${q}`);
+      const body = el("history-body");
+      if (!older) body.innerHTML = "";
+      for (const r of list.runs) body.appendChild(this.row(r));
+      this.nextBefore = list.next_before ?? null;
+      el("btn-older").hidden = this.nextBefore === null;
+      this.markViewed();
+    } catch {
+      /* shown by the state read (401, unreachable) */
+    }
+  }
+
+  private row(r: RunRecord): HTMLTableRowElement {
+    const tr = document.createElement("tr");
+    tr.dataset["run"] = String(r.id);
+    tr.tabIndex = 0;
+    tr.title = `Show run ${r.id} (Enter)`;
+    const cells = [
+      String(r.id),
+      r.state,
+      String(r.iterations),
+      r.method,
+      new Date(r.created_at * 1000).toLocaleString(),
+      r.final_error ? poseLine(poseArray(r.final_error)) : "—",
+    ];
+    for (const c of cells) {
+      const td = document.createElement("td");
+      td.textContent = c;
+      tr.appendChild(td);
+    }
+    tr.addEventListener("click", () => void this.view(r.id));
+    tr.addEventListener("keydown", (e) => {
+      if (e.key === "Enter" || e.key === " ") {
+        e.preventDefault();
+        void this.view(r.id);
+      }
+    });
+    return tr;
+  }
+
+  private markViewed(): void {
+    document.querySelectorAll<HTMLElement>("#history-body tr").forEach((tr) => {
+      const on = this.viewing !== null && tr.dataset["run"] === String(this.viewing);
+      tr.classList.toggle("selected", on);
+      tr.setAttribute("aria-selected", String(on));
+    });
+  }
+
+  /// One run from the history in place of the live view; the view scrolls to it. The active
+  /// run opens the live view.
+  async view(id: number): Promise<void> {
+    if (this.host.activeRun() === id) {
+      this.host.showLive();
+      el("plots").scrollIntoView({ block: "start" });
+      return;
+    }
+    let t: TelemetryList;
+    try {
+      t = await this.api.get<TelemetryList>(`/api/runs/${id}/telemetry.json`);
+    } catch (e) {
+      el("view-title").textContent = `Run ${id} cannot be shown: ${e instanceof ApiError ? humanize(e) : String(e)}`;
+      return;
+    }
+    const run = t.run ?? (await this.api.get<RunRecord>(`/api/runs/${id}`));
+    this.viewing = id;
+    this.host.plot(t.telemetry.filter((m): m is TelemetryMsg & { type: "telemetry" } => m.type === "telemetry"));
+    this.markViewed();
+    el("plots").scrollIntoView({ block: "start" });
+    el("view-title").textContent = `Run ${id} (${run.method}): ${run.state} after ${run.iterations} iterations — ${run.detail ?? ""}`;
+    el("btn-live").hidden = false;
+    el("images-title").textContent = `Images of run ${id}`;
+    el("cap-current").textContent = `initial (run ${id})`;
+    el("cap-desired").textContent = `desired (run ${id})`;
+    // The error image is live only: not shown beside a past run's images.
+    el("fig-error").hidden = true;
+    el("desired-info").textContent = run.desired_pose ? `run ${id}'s, at (${poseLine(poseArray(run.desired_pose))})` : "—";
+    el("bound").textContent = run.precision_bound ? `run ${id}'s: ${boundLine(run.precision_bound)}` : "—";
+    el("run-images").hidden = true;
+    for (const k of ["desired", "initial", "final"] as const) {
+      try {
+        this.host.setImage(k === "initial" ? "img-current" : k === "final" ? "img-final" : "img-desired", await this.api.blobUrl(`/api/runs/${id}/images/${k}.png`));
+        if (k === "final") el("run-images").hidden = false;
+      } catch {
+        /* a run that failed early may lack an image: its figure stays hidden */
+      }
+    }
+    const csv = el<HTMLAnchorElement>("dl-csv");
+    csv.href = await this.api.blobUrl(`/api/runs/${id}/telemetry.csv`);
+    csv.download = `run-${id}-telemetry.csv`;
+    const js = el<HTMLAnchorElement>("dl-json");
+    js.href = await this.api.blobUrl(`/api/runs/${id}/telemetry.json`);
+    js.download = `run-${id}.json`;
+    el("downloads").hidden = false;
+  }
+
+  /// Back to the live view's titles and captions.
+  leave(): void {
+    this.viewing = null;
+    el("view-title").textContent = "Live";
+    el("btn-live").hidden = true;
+    el("downloads").hidden = true;
+    el("run-images").hidden = true;
+    el("images-title").textContent = "Images (live)";
+    el("cap-current").textContent = "current";
+    el("cap-desired").textContent = "desired";
+    el("fig-error").hidden = false;
+    this.markViewed();
+  }
+}
