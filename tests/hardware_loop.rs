@@ -22,7 +22,8 @@ async fn call(app: &axum::Router, method: &str, uri: &str, body: &str) -> (u16, 
     (s, serde_json::from_slice(&b).unwrap_or(Value::Null))
 }
 
-/// Runs seed-fig5 on a lab built from `extra` config; returns the run record.
+/// Runs seed-fig5 on a lab built from `extra` config; returns the run record, with the
+/// state's `controller` (what the stage's controller said of itself) under `"controller"`.
 async fn fig5_run(extra: &str) -> Value {
     let data = common::TempDir::new("hwloop");
     let text = format!("[lab.sensor]\nnoise_sigma = 0.5\nrealtime = false\n[servo]\ndesired_frames = 2\n{extra}");
@@ -40,12 +41,14 @@ async fn fig5_run(extra: &str) -> Value {
         assert!(t.elapsed() < Duration::from_secs(20));
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
+    let controller = call(&app, "GET", "/api/state", "").await.1["controller"].clone();
     let (s, v) = call(&app, "POST", "/api/runs", "{}").await;
     assert_eq!(s, 201, "{v}");
     let id = v["id"].as_i64().unwrap();
     loop {
-        let (_, r) = call(&app, "GET", &format!("/api/runs/{id}"), "").await;
+        let (_, mut r) = call(&app, "GET", &format!("/api/runs/{id}"), "").await;
         if r["state"] != "running" {
+            r["controller"] = controller;
             return r;
         }
         assert!(t.elapsed() < Duration::from_secs(120), "run did not end: {r}");
@@ -69,6 +72,10 @@ async fn a_run_through_the_driver_and_the_emulator_converges_like_the_simulation
             assert!(r["final_error"][k].as_f64().unwrap().abs() < lim, "{k}: {r}");
         }
     }
+    // Through the driver, the state shows the controller's `%info version` and `%info status`.
+    assert!(hw["controller"]["version"][0].as_str().unwrap().starts_with("SmarAct Embedded Controller"), "{hw}");
+    assert_eq!(hw["controller"]["status"][0], serde_json::json!({"name": "Status", "value": "ready"}), "{hw}");
+    assert!(sim["controller"]["version"][0].as_str().unwrap().contains("simulated hexapod"), "{sim}");
     let (a, b) = (hw["iterations"].as_f64().unwrap(), sim["iterations"].as_f64().unwrap());
     assert!(a <= 2.0 * b + 5.0 && b <= 2.0 * a + 5.0, "through the emulator {a} iterations, simulated {b}");
 }
@@ -99,6 +106,7 @@ fn photoservo_emulate_serves_tcp_and_a_pty() {
     let (mut c, path) = spawn_emulate(&["--pty"]);
     let mut s = SerialTransport::open(&path, 115_200).unwrap();
     s.send_line("%info version").unwrap();
+    assert_eq!(s.read_line(Duration::from_secs(1)).unwrap(), "Versions:");
     assert!(s.read_line(Duration::from_secs(1)).unwrap().contains("emulator"));
     c.kill().unwrap();
     c.wait().unwrap();

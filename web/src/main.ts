@@ -305,6 +305,7 @@ class Dashboard {
       this.moveForm.onStage(s.motion, s.moves, s.pose);
       this.showAccess(s.access ?? "open");
       this.showRunHeader(s);
+      this.showController(s.controller);
       const d = s.desired;
       if (this.history.viewing === null) {
         el("desired-info").textContent = d
@@ -325,6 +326,26 @@ class Dashboard {
         this.setConn("unauthorised");
       }
     }
+  }
+
+  /// What the stage's controller says of itself: its first version line and status on one
+  /// line, every version and status line below it, and when they were read.
+  private showController(c: StateResponse["controller"]): void {
+    if (!c) return;
+    const status = c.status.find((l) => l.name === "Status")?.value;
+    el("controller-line").textContent = `${c.version[0] ?? "unknown"}${status ? ` — ${status}` : ""}`;
+    const dl = el("controller-status");
+    dl.replaceChildren();
+    const row = (k: string, v: string): void => {
+      const dt = document.createElement("dt");
+      dt.textContent = k;
+      const dd = document.createElement("dd");
+      dd.textContent = v;
+      dl.append(dt, dd);
+    };
+    c.version.forEach((v, i) => row(i === 0 ? "Version" : "", v));
+    for (const l of c.status) row(l.name, l.value);
+    row("Read at", new Date(c.read_at * 1000).toLocaleTimeString());
   }
 
   /// The header tells the truth after a reload: the active run with its method and iteration,

@@ -8,7 +8,7 @@ use crate::config::Serve;
 use anyhow::Context;
 use photoservo_core::render::Texture;
 use photoservo_hw::sim_camera::{PoseSource, SimScene};
-use photoservo_hw::smarpod::SmarPod;
+use photoservo_hw::smarpod::{SmarPod, Timeouts};
 use photoservo_hw::tracking::TrackingStage;
 use photoservo_hw::transport::{SerialTransport, TcpTransport};
 use photoservo_hw::{Camera, SimCamera, SimStage, Stage};
@@ -18,32 +18,34 @@ use std::time::Duration;
 fn smarpod(cfg: &Serve) -> anyhow::Result<Box<dyn Stage>> {
     let s = &cfg.stage;
     let timeout = Duration::from_millis(s.timeout_ms.unwrap_or(1000));
+    let timeouts = Timeouts { request: timeout, long: Duration::from_secs(s.long_timeout_s.unwrap_or(60)) };
     let limits = cfg.lab.limits;
     let mut stage: Box<dyn Stage> = match s.transport.as_deref().unwrap_or("tcp") {
         "serial" => {
             let port = s.port.as_deref().context("stage.port")?;
             let t =
                 SerialTransport::open(port, s.baud.unwrap_or(115_200)).map_err(|e| anyhow::anyhow!("stage: {e}"))?;
-            Box::new(configure(SmarPod::new(t, timeout, limits), cfg)?)
+            Box::new(configure(SmarPod::new(t, timeouts, limits), cfg)?)
         }
         _ => {
             let addr = s.address.as_deref().unwrap_or("127.0.0.1:2000");
             let t = TcpTransport::connect(addr, timeout).map_err(|e| anyhow::anyhow!("stage: {e}"))?;
-            Box::new(configure(SmarPod::new(t, timeout, limits), cfg)?)
+            Box::new(configure(SmarPod::new(t, timeouts, limits), cfg)?)
         }
     };
     stage.stop().map_err(|e| anyhow::anyhow!("stage: {e}"))?;
     Ok(stage)
 }
 
-/// Pivot, pivot mode and speed from the config; referencing if asked and needed.
+/// The records' start-up sequence (line end, number format, version), then pivot, pivot mode
+/// and speed from the config; referencing if asked and needed.
 fn configure<T: photoservo_hw::transport::LineTransport + 'static>(
     mut d: SmarPod<T>,
     cfg: &Serve,
 ) -> anyhow::Result<SmarPod<T>> {
     let e = |e: photoservo_hw::StageError| anyhow::anyhow!("stage: {e}");
-    let version = d.version().map_err(e)?;
-    eprintln!("photoservo: stage: {version}");
+    let info = d.start().map_err(e)?;
+    eprintln!("photoservo: stage: {}", info.version.join("; "));
     let p = cfg.lab.truth.eye.pivot;
     d.set_pivot_mode(cfg.lab.truth.eye.pivot_mode == photoservo_core::PivotMode::Fixed).map_err(e)?;
     d.set_pivot([p.x, p.y, p.z]).map_err(e)?;
@@ -53,7 +55,6 @@ fn configure<T: photoservo_hw::transport::LineTransport + 'static>(
     if cfg.stage.reference.unwrap_or(true) && !d.is_referenced().map_err(e)? {
         eprintln!("photoservo: stage: referencing");
         d.reference().map_err(e)?;
-        d.wait_settled(Duration::from_secs(120)).map_err(e)?;
     }
     Ok(d)
 }

@@ -30,6 +30,9 @@ enum Command {
         /// Start unreferenced, as after power-up (moves answer !550 until `ref`).
         #[arg(long)]
         unreferenced: bool,
+        /// How long `ref` takes, ms (the controller answers it only when done).
+        #[arg(long, value_name = "MS", default_value_t = 200)]
+        reference_ms: u64,
     },
     /// Print the TypeScript declarations of the wire protocol (web/src/protocol.gen.ts).
     #[command(hide = true)]
@@ -105,7 +108,9 @@ fn main() -> ExitCode {
         }
         Some(Command::Serve { config, listen, static_dir, data_dir }) => serve(config, listen, static_dir, data_dir),
         None => serve(None, None, None, None),
-        Some(Command::Emulate { tcp, pty, speed_mm_s, unreferenced }) => emulate(tcp, pty, speed_mm_s, unreferenced),
+        Some(Command::Emulate { tcp, pty, speed_mm_s, unreferenced, reference_ms }) => {
+            emulate(tcp, pty, speed_mm_s, unreferenced, reference_ms)
+        }
         Some(Command::ProtocolTs) => {
             print!("{}", photoservo::server::protocol::typescript());
             Ok(())
@@ -220,14 +225,22 @@ fn serve(
     rt.block_on(photoservo::server::serve(cfg, stage, camera, static_dir))
 }
 
-fn emulate(tcp: Option<String>, pty: bool, speed_mm_s: f64, unreferenced: bool) -> anyhow::Result<()> {
+fn emulate(
+    tcp: Option<String>,
+    pty: bool,
+    speed_mm_s: f64,
+    unreferenced: bool,
+    reference_ms: u64,
+) -> anyhow::Result<()> {
     use photoservo_hw::emulator::Emulator;
     use std::sync::{Arc, Mutex};
     if !(speed_mm_s.is_finite() && speed_mm_s >= 0.0) {
         bail!("--speed-mm-s must be a number >= 0");
     }
-    let emu =
-        Arc::new(Mutex::new(Emulator::new(photoservo_hw::TravelLimits::table1(), speed_mm_s * 1e-3, !unreferenced)));
+    let ref_time = std::time::Duration::from_millis(reference_ms);
+    let emu = Emulator::new(photoservo_hw::TravelLimits::table1(), speed_mm_s * 1e-3, !unreferenced)
+        .with_durations(ref_time, ref_time / 2);
+    let emu = Arc::new(Mutex::new(emu));
     if pty {
         let path = photoservo_hw::emulator::serve_pty(emu)?;
         println!("photoservo: SmarPod emulator on {path}");

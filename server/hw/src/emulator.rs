@@ -1,13 +1,24 @@
-//! An emulator of the SmarPod controller's ASCII protocol (see [`crate::smarpod`]), with the
-//! seed's Table I travel, a finite speed (`mst?` reports 2 for distance / speed seconds), a
-//! referencing state, and the real controller's refusals (`!550` not referenced, `!551`
-//! unreachable, `!515` busy). It is a tool for labs without the hardware (`photoservo emulate`)
-//! and what the driver's tests run against, over TCP or a pseudo-terminal.
+//! An emulator of the SmarPod controller's ASCII protocol, written from the public records of
+//! the real one (the EPICS drivers `klauer/smarpod` and `NSLS2/SmarPod`, the C library's
+//! `SmarPod.h`), not from our driver: the seed's Table I travel, a finite speed (`mst?` reports
+//! 2 for distance / speed seconds), and the records' replies:
+//! - line ends: LF until `%set lineend-format 0` sets CR LF (what the real controller uses
+//!   before that is not on record; a driver must take both); `%set number-format 0` → `!0`;
+//! - `%info version` → `Versions:` and three indented lines; `%info status` → ten lines
+//!   (`Status: ready`, `System Time`, `Temperature`, `CPU Load`, `Network IO`, `IP address`,
+//!   `Connected network client`, `Serial IO`, `Low-Level`, then an empty line); `%info units`
+//!   → two; `%echo text` → text; `%unit?` → 0;
+//! - `ref` and `cal` answer `!0` only when done, after a configurable time (the requests
+//!   behind them on the same line wait, as on a controller that handles one at a time);
+//! - lengths with the `m` suffix are millimetres, bare numbers metres; `pos?` answers metres;
+//! - the C library's codes: `!550` not referenced, `!551` unreachable, `!515` busy, `!514`
+//!   stopped (a `ref` ended by `stop` from another connection), `!2`… for bad parameters.
 //!
-//! For fault tests it also takes `%inject N` (the next `mov` answers `!N`) and `%mute S` (answer
-//! nothing for S seconds).
+//! It is a tool for labs without the hardware (`photoservo emulate`) and what the driver's
+//! tests run against, over TCP or a pseudo-terminal. For fault tests it also takes `%inject N`
+//! (the next `mov` answers `!N`) and `%mute S` (answer nothing for S seconds).
 
-use crate::smarpod::{error_text, format_pose};
+use crate::smarpod::{error_text, parse_length};
 use crate::stage::{LinearMove, TravelLimits};
 use crate::transport::LineReader;
 use photoservo_core::Pose;
@@ -26,16 +37,38 @@ pub struct Emulator {
     referenced: bool,
     referencing_until: Option<Instant>,
     calibrating_until: Option<Instant>,
+    calibrated: bool,
     pivot: [f64; 3],
     pivot_fixed: bool,
     motion: LinearMove,
     inject: Option<i32>,
     muted_until: Option<Instant>,
+    referencing: Duration,
+    calibrating: Duration,
+    /// CR LF after `%set lineend-format 0`; LF before.
+    crlf: bool,
+    /// Bytes in and out, as `%info status` reports them.
+    bytes_in: u64,
+    bytes_out: u64,
+    started: Instant,
 }
 
-/// How long referencing and calibrating take.
-const REFERENCING: Duration = Duration::from_millis(200);
-const CALIBRATING: Duration = Duration::from_millis(100);
+/// What a request gets: its reply lines, written once `after` (a long operation) has passed.
+#[derive(Debug, PartialEq)]
+pub struct Answer {
+    pub lines: Vec<String>,
+    /// `ref`/`cal`: the reply waits for the operation; [`Emulator::finish`] then says how it ended.
+    pub after: Option<Instant>,
+}
+
+impl Answer {
+    fn line(l: impl Into<String>) -> Self {
+        Answer { lines: vec![l.into()], after: None }
+    }
+    fn none() -> Self {
+        Answer { lines: vec![], after: None }
+    }
+}
 
 impl Emulator {
     pub fn new(limits: TravelLimits, speed_m_s: f64, referenced: bool) -> Self {
@@ -46,11 +79,41 @@ impl Emulator {
             referenced,
             referencing_until: None,
             calibrating_until: None,
+            calibrated: true,
             pivot: [0.0; 3],
             pivot_fixed: false,
             motion: LinearMove::hold(Pose::ZERO),
             inject: None,
             muted_until: None,
+            referencing: Duration::from_millis(200),
+            calibrating: Duration::from_millis(100),
+            crlf: false,
+            bytes_in: 0,
+            bytes_out: 0,
+            started: Instant::now(),
+        }
+    }
+
+    /// How long `ref` and `cal` take (200 ms and 100 ms unless set).
+    pub fn with_durations(mut self, referencing: Duration, calibrating: Duration) -> Self {
+        self.referencing = referencing;
+        self.calibrating = calibrating;
+        self
+    }
+
+    /// The line end of the replies now.
+    pub fn line_end(&self) -> &'static str {
+        if self.crlf { "\r\n" } else { "\n" }
+    }
+
+    /// How a long operation ended, once its time has passed: `!0`, or `!514` when a `stop`
+    /// (from another connection) ended it first.
+    pub fn finish(&mut self, was: &str) -> String {
+        let _ = self.busy_state();
+        match was {
+            "ref" if self.referenced => "!0".into(),
+            "cal" if self.calibrated => "!0".into(),
+            _ => "!514".into(),
         }
     }
 
@@ -77,6 +140,7 @@ impl Emulator {
                 return Some(3);
             }
             self.calibrating_until = None;
+            self.calibrated = true;
         }
         None
     }
@@ -85,13 +149,37 @@ impl Emulator {
         self.limits.check(q).is_ok()
     }
 
+    /// Six numbers: three lengths (`m` suffix: millimetres; bare: metres), three angles in degrees.
     fn six(args: &[&str]) -> Option<Pose> {
         if args.len() != 6 {
             return None;
         }
-        let v: Vec<f64> =
-            args.iter().map(|a| a.parse::<f64>().ok().filter(|x| x.is_finite())).collect::<Option<_>>()?;
-        Some(Pose { x: v[0], y: v[1], z: v[2], rx: v[3].to_radians(), ry: v[4].to_radians(), rz: v[5].to_radians() })
+        let t: Vec<f64> = args[..3].iter().map(|a| parse_length(a)).collect::<Option<_>>()?;
+        let r: Vec<f64> =
+            args[3..].iter().map(|a| a.parse::<f64>().ok().filter(|x| x.is_finite())).collect::<Option<_>>()?;
+        Some(Pose { x: t[0], y: t[1], z: t[2], rx: r[0].to_radians(), ry: r[1].to_radians(), rz: r[2].to_radians() })
+    }
+
+    /// `pos?`: metres and degrees, numbers in the automatic format.
+    fn format_pose(q: &Pose) -> String {
+        let a = q.to_array();
+        format!("{} {} {} {} {} {}", a[0], a[1], a[2], a[3].to_degrees(), a[4].to_degrees(), a[5].to_degrees())
+    }
+
+    fn status_lines(&self) -> Vec<String> {
+        let up = self.started.elapsed().as_secs();
+        vec![
+            "Status: ready".into(),
+            format!("System Time: {}d:{}h:{}s", up / 86_400, (up % 86_400) / 3600, up % 3600),
+            "Temperature: 41.00".into(),
+            "CPU Load: 0.00".into(),
+            format!("Network IO: ok ({} bytes read, {} bytes written, 1 connections)", self.bytes_in, self.bytes_out),
+            "IP address: 127.0.0.1".into(),
+            "Connected network client: 127.0.0.1".into(),
+            "Serial IO: ok (0 bytes read, 0 bytes written)".into(),
+            "Low-Level: 0".into(),
+            String::new(),
+        ]
     }
 
     fn move_duration(&self, from: &Pose, to: &Pose) -> Duration {
@@ -115,18 +203,59 @@ impl Emulator {
         }
     }
 
-    /// Handles one request line; returns the reply line (without its line ending).
-    pub fn handle(&mut self, line: &str) -> String {
+    /// Handles one request line; returns its reply lines (without their line ends). An empty
+    /// line gets no reply.
+    pub fn handle(&mut self, line: &str) -> Answer {
+        self.bytes_in += line.len() as u64 + 2;
+        let a = self.reply(line);
+        self.bytes_out += a.lines.iter().map(|l| l.len() as u64 + 2).sum::<u64>();
+        a
+    }
+
+    fn reply(&mut self, line: &str) -> Answer {
         let mut parts = line.split_whitespace();
-        let Some(cmd) = parts.next() else { return "!1".into() };
+        let Some(cmd) = parts.next() else { return Answer::none() };
         let args: Vec<&str> = parts.collect();
+        if cmd == "%echo" {
+            return Answer::line(line.trim_start().strip_prefix("%echo").unwrap_or("").trim());
+        }
+        match (cmd, args.as_slice()) {
+            ("ref", []) => {
+                self.referenced = false;
+                let until = Instant::now() + self.referencing;
+                self.referencing_until = Some(until);
+                Answer { lines: vec![], after: Some(until) }
+            }
+            ("cal", []) => {
+                self.calibrated = false;
+                let until = Instant::now() + self.calibrating;
+                self.calibrating_until = Some(until);
+                Answer { lines: vec![], after: Some(until) }
+            }
+            ("%info", ["version"]) => Answer {
+                lines: vec![
+                    "Versions:".into(),
+                    format!("  SmarAct Embedded Controller 1.1.1 photoservo emulator {}", env!("CARGO_PKG_VERSION")),
+                    "  MCS library".into(),
+                    "  SmarPod library: 1.4.9".into(),
+                ],
+                after: None,
+            },
+            ("%info", ["status"]) => Answer { lines: self.status_lines(), after: None },
+            ("%info", ["units"]) => Answer {
+                lines: vec!["units:".into(), "  u0: smarpod #0: model 10001, mcs #0 (id 3155076337) (active)".into()],
+                after: None,
+            },
+            _ => Answer::line(self.one_line(cmd, &args)),
+        }
+    }
+
+    /// The requests answered by one line.
+    fn one_line(&mut self, cmd: &str, args: &[&str]) -> String {
         let state = self.busy_state();
         let ok = "!0".to_string();
-        match (cmd, args.as_slice()) {
-            ("pos?", []) => {
-                let q = self.now_pose().0;
-                format_pose(&q)
-            }
+        match (cmd, args) {
+            ("pos?", []) => Self::format_pose(&self.now_pose().0),
             ("mov", a) => {
                 let Some(q) = Self::six(a) else { return "!2".into() };
                 if let Some(c) = self.inject.take() {
@@ -163,22 +292,13 @@ impl Emulator {
                 self.calibrating_until = None;
                 ok
             }
-            ("ref", []) => {
-                self.referenced = false;
-                self.referencing_until = Some(Instant::now() + REFERENCING);
-                ok
-            }
             ("ref?", []) => if self.referenced { "1" } else { "0" }.into(),
-            ("cal", []) => {
-                self.calibrating_until = Some(Instant::now() + CALIBRATING);
-                ok
-            }
             ("rea?", a) => match Self::six(a) {
                 Some(q) => if self.in_travel(&q) { "1" } else { "0" }.into(),
                 None => "!2".into(),
             },
             ("piv", a) if a.len() == 3 => {
-                let v: Option<Vec<f64>> = a.iter().map(|x| x.parse::<f64>().ok().filter(|f| f.is_finite())).collect();
+                let v: Option<Vec<f64>> = a.iter().map(|x| parse_length(x)).collect();
                 match v {
                     Some(_) if self.now_pose().1 => "!515".into(),
                     Some(v) => {
@@ -188,7 +308,7 @@ impl Emulator {
                     None => "!2".into(),
                 }
             }
-            ("piv?", []) => format!("{:.10} {:.10} {:.10}", self.pivot[0], self.pivot[1], self.pivot[2]),
+            ("piv?", []) => format!("{} {} {}", self.pivot[0], self.pivot[1], self.pivot[2]),
             ("pvm", [m]) => match *m {
                 "0" => {
                     self.pivot_fixed = false;
@@ -208,7 +328,7 @@ impl Emulator {
                 }
                 _ => "!2".into(),
             },
-            ("vel?", []) => format!("{:.9}", self.speed_m_s),
+            ("vel?", []) => format!("{}", self.speed_m_s),
             ("acc", [a]) => match a.parse::<f64>() {
                 Ok(a) if a.is_finite() && a >= 0.0 => {
                     self.acc_m_s2 = a;
@@ -216,12 +336,21 @@ impl Emulator {
                 }
                 _ => "!2".into(),
             },
-            ("acc?", []) => format!("{:.9}", self.acc_m_s2),
+            ("acc?", []) => format!("{}", self.acc_m_s2),
             ("%code?", [n]) => match n.parse::<i32>() {
                 Ok(c) => error_text(c).into(),
                 Err(_) => "!2".into(),
             },
-            ("%info", ["version"]) => format!("photoservo SmarPod emulator {}", env!("CARGO_PKG_VERSION")),
+            ("%set", ["lineend-format", "0"]) => {
+                self.crlf = true;
+                ok
+            }
+            ("%set", ["lineend-format", _]) => "!4".into(),
+            ("%set", ["number-format", "0"]) => ok,
+            ("%set", ["number-format", _]) => "!4".into(),
+            ("%unit?", []) => "0".into(),
+            ("%unit", ["0"]) => ok,
+            ("%unit", [_]) => "!506".into(),
             ("%inject", [n]) => match n.parse::<i32>() {
                 Ok(c) => {
                     self.inject = Some(c);
@@ -241,20 +370,27 @@ impl Emulator {
     }
 }
 
-/// Serves one byte stream (a TCP connection or a pseudo-terminal master) until it closes.
+/// Serves one byte stream (a TCP connection or a pseudo-terminal master) until it closes. A
+/// long operation's reply is written when it is done; the lines behind it wait.
 pub fn serve_stream<S: Read + Write>(emu: &Arc<Mutex<Emulator>>, stream: &mut S) {
     let mut reader = LineReader::default();
     let mut chunk = [0u8; 512];
     loop {
         while let Some(line) = reader.take_line() {
-            let reply = {
+            let (answer, end) = {
                 let mut e = emu.lock().expect("emulator lock");
                 if !e.answering() {
                     continue;
                 }
-                e.handle(&line)
+                (e.handle(&line), e.line_end())
             };
-            if stream.write_all(format!("{reply}\r\n").as_bytes()).and_then(|_| stream.flush()).is_err() {
+            let mut lines = answer.lines;
+            if let Some(t) = answer.after {
+                std::thread::sleep(t.saturating_duration_since(Instant::now()));
+                lines.push(emu.lock().expect("emulator lock").finish(line.trim()));
+            }
+            let out: String = lines.iter().map(|l| format!("{l}{end}")).collect();
+            if stream.write_all(out.as_bytes()).and_then(|_| stream.flush()).is_err() {
                 return;
             }
         }

@@ -115,6 +115,9 @@ impl<S: Stage> Stage for Guarded<S> {
     fn halt_handle(&self) -> Arc<dyn Halt> {
         self.inner.halt_handle()
     }
+    fn controller(&mut self) -> Result<Option<crate::stage::ControllerInfo>, StageError> {
+        self.inner.controller()
+    }
     /// A halt ends the wait at once.
     fn wait_settled(&mut self, timeout: Duration) -> Result<(), StageError> {
         let guard = self.guard.clone();

@@ -13,8 +13,10 @@
 //! - [`texture`]: specimen textures, procedural (seeded, multi-scale) or from an image file.
 //! - [`rng`]: a small seeded generator and Gaussian sampler for the simulated sensor.
 //! - [`transport`]: line transports (TCP, serial) for controllers that speak ASCII.
-//! - [`smarpod`]: the SmarAct SmarPod driver (ASCII command set) implementing [`Stage`].
-//! - [`emulator`]: an emulator of that controller (TCP or a pseudo-terminal).
+//! - [`smarpod`]: the SmarAct SmarPod driver (ASCII command set, as the public records show it)
+//!   implementing [`Stage`].
+//! - [`emulator`]: an emulator of that controller from the same records (TCP or a
+//!   pseudo-terminal).
 //! - [`halt`]: the halt latch, and stage and camera wrappers that end any operation once the
 //!   operator halts, from any thread.
 //! - [`tracking`]: a stage wrapper that shares the pose it reads back, so that the simulated
@@ -41,4 +43,4 @@ pub mod v4l_camera;
 pub use camera::{Camera, CameraError};
 pub use sim_camera::{Drift, SensorModel, SimCamera, SimScene};
 pub use sim_stage::{SimStage, SimStageHandle, StageSpeed};
-pub use stage::{MotionState, Stage, StageError, TravelLimits};
+pub use stage::{ControllerInfo, MotionState, Stage, StageError, StatusLine, TravelLimits};

@@ -108,6 +108,20 @@ impl Stage for SimStage {
     fn halt_handle(&self) -> Arc<dyn Halt> {
         Arc::new(SimHalt { motion: self.motion.clone(), limits: self.limits })
     }
+    /// The simulated hexapod says what it is, as a controller says its version and status.
+    fn controller(&mut self) -> Result<Option<crate::stage::ControllerInfo>, StageError> {
+        use crate::stage::{ControllerInfo, StatusLine};
+        let line = |name: &str, value: String| StatusLine { name: name.into(), value };
+        let moving = self.motion.lock().expect("sim stage lock").at(Instant::now()).1;
+        Ok(Some(ControllerInfo {
+            version: vec![format!("photoservo simulated hexapod {}", env!("CARGO_PKG_VERSION"))],
+            status: vec![
+                line("Status", "ready".into()),
+                line("Model", "the seed's Table I: SmarPod 70.42-S-HV travel, 1 nm and 1 µrad resolution".into()),
+                line("Motion", if moving { "moving" } else { "stopped" }.into()),
+            ],
+        }))
+    }
     fn wait_settled(&mut self, timeout: Duration) -> Result<(), StageError> {
         let start = Instant::now();
         loop {

@@ -109,6 +109,21 @@ impl LinearMove {
     }
 }
 
+/// One `Name: value` line of what a controller says of its state (the SmarPod's `%info status`).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct StatusLine {
+    pub name: String,
+    pub value: String,
+}
+
+/// What a stage's controller says of itself: its version lines (the SmarPod's `%info version`
+/// under `Versions:`) and its status lines, in order.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct ControllerInfo {
+    pub version: Vec<String>,
+    pub status: Vec<StatusLine>,
+}
+
 /// Stops a stage from any thread, while the stage's owner may be in the middle of a call on it
 /// (waiting for a reply, a settle, a camera). Obtained once from [`Stage::halt_handle`].
 pub trait Halt: Send + Sync {
@@ -132,6 +147,10 @@ pub trait Stage: Send {
     /// Polls until the stage no longer moves, at most `timeout`.
     fn wait_settled(&mut self, timeout: Duration) -> Result<(), StageError> {
         poll_settled(self, timeout, || None)
+    }
+    /// What the controller says of itself now (version, status), if it says anything.
+    fn controller(&mut self) -> Result<Option<ControllerInfo>, StageError> {
+        Ok(None)
     }
 }
 
@@ -179,5 +198,8 @@ impl<S: Stage + ?Sized> Stage for Box<S> {
     }
     fn wait_settled(&mut self, timeout: Duration) -> Result<(), StageError> {
         (**self).wait_settled(timeout)
+    }
+    fn controller(&mut self) -> Result<Option<ControllerInfo>, StageError> {
+        (**self).controller()
     }
 }

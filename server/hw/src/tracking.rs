@@ -57,4 +57,7 @@ impl<S: Stage> Stage for TrackingStage<S> {
     fn halt_handle(&self) -> Arc<dyn Halt> {
         self.inner.halt_handle()
     }
+    fn controller(&mut self) -> Result<Option<crate::stage::ControllerInfo>, StageError> {
+        self.inner.controller()
+    }
 }

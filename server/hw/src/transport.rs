@@ -1,7 +1,10 @@
-//! Line transports: a request goes out as one line, replies come back as lines ending in LF or
-//! CRLF. Implemented over TCP and over a serial port (`serialport`, without libudev), both on
-//! the same [`LineReader`], which copes with partial lines, CRLF or LF, and bytes that are not
-//! UTF-8 (replaced, so the parser sees garbage rather than an I/O error).
+//! Line transports: a request goes out as one line ending in CR LF (the SmarPod's line end, as
+//! the EPICS driver `klauer/smarpod` sets it); replies come back as lines ending in CR LF, LF or
+//! CR alone (a controller's line end before the client has set it is not on record). Implemented
+//! over TCP and over a serial port (`serialport`, without libudev), both on the same
+//! [`LineReader`], which copes with partial lines, any of those line ends (a CR LF split between
+//! two reads is one line end), and bytes that are not UTF-8 (replaced, so the parser sees
+//! garbage rather than an I/O error).
 
 use std::io::{ErrorKind, Read, Write};
 use std::net::{TcpStream, ToSocketAddrs};
@@ -26,10 +29,12 @@ pub trait LineTransport: Send {
     fn discard_input(&mut self);
 }
 
-/// Splits a byte stream into lines.
+/// Splits a byte stream into lines at CR LF, LF or CR.
 #[derive(Default, Debug)]
 pub struct LineReader {
     buf: Vec<u8>,
+    /// The last line ended in a CR at the end of the buffer: a LF that comes next is its pair.
+    after_cr: bool,
 }
 
 pub const MAX_LINE: usize = 4096;
@@ -37,11 +42,22 @@ pub const MAX_LINE: usize = 4096;
 impl LineReader {
     /// A complete line from what is buffered, if there is one.
     pub fn take_line(&mut self) -> Option<String> {
-        let nl = self.buf.iter().position(|&b| b == b'\n')?;
-        let mut line: Vec<u8> = self.buf.drain(..=nl).collect();
-        line.pop();
-        if line.last() == Some(&b'\r') {
-            line.pop();
+        if self.after_cr && !self.buf.is_empty() {
+            self.after_cr = false;
+            if self.buf[0] == b'\n' {
+                self.buf.remove(0);
+            }
+        }
+        let end = self.buf.iter().position(|&b| b == b'\n' || b == b'\r')?;
+        let mut line: Vec<u8> = self.buf.drain(..=end).collect();
+        if line.pop() == Some(b'\r') {
+            match self.buf.first() {
+                Some(b'\n') => {
+                    self.buf.remove(0);
+                }
+                Some(_) => {}
+                None => self.after_cr = true,
+            }
         }
         Some(String::from_utf8_lossy(&line).into_owned())
     }
@@ -52,6 +68,7 @@ impl LineReader {
 
     pub fn clear(&mut self) {
         self.buf.clear();
+        self.after_cr = false;
     }
 
     /// Reads from `src` (whose own read timeout is short) until a line is complete.
@@ -127,7 +144,7 @@ impl TcpTransport {
 impl LineTransport for TcpTransport {
     fn send_line(&mut self, line: &str) -> Result<(), TransportError> {
         let mut b = line.as_bytes().to_vec();
-        b.push(b'\n');
+        b.extend_from_slice(b"\r\n");
         let r = self.stream().and_then(|s| s.write_all(&b).map_err(|e| TransportError::Disconnected(e.to_string())));
         self.broken(r)
     }
@@ -175,7 +192,7 @@ impl SerialTransport {
 impl LineTransport for SerialTransport {
     fn send_line(&mut self, line: &str) -> Result<(), TransportError> {
         let mut b = line.as_bytes().to_vec();
-        b.push(b'\n');
+        b.extend_from_slice(b"\r\n");
         self.port.write_all(&b).map_err(|e| TransportError::Disconnected(e.to_string()))?;
         self.port.flush().map_err(|e| TransportError::Disconnected(e.to_string()))
     }

@@ -5,7 +5,7 @@
 
 use photoservo_core::Pose;
 use photoservo_hw::emulator::{Emulator, serve_stream, serve_tcp};
-use photoservo_hw::smarpod::{SmarPod, parse_reply};
+use photoservo_hw::smarpod::{SmarPod, Timeouts, parse_reply};
 use photoservo_hw::transport::{LineReader, SerialTransport, TcpTransport};
 use photoservo_hw::{MotionState, Stage, StageError, TravelLimits};
 use proptest::prelude::*;
@@ -25,19 +25,11 @@ fn emulator_tcp(speed: f64, referenced: bool) -> String {
 }
 
 fn driver(addr: &str) -> SmarPod<TcpTransport> {
-    SmarPod::new(TcpTransport::connect(addr, T).unwrap(), T, TravelLimits::table1())
+    SmarPod::new(TcpTransport::connect(addr, T).unwrap(), Timeouts::new(T), TravelLimits::table1())
 }
 
 fn fig5() -> Pose {
     Pose::from_um_deg([500.0, 500.0, -1000.0, 2.0, -2.0, -2.0])
-}
-
-fn wait_state(d: &mut SmarPod<TcpTransport>, not: MotionState) {
-    let t = Instant::now();
-    while d.motion().unwrap() == not {
-        assert!(t.elapsed() < Duration::from_secs(5), "still {not:?}");
-        std::thread::sleep(Duration::from_millis(5));
-    }
 }
 
 /// Every command of the set, through the driver, over TCP.
@@ -45,12 +37,24 @@ fn wait_state(d: &mut SmarPod<TcpTransport>, not: MotionState) {
 fn every_command_over_tcp() {
     let addr = emulator_tcp(0.005, false);
     let mut d = driver(&addr);
-    assert!(d.version().unwrap().contains("emulator"));
+    let info = d.start().unwrap();
+    assert_eq!(info.version.len(), 3, "{info:?}");
+    assert!(info.version[0].starts_with("SmarAct Embedded Controller") && info.version[0].contains("emulator"));
+    assert_eq!(info.status[0].name, "Status");
+    assert_eq!(info.status[0].value, "ready");
+    assert_eq!(info.status.len(), 9, "{info:?}");
     assert!(!d.is_referenced().unwrap());
     assert_eq!(d.move_to(&fig5()), Err(StageError::NotReferenced), "!550 before referencing");
+    // `ref` answers when done; another connection sees the controller referencing meanwhile.
+    let mut other = driver(&addr);
+    let t = Instant::now();
+    let watcher = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(50));
+        other.motion()
+    });
     d.reference().unwrap();
-    assert_eq!(d.motion().unwrap(), MotionState::Referencing);
-    wait_state(&mut d, MotionState::Referencing);
+    assert!(t.elapsed() >= Duration::from_millis(200), "answered after the referencing, {:?}", t.elapsed());
+    assert_eq!(watcher.join().unwrap().unwrap(), MotionState::Referencing);
     assert!(d.is_referenced().unwrap());
 
     // A move takes distance / speed: moving, then at the target to the controller's precision.
@@ -86,10 +90,14 @@ fn every_command_over_tcp() {
     d.set_acceleration(0.05).unwrap();
     assert!((d.acceleration().unwrap() - 0.05).abs() < 1e-12);
     assert_eq!(d.code_text(551).unwrap(), "pose unreachable");
+    let mut other = driver(&addr);
+    let mover = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(30));
+        other.move_to(&Pose::ZERO)
+    });
     d.calibrate().unwrap();
-    assert_eq!(d.motion().unwrap(), MotionState::Calibrating);
-    assert!(matches!(d.move_to(&Pose::ZERO), Err(StageError::Controller { code: 515, .. })), "busy while calibrating");
-    wait_state(&mut d, MotionState::Calibrating);
+    assert!(matches!(mover.join().unwrap(), Err(StageError::Controller { code: 515, .. })), "busy while calibrating");
+    assert_eq!(d.motion().unwrap(), MotionState::Stopped);
 }
 
 /// The controller's refusals become typed errors.
@@ -118,8 +126,8 @@ fn over_a_pseudo_terminal() {
     master.set_timeout(Duration::from_millis(20)).unwrap();
     let emu = Arc::new(Mutex::new(Emulator::new(TravelLimits::table1(), 0.0, true)));
     std::thread::spawn(move || serve_stream(&emu, &mut master));
-    let mut d = SmarPod::new(SerialTransport::from_port(Box::new(slave)), T, TravelLimits::table1());
-    assert!(d.version().unwrap().contains("emulator"));
+    let mut d = SmarPod::new(SerialTransport::from_port(Box::new(slave)), Timeouts::new(T), TravelLimits::table1());
+    assert!(d.start().unwrap().version[0].contains("emulator"));
     d.move_to(&fig5()).unwrap();
     d.wait_settled(Duration::from_secs(2)).unwrap();
     assert!((d.pose().unwrap().rz - fig5().rz).abs() < 1e-9);
@@ -213,11 +221,12 @@ proptest! {
         let _ = parse_reply(&String::from_utf8_lossy(&bytes));
     }
 
-    /// However a stream is cut, the line reader gives back exactly its lines.
+    /// However a stream is cut, and whichever line end each line has (CR LF, LF, CR alone: a
+    /// controller's line end before it is set is not on record), the line reader gives back
+    /// exactly its lines; a CR LF split between two reads is one line end.
     #[test]
-    fn line_reader_reassembles_any_chunking(lines in proptest::collection::vec("[ -~]{0,40}", 0..8), cuts in proptest::collection::vec(1usize..16, 0..40), crlf in any::<bool>()) {
-        let sep = if crlf { "\r\n" } else { "\n" };
-        let stream: String = lines.iter().map(|l| format!("{l}{sep}")).collect();
+    fn line_reader_reassembles_any_chunking(lines in proptest::collection::vec(("[ -~]{0,40}", 0usize..3), 0..8), cuts in proptest::collection::vec(1usize..16, 0..40)) {
+        let stream: String = lines.iter().map(|(l, e)| format!("{l}{}", ["\r\n", "\n", "\r"][*e])).collect();
         let bytes = stream.as_bytes();
         let mut r = LineReader::default();
         let mut got = Vec::new();
@@ -232,7 +241,17 @@ proptest! {
                 got.push(l);
             }
         }
-        let want: Vec<String> = lines.iter().map(|l| if crlf { l.clone() } else { l.strip_suffix('\r').unwrap_or(l).to_string() }).collect();
+        // A CR alone followed by an empty LF-ended line reads as one CR LF: the one case where
+        // the stream itself is ambiguous.
+        let mut want: Vec<String> = Vec::new();
+        let mut i = 0;
+        while i < lines.len() {
+            want.push(lines[i].0.clone());
+            if lines[i].1 == 2 && i + 1 < lines.len() && lines[i + 1].0.is_empty() && lines[i + 1].1 == 1 {
+                i += 1;
+            }
+            i += 1;
+        }
         prop_assert_eq!(got, want);
     }
 }
@@ -261,4 +280,62 @@ fn the_halt_handle_stops_a_move_from_another_thread() {
     assert!(x > 0.0 && x < 2e-3, "stopped on the way: x = {x} m");
     std::thread::sleep(Duration::from_millis(200));
     assert_eq!(d.pose().unwrap().x, x, "and stays there");
+}
+
+/// The emulator answers the records' requests as the records show the controller answering
+/// (`klauer/smarpod`'s `devSmarPod.proto` and the transcripts in its comments), byte for byte
+/// where the records are: `!0` to the start-up settings, CR LF once set, `%info version`'s four
+/// lines and `%info status`'s ten, the record's `mov 0.5m 0.5m -1m 2 -2 -2` read in
+/// millimetres, `pos?` in metres, `%echo` echoed.
+#[test]
+fn the_emulator_answers_as_the_records_show() {
+    let addr = emulator_tcp(0.0, true);
+    let mut s = std::net::TcpStream::connect(&addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_millis(300))).unwrap();
+    let mut ask = |req: &str, lines: usize| -> String {
+        s.write_all(format!("{req}\r\n").as_bytes()).unwrap();
+        let mut got = Vec::new();
+        let mut b = [0u8; 1];
+        while got.iter().filter(|&&c| c == b'\n').count() < lines {
+            match s.read(&mut b) {
+                Ok(1) => got.push(b[0]),
+                _ => break,
+            }
+        }
+        String::from_utf8(got).unwrap()
+    };
+    assert_eq!(ask("%set lineend-format 0", 1), "!0\r\n");
+    assert_eq!(ask("%set number-format 0", 1), "!0\r\n");
+    let v = ask("%info version", 4);
+    let v: Vec<&str> = v.split("\r\n").collect();
+    assert_eq!(v[0], "Versions:");
+    assert!(v[1].starts_with("  SmarAct Embedded Controller "), "{v:?}");
+    assert!(v[2].starts_with("  MCS library"), "{v:?}");
+    assert!(v[3].starts_with("  SmarPod library: "), "{v:?}");
+    let st = ask("%info status", 10);
+    let names: Vec<&str> = st.split("\r\n").take(9).map(|l| l.split(':').next().unwrap()).collect();
+    assert_eq!(
+        names,
+        [
+            "Status",
+            "System Time",
+            "Temperature",
+            "CPU Load",
+            "Network IO",
+            "IP address",
+            "Connected network client",
+            "Serial IO",
+            "Low-Level"
+        ]
+    );
+    assert!(st.ends_with("Low-Level: 0\r\n\r\n"), "{st:?}");
+    let u = ask("%info units", 2);
+    assert!(u.starts_with("units:\r\n  u0: smarpod #0"), "{u:?}");
+    assert_eq!(ask("%echo (Reference response)", 1), "(Reference response)\r\n");
+    assert_eq!(ask("mov 0.5m 0.5m -1m 2 -2 -2", 1), "!0\r\n");
+    let p: Vec<f64> = ask("pos?", 1).split_whitespace().map(|x| x.parse().unwrap()).collect();
+    assert_eq!(p, [0.0005, 0.0005, -0.001, 2.0, -2.0, -2.0]);
+    assert_eq!(ask("mov 0.0005 0.0005 -0.001 2 -2 -2", 1), "!0\r\n", "bare numbers are metres");
+    assert_eq!(ask("mov 7m 0 0 0 0 0", 1), "!551\r\n");
+    assert_eq!(ask("%unit?", 1), "0\r\n");
 }

@@ -174,6 +174,7 @@ pub const NOISE: &[Range] = &[NOISE_FRAMES];
 /// Server and lab config (files the operator writes; ranges bound waits and sizes).
 pub const SETTLE_TIMEOUT_S: Range = Range::above("settle_timeout_s", 0.0, 600.0);
 pub const DEVICE_TIMEOUT_MS: Range = Range::int("timeout_ms", 1, 60_000);
+pub const LONG_TIMEOUT_S: Range = Range::int("long_timeout_s", 1, 3600);
 pub const FPS: Range = Range::real("fps", 0.1, 1000.0);
 pub const DRIFT_PERIOD_S: Range = Range::above("drift_period_s", 0.0, 1e6);
 pub const IMAGE_RATE_HZ: Range = Range::above("image_rate_hz", 0.0, 60.0);

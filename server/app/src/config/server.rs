@@ -60,6 +60,8 @@ pub struct StageDevice {
     pub baud: Option<u32>,
     /// Per-request timeout, ms (1000).
     pub timeout_ms: Option<u64>,
+    /// How long `ref` and `cal` may take, s (60): the SmarPod answers them only when done.
+    pub long_timeout_s: Option<u64>,
     /// Reference the stage at start-up when it is not (true). Referencing moves the stage.
     pub reference: Option<bool>,
 }
@@ -199,6 +201,9 @@ impl ServeFile {
             if let Some(ms) = v {
                 r::DEVICE_TIMEOUT_MS.check_int(ms, field)?;
             }
+        }
+        if let Some(s) = self.stage.long_timeout_s {
+            r::LONG_TIMEOUT_S.check_int(s, "stage.long_timeout_s")?;
         }
         if let Some(fps) = self.camera.fps {
             r::FPS.check(fps, "camera.fps")?;

@@ -245,6 +245,34 @@ pub struct DesiredInfo {
     pub precision_bound: Option<BoundUmDeg>,
 }
 
+/// What the stage's controller says of itself (the SmarPod's `%info version` and `%info
+/// status`; the simulated hexapod says what it is), read at start-up and every 10 s while idle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Controller {
+    /// The version lines (under `Versions:`).
+    pub version: Vec<String>,
+    /// The status lines, in the controller's order.
+    pub status: Vec<ControllerStatus>,
+    /// When the status was read, Unix time in seconds.
+    pub read_at: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ControllerStatus {
+    pub name: String,
+    pub value: String,
+}
+
+impl Controller {
+    pub fn new(info: photoservo_hw::ControllerInfo, read_at: f64) -> Self {
+        Controller {
+            version: info.version,
+            status: info.status.into_iter().map(|l| ControllerStatus { name: l.name, value: l.value }).collect(),
+            read_at,
+        }
+    }
+}
+
 /// The reply to `POST /api/stage/move`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct MoveResponse {
@@ -268,6 +296,8 @@ pub struct StateResponse {
     /// a short move: it sends the latest state, not every one).
     #[serde(default)]
     pub moves: u64,
+    /// What the stage's controller says of itself.
+    pub controller: Option<Controller>,
     pub desired: Option<DesiredInfo>,
     pub run: Option<RunInfo>,
     pub last_run: Option<RunInfo>,

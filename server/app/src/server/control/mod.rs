@@ -139,6 +139,8 @@ struct Thread {
     preview: Processor,
     frame: ImageU8,
     last_preview: Instant,
+    /// When the controller's status was last read (every [`publish::CONTROLLER_PERIOD`]).
+    last_controller: Option<Instant>,
     measured_sigma: Option<f64>,
     shutting_down: bool,
 }
@@ -156,6 +158,7 @@ pub fn spawn(parts: ControlParts, rx: Receiver<Command>) -> std::thread::JoinHan
                 rx,
                 desired: None,
                 last_preview: Instant::now() - Duration::from_secs(1),
+                last_controller: None,
                 measured_sigma: None,
                 shutting_down: false,
             };

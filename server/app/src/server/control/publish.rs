@@ -3,7 +3,12 @@
 //! image rate.
 
 use super::{Thread, pose_edge};
+use crate::server::protocol::Controller;
 use std::time::{Duration, Instant};
+
+/// How often the idle thread reads what the stage's controller says of itself (the EPICS
+/// driver reads `%info status` every 10 s).
+pub const CONTROLLER_PERIOD: Duration = Duration::from_secs(10);
 
 impl Thread {
     /// While idle: follow the stage's motion and keep the live view fresh.
@@ -11,12 +16,29 @@ impl Thread {
         // The live view is no operation a halt ends.
         self.p.halt.arm();
         self.publish_stage();
+        if self.last_controller.is_none_or(|t| t.elapsed() >= CONTROLLER_PERIOD) {
+            self.last_controller = Some(Instant::now());
+            self.publish_controller();
+        }
         let period = Duration::from_secs_f64(1.0 / self.p.image_rate_hz);
         if self.last_preview.elapsed() >= period {
             self.last_preview = Instant::now();
             if let Ok(img) = self.preview.acquire(self.p.camera.as_mut(), 1) {
                 self.p.images.offer(img, self.desired.as_ref().map(|d| &d.shown), 0, 0);
             }
+        }
+    }
+
+    /// What the stage's controller says of itself, with the time it was read; a failed read
+    /// keeps the last one (the stage's own errors surface on the next move or run).
+    fn publish_controller(&mut self) {
+        if let Ok(Some(info)) = self.p.stage.controller() {
+            let c = Controller::new(info, crate::server::telemetry::unix_now());
+            self.p.state.send_if_modified(|s| {
+                let changed = s.controller.as_ref().map(|o| (&o.version, &o.status)) != Some((&c.version, &c.status));
+                s.controller = Some(c);
+                changed
+            });
         }
     }
 
