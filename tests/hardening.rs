@@ -432,6 +432,11 @@ fn the_readme_states_every_range() {
     named.extend([
         r::SETTLE_TIMEOUT_S,
         r::DEVICE_TIMEOUT_MS,
+        r::LONG_TIMEOUT_S,
+        r::EXPOSURE_US,
+        r::GAIN_DB,
+        r::BINNING,
+        r::ROI_SIZE,
         r::FPS,
         r::DRIFT_PERIOD_S,
         r::IMAGE_RATE_HZ,

@@ -1,5 +1,6 @@
 //! The devices a configuration names: the simulated hexapod or a SmarPod (TCP or serial), and
-//! the simulated camera, a replay folder or a V4L2 camera (feature `v4l`). The simulated camera
+//! the simulated camera, a replay folder, a V4L2 camera (feature `v4l`) or a GenICam camera
+//! through Aravis (feature `genicam`). The simulated camera
 //! renders where the stage has put the plate: the simulated stage tells it directly; with a real
 //! driver it follows the poses the driver reads back (`TrackingStage`), so the whole closed loop
 //! can run through the driver and the emulator.
@@ -90,6 +91,7 @@ pub fn build(cfg: &Serve, texture: Option<Arc<Texture>>) -> anyhow::Result<(Box<
             )
         }
         "v4l" => v4l_camera(cfg)?,
+        "genicam" => genicam_camera(cfg)?,
         _ => sim_camera(cfg, texture()?, source.context("pose source")?),
     };
     Ok((stage, camera))
@@ -114,4 +116,29 @@ fn v4l_camera(cfg: &Serve) -> anyhow::Result<Box<dyn Camera>> {
 #[cfg(not(feature = "v4l"))]
 fn v4l_camera(_cfg: &Serve) -> anyhow::Result<Box<dyn Camera>> {
     anyhow::bail!("camera.kind = \"v4l\" needs a build with `--features v4l` (and Debian's libclang1-14 to build it)")
+}
+
+#[cfg(feature = "genicam")]
+fn genicam_camera(cfg: &Serve) -> anyhow::Result<Box<dyn Camera>> {
+    use photoservo_hw::genicam_camera::{GenicamCamera, GenicamSettings};
+    let c = &cfg.camera;
+    let cam = GenicamCamera::open(GenicamSettings {
+        device: c.device.clone(),
+        exposure_us: c.exposure_us,
+        gain_db: c.gain_db,
+        roi: c.roi,
+        binning: c.binning,
+        timeout: std::time::Duration::from_millis(c.timeout_ms.unwrap_or(2000)),
+    })
+    .map_err(|e| anyhow::anyhow!("camera: {e}"))?;
+    let (w, h) = cam.size();
+    eprintln!("photoservo: camera: {} ({w}x{h}, {})", cam.name.trim(), cam.format().name());
+    Ok(Box::new(cam))
+}
+
+#[cfg(not(feature = "genicam"))]
+fn genicam_camera(_cfg: &Serve) -> anyhow::Result<Box<dyn Camera>> {
+    anyhow::bail!(
+        "camera.kind = \"genicam\" needs a build with `--features genicam` (and Debian's libaravis-dev, libusb-1.0-0-dev and pkg-config to build it)"
+    )
 }

@@ -24,6 +24,10 @@ pub trait Camera: Send {
     fn size(&self) -> (usize, usize);
     /// Grabs the next frame into `out`, which has the camera's size.
     fn grab(&mut self, out: &mut ImageU8) -> Result<(), CameraError>;
+    /// The last frame's timestamp on the camera's own clock, ns, for cameras that stamp frames.
+    fn timestamp_ns(&self) -> Option<u64> {
+        None
+    }
 }
 
 impl<C: Camera + ?Sized> Camera for Box<C> {
@@ -32,6 +36,9 @@ impl<C: Camera + ?Sized> Camera for Box<C> {
     }
     fn grab(&mut self, out: &mut ImageU8) -> Result<(), CameraError> {
         (**self).grab(out)
+    }
+    fn timestamp_ns(&self) -> Option<u64> {
+        (**self).timestamp_ns()
     }
 }
 

@@ -135,6 +135,9 @@ impl<C: Camera> Camera for Guarded<C> {
         }
         self.inner.grab(out)
     }
+    fn timestamp_ns(&self) -> Option<u64> {
+        self.inner.timestamp_ns()
+    }
 }
 
 #[cfg(test)]

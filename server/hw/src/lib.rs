@@ -23,10 +23,15 @@
 //!   camera can watch any stage (a real driver and an emulator included).
 //! - [`replay`]: a camera that plays a folder of PNG/PGM frames, once or looped.
 //! - `v4l_camera` (feature `v4l`): a V4L2 camera, luminance of YUYV or GREY.
+//! - `genicam_camera` (feature `genicam`): a GigE Vision / USB3 Vision camera through Aravis.
+//! - [`pixel`]: camera pixel formats (Mono10/12/16, Bayer, RGB) to grey levels.
 
 pub mod camera;
 pub mod emulator;
+#[cfg(feature = "genicam")]
+pub mod genicam_camera;
 pub mod halt;
+pub mod pixel;
 pub mod raster;
 pub mod replay;
 pub mod rng;

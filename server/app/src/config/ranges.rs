@@ -175,6 +175,11 @@ pub const NOISE: &[Range] = &[NOISE_FRAMES];
 pub const SETTLE_TIMEOUT_S: Range = Range::above("settle_timeout_s", 0.0, 600.0);
 pub const DEVICE_TIMEOUT_MS: Range = Range::int("timeout_ms", 1, 60_000);
 pub const LONG_TIMEOUT_S: Range = Range::int("long_timeout_s", 1, 3600);
+pub const EXPOSURE_US: Range = Range::above("exposure_us", 0.0, 1e8);
+pub const GAIN_DB: Range = Range::real("gain_db", -100.0, 100.0);
+pub const BINNING: Range = Range::int("binning", 1, 16);
+/// A region of interest's width and height, sensor pixels.
+pub const ROI_SIZE: Range = Range::int("roi", 32, 16384);
 pub const FPS: Range = Range::real("fps", 0.1, 1000.0);
 pub const DRIFT_PERIOD_S: Range = Range::above("drift_period_s", 0.0, 1e6);
 pub const IMAGE_RATE_HZ: Range = Range::above("image_rate_hz", 0.0, 60.0);

@@ -70,7 +70,8 @@ pub struct StageDevice {
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CameraDevice {
-    /// "sim" (default; renders where the stage has put the plate), "replay" or "v4l".
+    /// "sim" (default; renders where the stage has put the plate), "replay", "v4l" or
+    /// "genicam" (GigE Vision and USB3 Vision cameras through Aravis; feature `genicam`).
     pub kind: Option<String>,
     /// replay: the folder of PNG/PGM frames.
     pub folder: Option<PathBuf>,
@@ -79,7 +80,8 @@ pub struct CameraDevice {
     pub looped: Option<bool>,
     /// replay and v4l: frames per second.
     pub fps: Option<f64>,
-    /// v4l: the device (/dev/video0).
+    /// v4l: the device (/dev/video0). genicam: the Aravis device id (the first camera found
+    /// when absent; `Fake_1` is Aravis's own fake camera).
     pub device: Option<String>,
     /// v4l: requested size (640 x 480) and pixel format, "yuyv" or "grey" (yuyv).
     pub width: Option<u32>,
@@ -87,8 +89,18 @@ pub struct CameraDevice {
     pub format: Option<String>,
     /// v4l: exposure (absolute, the driver's units: usually 100 µs); automatic when absent.
     pub exposure: Option<i64>,
-    /// v4l: a grab with no frame within this many ms fails (2000); a run fails with it.
+    /// v4l and genicam: a grab with no frame within this many ms fails (2000); a run fails
+    /// with it.
     pub timeout_ms: Option<u64>,
+    /// genicam: exposure time, µs (the camera's own when absent).
+    pub exposure_us: Option<f64>,
+    /// genicam: gain, dB (the camera's own when absent).
+    pub gain_db: Option<f64>,
+    /// genicam: region of interest in sensor pixels, [x, y, width, height] (the camera's own
+    /// when absent).
+    pub roi: Option<[u32; 4]>,
+    /// genicam: the camera's binning, horizontal and vertical alike (none when absent).
+    pub binning: Option<u32>,
 }
 
 /// The server's configuration file (`photoservo serve --config FILE`).
@@ -205,6 +217,19 @@ impl ServeFile {
         if let Some(s) = self.stage.long_timeout_s {
             r::LONG_TIMEOUT_S.check_int(s, "stage.long_timeout_s")?;
         }
+        if let Some(x) = self.camera.exposure_us {
+            r::EXPOSURE_US.check(x, "camera.exposure_us")?;
+        }
+        if let Some(g) = self.camera.gain_db {
+            r::GAIN_DB.check(g, "camera.gain_db")?;
+        }
+        if let Some(b) = self.camera.binning {
+            r::BINNING.check_int(u64::from(b), "camera.binning")?;
+        }
+        if let Some([_, _, w, h]) = self.camera.roi {
+            r::ROI_SIZE.check_int(u64::from(w), "camera.roi")?;
+            r::ROI_SIZE.check_int(u64::from(h), "camera.roi")?;
+        }
         if let Some(fps) = self.camera.fps {
             r::FPS.check(fps, "camera.fps")?;
         }
@@ -232,10 +257,10 @@ impl ServeFile {
             return err("stage.port", "a serial SmarPod needs its port (e.g. /dev/ttyUSB0)");
         }
         match self.camera.kind.as_deref().unwrap_or("sim") {
-            "sim" | "v4l" => {}
+            "sim" | "v4l" | "genicam" => {}
             "replay" if self.camera.folder.is_some() => {}
             "replay" => return err("camera.folder", "a replay camera needs the folder of its frames"),
-            k => return err("camera.kind", format!("unknown camera {k:?} (sim, replay or v4l)")),
+            k => return err("camera.kind", format!("unknown camera {k:?} (sim, replay, v4l or genicam)")),
         }
         // Validate the run defaults now, so that a bad file fails at start-up.
         self.servo.resolve(self.servo.method(Method::Default, "servo.")?, "servo.")?;
