@@ -126,9 +126,54 @@ fn bench_default(c: &mut Criterion) {
     });
 }
 
+/// The default method's fine iteration (no render: the camera gives the image) at the sizes
+/// real cameras give, and the Fourier-Mellin global step at 512².
+fn bench_sizes(c: &mut Criterion) {
+    let tex = texture();
+    for size in [512usize, 1024, 2048] {
+        // The same field of view at every size: the pixel pitch scales with the size.
+        let mut g = photoservo_core::testing::bench_geometry(size, 3.0, 1.0);
+        let k = size as f64 / 512.0;
+        g.camera.intrinsics.px *= k;
+        g.camera.intrinsics.py *= k;
+        let cam = g.camera;
+        let q = Pose { x: 2e-6, y: -1e-6, rz: 0.0002, ..Pose::ZERO };
+        let mut des = ImageF32::new(size, size);
+        render(&cam, &g.camera_from_specimen(&Pose::ZERO), &tex, 60.0, &mut des);
+        let mut cur = ImageF32::new(size, size);
+        render(&cam, &g.camera_from_specimen(&q), &tex, 60.0, &mut cur);
+        let params = ServoParams {
+            law: Law::GaussNewton,
+            lambda: 1.0,
+            photometric: true,
+            robust: true,
+            ..params(MatrixAt::Mean)
+        };
+        let mut servo = Servo::new(params, g, &des, Pose::ZERO);
+        c.bench_function(&format!("default fine iteration {size}x{size}"), |b| {
+            b.iter(|| servo.step(black_box(&cur), &q))
+        });
+    }
+    let g = geometry();
+    let mut des = ImageF32::new(512, 512);
+    render(&g.camera, &g.camera_from_specimen(&Pose::ZERO), &tex, 60.0, &mut des);
+    let q = Pose { x: 150e-6, y: -80e-6, rz: 0.05, ..Pose::ZERO };
+    let mut cur = ImageF32::new(512, 512);
+    render(&g.camera, &g.camera_from_specimen(&q), &tex, 60.0, &mut cur);
+    let params = ServoParams { global_steps: 1_000_000, pyramid_levels: 4, ..params(MatrixAt::Mean) };
+    let mut servo = Servo::new(params, g, &des, Pose::ZERO);
+    c.bench_function("Fourier-Mellin global step 512x512", |b| b.iter(|| servo.step(black_box(&cur), &q)));
+}
+
+criterion_group! {
+    name = sizes;
+    config = Criterion::default().sample_size(20).warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(3));
+    targets = bench_sizes
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(2));
     targets = bench, bench_default
 }
-criterion_main!(benches);
+criterion_main!(benches, sizes);

@@ -24,6 +24,7 @@ use crate::camera::{CameraModel, DepthField, Projection};
 use crate::filters::Roi;
 use crate::image::ImageF32;
 use nalgebra::{Matrix6, Vector6};
+use std::sync::Mutex;
 
 /// One interaction row (eq. 13), in f64, for reference and tests.
 pub fn interaction_row(projection: Projection, ix: f64, iy: f64, x: f64, y: f64, depth: f64) -> [f64; 6] {
@@ -67,7 +68,7 @@ impl Default for NormalEquations {
     }
 }
 
-const LANES: usize = 8;
+pub(crate) const LANES: usize = 8;
 
 /// Interaction rows of eight pixels of one row, lane by lane.
 #[inline(always)]
@@ -105,7 +106,7 @@ fn rows8(
 }
 
 /// Lane accumulators of one row: the 21 upper-triangle entries of H_L, g_L, Σe², Σ|∇I|².
-struct RowAcc {
+pub(crate) struct RowAcc {
     h: [[f32; LANES]; 21],
     g: [[f32; LANES]; 6],
     cost: [f32; LANES],
@@ -113,14 +114,14 @@ struct RowAcc {
 }
 
 impl RowAcc {
-    fn new() -> Self {
+    pub(crate) fn new() -> Self {
         RowAcc { h: [[0.0; LANES]; 21], g: [[0.0; LANES]; 6], cost: [0.0; LANES], grad2: [0.0; LANES] }
     }
 
     /// Adds eight pixels: gradients in grey levels per pixel, x normalised, depth term, error.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn add(
+    pub(crate) fn add(
         &mut self,
         perspective: bool,
         (px, py): (f32, f32),
@@ -157,7 +158,7 @@ impl RowAcc {
 
 /// Eight lanes from `v[i..]`, zero-padded past the end (a plain load for full chunks).
 #[inline(always)]
-fn lanes(v: &[f32], i: usize) -> [f32; LANES] {
+pub(crate) fn lanes(v: &[f32], i: usize) -> [f32; LANES] {
     match v.get(i..i + LANES) {
         Some(s) => s.try_into().expect("eight lanes"),
         None => {
@@ -186,22 +187,112 @@ pub fn accumulate_weighted(
     sqrt_w: Option<&ImageF32>,
     out: &mut NormalEquations,
 ) {
+    // Row bands in parallel (crate::par), each summing its rows in order; the bands' sums
+    // are then added in band order, so the result does not depend on the core count.
+    let parts: [Mutex<Partial>; crate::par::BANDS] = std::array::from_fn(|_| Mutex::new(Partial::default()));
+    crate::par::for_each_band(&|b| {
+        let rows = crate::par::band(roi.y0..roi.y1, b);
+        let p = accumulate_rows(cam, depth, roi, rows, gx, gy, cur, des, sqrt_w);
+        *parts[b].lock().unwrap_or_else(|e| e.into_inner()) = p;
+    });
+    *out = combine(&parts, roi.count());
+}
+
+/// What every row of an accumulation shares: the projection, the focal lengths (pixels) as
+/// f32, the step of x per pixel, x at the ROI's first column, and the depth's slope along x.
+pub(crate) struct RowGeometry {
+    pub(crate) perspective: bool,
+    pub(crate) p: (f32, f32),
+    pub(crate) dx: f32,
+    pub(crate) x0: f32,
+    pub(crate) da: f32,
+}
+
+impl RowGeometry {
+    pub(crate) fn new(cam: &CameraModel, depth: &DepthField, roi: &Roi) -> Self {
+        let k = &cam.intrinsics;
+        RowGeometry {
+            perspective: cam.projection == Projection::Perspective,
+            p: (k.px as f32, k.py as f32),
+            dx: (1.0 / k.px) as f32,
+            x0: ((roi.x0 as f64 - k.u0) / k.px) as f32,
+            da: depth.a as f32,
+        }
+    }
+}
+
+/// One band's sums of the normal equations.
+#[derive(Clone, Copy, Default)]
+pub(crate) struct Partial {
+    pub(crate) h: [f64; 21],
+    pub(crate) g: [f64; 6],
+    pub(crate) cost: f64,
+    pub(crate) grad2: f64,
+}
+
+impl Partial {
+    /// Adds one row's lane sums.
+    pub(crate) fn add_row(&mut self, acc: &RowAcc) {
+        for m in 0..21 {
+            self.h[m] += acc.h[m].iter().map(|&v| v as f64).sum::<f64>();
+        }
+        for r in 0..6 {
+            self.g[r] += acc.g[r].iter().map(|&v| v as f64).sum::<f64>();
+        }
+        self.cost += acc.cost.iter().map(|&v| v as f64).sum::<f64>();
+        self.grad2 += acc.grad2.iter().map(|&v| v as f64).sum::<f64>();
+    }
+}
+
+/// The normal equations from the bands' partial sums, added in band order.
+pub(crate) fn combine(parts: &[Mutex<Partial>], n: usize) -> NormalEquations {
+    let mut t = Partial::default();
+    for part in parts {
+        let p = part.lock().unwrap_or_else(|e| e.into_inner());
+        for m in 0..21 {
+            t.h[m] += p.h[m];
+        }
+        for r in 0..6 {
+            t.g[r] += p.g[r];
+        }
+        t.cost += p.cost;
+        t.grad2 += p.grad2;
+    }
+    let mut hm = Matrix6::zeros();
+    let mut m = 0;
+    for r in 0..6 {
+        for c in r..6 {
+            hm[(r, c)] = t.h[m];
+            hm[(c, r)] = t.h[m];
+            m += 1;
+        }
+    }
+    NormalEquations { h: hm, g: Vector6::from(t.g), cost: t.cost, grad2: t.grad2, n }
+}
+
+/// The sums of [`accumulate_weighted`] over `rows` of the ROI.
+#[allow(clippy::too_many_arguments)]
+fn accumulate_rows(
+    cam: &CameraModel,
+    depth: &DepthField,
+    roi: &Roi,
+    rows: std::ops::Range<usize>,
+    gx: &ImageF32,
+    gy: &ImageF32,
+    cur: &ImageF32,
+    des: &ImageF32,
+    sqrt_w: Option<&ImageF32>,
+) -> Partial {
+    let RowGeometry { perspective, p, dx, x0, da } = RowGeometry::new(cam, depth, roi);
     let k = &cam.intrinsics;
-    let perspective = cam.projection == Projection::Perspective;
     let w = gx.width;
-    let mut h = [0f64; 21];
-    let mut g = [0f64; 6];
-    let (mut cost, mut grad2) = (0f64, 0f64);
-    let p = (k.px as f32, k.py as f32);
-    let dx = (1.0 / k.px) as f32;
-    let x0 = ((roi.x0 as f64 - k.u0) / k.px) as f32;
-    let da = depth.a as f32;
+    let mut out = Partial::default();
     let n = roi.x1 - roi.x0;
     let mut offs = [0f32; LANES];
     for (l, o) in offs.iter_mut().enumerate() {
         *o = l as f32;
     }
-    for v in roi.y0..roi.y1 {
+    for v in rows {
         let y = (v as f64 - k.v0) / k.py;
         let dc = (depth.b * y + depth.c) as f32;
         let r = v * w + roi.x0..v * w + roi.x1;
@@ -230,25 +321,9 @@ pub fn accumulate_weighted(
             acc.add(perspective, p, &cgx, &cgy, &xs, y as f32, &dz, &e);
             i += LANES;
         }
-        for m in 0..21 {
-            h[m] += acc.h[m].iter().map(|&v| v as f64).sum::<f64>();
-        }
-        for r in 0..6 {
-            g[r] += acc.g[r].iter().map(|&v| v as f64).sum::<f64>();
-        }
-        cost += acc.cost.iter().map(|&v| v as f64).sum::<f64>();
-        grad2 += acc.grad2.iter().map(|&v| v as f64).sum::<f64>();
+        out.add_row(&acc);
     }
-    let mut hm = Matrix6::zeros();
-    let mut m = 0;
-    for r in 0..6 {
-        for c in r..6 {
-            hm[(r, c)] = h[m];
-            hm[(c, r)] = h[m];
-            m += 1;
-        }
-    }
-    *out = NormalEquations { h: hm, g: Vector6::from(g), cost, grad2, n: roi.count() };
+    out
 }
 
 /// The interaction rows of the desired image, stored once (six planes over the ROI) so that

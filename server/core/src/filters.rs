@@ -191,27 +191,30 @@ pub fn gradient(src: &ImageF32, gx: &mut ImageF32, gy: &mut ImageF32) {
     assert!(src.same_size(gx) && src.same_size(gy));
     let (w, h) = (src.width, src.height);
     const K: f32 = 1.0 / 12.0;
-    for v in 0..h {
-        let row = src.row(v);
-        let out = &mut gx.data[v * w..(v + 1) * w];
-        if w >= 5 {
-            for u in 2..w - 2 {
-                out[u] = K * ((row[u - 2] - row[u + 2]) + 8.0 * (row[u + 1] - row[u - 1]));
+    // Row bands in parallel (crate::par); each output row depends only on source rows.
+    crate::par::for_each_band_mut(&mut gx.data, w, h, &|_, rows, out| {
+        for (v, out) in rows.zip(out.chunks_exact_mut(w.max(1))) {
+            let row = src.row(v);
+            if w >= 5 {
+                for u in 2..w - 2 {
+                    out[u] = K * ((row[u - 2] - row[u + 2]) + 8.0 * (row[u + 1] - row[u - 1]));
+                }
+            }
+            for u in (0..w.min(2)).chain(w.saturating_sub(2).max(2)..w) {
+                let at = |d: isize| row[clampi(u as isize + d, w)];
+                out[u] = K * ((at(-2) - at(2)) + 8.0 * (at(1) - at(-1)));
             }
         }
-        for u in (0..w.min(2)).chain(w.saturating_sub(2).max(2)..w) {
-            let at = |d: isize| row[clampi(u as isize + d, w)];
-            out[u] = K * ((at(-2) - at(2)) + 8.0 * (at(1) - at(-1)));
+    });
+    crate::par::for_each_band_mut(&mut gy.data, w, h, &|_, rows, out| {
+        for (v, out) in rows.zip(out.chunks_exact_mut(w.max(1))) {
+            let r = |d: isize| clampi(v as isize + d, h);
+            let (m2, m1, p1, p2) = (src.row(r(-2)), src.row(r(-1)), src.row(r(1)), src.row(r(2)));
+            for u in 0..w {
+                out[u] = K * ((m2[u] - p2[u]) + 8.0 * (p1[u] - m1[u]));
+            }
         }
-    }
-    for v in 0..h {
-        let r = |d: isize| clampi(v as isize + d, h);
-        let (m2, m1, p1, p2) = (src.row(r(-2)), src.row(r(-1)), src.row(r(1)), src.row(r(2)));
-        let out = &mut gy.data[v * w..(v + 1) * w];
-        for u in 0..w {
-            out[u] = K * ((m2[u] - p2[u]) + 8.0 * (p1[u] - m1[u]));
-        }
-    }
+    });
 }
 
 /// 2x2 box average: `dst` must be (src.width / 2) x (src.height / 2).

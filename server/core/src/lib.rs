@@ -25,6 +25,10 @@
 //!   phase correlation of magnitude spectra).
 //! - [`robust`]: robust per-pixel weights (Tukey, clipping, rejection of blob edges).
 //! - [`photometric`]: the affine photometric model cur ≈ a · des + b and RMS image errors.
+//! - [`mean_matrix`]: the default method's normal equations at the mean image in one pass over
+//!   memory (photometric model and gradient computed on the fly).
+//! - [`par`]: every core on one image, in fixed row bands summed in band order (results do not
+//!   depend on the core count), on a persistent pool, without allocation.
 //! - `testing` (feature `testing`): the bench geometry shared by benches and tests.
 //! - [`servo`]: the servo engine that ties these together, coarse-to-fine over an image
 //!   pyramid, allocation-free per iteration.
@@ -50,6 +54,8 @@ pub mod fourier_mellin;
 pub mod global;
 pub mod image;
 pub mod jacobian;
+pub mod mean_matrix;
+pub mod par;
 pub mod photometric;
 pub mod pose;
 pub mod precision;

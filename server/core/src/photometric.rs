@@ -1,47 +1,37 @@
 //! The photometric model of the default method: the current image as an affine function of the
 //! desired one, cur ≈ a · des + b (gain a for the light's intensity, offset b for its
 //! background), fitted by weighted least squares over the region of interest, and the RMS
-//! image error with or without that model.
+//! image error with or without that model; the elementwise images the servo makes of them
+//! (a · des + b, the mean ½(cur + des)), in parallel row bands.
 
 use crate::ImageF32;
 use crate::filters::Roi;
+use crate::par;
+use std::sync::Mutex;
+
+/// At most about this many pixels enter the photometric fit (a 512² image: all of them).
+pub const FIT_PIXELS: usize = 512 * 512;
 
 /// Least-squares gain and offset with cur ≈ a · des + b over `roi`, each pixel weighted by
-/// w = sqrt_w² when weights are given.
+/// w = sqrt_w² when weights are given; a ROI of more than [`FIT_PIXELS`] pixels is fitted on
+/// evenly spaced rows (every n-th, n = ⌈pixels / FIT_PIXELS⌉).
 pub fn affine_fit(cur: &ImageF32, des: &ImageF32, roi: &Roi, sqrt_w: Option<&ImageF32>) -> (f64, f64) {
-    let w = cur.width;
-    let (mut sw, mut sd, mut sdd, mut sc, mut scd) = (0f64, 0f64, 0f64, 0f64, 0f64);
-    for v in roi.y0..roi.y1 {
-        let r = v * w + roi.x0..v * w + roi.x1;
-        let (rc, rd) = (&cur.data[r.clone()], &des.data[r.clone()]);
-        let (mut a0, mut a, mut b, mut c, mut d) = (0f32, 0f32, 0f32, 0f32, 0f32);
-        match sqrt_w {
-            None => {
-                for (&x, &y) in rc.iter().zip(rd) {
-                    a0 += 1.0;
-                    a += y;
-                    b += y * y;
-                    c += x;
-                    d += x * y;
-                }
-            }
-            Some(sq) => {
-                for ((&x, &y), &q) in rc.iter().zip(rd).zip(&sq.data[r]) {
-                    let k = q * q;
-                    a0 += k;
-                    a += k * y;
-                    b += k * y * y;
-                    c += k * x;
-                    d += k * x * y;
-                }
-            }
+    // Row bands in parallel, summed in band order (crate::par): the same sums on any machine.
+    // Two numbers need no more than FIT_PIXELS pixels: past that, evenly spaced rows.
+    let step = roi.count().div_ceil(FIT_PIXELS).max(1);
+    let parts: [Mutex<[f64; 5]>; par::BANDS] = std::array::from_fn(|_| Mutex::new([0.0; 5]));
+    par::for_each_band(&|b| {
+        let s = affine_sums(cur, des, roi, par::band(roi.y0..roi.y1, b), step, sqrt_w);
+        *parts[b].lock().unwrap_or_else(|e| e.into_inner()) = s;
+    });
+    let mut t = [0f64; 5];
+    for p in &parts {
+        let p = p.lock().unwrap_or_else(|e| e.into_inner());
+        for k in 0..5 {
+            t[k] += p[k];
         }
-        sw += a0 as f64;
-        sd += a as f64;
-        sdd += b as f64;
-        sc += c as f64;
-        scd += d as f64;
     }
+    let [sw, sd, sdd, sc, scd] = t;
     let n = sw.max(1e-9);
     let var = sdd / n - (sd / n).powi(2);
     if var <= 1e-9 {
@@ -49,6 +39,68 @@ pub fn affine_fit(cur: &ImageF32, des: &ImageF32, roi: &Roi, sqrt_w: Option<&Ima
     }
     let a = (scd / n - sc / n * sd / n) / var;
     (a, sc / n - a * sd / n)
+}
+
+/// Σw, Σw·des, Σw·des², Σw·cur, Σw·cur·des over `rows` of the ROI; each row in four f32 lanes
+/// (one SSE register per sum: the loop vectorises without spilling), rows added in f64.
+fn affine_sums(
+    cur: &ImageF32,
+    des: &ImageF32,
+    roi: &Roi,
+    rows: std::ops::Range<usize>,
+    step: usize,
+    sqrt_w: Option<&ImageF32>,
+) -> [f64; 5] {
+    const L: usize = 4;
+    let w = cur.width;
+    let mut t = [0f64; 5];
+    for v in rows.filter(|v| (v - roi.y0) % step == 0) {
+        let r = v * w + roi.x0..v * w + roi.x1;
+        let (rc, rd) = (&cur.data[r.clone()], &des.data[r.clone()]);
+        let (mut s0, mut s1, mut s2, mut s3, mut s4) = ([0f32; L], [0f32; L], [0f32; L], [0f32; L], [0f32; L]);
+        let mut tail = [0f32; 5];
+        match sqrt_w {
+            None => {
+                let (c8, d8) = (rc.chunks_exact(L), rd.chunks_exact(L));
+                let (cr, dr) = (c8.remainder(), d8.remainder());
+                for (x, y) in c8.zip(d8) {
+                    for l in 0..L {
+                        s0[l] += 1.0;
+                        s1[l] += y[l];
+                        s2[l] += y[l] * y[l];
+                        s3[l] += x[l];
+                        s4[l] += x[l] * y[l];
+                    }
+                }
+                for (&x, &y) in cr.iter().zip(dr) {
+                    tail = [tail[0] + 1.0, tail[1] + y, tail[2] + y * y, tail[3] + x, tail[4] + x * y];
+                }
+            }
+            Some(q) => {
+                let rq = &q.data[r];
+                let (c8, d8, q8) = (rc.chunks_exact(L), rd.chunks_exact(L), rq.chunks_exact(L));
+                let (cr, dr, qr) = (c8.remainder(), d8.remainder(), q8.remainder());
+                for ((x, y), q) in c8.zip(d8).zip(q8) {
+                    for l in 0..L {
+                        let k = q[l] * q[l];
+                        s0[l] += k;
+                        s1[l] += k * y[l];
+                        s2[l] += k * y[l] * y[l];
+                        s3[l] += k * x[l];
+                        s4[l] += k * x[l] * y[l];
+                    }
+                }
+                for ((&x, &y), &q) in cr.iter().zip(dr).zip(qr) {
+                    let k = q * q;
+                    tail = [tail[0] + k, tail[1] + k * y, tail[2] + k * y * y, tail[3] + k * x, tail[4] + k * x * y];
+                }
+            }
+        }
+        for (k, s) in [s0, s1, s2, s3, s4].iter().enumerate() {
+            t[k] += s.iter().map(|&x| x as f64).sum::<f64>() + tail[k] as f64;
+        }
+    }
+    t
 }
 
 /// [`affine_fit`] with the gain kept within [0.5, 2] (and the offset refitted for it).
@@ -69,6 +121,27 @@ fn mean(img: &ImageF32, roi: &Roi) -> f64 {
         s += img.data[v * w + roi.x0..v * w + roi.x1].iter().map(|&x| x as f64).sum::<f64>();
     }
     s / roi.count().max(1) as f64
+}
+
+/// `out = gain · src + offset`, in row bands on the pool (crate::par).
+pub fn affine_into(src: &ImageF32, gain: f64, offset: f64, out: &mut ImageF32) {
+    let (w, h, g, o) = (out.width, out.height, gain as f32, offset as f32);
+    crate::par::for_each_band_mut(&mut out.data, w, h, &|_, rows, chunk| {
+        for (x, &d) in chunk.iter_mut().zip(&src.data[rows.start * w..rows.end * w]) {
+            *x = g * d + o;
+        }
+    });
+}
+
+/// `out = ½(a + b)`, in row bands on the pool (crate::par).
+pub fn mean_into(a: &ImageF32, b: &ImageF32, out: &mut ImageF32) {
+    let (w, h) = (out.width, out.height);
+    par::for_each_band_mut(&mut out.data, w, h, &|_, rows, chunk| {
+        let px = rows.start * w..rows.end * w;
+        for ((o, &x), &y) in chunk.iter_mut().zip(&a.data[px.clone()]).zip(&b.data[px]) {
+            *o = 0.5 * (x + y);
+        }
+    });
 }
 
 /// RMS of `cur - (gain · des + offset)` over `roi`.

@@ -3,7 +3,8 @@
 //!
 //! - Tukey's biweight, stored as sqrt(w) = 1 − (e/c)² for |e| < c (0 beyond), with
 //!   c = 4.685 · max(1.4826 · median|e|, 0.5 grey level): the residual's scale from its median
-//!   absolute deviation (on every 7th pixel), floored at the quantisation level.
+//!   absolute deviation (on every 7th pixel of evenly spaced rows: about 12 000 samples at
+//!   512², at most about 16 000 at any size), floored at the quantisation level.
 //! - A pixel clipped by the 8-bit sensor (0 or 255, in the current or the desired image) gets
 //!   weight 0: it says nothing about the pose or the light.
 //! - At full resolution, every pixel within [`REJECT_REACH`] of a rejected one is rejected too:
@@ -18,6 +19,9 @@ const SATURATION: (f32, f32) = (0.5, 254.5);
 
 /// Every how many pixels the robust scale samples |e|.
 const MAD_STRIDE: usize = 7;
+
+/// About how many samples the robust scale takes at most (a 512² image gives 12 000).
+const MAD_SAMPLES: usize = 16_000;
 
 /// How far (pixels) a rejected pixel also rejects its neighbours: the reach of the 5-point
 /// gradient.
@@ -36,7 +40,7 @@ impl RobustWeights {
     pub fn new(width: usize, height: usize, roi: &Roi) -> Self {
         RobustWeights {
             sqrt_w: ImageF32::new(width, height),
-            mad: Vec::with_capacity(roi.count() / MAD_STRIDE + 1),
+            mad: Vec::with_capacity((roi.count() / MAD_STRIDE + 1).min(2 * MAD_SAMPLES)),
             near: vec![0; width * (height + 1)],
             has: vec![false; height],
         }
@@ -47,27 +51,36 @@ impl RobustWeights {
         RobustWeights { sqrt_w: ImageF32::new(0, 0), mad: Vec::new(), near: Vec::new(), has: Vec::new() }
     }
 
-    /// sqrt(w) per pixel for the residual `cur − des` (see the module doc); `reference` is the
-    /// desired image before any photometric adjustment, checked for clipping; `dilate` spreads
-    /// rejections by [`REJECT_REACH`].
+    /// sqrt(w) per pixel for the residual `cur − (gain · reference + offset)` (see the module
+    /// doc): `reference` is the desired image before the photometric model (gain 1, offset 0
+    /// without it), checked for clipping; `dilate` spreads rejections by [`REJECT_REACH`].
     pub fn compute(
         &mut self,
         cur: &ImageF32,
-        des: &ImageF32,
         reference: &ImageF32,
+        gain: f64,
+        offset: f64,
         roi: &Roi,
         dilate: bool,
     ) -> &ImageF32 {
+        let (g, o) = (gain as f32, offset as f32);
         let w = cur.width;
         let mad = &mut self.mad;
         mad.clear();
-        let mut k = 0usize;
-        for v in roi.y0..roi.y1 {
-            for u in roi.x0..roi.x1 {
-                if k % MAD_STRIDE == 0 && mad.len() < mad.capacity() {
-                    mad.push((cur.data[v * w + u] - des.data[v * w + u]).abs());
+        // Every MAD_STRIDE-th pixel of the ROI in raster order (k ≡ 0 mod MAD_STRIDE), in every
+        // n-th row so that about MAD_SAMPLES are taken (a scale needs no more, and the rows
+        // left out are not read).
+        let rw = roi.x1 - roi.x0;
+        let row_step = roi.count().div_ceil(MAD_STRIDE * MAD_SAMPLES).max(1);
+        for v in (roi.y0..roi.y1).step_by(row_step) {
+            let k0 = (v - roi.y0) * rw;
+            let first = (MAD_STRIDE - k0 % MAD_STRIDE) % MAD_STRIDE;
+            for i in (first..rw).step_by(MAD_STRIDE) {
+                if mad.len() == mad.capacity() {
+                    break;
                 }
-                k += 1;
+                let at = v * w + roi.x0 + i;
+                mad.push((cur.data[at] - (g * reference.data[at] + o)).abs());
             }
         }
         let med = if mad.is_empty() {
@@ -79,10 +92,15 @@ impl RobustWeights {
         let c = 4.685 * (1.4826 * med).max(0.5);
         let inv = 1.0 / c;
         let ok = |x: f32| (SATURATION.0..=SATURATION.1).contains(&x);
-        for (((o, &a), &b), &d) in self.sqrt_w.data.iter_mut().zip(&cur.data).zip(&des.data).zip(&reference.data) {
-            let r = (a - b) * inv;
-            *o = if r.abs() < 1.0 && ok(a) && ok(d) { 1.0 - r * r } else { 0.0 };
-        }
+        let h = self.sqrt_w.height;
+        crate::par::for_each_band_mut(&mut self.sqrt_w.data, w, h, &|_, rows, out| {
+            let px = rows.start * w..rows.end * w;
+            let (c, refd) = (&cur.data[px.clone()], &reference.data[px]);
+            for ((out, &a), &d) in out.iter_mut().zip(c).zip(refd) {
+                let r = (a - (g * d + o)) * inv;
+                *out = if r.abs() < 1.0 && ok(a) && ok(d) { 1.0 - r * r } else { 0.0 };
+            }
+        });
         if dilate {
             dilate_rejections(&mut self.sqrt_w, &mut self.near, &mut self.has);
         }
@@ -139,8 +157,6 @@ pub fn dilate_rejections(w: &mut ImageF32, near: &mut [u8], has: &mut [bool]) {
 mod tests {
     use super::*;
 
-    /// Dilation zeroes exactly the (2·reach + 1)² square around an isolated rejection, checked
-    /// against a direct search, and keeps the other weights.
     #[test]
     fn dilation_matches_a_direct_square_search() {
         let (w, h) = (23, 17);
@@ -184,7 +200,7 @@ mod tests {
         cur.data[5 * w + 30] = 255.0; // a glint
         let roi = Roi::inset(w, h, 0);
         let mut rw = RobustWeights::new(w, h, &roi);
-        let sw = rw.compute(&cur, &des, &des, &roi, false);
+        let sw = rw.compute(&cur, &des, 1.0, 0.0, &roi, false);
         assert_eq!(sw.data[20 * w + 20], 0.0);
         assert_eq!(sw.data[5 * w + 30], 0.0);
         assert!(sw.data[10 * w + 10] > 0.9);

@@ -300,29 +300,27 @@ impl Servo {
         // The photometric model: fit I ≈ a I* + b, then compare with that.
         // Far from the goal the images decorrelate and the fitted gain falls towards zero; light
         // does not change by more than a factor of two, so the gain is kept within [0.5, 2].
+        let robust = self.params.robust;
         let (mut gain, mut offset) =
             if photometric { affine_fit_bounded(cur, &lev.des, &lev.roi, None) } else { (1.0, 0.0) };
-        if photometric {
-            for (o, &d) in lev.des_adj.data.iter_mut().zip(&lev.des.data) {
-                *o = gain as f32 * d + offset as f32;
-            }
-            // With robust weights, refit the light on the pixels they keep (dust would bias it).
-            if self.params.robust {
-                let w = lev.weights.compute(cur, &lev.des_adj, &lev.des, &lev.roi, active == 0);
-                (gain, offset) = affine_fit_bounded(cur, &lev.des, &lev.roi, Some(w));
-                for (o, &d) in lev.des_adj.data.iter_mut().zip(&lev.des.data) {
-                    *o = gain as f32 * d + offset as f32;
-                }
-            }
+        // With robust weights, refit the light on the pixels they keep (dust would bias it).
+        if photometric && robust {
+            let w = lev.weights.compute(cur, &lev.des, gain, offset, &lev.roi, active == 0);
+            (gain, offset) = affine_fit_bounded(cur, &lev.des, &lev.roi, Some(w));
         }
-        let des: &ImageF32 = if photometric { &lev.des_adj } else { &lev.des };
+        // The mean matrix writes nothing (crate::mean_matrix); the others take a I* + b written.
+        let fused = self.params.matrix == MatrixAt::Mean && crate::mean_matrix::fits(&lev.roi, cur.width, cur.height);
+        if photometric && !fused {
+            affine_into(&lev.des, gain, offset, &mut lev.des_adj);
+        }
         // The weights of the normal equations, on the residual after the (refitted) light; the
         // desired-image matrix takes none.
-        let w = if self.params.robust && self.params.matrix != MatrixAt::Desired {
-            Some(lev.weights.compute(cur, des, &lev.des, &lev.roi, active == 0))
+        let w = if robust && self.params.matrix != MatrixAt::Desired {
+            Some(lev.weights.compute(cur, &lev.des, gain, offset, &lev.roi, active == 0))
         } else {
             None
         };
+        let des: &ImageF32 = if photometric { &lev.des_adj } else { &lev.des };
         let mut ne = NormalEquations::default();
         match self.params.matrix {
             MatrixAt::Desired => {
@@ -335,10 +333,14 @@ impl Servo {
                 gradient(cur, &mut lev.gx, &mut lev.gy);
                 accumulate_weighted(&lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, cur, des, w, &mut ne);
             }
+            MatrixAt::Mean if fused => {
+                let depth = self.desired_depth;
+                crate::mean_matrix::accumulate_mean(
+                    &lev.cam, &depth, &lev.roi, cur, &lev.des, gain, offset, w, &mut ne,
+                );
+            }
             MatrixAt::Mean => {
-                for ((w, &c), &d) in lev.work.data.iter_mut().zip(&cur.data).zip(&des.data) {
-                    *w = 0.5 * (c + d);
-                }
+                crate::photometric::mean_into(cur, des, &mut lev.work);
                 gradient(&lev.work, &mut lev.gx, &mut lev.gy);
                 let depth = self.desired_depth;
                 accumulate_weighted(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, cur, des, w, &mut ne);
@@ -495,4 +497,4 @@ fn depth_field(geometry: &Geometry, params: &ServoParams, q: &Pose) -> DepthFiel
 }
 
 // The photometric model lives in its own module; its functions stay reachable from here.
-pub use crate::photometric::{affine_fit, affine_fit_bounded, roi_rms, roi_rms_affine};
+pub use crate::photometric::{affine_fit, affine_fit_bounded, affine_into, roi_rms, roi_rms_affine};
