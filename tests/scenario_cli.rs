@@ -40,6 +40,26 @@ fn seed_fig5_converges_within_targets_in_at_most_40_iterations() {
     }
 }
 
+/// The seed's law near the goal takes steps (λ = 0.1 of its correction) that fall below the
+/// stage's 1 nm / 1 µrad before the correction falls below the precision bound: the run ends as
+/// converged ("the velocity converges"), saying what correction remains, instead of running to
+/// the iteration limit. The remaining error is a few nm: the resolution, not the law.
+#[test]
+fn the_seed_law_ends_when_its_steps_fall_below_the_stage_resolution() {
+    let v = scenario("configs/scenarios/seed-fig5.toml", &["--method", "seed", "--initial", "50,0,0,0,0,0"]);
+    assert_eq!(v["outcome"], "converged", "{v}");
+    let detail = v["outcome_detail"].as_str().unwrap();
+    assert!(
+        detail.contains("below the stage's resolution") && detail.contains("remaining predicted correction"),
+        "{v}"
+    );
+    assert!(v["iterations"].as_u64().unwrap() < 500, "{v}");
+    for (k, t) in AXES.iter().zip([0.05, 0.05, 0.05, 0.002, 0.002, 0.002]) {
+        let e = v["final_error"][k].as_f64().unwrap().abs();
+        assert!(e <= t, "{k}: |error| {e} above {t}");
+    }
+}
+
 /// Under σ = 2 noise, each of three trials ends within 3x the precision bound on every axis.
 #[test]
 fn seed_fig5_noise_ends_within_three_bounds() {

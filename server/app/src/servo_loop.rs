@@ -190,12 +190,15 @@ pub fn run(
         // The stop criterion judges the full correction the law predicts (step / λ), so that a
         // small gain does not stop a run that is still far from the goal.
         let correction = report.step / servo.params().lambda;
+        let resolution = stage.limits().resolution;
         let verdict = monitor.observe(&Observation {
             step: &correction,
             rms: report.rms,
             pose_error: &pose_error,
             bound,
             fine: report.level == 0,
+            commanded: &report.step,
+            resolution: Some(&resolution),
         });
         near = report.level == 0 && report.motion_px < FINE_MOTION_PX;
         let end = match &verdict {
@@ -206,6 +209,11 @@ pub fn run(
             Verdict::Converged(StopReason::LowCost) => {
                 Some(Outcome::Converged("the image error fell below cost_threshold".into()))
             }
+            Verdict::Converged(StopReason::BelowResolution) => Some(Outcome::Converged(format!(
+                "the commanded steps stayed below the stage's resolution (the velocity converged); \
+                 remaining predicted correction {}",
+                correction_text(&correction)
+            ))),
             Verdict::MaxIterations => Some(Outcome::MaxIterations),
             Verdict::Diverged(d) => Some(Outcome::Diverged(d.to_string())),
         };
@@ -249,4 +257,17 @@ pub fn run(
             Outcome::Failed(e.to_string())
         }
     }
+}
+
+/// A correction at the edge: x, y, z in µm and the rotations in degrees.
+fn correction_text(c: &nalgebra::Vector6<f64>) -> String {
+    format!(
+        "{:.4}, {:.4}, {:.4} µm, {:.6}, {:.6}, {:.6}°",
+        c[0] * 1e6,
+        c[1] * 1e6,
+        c[2] * 1e6,
+        c[3].to_degrees(),
+        c[4].to_degrees(),
+        c[5].to_degrees()
+    )
 }

@@ -4,7 +4,9 @@
 //! - converged, when every axis of the step stays below its threshold for `consecutive`
 //!   iterations (the threshold of an axis is max(step_threshold, bound_factor × precision
 //!   bound): no step can be resolved below the noise), or when the image error RMS per pixel
-//!   falls below `cost_threshold`;
+//!   falls below `cost_threshold`, or when the commanded steps stay below the stage's
+//!   resolution on every axis for `consecutive` iterations (the stage cannot execute them: the
+//!   velocity has converged, in the seed's words — whatever correction remains is reported);
 //! - at `max_iterations`;
 //! - diverged, when the RMS image error rises by more than `rise_tolerance` (relative) for
 //!   `rising_iterations` iterations in a row, or when the pose leaves the allowed box around the
@@ -46,6 +48,8 @@ pub enum Verdict {
 pub enum StopReason {
     SmallStep,
     LowCost,
+    /// The commanded steps stayed below the stage's resolution.
+    BelowResolution,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -85,6 +89,10 @@ pub struct Observation<'a> {
     pub bound: &'a [f64; 6],
     /// Whether the servo works at full resolution (stop criteria only apply there).
     pub fine: bool,
+    /// The step commanded to the stage (after the gain and saturation), SI.
+    pub commanded: &'a Vector6<f64>,
+    /// The stage's resolution per axis, SI, when known.
+    pub resolution: Option<&'a [f64; 6]>,
 }
 
 #[derive(Clone, Debug)]
@@ -93,13 +101,15 @@ pub struct Monitor {
     pub divergence: DivergenceCriteria,
     iterations: usize,
     small: usize,
+    /// Iterations in a row whose commanded step is below the stage's resolution.
+    stuck: usize,
     rising: usize,
     last_rms: Option<f64>,
 }
 
 impl Monitor {
     pub fn new(stop: StopCriteria, divergence: DivergenceCriteria) -> Self {
-        Monitor { stop, divergence, iterations: 0, small: 0, rising: 0, last_rms: None }
+        Monitor { stop, divergence, iterations: 0, small: 0, stuck: 0, rising: 0, last_rms: None }
     }
 
     pub fn iterations(&self) -> usize {
@@ -142,12 +152,67 @@ impl Monitor {
             if self.small >= self.stop.consecutive.max(1) {
                 return Verdict::Converged(StopReason::SmallStep);
             }
+            let stuck = o.resolution.is_some_and(|r| (0..6).all(|i| o.commanded[i].abs() < r[i]));
+            self.stuck = if stuck { self.stuck + 1 } else { 0 };
+            if self.stuck >= self.stop.consecutive.max(1) {
+                return Verdict::Converged(StopReason::BelowResolution);
+            }
         } else {
             self.small = 0;
+            self.stuck = 0;
         }
         if self.iterations >= self.stop.max_iterations {
             return Verdict::MaxIterations;
         }
         Verdict::Continue
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn monitor() -> Monitor {
+        Monitor::new(
+            StopCriteria {
+                step_threshold: [1e-12; 6],
+                bound_factor: 0.0,
+                consecutive: 3,
+                cost_threshold: None,
+                max_iterations: 100,
+            },
+            DivergenceCriteria { rising_iterations: 0, rise_tolerance: 0.005, allowed_box: None },
+        )
+    }
+
+    /// Steps the stage cannot execute (below its resolution on every axis) for `consecutive`
+    /// iterations end the run as converged, however large the predicted correction still is;
+    /// one axis at or above its resolution keeps it going, and so does an unknown resolution.
+    #[test]
+    fn steps_below_the_resolution_end_the_run() {
+        let res = [1e-9, 1e-9, 1e-9, 1e-6, 1e-6, 1e-6];
+        let correction = Vector6::new(6e-9, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let small = Vector6::new(0.6e-9, 0.2e-9, 0.0, 0.5e-6, 0.0, 0.0);
+        let mut big = small;
+        big[3] = 1e-6;
+        let e = Pose::ZERO;
+        let obs = |commanded, resolution| Observation {
+            step: &correction,
+            rms: 1.0,
+            pose_error: &e,
+            bound: &[f64::INFINITY; 6],
+            fine: true,
+            commanded,
+            resolution,
+        };
+        let mut m = monitor();
+        assert_eq!(m.observe(&obs(&small, Some(&res))), Verdict::Continue);
+        assert_eq!(m.observe(&obs(&small, Some(&res))), Verdict::Continue);
+        assert_eq!(m.observe(&obs(&small, Some(&res))), Verdict::Converged(StopReason::BelowResolution));
+        let mut m = monitor();
+        for _ in 0..10 {
+            assert_eq!(m.observe(&obs(&big, Some(&res))), Verdict::Continue);
+            assert_eq!(m.observe(&obs(&small, None)), Verdict::Continue);
+        }
     }
 }
