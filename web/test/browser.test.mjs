@@ -52,6 +52,9 @@ test("an operator runs the seed-fig5 task from the dashboard and finds it in the
     await page.goto(srv.url);
     await page.waitForFunction(() => document.getElementById("conn")?.textContent === "connected");
     assert.ok(await page.isVisible("#btn-halt"), "the halt button is visible");
+    // What the stage's controller says of itself (GET /api/state's `controller`).
+    await page.waitForFunction(() => document.getElementById("controller-line")?.textContent?.startsWith("photoservo simulated hexapod"));
+    assert.match(await page.textContent("#controller-line"), /— ready$/);
 
     await page.click("#btn-capture");
     await page.waitForFunction(() => document.getElementById("msg-capture")?.textContent?.includes("captured"));

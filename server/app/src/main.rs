@@ -34,6 +34,26 @@ enum Command {
         #[arg(long, value_name = "MS", default_value_t = 200)]
         reference_ms: u64,
     },
+    /// The noise map of the seed's Fig. 6, headless: n frames at rest from the configured
+    /// camera, the per-pixel σ as a PNG (darker = noisier), and each frame's image error per
+    /// pixel against the mean image without and with the median filter (eq. 17).
+    NoiseMap {
+        /// Configuration file (default: configs/sim.toml, the simulated lab).
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Frames at rest (2 to 1000).
+        #[arg(long, value_name = "N", default_value_t = 50)]
+        frames: u32,
+        /// Where to write the map (PNG).
+        #[arg(long, value_name = "PNG")]
+        out: PathBuf,
+        /// The median filter's window for the filtered error (odd, 3 to 15).
+        #[arg(long, value_name = "W", default_value_t = 3)]
+        median: usize,
+        /// Print one JSON object instead of the text.
+        #[arg(long)]
+        json: bool,
+    },
     /// Print the TypeScript declarations of the wire protocol (web/src/protocol.gen.ts).
     #[command(hide = true)]
     ProtocolTs,
@@ -111,6 +131,7 @@ fn main() -> ExitCode {
         Some(Command::Emulate { tcp, pty, speed_mm_s, unreferenced, reference_ms }) => {
             emulate(tcp, pty, speed_mm_s, unreferenced, reference_ms)
         }
+        Some(Command::NoiseMap { config, frames, out, median, json }) => noise_map(config, frames, &out, median, json),
         Some(Command::ProtocolTs) => {
             print!("{}", photoservo::server::protocol::typescript());
             Ok(())
@@ -185,18 +206,7 @@ fn serve(
     static_dir: Option<PathBuf>,
     data_dir: Option<PathBuf>,
 ) -> anyhow::Result<()> {
-    use photoservo::config::ServeFile;
-    let default = PathBuf::from("configs/sim.toml");
-    let (file, text) = match config {
-        Some(p) => {
-            let t = std::fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
-            (Some(p), t)
-        }
-        None if default.is_file() => (Some(default.clone()), std::fs::read_to_string(&default)?),
-        None => (None, String::new()),
-    };
-    let name = file.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "built-in defaults".into());
-    let mut sf = ServeFile::parse(&text).with_context(|| name.clone())?;
+    let (file, name, mut sf) = read_serve_file(config)?;
     if let Some(l) = listen {
         sf.listen = Some(l);
     }
@@ -252,5 +262,80 @@ fn emulate(
     let listener = std::net::TcpListener::bind(&addr).with_context(|| format!("cannot listen on {addr}"))?;
     println!("photoservo: SmarPod emulator on tcp://{}", listener.local_addr()?);
     photoservo_hw::emulator::serve_tcp(listener, emu);
+    Ok(())
+}
+
+/// The server's config file (configs/sim.toml when none is given and it exists), parsed: its
+/// path, its name for messages, its contents.
+fn read_serve_file(
+    config: Option<PathBuf>,
+) -> anyhow::Result<(Option<PathBuf>, String, photoservo::config::ServeFile)> {
+    let default = PathBuf::from("configs/sim.toml");
+    let (file, text) = match config {
+        Some(p) => {
+            let t = std::fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
+            (Some(p), t)
+        }
+        None if default.is_file() => (Some(default.clone()), std::fs::read_to_string(&default)?),
+        None => (None, String::new()),
+    };
+    let name = file.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "built-in defaults".into());
+    let sf = photoservo::config::ServeFile::parse(&text).with_context(|| name.clone())?;
+    Ok((file, name, sf))
+}
+
+fn noise_map(
+    config: Option<PathBuf>,
+    frames: u32,
+    out: &std::path::Path,
+    window: usize,
+    json: bool,
+) -> anyhow::Result<()> {
+    use photoservo::config::ranges;
+    ranges::NOISE_FRAMES.check_int(frames, "--frames").map_err(|e| anyhow::anyhow!("{e}"))?;
+    if !(3..=15).contains(&window) || window % 2 == 0 {
+        bail!("--median must be an odd window from 3 to 15 (got {window})");
+    }
+    let (file, name, sf) = read_serve_file(config)?;
+    let base = file.as_ref().and_then(|p| p.parent().map(|d| d.to_path_buf())).unwrap_or_default();
+    let cfg = sf.resolve(&base, None).with_context(|| name.clone())?;
+    let texture = match cfg.camera.kind.as_deref().unwrap_or("sim") {
+        "sim" => Some(std::sync::Arc::new(photoservo::sim::texture(&cfg.lab)?)),
+        _ => None,
+    };
+    let (mut stage, mut camera) = photoservo::devices::build(&cfg, texture)?;
+    // At rest: the stage stopped where it is.
+    stage.stop().map_err(|e| anyhow::anyhow!("stage: {e}"))?;
+    let (w, h) = camera.size();
+    let (acc, kept) =
+        photoservo::noise::acquire(camera.as_mut(), frames, true).map_err(|e| anyhow::anyhow!("camera: {e}"))?;
+    let sigma = acc.sigma();
+    let s = photoservo::noise::summarise(&sigma, frames);
+    let png = photoservo::server::images::encode_gray(w, h, &photoservo::noise::map_levels(&sigma));
+    std::fs::write(out, png).with_context(|| format!("cannot write {}", out.display()))?;
+    let (raw, filtered) = photoservo::noise::errors_at_rest(&kept, &acc.mean(w, h), window);
+    let med = |v: &[f64]| {
+        let mut v = v.to_vec();
+        photoservo::scenario::median(&mut v)
+    };
+    let (raw_m, filt_m) = (med(&raw), med(&filtered));
+    if json {
+        let v = serde_json::json!({
+            "config": name, "width": w, "height": h, "map": out.display().to_string(), "summary": s,
+            "median_window": window, "error_per_pixel": {"raw_median": raw_m, "filtered_median": filt_m,
+            "raw": raw, "filtered": filtered},
+        });
+        println!("{v}");
+    } else {
+        println!("noise map of {frames} frames at rest, {w}x{h} ({name}): {} (darker = noisier)", out.display());
+        println!(
+            "σ per pixel: mean {:.3}, median {:.3}, max {:.3} grey levels; σ for the precision bound {:.3}",
+            s.mean_sigma, s.median_sigma, s.max_sigma, s.sigma_for_bound
+        );
+        println!(
+            "image error per pixel against the mean image (the seed's Fig. 6c), median over the frames: \
+             {raw_m:.3} without processing, {filt_m:.3} with a {window}x{window} median (eq. 17)"
+        );
+    }
     Ok(())
 }

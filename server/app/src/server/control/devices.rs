@@ -4,7 +4,6 @@
 
 use super::{CommandError, Desired, MoveAccepted, Thread, camera_error, pose_edge, stage_error};
 use crate::config::{Method, PoseUmDeg};
-use crate::scenario::median;
 use crate::server::protocol::{BoundUmDeg, DesiredInfo};
 use crate::servo_loop::{Processing, Processor};
 use photoservo_core::ImageF32;
@@ -100,36 +99,15 @@ impl Thread {
         }
         self.p.stage.wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s)).map_err(stage_error)?;
         let (w, h) = self.p.camera.size();
-        let mut sum = vec![0f64; w * h];
-        let mut sum2 = vec![0f64; w * h];
-        for _ in 0..frames {
-            self.p.camera.grab(&mut self.frame).map_err(camera_error)?;
-            for ((s, s2), &v) in sum.iter_mut().zip(sum2.iter_mut()).zip(&self.frame.data) {
-                let v = v as f64;
-                *s += v;
-                *s2 += v * v;
-            }
-        }
-        let n = frames as f64;
-        let sd: Vec<f64> =
-            sum.iter().zip(&sum2).map(|(&s, &s2)| ((s2 - s * s / n) / (n - 1.0)).max(0.0).sqrt()).collect();
-        let mean_var = sd.iter().map(|v| v * v).sum::<f64>() / sd.len() as f64;
-        let mut sorted = sd.clone();
-        let med = median(&mut sorted);
-        let max = sorted.last().copied().unwrap_or(0.0);
-        // The seed's Fig. 6 convention: darker where the intensity varies more.
-        let scale = if max > 0.0 { 255.0 / max } else { 0.0 };
-        let png = crate::server::images::encode_gray(
-            w,
-            h,
-            &sd.iter().map(|v| (255.0 - v * scale).round().clamp(0.0, 255.0) as u8).collect::<Vec<_>>(),
-        );
-        // The bound wants the rms σ (quantisation included: frames at rest are 8-bit too).
-        let sigma = (mean_var + 1.0 / 12.0).sqrt();
-        self.measured_sigma = Some(sigma);
+        let (acc, _) = crate::noise::acquire(self.p.camera.as_mut(), frames, false).map_err(camera_error)?;
+        let sigma = acc.sigma();
+        let s = crate::noise::summarise(&sigma, frames);
+        let png = crate::server::images::encode_gray(w, h, &crate::noise::map_levels(&sigma));
+        self.measured_sigma = Some(s.sigma_for_bound);
         self.p.images.set_noise_map(png);
-        let summary = json!({"frames": frames, "mean_sigma": mean_var.sqrt(), "median_sigma": med, "max_sigma": max,
-                             "sigma_for_bound": sigma, "image": "/api/images/noise.png"});
+        let summary = json!({"frames": frames, "mean_sigma": s.mean_sigma, "median_sigma": s.median_sigma,
+                             "max_sigma": s.max_sigma, "sigma_for_bound": s.sigma_for_bound,
+                             "image": "/api/images/noise.png"});
         self.p.state.send_modify(|s| s.noise = Some(summary.clone()));
         Ok(summary)
     }
