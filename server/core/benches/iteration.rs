@@ -45,6 +45,7 @@ fn params(matrix: MatrixAt) -> ServoParams {
         photometric: false,
         robust: false,
         depth: DepthModel::Plane,
+        damping: photoservo_core::control::Damping::Pose,
     }
 }
 

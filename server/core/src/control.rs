@@ -2,7 +2,9 @@
 //!
 //! - Gauss-Newton, eq. 3: q̇ = -λ J_s⁺ e = -λ (J_sᵀJ_s)⁺ J_sᵀ e.
 //! - Levenberg-Marquardt-like, eq. 15: q̇ = -λ (H + μ diag(H))⁻¹ J_sᵀ e, H = J_sᵀ J_s, with μ
-//!   fixed or adapted from the cost ([`AdaptiveMu`]).
+//!   fixed or adapted from the cost ([`AdaptiveMu`]). The seed does not say in which space
+//!   diag(·) damps ([`Damping`]): in stage-pose space (H = Mᵀ H_L M, [`step`]) or, as ViSP's
+//!   photometric servo does, in camera-twist space ([`step_camera_damped`]).
 //!
 //! Both solve a 6 x 6 symmetric system, in Jacobi-scaled form (D A D with D = diag(A)^-1/2, which
 //! makes metres and radians commensurate) through a symmetric eigendecomposition, dropping
@@ -113,6 +115,32 @@ pub fn step(h: &Matrix6<f64>, jte: &Vector6<f64>, mu: f64, lambda: f64) -> Vecto
     -lambda * solve_psd(&a, jte)
 }
 
+/// Where eq. 15's μ diag(·) damps.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Damping {
+    /// diag of H = Mᵀ H_L M, over stage-pose coordinates.
+    Pose,
+    /// diag of H_L, over the camera twist (v, ω), then mapped to the stage: ViSP's choice.
+    Camera,
+}
+
+/// Eq. 15 damped in camera-twist space: q̇ = −λ (Mᵀ (H_L + μ diag(H_L)) M)⁻¹ J_sᵀ e, i.e. the
+/// camera twist v = −λ (H_L + μ diag(H_L))⁻¹ L_Iᵀ e mapped to pose rates through M⁻¹ (M =
+/// camera twist per unit pose rate, eq. 4). `jte` = J_sᵀ e = Mᵀ L_Iᵀ e. With μ = 0 it is [`step`].
+pub fn step_camera_damped(
+    h_l: &Matrix6<f64>,
+    m: &Matrix6<f64>,
+    jte: &Vector6<f64>,
+    mu: f64,
+    lambda: f64,
+) -> Vector6<f64> {
+    let mut a = *h_l;
+    for i in 0..6 {
+        a[(i, i)] += mu * h_l[(i, i)];
+    }
+    -lambda * solve_psd(&(m.transpose() * a * m), jte)
+}
+
 /// Scales `step` uniformly so that no axis exceeds its limit in `max_step`, keeping the
 /// direction. Returns the scale applied (1 when nothing saturated).
 pub fn saturate(step: &mut Vector6<f64>, max_step: &[f64; 6]) -> f64 {
@@ -132,6 +160,34 @@ pub fn saturate(step: &mut Vector6<f64>, max_step: &[f64; 6]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Camera-space damping against its definition, computed another way: solve the camera
+    /// twist v = −λ (H_L + μ diag H_L)⁻¹ L_Iᵀe by LU, then q̇ = M⁻¹ v; with μ = 0 it is the
+    /// pose-space step (damping space does not matter without damping).
+    #[test]
+    fn camera_damping_is_the_camera_twist_step_mapped_to_the_stage() {
+        let a = Matrix6::from_fn(|i, j| ((i * 7 + j * 3) % 11) as f64 * 0.1 + if i == j { 3.0 } else { 0.0 });
+        let h_l = a.transpose() * a;
+        let m = Matrix6::from_fn(|i, j| if i == j { 1.0 + i as f64 } else { 0.05 * (i as f64 - j as f64) });
+        let g_l = Vector6::new(0.3, -1.2, 0.7, 2.0, -0.4, 0.9); // L_Iᵀ e
+        let jte = m.transpose() * g_l;
+        let (mu, lambda) = (0.01, 0.1);
+        let mut damped = h_l;
+        for i in 0..6 {
+            damped[(i, i)] *= 1.0 + mu;
+        }
+        let v = -lambda * damped.lu().solve(&g_l).unwrap();
+        let want = m.lu().solve(&v).unwrap();
+        let got = step_camera_damped(&h_l, &m, &jte, mu, lambda);
+        assert!((got - want).norm() < 1e-9 * want.norm(), "{got} vs {want}");
+        let pose = step(&(m.transpose() * h_l * m), &jte, 0.0, lambda);
+        let cam0 = step_camera_damped(&h_l, &m, &jte, 0.0, lambda);
+        assert!((pose - cam0).norm() < 1e-9 * pose.norm());
+        assert!(
+            (step(&(m.transpose() * h_l * m), &jte, mu, lambda) - got).norm() > 1e-6 * got.norm(),
+            "the spaces differ with damping"
+        );
+    }
 
     fn spd(seed: u64) -> Matrix6<f64> {
         let mut x = seed;

@@ -24,6 +24,7 @@ fn params() -> ServoParams {
         photometric: false,
         robust: false,
         depth: DepthModel::Plane,
+        damping: photoservo_core::control::Damping::Pose,
     }
 }
 

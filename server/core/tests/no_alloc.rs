@@ -56,6 +56,7 @@ fn servo_iterations_do_not_allocate() {
             photometric: true,
             robust: true,
             depth: DepthModel::Plane,
+            damping: photoservo_core::control::Damping::Pose,
         };
         let mut servo = Servo::new(params, g, &des, q0);
         // Warm up: the first pass through the filters sizes their scratch memory.

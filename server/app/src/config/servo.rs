@@ -5,7 +5,7 @@
 use super::ranges::{self as r};
 use super::units::PoseUmDeg;
 use super::validate::{ConfigError, err, gaussian_sigma, int, median_window, real};
-use photoservo_core::control::{AdaptiveMu, Law};
+use photoservo_core::control::{AdaptiveMu, Damping, Law};
 use photoservo_core::criteria::{DivergenceCriteria, StopCriteria};
 use photoservo_core::servo::{DepthModel, MatrixAt, ServoParams};
 use serde::{Deserialize, Serialize};
@@ -56,6 +56,9 @@ pub struct ServoConfig {
     pub border_px: Option<usize>,
     /// "plane" or "constant".
     pub depth: Option<String>,
+    /// Where eq. 15's μ diag(·) damps: "pose" (stage-pose space, default) or "camera"
+    /// (camera-twist space, as ViSP's photometric servo does).
+    pub damping: Option<String>,
     pub max_step: Option<PoseUmDeg>,
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
     pub max_iterations: Option<usize>,
@@ -171,6 +174,11 @@ impl ServoConfig {
                 return err(&f("depth"), format!("unknown depth {other:?} (expected plane or constant)"));
             }
         };
+        let damping = match self.damping.as_deref().unwrap_or("pose") {
+            "pose" => Damping::Pose,
+            "camera" => Damping::Camera,
+            other => return err(&f("damping"), format!("unknown damping {other:?} (expected \"pose\" or \"camera\")")),
+        };
         let lambda = real(self.lambda, if seed { 0.1 } else { 1.0 }, r::LAMBDA, &f("lambda"))?;
         let frames = r::FRAMES.check_int(self.frames.unwrap_or(1), &f("frames"))?;
         // The desired image is taken once: average it well. Near the goal the noise decides the
@@ -223,6 +231,7 @@ impl ServoConfig {
                 photometric: self.photometric.unwrap_or(!seed),
                 robust: self.robust.unwrap_or(!seed),
                 depth,
+                damping,
             },
             stop: StopCriteria {
                 step_threshold: step_threshold.to_si(),
