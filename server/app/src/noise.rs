@@ -104,17 +104,14 @@ pub fn errors_at_rest(frames: &[ImageU8], mean: &ImageF32, window: usize) -> (Ve
     let mut mean_f = ImageF32::new(w, h);
     median(mean, window, &mut mean_f, &mut scratch);
     let (mut cur, mut cur_f) = (ImageF32::new(w, h), ImageF32::new(w, h));
-    let rms = |a: &ImageF32, b: &ImageF32| {
-        (a.data.iter().zip(&b.data).map(|(x, y)| ((x - y) as f64).powi(2)).sum::<f64>() / (w * h).max(1) as f64).sqrt()
-    };
     let (mut raw, mut filtered) = (Vec::new(), Vec::new());
     for f in frames {
         for (o, &v) in cur.data.iter_mut().zip(&f.data) {
             *o = v as f32;
         }
         median(&cur, window, &mut cur_f, &mut scratch);
-        raw.push(rms(&cur, mean));
-        filtered.push(rms(&cur_f, &mean_f));
+        raw.push(cur.rms_difference(mean));
+        filtered.push(cur_f.rms_difference(&mean_f));
     }
     (raw, filtered)
 }

@@ -24,7 +24,6 @@ use crate::camera::{CameraModel, DepthField, Projection};
 use crate::filters::Roi;
 use crate::image::ImageF32;
 use nalgebra::{Matrix6, Vector6};
-use std::sync::Mutex;
 
 /// One interaction row (eq. 13), in f64, for reference and tests.
 pub fn interaction_row(projection: Projection, ix: f64, iy: f64, x: f64, y: f64, depth: f64) -> [f64; 6] {
@@ -189,12 +188,8 @@ pub fn accumulate_weighted(
 ) {
     // Row bands in parallel (crate::par), each summing its rows in order; the bands' sums
     // are then added in band order, so the result does not depend on the core count.
-    let parts: [Mutex<Partial>; crate::par::BANDS] = std::array::from_fn(|_| Mutex::new(Partial::default()));
-    crate::par::for_each_band(&|b| {
-        let rows = crate::par::band(roi.y0..roi.y1, b);
-        let p = accumulate_rows(cam, depth, roi, rows, gx, gy, cur, des, sqrt_w);
-        *parts[b].lock().unwrap_or_else(|e| e.into_inner()) = p;
-    });
+    let parts =
+        crate::par::map_bands(roi.y0..roi.y1, &|rows| accumulate_rows(cam, depth, roi, rows, gx, gy, cur, des, sqrt_w));
     *out = combine(&parts, roi.count());
 }
 
@@ -245,10 +240,9 @@ impl Partial {
 }
 
 /// The normal equations from the bands' partial sums, added in band order.
-pub(crate) fn combine(parts: &[Mutex<Partial>], n: usize) -> NormalEquations {
+pub(crate) fn combine(parts: &[Partial], n: usize) -> NormalEquations {
     let mut t = Partial::default();
-    for part in parts {
-        let p = part.lock().unwrap_or_else(|e| e.into_inner());
+    for p in parts {
         for m in 0..21 {
             t.h[m] += p.h[m];
         }

@@ -18,7 +18,6 @@ use crate::feature::{LANES, NormalEquations, Partial, RowAcc, RowGeometry, combi
 use crate::filters::Roi;
 use crate::image::ImageF32;
 use crate::par;
-use std::sync::Mutex;
 
 /// Whether the fused pass can run on `roi` of a `width` × `height` image.
 pub fn fits(roi: &Roi, width: usize, height: usize) -> bool {
@@ -40,12 +39,8 @@ pub fn accumulate_mean(
     out: &mut NormalEquations,
 ) {
     assert!(fits(roi, cur.width, cur.height) && cur.same_size(des), "the stencil fits the image");
-    let parts: [Mutex<Partial>; par::BANDS] = std::array::from_fn(|_| Mutex::new(Partial::default()));
-    par::for_each_band(&|b| {
-        let rows = par::band(roi.y0..roi.y1, b);
-        let p = rows_mean(cam, depth, roi, rows, cur, des, gain as f32, offset as f32, sqrt_w);
-        *parts[b].lock().unwrap_or_else(|e| e.into_inner()) = p;
-    });
+    let (g, o) = (gain as f32, offset as f32);
+    let parts = par::map_bands(roi.y0..roi.y1, &|rows| rows_mean(cam, depth, roi, rows, cur, des, g, o, sqrt_w));
     *out = combine(&parts, roi.count());
 }
 

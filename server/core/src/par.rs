@@ -31,7 +31,7 @@ pub fn band(rows: Range<usize>, b: usize) -> Range<usize> {
 type Job = dyn Fn(usize) + Sync;
 
 /// A job as the workers see it: pointers into the caller's stack frame, valid until the caller
-/// has seen every band finished and every worker out of the job (see [`Pool::run`]).
+/// has seen every band finished and every worker out of the job (see [`for_each_band`]).
 #[derive(Clone, Copy)]
 struct Ptrs {
     job: *const Job,
@@ -171,6 +171,17 @@ pub fn for_each_band(f: &(dyn Fn(usize) + Sync)) {
     if panicked.load(Ordering::Acquire) {
         panic!("a band of a parallel image operation panicked");
     }
+}
+
+/// `f(rows)` on the rows of every band of `rows`, in parallel; the results in band order (for
+/// the caller to add in that order, so that a sum does not depend on the core count).
+pub fn map_bands<R: Send + Default>(rows: Range<usize>, f: &(dyn Fn(Range<usize>) -> R + Sync)) -> [R; BANDS] {
+    let out: [Mutex<R>; BANDS] = std::array::from_fn(|_| Mutex::new(R::default()));
+    for_each_band(&|b| {
+        let r = f(band(rows.clone(), b));
+        *out[b].lock().unwrap_or_else(|p| p.into_inner()) = r;
+    });
+    out.map(|m| m.into_inner().unwrap_or_else(|p| p.into_inner()))
 }
 
 /// What [`for_each_band_mut`] runs on each band: (band, its rows, its rows' data).

@@ -7,7 +7,6 @@
 use crate::ImageF32;
 use crate::filters::Roi;
 use crate::par;
-use std::sync::Mutex;
 
 /// At most about this many pixels enter the photometric fit (a 512² image: all of them).
 pub const FIT_PIXELS: usize = 512 * 512;
@@ -19,14 +18,9 @@ pub fn affine_fit(cur: &ImageF32, des: &ImageF32, roi: &Roi, sqrt_w: Option<&Ima
     // Row bands in parallel, summed in band order (crate::par): the same sums on any machine.
     // Two numbers need no more than FIT_PIXELS pixels: past that, evenly spaced rows.
     let step = roi.count().div_ceil(FIT_PIXELS).max(1);
-    let parts: [Mutex<[f64; 5]>; par::BANDS] = std::array::from_fn(|_| Mutex::new([0.0; 5]));
-    par::for_each_band(&|b| {
-        let s = affine_sums(cur, des, roi, par::band(roi.y0..roi.y1, b), step, sqrt_w);
-        *parts[b].lock().unwrap_or_else(|e| e.into_inner()) = s;
-    });
+    let parts = par::map_bands(roi.y0..roi.y1, &|rows| affine_sums(cur, des, roi, rows, step, sqrt_w));
     let mut t = [0f64; 5];
     for p in &parts {
-        let p = p.lock().unwrap_or_else(|e| e.into_inner());
         for k in 0..5 {
             t[k] += p[k];
         }

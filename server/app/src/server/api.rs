@@ -9,7 +9,7 @@
 
 use super::control::{Command, CommandError};
 use super::http::{ApiError, Body};
-use super::protocol::{DesiredRequest, Limits, MoveRequest, MoveResponse, NoiseRequest, RunList, TelemetryList};
+use super::protocol::{DesiredRequest, Limits, MoveRequest, NoiseRequest, RunList, TelemetryList};
 use super::state::AppState;
 use super::store;
 use crate::config::ranges;
@@ -99,7 +99,7 @@ pub async fn stage_move(State(st): State<AppState>, Body(req): Body<MoveRequest>
     let relative = req.relative.unwrap_or(false);
     let epoch = st.halt.epoch();
     let m = ask(&st, |reply| Command::Move { target: PoseUmDeg::from_array(a), relative, given, epoch, reply }).await?;
-    Ok(axum::Json(MoveResponse { target: m.target, number: m.number }).into_response())
+    Ok(axum::Json(m).into_response())
 }
 
 /// Stops the stage from here, not through the control thread's queue: the halt reaches the

@@ -63,17 +63,24 @@ impl<T: LineTransport> Link<T> {
         self.transport.send_line(line).map_err(|e| transport_error(e, self.timeout))
     }
 
-    /// The next line that is not empty and not a stale marker, by `deadline`. A disconnect
-    /// forgets the debts (a new connection owes nothing).
-    fn next_line(&mut self, deadline: Instant, timeout: Duration) -> Result<String, StageError> {
+    /// The next line by `deadline` that is neither empty nor a stale marker: `Some(line)`, or
+    /// `None` when it is the echo of `awaited`. A disconnect forgets the debts (a new
+    /// connection owes nothing).
+    fn line(
+        &mut self,
+        deadline: Instant,
+        timeout: Duration,
+        awaited: Option<&str>,
+    ) -> Result<Option<String>, StageError> {
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 return Err(StageError::Timeout(timeout));
             }
             match self.transport.read_line(left) {
+                Ok(l) if awaited.is_some_and(|m| l.trim() == m) => return Ok(None),
                 Ok(l) if l.trim().is_empty() || is_marker(&l) => continue,
-                Ok(l) => return Ok(l),
+                Ok(l) => return Ok(Some(l)),
                 Err(TransportError::Timeout(_)) => return Err(StageError::Timeout(timeout)),
                 Err(e) => {
                     self.forgive();
@@ -83,25 +90,26 @@ impl<T: LineTransport> Link<T> {
         }
     }
 
-    /// Lines up to the echo of `marker` (empty lines kept out), by `deadline`.
+    /// The next reply line (see [`Link::line`]).
+    fn next_line(&mut self, deadline: Instant, timeout: Duration) -> Result<String, StageError> {
+        Ok(self.line(deadline, timeout, None)?.expect("no marker awaited"))
+    }
+
+    /// Lines up to the echo of `marker`, by `deadline`.
     fn lines_to(&mut self, marker: &str, deadline: Instant, timeout: Duration) -> Result<Vec<String>, StageError> {
         let mut out = Vec::new();
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                return Err(StageError::Timeout(timeout));
-            }
-            match self.transport.read_line(left) {
-                Ok(l) if l.trim() == marker => return Ok(out),
-                Ok(l) if l.trim().is_empty() || is_marker(&l) => {}
-                Ok(l) => out.push(l),
-                Err(TransportError::Timeout(_)) => return Err(StageError::Timeout(timeout)),
-                Err(e) => {
-                    self.forgive();
-                    return Err(transport_error(e, timeout));
-                }
-            }
+        while let Some(l) = self.line(deadline, timeout, Some(marker))? {
+            out.push(l);
         }
+        Ok(out)
+    }
+
+    /// `r`, with its request's reply owed when it timed out.
+    fn owing<R>(&mut self, r: Result<R, StageError>) -> Result<R, StageError> {
+        if matches!(r, Err(StageError::Timeout(_))) {
+            self.owed += 1;
+        }
+        r
     }
 
     fn marker(&mut self) -> String {
@@ -163,15 +171,8 @@ impl<T: LineTransport> Link<T> {
     pub fn request(&mut self, cmd: &str) -> Result<Reply, StageError> {
         self.resync()?;
         self.send(cmd)?;
-        match self.next_line(Instant::now() + self.timeout, self.timeout) {
-            Ok(l) => Ok(parse_reply(&l)),
-            Err(e) => {
-                if matches!(e, StageError::Timeout(_)) {
-                    self.owed += 1;
-                }
-                Err(e)
-            }
-        }
+        let r = self.next_line(Instant::now() + self.timeout, self.timeout);
+        self.owing(r).map(|l| parse_reply(&l))
     }
 
     /// One request whose reply is several lines, read up to a marker. A first line `!N` with
@@ -181,51 +182,32 @@ impl<T: LineTransport> Link<T> {
         let m = self.marker();
         self.send(cmd)?;
         self.send(&format!("%echo {m}"))?;
-        match self.lines_to(&m, Instant::now() + self.timeout, self.timeout) {
-            Ok(lines) => match lines.first().map(|l| parse_reply(l)) {
-                Some(Reply::Status(c)) if c != 0 => Err(code_error(c)),
-                _ => Ok(lines),
-            },
-            Err(e) => {
-                if matches!(e, StageError::Timeout(_)) {
-                    self.owed += 1;
-                }
-                Err(e)
-            }
+        let r = self.lines_to(&m, Instant::now() + self.timeout, self.timeout);
+        let lines = self.owing(r)?;
+        match lines.first().map(|l| parse_reply(l)) {
+            Some(Reply::Status(c)) if c != 0 => Err(code_error(c)),
+            _ => Ok(lines),
         }
     }
 
     /// A long operation answered `!N` only when done, within `long`; its marker may be echoed
-    /// before or after the status.
+    /// before or after the status (a stale marker is dropped wherever it comes).
     pub fn long_command(&mut self, cmd: &str, long: Duration) -> Result<(), StageError> {
         self.resync()?;
         let m = self.marker();
         self.send(cmd)?;
         self.send(&format!("%echo {m}"))?;
-        let deadline = Instant::now() + long;
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            let l = match self.transport.read_line(left.max(Duration::from_millis(1))) {
-                Ok(l) => l,
-                Err(TransportError::Timeout(_)) => {
-                    self.owed_long += 1;
-                    return Err(StageError::Timeout(long));
-                }
-                Err(e) => {
-                    self.forgive();
-                    return Err(transport_error(e, long));
-                }
-            };
-            if l.trim().is_empty() || is_marker(&l) {
-                continue;
+        let l = match self.next_line(Instant::now() + long, long) {
+            Err(e @ StageError::Timeout(_)) => {
+                self.owed_long += 1;
+                return Err(e);
             }
-            return match parse_reply(&l) {
-                Reply::Status(0) => Ok(()),
-                Reply::Status(c) => Err(code_error(c)),
-                other => {
-                    Err(StageError::Controller { code: -1, text: format!("unexpected reply to {cmd:?}: {other:?}") })
-                }
-            };
+            r => r?,
+        };
+        match parse_reply(&l) {
+            Reply::Status(0) => Ok(()),
+            Reply::Status(c) => Err(code_error(c)),
+            other => Err(StageError::Controller { code: -1, text: format!("unexpected reply to {cmd:?}: {other:?}") }),
         }
     }
 

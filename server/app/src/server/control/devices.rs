@@ -2,9 +2,9 @@
 //! image (the mean of n* frames, eq. 16, then the filters), and the noise map (per-pixel σ over
 //! n frames at rest, the seed's Fig. 6), whose σ feeds the precision bound.
 
-use super::{CommandError, Desired, MoveAccepted, Thread, camera_error, pose_edge, stage_error};
+use super::{CommandError, Desired, Thread, camera_error, pose_edge, stage_error};
 use crate::config::{Method, PoseUmDeg};
-use crate::server::protocol::{BoundUmDeg, DesiredInfo};
+use crate::server::protocol::{BoundUmDeg, DesiredInfo, MoveResponse};
 use crate::servo_loop::{Processing, Processor};
 use photoservo_core::ImageF32;
 use photoservo_core::servo::Servo;
@@ -17,7 +17,7 @@ impl Thread {
         target: PoseUmDeg,
         relative: bool,
         given: [bool; 6],
-    ) -> Result<MoveAccepted, CommandError> {
+    ) -> Result<MoveResponse, CommandError> {
         let now = self.p.stage.pose().map_err(stage_error)?;
         let cur = pose_edge(&now).to_array();
         let t = target.to_array();
@@ -34,7 +34,7 @@ impl Thread {
         let goal = PoseUmDeg::from_array(goal);
         self.p.stage.move_to(&goal.to_pose()).map_err(stage_error)?;
         let number = self.publish_move();
-        Ok(MoveAccepted { target: goal, number })
+        Ok(MoveResponse { target: goal, number })
     }
 
     pub(super) fn grab_mean(&mut self, frames: u32) -> Result<ImageF32, CommandError> {

@@ -29,7 +29,7 @@ mod run;
 
 use super::images::ImageSlot;
 use super::metrics::Metrics;
-use super::protocol::{DesiredInfo, StateResponse as StateSnapshot};
+use super::protocol::{DesiredInfo, MoveResponse, StateResponse as StateSnapshot};
 use super::store::StoreMsg;
 use crate::config::{Lab, PoseUmDeg, ServoConfig};
 use crate::servo_loop::{Processing, Processor};
@@ -63,14 +63,6 @@ pub enum CommandError {
 
 pub type Reply<T> = oneshot::Sender<Result<T, CommandError>>;
 
-/// A move the stage accepted: its absolute target and its number (the state's `moves` once
-/// it was commanded).
-#[derive(Clone, Copy, Debug)]
-pub struct MoveAccepted {
-    pub target: PoseUmDeg,
-    pub number: u64,
-}
-
 /// A request to the control thread.
 /// `epoch` is the halt epoch when the request arrived: a halt since then refuses it.
 pub enum Command {
@@ -79,7 +71,7 @@ pub enum Command {
         relative: bool,
         given: [bool; 6],
         epoch: u64,
-        reply: Reply<MoveAccepted>,
+        reply: Reply<MoveResponse>,
     },
     CaptureDesired {
         frames: u32,
