@@ -96,6 +96,55 @@ async fn every_numeric_field_has_a_stated_range_and_is_refused_outside_it() {
     }
 }
 
+/// schemathesis found `max_step.z_um = 100000.00000000001` accepted although the document's
+/// maximum is 100000: serde_json's default float parser may round a long literal to the
+/// neighbouring double, and this literal became 100000.0. Numbers are now read correctly
+/// rounded (`float_roundtrip`), checked against Rust's own `str::parse` (correctly rounded by
+/// its documentation): for every numeric field, top-level and per-axis, the literal of the next
+/// double past each bound is refused with 422 naming the field.
+#[tokio::test]
+async fn a_number_one_double_past_a_bound_is_outside_it() {
+    let d = TempDir::new("hard-ulp");
+    let (app, _lab) = app(d.path(), "");
+    let (_, _, doc) = call_raw(&app, "GET", "/api/openapi.json", vec![], &[]).await;
+    let doc: Value = serde_json::from_slice(&doc).unwrap();
+    // The probe's own literal first, then the shortest literal of the next double past a bound.
+    let literal = "100000.00000000001";
+    assert!(literal.parse::<f64>().unwrap() > 100000.0, "the literal lies past the bound");
+    let axes = doc["components"]["schemas"]["AxisMagnitudesUmDeg"]["properties"].as_object().unwrap();
+    let axis_body = |axis: &str, v: &str| {
+        let fields: Vec<String> =
+            axes.keys().map(|k| format!("\"{k}\": {}", if k == axis { v } else { "1" })).collect();
+        format!("{{\"max_step\": {{{}}}}}", fields.join(", "))
+    };
+    let (s, r) = post(&app, "/api/runs", &axis_body("z_um", literal)).await;
+    assert_eq!((s, r["field"].as_str()), (422, Some("max_step.z_um")), "{r}");
+    let mut checked = 0;
+    for (k, p) in axes {
+        let past = p["maximum"].as_f64().unwrap().next_up().to_string();
+        let (s, r) = post(&app, "/api/runs", &axis_body(k, &past)).await;
+        assert_eq!((s, r["field"].as_str()), (422, Some(format!("max_step.{k}").as_str())), "{k} = {past}: {r}");
+        checked += 1;
+    }
+    for (route, _, field, p) in numeric_properties(&doc) {
+        if p["type"].to_string().contains("integer") {
+            continue;
+        }
+        let mut past = vec![p["maximum"].as_f64().unwrap().next_up()];
+        if let Some(m) = p["minimum"].as_f64() {
+            past.push(m.next_down());
+        }
+        for v in past {
+            let lit = v.to_string();
+            assert_eq!(lit.parse::<f64>().unwrap(), v, "Rust's shortest literal reads back exactly");
+            let (s, r) = post(&app, route, &format!("{{\"{field}\": {lit}}}")).await;
+            assert_eq!((s, r["field"].as_str()), (422, Some(field.as_str())), "{route} {field} = {lit}: {r}");
+            checked += 1;
+        }
+    }
+    assert!(checked >= 20, "{checked} bounds checked");
+}
+
 /// `max_iterations: 10^15` crashed the server (a vector sized by it); 4e9 too. Now: 422, and a
 /// burst of such requests on every numeric field changes the server's memory by a few MB at
 /// most, and the server answers the next request.
