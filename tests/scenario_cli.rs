@@ -40,13 +40,13 @@ fn seed_fig5_converges_within_targets_in_at_most_40_iterations() {
     }
 }
 
-/// The seed's law near the goal takes steps (λ = 0.1 of its correction) that fall below the
+/// The seed's literal law near the goal takes steps (λ = 0.1 of its correction) that fall below the
 /// stage's 1 nm / 1 µrad before the correction falls below the precision bound: the run ends as
 /// converged ("the velocity converges"), saying what correction remains, instead of running to
 /// the iteration limit. The remaining error is a few nm: the resolution, not the law.
 #[test]
 fn the_seed_law_ends_when_its_steps_fall_below_the_stage_resolution() {
-    let v = scenario("configs/scenarios/seed-fig5.toml", &["--method", "seed", "--initial", "50,0,0,0,0,0"]);
+    let v = scenario("configs/scenarios/seed-fig5.toml", &["--method", "seed-literal", "--initial", "50,0,0,0,0,0"]);
     assert_eq!(v["outcome"], "converged", "{v}");
     let detail = v["outcome_detail"].as_str().unwrap();
     assert!(
@@ -57,6 +57,55 @@ fn the_seed_law_ends_when_its_steps_fall_below_the_stage_resolution() {
     for (k, t) in AXES.iter().zip([0.05, 0.05, 0.05, 0.002, 0.002, 0.002]) {
         let e = v["final_error"][k].as_f64().unwrap().abs();
         assert!(e <= t, "{k}: |error| {e} above {t}");
+    }
+}
+
+/// The seed's simulated accuracy on Fig. 5 (its section IV-A): 0.46, 0.24, 5.19 µm; 0.012°,
+/// 0.030°, 0.0003°.
+const SEED_ACCURACY: [f64; 6] = [0.46, 0.24, 5.19, 0.012, 0.030, 0.0003];
+
+/// `method = "seed"` (eq. 15 damped over the camera twist, μ = 1e-4, λ = 0.15) reproduces the
+/// seed: from both of its starts it converges in the order of its 380 iterations (≤ 1000) to at
+/// least its simulated accuracy on every axis (the error is the simulator's truth, which the
+/// servo does not see).
+#[test]
+fn the_seed_method_reproduces_the_seeds_convergence_and_accuracy() {
+    for file in ["configs/scenarios/seed-fig5.toml", "configs/scenarios/seed-fig4.toml"] {
+        let v = scenario(file, &["--method", "seed"]);
+        assert_eq!(v["outcome"], "converged", "{file}: {v}");
+        let n = v["iterations"].as_u64().unwrap();
+        assert!(n <= 1000, "{file}: {n} iterations");
+        for (k, t) in AXES.iter().zip(SEED_ACCURACY) {
+            let e = v["final_error"][k].as_f64().unwrap().abs();
+            assert!(e <= t, "{file} {k}: |error| {e} above the seed's {t}");
+        }
+    }
+}
+
+/// The seed's law read literally (μ = 1e-3 over stage-pose coordinates, λ = 0.1) leaves the
+/// allowed box in ry from the Fig. 5 start: the README's table of why.
+#[test]
+fn the_literal_seed_law_diverges_on_fig5() {
+    let v = scenario("configs/scenarios/seed-fig5.toml", &["--method", "seed-literal"]);
+    assert_eq!(v["outcome"], "diverged", "{v}");
+    assert!(v["outcome_detail"].as_str().unwrap().contains("ry"), "{v}");
+}
+
+/// `method = "visp"`, ViSP's photometric servo written from its example, converges from the
+/// seed's Fig. 5 and Fig. 4 starts; an outside run of ViSP 3.5 on the same scene converged from
+/// the Fig. 5 start in 170 iterations (issue 14): ours within a factor of two of that, and to
+/// the seed's accuracy.
+#[test]
+fn the_visp_method_converges_from_the_seed_starts() {
+    for file in ["configs/scenarios/seed-fig5.toml", "configs/scenarios/seed-fig4.toml"] {
+        let v = scenario(file, &["--method", "visp"]);
+        assert_eq!(v["outcome"], "converged", "{file}: {v}");
+        let n = v["iterations"].as_u64().unwrap();
+        assert!((85..=340).contains(&n), "{file}: {n} iterations");
+        for (k, t) in AXES.iter().zip(SEED_ACCURACY) {
+            let e = v["final_error"][k].as_f64().unwrap().abs();
+            assert!(e <= t, "{file} {k}: |error| {e} above the seed's {t}");
+        }
     }
 }
 

@@ -176,6 +176,9 @@ class Dashboard {
           const bad = ["failed", "diverged", "interrupted"].includes(m.state);
           this.forms.say("run", `Run ${m.run_id} ${m.state}: ${m.detail}`, bad);
           this.moveForm.stale("the run moved the stage");
+          // The record is complete when its end is announced (one ordered store): plot the run
+          // from it, so that whatever the stream skipped on a slow link is filled in.
+          if (this.history.viewing === null && this.liveRun === m.run_id) void this.backfill(m.run_id);
           void this.history.load();
           void this.refreshState();
         }
@@ -186,6 +189,8 @@ class Dashboard {
         break;
       case "lagged":
         el("note").textContent = `this view skipped ${m.skipped} messages (slow connection)`;
+        // Fill the live run's plots again from its record.
+        if (this.history.viewing === null && this.liveRun !== null) void this.backfill(this.liveRun);
         break;
       case "error":
         el("note").textContent = `server: ${m.error}`;

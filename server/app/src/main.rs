@@ -98,7 +98,7 @@ enum Command {
         /// Number of trials.
         #[arg(long, value_name = "K")]
         trials: Option<usize>,
-        /// Override the file's method: "default" or "seed".
+        /// Override the file's method: "default", "seed", "seed-literal" or "visp".
         #[arg(long, value_name = "METHOD")]
         method: Option<String>,
         /// Turn the file's disturbances off (lighting drift, dust): the clean reference on the

@@ -187,9 +187,10 @@ pub fn run(
         let compute_ms = tc.elapsed().as_secs_f64() * 1e3;
         iteration += 1;
         let pose_error = q.minus(&desired);
-        // The stop criterion judges the full correction the law predicts (step / λ), so that a
-        // small gain does not stop a run that is still far from the goal.
-        let correction = report.step / servo.params().lambda;
+        // The stop criteria judge the full correction the image predicts (undamped, before λ
+        // and saturation), so that neither a small gain nor heavy damping stops a run that is
+        // still far from the goal.
+        let correction = report.correction;
         let resolution = stage.limits().resolution;
         let verdict = monitor.observe(&Observation {
             step: &correction,

@@ -32,7 +32,7 @@ fn geometry() -> Geometry {
 
 fn params(matrix: MatrixAt) -> ServoParams {
     ServoParams {
-        law: Law::LevenbergMarquardt { mu: 1e-3, adaptive: None },
+        law: Law::LevenbergMarquardt { mu: 1e-3, adaptive: None, switch: None },
         matrix,
         lambda: 0.1,
         max_step: [1e-3, 1e-3, 2e-3, 0.03, 0.03, 0.06],
@@ -46,6 +46,7 @@ fn params(matrix: MatrixAt) -> ServoParams {
         robust: false,
         depth: DepthModel::Plane,
         damping: photoservo_core::control::Damping::Pose,
+        gradient: photoservo_core::filters::Gradient::FivePoint,
     }
 }
 

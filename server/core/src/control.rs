@@ -2,7 +2,8 @@
 //!
 //! - Gauss-Newton, eq. 3: q̇ = -λ J_s⁺ e = -λ (J_sᵀJ_s)⁺ J_sᵀ e.
 //! - Levenberg-Marquardt-like, eq. 15: q̇ = -λ (H + μ diag(H))⁻¹ J_sᵀ e, H = J_sᵀ J_s, with μ
-//!   fixed or adapted from the cost ([`AdaptiveMu`]). The seed does not say in which space
+//!   fixed, switched once after some iterations ([`MuSwitch`]) or adapted from the cost
+//!   ([`AdaptiveMu`]). The seed does not say in which space
 //!   diag(·) damps ([`Damping`]): in stage-pose space (H = Mᵀ H_L M, [`step`]) or, as ViSP's
 //!   photometric servo does, in camera-twist space ([`step_camera_damped`]).
 //!
@@ -18,7 +19,15 @@ use nalgebra::{Matrix6, SymmetricEigen, Vector6};
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Law {
     GaussNewton,
-    LevenbergMarquardt { mu: f64, adaptive: Option<AdaptiveMu> },
+    LevenbergMarquardt { mu: f64, adaptive: Option<AdaptiveMu>, switch: Option<MuSwitch> },
+}
+
+/// A μ schedule (ViSP's photometric example): `after` iterations with the law's μ, then μ =
+/// `mu` from the next on (ViSP: μ = 0.01, then 1e-4 from its 90th iteration).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MuSwitch {
+    pub after: usize,
+    pub mu: f64,
 }
 
 /// μ ← μ · factor when the cost rose, μ ← μ / factor when it fell, within [min, max].

@@ -6,7 +6,8 @@
 //!   bound): no step can be resolved below the noise), or when the image error RMS per pixel
 //!   falls below `cost_threshold`, or when the commanded steps stay below the stage's
 //!   resolution on every axis for `consecutive` iterations (the stage cannot execute them: the
-//!   velocity has converged, in the seed's words — whatever correction remains is reported);
+//!   velocity has converged, in the seed's words — the correction the image still predicts,
+//!   undamped, is reported with the outcome);
 //! - at `max_iterations`;
 //! - diverged, when the RMS image error rises by more than `rise_tolerance` (relative) for
 //!   `rising_iterations` iterations in a row, or when the pose leaves the allowed box around the
@@ -79,7 +80,8 @@ impl std::fmt::Display for DivergeReason {
 /// What the monitor sees of one iteration.
 #[derive(Clone, Copy, Debug)]
 pub struct Observation<'a> {
-    /// The predicted correction of this iteration (the step before the gain λ), SI.
+    /// The correction the image predicts this iteration (Gauss-Newton: before the gain λ, the
+    /// damping and saturation), SI.
     pub step: &'a Vector6<f64>,
     /// Image error RMS per pixel after processing, grey levels.
     pub rms: f64,

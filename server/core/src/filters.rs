@@ -9,7 +9,8 @@
 //! - [`gaussian`]: separable Gaussian with radius ceil(3σ), σ ≤ 10 pixels.
 //! - [`gradient`]: the five-point central difference
 //!   I'(u) ≈ (I(u-2) - 8 I(u-1) + 8 I(u+1) - I(u+2)) / 12, exact for polynomials up to degree 4,
-//!   in grey levels per pixel, along u and along v.
+//!   in grey levels per pixel, along u and along v; [`gradient_with`] also ViSP's seven-tap
+//!   kernel ([`Gradient::SevenTap`]).
 //! - [`downsample2`]: 2x2 box average (one pyramid level).
 
 use crate::image::ImageF32;
@@ -186,32 +187,79 @@ pub fn gaussian(src: &ImageF32, sigma: f64, dst: &mut ImageF32, s: &mut Scratch)
     }
 }
 
-/// Five-point central-difference gradient in grey levels per pixel: `gx` along u, `gy` along v.
+/// Which derivative kernel computes the image gradient (both antisymmetric, so
+/// I'(u) = Σ_k c_k (I(u+k) − I(u−k)), and exact on a linear ramp: Σ_k 2 k c_k = 1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Gradient {
+    /// c = (8, −1) / 12: exact for polynomials up to degree 4.
+    #[default]
+    FivePoint,
+    /// c = (2047, 913, 112) / 8418: ViSP's `vpImageFilter::derivativeFilterX/Y`, the kernel of
+    /// its photometric feature (`vpFeatureLuminance`); smoother, 3 pixels each side.
+    SevenTap,
+}
+
+impl Gradient {
+    /// Pixels each side the kernel reaches.
+    pub fn reach(self) -> usize {
+        match self {
+            Gradient::FivePoint => 2,
+            Gradient::SevenTap => 3,
+        }
+    }
+}
+
+/// The five-point central-difference gradient in grey levels per pixel: `gx` along u, `gy` along v.
 pub fn gradient(src: &ImageF32, gx: &mut ImageF32, gy: &mut ImageF32) {
+    gradient_with(Gradient::FivePoint, src, gx, gy)
+}
+
+/// The gradient by `kind`'s kernel, grey levels per pixel: `gx` along u, `gy` along v.
+pub fn gradient_with(kind: Gradient, src: &ImageF32, gx: &mut ImageF32, gy: &mut ImageF32) {
+    match kind {
+        Gradient::FivePoint => antisymmetric(src, gx, gy, [8.0 / 12.0, -1.0 / 12.0]),
+        Gradient::SevenTap => antisymmetric(src, gx, gy, [2047.0 / 8418.0, 913.0 / 8418.0, 112.0 / 8418.0]),
+    }
+}
+
+/// I'(u) = Σ_k c[k−1] (I(u+k) − I(u−k)), k = 1..=N, clamp-to-edge; N is a constant so that
+/// the inner loops unroll and vectorise.
+fn antisymmetric<const N: usize>(src: &ImageF32, gx: &mut ImageF32, gy: &mut ImageF32, c: [f32; N]) {
     assert!(src.same_size(gx) && src.same_size(gy));
     let (w, h) = (src.width, src.height);
-    const K: f32 = 1.0 / 12.0;
     // Row bands in parallel (crate::par); each output row depends only on source rows.
     crate::par::for_each_band_mut(&mut gx.data, w, h, &|_, rows, out| {
         for (v, out) in rows.zip(out.chunks_exact_mut(w.max(1))) {
             let row = src.row(v);
-            if w >= 5 {
-                for u in 2..w - 2 {
-                    out[u] = K * ((row[u - 2] - row[u + 2]) + 8.0 * (row[u + 1] - row[u - 1]));
+            if w > 2 * N {
+                for u in N..w - N {
+                    let mut d = 0.0;
+                    for k in 1..=N {
+                        d += c[k - 1] * (row[u + k] - row[u - k]);
+                    }
+                    out[u] = d;
                 }
             }
-            for u in (0..w.min(2)).chain(w.saturating_sub(2).max(2)..w) {
+            for u in (0..w.min(N)).chain(w.saturating_sub(N).max(N)..w) {
                 let at = |d: isize| row[clampi(u as isize + d, w)];
-                out[u] = K * ((at(-2) - at(2)) + 8.0 * (at(1) - at(-1)));
+                let mut d = 0.0;
+                for k in 1..=N {
+                    d += c[k - 1] * (at(k as isize) - at(-(k as isize)));
+                }
+                out[u] = d;
             }
         }
     });
     crate::par::for_each_band_mut(&mut gy.data, w, h, &|_, rows, out| {
         for (v, out) in rows.zip(out.chunks_exact_mut(w.max(1))) {
             let r = |d: isize| clampi(v as isize + d, h);
-            let (m2, m1, p1, p2) = (src.row(r(-2)), src.row(r(-1)), src.row(r(1)), src.row(r(2)));
-            for u in 0..w {
-                out[u] = K * ((m2[u] - p2[u]) + 8.0 * (p1[u] - m1[u]));
+            out.fill(0.0);
+            for k in 1..=N {
+                let (m, p) = (src.row(r(-(k as isize))), src.row(r(k as isize)));
+                let ck = c[k - 1];
+                for u in 0..w {
+                    out[u] += ck * (p[u] - m[u]);
+                }
             }
         }
     });

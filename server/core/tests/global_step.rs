@@ -25,6 +25,7 @@ fn params() -> ServoParams {
         robust: false,
         depth: DepthModel::Plane,
         damping: photoservo_core::control::Damping::Pose,
+        gradient: photoservo_core::filters::Gradient::FivePoint,
     }
 }
 

@@ -43,7 +43,7 @@ fn servo_iterations_do_not_allocate() {
     let mut scratch = Scratch::default();
     for matrix in [MatrixAt::Desired, MatrixAt::Current, MatrixAt::Mean] {
         let params = ServoParams {
-            law: Law::LevenbergMarquardt { mu: 1e-3, adaptive: None },
+            law: Law::LevenbergMarquardt { mu: 1e-3, adaptive: None, switch: None },
             matrix,
             lambda: 1.0,
             max_step: [1e-3, 1e-3, 1e-3, 0.03, 0.03, 0.06],
@@ -57,6 +57,7 @@ fn servo_iterations_do_not_allocate() {
             robust: true,
             depth: DepthModel::Plane,
             damping: photoservo_core::control::Damping::Pose,
+            gradient: photoservo_core::filters::Gradient::FivePoint,
         };
         let mut servo = Servo::new(params, g, &des, q0);
         // Warm up: the first pass through the filters sizes their scratch memory.

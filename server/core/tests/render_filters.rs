@@ -3,7 +3,7 @@
 
 mod common;
 use nalgebra::{Isometry3, Vector3};
-use photoservo_core::filters::{Scratch, downsample2, gaussian, gradient, median};
+use photoservo_core::filters::{Gradient, Scratch, downsample2, gaussian, gradient, gradient_with, median};
 use photoservo_core::render::{render, texel_from_pixel};
 use photoservo_core::{ImageF32, PivotMode, Projection};
 
@@ -162,6 +162,50 @@ fn gradient_matches_reference_and_is_exact_on_polynomials() {
         assert!((gx.get(u, 4) as f64 - dpoly(u as f64)).abs() < 2e-3, "u = {u}");
         assert!(gy.get(u, 4).abs() < 1e-6);
     }
+}
+
+/// The seven-tap gradient is ViSP's published `derivativeFilterX/Y` (2047 (I(u+1) − I(u−1)) +
+/// 913 (I(u+2) − I(u−2)) + 112 (I(u+3) − I(u−3))) / 8418, written here from that formula, at
+/// every pixel (clamp-to-edge at the borders, where ViSP computes nothing); it is exact on a
+/// ramp and smoother than the five-point kernel: its response to the Nyquist-adjacent
+/// frequency π·5/6 is smaller.
+#[test]
+fn seven_tap_gradient_is_visps_kernel() {
+    let img = random_image(29, 17, 6);
+    let (mut gx, mut gy) = (ImageF32::new(29, 17), ImageF32::new(29, 17));
+    gradient_with(Gradient::SevenTap, &img, &mut gx, &mut gy);
+    for v in 0..17isize {
+        for u in 0..29isize {
+            let f = |du: isize, dv: isize| at(&img, u + du, v + dv) as f64;
+            let ex =
+                (2047.0 * (f(1, 0) - f(-1, 0)) + 913.0 * (f(2, 0) - f(-2, 0)) + 112.0 * (f(3, 0) - f(-3, 0))) / 8418.0;
+            let ey =
+                (2047.0 * (f(0, 1) - f(0, -1)) + 913.0 * (f(0, 2) - f(0, -2)) + 112.0 * (f(0, 3) - f(0, -3))) / 8418.0;
+            assert!((gx.get(u as usize, v as usize) as f64 - ex).abs() < 1e-3, "({u},{v})");
+            assert!((gy.get(u as usize, v as usize) as f64 - ey).abs() < 1e-3, "({u},{v})");
+        }
+    }
+    let ramp =
+        ImageF32::from_vec(40, 9, (0..360).map(|i| (3.5 * (i % 40) as f64 - 7.0 * (i / 40) as f64) as f32).collect());
+    let (mut gx, mut gy) = (ImageF32::new(40, 9), ImageF32::new(40, 9));
+    gradient_with(Gradient::SevenTap, &ramp, &mut gx, &mut gy);
+    for u in 3..37 {
+        assert!((gx.get(u, 4) - 3.5).abs() < 1e-4 && (gy.get(u, 4) + 7.0).abs() < 1e-4, "u = {u}");
+    }
+    // Amplitude response at ω: |Σ 2 c_k sin(kω)|; the derivative's own is ω.
+    let response =
+        |c: &[f64], w: f64| c.iter().enumerate().map(|(k, c)| 2.0 * c * ((k + 1) as f64 * w).sin()).sum::<f64>();
+    let w = std::f64::consts::PI * 5.0 / 6.0;
+    let r7 = response(&[2047.0 / 8418.0, 913.0 / 8418.0, 112.0 / 8418.0], w);
+    let r5 = response(&[8.0 / 12.0, -1.0 / 12.0], w);
+    let wave = ImageF32::from_vec(48, 8, (0..384).map(|i| (100.0 * ((i % 48) as f64 * w).sin()) as f32).collect());
+    let (mut g7, mut g5, mut gy) = (ImageF32::new(48, 8), ImageF32::new(48, 8), ImageF32::new(48, 8));
+    gradient_with(Gradient::SevenTap, &wave, &mut g7, &mut gy);
+    gradient(&wave, &mut g5, &mut gy);
+    let peak = |g: &ImageF32| (3..45).map(|u| g.get(u, 4).abs() as f64).fold(0.0, f64::max);
+    assert!((peak(&g7) - 100.0 * r7.abs()).abs() < 3.0, "{} vs {}", peak(&g7), 100.0 * r7.abs());
+    assert!((peak(&g5) - 100.0 * r5.abs()).abs() < 3.0, "{} vs {}", peak(&g5), 100.0 * r5.abs());
+    assert!(peak(&g7) < peak(&g5), "seven-tap {} vs five-point {}", peak(&g7), peak(&g5));
 }
 
 #[test]

@@ -118,6 +118,8 @@ pub const CONSECUTIVE: Range = Range::int("consecutive", 1, 100);
 pub const RISING_ITERATIONS: Range = Range::int("rising_iterations", 0, 10_000).with_rule("0 for no such test");
 pub const LAMBDA: Range = Range::above("lambda", 0.0, 100.0);
 pub const MU: Range = Range::real("mu", 0.0, 1e6);
+pub const MU_FINAL: Range = Range::real("mu_final", 0.0, 1e6);
+pub const MU_SWITCH_AFTER: Range = Range::int("mu_switch_after", 1, 100_000);
 pub const BOUND_FACTOR: Range = Range::real("bound_factor", 0.0, 1000.0);
 pub const COST_THRESHOLD: Range = Range::above("cost_threshold", 0.0, 255.0).with_rule("grey levels");
 pub const NOISE_SIGMA: Range = Range::real("noise_sigma", 0.0, 255.0).with_rule("grey levels");
@@ -160,6 +162,8 @@ pub const SERVO: &[Range] = &[
     RISING_ITERATIONS,
     LAMBDA,
     MU,
+    MU_FINAL,
+    MU_SWITCH_AFTER,
     BOUND_FACTOR,
     COST_THRESHOLD,
     NOISE_SIGMA,

@@ -1,12 +1,14 @@
 //! The servo's settings (`[servo]`, and the body of `POST /api/runs`): raw ([`ServoConfig`],
-//! every field optional), the two method presets ([`Method`]: photoservo's default and the
-//! seed's law), and the validated [`ServoSettings`] the core and the loop take.
+//! every field optional), the method presets ([`Method`]: photoservo's default, the seed's law
+//! as measured to work and as read literally, ViSP's photometric servo), and the validated
+//! [`ServoSettings`] the core and the loop take.
 
 use super::ranges::{self as r};
 use super::units::PoseUmDeg;
 use super::validate::{ConfigError, err, gaussian_sigma, int, median_window, real};
-use photoservo_core::control::{AdaptiveMu, Damping, Law};
+use photoservo_core::control::{AdaptiveMu, Damping, Law, MuSwitch};
 use photoservo_core::criteria::{DivergenceCriteria, StopCriteria};
+use photoservo_core::filters::Gradient;
 use photoservo_core::servo::{DepthModel, MatrixAt, ServoParams};
 use serde::{Deserialize, Serialize};
 
@@ -14,12 +16,17 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ServoConfig {
-    /// "default" or "seed": the preset the other fields override (a scenario's top-level
-    /// `method` when absent).
+    /// "default", "seed", "seed-literal" or "visp": the preset the other fields override (a
+    /// scenario's top-level `method` when absent).
     pub method: Option<String>,
     /// "gn" (Gauss-Newton, eq. 3) or "lm" (eq. 15).
     pub law: Option<String>,
     pub mu: Option<f64>,
+    /// μ from iteration `mu_switch_after` + 1 on (ViSP's schedule: 0.01, then 1e-4).
+    pub mu_final: Option<f64>,
+    /// Iterations run with `mu` before μ becomes `mu_final`.
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub mu_switch_after: Option<usize>,
     pub mu_adaptive: Option<bool>,
     /// "desired", "current" or "mean".
     pub matrix: Option<String>,
@@ -59,6 +66,8 @@ pub struct ServoConfig {
     /// Where eq. 15's μ diag(·) damps: "pose" (stage-pose space, default) or "camera"
     /// (camera-twist space, as ViSP's photometric servo does).
     pub damping: Option<String>,
+    /// The image gradient's kernel: "five-point" or "seven-tap" (ViSP's).
+    pub gradient: Option<String>,
     pub max_step: Option<PoseUmDeg>,
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
     pub max_iterations: Option<usize>,
@@ -95,28 +104,128 @@ pub struct ServoSettings {
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
 pub enum Method {
     /// photoservo's best: coarse-to-fine Gauss-Newton with the mean (ESM-like) matrix.
+    #[serde(rename = "default")]
     Default,
-    /// The seed's law exactly: eq. 15, matrix at the desired image, 3x3 median, full resolution.
+    /// The seed's law as the paper would have run it: eq. 15 with μ diag(·) over the camera
+    /// twist (the reading the README's measurements support), μ = 1e-4, λ = 0.15, matrix at
+    /// the desired image, 3x3 median, full resolution.
+    #[serde(rename = "seed")]
     Seed,
+    /// The seed's law read literally: μ = 1e-3 damping over stage-pose coordinates, λ = 0.1
+    /// (diverges from the seed-fig5 start; the README says why).
+    #[serde(rename = "seed-literal")]
+    SeedLiteral,
+    /// ViSP's photometric servo (its example `photometricVisualServoing.cpp`, Collewet and
+    /// Marchand 2011): LM with μ = 0.01 then 1e-4 from its 90th iteration, damped over the
+    /// camera twist, desired-image matrix at constant depth, λ·Δt = 1.2, a seven-tap gradient,
+    /// a 10-pixel border, no filtering.
+    #[serde(rename = "visp")]
+    Visp,
 }
+
+/// The names of the methods, as configs and requests spell them.
+pub const METHODS: [&str; 4] = ["default", "seed", "seed-literal", "visp"];
 
 impl Method {
     pub fn parse(s: &str, field: &str) -> Result<Self, ConfigError> {
         match s {
             "default" => Ok(Method::Default),
             "seed" => Ok(Method::Seed),
-            _ => err(field, format!("unknown method {s:?} (expected \"default\" or \"seed\")")),
+            "seed-literal" => Ok(Method::SeedLiteral),
+            "visp" => Ok(Method::Visp),
+            _ => err(field, format!("unknown method {s:?} (expected one of {})", METHODS.join(", "))),
         }
     }
     pub fn name(&self) -> &'static str {
         match self {
             Method::Default => "default",
             Method::Seed => "seed",
+            Method::SeedLiteral => "seed-literal",
+            Method::Visp => "visp",
         }
     }
+    /// The preset's values for every field a config may leave out.
+    fn preset(self) -> Preset {
+        let default = Preset {
+            law: "gn",
+            mu: 1e-4,
+            mu_switch: None,
+            matrix: "mean",
+            depth: "plane",
+            damping: "pose",
+            gradient: "five-point",
+            lambda: 1.0,
+            desired_frames_min: 8,
+            frames_fine_min: 4,
+            median_window: 0,
+            pyramid_levels: 4,
+            global_steps: 2,
+            filters_off: false,
+            border_px: 8,
+            max_iterations: 200,
+            rising_iterations: 5,
+        };
+        let seed_literal = Preset {
+            law: "lm",
+            mu: 1e-3,
+            matrix: "desired",
+            lambda: 0.1,
+            desired_frames_min: 1,
+            frames_fine_min: 1,
+            median_window: 3,
+            pyramid_levels: 1,
+            global_steps: 0,
+            filters_off: true,
+            max_iterations: 2000,
+            rising_iterations: 20,
+            ..default
+        };
+        match self {
+            Method::Default => default,
+            Method::SeedLiteral => seed_literal,
+            Method::Seed => Preset { mu: 1e-4, damping: "camera", lambda: 0.15, ..seed_literal },
+            Method::Visp => Preset {
+                mu: 0.01,
+                // ViSP's loop increments its counter before testing `iter > iterGN` (90): μ
+                // changes on the 90th iteration, after 89.
+                mu_switch: Some((89, 1e-4)),
+                depth: "constant",
+                damping: "camera",
+                gradient: "seven-tap",
+                lambda: 1.2,
+                median_window: 0,
+                border_px: 10,
+                ..seed_literal
+            },
+        }
+    }
+}
+
+/// A method's values for the fields a config leaves out.
+#[derive(Clone, Copy)]
+struct Preset {
+    law: &'static str,
+    mu: f64,
+    /// (iterations with `mu`, μ after them).
+    mu_switch: Option<(usize, f64)>,
+    matrix: &'static str,
+    depth: &'static str,
+    damping: &'static str,
+    gradient: &'static str,
+    lambda: f64,
+    /// n* and the frames near the goal are at least these (and at least n).
+    desired_frames_min: u32,
+    frames_fine_min: u32,
+    median_window: usize,
+    pyramid_levels: usize,
+    global_steps: usize,
+    /// No photometric model and no robust weights.
+    filters_off: bool,
+    border_px: usize,
+    max_iterations: usize,
+    rising_iterations: usize,
 }
 
 impl ServoConfig {
@@ -145,21 +254,32 @@ impl ServoConfig {
     /// Resolves the settings: the method's preset, overridden field by field.
     pub fn resolve(&self, method: Method, prefix: &str) -> Result<ServoSettings, ConfigError> {
         let f = |name: &str| format!("{prefix}{name}");
-        let seed = method == Method::Seed;
-        let law_name = self.law.clone().unwrap_or(if seed { "lm" } else { "gn" }.into());
-        let mu = real(self.mu, if seed { 1e-3 } else { 1e-4 }, r::MU, &f("mu"))?;
+        let p = method.preset();
+        let law_name = self.law.as_deref().unwrap_or(p.law);
+        let mu = real(self.mu, p.mu, r::MU, &f("mu"))?;
         let adaptive = self.mu_adaptive.unwrap_or(false);
-        let law = match law_name.as_str() {
+        let switch = match (self.mu_final, self.mu_switch_after, p.mu_switch) {
+            (None, None, None) => None,
+            (fin, after, preset) => {
+                let (pa, pf) = preset.unwrap_or((1, mu));
+                Some(MuSwitch {
+                    after: int(after, pa, r::MU_SWITCH_AFTER, &f("mu_switch_after"))?,
+                    mu: real(fin, pf, r::MU_FINAL, &f("mu_final"))?,
+                })
+            }
+        };
+        let law = match law_name {
             "gn" => Law::GaussNewton,
             "lm" => Law::LevenbergMarquardt {
                 mu,
                 adaptive: adaptive.then_some(AdaptiveMu { min: mu * 1e-3, max: mu * 1e4, factor: 10.0 }),
+                switch,
             },
             other => {
                 return err(&f("law"), format!("unknown law {other:?} (expected \"gn\" or \"lm\")"));
             }
         };
-        let matrix = match self.matrix.as_deref().unwrap_or(if seed { "desired" } else { "mean" }) {
+        let matrix = match self.matrix.as_deref().unwrap_or(p.matrix) {
             "desired" => MatrixAt::Desired,
             "current" => MatrixAt::Current,
             "mean" => MatrixAt::Mean,
@@ -167,32 +287,39 @@ impl ServoConfig {
                 return err(&f("matrix"), format!("unknown matrix {other:?} (expected desired, current or mean)"));
             }
         };
-        let depth = match self.depth.as_deref().unwrap_or("plane") {
+        let depth = match self.depth.as_deref().unwrap_or(p.depth) {
             "plane" => DepthModel::Plane,
             "constant" => DepthModel::Constant,
             other => {
                 return err(&f("depth"), format!("unknown depth {other:?} (expected plane or constant)"));
             }
         };
-        let damping = match self.damping.as_deref().unwrap_or("pose") {
+        let damping = match self.damping.as_deref().unwrap_or(p.damping) {
             "pose" => Damping::Pose,
             "camera" => Damping::Camera,
             other => return err(&f("damping"), format!("unknown damping {other:?} (expected \"pose\" or \"camera\")")),
         };
-        let lambda = real(self.lambda, if seed { 0.1 } else { 1.0 }, r::LAMBDA, &f("lambda"))?;
+        let gradient = match self.gradient.as_deref().unwrap_or(p.gradient) {
+            "five-point" => Gradient::FivePoint,
+            "seven-tap" => Gradient::SevenTap,
+            other => {
+                return err(
+                    &f("gradient"),
+                    format!("unknown gradient {other:?} (expected \"five-point\" or \"seven-tap\")"),
+                );
+            }
+        };
+        let lambda = real(self.lambda, p.lambda, r::LAMBDA, &f("lambda"))?;
         let frames = r::FRAMES.check_int(self.frames.unwrap_or(1), &f("frames"))?;
         // The desired image is taken once: average it well. Near the goal the noise decides the
         // accuracy: average more there (the seed's law keeps one n throughout).
-        let desired_frames = r::DESIRED_FRAMES.check_int(
-            self.desired_frames.unwrap_or(if seed { frames } else { frames.max(8) }),
-            &f("desired_frames"),
-        )?;
-        let frames_fine = r::FRAMES_FINE
-            .check_int(self.frames_fine.unwrap_or(if seed { frames } else { frames.max(4) }), &f("frames_fine"))?;
-        let median_window = median_window(self.median_window.unwrap_or(if seed { 3 } else { 0 }), &f("median_window"))?;
+        let desired_frames = r::DESIRED_FRAMES
+            .check_int(self.desired_frames.unwrap_or(frames.max(p.desired_frames_min)), &f("desired_frames"))?;
+        let frames_fine =
+            r::FRAMES_FINE.check_int(self.frames_fine.unwrap_or(frames.max(p.frames_fine_min)), &f("frames_fine"))?;
+        let median_window = median_window(self.median_window.unwrap_or(p.median_window), &f("median_window"))?;
         let gaussian_sigma = gaussian_sigma(self.gaussian_sigma.unwrap_or(0.0), &f("gaussian_sigma"))?;
-        let pyramid_levels =
-            int(self.pyramid_levels, if seed { 1 } else { 4 }, r::PYRAMID_LEVELS, &f("pyramid_levels"))?;
+        let pyramid_levels = int(self.pyramid_levels, p.pyramid_levels, r::PYRAMID_LEVELS, &f("pyramid_levels"))?;
         let max_step = self.max_step.unwrap_or(PoseUmDeg::from_array([1000.0, 1000.0, 2000.0, 2.0, 2.0, 4.0]));
         max_step.check_magnitudes(&f("max_step"))?;
         let step_threshold =
@@ -200,8 +327,7 @@ impl ServoConfig {
         step_threshold.check_magnitudes(&f("step_threshold"))?;
         let allowed_box = self.allowed_box.unwrap_or(PoseUmDeg::from_array([3000.0, 3000.0, 3000.0, 8.0, 8.0, 15.0]));
         allowed_box.check_magnitudes(&f("allowed_box"))?;
-        let max_iterations =
-            int(self.max_iterations, if seed { 2000 } else { 200 }, r::MAX_ITERATIONS, &f("max_iterations"))?;
+        let max_iterations = int(self.max_iterations, p.max_iterations, r::MAX_ITERATIONS, &f("max_iterations"))?;
         let cost_threshold = match self.cost_threshold {
             Some(c) => Some(r::COST_THRESHOLD.check(c, &f("cost_threshold"))?),
             None => None,
@@ -226,12 +352,13 @@ impl ServoConfig {
                     &f("level_max_iterations"),
                 )?,
                 coarse_blur_sigma: real(self.coarse_blur_sigma, 2.0, r::COARSE_BLUR_SIGMA, &f("coarse_blur_sigma"))?,
-                border: int(self.border_px, 8, r::BORDER_PX, &f("border_px"))?,
-                global_steps: int(self.global_steps, if seed { 0 } else { 2 }, r::GLOBAL_STEPS, &f("global_steps"))?,
-                photometric: self.photometric.unwrap_or(!seed),
-                robust: self.robust.unwrap_or(!seed),
+                border: int(self.border_px, p.border_px, r::BORDER_PX, &f("border_px"))?,
+                global_steps: int(self.global_steps, p.global_steps, r::GLOBAL_STEPS, &f("global_steps"))?,
+                photometric: self.photometric.unwrap_or(!p.filters_off),
+                robust: self.robust.unwrap_or(!p.filters_off),
                 depth,
                 damping,
+                gradient,
             },
             stop: StopCriteria {
                 step_threshold: step_threshold.to_si(),
@@ -243,7 +370,7 @@ impl ServoConfig {
             divergence: DivergenceCriteria {
                 rising_iterations: int(
                     self.rising_iterations,
-                    if seed { 20 } else { 5 },
+                    p.rising_iterations,
                     r::RISING_ITERATIONS,
                     &f("rising_iterations"),
                 )?,

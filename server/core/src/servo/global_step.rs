@@ -97,9 +97,10 @@ impl Servo {
                 }
             }
         }
-        let mut step = control::solve_psd(&h, &b);
+        let correction = control::solve_psd(&h, &b);
+        let mut step = correction;
         let scale = control::saturate(&mut step, &self.params.max_step);
         let rms = roi_rms(current, &self.levels[0].des, &self.levels[0].roi);
-        Some(StepReport { step, rms, motion_px, level: self.active, mu: self.mu, saturated: scale < 1.0 })
+        Some(StepReport { step, correction, rms, motion_px, level: self.active, mu: self.mu, saturated: scale < 1.0 })
     }
 }

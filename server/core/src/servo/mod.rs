@@ -26,7 +26,7 @@ mod global_step;
 use crate::camera::{CameraModel, DepthField};
 use crate::control::{self, Law};
 use crate::feature::{DesiredRows, NormalEquations, accumulate_weighted};
-use crate::filters::{Roi, Scratch, downsample2, gaussian, gradient};
+use crate::filters::{Gradient, Roi, Scratch, downsample2, gaussian, gradient_with};
 use crate::fourier_mellin::FourierMellin;
 use crate::image::ImageF32;
 use crate::jacobian::EyeToHand;
@@ -80,6 +80,8 @@ pub struct ServoParams {
     pub depth: DepthModel,
     /// Where eq. 15 damps (LM only).
     pub damping: control::Damping,
+    /// The image gradient's kernel (eq. 10's ∇I).
+    pub gradient: Gradient,
 }
 
 /// What the servo believes of the bench: camera, eye-to-hand geometry, specimen placement.
@@ -101,6 +103,10 @@ impl Geometry {
 pub struct StepReport {
     /// The step to command, after saturation, SI.
     pub step: Vector6<f64>,
+    /// The full correction the image predicts, −H⁺ J_sᵀe (Gauss-Newton, before the gain λ, the
+    /// damping μ and saturation), SI: what the stop criteria judge, so that neither a small
+    /// gain nor heavy damping stops a run that is still far from the goal.
+    pub correction: Vector6<f64>,
     /// Image error RMS per pixel at full resolution over the ROI, grey levels.
     pub rms: f64,
     /// Predicted RMS image motion of the step, in pixels of the active level.
@@ -148,6 +154,8 @@ pub struct Servo {
     global_left: usize,
     active: usize,
     level_iterations: usize,
+    /// Iterations so far, global steps included (the μ schedule counts them).
+    iterations: usize,
     mu: f64,
     last_cost: Option<f64>,
 }
@@ -186,8 +194,8 @@ impl Servo {
             }
             let mut dgx = ImageF32::new(w, h);
             let mut dgy = ImageF32::new(w, h);
-            gradient(&des, &mut dgx, &mut dgy);
-            let roi = Roi::inset(w, h, (params.border >> l).max(3));
+            gradient_with(params.gradient, &des, &mut dgx, &mut dgy);
+            let roi = Roi::inset(w, h, (params.border >> l).max(params.gradient.reach() + 1));
             let rows = if params.matrix == MatrixAt::Desired {
                 Some(DesiredRows::new(&cam, &desired_depth, &roi, &dgx, &dgy))
             } else {
@@ -233,6 +241,7 @@ impl Servo {
             global_left: params.global_steps,
             active,
             level_iterations: 0,
+            iterations: 0,
             mu,
             last_cost: None,
         }
@@ -276,6 +285,12 @@ impl Servo {
     /// One iteration: `current` is the processed current image, `q` the believed stage pose.
     pub fn step(&mut self, current: &ImageF32, q: &Pose) -> StepReport {
         assert!(current.same_size(&self.levels[0].des), "current image size");
+        self.iterations += 1;
+        if let Law::LevenbergMarquardt { switch: Some(sw), .. } = self.params.law {
+            if self.iterations == sw.after + 1 {
+                self.mu = sw.mu;
+            }
+        }
         // The global step's level only while global steps remain.
         let global_level = if self.global_left > 0 { self.global.as_ref().map_or(0, |g| g.1) } else { 0 };
         let deepest = self.active.max(global_level);
@@ -315,7 +330,9 @@ impl Servo {
             (gain, offset) = affine_fit_bounded(cur, &lev.des, &lev.roi, Some(w));
         }
         // The mean matrix writes nothing (crate::mean_matrix); the others take a I* + b written.
-        let fused = self.params.matrix == MatrixAt::Mean && crate::mean_matrix::fits(&lev.roi, cur.width, cur.height);
+        let fused = self.params.matrix == MatrixAt::Mean
+            && self.params.gradient == Gradient::FivePoint
+            && crate::mean_matrix::fits(&lev.roi, cur.width, cur.height);
         if photometric && !fused {
             affine_into(&lev.des, gain, offset, &mut lev.des_adj);
         }
@@ -336,7 +353,7 @@ impl Servo {
                 ne = NormalEquations { g: g * gain, cost, h: rows.normal.h * (gain * gain), ..rows.normal };
             }
             MatrixAt::Current => {
-                gradient(cur, &mut lev.gx, &mut lev.gy);
+                gradient_with(self.params.gradient, cur, &mut lev.gx, &mut lev.gy);
                 accumulate_weighted(&lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, cur, des, w, &mut ne);
             }
             MatrixAt::Mean if fused => {
@@ -347,7 +364,7 @@ impl Servo {
             }
             MatrixAt::Mean => {
                 crate::photometric::mean_into(cur, des, &mut lev.work);
-                gradient(&lev.work, &mut lev.gx, &mut lev.gy);
+                gradient_with(self.params.gradient, &lev.work, &mut lev.gx, &mut lev.gy);
                 let depth = self.desired_depth;
                 accumulate_weighted(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, cur, des, w, &mut ne);
             }
@@ -383,6 +400,7 @@ impl Servo {
             control::Damping::Pose => control::step(&h, &jte, mu, self.params.lambda),
             control::Damping::Camera => control::step_camera_damped(&ne.h, &m, &jte, mu, self.params.lambda),
         };
+        let correction = control::step(&h, &jte, 0.0, 1.0);
         let scale = control::saturate(&mut step, &self.params.max_step);
         let motion2 = (step.transpose() * h * step)[(0, 0)];
         let motion_px = (2.0 * motion2.max(0.0) / ne.grad2.max(1e-30)).sqrt();
@@ -396,7 +414,7 @@ impl Servo {
             self.level_iterations = 0;
             self.last_cost = None;
         }
-        StepReport { step, rms, motion_px, level, mu, saturated: scale < 1.0 }
+        StepReport { step, correction, rms, motion_px, level, mu, saturated: scale < 1.0 }
     }
 }
 

@@ -1,0 +1,67 @@
+//! The laws' bookkeeping, each against an independent computation: ViSP's μ schedule changes μ
+//! exactly once, after the stated number of iterations; the correction the stop criteria judge
+//! is the undamped Gauss-Newton step, whatever the law's gain and damping (checked against a
+//! separate Gauss-Newton servo with λ = 1 on the same images).
+
+mod common;
+use photoservo_core::control::{Damping, Law, MuSwitch};
+use photoservo_core::filters::Gradient;
+use photoservo_core::render::render;
+use photoservo_core::servo::{DepthModel, MatrixAt, Servo, ServoParams};
+use photoservo_core::{ImageF32, PivotMode, Pose, Projection};
+
+fn params(law: Law, lambda: f64, damping: Damping) -> ServoParams {
+    ServoParams {
+        law,
+        matrix: MatrixAt::Desired,
+        lambda,
+        max_step: [2e-3, 2e-3, 4e-3, 0.1, 0.1, 0.2],
+        pyramid_levels: 1,
+        level_switch_px: 0.3,
+        level_max_iterations: 6,
+        coarse_blur_sigma: 0.0,
+        border: 10,
+        global_steps: 0,
+        photometric: false,
+        robust: false,
+        depth: DepthModel::Constant,
+        damping,
+        gradient: Gradient::SevenTap,
+    }
+}
+
+fn images(q: &Pose) -> (photoservo_core::servo::Geometry, ImageF32, ImageF32) {
+    let g = common::geometry(Projection::Perspective, 256, PivotMode::Relative);
+    let tex = common::smooth_texture(3);
+    let (mut des, mut cur) = (ImageF32::new(256, 256), ImageF32::new(256, 256));
+    render(&g.camera, &g.camera_from_specimen(&Pose::ZERO), &tex, 60.0, &mut des);
+    render(&g.camera, &g.camera_from_specimen(q), &tex, 60.0, &mut cur);
+    (g, des, cur)
+}
+
+#[test]
+fn the_mu_schedule_switches_once_after_the_stated_iterations() {
+    let q = Pose { x: 20e-6, rx: 0.2f64.to_radians(), ..Pose::ZERO };
+    let (g, des, cur) = images(&q);
+    let law = Law::LevenbergMarquardt { mu: 0.01, adaptive: None, switch: Some(MuSwitch { after: 3, mu: 1e-4 }) };
+    let mut servo = Servo::new(params(law, 1.2, Damping::Camera), g, &des, Pose::ZERO);
+    let mus: Vec<f64> = (0..6).map(|_| servo.step(&cur, &q).mu).collect();
+    assert_eq!(mus, [0.01, 0.01, 0.01, 1e-4, 1e-4, 1e-4]);
+}
+
+#[test]
+fn the_judged_correction_is_the_undamped_gauss_newton_step() {
+    let q = Pose { x: 15e-6, y: -10e-6, ry: 0.1f64.to_radians(), ..Pose::ZERO };
+    let (g, des, cur) = images(&q);
+    let gn = Servo::new(params(Law::GaussNewton, 1.0, Damping::Pose), g, &des, Pose::ZERO).step(&cur, &q).step;
+    for damping in [Damping::Pose, Damping::Camera] {
+        let law = Law::LevenbergMarquardt { mu: 10.0, adaptive: None, switch: None };
+        let r = Servo::new(params(law, 0.1, damping), g, &des, Pose::ZERO).step(&cur, &q);
+        let diff = (r.correction - gn).norm() / gn.norm();
+        assert!(diff < 1e-9, "{damping:?}: correction differs from Gauss-Newton by {diff:e}");
+        // The step itself is damped: step / λ (what the stop criteria judged before) is not the
+        // correction the image predicts.
+        let off = (r.step / 0.1 - r.correction).norm() / r.correction.norm();
+        assert!(off > 0.1, "{damping:?}: step / λ within {off} of the correction");
+    }
+}
