@@ -109,6 +109,66 @@ fn the_visp_method_converges_from_the_seed_starts() {
     }
 }
 
+/// `--plot` draws one SVG document with the four panels' captions and the axis legends, and a
+/// PNG of the stated size (decoded by `image`);
+/// `--frames DIR --at` writes one colour-mapped error image per iteration asked for, of the
+/// camera's size, and says which iterations the run never reached; bad values fail naming
+/// the option.
+#[test]
+fn plots_and_error_images_are_drawn() {
+    let dir = std::env::temp_dir().join(format!("photoservo-figures-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let (svg, png, frames) = (dir.join("f.svg"), dir.join("f.png"), dir.join("frames"));
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = bin()
+        .arg("scenario")
+        .arg(root.join("configs/scenarios/seed-fig4.toml"))
+        .args(["--plot", svg.to_str().unwrap(), "--frames", frames.to_str().unwrap(), "--at", "1,3,9999"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no error image for iteration 9999"));
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(text.starts_with("<svg") && text.trim_end().ends_with("</svg>"), "{:.200}", text);
+    assert_eq!(text.matches("<svg").count(), 1);
+    for caption in
+        ["(a) joint velocities", "(b) |pose error|", "(c) image error", "(d) object trajectory", "\nrx\n", "\nrz\n"]
+    {
+        assert!(text.contains(caption), "the SVG lacks {caption:?}");
+    }
+    for i in [1, 3] {
+        let img = image::open(frames.join(format!("error-{i}.png"))).unwrap();
+        assert_eq!((img.width(), img.height()), (512, 512));
+    }
+    assert!(!frames.join("error-9999.png").exists());
+    let out = bin()
+        .arg("scenario")
+        .arg(root.join("configs/scenarios/seed-fig4.toml"))
+        .args(["--plot"])
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (1500, 900));
+    for (args, needle) in [
+        (vec!["--plot", "x.pdf"], "--plot"),
+        (vec!["--frames", "d", "--at", "0"], "--at"),
+        (vec!["--frames", "d", "--at", "two"], "--at"),
+    ] {
+        let out =
+            bin().arg("scenario").arg(root.join("configs/scenarios/seed-fig4.toml")).args(&args).output().unwrap();
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(needle),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Under σ = 2 noise, each of three trials ends within 3x the precision bound on every axis.
 #[test]
 fn seed_fig5_noise_ends_within_three_bounds() {

@@ -7,15 +7,17 @@
 //! - [`servo_loop`]: acquire → process → step → check → move → settle, over any devices.
 //! - [`noise`]: the noise map of the seed's Fig. 6 (server and command line alike).
 //! - [`scenario`]: `photoservo scenario`, trials, the result table, JSON and CSV.
+//! - [`figures`]: the seed's figures from a scenario's telemetry (plots, error images).
 //! - [`server`]: `photoservo serve`: control thread, REST, WebSocket, run records.
 //!
 //! Layering, bottom to top: `config` (which knows only the core and hw crates), `noise` →
-//! `servo_loop` → `sim`, `devices`, `scenario` → `server` (itself layered, see its doc) → the binary. No
+//! `servo_loop` → `sim`, `devices`, `scenario` → `figures`, `server` (itself layered, see its doc) → the binary. No
 //! module imports one above it, and none imports, directly or through others, a module that
 //! imports it.
 
 pub mod config;
 pub mod devices;
+pub mod figures;
 pub mod noise;
 pub mod scenario;
 pub mod server;

@@ -105,7 +105,37 @@ enum Command {
         /// same trials, poses and noise.
         #[arg(long)]
         clean: bool,
+        /// Draw the seed's figure panels (velocities, pose error with the precision bound,
+        /// image error, trajectory in the camera frame) to this .svg or .png.
+        #[arg(long, value_name = "OUT.svg|OUT.png")]
+        plot: Option<PathBuf>,
+        /// Save the error images I − I* of the iterations given by --at, colour-mapped, in this
+        /// directory (error-<iteration>.png; error-t<trial>-<iteration>.png with several trials).
+        #[arg(long, value_name = "DIR", requires = "at")]
+        frames: Option<PathBuf>,
+        /// Iterations whose error images --frames saves, e.g. 1,30,46.
+        #[arg(long, value_name = "N,N,...", requires = "frames")]
+        at: Option<String>,
     },
+}
+
+/// What `scenario` draws besides its report.
+struct Figures {
+    plot: Option<PathBuf>,
+    frames: Option<PathBuf>,
+    at: Option<String>,
+}
+
+fn parse_at(s: &str) -> anyhow::Result<Vec<usize>> {
+    let v: Vec<usize> = s
+        .split(',')
+        .map(|p| p.trim().parse::<usize>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--at: {s:?} is not comma-separated iteration numbers (1, 2, ...)"))?;
+    if v.is_empty() || v.contains(&0) || v.len() > 1000 {
+        bail!("--at: iterations count from 1, at most 1000 of them (got {s:?})");
+    }
+    Ok(v)
 }
 
 fn parse_initial(s: &str) -> anyhow::Result<PoseUmDeg> {
@@ -123,9 +153,33 @@ fn parse_initial(s: &str) -> anyhow::Result<PoseUmDeg> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Some(Command::Scenario { file, json, csv, initial, texture, noise_sigma, seed, trials, method, clean }) => {
-            scenario(file, json, csv, initial, texture, noise_sigma, seed, trials, method, clean)
-        }
+        Some(Command::Scenario {
+            file,
+            json,
+            csv,
+            initial,
+            texture,
+            noise_sigma,
+            seed,
+            trials,
+            method,
+            clean,
+            plot,
+            frames,
+            at,
+        }) => scenario(
+            file,
+            json,
+            csv,
+            initial,
+            texture,
+            noise_sigma,
+            seed,
+            trials,
+            method,
+            clean,
+            Figures { plot, frames, at },
+        ),
         Some(Command::Serve { config, listen, static_dir, data_dir }) => serve(config, listen, static_dir, data_dir),
         None => serve(None, None, None, None),
         Some(Command::Emulate { tcp, pty, speed_mm_s, unreferenced, reference_ms }) => {
@@ -158,7 +212,21 @@ fn scenario(
     trials: Option<usize>,
     method: Option<String>,
     clean: bool,
+    figures: Figures,
 ) -> anyhow::Result<()> {
+    let capture = match &figures.at {
+        Some(s) => parse_at(s)?,
+        None => Vec::new(),
+    };
+    if let Some(p) = &figures.plot {
+        let ext = p.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+        if ext != "svg" && ext != "png" {
+            bail!("--plot: {} must end in .svg or .png", p.display());
+        }
+    }
+    if let Some(d) = &figures.frames {
+        std::fs::create_dir_all(d).with_context(|| format!("--frames: cannot create {}", d.display()))?;
+    }
     let text = std::fs::read_to_string(&file).with_context(|| format!("cannot read {}", file.display()))?;
     let mut sf = ScenarioFile::parse(&text).with_context(|| format!("{}", file.display()))?;
     if let Some(s) = initial {
@@ -187,7 +255,35 @@ fn scenario(
     let base = file.parent().map(|p| p.to_path_buf()).unwrap_or_default();
     let sc = sf.resolve(&base).with_context(|| format!("{}", file.display()))?;
     let name = file.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let report = photoservo::scenario::run(&sc, &name)?;
+    let report = photoservo::scenario::run(&sc, &name, &capture)?;
+    if let Some(out) = &figures.plot {
+        let title = format!("{name}, method {}", sc.servo.method.name());
+        let info = photoservo::figures::FigureInfo { title: &title, period_s: sc.servo.period_s, truth: &sc.lab.truth };
+        photoservo::figures::plot(out, &report.trials, &info)?;
+    }
+    if let Some(dir) = &figures.frames {
+        let several = report.trials.len() > 1;
+        for (k, t) in report.trials.iter().enumerate() {
+            for (i, e) in &t.error_images {
+                let f = if several { format!("error-t{k}-{i}.png") } else { format!("error-{i}.png") };
+                let path = dir.join(f);
+                let png = photoservo::figures::error_image_png(e)?;
+                std::fs::write(&path, png).with_context(|| format!("cannot write {}", path.display()))?;
+            }
+            let missing: Vec<String> = capture
+                .iter()
+                .filter(|i| !t.error_images.iter().any(|(j, _)| j == *i))
+                .map(|i| i.to_string())
+                .collect();
+            if !missing.is_empty() {
+                eprintln!(
+                    "note: trial {k} ended after {} iterations: no error image for iteration {}",
+                    t.iterations,
+                    missing.join(", ")
+                );
+            }
+        }
+    }
     if let Some(out) = csv {
         std::fs::write(&out, report.csv(sc.servo.period_s))
             .with_context(|| format!("cannot write {}", out.display()))?;

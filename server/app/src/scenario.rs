@@ -32,6 +32,8 @@ pub struct TrialResult {
     pub compute_ms_median: f64,
     pub success: bool,
     pub telemetry: Vec<Iteration>,
+    /// The error images I − I* of the iterations asked for (`--at`), by iteration.
+    pub error_images: Vec<(usize, ImageF32)>,
 }
 
 /// Per-frame noise σ the precision bound assumes: configured, or the simulated sensor's σ
@@ -55,6 +57,7 @@ pub fn run_trial(
     texture: Arc<photoservo_core::render::Texture>,
     initial: Pose,
     trial: usize,
+    capture: &[usize],
 ) -> anyhow::Result<TrialResult> {
     let lab = &sc.lab;
     let seed = lab.sensor_seed.wrapping_add(sc.seed.wrapping_mul(1000)).wrapping_add(trial as u64);
@@ -84,6 +87,7 @@ pub fn run_trial(
         settle_timeout: Duration::from_secs_f64(lab.settle_timeout_s),
     };
     let mut telemetry = Vec::with_capacity(sc.servo.stop.max_iterations);
+    let mut error_images = Vec::new();
     let outcome = servo_loop::run(
         &mut stage,
         &mut cam,
@@ -91,8 +95,13 @@ pub fn run_trial(
         &mut monitor,
         &mut proc,
         &cfg,
-        &mut |it, _| {
+        &mut |it, img| {
             telemetry.push(*it);
+            if capture.contains(&it.iteration) {
+                let mut e = img.clone();
+                e.data.iter_mut().zip(&desired_img.data).for_each(|(c, d)| *c -= d);
+                error_images.push((it.iteration, e));
+            }
             Control::Continue
         },
         &mut || Control::Continue,
@@ -125,6 +134,7 @@ pub fn run_trial(
         compute_ms_median: median(&mut compute),
         success,
         telemetry,
+        error_images,
     })
 }
 
@@ -150,7 +160,8 @@ pub struct Report {
     pub name: String,
 }
 
-pub fn run(sc: &Scenario, name: &str) -> anyhow::Result<Report> {
+/// Runs every trial; `capture` names the iterations whose error images each trial keeps.
+pub fn run(sc: &Scenario, name: &str, capture: &[usize]) -> anyhow::Result<Report> {
     let texture = Arc::new(sim::texture(&sc.lab)?);
     let mut rng = Rng::new(sc.seed ^ 0x0712_1A15);
     let tty = std::io::stderr().is_terminal() && sc.trials > 1;
@@ -158,7 +169,7 @@ pub fn run(sc: &Scenario, name: &str) -> anyhow::Result<Report> {
     let mut trials = Vec::with_capacity(sc.trials);
     for k in 0..sc.trials {
         let initial = initial_pose(sc, &mut rng);
-        trials.push(run_trial(sc, texture.clone(), initial, k)?);
+        trials.push(run_trial(sc, texture.clone(), initial, k, capture)?);
         if tty {
             let done = k + 1;
             let ok = trials.iter().filter(|t| t.success).count();
