@@ -83,12 +83,13 @@ fn the_seed_method_reproduces_the_seeds_convergence_and_accuracy() {
 }
 
 /// The seed's law read literally (μ = 1e-3 over stage-pose coordinates, λ = 0.1) leaves the
-/// allowed box in ry from the Fig. 5 start: the README's table of why.
+/// allowed box in a tilt from the Fig. 5 start: the README's table of why.
 #[test]
 fn the_literal_seed_law_diverges_on_fig5() {
     let v = scenario("configs/scenarios/seed-fig5.toml", &["--method", "seed-literal"]);
     assert_eq!(v["outcome"], "diverged", "{v}");
-    assert!(v["outcome_detail"].as_str().unwrap().contains("ry"), "{v}");
+    let detail = v["outcome_detail"].as_str().unwrap();
+    assert!(detail.contains("outside the allowed") && (detail.contains("rx") || detail.contains("ry")), "{v}");
 }
 
 /// `method = "visp"`, ViSP's photometric servo written from its example, converges from the

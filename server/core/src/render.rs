@@ -5,9 +5,12 @@
 //! `texel_from_pixel`, walks every pixel centre through it, and samples the texture bilinearly.
 //! Pixels that fall outside the specimen see the plate, a uniform grey `background`.
 //!
-//! Texture convention: texel (i, j) is the specimen point
-//! (s, t) = ((i - (W-1)/2) · texel_x, (j - (H-1)/2) · texel_y) in the specimen frame o, whose
-//! plane z = 0 is the specimen's top surface and whose origin is the specimen's centre.
+//! Texture convention: texel (i, j) (column i, row j from the top, as image files store them)
+//! is the specimen point (s, t) = ((i - (W-1)/2) · texel_x, ((H-1)/2 - j) · texel_y) in the
+//! specimen frame o, whose plane z = 0 is the specimen's top surface and whose origin is the
+//! specimen's centre: a face-up print, its top edge towards +y. The camera looks down with its
+//! image rows along −y, so an unrotated camera shows the file's top-left corner at the image's
+//! top-left, as a real one shows a print.
 
 use crate::camera::CameraModel;
 use crate::image::ImageF32;
@@ -31,7 +34,7 @@ impl Texture {
     pub fn texel_from_plane(&self) -> Matrix3<f64> {
         let cx = (self.image.width as f64 - 1.0) / 2.0;
         let cy = (self.image.height as f64 - 1.0) / 2.0;
-        Matrix3::new(1.0 / self.texel_x, 0.0, cx, 0.0, 1.0 / self.texel_y, cy, 0.0, 0.0, 1.0)
+        Matrix3::new(1.0 / self.texel_x, 0.0, cx, 0.0, -1.0 / self.texel_y, cy, 0.0, 0.0, 1.0)
     }
 }
 

@@ -62,7 +62,7 @@ fn homography_round_trip() {
             let cx = (tex.image.width as f64 - 1.0) / 2.0;
             let cy = (tex.image.height as f64 - 1.0) / 2.0;
             let s = (ti - cx) * tex.texel_x;
-            let tt = (tj - cy) * tex.texel_y;
+            let tt = (cy - tj) * tex.texel_y;
             let x_c = c_from_o * nalgebra::Point3::new(s, tt, 0.0);
             let (u2, v2) = g.camera.project(&x_c.coords).unwrap();
             assert!((u - u2).abs() < 1e-7 && (v - v2).abs() < 1e-7, "{proj:?}");

@@ -23,35 +23,37 @@ pub enum TextureError {
 }
 
 /// A procedural specimen of `width_m` x `height_m` at `texel_m` pitch.
+///
+/// Every feature is placed in metres and every noise node's value is a hash of (seed, octave,
+/// node), so that the specimen is a function of the physical position: a change of `texel_m`
+/// by one ulp (10e-6 written, or 10 µm converted) resamples the same specimen rather than
+/// drawing another (which a sequential draw sized by the texel count did).
 pub fn procedural(seed: u64, width_m: f64, height_m: f64, texel_m: f64) -> Texture {
     let w = (width_m / texel_m).round().max(2.0) as usize;
     let h = (height_m / texel_m).round().max(2.0) as usize;
-    let mut rng = Rng::new(seed ^ 0x5EED_7E87);
     let mut img = ImageF32::new(w, h);
     let octaves = [(2.4e-3, 1.0), (1.2e-3, 0.8), (0.6e-3, 0.65), (0.3e-3, 0.5), (0.15e-3, 0.4)];
-    for &(cell_m, amp) in &octaves {
-        let cell = cell_m / texel_m;
-        let gw = (w as f64 / cell).ceil() as usize + 2;
-        let gh = (h as f64 / cell).ceil() as usize + 2;
-        let grid: Vec<f32> = (0..gw * gh).map(|_| rng.range(-1.0, 1.0) as f32).collect();
+    for (k, &(cell_m, amp)) in octaves.iter().enumerate() {
+        let node = |a: usize, b: usize| node_value(seed, k as u64, a as u64, b as u64);
         for j in 0..h {
-            let fy = j as f64 / cell;
+            let fy = j as f64 * texel_m / cell_m;
             let (gy, ty) = (fy.floor() as usize, smooth((fy - fy.floor()) as f32));
             for i in 0..w {
-                let fx = i as f64 / cell;
+                let fx = i as f64 * texel_m / cell_m;
                 let (gx, tx) = (fx.floor() as usize, smooth((fx - fx.floor()) as f32));
-                let g = |a: usize, b: usize| grid[b * gw + a];
-                let top = g(gx, gy) + tx * (g(gx + 1, gy) - g(gx, gy));
-                let bot = g(gx, gy + 1) + tx * (g(gx + 1, gy + 1) - g(gx, gy + 1));
+                let top = node(gx, gy) + tx * (node(gx + 1, gy) - node(gx, gy));
+                let bot = node(gx, gy + 1) + tx * (node(gx + 1, gy + 1) - node(gx, gy + 1));
                 img.data[j * w + i] += amp as f32 * (top + ty * (bot - top));
             }
         }
     }
-    // Micro-structures: pads (rectangles) and pits (discs), about one per 0.25 mm².
+    // Micro-structures: pads (rectangles) and pits (discs), about one per 0.25 mm², placed and
+    // sized in metres from their own stream.
+    let mut rng = Rng::new(seed ^ 0x5EED_7E87);
     let count = (width_m * height_m / 0.25e-6) as usize;
     for k in 0..count {
-        let cx = rng.range(0.0, w as f64);
-        let cy = rng.range(0.0, h as f64);
+        let cx = rng.range(0.0, width_m) / texel_m;
+        let cy = rng.range(0.0, height_m) / texel_m;
         let level = rng.range(0.6, 1.4) as f32 * if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
         if k % 2 == 0 {
             let hw = rng.range(30e-6, 200e-6) / texel_m;
@@ -67,6 +69,19 @@ pub fn procedural(seed: u64, width_m: f64, height_m: f64, texel_m: f64) -> Textu
     gaussian(&img, sigma_texels, &mut out, &mut Scratch::default());
     normalise(&mut out, 128.0, 40.0);
     Texture { image: out, texel_x: texel_m, texel_y: texel_m }
+}
+
+/// A noise node's value in [-1, 1): SplitMix64 (Steele, Lea and Flood 2014) chained over the
+/// seed, the octave and the node's two indices.
+fn node_value(seed: u64, octave: u64, a: u64, b: u64) -> f32 {
+    fn mix(mut z: u64) -> u64 {
+        z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    let h = mix(mix(mix(mix(seed ^ 0x7E87_5EED) ^ octave) ^ a) ^ b);
+    ((h >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
 }
 
 fn smooth(t: f32) -> f32 {
