@@ -491,6 +491,13 @@ fn the_readme_states_every_range() {
         r::IMAGE_RATE_HZ,
         r::MIN_FREE_MB,
         r::TRIALS,
+        r::NUMERICAL_APERTURE,
+        r::FOCUS_OFFSET_UM,
+        r::DISTORTION_K,
+        r::VIGNETTING,
+        r::REPEATABILITY_NM,
+        r::REPEATABILITY_URAD,
+        r::BACKLASH_NM,
     ]);
     for range in named {
         let row = format!("{}` | {} |", range.name, range.describe());

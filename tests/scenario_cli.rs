@@ -250,6 +250,10 @@ fn bad_scenario_files_fail_naming_the_field() {
     fails_naming(&write(&dir, "texture.toml", "[lab]\ntexture = \"no-such.png\"\n"), "lab.texture");
     fails_naming(&write(&dir, "type.toml", "[initial]\nx_um = \"far\"\n"), "x_um");
     fails_naming(&write(&dir, "method.toml", "method = \"magic\"\n"), "method");
+    fails_naming(&write(&dir, "na.toml", "[lab.optics]\nnumerical_aperture = 1.2\n"), "lab.optics.numerical_aperture");
+    fails_naming(&write(&dir, "k1.toml", "[lab.optics]\ndistortion_k1 = -40\n"), "lab.optics.distortion_k1");
+    fails_naming(&write(&dir, "rep.toml", "[lab.stage]\nrepeatability_nm = -1\n"), "lab.stage.repeatability_nm");
+    fails_naming(&write(&dir, "gradient.toml", "[servo]\ngradient = \"sobel\"\n"), "servo.gradient");
     let out = bin().arg("scenario").arg(dir.join("absent.toml")).output().unwrap();
     assert!(!out.status.success());
     std::fs::remove_dir_all(&dir).ok();

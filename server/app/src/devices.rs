@@ -61,8 +61,12 @@ fn configure<T: photoservo_hw::transport::LineTransport + 'static>(
 }
 
 fn sim_camera(cfg: &Serve, texture: Arc<Texture>, source: Box<dyn PoseSource>) -> Box<dyn Camera> {
-    let scene =
-        Arc::new(SimScene { truth: cfg.lab.truth, texture: (*texture).clone(), background: cfg.lab.background });
+    let scene = Arc::new(SimScene {
+        truth: cfg.lab.truth,
+        texture: (*texture).clone(),
+        background: cfg.lab.background,
+        optics: cfg.lab.optics,
+    });
     Box::new(SimCamera::new(scene, cfg.lab.sensor, source, cfg.lab.sensor_seed))
 }
 
@@ -77,7 +81,8 @@ pub fn build(cfg: &Serve, texture: Option<Arc<Texture>>) -> anyhow::Result<(Box<
                 (Box::new(tracking), Some(Box::new(pose)))
             }
             _ => {
-                let s = SimStage::new(cfg.lab.limits, cfg.lab.speed, cfg.initial);
+                let s = SimStage::new(cfg.lab.limits, cfg.lab.speed, cfg.initial)
+                    .with_errors(cfg.lab.stage_errors, cfg.lab.sensor_seed);
                 let h = s.handle();
                 (Box::new(s), Some(Box::new(h)))
             }

@@ -18,8 +18,13 @@ pub fn texture(lab: &Lab) -> Result<Texture, TextureError> {
 
 /// The simulated stage (at `initial`) and a camera that watches it.
 pub fn devices(lab: &Lab, texture: Arc<Texture>, initial: Pose, camera_seed: u64) -> (SimStage, SimCamera) {
-    let stage = SimStage::new(lab.limits, lab.speed, initial);
-    let scene = Arc::new(SimScene { truth: lab.truth, texture: (*texture).clone(), background: lab.background });
+    let stage = SimStage::new(lab.limits, lab.speed, initial).with_errors(lab.stage_errors, camera_seed);
+    let scene = Arc::new(SimScene {
+        truth: lab.truth,
+        texture: (*texture).clone(),
+        background: lab.background,
+        optics: lab.optics,
+    });
     let cam = SimCamera::new(scene, lab.sensor, Box::new(stage.handle()), camera_seed);
     (stage, cam)
 }

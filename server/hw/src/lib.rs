@@ -9,6 +9,8 @@
 //! - [`sim_camera`]: the simulated microscope: the exact render of the specimen plane
 //!   ([`photoservo_core::render`]), optional blur, lighting drift, Gaussian noise, 8-bit
 //!   quantisation, a frame rate.
+//! - [`optics`]: the simulated microscope's optics beyond the servo's model: defocus per pixel
+//!   depth (thin lens), radial distortion, vignetting.
 //! - [`raster`]: filled discs and rectangles on a pixel grid (specimen pads, dust).
 //! - [`texture`]: specimen textures, procedural (seeded, multi-scale) or from an image file.
 //! - [`rng`]: a small seeded generator and Gaussian sampler for the simulated sensor.
@@ -31,6 +33,7 @@ pub mod emulator;
 #[cfg(feature = "genicam")]
 pub mod genicam_camera;
 pub mod halt;
+pub mod optics;
 pub mod pixel;
 pub mod raster;
 pub mod replay;
@@ -47,5 +50,5 @@ pub mod v4l_camera;
 
 pub use camera::{Camera, CameraError};
 pub use sim_camera::{Drift, SensorModel, SimCamera, SimScene};
-pub use sim_stage::{SimStage, SimStageHandle, StageSpeed};
+pub use sim_stage::{SimStage, SimStageHandle, StageErrors, StageSpeed};
 pub use stage::{ControllerInfo, MotionState, Stage, StageError, StatusLine, TravelLimits};

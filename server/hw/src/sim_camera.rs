@@ -1,7 +1,9 @@
 //! The simulated microscope: it renders the specimen where the simulated (or any) stage has
 //! put it, then applies the sensor model, in this order:
 //! 1. exact render of the specimen plane at the plate's true pose (core's renderer);
-//! 2. optional optical blur (Gaussian, `blur_sigma_px`);
+//! 2. the optics the servo does not model ([`crate::optics`]: defocus per pixel depth,
+//!    distortion, vignetting), when the scene has any;
+//!    then an optional uniform optical blur (Gaussian, `blur_sigma_px`);
 //! 3. optional lighting drift: I ← g(t) I + o(t), g(t) = 1 + a_g sin(2π t / T),
 //!    o(t) = a_o sin(2π t / T), t = frame index / frame rate;
 //! 4. additive Gaussian noise of standard deviation `noise_sigma` per pixel and frame;
@@ -11,6 +13,7 @@
 //! return as soon as the frame is computed (headless scenarios).
 
 use crate::camera::{Camera, CameraError};
+use crate::optics::{Optics, OpticsPipeline};
 use crate::rng::Rng;
 use photoservo_core::filters::{Scratch, gaussian};
 use photoservo_core::render::{Texture, render};
@@ -43,6 +46,7 @@ pub struct SimScene {
     pub texture: Texture,
     /// Grey level of the plate around the specimen.
     pub background: f32,
+    pub optics: Optics,
 }
 
 /// Where the plate truly is: a simulated stage's handle, or a pose read back from a real
@@ -73,6 +77,8 @@ pub struct SimCamera {
     tmp: ImageF32,
     noise: Vec<f32>,
     scratch: Scratch,
+    /// The optics and the ideal render they take (with its margin), when not ideal.
+    optics: Option<(OpticsPipeline, ImageF32)>,
     frame: u64,
     next_due: Option<Instant>,
 }
@@ -80,7 +86,13 @@ pub struct SimCamera {
 impl SimCamera {
     pub fn new(scene: Arc<SimScene>, sensor: SensorModel, source: Box<dyn PoseSource>, seed: u64) -> Self {
         let (w, h) = (scene.truth.camera.width, scene.truth.camera.height);
+        let optics = (!scene.optics.is_ideal()).then(|| {
+            let p = OpticsPipeline::new(scene.optics, scene.truth.camera);
+            let (rw, rh) = (p.render_camera().width, p.render_camera().height);
+            (p, ImageF32::new(rw, rh))
+        });
         SimCamera {
+            optics,
             scene,
             sensor,
             source,
@@ -113,10 +125,18 @@ impl SimCamera {
         self.frame
     }
 
-    /// Renders the noise-free, unquantised image at pose `q` (for tests and ground truth).
+    /// Renders the noise-free, unquantised image at pose `q`, through the optics (for tests
+    /// and ground truth).
     pub fn render_clean(&mut self, q: &Pose, out: &mut ImageF32) {
         let s = &self.scene;
-        render(&s.truth.camera, &s.truth.camera_from_specimen(q), &s.texture, s.background, out);
+        let c_from_o = s.truth.camera_from_specimen(q);
+        match self.optics.as_mut() {
+            Some((p, big)) => {
+                render(p.render_camera(), &c_from_o, &s.texture, s.background, big);
+                p.apply(&c_from_o, big, out);
+            }
+            None => render(&s.truth.camera, &c_from_o, &s.texture, s.background, out),
+        }
     }
 }
 
@@ -137,8 +157,9 @@ impl Camera for SimCamera {
             self.next_due = Some(due.max(now) + period);
         }
         let q = self.source.true_pose()?;
-        let s = &self.scene;
-        render(&s.truth.camera, &s.truth.camera_from_specimen(&q), &s.texture, s.background, &mut self.img);
+        let mut img = std::mem::replace(&mut self.img, ImageF32::new(0, 0));
+        self.render_clean(&q, &mut img);
+        self.img = img;
         if self.sensor.blur_sigma_px > 0.0 {
             gaussian(&self.img, self.sensor.blur_sigma_px, &mut self.tmp, &mut self.scratch);
             std::mem::swap(&mut self.img, &mut self.tmp);

@@ -4,6 +4,13 @@
 //! A move goes in a straight line in pose space from where the plate is to the target, taking
 //! max(|Δtranslation| / linear speed, |Δangle| / angular speed); a speed of 0 makes moves
 //! instantaneous (headless scenarios). Poses are held at the stage's resolution.
+//!
+//! Where a move really lands ([`StageErrors`], off by default) is not where the controller says:
+//! the reported pose is the commanded target (a closed-loop controller reports its own sensors,
+//! which read the target once it has settled), the plate's true pose, which the simulated camera
+//! sees, differs per move by Gaussian repeatability noise on every axis, and on each
+//! translation axis trails the commanded position by half the backlash in the direction of the
+//! last motion: a reversal loses `backlash_m` of motion.
 
 use crate::stage::{Halt, LinearMove, MotionState, Stage, StageError, TravelLimits};
 use photoservo_core::Pose;
@@ -21,29 +28,61 @@ impl StageSpeed {
     pub const INSTANT: StageSpeed = StageSpeed { linear_m_s: 0.0, angular_rad_s: 0.0 };
 }
 
+/// What the simulated stage gets wrong (see the module doc); zero by default.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StageErrors {
+    /// σ of where a translation lands, per axis and move, metres.
+    pub repeatability_m: f64,
+    /// σ of where a rotation lands, per axis and move, radians.
+    pub repeatability_rad: f64,
+    /// Motion lost on a reversal, per translation axis, metres.
+    pub backlash_m: f64,
+}
+
+impl StageErrors {
+    pub fn is_zero(&self) -> bool {
+        *self == StageErrors::default()
+    }
+}
+
 /// A handle on the simulated plate's true pose, for the simulated camera.
 #[derive(Clone, Debug)]
 pub struct SimStageHandle {
-    motion: Arc<Mutex<LinearMove>>,
+    motion: Arc<Mutex<Motions>>,
 }
 
 impl SimStageHandle {
     pub fn true_pose(&self) -> Pose {
-        self.motion.lock().expect("sim stage lock").at(Instant::now()).0
+        self.motion.lock().expect("sim stage lock").truth.at(Instant::now()).0
+    }
+}
+
+/// The reported motion and the true one (equal without [`StageErrors`]).
+#[derive(Clone, Copy, Debug)]
+struct Motions {
+    reported: LinearMove,
+    truth: LinearMove,
+}
+
+impl Motions {
+    fn hold(q: Pose) -> Self {
+        Motions { reported: LinearMove::hold(q), truth: LinearMove::hold(q) }
     }
 }
 
 /// Stops the simulated plate where it is, from any thread.
 struct SimHalt {
-    motion: Arc<Mutex<LinearMove>>,
+    motion: Arc<Mutex<Motions>>,
     limits: TravelLimits,
 }
 
 impl Halt for SimHalt {
     fn halt(&self) -> Result<(), StageError> {
         let mut m = self.motion.lock().unwrap_or_else(|p| p.into_inner());
-        let here = self.limits.quantize(&m.at(Instant::now()).0);
-        *m = LinearMove::hold(here);
+        let now = Instant::now();
+        let here = self.limits.quantize(&m.reported.at(now).0);
+        let truth = m.truth.at(now).0;
+        *m = Motions { reported: LinearMove::hold(here), truth: LinearMove::hold(truth) };
         Ok(())
     }
 }
@@ -51,16 +90,49 @@ impl Halt for SimHalt {
 /// The simulated stage.
 #[derive(Debug)]
 pub struct SimStage {
-    motion: Arc<Mutex<LinearMove>>,
+    motion: Arc<Mutex<Motions>>,
     limits: TravelLimits,
     speed: StageSpeed,
+    errors: StageErrors,
+    rng: crate::rng::Rng,
+    /// The true pose's trail behind the commanded one, per translation axis (backlash).
+    lag: [f64; 3],
 }
 
 impl SimStage {
     pub fn new(limits: TravelLimits, speed: StageSpeed, initial: Pose) -> Self {
         let q = limits.quantize(&initial);
-        let motion = LinearMove::hold(q);
-        SimStage { motion: Arc::new(Mutex::new(motion)), limits, speed }
+        SimStage {
+            motion: Arc::new(Mutex::new(Motions::hold(q))),
+            limits,
+            speed,
+            errors: StageErrors::default(),
+            rng: crate::rng::Rng::new(0),
+            lag: [0.0; 3],
+        }
+    }
+    /// The same stage landing with `errors` (seeded).
+    pub fn with_errors(mut self, errors: StageErrors, seed: u64) -> Self {
+        self.errors = errors;
+        self.rng = crate::rng::Rng::new(seed ^ 0x57A6_E000);
+        self
+    }
+    /// Where a move to `to` from `from` (reported poses) truly lands.
+    fn landing(&mut self, from: &Pose, to: &Pose) -> Pose {
+        if self.errors.is_zero() {
+            return *to;
+        }
+        let (f, t) = (from.to_array(), to.to_array());
+        let mut out = t;
+        for i in 0..6 {
+            let sigma = if i < 3 { self.errors.repeatability_m } else { self.errors.repeatability_rad };
+            if i < 3 && t[i] != f[i] {
+                self.lag[i] = -(t[i] - f[i]).signum() * self.errors.backlash_m / 2.0;
+            }
+            let lag = if i < 3 { self.lag[i] } else { 0.0 };
+            out[i] = t[i] + lag + if sigma > 0.0 { self.rng.gaussian() * sigma } else { 0.0 };
+        }
+        Pose::from_array(out)
     }
     pub fn handle(&self) -> SimStageHandle {
         SimStageHandle { motion: self.motion.clone() }
@@ -85,21 +157,27 @@ impl Stage for SimStage {
         self.limits
     }
     fn pose(&mut self) -> Result<Pose, StageError> {
-        let p = self.motion.lock().expect("sim stage lock").at(Instant::now()).0;
+        let p = self.motion.lock().expect("sim stage lock").reported.at(Instant::now()).0;
         Ok(self.limits.quantize(&p))
     }
     fn move_to(&mut self, target: &Pose) -> Result<(), StageError> {
         self.limits.check(target)?;
         let to = self.limits.quantize(target);
         let now = Instant::now();
-        let mut m = self.motion.lock().expect("sim stage lock");
-        let from = m.at(now).0;
+        let (from, true_from) = {
+            let m = self.motion.lock().expect("sim stage lock");
+            (m.reported.at(now).0, m.truth.at(now).0)
+        };
+        let true_to = self.landing(&from, &to);
         let duration = self.duration(&from, &to);
-        *m = LinearMove { from, to, start: now, duration };
+        *self.motion.lock().expect("sim stage lock") = Motions {
+            reported: LinearMove { from, to, start: now, duration },
+            truth: LinearMove { from: true_from, to: true_to, start: now, duration },
+        };
         Ok(())
     }
     fn motion(&mut self) -> Result<MotionState, StageError> {
-        let moving = self.motion.lock().expect("sim stage lock").at(Instant::now()).1;
+        let moving = self.motion.lock().expect("sim stage lock").reported.at(Instant::now()).1;
         Ok(if moving { MotionState::Moving } else { MotionState::Stopped })
     }
     fn stop(&mut self) -> Result<(), StageError> {
@@ -112,7 +190,7 @@ impl Stage for SimStage {
     fn controller(&mut self) -> Result<Option<crate::stage::ControllerInfo>, StageError> {
         use crate::stage::{ControllerInfo, StatusLine};
         let line = |name: &str, value: String| StatusLine { name: name.into(), value };
-        let moving = self.motion.lock().expect("sim stage lock").at(Instant::now()).1;
+        let moving = self.motion.lock().expect("sim stage lock").reported.at(Instant::now()).1;
         Ok(Some(ControllerInfo {
             version: vec![format!("photoservo simulated hexapod {}", env!("CARGO_PKG_VERSION"))],
             status: vec![
@@ -126,7 +204,7 @@ impl Stage for SimStage {
         let start = Instant::now();
         loop {
             let (left, moving) = {
-                let m = self.motion.lock().expect("sim stage lock");
+                let m = self.motion.lock().expect("sim stage lock").reported;
                 let now = Instant::now();
                 (m.duration.saturating_sub(now.saturating_duration_since(m.start)), m.at(now).1)
             };
@@ -176,5 +254,44 @@ mod tests {
         s.wait_settled(Duration::from_secs(1)).unwrap();
         assert_eq!(s.motion().unwrap(), MotionState::Stopped);
         assert!((s.pose().unwrap().x - 2e-4).abs() < 1e-12);
+    }
+
+    /// Repeatability: over many moves to the same targets, the true landing's spread about
+    /// the commanded pose has the stated σ per axis (χ² bounds on 4000 samples: ±5 %), while
+    /// the reported pose is the target. Backlash: after a reversal the true displacement is
+    /// the commanded one less the backlash, and moves in one direction lose nothing.
+    #[test]
+    fn lands_with_the_stated_repeatability_and_backlash() {
+        let errors = StageErrors { repeatability_m: 50e-9, repeatability_rad: 2e-6, backlash_m: 0.0 };
+        let mut s = SimStage::new(TravelLimits::table1(), StageSpeed::INSTANT, Pose::ZERO).with_errors(errors, 7);
+        let h = s.handle();
+        let n = 4000;
+        let mut ss = [0.0f64; 6];
+        for k in 0..n {
+            let target = Pose { x: if k % 2 == 0 { 10e-6 } else { -10e-6 }, rz: 1e-3, ..Pose::ZERO };
+            s.move_to(&target).unwrap();
+            assert_eq!(s.pose().unwrap(), s.limits.quantize(&target));
+            let d = h.true_pose().minus(&target).to_array();
+            for (s, d) in ss.iter_mut().zip(d) {
+                *s += d * d;
+            }
+        }
+        for (i, s) in ss.iter().enumerate() {
+            let want = if i < 3 { 50e-9 } else { 2e-6 };
+            let got = (s / n as f64).sqrt();
+            assert!((got / want - 1.0).abs() < 0.05, "axis {i}: σ {got:e} vs {want:e}");
+        }
+        let errors = StageErrors { repeatability_m: 0.0, repeatability_rad: 0.0, backlash_m: 200e-9 };
+        let mut s = SimStage::new(TravelLimits::table1(), StageSpeed::INSTANT, Pose::ZERO).with_errors(errors, 7);
+        let h = s.handle();
+        let step = |s: &mut SimStage, x: f64| {
+            let before = h.true_pose().x;
+            s.move_to(&Pose { x, ..Pose::ZERO }).unwrap();
+            h.true_pose().x - before
+        };
+        step(&mut s, 10e-6);
+        assert!((step(&mut s, 20e-6) - 10e-6).abs() < 1e-15, "the same direction loses nothing");
+        assert!((step(&mut s, 10e-6) - (-10e-6 + 200e-9)).abs() < 1e-15, "a reversal loses the backlash");
+        assert!((step(&mut s, 20e-6) - (10e-6 - 200e-9)).abs() < 1e-15, "and so does the next one");
     }
 }

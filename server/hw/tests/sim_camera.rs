@@ -13,6 +13,7 @@ fn scene() -> Arc<SimScene> {
         truth: photoservo_core::testing::bench_geometry(128, 0.0, 0.0),
         texture: procedural(3, 6e-3, 6e-3, 10e-6),
         background: 60.0,
+        optics: photoservo_hw::optics::Optics::IDEAL,
     })
 }
 

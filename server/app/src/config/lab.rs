@@ -6,8 +6,9 @@ use super::ranges as r;
 use super::validate::{ConfigError, err, nonneg, positive, real};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use photoservo_core::servo::Geometry;
-use photoservo_core::{CameraModel, EyeToHand, Intrinsics, PivotMode, Projection};
-use photoservo_hw::{Drift, SensorModel, StageSpeed, TravelLimits};
+use photoservo_core::{CameraModel, EyeToHand, Intrinsics, PivotMode, Pose, Projection};
+use photoservo_hw::optics::Optics;
+use photoservo_hw::{Drift, SensorModel, StageErrors, StageSpeed, TravelLimits};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -67,6 +68,12 @@ pub struct StageConfig {
     /// "relative" (default, the SmarPod's) or "fixed".
     pub pivot_mode: Option<String>,
     pub settle_timeout_s: Option<f64>,
+    /// σ of where a translation really lands, per axis and move (0).
+    pub repeatability_nm: Option<f64>,
+    /// σ of where a rotation really lands (0).
+    pub repeatability_urad: Option<f64>,
+    /// Lost motion on a reversal, per translation axis (0).
+    pub backlash_nm: Option<f64>,
 }
 
 /// The servo's *believed* calibration, where it differs from the truth (calibration error).
@@ -96,7 +103,25 @@ pub struct LabConfig {
     pub camera: CameraConfig,
     pub sensor: SensorConfig,
     pub stage: StageConfig,
+    /// The optics the servo does not model (all off by default).
+    pub optics: OpticsConfig,
     pub believed: BelievedConfig,
+}
+
+/// `[lab.optics]`: defocus, distortion, vignetting of the simulated microscope
+/// ([`photoservo_hw::optics`]); the servo's belief stays the ideal pinhole.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OpticsConfig {
+    /// 0 = infinite depth of field.
+    pub numerical_aperture: Option<f64>,
+    /// The focal plane's height above the specimen surface on the optical axis at the desired
+    /// pose (the scenario's, or q = 0 for a server), µm.
+    pub focus_offset_um: Option<f64>,
+    pub distortion_k1: Option<f64>,
+    pub distortion_k2: Option<f64>,
+    /// Fraction of the brightness lost at the farthest image corner.
+    pub vignetting: Option<f64>,
 }
 
 /// The validated simulated lab.
@@ -115,6 +140,26 @@ pub struct Lab {
     pub limits: TravelLimits,
     pub speed: StageSpeed,
     pub settle_timeout_s: f64,
+    /// The optics, focused for the pose given to [`Lab::focus_at`] (q = 0 until then).
+    pub optics: Optics,
+    /// `focus_offset_um` in metres, kept to refocus for another desired pose.
+    pub focus_offset_m: f64,
+    /// Where the simulated stage really lands (repeatability, backlash).
+    pub stage_errors: StageErrors,
+}
+
+impl Lab {
+    /// The optics with the focal plane `focus_offset_m` above the specimen surface on the
+    /// optical axis when the stage is at `desired` (true geometry).
+    pub fn focus_at(&mut self, desired: &Pose) {
+        let depth = self.truth.camera.depth_field(&self.truth.camera_from_specimen(desired));
+        let z_axis = match self.truth.camera.projection {
+            Projection::Perspective => 1.0 / depth.at(0.0, 0.0),
+            Projection::Parallel => depth.at(0.0, 0.0),
+        };
+        // Above the surface is towards the camera: a smaller depth.
+        self.optics.focal_plane_z_m = z_axis - self.focus_offset_m;
+    }
 }
 
 fn geometry(
@@ -268,6 +313,35 @@ impl LabConfig {
             limits: TravelLimits::table1(),
             speed,
             settle_timeout_s: real(st.settle_timeout_s, 10.0, r::SETTLE_TIMEOUT_S, "lab.stage.settle_timeout_s")?,
+            optics: Optics {
+                numerical_aperture: real(
+                    self.optics.numerical_aperture,
+                    0.0,
+                    r::NUMERICAL_APERTURE,
+                    "lab.optics.numerical_aperture",
+                )?,
+                focal_plane_z_m: 0.0,
+                distortion_k1: real(self.optics.distortion_k1, 0.0, r::DISTORTION_K, "lab.optics.distortion_k1")?,
+                distortion_k2: real(self.optics.distortion_k2, 0.0, r::DISTORTION_K, "lab.optics.distortion_k2")?,
+                vignetting: real(self.optics.vignetting, 0.0, r::VIGNETTING, "lab.optics.vignetting")?,
+            },
+            focus_offset_m: real(self.optics.focus_offset_um, 0.0, r::FOCUS_OFFSET_UM, "lab.optics.focus_offset_um")?
+                * 1e-6,
+            stage_errors: StageErrors {
+                repeatability_m: real(st.repeatability_nm, 0.0, r::REPEATABILITY_NM, "lab.stage.repeatability_nm")?
+                    * 1e-9,
+                repeatability_rad: real(
+                    st.repeatability_urad,
+                    0.0,
+                    r::REPEATABILITY_URAD,
+                    "lab.stage.repeatability_urad",
+                )? * 1e-6,
+                backlash_m: real(st.backlash_nm, 0.0, r::BACKLASH_NM, "lab.stage.backlash_nm")? * 1e-9,
+            },
+        })
+        .map(|mut lab| {
+            lab.focus_at(&Pose::ZERO);
+            lab
         })
     }
 }

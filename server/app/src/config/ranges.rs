@@ -188,6 +188,18 @@ pub const FPS: Range = Range::real("fps", 0.1, 1000.0);
 pub const DRIFT_PERIOD_S: Range = Range::above("drift_period_s", 0.0, 1e6);
 pub const IMAGE_RATE_HZ: Range = Range::above("image_rate_hz", 0.0, 60.0);
 pub const MIN_FREE_MB: Range = Range::int("min_free_mb", 0, 1_000_000);
+/// The simulated optics (`[lab.optics]`).
+pub const NUMERICAL_APERTURE: Range =
+    Range::real("numerical_aperture", 0.0, 0.95).with_rule("0 for an infinite depth of field");
+pub const FOCUS_OFFSET_UM: Range = Range::real("focus_offset_um", -10_000.0, 10_000.0);
+/// Radial distortion coefficients (normalised coordinates; at a microscope's narrow field,
+/// r ≈ 0.1 at the corners, k1 = 1 is 2 % there).
+pub const DISTORTION_K: Range = Range::real("distortion_k", -10.0, 10.0);
+pub const VIGNETTING: Range = Range::real("vignetting", 0.0, 0.9);
+/// The simulated stage's landing errors (`[lab.stage]`).
+pub const REPEATABILITY_NM: Range = Range::real("repeatability_nm", 0.0, 100_000.0);
+pub const REPEATABILITY_URAD: Range = Range::real("repeatability_urad", 0.0, 10_000.0);
+pub const BACKLASH_NM: Range = Range::real("backlash_nm", 0.0, 100_000.0);
 pub const TRIALS: Range = Range::int("trials", 1, 100_000);
 
 /// Deserialises an optional unsigned integer that may be written as a whole float (`284.0`,

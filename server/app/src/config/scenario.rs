@@ -66,7 +66,8 @@ impl ScenarioFile {
         initial.check_finite("initial")?;
         let desired = self.desired.unwrap_or_default();
         desired.check_finite("desired")?;
-        let lab = self.lab.resolve(base)?;
+        let mut lab = self.lab.resolve(base)?;
+        lab.focus_at(&desired.to_pose());
         for (name, p) in [("initial", initial.to_pose()), ("desired", desired.to_pose())] {
             if let Err(e) = lab.limits.check(&p) {
                 let axis = match &e {
