@@ -498,6 +498,8 @@ fn the_readme_states_every_range() {
         r::REPEATABILITY_NM,
         r::REPEATABILITY_URAD,
         r::BACKLASH_NM,
+        r::RELIEF_UM,
+        r::RELIEF_SCALE_MM,
     ]);
     for range in named {
         let row = format!("{}` | {} |", range.name, range.describe());

@@ -253,6 +253,10 @@ fn bad_scenario_files_fail_naming_the_field() {
     fails_naming(&write(&dir, "na.toml", "[lab.optics]\nnumerical_aperture = 1.2\n"), "lab.optics.numerical_aperture");
     fails_naming(&write(&dir, "k1.toml", "[lab.optics]\ndistortion_k1 = -40\n"), "lab.optics.distortion_k1");
     fails_naming(&write(&dir, "rep.toml", "[lab.stage]\nrepeatability_nm = -1\n"), "lab.stage.repeatability_nm");
+    fails_naming(
+        &write(&dir, "relief.toml", "[lab.specimen]\nrelief_um = 5\nrelief_scale_mm = 0\n"),
+        "lab.specimen.relief_scale_mm",
+    );
     fails_naming(&write(&dir, "gradient.toml", "[servo]\ngradient = \"sobel\"\n"), "servo.gradient");
     let out = bin().arg("scenario").arg(dir.join("absent.toml")).output().unwrap();
     assert!(!out.status.success());

@@ -66,6 +66,7 @@ fn sim_camera(cfg: &Serve, texture: Arc<Texture>, source: Box<dyn PoseSource>) -
         texture: (*texture).clone(),
         background: cfg.lab.background,
         optics: cfg.lab.optics,
+        relief: cfg.lab.relief,
     });
     Box::new(SimCamera::new(scene, cfg.lab.sensor, source, cfg.lab.sensor_seed))
 }

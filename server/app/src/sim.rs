@@ -24,6 +24,7 @@ pub fn devices(lab: &Lab, texture: Arc<Texture>, initial: Pose, camera_seed: u64
         texture: (*texture).clone(),
         background: lab.background,
         optics: lab.optics,
+        relief: lab.relief,
     });
     let cam = SimCamera::new(scene, lab.sensor, Box::new(stage.handle()), camera_seed);
     (stage, cam)

@@ -11,6 +11,8 @@
 //!   quantisation, a frame rate.
 //! - [`optics`]: the simulated microscope's optics beyond the servo's model: defocus per pixel
 //!   depth (thin lens), radial distortion, vignetting.
+//! - [`relief`]: a specimen that is not a plane (random relief, a wedge) and its ray-traced
+//!   render with per-pixel depth.
 //! - [`raster`]: filled discs and rectangles on a pixel grid (specimen pads, dust).
 //! - [`texture`]: specimen textures, procedural (seeded, multi-scale) or from an image file.
 //! - [`rng`]: a small seeded generator and Gaussian sampler for the simulated sensor.
@@ -36,6 +38,7 @@ pub mod halt;
 pub mod optics;
 pub mod pixel;
 pub mod raster;
+pub mod relief;
 pub mod replay;
 pub mod rng;
 pub mod sim_camera;

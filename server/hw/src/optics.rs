@@ -197,19 +197,26 @@ impl OpticsPipeline {
         self.margin
     }
 
-    /// The defocus σ, pixels, of render pixel (u, v) for the specimen at `camera_from_specimen`.
-    fn sigma_field(&mut self, camera_from_specimen: &Isometry3<f64>) -> f64 {
+    /// The defocus σ, pixels, of every render pixel: its depth from `depth` (a non-planar
+    /// specimen's, see [`crate::relief`]) or from the specimen plane at `camera_from_specimen`.
+    fn sigma_field(&mut self, camera_from_specimen: &Isometry3<f64>, depth_image: Option<&ImageF32>) -> f64 {
         let rc = &self.render_cam;
-        let depth = rc.depth_field(camera_from_specimen);
+        let plane = rc.depth_field(camera_from_specimen);
         let tan = self.optics.numerical_aperture.asin().tan();
         let mut max = 0.0f64;
         for v in 0..rc.height {
             for u in 0..rc.width {
-                let (x, y) = rc.normalized(u as f64, v as f64);
-                let d = depth.at(x, y);
+                let z = match depth_image {
+                    Some(d) => d.data[v * rc.width + u] as f64,
+                    None => {
+                        let (x, y) = rc.normalized(u as f64, v as f64);
+                        let d = plane.at(x, y);
+                        if rc.projection == Projection::Perspective { 1.0 / d } else { d }
+                    }
+                };
                 let (z, m_per_px) = match rc.projection {
-                    Projection::Perspective => (1.0 / d, 1.0 / (d * rc.intrinsics.px)),
-                    Projection::Parallel => (d, 1.0 / rc.intrinsics.px),
+                    Projection::Perspective => (z, z / rc.intrinsics.px),
+                    Projection::Parallel => (z, 1.0 / rc.intrinsics.px),
                 };
                 let s = if z.is_finite() && m_per_px.is_finite() && m_per_px > 0.0 {
                     (0.5 * (z - self.optics.focal_plane_z_m).abs() * tan / m_per_px).min(MAX_BLUR_SIGMA_PX)
@@ -223,13 +230,20 @@ impl OpticsPipeline {
         max
     }
 
-    /// `ideal` (rendered with [`Self::render_camera`] at `camera_from_specimen`) through the
-    /// optics into `out` (the output camera's size).
-    pub fn apply(&mut self, camera_from_specimen: &Isometry3<f64>, ideal: &ImageF32, out: &mut ImageF32) {
+    /// `ideal` (rendered with [`Self::render_camera`] at `camera_from_specimen`; `depth` its
+    /// per-pixel depth when the specimen is not a plane) through the optics into `out` (the
+    /// output camera's size).
+    pub fn apply(
+        &mut self,
+        camera_from_specimen: &Isometry3<f64>,
+        ideal: &ImageF32,
+        depth: Option<&ImageF32>,
+        out: &mut ImageF32,
+    ) {
         assert!(ideal.width == self.render_cam.width && ideal.height == self.render_cam.height);
         assert!(out.width == self.cam.width && out.height == self.cam.height);
         if self.optics.numerical_aperture > 0.0 {
-            let max = self.sigma_field(camera_from_specimen);
+            let max = self.sigma_field(camera_from_specimen, depth);
             // The rungs up to the one above the largest σ in view.
             let top = LADDER.iter().position(|&s| s >= max).unwrap_or(LADDER.len() - 1);
             self.rungs[0].data.copy_from_slice(&ideal.data);

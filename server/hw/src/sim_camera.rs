@@ -14,6 +14,7 @@
 
 use crate::camera::{Camera, CameraError};
 use crate::optics::{Optics, OpticsPipeline};
+use crate::relief::Relief;
 use crate::rng::Rng;
 use photoservo_core::filters::{Scratch, gaussian};
 use photoservo_core::render::{Texture, render};
@@ -47,6 +48,8 @@ pub struct SimScene {
     /// Grey level of the plate around the specimen.
     pub background: f32,
     pub optics: Optics,
+    /// The specimen's relief; None for a plane.
+    pub relief: Option<Relief>,
 }
 
 /// Where the plate truly is: a simulated stage's handle, or a pose read back from a real
@@ -79,6 +82,8 @@ pub struct SimCamera {
     scratch: Scratch,
     /// The optics and the ideal render they take (with its margin), when not ideal.
     optics: Option<(OpticsPipeline, ImageF32)>,
+    /// The per-pixel depth of a relief render (the render target's size).
+    depth: ImageF32,
     frame: u64,
     next_due: Option<Instant>,
 }
@@ -91,8 +96,14 @@ impl SimCamera {
             let (rw, rh) = (p.render_camera().width, p.render_camera().height);
             (p, ImageF32::new(rw, rh))
         });
+        let (dw, dh) = match (&optics, scene.relief) {
+            (_, None) => (0, 0),
+            (Some((p, _)), Some(_)) => (p.render_camera().width, p.render_camera().height),
+            (None, Some(_)) => (w, h),
+        };
         SimCamera {
             optics,
+            depth: ImageF32::new(dw, dh),
             scene,
             sensor,
             source,
@@ -130,12 +141,18 @@ impl SimCamera {
     pub fn render_clean(&mut self, q: &Pose, out: &mut ImageF32) {
         let s = &self.scene;
         let c_from_o = s.truth.camera_from_specimen(q);
+        let depth = &mut self.depth;
+        let draw = |cam: &photoservo_core::CameraModel, target: &mut ImageF32, depth: &mut ImageF32| match &s.relief {
+            Some(r) => crate::relief::render(cam, &c_from_o, &s.texture, s.background, r, target, depth),
+            None => render(cam, &c_from_o, &s.texture, s.background, target),
+        };
         match self.optics.as_mut() {
             Some((p, big)) => {
-                render(p.render_camera(), &c_from_o, &s.texture, s.background, big);
-                p.apply(&c_from_o, big, out);
+                draw(p.render_camera(), big, depth);
+                let d = s.relief.is_some().then_some(&*depth);
+                p.apply(&c_from_o, big, d, out);
             }
-            None => render(&s.truth.camera, &c_from_o, &s.texture, s.background, out),
+            None => draw(&s.truth.camera, out, depth),
         }
     }
 }

@@ -22,7 +22,7 @@ fn texture(w: usize, h: usize, texel: f64, f: impl Fn(usize, usize) -> f32) -> T
 }
 
 fn image(truth: Geometry, tex: Texture, optics: Optics) -> ImageF32 {
-    let scene = Arc::new(SimScene { truth, texture: tex, background: 60.0, optics });
+    let scene = Arc::new(SimScene { truth, texture: tex, background: 60.0, optics, relief: None });
     let stage = SimStage::new(TravelLimits::table1(), StageSpeed::INSTANT, Pose::ZERO);
     let mut cam = SimCamera::new(scene, CLEAN, Box::new(stage.handle()), 1);
     let mut out = ImageF32::new(truth.camera.width, truth.camera.height);

@@ -14,6 +14,7 @@ fn scene() -> Arc<SimScene> {
         texture: procedural(3, 6e-3, 6e-3, 10e-6),
         background: 60.0,
         optics: photoservo_hw::optics::Optics::IDEAL,
+        relief: None,
     })
 }
 

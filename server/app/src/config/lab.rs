@@ -8,6 +8,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use photoservo_core::servo::Geometry;
 use photoservo_core::{CameraModel, EyeToHand, Intrinsics, PivotMode, Pose, Projection};
 use photoservo_hw::optics::Optics;
+use photoservo_hw::relief::Relief;
 use photoservo_hw::{Drift, SensorModel, StageErrors, StageSpeed, TravelLimits};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -105,7 +106,19 @@ pub struct LabConfig {
     pub stage: StageConfig,
     /// The optics the servo does not model (all off by default).
     pub optics: OpticsConfig,
+    /// The specimen's relief (a plane by default).
+    pub specimen: SpecimenConfig,
     pub believed: BelievedConfig,
+}
+
+/// `[lab.specimen]`: the specimen is not a plane ([`photoservo_hw::relief`]).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SpecimenConfig {
+    /// RMS height of a smooth random relief, µm (0: a plane).
+    pub relief_um: Option<f64>,
+    /// Its correlation length (the grid of its value noise), mm.
+    pub relief_scale_mm: Option<f64>,
 }
 
 /// `[lab.optics]`: defocus, distortion, vignetting of the simulated microscope
@@ -146,6 +159,7 @@ pub struct Lab {
     pub focus_offset_m: f64,
     /// Where the simulated stage really lands (repeatability, backlash).
     pub stage_errors: StageErrors,
+    pub relief: Option<Relief>,
 }
 
 impl Lab {
@@ -327,6 +341,17 @@ impl LabConfig {
             },
             focus_offset_m: real(self.optics.focus_offset_um, 0.0, r::FOCUS_OFFSET_UM, "lab.optics.focus_offset_um")?
                 * 1e-6,
+            relief: {
+                let rms = real(self.specimen.relief_um, 0.0, r::RELIEF_UM, "lab.specimen.relief_um")? * 1e-6;
+                let scale =
+                    real(self.specimen.relief_scale_mm, 1.0, r::RELIEF_SCALE_MM, "lab.specimen.relief_scale_mm")?
+                        * 1e-3;
+                (rms > 0.0).then_some(Relief::Random {
+                    rms_m: rms,
+                    scale_m: scale,
+                    seed: self.texture_seed.unwrap_or(1),
+                })
+            },
             stage_errors: StageErrors {
                 repeatability_m: real(st.repeatability_nm, 0.0, r::REPEATABILITY_NM, "lab.stage.repeatability_nm")?
                     * 1e-9,

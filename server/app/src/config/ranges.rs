@@ -196,6 +196,9 @@ pub const FOCUS_OFFSET_UM: Range = Range::real("focus_offset_um", -10_000.0, 10_
 /// r ≈ 0.1 at the corners, k1 = 1 is 2 % there).
 pub const DISTORTION_K: Range = Range::real("distortion_k", -10.0, 10.0);
 pub const VIGNETTING: Range = Range::real("vignetting", 0.0, 0.9);
+/// The specimen's relief (`[lab.specimen]`).
+pub const RELIEF_UM: Range = Range::real("relief_um", 0.0, 1000.0);
+pub const RELIEF_SCALE_MM: Range = Range::above("relief_scale_mm", 0.0, 100.0);
 /// The simulated stage's landing errors (`[lab.stage]`).
 pub const REPEATABILITY_NM: Range = Range::real("repeatability_nm", 0.0, 100_000.0);
 pub const REPEATABILITY_URAD: Range = Range::real("repeatability_urad", 0.0, 10_000.0);
