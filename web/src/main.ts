@@ -4,6 +4,7 @@
 // state, token, access); `forms` reads the forms and says what requests did; `moveform` is the
 // Move form; `history` the table of runs and a past run on display; `plots` the charts.
 import { Api, ApiError } from "./api";
+import { Alarm, type RunView, pageTitle, runAlarm } from "./attention";
 import { colorizeError } from "./colormap";
 import { decodeBinary, decodeText, type ImageFrame } from "./decode";
 import { el } from "./dom";
@@ -43,6 +44,11 @@ class Dashboard {
   private firstState = true;
   /// The operator opened the token prompt to switch tokens.
   private switchingToken = false;
+  /// What the page title says (attention.ts): the connection and the run in view.
+  private conn = "connecting";
+  private titleRun: RunView | null = null;
+  private wasConnected = false;
+  private readonly alarm = new Alarm(el("alarm"), el("alarm-text"), el("alarm-ack"), window.localStorage);
 
   private readonly velT = new TimeChart(el("plot-vel-t"), "Joint velocity, translation", "velocity (µm/s)", axisSeries(["x", "y", "z"], "µm/s"));
   private readonly velR = new TimeChart(el("plot-vel-r"), "Joint velocity, rotation", "angular velocity (°/s)", axisSeries(["θx", "θy", "θz"], "°/s"));
@@ -124,6 +130,17 @@ class Dashboard {
     const c = el("conn");
     c.textContent = s;
     c.className = `badge ${s}`;
+    // A link that was up and went down is an alarm (the lab may be running unwatched).
+    if (s === "reconnecting" && this.wasConnected && this.conn === "connected") {
+      this.alarm.raise("The connection to the lab was lost: reconnecting.");
+    }
+    if (s === "connected") this.wasConnected = true;
+    this.conn = s;
+    this.updateTitle();
+  }
+
+  private updateTitle(): void {
+    document.title = pageTitle(this.conn, this.titleRun);
   }
 
   private connect(): void {
@@ -163,6 +180,12 @@ class Dashboard {
         el("run-status").textContent = `run ${m.run_id}: ${m.state}${m.state === "running" ? "" : ` — ${m.detail}`}`;
         el("run-status").dataset["state"] = m.state;
         el("run-status").dataset["run"] = String(m.run_id);
+        this.titleRun = m.state === "running" ? { id: m.run_id, state: "running" } : { id: m.run_id, state: m.state, last: true };
+        this.updateTitle();
+        {
+          const alarm = runAlarm(m.run_id, m.state, m.detail);
+          if (alarm) this.alarm.raise(alarm);
+        }
         if (m.state === "running") {
           el("iteration").textContent = "";
           if (this.liveRun !== m.run_id) {
@@ -202,6 +225,10 @@ class Dashboard {
 
   private onTelemetry(t: TelemetryMsg): void {
     el("iteration").textContent = `iteration ${t.iteration}, image error ${fmt(t.image_error_rms, "", 3)} grey levels, level ${t.level}`;
+    if (this.titleRun?.state === "running" && this.titleRun.id === t.run_id) {
+      this.titleRun.iteration = t.iteration;
+      this.updateTitle();
+    }
     if (this.history.viewing !== null) return;
     if (t.run_id !== this.liveRun) {
       this.liveRun = t.run_id;
@@ -357,6 +384,12 @@ class Dashboard {
   /// else how the last one ended.
   private showRunHeader(s: StateResponse): void {
     const rs = el("run-status");
+    this.titleRun = s.run
+      ? { id: s.run.id, state: s.run.state, iteration: this.titleRun?.id === s.run.id ? this.titleRun.iteration : s.run.iteration }
+      : s.last_run
+        ? { id: s.last_run.id, state: s.last_run.state, last: true }
+        : null;
+    this.updateTitle();
     if (s.run) {
       rs.textContent = `run ${s.run.id} (${s.run.method}): ${s.run.state}`;
       rs.dataset["state"] = s.run.state;

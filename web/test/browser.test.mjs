@@ -313,6 +313,51 @@ test("a page reloaded mid-run shows the run, its method and its whole plot, then
   }
 });
 
+test("a divergence raises an alarm that stays until acknowledged, and the page title tells a background tab", { timeout: 90_000 }, async () => {
+  const srv = await startServer();
+  try {
+    const post = (path, body) => fetch(`${srv.url}${path}`, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(body ?? {}) }).then((r) => r.json());
+    const page = await browser.newPage();
+    await page.goto(srv.url);
+    await page.waitForFunction(() => document.getElementById("conn")?.textContent === "connected");
+    await page.waitForFunction(() => document.title === "photoservo — idle");
+    assert.equal(await page.isHidden("#alarm"), true, "no alarm before anything happened");
+    await post("/api/desired", { frames: 2 });
+    await post("/api/stage/move", { x_um: 40 });
+    await waitFor(async () => (await state(srv.url)).motion === "stopped", "stage stopped");
+    // An allowed box far smaller than the start: the run diverges at its first iteration.
+    const tiny = { x_um: 0.5, y_um: 0.5, z_um: 0.5, rx_deg: 0.001, ry_deg: 0.001, rz_deg: 0.001 };
+    const run = await post("/api/runs", { allowed_box: tiny });
+    await page.waitForFunction(() => !document.getElementById("alarm")?.hidden, null, { timeout: 20_000 });
+    const text = await page.textContent("#alarm-text");
+    assert.match(text, new RegExp(`Run ${run.id} diverged: pose error on x`), text);
+    await page.waitForFunction((id) => document.title === `photoservo — last run ${id} diverged`, run.id);
+    // It stays: a reload and the server's later states do not clear it, only the operator does.
+    await page.reload();
+    await page.waitForFunction((id) => document.title === `photoservo — last run ${id} diverged`, run.id);
+    await page.waitForFunction(() => document.getElementById("conn")?.textContent === "connected");
+    await page.evaluate(() => new Promise((ok) => setTimeout(ok, 1500)));
+    assert.equal(await page.isHidden("#alarm"), false, "the alarm survives a reload");
+    assert.equal(await page.textContent("#alarm-text"), text);
+    await page.click("#alarm-ack");
+    assert.equal(await page.isHidden("#alarm"), true);
+    await page.reload();
+    await page.waitForFunction(() => document.getElementById("conn")?.textContent === "connected");
+    assert.equal(await page.isHidden("#alarm"), true, "an acknowledged alarm stays acknowledged");
+    // A converged run raises none: a run from where the stage already is.
+    await post("/api/stage/move", { x_um: 0 });
+    await waitFor(async () => (await state(srv.url)).motion === "stopped", "stage stopped");
+    await post("/api/desired", { frames: 2 });
+    const ok = await post("/api/runs", {});
+    await waitFor(async () => (await state(srv.url)).last_run?.id === ok.id, "the converged run ended", 60_000);
+    await page.waitForFunction((id) => document.title === `photoservo — last run ${id} converged`, ok.id);
+    assert.equal(await page.isHidden("#alarm"), true, "no alarm for a converged run");
+    await page.close();
+  } finally {
+    srv.stop();
+  }
+});
+
 test("a wrong token is said to be wrong and not kept", { timeout: 60_000 }, async () => {
   const token = "browser-test-token-0123456789";
   const srv = await startServer({ PHOTOSERVO_TOKEN: token });
