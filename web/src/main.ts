@@ -40,6 +40,8 @@ class Dashboard {
   /// or a duplicate); messages that arrive during a backfill wait in `pending`.
   private lastIteration = 0;
   private backfilling: number | null = null;
+  /// Iterations plotted of the live run.
+  private plotted = 0;
   private pending: TelemetryMsg[] = [];
   private firstState = true;
   /// The operator opened the token prompt to switch tokens.
@@ -106,12 +108,7 @@ class Dashboard {
       this.dirty = true;
     });
     const frame = (): void => {
-      if (this.dirty) {
-        this.dirty = false;
-        [this.velT, this.velR, this.errT, this.errR, this.img].forEach((c) => c.redraw());
-        this.trajXY.draw();
-        this.trajXZ.draw();
-      }
+      if (this.dirty) this.redrawNow();
       requestAnimationFrame(frame);
     };
     requestAnimationFrame(frame);
@@ -201,7 +198,7 @@ class Dashboard {
           this.moveForm.stale("the run moved the stage");
           // The record is complete when its end is announced (one ordered store): plot the run
           // from it, so that whatever the stream skipped on a slow link is filled in.
-          if (this.history.viewing === null && this.liveRun === m.run_id) void this.backfill(m.run_id);
+          if (this.history.viewing === null && this.liveRun === m.run_id) void this.backfill(m.run_id, true);
           void this.history.load();
           void this.refreshState();
         }
@@ -213,7 +210,7 @@ class Dashboard {
       case "lagged":
         el("note").textContent = `this view skipped ${m.skipped} messages (slow connection)`;
         // Fill the live run's plots again from its record.
-        if (this.history.viewing === null && this.liveRun !== null) void this.backfill(this.liveRun);
+        if (this.history.viewing === null && this.liveRun !== null) void this.backfill(this.liveRun, true);
         break;
       case "error":
         el("note").textContent = `server: ${m.error}`;
@@ -247,21 +244,27 @@ class Dashboard {
 
   /// A page that joins a run late (a reload, a monitor opened mid-run) plots it from its start:
   /// the recorded telemetry first, then the stream from the next iteration on.
-  private async backfill(id: number): Promise<void> {
+  /// With `onlyIfIncomplete` (a run's end, a lagged stream), the plots are rebuilt only when the
+  /// record holds iterations they lack; a rebuild is drawn at once, in the same task as the
+  /// clearing, so that no empty plot is ever seen.
+  private async backfill(id: number, onlyIfIncomplete = false): Promise<void> {
     if (this.backfilling === id) return;
     this.backfilling = id;
     this.pending = [];
     try {
       const t = await this.api.get<TelemetryList>(`/api/runs/${id}/telemetry.json`);
       if (this.history.viewing !== null || this.liveRun !== id) return;
+      const rows = t.telemetry.filter((m) => m.type === "telemetry");
+      if (onlyIfIncomplete && rows.length === this.plotted && rows.every((m) => m.iteration <= this.lastIteration)) return;
       this.clearPlots();
       this.lastIteration = 0;
-      for (const m of t.telemetry) {
-        if (m.type === "telemetry" && m.iteration > this.lastIteration) {
+      for (const m of rows) {
+        if (m.iteration > this.lastIteration) {
           this.pushTelemetry(m);
           this.lastIteration = m.iteration;
         }
       }
+      this.redrawNow();
     } catch {
       /* the stream goes on; the gap stays */
     } finally {
@@ -272,7 +275,15 @@ class Dashboard {
     }
   }
 
+  private redrawNow(): void {
+    this.dirty = false;
+    [this.velT, this.velR, this.errT, this.errR, this.img].forEach((c) => c.redraw());
+    this.trajXY.draw();
+    this.trajXZ.draw();
+  }
+
   private pushTelemetry(t: TelemetryMsg): void {
+    this.plotted += 1;
     const v = velocityArray(t.velocity);
     const e = poseArray(t.pose_error);
     const b = boundArray(t.precision_bound);
@@ -287,6 +298,7 @@ class Dashboard {
   }
 
   private clearPlots(): void {
+    this.plotted = 0;
     [this.velT, this.velR, this.errT, this.errR, this.img].forEach((c) => c.clear());
     this.trajXY.clear();
     this.trajXZ.clear();
