@@ -18,6 +18,8 @@ use crate::scenario::TrialResult;
 use photoservo_core::ImageF32;
 use photoservo_core::servo::Geometry;
 use plotters::coord::Shift;
+use plotters::coord::ranged1d::Ranged;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::Path;
 use std::sync::Once;
@@ -205,17 +207,37 @@ fn linear_panel<DB: DrawingBackend>(
         .x_label_formatter(&|v| format!("{v:.0}"))
         .draw()
         .map_err(err)?;
+    axis_lines(&mut chart, data, first_axis, thin, |v| v)?;
+    legend(&mut chart)
+}
+
+/// Every trial's line per axis, in the axis' colour, the first trial's labelled; `y` maps each
+/// value before drawing.
+fn axis_lines<'a, DB: DrawingBackend + 'a, Y: Ranged<ValueType = f64>>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, Y>>,
+    data: &Lines,
+    first_axis: usize,
+    thin: bool,
+    y: impl Fn(f64) -> f64,
+) -> Result<(), FigureError> {
     let width = if thin { 1 } else { 2 };
     for (trial, axes) in data.iter().enumerate() {
         for (k, pts) in axes.iter().enumerate() {
             let c = colour(first_axis, k);
-            let s = chart.draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(width))).map_err(err)?;
+            let line = LineSeries::new(pts.iter().map(|&(i, v)| (i, y(v))), c.stroke_width(width));
+            let s = chart.draw_series(line).map_err(err)?;
             if trial == 0 {
                 s.label(label(first_axis, k))
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
             }
         }
     }
+    Ok(())
+}
+
+fn legend<'a, DB: DrawingBackend + 'a, Y: Ranged<ValueType = f64>>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, Y>>,
+) -> Result<(), FigureError> {
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::UpperRight)
@@ -223,8 +245,7 @@ fn linear_panel<DB: DrawingBackend>(
         .border_style(BLACK)
         .label_font((FONT, 12))
         .draw()
-        .map_err(err)?;
-    Ok(())
+        .map_err(err)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -256,19 +277,9 @@ fn log_panel<DB: DrawingBackend>(
         .y_label_formatter(&|v| format!("{v:.0e}"))
         .draw()
         .map_err(err)?;
-    let width = if thin { 1 } else { 2 };
     // Zero (an axis exactly at the goal) has no logarithm: drawn at the panel's floor.
     let floor = |pts: &Vec<(f64, f64)>| pts.iter().map(|&(i, v)| (i, v.max(lo))).collect::<Vec<_>>();
-    for (trial, axes) in data.iter().enumerate() {
-        for (k, pts) in axes.iter().enumerate() {
-            let c = colour(first_axis, k);
-            let s = chart.draw_series(LineSeries::new(floor(pts), c.stroke_width(width))).map_err(err)?;
-            if trial == 0 {
-                s.label(label(first_axis, k))
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
-            }
-        }
-    }
+    axis_lines(&mut chart, data, first_axis, thin, |v| v.max(lo))?;
     if let Some(b) = bound {
         // One trial's bound per axis is enough: it depends on the frames, not the trial.
         if let Some(axes) = b.first() {
@@ -278,15 +289,7 @@ fn log_panel<DB: DrawingBackend>(
             }
         }
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FONT, 12))
-        .draw()
-        .map_err(err)?;
-    Ok(())
+    legend(&mut chart)
 }
 
 fn trajectory_panel<DB: DrawingBackend>(

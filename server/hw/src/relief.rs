@@ -52,12 +52,7 @@ fn fade(t: f64) -> f64 {
 
 /// A node value in [-1, 1) from (seed, a, b): SplitMix64 chained.
 fn node(seed: u64, a: i64, b: i64) -> f64 {
-    fn mix(mut z: u64) -> u64 {
-        z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
+    use crate::rng::mix64 as mix;
     let h = mix(mix(mix(seed ^ 0x4E11_EF00) ^ a as u64) ^ b as u64);
     (h >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
 }

@@ -21,6 +21,13 @@ fn splitmix(x: &mut u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// One SplitMix64 output for `z` (Steele, Lea and Flood 2014): a stateless 64-bit hash, used
+/// where a value must be a function of its coordinates (procedural textures, relief).
+pub fn mix64(z: u64) -> u64 {
+    let mut x = z;
+    splitmix(&mut x)
+}
+
 impl Rng {
     pub fn new(seed: u64) -> Self {
         let mut x = seed;

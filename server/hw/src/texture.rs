@@ -74,12 +74,7 @@ pub fn procedural(seed: u64, width_m: f64, height_m: f64, texel_m: f64) -> Textu
 /// A noise node's value in [-1, 1): SplitMix64 (Steele, Lea and Flood 2014) chained over the
 /// seed, the octave and the node's two indices.
 fn node_value(seed: u64, octave: u64, a: u64, b: u64) -> f32 {
-    fn mix(mut z: u64) -> u64 {
-        z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
+    use crate::rng::mix64 as mix;
     let h = mix(mix(mix(mix(seed ^ 0x7E87_5EED) ^ octave) ^ a) ^ b);
     ((h >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
 }
