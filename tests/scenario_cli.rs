@@ -205,6 +205,27 @@ fn parallel_projection_converges_on_what_it_observes() {
     assert!(v["final_error"]["z_um"].as_f64().unwrap().abs() < 50.0, "{v}");
 }
 
+/// With a finite depth of field and the defocus term, z becomes observable under parallel
+/// projection and converges (the target: within 5 µm); without the term it stays where
+/// it started. Against the simulated microscope's own blur, which the servo does not share.
+#[test]
+fn defocus_makes_z_observable_under_parallel_projection() {
+    let v = scenario("configs/scenarios/parallel-defocus.toml", &[]);
+    assert_eq!(v["converged"], true, "{v}");
+    assert_eq!(v["success"], true, "{v}");
+    assert!(v["final_error"]["z_um"].as_f64().unwrap().abs() < 5.0, "{v}");
+    assert!(v["precision_bound"]["z_um"].as_f64().is_some_and(|b| b < 5.0), "a finite z bound: {v}");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("configs/scenarios/parallel-defocus.toml")).unwrap();
+    let dir = std::env::temp_dir().join(format!("photoservo-defocus-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let off = write(&dir, "off.toml", &text.replace("defocus = true", "defocus = false"));
+    let v = scenario(off.to_str().unwrap(), &[]);
+    assert!(v["precision_bound"]["z_um"].is_null(), "{v}");
+    assert!(v["final_error"]["z_um"].as_f64().unwrap() > 90.0, "z unseen without the term: {v}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// A texture from an image file (PNG, colour converted to grey) drives the same loop.
 #[test]
 fn texture_from_a_png_file() {
@@ -258,6 +279,11 @@ fn bad_scenario_files_fail_naming_the_field() {
         "lab.specimen.relief_scale_mm",
     );
     fails_naming(&write(&dir, "gradient.toml", "[servo]\ngradient = \"sobel\"\n"), "servo.gradient");
+    fails_naming(&write(&dir, "defocus.toml", "[servo]\ndefocus = true\n"), "servo.defocus");
+    fails_naming(
+        &write(&dir, "bna.toml", "[lab.believed]\nnumerical_aperture = -0.1\n"),
+        "lab.believed.numerical_aperture",
+    );
     let out = bin().arg("scenario").arg(dir.join("absent.toml")).output().unwrap();
     assert!(!out.status.success());
     std::fs::remove_dir_all(&dir).ok();

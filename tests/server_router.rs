@@ -68,6 +68,8 @@ async fn bad_input_gets_the_documented_4xx_and_the_server_keeps_serving() {
         ("POST", "/api/desired", "{\"median_window\": 4}", StatusCode::UNPROCESSABLE_ENTITY, Some("median_window")),
         ("POST", "/api/desired", "{\"frames\": -1}", StatusCode::UNPROCESSABLE_ENTITY, Some("frames")),
         ("POST", "/api/noise-map", "{\"frames\": 1}", StatusCode::UNPROCESSABLE_ENTITY, Some("frames")),
+        // The simulated lab has an infinite depth of field: nothing for the defocus term to see.
+        ("POST", "/api/runs", "{\"defocus\": true}", StatusCode::UNPROCESSABLE_ENTITY, Some("defocus")),
         ("GET", "/api/runs/12345", "", StatusCode::NOT_FOUND, None),
         ("GET", "/api/runs/abc", "", StatusCode::NOT_FOUND, None),
         ("POST", "/api/runs/777/stop", "", StatusCode::NOT_FOUND, None),

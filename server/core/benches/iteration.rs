@@ -47,6 +47,7 @@ fn params(matrix: MatrixAt) -> ServoParams {
         depth: DepthModel::Plane,
         damping: photoservo_core::control::Damping::Pose,
         gradient: photoservo_core::filters::Gradient::FivePoint,
+        defocus: false,
     }
 }
 

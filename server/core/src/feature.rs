@@ -46,6 +46,16 @@ pub fn interaction_row(projection: Projection, ix: f64, iy: f64, x: f64, y: f64,
     }
 }
 
+/// The defocus term of one row ([`crate::defocus`]), to add to [`interaction_row`]:
+/// ∂I/∂Z · (0, 0, −1, −Y, X, 0), (X, Y) the point's camera coordinates.
+pub fn defocus_row(projection: Projection, x: f64, y: f64, depth: f64, didz: f64) -> [f64; 6] {
+    let z = match projection {
+        Projection::Perspective => 1.0 / depth,
+        Projection::Parallel => 1.0,
+    };
+    [0.0, 0.0, -didz, -didz * y * z, didz * x * z, 0.0]
+}
+
 /// The photometric normal equations in camera-twist space, plus what the servo reports.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NormalEquations {
@@ -104,6 +114,26 @@ fn rows8(
     l
 }
 
+/// Adds the defocus term to eight rows ([`crate::defocus`]): ∂I/∂Z · (0, 0, −1, −Y, X, 0) with
+/// (X, Y) = (x, y) / (1/Z) under perspective (`dz` holds 1/Z) and (x, y) under parallel projection.
+#[inline(always)]
+fn add_defocus8(
+    rows: &mut [[f32; LANES]; 6],
+    perspective: bool,
+    xs: &[f32; LANES],
+    y: f32,
+    dz: &[f32; LANES],
+    didz: &[f32; LANES],
+) {
+    for k in 0..LANES {
+        let z = if perspective { 1.0 / dz[k] } else { 1.0 };
+        let (xx, yy) = (xs[k] * z, y * z);
+        rows[2][k] -= didz[k];
+        rows[3][k] -= didz[k] * yy;
+        rows[4][k] += didz[k] * xx;
+    }
+}
+
 /// Lane accumulators of one row: the 21 upper-triangle entries of H_L, g_L, Σe², Σ|∇I|².
 pub(crate) struct RowAcc {
     h: [[f32; LANES]; 21],
@@ -130,6 +160,7 @@ impl RowAcc {
         y: f32,
         dz: &[f32; LANES],
         e: &[f32; LANES],
+        defocus: Option<&[f32; LANES]>,
     ) {
         let mut ix = [0f32; LANES];
         let mut iy = [0f32; LANES];
@@ -139,7 +170,10 @@ impl RowAcc {
             self.grad2[l] += gx[l] * gx[l] + gy[l] * gy[l];
             self.cost[l] += e[l] * e[l];
         }
-        let rows = rows8(perspective, &ix, &iy, xs, y, dz);
+        let mut rows = rows8(perspective, &ix, &iy, xs, y, dz);
+        if let Some(d) = defocus {
+            add_defocus8(&mut rows, perspective, xs, y, dz, d);
+        }
         let mut m = 0;
         for r in 0..6 {
             for c in r..6 {
@@ -188,8 +222,28 @@ pub fn accumulate_weighted(
 ) {
     // Row bands in parallel (crate::par), each summing its rows in order; the bands' sums
     // are then added in band order, so the result does not depend on the core count.
-    let parts =
-        crate::par::map_bands(roi.y0..roi.y1, &|rows| accumulate_rows(cam, depth, roi, rows, gx, gy, cur, des, sqrt_w));
+    accumulate_defocused(cam, depth, roi, gx, gy, None, cur, des, sqrt_w, out);
+}
+
+/// [`accumulate_weighted`] with the defocus term: `didz` holds ∂I/∂Z per pixel (grey levels per
+/// metre, [`crate::defocus::didz_into`]), added to every interaction row as
+/// ∂I/∂Z · (0, 0, −1, −Y, X, 0).
+#[allow(clippy::too_many_arguments)]
+pub fn accumulate_defocused(
+    cam: &CameraModel,
+    depth: &DepthField,
+    roi: &Roi,
+    gx: &ImageF32,
+    gy: &ImageF32,
+    didz: Option<&ImageF32>,
+    cur: &ImageF32,
+    des: &ImageF32,
+    sqrt_w: Option<&ImageF32>,
+    out: &mut NormalEquations,
+) {
+    let parts = crate::par::map_bands(roi.y0..roi.y1, &|rows| {
+        accumulate_rows(cam, depth, roi, rows, gx, gy, didz, cur, des, sqrt_w)
+    });
     *out = combine(&parts, roi.count());
 }
 
@@ -273,6 +327,7 @@ fn accumulate_rows(
     rows: std::ops::Range<usize>,
     gx: &ImageF32,
     gy: &ImageF32,
+    didz: Option<&ImageF32>,
     cur: &ImageF32,
     des: &ImageF32,
     sqrt_w: Option<&ImageF32>,
@@ -291,6 +346,7 @@ fn accumulate_rows(
         let dc = (depth.b * y + depth.c) as f32;
         let r = v * w + roi.x0..v * w + roi.x1;
         let rw = sqrt_w.map(|w| &w.data[r.clone()]);
+        let rdz = didz.map(|d| &d.data[r.clone()]);
         let (rgx, rgy, rc, rd) = (&gx.data[r.clone()], &gy.data[r.clone()], &cur.data[r.clone()], &des.data[r]);
         let mut acc = RowAcc::new();
         let mut i = 0;
@@ -312,7 +368,14 @@ fn accumulate_rows(
                 cgy[l] *= cw[l];
             }
             // Lanes past the row's end have zero gradient and error: they add nothing.
-            acc.add(perspective, p, &cgx, &cgy, &xs, y as f32, &dz, &e);
+            let cdz = rdz.map(|d| {
+                let mut c = lanes(d, i);
+                for l in 0..LANES {
+                    c[l] *= cw[l];
+                }
+                c
+            });
+            acc.add(perspective, p, &cgx, &cgy, &xs, y as f32, &dz, &e, cdz.as_ref());
             i += LANES;
         }
         out.add_row(&acc);
@@ -331,8 +394,16 @@ pub struct DesiredRows {
 }
 
 impl DesiredRows {
-    /// Precomputes L* over `roi` from the desired image's gradient.
-    pub fn new(cam: &CameraModel, depth: &DepthField, roi: &Roi, gx: &ImageF32, gy: &ImageF32) -> Self {
+    /// Precomputes L* over `roi` from the desired image's gradient (and its ∂I/∂Z when the
+    /// defocus term is on).
+    pub fn new(
+        cam: &CameraModel,
+        depth: &DepthField,
+        roi: &Roi,
+        gx: &ImageF32,
+        gy: &ImageF32,
+        didz: Option<&ImageF32>,
+    ) -> Self {
         let k = &cam.intrinsics;
         let n = roi.count();
         let mut planes = vec![0f32; 6 * n];
@@ -350,14 +421,16 @@ impl DesiredRows {
                     y,
                     depth.at(x, y),
                 );
+                let extra =
+                    didz.map_or([0.0; 6], |d| defocus_row(cam.projection, x, y, depth.at(x, y), d.data[p] as f64));
                 for (c, val) in row.iter().enumerate() {
-                    planes[c * n + idx] = *val as f32;
+                    planes[c * n + idx] = (*val + extra[c]) as f32;
                 }
                 idx += 1;
             }
         }
         let mut normal = NormalEquations::default();
-        accumulate_weighted(cam, depth, roi, gx, gy, gx, gx, None, &mut normal);
+        accumulate_defocused(cam, depth, roi, gx, gy, didz, gx, gx, None, &mut normal);
         DesiredRows { roi: *roi, planes, normal }
     }
 

@@ -13,6 +13,8 @@
 //! - [`filters`]: w x w median (eq. 17), Gaussian, the image gradient, 2x downsampling.
 //! - [`jacobian`]: the eye-to-hand Jacobian of eq. 4 (`camera_from_stage`, pivot, pose rates
 //!   to plate twist) and velocity-screw transforms `V(a_from_b)`.
+//! - [`defocus`]: the image's change with depth through its blur (a finite depth of field),
+//!   the defocus term of the interaction row, and how its sign is known.
 //! - [`feature`]: the photometric feature's interaction matrix L_I (eq. 10-14) and its normal
 //!   equations, accumulated without forming the N x 6 matrix.
 //! - [`control`]: Gauss-Newton (eq. 3) and Levenberg-Marquardt-like (eq. 15) steps, saturation.
@@ -48,6 +50,7 @@
 pub mod camera;
 pub mod control;
 pub mod criteria;
+pub mod defocus;
 pub mod feature;
 pub mod filters;
 pub mod fourier_mellin;

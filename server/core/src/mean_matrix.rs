@@ -101,7 +101,7 @@ fn rows_mean(
                 xs[l] = x0 + (i + l) as f32 * dx;
                 dz[l] = da * xs[l] + dc;
             }
-            acc.add(perspective, p, &gx, &gy, &xs, y as f32, &dz, &err);
+            acc.add(perspective, p, &gx, &gy, &xs, y as f32, &dz, &err, None);
             i += LANES;
         }
         out.add_row(&acc);

@@ -27,5 +27,6 @@ pub fn bench_geometry(size: usize, turn_deg: f64, tilt_deg: f64) -> Geometry {
             pivot_mode: PivotMode::Relative,
         },
         plate_from_specimen: Isometry3::translation(0.0, 0.0, 0.8e-3),
+        optics: Default::default(),
     }
 }

@@ -26,6 +26,7 @@ fn params() -> ServoParams {
         depth: DepthModel::Plane,
         damping: photoservo_core::control::Damping::Pose,
         gradient: photoservo_core::filters::Gradient::FivePoint,
+        defocus: false,
     }
 }
 

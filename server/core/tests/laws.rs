@@ -27,6 +27,7 @@ fn params(law: Law, lambda: f64, damping: Damping) -> ServoParams {
         depth: DepthModel::Constant,
         damping,
         gradient: Gradient::SevenTap,
+        defocus: false,
     }
 }
 

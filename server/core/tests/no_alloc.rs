@@ -41,7 +41,12 @@ fn servo_iterations_do_not_allocate() {
     render(&g.camera, &g.camera_from_specimen(&q), &tex, 60.0, &mut cur);
     let (mut a, mut b) = (ImageF32::new(128, 128), ImageF32::new(128, 128));
     let mut scratch = Scratch::default();
-    for matrix in [MatrixAt::Desired, MatrixAt::Current, MatrixAt::Mean] {
+    // The defocus term too, with a believed finite depth of field.
+    let cases =
+        [MatrixAt::Desired, MatrixAt::Current, MatrixAt::Mean].into_iter().flat_map(|m| [(m, false), (m, true)]);
+    for (matrix, defocus) in cases {
+        let mut g = g;
+        g.optics = photoservo_core::defocus::BelievedOptics { numerical_aperture: 0.05, focus_offset_m: 50e-6 };
         let params = ServoParams {
             law: Law::LevenbergMarquardt { mu: 1e-3, adaptive: None, switch: None },
             matrix,
@@ -58,8 +63,10 @@ fn servo_iterations_do_not_allocate() {
             depth: DepthModel::Plane,
             damping: photoservo_core::control::Damping::Pose,
             gradient: photoservo_core::filters::Gradient::FivePoint,
+            defocus,
         };
         let mut servo = Servo::new(params, g, &des, q0);
+        assert_eq!(servo.defocus().is_some(), defocus);
         // Warm up: the first pass through the filters sizes their scratch memory.
         median(&cur, 3, &mut a, &mut scratch);
         gaussian(&a, 1.0, &mut b, &mut scratch);
@@ -72,6 +79,6 @@ fn servo_iterations_do_not_allocate() {
             assert!(r.step.iter().all(|v| v.is_finite()));
         }
         let after = ALLOCS.load(Ordering::Relaxed);
-        assert_eq!(after - before, 0, "{matrix:?}: {} allocations in 12 iterations", after - before);
+        assert_eq!(after - before, 0, "{matrix:?} defocus {defocus}: {} allocations in 12 iterations", after - before);
     }
 }

@@ -11,7 +11,8 @@
 //!    (a uniform disc of radius r has variance r²/4 per axis), σ ≤ [`MAX_BLUR_SIGMA_PX`]; the
 //!    blur varies per pixel (a tilted specimen is sharp along one line and blurred away from
 //!    it): the image is blurred at a ladder of σ and each pixel blends the two rungs around
-//!    its own σ.
+//!    its own σ, linearly in σ² (a Gaussian blur changes the image as ∂I/∂σ² = ½∇²I, so this
+//!    blend is exact to first order in the variance and keeps a small blur's quadratic onset).
 //! 2. **Distortion** (Brown-Conrady, radial): a point at ideal normalised coordinates (x, y)
 //!    appears at (x, y)(1 + k1 r² + k2 r⁴), r² = x² + y². Normalised coordinates are
 //!    (u − u0)/f_px under perspective; under parallel projection, which has no focal length,
@@ -256,7 +257,10 @@ impl OpticsPipeline {
                 *px = if k >= top {
                     self.rungs[top].data[i]
                 } else {
-                    let t = ((s - LADDER[k]) / (LADDER[k + 1] - LADDER[k])) as f32;
+                    // Linear in the variance σ², as the heat equation makes the image
+                    // (∂I/∂σ² = ½∇²I): the blend keeps a small blur's quadratic onset.
+                    let (a2, b2) = (LADDER[k] * LADDER[k], LADDER[k + 1] * LADDER[k + 1]);
+                    let t = ((s * s - a2) / (b2 - a2)) as f32;
                     self.rungs[k].data[i] + t * (self.rungs[k + 1].data[i] - self.rungs[k].data[i])
                 };
             }

@@ -5,6 +5,7 @@
 use super::ranges as r;
 use super::validate::{ConfigError, err, nonneg, positive, real};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use photoservo_core::defocus::BelievedOptics;
 use photoservo_core::servo::Geometry;
 use photoservo_core::{CameraModel, EyeToHand, Intrinsics, PivotMode, Pose, Projection};
 use photoservo_hw::optics::Optics;
@@ -86,6 +87,10 @@ pub struct BelievedConfig {
     pub pivot_y_um: Option<f64>,
     pub pivot_z_um: Option<f64>,
     pub specimen_thickness_mm: Option<f64>,
+    /// The believed numerical aperture and focus offset, for the servo's defocus term
+    /// (`servo.defocus`); `[lab.optics]`'s values when absent.
+    pub numerical_aperture: Option<f64>,
+    pub focus_offset_um: Option<f64>,
 }
 
 /// The simulated lab.
@@ -238,6 +243,7 @@ fn geometry(
             pivot_mode: mode,
         },
         plate_from_specimen: Isometry3::translation(0.0, 0.0, thickness_m),
+        optics: Default::default(),
     })
 }
 
@@ -281,7 +287,18 @@ impl LabConfig {
         ) * 1e-6;
         let bthick =
             nonneg(b.specimen_thickness_mm.unwrap_or(thickness * 1e3), "lab.believed.specimen_thickness_mm")? * 1e-3;
-        let believed = geometry(&bcam, bpivot, mode, bthick, "lab.believed.camera.")?;
+        let mut believed = geometry(&bcam, bpivot, mode, bthick, "lab.believed.camera.")?;
+        let na = real(self.optics.numerical_aperture, 0.0, r::NUMERICAL_APERTURE, "lab.optics.numerical_aperture")?;
+        let focus = real(self.optics.focus_offset_um, 0.0, r::FOCUS_OFFSET_UM, "lab.optics.focus_offset_um")?;
+        believed.optics = BelievedOptics {
+            numerical_aperture: real(
+                b.numerical_aperture,
+                na,
+                r::NUMERICAL_APERTURE,
+                "lab.believed.numerical_aperture",
+            )?,
+            focus_offset_m: real(b.focus_offset_um, focus, r::FOCUS_OFFSET_UM, "lab.believed.focus_offset_um")? * 1e-6,
+        };
         if believed.camera.width != truth.camera.width || believed.camera.height != truth.camera.height {
             return err("lab.believed.camera.width", "the believed image size must equal the camera's");
         }

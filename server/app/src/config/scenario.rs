@@ -89,8 +89,12 @@ impl ScenarioFile {
             seed: self.seed.unwrap_or(1),
             target: target.to_array(),
             success_bound_factor: nonneg(self.success.bound_factor.unwrap_or(0.0), "success.bound_factor")?,
+            servo: {
+                let servo = self.servo.resolve(method, "servo.")?;
+                servo.check_bench(&lab.believed, "servo.")?;
+                servo
+            },
             lab,
-            servo: self.servo.resolve(method, "servo.")?,
         })
     }
 }

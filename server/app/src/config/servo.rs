@@ -68,6 +68,9 @@ pub struct ServoConfig {
     pub damping: Option<String>,
     /// The image gradient's kernel: "five-point" or "seven-tap" (ViSP's).
     pub gradient: Option<String>,
+    /// Model the defocus blur in the interaction matrix, with the believed numerical aperture
+    /// and focus offset: z is then observed through blur (false).
+    pub defocus: Option<bool>,
     pub max_step: Option<PoseUmDeg>,
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
     pub max_iterations: Option<usize>,
@@ -101,6 +104,21 @@ pub struct ServoSettings {
     pub gaussian_sigma: Option<f64>,
     pub noise_sigma: Option<f64>,
     pub period_s: f64,
+}
+
+impl ServoSettings {
+    /// What the settings need of the believed bench: the defocus term needs a finite depth of
+    /// field (`prefix` + "defocus" is named otherwise).
+    pub fn check_bench(&self, believed: &photoservo_core::servo::Geometry, prefix: &str) -> Result<(), ConfigError> {
+        if self.params.defocus && believed.optics.numerical_aperture <= 0.0 {
+            return err(
+                &format!("{prefix}defocus"),
+                "the defocus term needs the believed numerical aperture: set lab.optics.numerical_aperture \
+                 (or lab.believed.numerical_aperture) above 0",
+            );
+        }
+        Ok(())
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -359,6 +377,7 @@ impl ServoConfig {
                 depth,
                 damping,
                 gradient,
+                defocus: self.defocus.unwrap_or(false),
             },
             stop: StopCriteria {
                 step_threshold: step_threshold.to_si(),

@@ -25,7 +25,8 @@ mod global_step;
 
 use crate::camera::{CameraModel, DepthField};
 use crate::control::{self, Law};
-use crate::feature::{DesiredRows, NormalEquations, accumulate_weighted};
+use crate::defocus::{BelievedOptics, Defocus, didz_into};
+use crate::feature::{DesiredRows, NormalEquations, accumulate_defocused};
 use crate::filters::{Gradient, Roi, Scratch, downsample2, gaussian, gradient_with};
 use crate::fourier_mellin::FourierMellin;
 use crate::image::ImageF32;
@@ -82,6 +83,10 @@ pub struct ServoParams {
     pub damping: control::Damping,
     /// The image gradient's kernel (eq. 10's ∇I).
     pub gradient: Gradient,
+    /// Model the defocus blur in the interaction matrix ([`crate::defocus`]) with the believed
+    /// optics ([`Geometry::optics`]): depth is then seen through blur, z observable under
+    /// parallel projection. No effect for a believed infinite depth of field.
+    pub defocus: bool,
 }
 
 /// What the servo believes of the bench: camera, eye-to-hand geometry, specimen placement.
@@ -90,11 +95,22 @@ pub struct Geometry {
     pub camera: CameraModel,
     pub eye: EyeToHand,
     pub plate_from_specimen: Isometry3<f64>,
+    /// The depth of field and focus (used by the defocus term only).
+    pub optics: BelievedOptics,
 }
 
 impl Geometry {
     pub fn camera_from_specimen(&self, q: &Pose) -> Isometry3<f64> {
         self.eye.camera_from_plate(q) * self.plate_from_specimen
+    }
+
+    /// The depth of the specimen surface on the optical axis at pose `q`, metres.
+    pub fn surface_depth_on_axis(&self, q: &Pose) -> f64 {
+        let d = self.camera.depth_field(&self.camera_from_specimen(q)).at(0.0, 0.0);
+        match self.camera.projection {
+            crate::camera::Projection::Perspective => 1.0 / d,
+            crate::camera::Projection::Parallel => d,
+        }
     }
 }
 
@@ -137,6 +153,8 @@ struct Level {
     work: ImageF32,
     gx: ImageF32,
     gy: ImageF32,
+    /// ∂I/∂Z of the image the matrix is taken at, when the defocus term is on.
+    didz: ImageF32,
     desired_normal: NormalEquations,
     rows: Option<DesiredRows>,
 }
@@ -147,6 +165,8 @@ pub struct Servo {
     geometry: Geometry,
     desired_pose: Pose,
     desired_depth: DepthField,
+    /// The defocus model, when on and the believed optics have a finite depth of field.
+    defocus: Option<Defocus>,
     levels: Vec<Level>,
     scratch: Scratch,
     /// The Fourier-Mellin registration and its pyramid level, while global steps remain.
@@ -169,6 +189,11 @@ impl Servo {
             "desired image size differs from the camera's"
         );
         let desired_depth = depth_field(&geometry, &params, &desired_pose);
+        let defocus = if params.defocus {
+            Defocus::new(&geometry.optics, geometry.surface_depth_on_axis(&desired_pose))
+        } else {
+            None
+        };
         let mut levels: Vec<Level> = Vec::new();
         let mut scratch = Scratch::default();
         let mut cam = geometry.camera;
@@ -196,13 +221,32 @@ impl Servo {
             let mut dgy = ImageF32::new(w, h);
             gradient_with(params.gradient, &des, &mut dgx, &mut dgy);
             let roi = Roi::inset(w, h, (params.border >> l).max(params.gradient.reach() + 1));
+            // The defocus term at full resolution only: blur is a fine-scale signal, weak where
+            // the coarse levels' own blur dominates, and it misleads until the image is aligned.
+            let mut didz = ImageF32::new(0, 0);
+            if let Some(def) = defocus.as_ref().filter(|_| l == 0) {
+                didz = ImageF32::new(w, h);
+                didz_into(def, &cam, &desired_depth, &roi, &des, &mut didz);
+            }
+            let didz_des = (defocus.is_some() && l == 0).then_some(&didz);
             let rows = if params.matrix == MatrixAt::Desired {
-                Some(DesiredRows::new(&cam, &desired_depth, &roi, &dgx, &dgy))
+                Some(DesiredRows::new(&cam, &desired_depth, &roi, &dgx, &dgy, didz_des))
             } else {
                 None
             };
             let mut desired_normal = NormalEquations::default();
-            accumulate_weighted(&cam, &desired_depth, &roi, &dgx, &dgy, &des, &des, None, &mut desired_normal);
+            accumulate_defocused(
+                &cam,
+                &desired_depth,
+                &roi,
+                &dgx,
+                &dgy,
+                didz_des,
+                &des,
+                &des,
+                None,
+                &mut desired_normal,
+            );
             levels.push(Level {
                 cam,
                 roi,
@@ -217,6 +261,7 @@ impl Servo {
                 work: ImageF32::new(w, h),
                 gx: ImageF32::new(w, h),
                 gy: ImageF32::new(w, h),
+                didz,
                 desired_normal,
                 rows,
             });
@@ -235,6 +280,7 @@ impl Servo {
             geometry,
             desired_pose,
             desired_depth,
+            defocus,
             levels,
             scratch,
             global,
@@ -269,6 +315,10 @@ impl Servo {
     /// The region of the full-resolution image the servo uses.
     pub fn roi(&self) -> Roi {
         self.levels[0].roi
+    }
+    /// The defocus model in use, if any.
+    pub fn defocus(&self) -> Option<&Defocus> {
+        self.defocus.as_ref()
     }
 
     /// J_sᵀJ_s at the desired image and pose, full resolution (pose units).
@@ -330,7 +380,9 @@ impl Servo {
             (gain, offset) = affine_fit_bounded(cur, &lev.des, &lev.roi, Some(w));
         }
         // The mean matrix writes nothing (crate::mean_matrix); the others take a I* + b written.
+        let defocus = self.defocus.filter(|_| active == 0);
         let fused = self.params.matrix == MatrixAt::Mean
+            && defocus.is_none()
             && self.params.gradient == Gradient::FivePoint
             && crate::mean_matrix::fits(&lev.roi, cur.width, cur.height);
         if photometric && !fused {
@@ -354,7 +406,11 @@ impl Servo {
             }
             MatrixAt::Current => {
                 gradient_with(self.params.gradient, cur, &mut lev.gx, &mut lev.gy);
-                accumulate_weighted(&lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, cur, des, w, &mut ne);
+                if let Some(def) = &defocus {
+                    didz_into(def, &lev.cam, &depth_now, &lev.roi, cur, &mut lev.didz);
+                }
+                let didz = defocus.is_some().then_some(&lev.didz);
+                accumulate_defocused(&lev.cam, &depth_now, &lev.roi, &lev.gx, &lev.gy, didz, cur, des, w, &mut ne);
             }
             MatrixAt::Mean if fused => {
                 let depth = self.desired_depth;
@@ -366,7 +422,11 @@ impl Servo {
                 crate::photometric::mean_into(cur, des, &mut lev.work);
                 gradient_with(self.params.gradient, &lev.work, &mut lev.gx, &mut lev.gy);
                 let depth = self.desired_depth;
-                accumulate_weighted(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, cur, des, w, &mut ne);
+                if let Some(def) = &defocus {
+                    didz_into(def, &lev.cam, &depth, &lev.roi, &lev.work, &mut lev.didz);
+                }
+                let didz = defocus.is_some().then_some(&lev.didz);
+                accumulate_defocused(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, didz, cur, des, w, &mut ne);
             }
         }
         // At coarse levels the full-resolution error, compensated the same way.

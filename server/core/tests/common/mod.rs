@@ -101,5 +101,6 @@ pub fn geometry(projection: Projection, size: usize, pivot_mode: PivotMode) -> G
             pivot_mode,
         },
         plate_from_specimen: Isometry3::translation(0.0, 0.0, specimen_top),
+        optics: Default::default(),
     }
 }

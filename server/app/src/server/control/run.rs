@@ -70,6 +70,7 @@ impl Thread {
         let settings = merged
             .method(Method::Default, "")
             .and_then(|m| merged.resolve(m, ""))
+            .and_then(|s| s.check_bench(&self.p.lab.believed, "").map(|()| s))
             .map_err(|e| CommandError::Invalid { field: e.field, message: e.message })?;
         let Some(desired) = self.desired.as_ref() else {
             return Err(CommandError::Precondition("capture a desired image first (POST /api/desired)".into()));
