@@ -226,6 +226,43 @@ fn defocus_makes_z_observable_under_parallel_projection() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// A bench file is the same bench as writing its [lab] into the scenario: real-fig8 through
+/// `bench = ...` gives the trials of the same file with the bench's sections inline; a scenario's
+/// own [lab] wins over the bench's (noise 2 over the bench's 3 shrinks the bound by 2/3); and
+/// `--bench` puts any task on the bench.
+#[test]
+fn a_bench_file_is_its_lab_laid_under_the_scenarios() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = std::env::temp_dir().join(format!("photoservo-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let scenario_text = std::fs::read_to_string(root.join("configs/scenarios/real-fig8.toml")).unwrap();
+    let bench_text = std::fs::read_to_string(root.join("configs/benches/real.toml")).unwrap();
+    let bench_lab = &bench_text[bench_text.find("[lab.").unwrap()..];
+    let inline = scenario_text.replace("bench = \"../benches/real.toml\"\n", "") + "\n" + bench_lab;
+    let inline = write(&dir, "inline.toml", &inline);
+    let a = scenario("configs/scenarios/real-fig8.toml", &["--trials", "2"]);
+    let b = scenario(inline.to_str().unwrap(), &["--trials", "2"]);
+    for k in 0..2 {
+        assert_eq!(a["per_trial"][k]["final_error"], b["per_trial"][k]["final_error"], "trial {k}");
+        assert_eq!(a["per_trial"][k]["iterations"], b["per_trial"][k]["iterations"], "trial {k}");
+    }
+    let bench = root.join("configs/benches/real.toml");
+    let on_bench = scenario("configs/scenarios/seed-fig4.toml", &["--bench", bench.to_str().unwrap()]);
+    let quieter = write(&dir, "quieter.toml", "[lab.sensor]\nnoise_sigma = 2.0\n");
+    let quieter = scenario(quieter.to_str().unwrap(), &["--bench", bench.to_str().unwrap()]);
+    let (b3, b2) =
+        (on_bench["precision_bound"]["x_um"].as_f64().unwrap(), quieter["precision_bound"]["x_um"].as_f64().unwrap());
+    assert!((b2 / b3 - 2.0 / 3.0).abs() < 0.02, "bound ratio {}", b2 / b3);
+    let bad = write(&dir, "bad-bench.toml", "[lab.optix]\nnumerical_aperture = 0.1\n");
+    let with_bad = write(&dir, "uses-bad.toml", "bench = \"bad-bench.toml\"\n");
+    fails_naming(&with_bad, "bench: ");
+    fails_naming(&with_bad, "optix");
+    let missing = write(&dir, "uses-missing.toml", "bench = \"no-such-bench.toml\"\n");
+    fails_naming(&missing, "bench: cannot read");
+    drop(bad);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// A texture from an image file (PNG, colour converted to grey) drives the same loop.
 #[test]
 fn texture_from_a_png_file() {

@@ -83,28 +83,8 @@ enum Command {
         /// Write per-iteration telemetry as CSV to this file.
         #[arg(long, value_name = "OUT")]
         csv: Option<PathBuf>,
-        /// Initial pose: x_um,y_um,z_um,rx_deg,ry_deg,rz_deg.
-        #[arg(long, value_name = "x_um,y_um,z_um,rx_deg,ry_deg,rz_deg", allow_hyphen_values = true)]
-        initial: Option<String>,
-        /// Specimen texture (PNG or JPEG).
-        #[arg(long, value_name = "PATH")]
-        texture: Option<PathBuf>,
-        /// Sensor noise σ per frame, grey levels.
-        #[arg(long, value_name = "S")]
-        noise_sigma: Option<f64>,
-        /// Seed of the trial draws and the sensor noise.
-        #[arg(long, value_name = "N")]
-        seed: Option<u64>,
-        /// Number of trials.
-        #[arg(long, value_name = "K")]
-        trials: Option<usize>,
-        /// Override the file's method: "default", "seed", "seed-literal" or "visp".
-        #[arg(long, value_name = "METHOD")]
-        method: Option<String>,
-        /// Turn the file's disturbances off (lighting drift, dust): the clean reference on the
-        /// same trials, poses and noise.
-        #[arg(long)]
-        clean: bool,
+        #[command(flatten)]
+        overrides: Overrides,
         /// Draw the seed's figure panels (velocities, pose error with the precision bound,
         /// image error, trajectory in the camera frame) to this .svg or .png.
         #[arg(long, value_name = "OUT.svg|OUT.png")]
@@ -150,36 +130,43 @@ fn parse_initial(s: &str) -> anyhow::Result<PoseUmDeg> {
     Ok(PoseUmDeg::from_array([v[0], v[1], v[2], v[3], v[4], v[5]]))
 }
 
+/// What the command line changes in a scenario file.
+#[derive(clap::Args)]
+struct Overrides {
+    /// Initial pose: x_um,y_um,z_um,rx_deg,ry_deg,rz_deg.
+    #[arg(long, value_name = "x_um,y_um,z_um,rx_deg,ry_deg,rz_deg", allow_hyphen_values = true)]
+    initial: Option<String>,
+    /// Specimen texture (PNG or JPEG).
+    #[arg(long, value_name = "PATH")]
+    texture: Option<PathBuf>,
+    /// Sensor noise σ per frame, grey levels.
+    #[arg(long, value_name = "S")]
+    noise_sigma: Option<f64>,
+    /// Seed of the trial draws and the sensor noise.
+    #[arg(long, value_name = "N")]
+    seed: Option<u64>,
+    /// Number of trials.
+    #[arg(long, value_name = "K")]
+    trials: Option<usize>,
+    /// Override the file's method: "default", "seed", "seed-literal" or "visp".
+    #[arg(long, value_name = "METHOD")]
+    method: Option<String>,
+    /// Turn the file's disturbances off (lighting drift, dust): the clean reference on the
+    /// same trials, poses and noise.
+    #[arg(long)]
+    clean: bool,
+    /// Run the task on this bench (a bench file's [lab], e.g. configs/benches/real.toml, the
+    /// seed's real bench), the file's own [lab] laid over it; replaces the file's `bench`.
+    #[arg(long, value_name = "BENCH.toml")]
+    bench: Option<PathBuf>,
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Some(Command::Scenario {
-            file,
-            json,
-            csv,
-            initial,
-            texture,
-            noise_sigma,
-            seed,
-            trials,
-            method,
-            clean,
-            plot,
-            frames,
-            at,
-        }) => scenario(
-            file,
-            json,
-            csv,
-            initial,
-            texture,
-            noise_sigma,
-            seed,
-            trials,
-            method,
-            clean,
-            Figures { plot, frames, at },
-        ),
+        Some(Command::Scenario { file, json, csv, overrides, plot, frames, at }) => {
+            scenario(file, json, csv, overrides, Figures { plot, frames, at })
+        }
         Some(Command::Serve { config, listen, static_dir, data_dir }) => serve(config, listen, static_dir, data_dir),
         None => serve(None, None, None, None),
         Some(Command::Emulate { tcp, pty, speed_mm_s, unreferenced, reference_ms }) => {
@@ -200,20 +187,8 @@ fn main() -> ExitCode {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn scenario(
-    file: PathBuf,
-    json: bool,
-    csv: Option<PathBuf>,
-    initial: Option<String>,
-    texture: Option<PathBuf>,
-    noise_sigma: Option<f64>,
-    seed: Option<u64>,
-    trials: Option<usize>,
-    method: Option<String>,
-    clean: bool,
-    figures: Figures,
-) -> anyhow::Result<()> {
+fn scenario(file: PathBuf, json: bool, csv: Option<PathBuf>, o: Overrides, figures: Figures) -> anyhow::Result<()> {
+    let Overrides { initial, texture, noise_sigma, seed, trials, method, clean, bench } = o;
     let capture = match &figures.at {
         Some(s) => parse_at(s)?,
         None => Vec::new(),
@@ -227,8 +202,7 @@ fn scenario(
     if let Some(d) = &figures.frames {
         std::fs::create_dir_all(d).with_context(|| format!("--frames: cannot create {}", d.display()))?;
     }
-    let text = std::fs::read_to_string(&file).with_context(|| format!("cannot read {}", file.display()))?;
-    let mut sf = ScenarioFile::parse(&text).with_context(|| format!("{}", file.display()))?;
+    let mut sf = ScenarioFile::load(&file, bench.as_deref()).with_context(|| format!("{}", file.display()))?;
     if let Some(s) = initial {
         sf.initial = Some(parse_initial(&s)?);
     }

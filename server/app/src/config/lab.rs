@@ -248,6 +248,32 @@ fn geometry(
 }
 
 impl LabConfig {
+    /// `self` laid over `base`: every field set here wins, tables merge field by field (a bench
+    /// file's `[lab]` under a scenario's, [`super::scenario::BenchFile`]).
+    pub fn over(&self, base: &LabConfig) -> Result<LabConfig, ConfigError> {
+        fn merge(top: toml::Value, base: toml::Value) -> toml::Value {
+            match (top, base) {
+                (toml::Value::Table(t), toml::Value::Table(mut b)) => {
+                    for (k, v) in t {
+                        let merged = match b.remove(&k) {
+                            Some(bv) => merge(v, bv),
+                            None => v,
+                        };
+                        b.insert(k, merged);
+                    }
+                    toml::Value::Table(b)
+                }
+                (top, _) => top,
+            }
+        }
+        let value = |c: &LabConfig| {
+            toml::Value::try_from(c).map_err(|e| ConfigError { field: "lab".into(), message: e.to_string() })
+        };
+        merge(value(self)?, value(base)?)
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError { field: "lab".into(), message: e.message().to_string() })
+    }
+
     /// `base` resolves relative texture paths (the config file's folder).
     pub fn resolve(&self, base: &Path) -> Result<Lab, ConfigError> {
         let texture = self.texture.as_ref().map(|p| if p.is_absolute() { p.clone() } else { base.join(p) });

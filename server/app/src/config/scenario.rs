@@ -8,7 +8,7 @@ use super::units::PoseUmDeg;
 use super::validate::{ConfigError, err, int, nonneg, toml_error};
 use photoservo_core::Pose;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Success targets of a scenario, per axis (µm, degrees); a trial succeeds when it converged
 /// and |final error| ≤ max(target, bound_factor × precision bound) on every axis.
@@ -31,9 +31,21 @@ pub struct ScenarioFile {
     pub desired: Option<PoseUmDeg>,
     pub trials: Option<usize>,
     pub seed: Option<u64>,
+    /// A bench file ([`BenchFile`], relative to this file) whose `[lab]` this file's `[lab]` is
+    /// laid over.
+    pub bench: Option<PathBuf>,
     pub success: SuccessConfig,
     pub lab: LabConfig,
     pub servo: ServoConfig,
+}
+
+/// A bench file: the simulated bench alone, a `[lab]` that scenarios lay their own over
+/// (`configs/benches/real.toml`: the seed's real bench).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BenchFile {
+    pub description: Option<String>,
+    pub lab: LabConfig,
 }
 
 /// A validated scenario.
@@ -57,6 +69,36 @@ pub const SEED_FIG5_TARGET: [f64; 6] = [0.046, 0.024, 0.52, 0.0012, 0.003, 0.000
 impl ScenarioFile {
     pub fn parse(text: &str) -> Result<Self, ConfigError> {
         toml::from_str(text).map_err(|e| toml_error(text, &e))
+    }
+
+    /// Reads the scenario file at `path` and lays its `[lab]` over its bench's: `bench` when
+    /// given (a command line's), else the file's own `bench` (relative to the file). Errors
+    /// name the field, prefixed `bench: ` for one in the bench file.
+    pub fn load(path: &Path, bench: Option<&Path>) -> Result<Self, ConfigError> {
+        let read = |p: &Path, field: &str| {
+            std::fs::read_to_string(p)
+                .map_err(|e| ConfigError { field: field.into(), message: format!("cannot read {}: {e}", p.display()) })
+        };
+        let mut sf = Self::parse(&read(path, "file")?)?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        let bench = match (bench, &sf.bench) {
+            (Some(b), _) => Some(b.to_path_buf()),
+            (None, Some(b)) => Some(base.join(b)),
+            (None, None) => None,
+        };
+        if let Some(b) = bench {
+            let text = read(&b, "bench")?;
+            let bf: BenchFile = toml::from_str(&text).map_err(|e| {
+                let e = toml_error(&text, &e);
+                ConfigError {
+                    field: format!("bench: {}", e.field),
+                    message: format!("{} ({})", e.message, b.display()),
+                }
+            })?;
+            sf.lab = sf.lab.over(&bf.lab)?;
+            sf.bench = Some(b);
+        }
+        Ok(sf)
     }
 
     pub fn resolve(&self, base: &Path) -> Result<Scenario, ConfigError> {
