@@ -317,6 +317,12 @@ fn bad_scenario_files_fail_naming_the_field() {
     );
     fails_naming(&write(&dir, "gradient.toml", "[servo]\ngradient = \"sobel\"\n"), "servo.gradient");
     fails_naming(&write(&dir, "defocus.toml", "[servo]\ndefocus = true\n"), "servo.defocus");
+    // The real bench's barrel distortion folds a parallel camera's field (its radius is
+    // normalised by half the image side there): refused, not an out-of-memory crash.
+    fails_naming(
+        &write(&dir, "fold.toml", "[lab.camera]\nprojection = \"parallel\"\n[lab.optics]\ndistortion_k1 = -0.5\n"),
+        "lab.optics.distortion_k1",
+    );
     fails_naming(
         &write(&dir, "bna.toml", "[lab.believed]\nnumerical_aperture = -0.1\n"),
         "lab.believed.numerical_aperture",

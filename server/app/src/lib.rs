@@ -5,16 +5,18 @@
 //! - [`sim`]: the simulated lab's devices built from a validated config.
 //! - [`devices`]: the stage and camera a server config names (simulated, SmarPod, replay, V4L2).
 //! - [`servo_loop`]: acquire → process → step → check → move → settle, over any devices.
+//! - [`calibrate`]: the bench's geometry from known moves and the specimen's own image motion.
 //! - [`noise`]: the noise map of the seed's Fig. 6 (server and command line alike).
 //! - [`scenario`]: `photoservo scenario`, trials, the result table, JSON and CSV.
 //! - [`figures`]: the seed's figures from a scenario's telemetry (plots, error images).
 //! - [`server`]: `photoservo serve`: control thread, REST, WebSocket, run records.
 //!
 //! Layering, bottom to top: `config` (which knows only the core and hw crates), `noise` →
-//! `servo_loop` → `sim`, `devices`, `scenario` → `figures`, `server` (itself layered, see its doc) → the binary. No
+//! `servo_loop` → `calibrate` → `sim`, `devices`, `scenario` → `figures`, `server` (itself layered, see its doc) → the binary. No
 //! module imports one above it, and none imports, directly or through others, a module that
 //! imports it.
 
+pub mod calibrate;
 pub mod config;
 pub mod devices;
 pub mod figures;

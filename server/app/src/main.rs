@@ -54,6 +54,28 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Calibrate the bench from the specimen in view: known moves around the current pose, the
+    /// image motion of each, the camera's geometry fitted to them.
+    Calibrate {
+        /// Configuration file (default: configs/sim.toml, the simulated lab).
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Print one JSON object instead of the text.
+        #[arg(long)]
+        json: bool,
+        /// Write the believed geometry as a TOML fragment ([lab] calibration = "OUT.toml").
+        #[arg(long, value_name = "OUT.toml")]
+        write: Option<PathBuf>,
+        /// Half-width of the translation moves, µm (50).
+        #[arg(long, value_name = "UM")]
+        box_um: Option<f64>,
+        /// Half-width of the rotation moves, degrees (0.3).
+        #[arg(long, value_name = "DEG")]
+        box_deg: Option<f64>,
+        /// Frames averaged per image (8).
+        #[arg(long, value_name = "N")]
+        frames: Option<u32>,
+    },
     /// Print the TypeScript declarations of the wire protocol (web/src/protocol.gen.ts).
     #[command(hide = true)]
     ProtocolTs,
@@ -159,6 +181,10 @@ struct Overrides {
     /// seed's real bench), the file's own [lab] laid over it; replaces the file's `bench`.
     #[arg(long, value_name = "BENCH.toml")]
     bench: Option<PathBuf>,
+    /// Calibrate the bench at the desired pose first (the file's [calibrate], or the default
+    /// ±50 µm, ±0.3° moves) and servo with the calibrated belief.
+    #[arg(long)]
+    calibrate: bool,
 }
 
 fn main() -> ExitCode {
@@ -173,6 +199,10 @@ fn main() -> ExitCode {
             emulate(tcp, pty, speed_mm_s, unreferenced, reference_ms)
         }
         Some(Command::NoiseMap { config, frames, out, median, json }) => noise_map(config, frames, &out, median, json),
+        Some(Command::Calibrate { config, json, write, box_um, box_deg, frames }) => {
+            let c = photoservo::config::calibration::CalibrateConfig { box_um, box_deg, frames };
+            calibrate(config, json, write, &c)
+        }
         Some(Command::ProtocolTs) => {
             print!("{}", photoservo::server::protocol::typescript());
             Ok(())
@@ -188,7 +218,7 @@ fn main() -> ExitCode {
 }
 
 fn scenario(file: PathBuf, json: bool, csv: Option<PathBuf>, o: Overrides, figures: Figures) -> anyhow::Result<()> {
-    let Overrides { initial, texture, noise_sigma, seed, trials, method, clean, bench } = o;
+    let Overrides { initial, texture, noise_sigma, seed, trials, method, clean, bench, calibrate } = o;
     let capture = match &figures.at {
         Some(s) => parse_at(s)?,
         None => Vec::new(),
@@ -221,6 +251,9 @@ fn scenario(file: PathBuf, json: bool, csv: Option<PathBuf>, o: Overrides, figur
     }
     if let Some(m) = method {
         sf.method = Some(m);
+    }
+    if calibrate && sf.calibrate.is_none() {
+        sf.calibrate = Some(Default::default());
     }
     if clean {
         let s = &mut sf.lab.sensor;
@@ -352,6 +385,57 @@ fn read_serve_file(
     let name = file.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "built-in defaults".into());
     let sf = photoservo::config::ServeFile::parse(&text).with_context(|| name.clone())?;
     Ok((file, name, sf))
+}
+
+fn calibrate(
+    config: Option<PathBuf>,
+    json: bool,
+    write: Option<PathBuf>,
+    request: &photoservo::config::calibration::CalibrateConfig,
+) -> anyhow::Result<()> {
+    let (file, name, sf) = read_serve_file(config)?;
+    let base = file.as_ref().and_then(|p| p.parent().map(|d| d.to_path_buf())).unwrap_or_default();
+    let cfg = sf.resolve(&base, None).with_context(|| name.clone())?;
+    let settle = std::time::Duration::from_secs_f64(cfg.lab.settle_timeout_s);
+    let plan = request.resolve("--", settle).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let texture = match cfg.camera.kind.as_deref().unwrap_or("sim") {
+        "sim" => Some(std::sync::Arc::new(photoservo::sim::texture(&cfg.lab)?)),
+        _ => None,
+    };
+    let (mut stage, mut camera) = photoservo::devices::build(&cfg, texture)?;
+    let lab = &cfg.lab;
+    let nominal = photoservo::calibrate::Nominal {
+        camera: lab.believed_camera.clone(),
+        pivot: lab.believed.eye.pivot,
+        mode: lab.believed.eye.pivot_mode,
+        thickness_m: lab.believed.plate_from_specimen.translation.vector.z,
+    };
+    let c = photoservo::calibrate::calibrate(stage.as_mut(), camera.as_mut(), &nominal, &plan, &mut || false)
+        .map_err(|e| anyhow::anyhow!("calibration: {e}"))?;
+    if let Some(out) = &write {
+        std::fs::write(out, c.toml(&name)).with_context(|| format!("cannot write {}", out.display()))?;
+    }
+    if json {
+        println!("{}", c.json());
+        return Ok(());
+    }
+    let v = c.values();
+    println!("calibration of {name}: {} moves, residual {:.4} px", c.moves.len(), c.residual_px);
+    for (i, f) in photoservo::calibrate::FIELDS.iter().enumerate() {
+        let unobservable = i == 3 && c.camera.projection.as_deref() == Some("parallel");
+        match (unobservable, c.uncertainty[i]) {
+            (true, _) => println!("{f:<22} unobservable under parallel projection"),
+            (false, Some(u)) => println!("{f:<22} {:>12.5} ± {u:.5}", v[i]),
+            (false, None) => println!("{f:<22} {:>12.5}", v[i]),
+        }
+    }
+    for w in &c.warnings {
+        println!("warning: {w}");
+    }
+    if let Some(out) = &write {
+        println!("written to {} (use it with [lab] calibration = \"{}\")", out.display(), out.display());
+    }
+    Ok(())
 }
 
 fn noise_map(

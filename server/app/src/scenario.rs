@@ -9,7 +9,7 @@ use crate::config::{Method, PoseUmDeg, Scenario};
 use crate::servo_loop::{self, Control, Iteration, LoopConfig, Outcome, Processing, Processor};
 use crate::sim;
 use photoservo_core::criteria::Monitor;
-use photoservo_core::servo::Servo;
+use photoservo_core::servo::{Geometry, Servo};
 use photoservo_core::{ImageF32, Pose};
 use photoservo_hw::rng::Rng;
 use photoservo_hw::{Camera, Stage};
@@ -34,6 +34,8 @@ pub struct TrialResult {
     pub telemetry: Vec<Iteration>,
     /// The error images I − I* of the iterations asked for (`--at`), by iteration.
     pub error_images: Vec<(usize, ImageF32)>,
+    /// The calibration run before the servo, when asked for (its JSON).
+    pub calibration: Option<Value>,
 }
 
 /// Per-frame noise σ the precision bound assumes: configured, or the simulated sensor's σ
@@ -67,12 +69,27 @@ pub fn run_trial(
     let mut proc = Processor::new(w, h, processing);
     stage.move_to(&sc.desired)?;
     stage.wait_settled(Duration::from_secs_f64(lab.settle_timeout_s))?;
+    // Calibrate at the desired pose first when asked: the servo then believes the fit.
+    let mut believed = lab.believed;
+    let mut calibration = None;
+    if let Some(plan) = &sc.calibrate {
+        let nominal = crate::calibrate::Nominal {
+            camera: lab.believed_camera.clone(),
+            pivot: lab.believed.eye.pivot,
+            mode: lab.believed.eye.pivot_mode,
+            thickness_m: lab.believed.plate_from_specimen.translation.vector.z,
+        };
+        let c = crate::calibrate::calibrate(&mut stage, &mut cam, &nominal, plan, &mut || false)
+            .map_err(|e| anyhow::anyhow!("calibration: {e}"))?;
+        believed = Geometry { optics: lab.believed.optics, ..c.geometry };
+        calibration = Some(c.json());
+    }
     let desired_img: ImageF32 = proc.acquire(&mut cam, sc.servo.desired_frames)?.clone();
     let q_star = stage.pose()?;
     if lab.dust_fraction > 0.0 {
         cam.set_effect(Some(Box::new(photoservo_hw::sim_camera::Dust::new(w, h, lab.dust_fraction, seed))));
     }
-    let mut servo = Servo::new(sc.servo.params, lab.believed, &desired_img, q_star);
+    let mut servo = Servo::new(sc.servo.params, believed, &desired_img, q_star);
     let bound_far = servo.precision_bound(bound_sigma(sc), sc.servo.frames, sc.servo.desired_frames);
     // The final images average frames_fine frames: their bound is the one the result is held to.
     let bound = servo.precision_bound(bound_sigma(sc), sc.servo.frames_fine, sc.servo.desired_frames);
@@ -135,6 +152,7 @@ pub fn run_trial(
         success,
         telemetry,
         error_images,
+        calibration,
     })
 }
 
@@ -193,7 +211,7 @@ impl Report {
     pub fn json(&self) -> Value {
         let first = &self.trials[0];
         let trial_json = |t: &TrialResult| {
-            json!({
+            let mut v = json!({
                 "converged": matches!(t.outcome, Outcome::Converged(_)),
                 "outcome": t.outcome.name(),
                 "outcome_detail": t.outcome.detail(),
@@ -205,7 +223,11 @@ impl Report {
                 "image_error_rms": t.image_error_rms,
                 "ms_per_iteration_median": t.ms_per_iteration_median,
                 "compute_ms_median": t.compute_ms_median,
-            })
+            });
+            if let Some(c) = &t.calibration {
+                v["calibration"] = c.clone();
+            }
+            v
         };
         if self.trials.len() == 1 {
             let mut v = trial_json(first);

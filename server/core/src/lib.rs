@@ -20,6 +20,8 @@
 //! - [`control`]: Gauss-Newton (eq. 3) and Levenberg-Marquardt-like (eq. 15) steps, saturation.
 //! - [`criteria`]: stop criteria and divergence detection.
 //! - [`precision`]: the per-axis precision bound sqrt(diag(σ_eff² (J_sᵀJ_s)⁻¹)).
+//! - [`register`]: dense registration of two images of a plane (homography, gain, offset),
+//!   coarse to fine: the image motion of a known move, for calibration.
 //! - [`render`]: the exact image of a textured plane (a homography, or an affine map under
 //!   parallel projection) with bilinear interpolation.
 //! - [`global`]: FFT and phase correlation, a global first estimate of the image translation.
@@ -62,6 +64,7 @@ pub mod par;
 pub mod photometric;
 pub mod pose;
 pub mod precision;
+pub mod register;
 pub mod render;
 pub mod robust;
 pub mod servo;

@@ -82,6 +82,43 @@ fn distortion_unit_px(cam: &CameraModel) -> f64 {
     }
 }
 
+/// Whether the distortion maps the field one to one: the distorted radius
+/// r_d = r (1 + k1 r² + k2 r⁴) must grow with r from the centre until it reaches the field's
+/// farthest corner (else the lens folds the image there and no ideal point is seen at the
+/// corner). Err says where it fails.
+pub fn check_distortion(k1: f64, k2: f64, cam: &CameraModel) -> Result<(), String> {
+    let unit = distortion_unit_px(cam);
+    let k = cam.intrinsics;
+    let corner = [
+        (0.0, 0.0),
+        (cam.width as f64 - 1.0, 0.0),
+        (0.0, cam.height as f64 - 1.0),
+        (cam.width as f64 - 1.0, cam.height as f64 - 1.0),
+    ]
+    .iter()
+    .map(|(u, v)| (u - k.u0).hypot(v - k.v0) / unit)
+    .fold(0.0, f64::max);
+    let f = |r: f64| r * (1.0 + k1 * r * r + k2 * r.powi(4));
+    let (steps, mut r, mut last) = (10_000, 0.0, 0.0);
+    let dr = 4.0 * corner.max(1e-9) / steps as f64;
+    for _ in 0..steps {
+        r += dr;
+        let fr = f(r);
+        if fr <= last {
+            return Err(format!(
+                "the distortion folds the field at {:.0} % of the corner's radius (1 + 3 k1 r² + 5 k2 r⁴ ≤ 0 there): \
+                 too strong for this camera (normalised radius of the corner {corner:.3})",
+                100.0 * last / corner.max(1e-12)
+            ));
+        }
+        if fr >= corner {
+            return Ok(());
+        }
+        last = fr;
+    }
+    Err(format!("the distortion shrinks the field too much to reach the corner (normalised radius {corner:.3})"))
+}
+
 /// Ideal normalised coordinates of a distorted point, by fixed-point iteration of
 /// x = x_d / (1 + k1 r² + k2 r⁴) (converges for the mild distortion of a microscope lens).
 pub fn undistort(k1: f64, k2: f64, xd: f64, yd: f64) -> (f64, f64) {
@@ -117,7 +154,12 @@ pub struct OpticsPipeline {
 }
 
 impl OpticsPipeline {
+    /// Panics if the distortion folds the field ([`check_distortion`]; configurations are
+    /// checked before).
     pub fn new(optics: Optics, cam: CameraModel) -> Self {
+        if let Err(e) = check_distortion(optics.distortion_k1, optics.distortion_k2, &cam) {
+            panic!("{e}");
+        }
         let unit = distortion_unit_px(&cam);
         let k = cam.intrinsics;
         let distorted = optics.distortion_k1 != 0.0 || optics.distortion_k2 != 0.0;

@@ -167,3 +167,18 @@ fn vignetting_is_the_cos4_law_with_the_stated_corner_loss() {
         assert!((img.get(u, w) as f64 - want).abs() < 0.05, "({u}, {w}): {} vs {want}", img.get(u, w));
     }
 }
+
+/// A distortion that folds the field is refused by name before any image is drawn (it used to
+/// size the render margin from an infinite undistorted position); the same k1 is a mild 1 %
+/// barrel under the perspective normalisation.
+#[test]
+fn a_distortion_that_folds_the_field_is_refused() {
+    use photoservo_hw::optics::check_distortion;
+    let mut g = photoservo_core::testing::bench_geometry(512, 0.0, 0.0);
+    assert!(check_distortion(-0.5, 0.0, &g.camera).is_ok());
+    assert!(check_distortion(0.8, 0.3, &g.camera).is_ok());
+    g.camera.projection = photoservo_core::Projection::Parallel;
+    let e = check_distortion(-0.5, 0.0, &g.camera).unwrap_err();
+    assert!(e.contains("folds"), "{e}");
+    assert!(check_distortion(-0.005, 0.0, &g.camera).is_ok());
+}

@@ -114,6 +114,9 @@ pub struct LabConfig {
     /// The specimen's relief (a plane by default).
     pub specimen: SpecimenConfig,
     pub believed: BelievedConfig,
+    /// A calibration file (`photoservo calibrate --write`, relative to this file) whose
+    /// `[lab.believed]` is the servo's belief; this file's own `[lab.believed]` fields win.
+    pub calibration: Option<PathBuf>,
 }
 
 /// `[lab.specimen]`: the specimen is not a plane ([`photoservo_hw::relief`]).
@@ -165,6 +168,8 @@ pub struct Lab {
     /// Where the simulated stage really lands (repeatability, backlash).
     pub stage_errors: StageErrors,
     pub relief: Option<Relief>,
+    /// The believed camera as written (what calibration starts from and replaces).
+    pub believed_camera: CameraConfig,
 }
 
 impl Lab {
@@ -181,7 +186,9 @@ impl Lab {
     }
 }
 
-fn geometry(
+/// The geometry a `[lab.camera]`-like table describes (see [`LabConfig::resolve`]), field names
+/// prefixed with `prefix` in errors.
+pub fn geometry(
     cam: &CameraConfig,
     pivot: Vector3<f64>,
     mode: PivotMode,
@@ -247,31 +254,47 @@ fn geometry(
     })
 }
 
+/// `top` laid over `base` field by field (tables merge, a value set in `top` wins), through
+/// their TOML form; `field` names the table in errors.
+pub fn lay_over<T: Serialize + serde::de::DeserializeOwned>(top: &T, base: &T, field: &str) -> Result<T, ConfigError> {
+    fn merge(top: toml::Value, base: toml::Value) -> toml::Value {
+        match (top, base) {
+            (toml::Value::Table(t), toml::Value::Table(mut b)) => {
+                for (k, v) in t {
+                    let merged = match b.remove(&k) {
+                        Some(bv) => merge(v, bv),
+                        None => v,
+                    };
+                    b.insert(k, merged);
+                }
+                toml::Value::Table(b)
+            }
+            (top, _) => top,
+        }
+    }
+    let e = |m: String| ConfigError { field: field.into(), message: m };
+    let value = |c: &T| toml::Value::try_from(c).map_err(|x| e(x.to_string()));
+    merge(value(top)?, value(base)?).try_into().map_err(|x: toml::de::Error| e(x.message().to_string()))
+}
+
+/// A calibration file (`photoservo calibrate --write`): the believed geometry alone.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CalibrationFile {
+    pub lab: CalibrationLab,
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CalibrationLab {
+    pub believed: BelievedConfig,
+}
+
 impl LabConfig {
     /// `self` laid over `base`: every field set here wins, tables merge field by field (a bench
     /// file's `[lab]` under a scenario's, [`super::scenario::BenchFile`]).
     pub fn over(&self, base: &LabConfig) -> Result<LabConfig, ConfigError> {
-        fn merge(top: toml::Value, base: toml::Value) -> toml::Value {
-            match (top, base) {
-                (toml::Value::Table(t), toml::Value::Table(mut b)) => {
-                    for (k, v) in t {
-                        let merged = match b.remove(&k) {
-                            Some(bv) => merge(v, bv),
-                            None => v,
-                        };
-                        b.insert(k, merged);
-                    }
-                    toml::Value::Table(b)
-                }
-                (top, _) => top,
-            }
-        }
-        let value = |c: &LabConfig| {
-            toml::Value::try_from(c).map_err(|e| ConfigError { field: "lab".into(), message: e.to_string() })
-        };
-        merge(value(self)?, value(base)?)
-            .try_into()
-            .map_err(|e: toml::de::Error| ConfigError { field: "lab".into(), message: e.message().to_string() })
+        lay_over(self, base, "lab")
     }
 
     /// `base` resolves relative texture paths (the config file's folder).
@@ -304,7 +327,26 @@ impl LabConfig {
             }
         };
         let truth = geometry(&self.camera, pivot, mode, thickness, "lab.camera.")?;
-        let b = &self.believed;
+        let from_calibration;
+        let b = match &self.calibration {
+            Some(p) => {
+                let path = if p.is_absolute() { p.clone() } else { base.join(p) };
+                let text = std::fs::read_to_string(&path).map_err(|e| ConfigError {
+                    field: "lab.calibration".into(),
+                    message: format!("cannot read {}: {e}", path.display()),
+                })?;
+                let file: CalibrationFile = toml::from_str(&text).map_err(|e| {
+                    let e = super::validate::toml_error(&text, &e);
+                    ConfigError {
+                        field: "lab.calibration".into(),
+                        message: format!("{}: {} ({})", e.field, e.message, path.display()),
+                    }
+                })?;
+                from_calibration = lay_over(&self.believed, &file.lab.believed, "lab.believed")?;
+                &from_calibration
+            }
+            None => &self.believed,
+        };
         let bcam = b.camera.clone().unwrap_or_else(|| self.camera.clone());
         let bpivot = Vector3::new(
             b.pivot_x_um.unwrap_or(pivot.x * 1e6),
@@ -358,6 +400,7 @@ impl LabConfig {
             background: nonneg(self.background.unwrap_or(60.0), "lab.background")? as f32,
             truth,
             believed,
+            believed_camera: bcam,
             sensor: SensorModel { noise_sigma, blur_sigma_px: blur, drift, fps, realtime: s.realtime.unwrap_or(false) },
             sensor_seed: s.seed.unwrap_or(1),
             dust_fraction: {
@@ -407,9 +450,18 @@ impl LabConfig {
                 backlash_m: real(st.backlash_nm, 0.0, r::BACKLASH_NM, "lab.stage.backlash_nm")? * 1e-9,
             },
         })
-        .map(|mut lab| {
+        .and_then(|mut lab| {
+            let (o, cam) = (&lab.optics, &lab.truth.camera);
+            photoservo_hw::optics::check_distortion(o.distortion_k1, o.distortion_k2, cam).map_err(|m| {
+                let note = if cam.projection == Projection::Parallel {
+                    "; under parallel projection the radius is normalised by half the image side, not the focal length"
+                } else {
+                    ""
+                };
+                ConfigError { field: "lab.optics.distortion_k1".into(), message: format!("{m}{note}") }
+            })?;
             lab.focus_at(&Pose::ZERO);
-            lab
+            Ok(lab)
         })
     }
 }

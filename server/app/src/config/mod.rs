@@ -7,6 +7,7 @@
 //!   README), and integers that may be written as whole floats.
 //! - [`validate`]: value checks, the filters' rules, TOML errors by field.
 //! - [`units`]: [`PoseUmDeg`], a pose at the edge.
+//! - [`calibration`]: the calibration's moves (`[calibrate]`, `POST /api/calibrate`).
 //! - [`lab`]: the simulated lab `[lab]` and its geometry.
 //! - [`servo`]: `[servo]` and the run request, the method presets, the validated settings.
 //! - [`scenario`]: scenario files.
@@ -14,6 +15,7 @@
 //!
 //! The order is the layering: each file uses only those listed before it.
 
+pub mod calibration;
 pub mod error;
 pub mod lab;
 pub mod ranges;

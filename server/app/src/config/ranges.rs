@@ -192,6 +192,9 @@ pub const MIN_FREE_MB: Range = Range::int("min_free_mb", 0, 1_000_000);
 pub const NUMERICAL_APERTURE: Range =
     Range::real("numerical_aperture", 0.0, 0.95).with_rule("0 for an infinite depth of field");
 pub const FOCUS_OFFSET_UM: Range = Range::real("focus_offset_um", -10_000.0, 10_000.0);
+/// Calibration: the half-widths of its moves (the travel is checked as well).
+pub const CAL_BOX_UM: Range = Range::above("box_um", 0.0, 1000.0);
+pub const CAL_BOX_DEG: Range = Range::above("box_deg", 0.0, 5.0);
 /// Radial distortion coefficients (normalised coordinates; at a microscope's narrow field,
 /// r ≈ 0.1 at the corners, k1 = 1 is 2 % there).
 pub const DISTORTION_K: Range = Range::real("distortion_k", -10.0, 10.0);

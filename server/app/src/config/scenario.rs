@@ -1,6 +1,7 @@
 //! Scenario files (`photoservo scenario FILE`): the initial and desired poses, trials, success
 //! targets, and the lab and servo sections; raw ([`ScenarioFile`]) and validated ([`Scenario`]).
 
+use super::calibration::{CalibrateConfig, Plan};
 use super::lab::{Lab, LabConfig};
 use super::ranges as r;
 use super::servo::{Method, ServoConfig, ServoSettings};
@@ -35,6 +36,9 @@ pub struct ScenarioFile {
     /// laid over.
     pub bench: Option<PathBuf>,
     pub success: SuccessConfig,
+    /// Calibrate the bench ([`crate::calibrate`]) at the desired pose before the run, and
+    /// servo with the calibrated belief instead of `[lab.believed]`.
+    pub calibrate: Option<CalibrateConfig>,
     pub lab: LabConfig,
     pub servo: ServoConfig,
 }
@@ -60,6 +64,8 @@ pub struct Scenario {
     pub success_bound_factor: f64,
     pub lab: Lab,
     pub servo: ServoSettings,
+    /// Calibrate first, when set.
+    pub calibrate: Option<Plan>,
 }
 
 /// The seed-fig5 accuracy targets of issue 2: a tenth of the seed's simulated accuracy,
@@ -131,6 +137,10 @@ impl ScenarioFile {
             seed: self.seed.unwrap_or(1),
             target: target.to_array(),
             success_bound_factor: nonneg(self.success.bound_factor.unwrap_or(0.0), "success.bound_factor")?,
+            calibrate: match &self.calibrate {
+                Some(c) => Some(c.resolve("calibrate.", std::time::Duration::from_secs_f64(lab.settle_timeout_s))?),
+                None => None,
+            },
             servo: {
                 let servo = self.servo.resolve(method, "servo.")?;
                 servo.check_bench(&lab.believed, "servo.")?;

@@ -1,0 +1,52 @@
+//! `[calibrate]` of a scenario file and the body of `POST /api/calibrate`: the calibration box
+//! and the frames averaged per image, raw ([`CalibrateConfig`]) and validated ([`Plan`]).
+
+use super::ranges as r;
+use super::validate::{ConfigError, real};
+use serde::{Deserialize, Serialize};
+use std::time::Duration;
+
+/// The calibration's moves (every field optional).
+#[derive(Clone, Debug, Default, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct CalibrateConfig {
+    /// Half-width of the translation moves about the current pose, µm (50).
+    pub box_um: Option<f64>,
+    /// Half-width of the rotation moves, degrees (0.3).
+    pub box_deg: Option<f64>,
+    /// Frames averaged per image (8).
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub frames: Option<u32>,
+}
+
+/// What the calibration does.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plan {
+    /// Half-width of the translation moves, metres.
+    pub box_m: f64,
+    /// Half-width of the rotation moves, radians.
+    pub box_rad: f64,
+    /// Frames averaged per image.
+    pub frames: u32,
+    /// Longest wait for a move to settle.
+    pub settle: Duration,
+}
+
+impl Default for Plan {
+    fn default() -> Self {
+        Plan { box_m: 50e-6, box_rad: 0.3f64.to_radians(), frames: 8, settle: Duration::from_secs(10) }
+    }
+}
+
+impl CalibrateConfig {
+    /// Validated, field names prefixed with `prefix`; `settle` from the lab.
+    pub fn resolve(&self, prefix: &str, settle: Duration) -> Result<Plan, ConfigError> {
+        let f = |n: &str| format!("{prefix}{n}");
+        Ok(Plan {
+            box_m: real(self.box_um, 50.0, r::CAL_BOX_UM, &f("box_um"))? * 1e-6,
+            box_rad: real(self.box_deg, 0.3, r::CAL_BOX_DEG, &f("box_deg"))?.to_radians(),
+            frames: r::FRAMES.check_int(self.frames.unwrap_or(8), &f("frames"))?,
+            settle,
+        })
+    }
+}
