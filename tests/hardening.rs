@@ -37,6 +37,7 @@ fn numeric_properties(doc: &Value) -> Vec<(&'static str, &'static str, String, V
         ("/api/runs", "ServoConfig"),
         ("/api/desired", "DesiredRequest"),
         ("/api/noise-map", "NoiseRequest"),
+        ("/api/calibrate", "CalibrateRequest"),
         ("/api/stage/move", "MoveRequest"),
     ] {
         let props = doc["components"]["schemas"][name]["properties"].as_object().unwrap();
@@ -500,6 +501,9 @@ fn the_readme_states_every_range() {
         r::BACKLASH_NM,
         r::RELIEF_UM,
         r::RELIEF_SCALE_MM,
+        r::CAL_BOX_UM,
+        r::CAL_BOX_DEG,
+        r::CAL_FRAMES,
     ]);
     for range in named {
         let row = format!("{}` | {} |", range.name, range.describe());

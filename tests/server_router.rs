@@ -169,3 +169,34 @@ async fn two_runs_at_once_exactly_one_201() {
     assert_eq!(other.0, StatusCode::CONFLICT, "{}", other.1);
     assert_error(&other.1, None);
 }
+
+/// `POST /api/calibrate` on the simulated lab, whose truth is the default bench (3°, 1°, 20 µm,
+/// 50 mm): the fit finds it, becomes the state's calibration, and runs still start; a box past
+/// the travel is 422 naming `box_um`, a bad field 422 naming it.
+#[tokio::test]
+async fn calibrate_answers_the_fit_and_the_state_shows_it() {
+    let d = common::TempDir::new("router-cal");
+    let (app, _lab) = app(d.path(), "");
+    let (s, v) = call(&app, "POST", "/api/calibrate", Some("{\"frames\": 2}"), None).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert!((v["camera"]["rotation_deg"].as_f64().unwrap() - 3.0).abs() < 0.2, "{v}");
+    assert!((v["camera"]["pixel_um"].as_f64().unwrap() / 20.0 - 1.0).abs() < 0.01, "{v}");
+    assert!(v["toml"].as_str().unwrap().contains("[lab.believed.camera]"), "{v}");
+    assert_eq!(v["applied"], true);
+    let (_, st) = call(&app, "GET", "/api/state", None, None).await;
+    assert_eq!(st["calibration"]["camera"], v["camera"], "{st}");
+    for (body, field) in
+        [("{\"box_um\": 0}", "box_um"), ("{\"frames\": 65}", "frames"), ("{\"box_deg\": 6}", "box_deg")]
+    {
+        let (s, e) = call(&app, "POST", "/api/calibrate", Some(body), None).await;
+        assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{body}: {e}");
+        assert_error(&e, Some(field));
+    }
+    let (s, _) = call(&app, "POST", "/api/stage/move", Some("{\"x_um\": 5990}"), None).await;
+    assert_eq!(s, StatusCode::OK);
+    let (s, e) = call(&app, "POST", "/api/calibrate", Some("{\"frames\": 1}"), None).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{e}");
+    assert_error(&e, Some("box_um"));
+    let (s, _) = call(&app, "POST", "/api/desired", Some("{}"), None).await;
+    assert_eq!(s, StatusCode::CREATED);
+}

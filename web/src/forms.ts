@@ -7,7 +7,7 @@ import { type FieldError, type FieldSpec, medianRule, readFields } from "./numbe
 import type { StateResponse } from "./protocol.gen";
 import { POSE_FIELDS, boundArray } from "./units";
 
-export type Section = "capture" | "move" | "run" | "halt";
+export type Section = "capture" | "move" | "run" | "calibrate" | "halt";
 export const AXIS_LABELS = ["x (µm)", "y (µm)", "z (µm)", "θx (°)", "θy (°)", "θz (°)"];
 export const FORMS: Record<Exclude<Section, "halt">, FieldSpec[]> = {
   capture: [
@@ -16,6 +16,11 @@ export const FORMS: Record<Exclude<Section, "halt">, FieldSpec[]> = {
     { id: "cap-gauss", key: "gaussian_sigma", label: "Desired image: Gaussian σ", min: 0, max: 10 },
   ],
   move: POSE_FIELDS.map((f, i) => ({ id: `mv-${f}`, key: f, label: `Stage ${AXIS_LABELS[i]}` })),
+  calibrate: [
+    { id: "cal-box-um", key: "box_um", label: "Calibration: box (µm)", min: Number.MIN_VALUE, max: 1000 },
+    { id: "cal-box-deg", key: "box_deg", label: "Calibration: box (°)", min: Number.MIN_VALUE, max: 5 },
+    { id: "cal-frames", key: "frames", label: "Calibration: frames", integer: true, min: 1, max: 64 },
+  ],
   run: [
     { id: "run-lambda", key: "lambda", label: "Run: λ", min: Number.MIN_VALUE, max: 100 },
     { id: "run-mu", key: "mu", label: "Run: μ", min: 0, max: 1e6 },
@@ -39,7 +44,10 @@ export function humanize(e: ApiError, label?: string): string {
     if (/halted/.test(m)) return "Halted by the operator before this finished. Send it again if you still want it.";
     return m.charAt(0).toUpperCase() + m.slice(1);
   }
-  if (e.status === 412) return "Capture a desired image first.";
+  if (e.status === 412) {
+    if (/desired image/.test(m)) return "Capture a desired image first.";
+    return m.charAt(0).toUpperCase() + m.slice(1) + (m.endsWith(".") ? "" : ".");
+  }
   if (e.status === 422 || e.status === 400) {
     if (/expected (u32|u64|usize|i64|an? (non-negative )?integer)|whole|fraction|non-negative integer/.test(m)) return `${who}must be a whole number.`;
     if (/invalid type/.test(m)) return `${who}must be a number.`;

@@ -1,8 +1,12 @@
 // The operator's dashboard: live images and plots from /api/ws, controls over REST, run history.
 //
 // What lives where: this file joins the page (connection, messages, live plots and images,
-// state, token, access); `forms` reads the forms and says what requests did; `moveform` is the
-// Move form; `history` the table of runs and a past run on display; `plots` the charts.
+// state, token); `forms` reads the forms and says what requests did; `moveform` is the Move form;
+// `history` the table of runs and a past run on display; `plots` the charts; `access` a viewer's
+// read-only page; `controller` and `calibration` their panels.
+import { showCalibration } from "./calibration";
+import { showAccess } from "./access";
+import { showController } from "./controller";
 import { Api, ApiError } from "./api";
 import { Alarm, type RunView, pageTitle, runAlarm } from "./attention";
 import { colorizeError } from "./colormap";
@@ -78,6 +82,10 @@ class Dashboard {
       void this.startRun();
     });
     el("btn-stop").addEventListener("click", () => void this.stopRun());
+    el("form-calibrate").addEventListener("submit", (e) => {
+      e.preventDefault();
+      void this.calibrate();
+    });
     el("btn-fill-current").addEventListener("click", () => this.moveForm.fill(this.state?.pose, "the current pose"));
     el("btn-fill-desired").addEventListener("click", () => this.moveForm.fill(this.state?.desired?.pose, "the desired image's pose"));
     document.addEventListener("keydown", (e) => {
@@ -347,9 +355,10 @@ class Dashboard {
       this.showPose(poseArray(s.pose), s.motion ?? "");
       this.moveForm.showLimits(s);
       this.moveForm.onStage(s.motion, s.moves, s.pose);
-      this.showAccess(s.access ?? "open");
+      showAccess(s.access ?? "open", !!s.run);
       this.showRunHeader(s);
-      this.showController(s.controller);
+      showController(s.controller);
+      showCalibration(s.calibration);
       const d = s.desired;
       if (this.history.viewing === null) {
         el("desired-info").textContent = d
@@ -370,26 +379,6 @@ class Dashboard {
         this.setConn("unauthorised");
       }
     }
-  }
-
-  /// What the stage's controller says of itself: its first version line and status on one
-  /// line, every version and status line below it, and when they were read.
-  private showController(c: StateResponse["controller"]): void {
-    if (!c) return;
-    const status = c.status.find((l) => l.name === "Status")?.value;
-    el("controller-line").textContent = `${c.version[0] ?? "unknown"}${status ? ` — ${status}` : ""}`;
-    const dl = el("controller-status");
-    dl.replaceChildren();
-    const row = (k: string, v: string): void => {
-      const dt = document.createElement("dt");
-      dt.textContent = k;
-      const dd = document.createElement("dd");
-      dd.textContent = v;
-      dl.append(dt, dd);
-    };
-    c.version.forEach((v, i) => row(i === 0 ? "Version" : "", v));
-    for (const l of c.status) row(l.name, l.value);
-    row("Read at", new Date(c.read_at * 1000).toLocaleTimeString());
   }
 
   /// The header tells the truth after a reload: the active run with its method and iteration,
@@ -444,27 +433,6 @@ class Dashboard {
     void this.history.load();
   }
 
-  /// A viewer's page says it is read-only and disables what the token cannot do, with the
-  /// reason; HALT stays enabled (the server lets anyone who may watch the stage stop it).
-  private showAccess(access: string): void {
-    const viewer = access === "viewer";
-    document.body.classList.toggle("read-only", viewer);
-    el("access").hidden = !viewer;
-    const reason = "read-only: the viewer's token cannot move the stage, capture or run";
-    document.querySelectorAll<HTMLInputElement | HTMLButtonElement | HTMLSelectElement>("#controls input, #controls button, #controls select").forEach((c) => {
-      if (viewer) {
-        if (c.dataset["readOnly"] === undefined) c.dataset["title"] = c.title;
-        c.disabled = true;
-        c.title = reason;
-        c.dataset["readOnly"] = "1";
-      } else if (c.dataset["readOnly"]) {
-        delete c.dataset["readOnly"];
-        c.title = c.dataset["title"] ?? "";
-        c.disabled = c.id === "btn-stop" ? !this.state?.run : false;
-      }
-    });
-  }
-
   private showPose(p: number[], motion: string): void {
     const axes = p.map((v, i) => `${AXIS_LABELS[i]!.split(" ")[0]} ${v.toFixed(i < 3 ? 3 : 5)}${i < 3 ? " µm" : "°"}`);
     el("pose").textContent = `${axes.join(", ")} — ${motion}`;
@@ -479,6 +447,18 @@ class Dashboard {
   private async capture(): Promise<void> {
     const body = this.forms.read("capture");
     if (body) await this.forms.act("capture", () => this.api.post("/api/desired", body), "Desired image captured.");
+  }
+
+  /// Calibrates around the current pose; the button waits while the stage makes its moves.
+  private async calibrate(): Promise<void> {
+    const body = this.forms.read("calibrate");
+    if (!body) return;
+    const button = el<HTMLButtonElement>("btn-calibrate");
+    button.disabled = true;
+    this.forms.say("calibrate", "Calibrating: the stage moves each axis both ways…");
+    const r = await this.forms.act("calibrate", () => this.api.post<unknown>("/api/calibrate", body), "Calibrated: the next runs use this geometry.");
+    button.disabled = document.body.classList.contains("read-only");
+    if (r) showCalibration(r);
   }
 
   private async startRun(): Promise<void> {

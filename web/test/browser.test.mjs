@@ -458,3 +458,35 @@ test("plots, keyboard and layout: axes before a run, whole iterations, the log t
     srv.stop();
   }
 });
+
+test("the calibration button fits the camera's geometry from the specimen and shows it; a bad box is refused before sending", { timeout: 120_000 }, async () => {
+  const srv = await startServer();
+  try {
+    const page = await (await browser.newContext({ viewport: { width: 1280, height: 900 } })).newPage();
+    const errors = [];
+    page.on("pageerror", (e) => errors.push(String(e)));
+    await page.goto(srv.url);
+    await page.waitForFunction(() => document.getElementById("conn")?.textContent === "connected");
+    assert.match(await page.textContent("#cal-summary"), /not calibrated/);
+    await page.fill("#cal-box-um", "0");
+    await page.click("#btn-calibrate");
+    await page.waitForFunction(() => document.getElementById("msg-calibrate")?.textContent?.startsWith("Nothing sent."));
+    assert.ok(await page.$eval("#cal-box-um", (e) => e.classList.contains("invalid")));
+    await page.fill("#cal-box-um", "");
+    await page.fill("#cal-frames", "2");
+    await page.click("#btn-calibrate");
+    await page.waitForFunction(() => document.getElementById("msg-calibrate")?.textContent?.startsWith("Calibrated"), null, { timeout: 90_000 });
+    // The simulated lab's camera is the default bench: 3° about its axis, 20 µm pixels.
+    const text = await page.textContent("#cal-result");
+    const rot = Number(/Rotation about the axis([-\d.]+)°/.exec(text)?.[1]);
+    assert.ok(Math.abs(rot - 3) < 0.2, `rotation ${rot} in ${text}`);
+    assert.match(text, /Pixel pitch \(object side\)(19\.9|20\.0)\d* µm ± /);
+    assert.match(text, /Runs use ityes/);
+    // A reload shows it again (the state keeps the last calibration).
+    await page.reload();
+    await page.waitForFunction(() => document.getElementById("cal-result")?.textContent?.includes("Rotation about the axis"));
+    assert.deepEqual(errors, []);
+  } finally {
+    srv.stop();
+  }
+});

@@ -45,7 +45,7 @@ impl CalibrateConfig {
         Ok(Plan {
             box_m: real(self.box_um, 50.0, r::CAL_BOX_UM, &f("box_um"))? * 1e-6,
             box_rad: real(self.box_deg, 0.3, r::CAL_BOX_DEG, &f("box_deg"))?.to_radians(),
-            frames: r::FRAMES.check_int(self.frames.unwrap_or(8), &f("frames"))?,
+            frames: r::CAL_FRAMES.check_int(self.frames.unwrap_or(8), &f("frames"))?,
             settle,
         })
     }

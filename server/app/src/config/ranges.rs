@@ -174,6 +174,8 @@ pub const SERVO: &[Range] = &[
 pub const DESIRED: &[Range] = &[FRAMES, MEDIAN_WINDOW, GAUSSIAN_SIGMA];
 /// The noise-map request's ranges.
 pub const NOISE: &[Range] = &[NOISE_FRAMES];
+/// The calibration request's ranges.
+pub const CALIBRATE: &[Range] = &[CAL_BOX_UM, CAL_BOX_DEG, CAL_FRAMES];
 
 /// Server and lab config (files the operator writes; ranges bound waits and sizes).
 pub const SETTLE_TIMEOUT_S: Range = Range::above("settle_timeout_s", 0.0, 600.0);
@@ -195,6 +197,8 @@ pub const FOCUS_OFFSET_UM: Range = Range::real("focus_offset_um", -10_000.0, 10_
 /// Calibration: the half-widths of its moves (the travel is checked as well).
 pub const CAL_BOX_UM: Range = Range::above("box_um", 0.0, 1000.0);
 pub const CAL_BOX_DEG: Range = Range::above("box_deg", 0.0, 5.0);
+/// Frames per calibration image: 13 images are taken, so fewer than a capture may.
+pub const CAL_FRAMES: Range = Range::int("frames", 1, 64);
 /// Radial distortion coefficients (normalised coordinates; at a microscope's narrow field,
 /// r ≈ 0.1 at the corners, k1 = 1 is 2 % there).
 pub const DISTORTION_K: Range = Range::real("distortion_k", -10.0, 10.0);

@@ -9,7 +9,7 @@
 
 use super::control::{Command, CommandError};
 use super::http::{ApiError, Body};
-use super::protocol::{DesiredRequest, Limits, MoveRequest, NoiseRequest, RunList, TelemetryList};
+use super::protocol::{CalibrateRequest, DesiredRequest, Limits, MoveRequest, NoiseRequest, RunList, TelemetryList};
 use super::state::AppState;
 use super::store;
 use crate::config::ranges;
@@ -241,6 +241,19 @@ pub async fn noise_map(State(st): State<AppState>, Body(req): Body<NoiseRequest>
         .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))?;
     let epoch = st.halt.epoch();
     let v = ask(&st, |reply| Command::NoiseMap { frames, epoch, reply }).await?;
+    Ok(axum::Json(v).into_response())
+}
+
+pub async fn calibrate(State(st): State<AppState>, Body(req): Body<CalibrateRequest>) -> Result<Response, ApiError> {
+    let request =
+        crate::config::calibration::CalibrateConfig { box_um: req.box_um, box_deg: req.box_deg, frames: req.frames };
+    // Judged here too, so that a bad field is named whatever the lab is doing.
+    request
+        .resolve("", std::time::Duration::ZERO)
+        .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))?;
+    let epoch = st.halt.epoch();
+    let apply = req.apply.unwrap_or(true);
+    let v = ask(&st, |reply| Command::Calibrate { request, apply, epoch, reply }).await?;
     Ok(axum::Json(v).into_response())
 }
 

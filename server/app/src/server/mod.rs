@@ -98,6 +98,7 @@ pub fn router(st: AppState) -> Router {
         .route("/api/runs/{id}/{file}", get(api::run_file))
         .route("/api/runs/{id}/images/{name}", get(api::run_image))
         .route("/api/noise-map", post(api::noise_map))
+        .route("/api/calibrate", post(api::calibrate))
         .route("/api/openapi.json", get(openapi_json))
         .route("/api/ws", get(ws::upgrade))
         .route("/api/{*rest}", axum::routing::any(api::api_not_found))

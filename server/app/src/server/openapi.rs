@@ -40,6 +40,13 @@ pub const ROUTES: &[Route] = &[
         Some("NoiseRequest"),
         200,
     ),
+    (
+        "post",
+        "/api/calibrate",
+        "Calibrate the bench from the specimen: known moves, their image motion, the fitted geometry.",
+        Some("CalibrateRequest"),
+        200,
+    ),
     ("get", "/api/openapi.json", "This document.", None, 200),
     ("get", "/api/ws", "WebSocket: telemetry, run and stage events as JSON text, images as binary.", None, 101),
     ("get", "/metrics", "Prometheus metrics.", None, 200),
@@ -161,6 +168,8 @@ pub fn document() -> Value {
     schemas.insert("DesiredRequest".into(), schema::<super::protocol::DesiredRequest>(ranges::DESIRED, &mut defs));
     schemas.insert("MoveRequest".into(), schema::<super::protocol::MoveRequest>(&ranges::MOVE, &mut defs));
     schemas.insert("NoiseRequest".into(), schema::<super::protocol::NoiseRequest>(ranges::NOISE, &mut defs));
+    schemas
+        .insert("CalibrateRequest".into(), schema::<super::protocol::CalibrateRequest>(ranges::CALIBRATE, &mut defs));
     schemas.insert("ServoConfig".into(), schema::<crate::config::ServoConfig>(ranges::SERVO, &mut defs));
     if let Some(axes) = defs.get_mut(AXES_SCHEMA) {
         let per_axis: Vec<Range> = crate::config::PoseUmDeg::FIELDS

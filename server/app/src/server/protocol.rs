@@ -71,6 +71,22 @@ pub struct NoiseRequest {
     pub frames: Option<u32>,
 }
 
+/// `POST /api/calibrate`: the calibration's moves ([`crate::calibrate`]), and whether the fit
+/// becomes the servo's belief for the next runs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct CalibrateRequest {
+    /// Half-width of the translation moves about the current pose, µm (50).
+    pub box_um: Option<f64>,
+    /// Half-width of the rotation moves, degrees (0.3).
+    pub box_deg: Option<f64>,
+    /// Frames averaged per image (8).
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub frames: Option<u32>,
+    /// Use the fit as the servo's belief for the next runs (true).
+    pub apply: Option<bool>,
+}
+
 /// Per-axis velocity, µm/s and degrees/s.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct VelocityUmDeg {
@@ -303,6 +319,8 @@ pub struct StateResponse {
     pub last_run: Option<RunInfo>,
     /// The last noise map's summary.
     pub noise: Option<Value>,
+    /// The last calibration's result (`POST /api/calibrate`), and whether runs use it.
+    pub calibration: Option<Value>,
     pub limits: Option<Limits>,
     pub precision_bound: Option<BoundUmDeg>,
     /// What the caller's token allows: "operator" (everything), "viewer" (watching and the

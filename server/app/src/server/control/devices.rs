@@ -111,4 +111,50 @@ impl Thread {
         self.p.state.send_modify(|s| s.noise = Some(summary.clone()));
         Ok(summary)
     }
+
+    /// Calibrates the bench around the current pose ([`crate::calibrate`]); with `apply` the
+    /// fit becomes the servo's belief for the next runs. On a halt the stage stays stopped
+    /// where it is; on any other failure it is back where it started.
+    pub(super) fn calibrate(
+        &mut self,
+        request: &crate::config::calibration::CalibrateConfig,
+        apply: bool,
+    ) -> Result<Value, CommandError> {
+        use crate::calibrate::{CalibrationError as E, Nominal};
+        let settle = Duration::from_secs_f64(self.p.lab.settle_timeout_s);
+        let plan =
+            request.resolve("", settle).map_err(|e| CommandError::Invalid { field: e.field, message: e.message })?;
+        self.p.stage.wait_settled(settle).map_err(stage_error)?;
+        let lab = &self.p.lab;
+        let nominal = Nominal {
+            camera: lab.believed_camera.clone(),
+            pivot: lab.believed.eye.pivot,
+            mode: lab.believed.eye.pivot_mode,
+            thickness_m: lab.believed.plate_from_specimen.translation.vector.z,
+        };
+        let guard = self.p.halt.clone();
+        let result =
+            crate::calibrate::calibrate(self.p.stage.as_mut(), self.p.camera.as_mut(), &nominal, &plan, &mut || {
+                guard.halted()
+            });
+        let c = match result {
+            Ok(c) => c,
+            Err(E::Halted) => return Err(CommandError::Halted("halted by the operator during the calibration".into())),
+            Err(E::Stage(e)) => return Err(stage_error(e)),
+            Err(E::Camera(e)) => return Err(camera_error(e)),
+            Err(e @ E::Travel(..)) => {
+                return Err(CommandError::Invalid { field: "box_um".into(), message: e.to_string() });
+            }
+            Err(e) => return Err(CommandError::Precondition(e.to_string())),
+        };
+        if apply {
+            self.p.lab.believed = photoservo_core::servo::Geometry { optics: self.p.lab.believed.optics, ..c.geometry };
+            self.p.lab.believed_camera = c.camera.clone();
+        }
+        let mut v = c.json();
+        v["applied"] = json!(apply);
+        v["toml"] = json!(c.toml("POST /api/calibrate"));
+        self.p.state.send_modify(|s| s.calibration = Some(v.clone()));
+        Ok(v)
+    }
 }

@@ -94,6 +94,12 @@ pub enum Command {
         epoch: u64,
         reply: Reply<Value>,
     },
+    Calibrate {
+        request: crate::config::calibration::CalibrateConfig,
+        apply: bool,
+        epoch: u64,
+        reply: Reply<Value>,
+    },
     Shutdown,
 }
 
@@ -239,6 +245,10 @@ impl Thread {
             }
             Command::NoiseMap { frames, epoch, reply } => {
                 let r = armed(&self.p.halt, epoch).and_then(|_| self.noise_map(frames));
+                let _ = reply.send(r);
+            }
+            Command::Calibrate { request, apply, epoch, reply } => {
+                let r = armed(&self.p.halt, epoch).and_then(|_| self.calibrate(&request, apply));
                 let _ = reply.send(r);
             }
             Command::Shutdown => self.shutting_down = true,

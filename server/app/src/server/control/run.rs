@@ -277,6 +277,7 @@ impl RunFlags {
                 Command::CaptureDesired { reply, .. } => busy_reply(reply, busy),
                 Command::StartRun { reply, .. } => busy_reply(reply, busy),
                 Command::NoiseMap { reply, .. } => busy_reply(reply, busy),
+                Command::Calibrate { reply, .. } => busy_reply(reply, busy),
             }
         }
     }

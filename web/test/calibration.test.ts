@@ -1,0 +1,38 @@
+import { describe, expect, it } from "vitest";
+import { calibrationRows } from "../src/calibration";
+
+describe("calibrationRows", () => {
+  it("says every fitted value with its uncertainty and unit, then the residual", () => {
+    const rows = calibrationRows({
+      camera: { rotation_deg: 37.0127, tilt_deg: 4.0268, pixel_um: 12.99382, working_distance_mm: 64.931, offset_x_um: 401.07, offset_y_um: -248.9 },
+      stage: { specimen_thickness_mm: 1.3029 },
+      uncertainty: { rotation_deg: 0.0047, tilt_deg: 0.0079, pixel_um: 0.0008, working_distance_mm: 0.05, offset_x_um: 0.16, offset_y_um: 1.43, specimen_thickness_mm: 0.0009 },
+      residual_px: 0.00113,
+      warnings: [],
+      applied: true,
+    });
+    expect(rows[0]).toEqual(["Rotation about the axis", "37.013° ± 0.005°"]);
+    expect(rows[2]).toEqual(["Pixel pitch (object side)", "12.9938 µm ± 0.0008 µm"]);
+    expect(rows[6]).toEqual(["Specimen above the pivot", "1.303 mm ± 0.001 mm"]);
+    expect(rows).toContainEqual(["Residual", "0.0011 px"]);
+    expect(rows.at(-1)).toEqual(["Runs use it", "yes"]);
+  });
+
+  it("marks the working distance unobservable and lists warnings", () => {
+    const rows = calibrationRows({
+      camera: { rotation_deg: 1, tilt_deg: 0, pixel_um: 2, working_distance_mm: null, offset_x_um: 0, offset_y_um: 0 },
+      stage: { specimen_thickness_mm: 0.8 },
+      uncertainty: { working_distance_mm: null },
+      residual_px: 0.3,
+      warnings: ["the residual is 0.300 px"],
+    });
+    expect(rows).toContainEqual(["Working distance", "unobservable (parallel projection)"]);
+    expect(rows).toContainEqual(["Warning", "the residual is 0.300 px"]);
+    expect(rows.find((r) => r[0] === "Rotation about the axis")?.[1]).toBe("1.000°");
+  });
+
+  it("has nothing to say without a calibration", () => {
+    expect(calibrationRows(null)).toEqual([]);
+    expect(calibrationRows({})).toEqual([]);
+  });
+});
