@@ -319,3 +319,25 @@ pub fn fs_free(dir: &Path) -> u64 {
 }
 
 pub type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// The request bodies' numeric properties, from the served OpenAPI document: (route, schema
+/// name, property, its schema).
+pub fn numeric_properties(doc: &Value) -> Vec<(&'static str, &'static str, String, Value)> {
+    let mut out = Vec::new();
+    for (route, name) in [
+        ("/api/runs", "ServoConfig"),
+        ("/api/desired", "DesiredRequest"),
+        ("/api/noise-map", "NoiseRequest"),
+        ("/api/calibrate", "CalibrateRequest"),
+        ("/api/stage/move", "MoveRequest"),
+    ] {
+        let props = doc["components"]["schemas"][name]["properties"].as_object().unwrap();
+        for (k, p) in props {
+            let t = p["type"].to_string();
+            if t.contains("integer") || t.contains("number") {
+                out.push((route, name, k.clone(), p.clone()));
+            }
+        }
+    }
+    out
+}
