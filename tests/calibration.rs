@@ -35,13 +35,15 @@ struct Truth {
     wd_mm: f64,
     offset: (f64, f64),
     thickness_mm: f64,
+    /// The tilt's direction (the axis it turns about, from the camera's x axis), degrees.
+    tilt_dir: f64,
 }
 
 fn truth_lab(t: &Truth, extra: &str) -> Lab {
     lab(&format!(
-        "specimen_thickness_mm = {}\n[camera]\nrotation_deg = {}\ntilt_deg = {}\npixel_um = {}\nworking_distance_mm = {}\n\
-         offset_x_um = {}\noffset_y_um = {}\n[sensor]\nnoise_sigma = 2.0\n{extra}{BELIEVED}",
-        t.thickness_mm, t.rotation, t.tilt, t.pixel_um, t.wd_mm, t.offset.0, t.offset.1
+        "specimen_thickness_mm = {}\n[camera]\nrotation_deg = {}\ntilt_deg = {}\ntilt_direction_deg = {}\npixel_um = {}\n\
+         working_distance_mm = {}\noffset_x_um = {}\noffset_y_um = {}\n[sensor]\nnoise_sigma = 2.0\n{extra}{BELIEVED}",
+        t.thickness_mm, t.rotation, t.tilt, t.tilt_dir, t.pixel_um, t.wd_mm, t.offset.0, t.offset.1
     ))
 }
 
@@ -63,13 +65,50 @@ fn check(t: &Truth, c: &photoservo::calibrate::Calibration, tol_scale: f64) {
     assert!((v[4] - t.offset.0).abs() < 100.0 * tol_scale, "offset x {} vs {}", v[4], t.offset.0);
     assert!((v[5] - t.offset.1).abs() < 100.0 * tol_scale, "offset y {} vs {}", v[5], t.offset.1);
     assert!((v[6] - t.thickness_mm).abs() < 0.3 * tol_scale, "thickness {} vs {}", v[6], t.thickness_mm);
+    // The tilt with its direction, as the vector tilt (cos d, sin d): within the tilt's 0.5° (the
+    // direction of a small tilt is loosely determined, and matters as little).
+    let vec = |tilt: f64, d: f64| (tilt * d.to_radians().cos(), tilt * d.to_radians().sin());
+    let (a, b) = (vec(v[1], v[7]), vec(t.tilt, t.tilt_dir));
+    let off = (a.0 - b.0).hypot(a.1 - b.1);
+    assert!(
+        off < 0.5 * tol_scale,
+        "tilt {}° towards {}° vs {}° towards {}°: {off}° apart",
+        v[1],
+        v[7],
+        t.tilt,
+        t.tilt_dir
+    );
     assert!(c.uncertainty.iter().all(|u| u.is_some_and(|u| u.is_finite() && u >= 0.0)), "{:?}", c.uncertainty);
 }
 
 const TRUTHS: [Truth; 3] = [
-    Truth { rotation: 37.0, tilt: 4.0, pixel_um: 13.0, wd_mm: 65.0, offset: (400.0, -250.0), thickness_mm: 1.3 },
-    Truth { rotation: -120.0, tilt: 8.0, pixel_um: 8.0, wd_mm: 40.0, offset: (-600.0, 300.0), thickness_mm: 0.5 },
-    Truth { rotation: 170.0, tilt: 2.0, pixel_um: 25.0, wd_mm: 90.0, offset: (0.0, 800.0), thickness_mm: 2.0 },
+    Truth {
+        rotation: 37.0,
+        tilt: 4.0,
+        pixel_um: 13.0,
+        wd_mm: 65.0,
+        offset: (400.0, -250.0),
+        thickness_mm: 1.3,
+        tilt_dir: 0.0,
+    },
+    Truth {
+        rotation: -120.0,
+        tilt: 8.0,
+        pixel_um: 8.0,
+        wd_mm: 40.0,
+        offset: (-600.0, 300.0),
+        thickness_mm: 0.5,
+        tilt_dir: 60.0,
+    },
+    Truth {
+        rotation: 170.0,
+        tilt: 2.0,
+        pixel_um: 25.0,
+        wd_mm: 90.0,
+        offset: (0.0, 800.0),
+        thickness_mm: 2.0,
+        tilt_dir: -135.0,
+    },
 ];
 
 #[test]

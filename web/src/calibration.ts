@@ -19,6 +19,7 @@ export function calibrationRows(v: unknown): [string, string][] {
   const fields: [string, string, string, number][] = [
     ["rotation_deg", "Rotation about the axis", "°", 3],
     ["tilt_deg", "Tilt", "°", 3],
+    ["tilt_direction_deg", "Tilt about the axis at", "° from the camera's x", 1],
     ["pixel_um", "Pixel pitch (object side)", " µm", 4],
     ["working_distance_mm", "Working distance", " mm", 2],
     ["offset_x_um", "Axis meets the specimen at x", " µm", 1],

@@ -4,7 +4,7 @@ import { calibrationRows } from "../src/calibration";
 describe("calibrationRows", () => {
   it("says every fitted value with its uncertainty and unit, then the residual", () => {
     const rows = calibrationRows({
-      camera: { rotation_deg: 37.0127, tilt_deg: 4.0268, pixel_um: 12.99382, working_distance_mm: 64.931, offset_x_um: 401.07, offset_y_um: -248.9 },
+      camera: { rotation_deg: 37.0127, tilt_deg: 4.0268, tilt_direction_deg: 0.01, pixel_um: 12.99382, working_distance_mm: 64.931, offset_x_um: 401.07, offset_y_um: -248.9 },
       stage: { specimen_thickness_mm: 1.3029 },
       uncertainty: { rotation_deg: 0.0047, tilt_deg: 0.0079, pixel_um: 0.0008, working_distance_mm: 0.05, offset_x_um: 0.16, offset_y_um: 1.43, specimen_thickness_mm: 0.0009 },
       residual_px: 0.00113,
@@ -12,8 +12,9 @@ describe("calibrationRows", () => {
       applied: true,
     });
     expect(rows[0]).toEqual(["Rotation about the axis", "37.013° ± 0.005°"]);
-    expect(rows[2]).toEqual(["Pixel pitch (object side)", "12.9938 µm ± 0.0008 µm"]);
-    expect(rows[6]).toEqual(["Specimen above the pivot", "1.303 mm ± 0.001 mm"]);
+    expect(rows).toContainEqual(["Pixel pitch (object side)", "12.9938 µm ± 0.0008 µm"]);
+    expect(rows).toContainEqual(["Specimen above the pivot", "1.303 mm ± 0.001 mm"]);
+    expect(rows).toContainEqual(["Tilt about the axis at", "0.0° from the camera's x"]);
     expect(rows).toContainEqual(["Residual", "0.0011 px"]);
     expect(rows.at(-1)).toEqual(["Runs use it", "yes"]);
   });

@@ -10,8 +10,8 @@
 //!    any move; a specimen that moved (the two q0 images more than 0.2 px apart) ends with an
 //!    error naming it.
 //! 3. **Measure**: the homography H_k from the q0 image to each move's image.
-//! 4. **Fit**: θ = (rotation, tilt, pixel pitch, working distance, where the optical axis meets
-//!    the specimen x, y, specimen thickness above the pivot) minimising
+//! 4. **Fit**: θ = (rotation, tilt and its direction, pixel pitch, working distance, where the
+//!    optical axis meets the specimen x, y, specimen thickness above the pivot) minimising
 //!    Σ_k Σ_p |H_k(p) − Ĥ_k(θ)(p)|² over a 7 x 7 grid of image points, with
 //!    Ĥ_k(θ) = image_from_plane(q_k) · image_from_plane(q0)⁻¹ the model's image motion (eq. 5-7
 //!    through the eye-to-hand geometry of eq. 4; exact for a planar specimen), by
@@ -77,7 +77,7 @@ pub struct Calibration {
     pub camera: CameraConfig,
     pub specimen_thickness_m: f64,
     /// Standard uncertainties of θ (config units; the working distance None when unobservable).
-    pub uncertainty: [Option<f64>; 7],
+    pub uncertainty: [Option<f64>; 8],
     /// RMS over moves and grid points of |H_k(p) − Ĥ_k(θ)(p)|, pixels.
     pub residual_px: f64,
     pub moves: Vec<MoveRecord>,
@@ -111,10 +111,11 @@ pub const FIELDS: [&str; 7] = [
 /// A residual above this (pixels) is reported as a warning: the model does not fit.
 pub const RESIDUAL_WARNING_PX: f64 = 0.1;
 
-fn camera_with(nominal: &CameraConfig, t: &[f64; 7]) -> CameraConfig {
+fn camera_with(nominal: &CameraConfig, t: &[f64; 8]) -> CameraConfig {
     CameraConfig {
         rotation_deg: Some(t[0]),
         tilt_deg: Some(t[1]),
+        tilt_direction_deg: Some(t[7]),
         pixel_um: Some(t[2]),
         working_distance_mm: Some(t[3]),
         offset_x_um: Some(t[4]),
@@ -123,7 +124,7 @@ fn camera_with(nominal: &CameraConfig, t: &[f64; 7]) -> CameraConfig {
     }
 }
 
-fn model_geometry(n: &Nominal, t: &[f64; 7]) -> Option<Geometry> {
+fn model_geometry(n: &Nominal, t: &[f64; 8]) -> Option<Geometry> {
     if !(t[2] > 0.0 && t[3] > 0.0 && t[6] >= 0.0) {
         return None;
     }
@@ -151,7 +152,7 @@ struct Data {
 
 impl Data {
     /// Residuals (pixels) of the moves kept by `keep`, or None where the model breaks down.
-    fn residuals(&self, n: &Nominal, t: &[f64; 7], keep: &dyn Fn(usize) -> bool) -> Option<Vec<f64>> {
+    fn residuals(&self, n: &Nominal, t: &[f64; 8], keep: &dyn Fn(usize) -> bool) -> Option<Vec<f64>> {
         let g = model_geometry(n, t)?;
         let mut r = Vec::with_capacity(self.moves.len() * self.grid.len() * 2);
         for (k, (q, h)) in self.moves.iter().enumerate() {
@@ -170,9 +171,9 @@ impl Data {
 }
 
 /// Levenberg-Marquardt over the free parameters (`free[i]`), numeric Jacobian.
-fn fit(data: &Data, n: &Nominal, start: [f64; 7], free: &[bool; 7], keep: &dyn Fn(usize) -> bool) -> Option<[f64; 7]> {
-    let steps = [1e-3, 1e-3, 1e-4, 1e-2, 0.1, 0.1, 1e-3];
-    let idx: Vec<usize> = (0..7).filter(|&i| free[i]).collect();
+fn fit(data: &Data, n: &Nominal, start: [f64; 8], free: &[bool; 8], keep: &dyn Fn(usize) -> bool) -> Option<[f64; 8]> {
+    let steps = [1e-3, 1e-3, 1e-4, 1e-2, 0.1, 0.1, 1e-3, 1e-2];
+    let idx: Vec<usize> = (0..8).filter(|&i| free[i]).collect();
     let mut t = start;
     let mut r = DVector::from_vec(data.residuals(n, &t, keep)?);
     let mut cost = r.norm_squared();
@@ -183,18 +184,29 @@ fn fit(data: &Data, n: &Nominal, start: [f64; 7], free: &[bool; 7], keep: &dyn F
             let (mut tp, mut tm) = (t, t);
             tp[i] += steps[i];
             tm[i] -= steps[i];
-            let (rp, rm) = (data.residuals(n, &tp, keep)?, data.residuals(n, &tm, keep)?);
+            // Central differences; one-sided at the edge of the model's domain (a valid
+            // geometry: positive pitch and distance, tilt within ±30°).
+            let (rp, rm) = (data.residuals(n, &tp, keep), data.residuals(n, &tm, keep));
+            let (hi, lo, h) = match (rp, rm) {
+                (Some(p), Some(m)) => (p, m, 2.0 * steps[i]),
+                (Some(p), None) => (p, r.as_slice().to_vec(), steps[i]),
+                (None, Some(m)) => (r.as_slice().to_vec(), m, steps[i]),
+                (None, None) => return None,
+            };
             for row in 0..r.len() {
-                j[(row, c)] = (rp[row] - rm[row]) / (2.0 * steps[i]);
+                j[(row, c)] = (hi[row] - lo[row]) / h;
             }
         }
         let jtj = j.transpose() * &j;
         let jtr = j.transpose() * &r;
+        // Marquardt's scaling, floored relative to the largest curvature so that a direction
+        // the data do not see (a column near zero) is damped instead of left free.
+        let floor = 1e-9 * (0..idx.len()).map(|d| jtj[(d, d)]).fold(0.0, f64::max).max(1e-300);
         let mut improved = false;
         for _ in 0..20 {
             let mut a = jtj.clone();
             for d in 0..idx.len() {
-                a[(d, d)] += lambda * jtj[(d, d)].max(1e-12);
+                a[(d, d)] += lambda * jtj[(d, d)].max(floor);
             }
             let Some(delta) = a.cholesky().map(|c| c.solve(&(-&jtr))) else {
                 lambda *= 10.0;
@@ -229,10 +241,10 @@ fn fit(data: &Data, n: &Nominal, start: [f64; 7], free: &[bool; 7], keep: &dyn F
 
 /// The start of the fit, read off the x and y moves' image motions: the rotation from the
 /// direction of the image of +x against the model's at rotation 0, the pitch from its length.
-fn initial_guess(data: &Data, n: &Nominal, names: &[String]) -> Result<[f64; 7], CalibrationError> {
+fn initial_guess(data: &Data, n: &Nominal, names: &[String]) -> Result<[f64; 8], CalibrationError> {
     let wd = n.camera.working_distance_mm.unwrap_or(50.0);
     let thickness = n.thickness_m * 1e3;
-    let base = [0.0, 0.0, n.camera.pixel_um.unwrap_or(20.0), wd, 0.0, 0.0, thickness];
+    let base = [0.0, 0.0, n.camera.pixel_um.unwrap_or(20.0), wd, 0.0, 0.0, thickness, 0.0];
     let g0 = model_geometry(n, &base).ok_or_else(|| CalibrationError::Fit("the nominal camera is invalid".into()))?;
     let (cu, cv) = ((n.camera_width() as f64 - 1.0) / 2.0, (n.camera_height() as f64 - 1.0) / 2.0);
     let motion = |name: &str, model: bool| -> Option<(f64, f64)> {
@@ -384,24 +396,30 @@ pub fn calibrate(
     let names: Vec<String> = images.iter().map(|(n, _, _)| n.clone()).collect();
     let data = Data { q0, moves: measured, grid: grid(w, h) };
     let parallel = nominal.camera.projection.as_deref() == Some("parallel");
-    let mut free = [true; 7];
+    let mut free = [true; 8];
     free[3] = !parallel;
     let start = initial_guess(&data, nominal, &names)?;
     let all = |_: usize| true;
-    let t =
-        fit(&data, nominal, start, &free, &all).ok_or_else(|| CalibrationError::Fit("the model broke down".into()))?;
+    // The tilt's direction means nothing until there is a tilt: fit without it first, then
+    // with it from there.
+    let mut without_direction = free;
+    without_direction[7] = false;
+    let broke = || CalibrationError::Fit("the model broke down".into());
+    let first = fit(&data, nominal, start, &without_direction, &all).ok_or_else(broke)?;
+    let t = fit(&data, nominal, first, &free, &all).ok_or_else(broke)?;
+    let t = canonical(t);
     // Jackknife over the moves.
     let m = data.moves.len();
-    let mut leave: Vec<[f64; 7]> = Vec::with_capacity(m);
+    let mut leave: Vec<[f64; 8]> = Vec::with_capacity(m);
     for k in 0..m {
         let keep = move |j: usize| j != k;
         if let Some(tk) = fit(&data, nominal, t, &free, &keep) {
-            leave.push(tk);
+            leave.push(canonical_near(tk, &t));
         }
     }
-    let mut uncertainty = [None; 7];
+    let mut uncertainty = [None; 8];
     if leave.len() == m {
-        for i in 0..7 {
+        for i in 0..8 {
             if !free[i] {
                 continue;
             }
@@ -444,6 +462,33 @@ pub fn calibrate(
     Ok(Calibration { camera, specimen_thickness_m: t[6] * 1e-3, uncertainty, residual_px, moves, warnings, geometry })
 }
 
+/// An angle in (−180°, 180°].
+fn wrap_deg(a: f64) -> f64 {
+    let w = (a + 180.0).rem_euclid(360.0) - 180.0;
+    if w == -180.0 { 180.0 } else { w }
+}
+
+/// One spelling of a geometry: a tilt of −t towards d is a tilt of t towards d + 180°; angles
+/// within (−180°, 180°].
+fn canonical(mut t: [f64; 8]) -> [f64; 8] {
+    if t[1] < 0.0 {
+        t[1] = -t[1];
+        t[7] += 180.0;
+    }
+    t[0] = wrap_deg(t[0]);
+    t[7] = wrap_deg(t[7]);
+    t
+}
+
+/// `t` spelled like `near` (angles unwrapped to within 180° of it), for the jackknife's spread.
+fn canonical_near(t: [f64; 8], near: &[f64; 8]) -> [f64; 8] {
+    let mut t = canonical(t);
+    for i in [0, 7] {
+        t[i] = near[i] + wrap_deg(t[i] - near[i]);
+    }
+    t
+}
+
 /// The 7 x 7 grid of image points the motions are compared on (inside a 1/8 margin).
 fn grid(w: usize, h: usize) -> Vec<(f64, f64)> {
     let mut g = Vec::with_capacity(49);
@@ -457,7 +502,7 @@ fn grid(w: usize, h: usize) -> Vec<(f64, f64)> {
 
 impl Calibration {
     /// θ in the config's units, in [`FIELDS`]' order.
-    pub fn values(&self) -> [f64; 7] {
+    pub fn values(&self) -> [f64; 8] {
         let c = &self.camera;
         [
             c.rotation_deg.unwrap_or(0.0),
@@ -467,6 +512,7 @@ impl Calibration {
             c.offset_x_um.unwrap_or(0.0),
             c.offset_y_um.unwrap_or(0.0),
             self.specimen_thickness_m * 1e3,
+            c.tilt_direction_deg.unwrap_or(0.0),
         ]
     }
 
@@ -481,7 +527,8 @@ impl Calibration {
         }
         json!({
             "camera": {
-                "rotation_deg": c.rotation_deg, "tilt_deg": c.tilt_deg, "pixel_um": c.pixel_um,
+                "rotation_deg": c.rotation_deg, "tilt_deg": c.tilt_deg, "tilt_direction_deg": c.tilt_direction_deg,
+                "pixel_um": c.pixel_um,
                 "working_distance_mm": wd, "offset_x_um": c.offset_x_um, "offset_y_um": c.offset_y_um,
             },
             "stage": { "specimen_thickness_mm": self.specimen_thickness_m * 1e3 },
@@ -529,6 +576,7 @@ impl Calibration {
         s += &f("working_distance_mm", c.working_distance_mm, self.uncertainty[3]);
         s += &f("rotation_deg", c.rotation_deg, self.uncertainty[0]);
         s += &f("tilt_deg", c.tilt_deg, self.uncertainty[1]);
+        s += &f("tilt_direction_deg", c.tilt_direction_deg, self.uncertainty[7]);
         s += &f("offset_x_um", c.offset_x_um, self.uncertainty[4]);
         s += &f("offset_y_um", c.offset_y_um, self.uncertainty[5]);
         s += &f("u0", c.u0, None);

@@ -32,6 +32,9 @@ pub struct CameraConfig {
     pub rotation_deg: Option<f64>,
     /// Tilt of the optical axis from the stage's z axis, degrees (1).
     pub tilt_deg: Option<f64>,
+    /// The direction of that tilt: the axis it turns about, at this angle from the camera's x
+    /// axis in its image plane, degrees (0: about the camera's x axis).
+    pub tilt_direction_deg: Option<f64>,
     /// Where the optical axis meets the specimen surface, in stage coordinates, µm.
     pub offset_x_um: Option<f64>,
     pub offset_y_um: Option<f64>,
@@ -230,12 +233,20 @@ pub fn geometry(
     if !tilt.is_finite() || tilt.abs() > 30.0 {
         return err(&f("tilt_deg"), "must be within ±30");
     }
+    let tilt_dir = cam.tilt_direction_deg.unwrap_or(0.0);
+    if !tilt_dir.is_finite() || tilt_dir.abs() > 360.0 {
+        return err(&f("tilt_direction_deg"), "must be within ±360");
+    }
     let ox = cam.offset_x_um.unwrap_or(0.0) * 1e-6;
     let oy = cam.offset_y_um.unwrap_or(0.0) * 1e-6;
-    // The camera looks down (z_c = -z_F), turned about its axis and tilted about its x axis.
+    // The camera looks down (z_c = -z_F), turned about its axis and tilted about the axis at
+    // `tilt_direction_deg` from its x axis: Rz(rot) Rz(dir) Rx(tilt) Rz(-dir).
     let down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+    let dir = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), tilt_dir.to_radians());
     let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rot.to_radians())
-        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt.to_radians());
+        * dir
+        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt.to_radians())
+        * dir.inverse();
     let camera_from_stage_rot = turn * down.inverse();
     // The optical axis passes through the specimen surface point (ox, oy, thickness).
     let target = Vector3::new(ox, oy, thickness_m);
