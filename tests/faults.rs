@@ -248,3 +248,27 @@ async fn read_only_data_directory_refuses_to_start() {
     assert!(err.contains(&fs.0.display().to_string()) || err.contains("photoservo.sqlite"), "{err}");
     assert!(err.to_lowercase().contains("read-only") || err.contains("readonly"), "{err}");
 }
+
+/// Records written before calibrations were kept (no `result` column) open as they are: the
+/// column is added, the old runs stay readable, and SQLite's own check passes.
+#[test]
+fn records_from_before_calibrations_open_and_keep_their_runs() {
+    let d = TempDir::new("old-records");
+    let path = photoservo::server::store::db_path(d.path());
+    {
+        let c = rusqlite::Connection::open(&path).unwrap();
+        c.execute_batch(
+            "CREATE TABLE runs (id INTEGER PRIMARY KEY, created_at REAL NOT NULL, ended_at REAL, state TEXT NOT NULL,
+               detail TEXT, method TEXT NOT NULL, params TEXT NOT NULL, desired_pose TEXT, initial_pose TEXT,
+               precision_bound TEXT, final_error TEXT, iterations INTEGER NOT NULL DEFAULT 0, ms_per_iteration_median REAL);
+             INSERT INTO runs (created_at, ended_at, state, method, params) VALUES (1.0, 2.0, 'converged', 'default', '{}');",
+        )
+        .unwrap();
+    }
+    let c = photoservo::server::store::open_writer(d.path()).expect("opens");
+    let runs = photoservo::server::store::list_runs(&c, 10, None).unwrap();
+    assert_eq!(runs.len(), 1);
+    assert_eq!((runs[0].state.as_str(), runs[0].result.as_ref()), ("converged", None));
+    let ok: String = c.query_row("PRAGMA quick_check", [], |r| r.get(0)).unwrap();
+    assert_eq!(ok, "ok");
+}

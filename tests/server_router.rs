@@ -172,7 +172,8 @@ async fn two_runs_at_once_exactly_one_201() {
 
 /// `POST /api/calibrate` on the simulated lab, whose truth is the default bench (3°, 1°, 20 µm,
 /// 50 mm): the fit finds it, becomes the state's calibration, and runs still start; a box past
-/// the travel is 422 naming `box_um`, a bad field 422 naming it.
+/// the travel is 422 naming `box_um`, a bad field 422 naming it; both the calibration and the
+/// failure are kept in the run records.
 #[tokio::test]
 async fn calibrate_answers_the_fit_and_the_state_shows_it() {
     let d = common::TempDir::new("router-cal");
@@ -197,6 +198,27 @@ async fn calibrate_answers_the_fit_and_the_state_shows_it() {
     let (s, e) = call(&app, "POST", "/api/calibrate", Some("{\"frames\": 1}"), None).await;
     assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{e}");
     assert_error(&e, Some("box_um"));
+    // Both are kept like runs: the calibration with its result and start images, the failure
+    // with its reason.
+    let (_, list) = call(&app, "GET", "/api/runs", None, None).await;
+    let runs = list["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2, "{list}");
+    assert_eq!(
+        (runs[0]["method"].as_str(), runs[0]["state"].as_str()),
+        (Some("calibration"), Some("failed")),
+        "{list}"
+    );
+    assert!(runs[0]["detail"].as_str().unwrap().contains("+x"), "{list}");
+    let id = v["record"].as_i64().expect("the response names its record");
+    assert_eq!(runs[1]["id"].as_i64(), Some(id));
+    let (_, rec) = call(&app, "GET", &format!("/api/runs/{id}"), None, None).await;
+    assert_eq!(rec["state"], "calibrated", "{rec}");
+    assert_eq!(rec["result"]["camera"], v["camera"], "{rec}");
+    for img in ["initial.png", "final.png"] {
+        let req = Request::builder().uri(format!("/api/runs/{id}/images/{img}")).body(Body::empty()).unwrap();
+        let resp = app.clone().oneshot(req).await.unwrap();
+        assert_eq!(resp.status(), StatusCode::OK, "{img}");
+    }
     let (s, _) = call(&app, "POST", "/api/desired", Some("{}"), None).await;
     assert_eq!(s, StatusCode::CREATED);
 }

@@ -1,6 +1,7 @@
 // The run history: the table of runs (newest first, "Older runs" pages back), and one past run
 // on display in place of the live view: its plots, its images captioned as the run's, its
 // desired pose and bound, its downloads.
+import { showCalibration } from "./calibration";
 import { type Api, ApiError } from "./api";
 import { el } from "./dom";
 import { boundLine, humanize, poseLine } from "./forms";
@@ -99,7 +100,13 @@ export class History {
     this.host.plot(t.telemetry.filter((m): m is TelemetryMsg & { type: "telemetry" } => m.type === "telemetry"));
     this.markViewed();
     el("plots").scrollIntoView({ block: "start" });
-    el("view-title").textContent = `Run ${id} (${run.method}): ${run.state} after ${run.iterations} iterations — ${run.detail ?? ""}`;
+    if (run.method === "calibration") {
+      // A calibration's record: its result in the calibration panel, its start images here.
+      el("view-title").textContent = `Calibration ${id}: ${run.state} — ${run.detail ?? ""}`;
+      if (run.result) showCalibration(run.result);
+    } else {
+      el("view-title").textContent = `Run ${id} (${run.method}): ${run.state} after ${run.iterations} iterations — ${run.detail ?? ""}`;
+    }
     el("btn-live").hidden = false;
     el("images-title").textContent = `Images of run ${id}`;
     el("cap-current").textContent = `initial (run ${id})`;

@@ -84,6 +84,9 @@ pub struct Calibration {
     pub warnings: Vec<String>,
     /// The believed geometry built from the result.
     pub geometry: Geometry,
+    /// The averaged images at the start pose before and after the moves.
+    pub start_image: photoservo_core::ImageF32,
+    pub end_image: photoservo_core::ImageF32,
 }
 
 /// One calibration move.
@@ -405,8 +408,8 @@ pub fn calibrate(
     let mut without_direction = free;
     without_direction[7] = false;
     let broke = || CalibrationError::Fit("the model broke down".into());
-    let first = fit(&data, nominal, start, &without_direction, &all).ok_or_else(broke)?;
-    let t = fit(&data, nominal, first, &free, &all).ok_or_else(broke)?;
+    let stage_one = fit(&data, nominal, start, &without_direction, &all).ok_or_else(broke)?;
+    let t = fit(&data, nominal, stage_one, &free, &all).ok_or_else(broke)?;
     let t = canonical(t);
     // Jackknife over the moves.
     let m = data.moves.len();
@@ -459,7 +462,17 @@ pub fn calibrate(
     if parallel {
         camera.working_distance_mm = nominal.camera.working_distance_mm;
     }
-    Ok(Calibration { camera, specimen_thickness_m: t[6] * 1e-3, uncertainty, residual_px, moves, warnings, geometry })
+    Ok(Calibration {
+        camera,
+        specimen_thickness_m: t[6] * 1e-3,
+        uncertainty,
+        residual_px,
+        moves,
+        warnings,
+        geometry,
+        start_image: first,
+        end_image: last,
+    })
 }
 
 /// An angle in (−180°, 180°].

@@ -222,6 +222,9 @@ pub struct RunRecord {
     pub final_error: Option<PoseUmDeg>,
     pub iterations: u64,
     pub ms_per_iteration_median: Option<f64>,
+    /// A calibration's result (method "calibration"; runs have none).
+    #[serde(default)]
+    pub result: Option<Value>,
 }
 
 /// `GET /api/runs`.

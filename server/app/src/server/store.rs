@@ -48,6 +48,18 @@ pub enum StoreMsg {
         initial_png: Vec<u8>,
         reply: Sender<Result<i64, String>>,
     },
+    /// A whole calibration (`POST /api/calibrate`), kept like a run: method "calibration", its
+    /// request as the parameters, the start pose, its result (or why it failed), the images at
+    /// the start pose before and after the moves.
+    RecordCalibration {
+        params: Value,
+        start_pose: Value,
+        state: String,
+        detail: String,
+        result: Value,
+        images: Vec<(&'static str, Vec<u8>)>,
+        reply: Sender<Result<i64, String>>,
+    },
     /// One iteration; recorded, then streamed as its JSON.
     Iteration(super::telemetry::Telemetry),
     EndRun(RunEnd),
@@ -168,7 +180,8 @@ pub fn open_writer(data_dir: &Path) -> Result<Connection, StoreError> {
             precision_bound TEXT,
             final_error TEXT,
             iterations INTEGER NOT NULL DEFAULT 0,
-            ms_per_iteration_median REAL
+            ms_per_iteration_median REAL,
+            result TEXT
          );
          CREATE TABLE IF NOT EXISTS iterations (
             run_id INTEGER NOT NULL,
@@ -183,6 +196,11 @@ pub fn open_writer(data_dir: &Path) -> Result<Connection, StoreError> {
             PRIMARY KEY (run_id, kind)
          );",
     )?;
+    // Records written before calibrations were kept lack their `result` column.
+    let has_result: bool = c.prepare("SELECT 1 FROM pragma_table_info('runs') WHERE name = 'result'")?.exists([])?;
+    if !has_result {
+        c.execute_batch("ALTER TABLE runs ADD COLUMN result TEXT")?;
+    }
     c.execute(
         "UPDATE runs SET state = 'interrupted', detail = 'the server stopped during the run', ended_at = ?1,
          iterations = (SELECT COUNT(*) FROM iterations WHERE run_id = runs.id)
@@ -281,6 +299,34 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                 }
                 let _ = reply.send(r);
             }
+            StoreMsg::RecordCalibration { params, start_pose, state, detail, result, images, reply } => {
+                let r = (|| -> Result<i64, rusqlite::Error> {
+                    let tx = conn.unchecked_transaction()?;
+                    let t = now();
+                    tx.execute(
+                        "INSERT INTO runs (created_at, ended_at, state, detail, method, params, desired_pose, initial_pose, result)
+                         VALUES (?1, ?1, ?2, ?3, 'calibration', ?4, ?5, ?5, ?6)",
+                        params![t, state, detail, params.to_string(), start_pose.to_string(), result.to_string()],
+                    )?;
+                    let id = tx.last_insert_rowid();
+                    for (kind, png) in &images {
+                        tx.execute(
+                            "INSERT INTO run_images (run_id, kind, png) VALUES (?1, ?2, ?3)",
+                            params![id, kind, png],
+                        )?;
+                    }
+                    tx.commit()?;
+                    Ok(id)
+                })();
+                let r = r.map_err(|e| format!("the calibration's record cannot be written: {e}"));
+                match &r {
+                    Ok(id) => {
+                        let _ = events.send(event_run(*id, &state, &detail));
+                    }
+                    Err(e) => fail(e.clone()),
+                }
+                let _ = reply.send(r);
+            }
             StoreMsg::Iteration(t) => {
                 let (run_id, iteration) = (t.run_id, t.iteration);
                 let json: Arc<str> = t.message().to_json().into();
@@ -337,11 +383,12 @@ fn run_row(r: &rusqlite::Row) -> rusqlite::Result<RunRecord> {
         final_error: parse(r.get(10)?),
         iterations: r.get::<_, i64>(11)?.max(0) as u64,
         ms_per_iteration_median: r.get(12)?,
+        result: parse(r.get(13)?),
     })
 }
 
 const RUN_COLUMNS: &str = "id, created_at, ended_at, state, detail, method, params, desired_pose, initial_pose,
-    precision_bound, final_error, iterations, ms_per_iteration_median";
+    precision_bound, final_error, iterations, ms_per_iteration_median, result";
 
 /// Runs newest first, `limit` of them with id below `before` (if given).
 pub fn list_runs(c: &Connection, limit: u32, before: Option<i64>) -> Result<Vec<RunRecord>, StoreError> {

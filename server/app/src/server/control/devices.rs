@@ -132,11 +132,39 @@ impl Thread {
             mode: lab.believed.eye.pivot_mode,
             thickness_m: lab.believed.plate_from_specimen.translation.vector.z,
         };
+        crate::server::store::check_free_space(&self.p.data_dir, self.p.min_free_bytes)
+            .map_err(CommandError::Storage)?;
+        let start = self.p.stage.pose().map_err(stage_error)?;
         let guard = self.p.halt.clone();
         let result =
             crate::calibrate::calibrate(self.p.stage.as_mut(), self.p.camera.as_mut(), &nominal, &plan, &mut || {
                 guard.halted()
             });
+        // Kept like a run, whatever the outcome.
+        let (state, detail, value, images) = match &result {
+            Ok(c) => {
+                let mut v = c.json();
+                v["applied"] = json!(apply);
+                let images = vec![
+                    ("initial", crate::server::images::encode_f32(&c.start_image)),
+                    ("final", crate::server::images::encode_f32(&c.end_image)),
+                ];
+                ("calibrated", format!("residual {:.4} px", c.residual_px), v, images)
+            }
+            Err(E::Halted) => ("halted", "halted by the operator".to_string(), Value::Null, Vec::new()),
+            Err(e) => ("failed", e.to_string(), Value::Null, Vec::new()),
+        };
+        let (tx, rx) = std::sync::mpsc::channel();
+        let msg = crate::server::store::StoreMsg::RecordCalibration {
+            params: serde_json::to_value(request).unwrap_or(Value::Null),
+            start_pose: serde_json::to_value(PoseUmDeg::from_array(start.to_um_deg())).unwrap_or(Value::Null),
+            state: state.into(),
+            detail,
+            result: value,
+            images,
+            reply: tx,
+        };
+        let record = self.p.store.send(msg).ok().and_then(|_| rx.recv().ok()).and_then(|r| r.ok());
         let c = match result {
             Ok(c) => c,
             Err(E::Halted) => return Err(CommandError::Halted("halted by the operator during the calibration".into())),
@@ -153,6 +181,7 @@ impl Thread {
         }
         let mut v = c.json();
         v["applied"] = json!(apply);
+        v["record"] = json!(record);
         v["toml"] = json!(c.toml("POST /api/calibrate"));
         self.p.state.send_modify(|s| s.calibration = Some(v.clone()));
         Ok(v)
