@@ -37,6 +37,8 @@ class Dashboard {
   private ws: WebSocket | null = null;
   private retryMs = 500;
   private liveRun: number | null = null;
+  /// The last run end said beside the Run form (the stop's own answer must not cover it).
+  private endSaid: { id: number; text: string; bad: boolean } | null = null;
   private dirty = false;
   private state: StateResponse | null = null;
   private urls: Record<string, string> = {};
@@ -202,7 +204,8 @@ class Dashboard {
         } else {
           // The run's messages stop being true: say how it ended instead.
           const bad = ["failed", "diverged", "interrupted"].includes(m.state);
-          this.forms.say("run", `Run ${m.run_id} ${m.state}: ${m.detail}`, bad);
+          this.endSaid = { id: m.run_id, text: `Run ${m.run_id} ${m.state}: ${m.detail}`, bad };
+          this.forms.say("run", this.endSaid.text, bad);
           this.moveForm.stale("the run moved the stage");
           // The record is complete when its end is announced (one ordered store): plot the run
           // from it, so that whatever the stream skipped on a slow link is filled in.
@@ -479,6 +482,8 @@ class Dashboard {
     const id = this.state?.run?.id ?? this.liveRun;
     if (id === null || id === undefined) return;
     await this.forms.act("run", () => this.api.post(`/api/runs/${id}/stop`), `Stopping run ${id} after this step…`);
+    const end = this.endSaid; // announced while the request was on its way: say that
+    if (end?.id === id) this.forms.say("run", end.text, end.bad);
   }
 
   /// Back to live: the active run's plots from its start (not an empty chart), live captions.
