@@ -7,7 +7,7 @@ import { type FieldError, type FieldSpec, medianRule, readFields } from "./numbe
 import type { StateResponse } from "./protocol.gen";
 import { POSE_FIELDS, boundArray } from "./units";
 
-export type Section = "capture" | "move" | "run" | "calibrate" | "halt";
+export type Section = "capture" | "move" | "run" | "calibrate" | "noise" | "halt";
 export const AXIS_LABELS = ["x (µm)", "y (µm)", "z (µm)", "θx (°)", "θy (°)", "θz (°)"];
 export const FORMS: Record<Exclude<Section, "halt">, FieldSpec[]> = {
   capture: [
@@ -16,6 +16,7 @@ export const FORMS: Record<Exclude<Section, "halt">, FieldSpec[]> = {
     { id: "cap-gauss", key: "gaussian_sigma", label: "Desired image: Gaussian σ", min: 0, max: 10 },
   ],
   move: POSE_FIELDS.map((f, i) => ({ id: `mv-${f}`, key: f, label: `Stage ${AXIS_LABELS[i]}` })),
+  noise: [{ id: "noise-frames", key: "frames", label: "Noise map: frames", integer: true, min: 2, max: 1000 }],
   calibrate: [
     { id: "cal-box-um", key: "box_um", label: "Calibration: box (µm)", min: Number.MIN_VALUE, max: 1000 },
     { id: "cal-box-deg", key: "box_deg", label: "Calibration: box (°)", min: Number.MIN_VALUE, max: 5 },
@@ -56,6 +57,12 @@ export function humanize(e: ApiError, label?: string): string {
   if (e.status === 507) return `No room for the run's records: ${m}.`;
   if (e.status >= 500) return `The lab could not do it: ${m}.`;
   return m;
+}
+
+/// The live pose line: six axes and the motion.
+export function showPose(p: number[], motion: string): void {
+  const axes = p.map((v, i) => `${AXIS_LABELS[i]!.split(" ")[0]} ${v.toFixed(i < 3 ? 3 : 5)}${i < 3 ? " µm" : "°"}`);
+  el("pose").textContent = `${axes.join(", ")} — ${motion}`;
 }
 
 /// Six axes on one line, one number format for all (never `4.01e-4` beside `0.00149`).

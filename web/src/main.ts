@@ -12,7 +12,8 @@ import { Alarm, type RunView, pageTitle, runAlarm } from "./attention";
 import { colorizeError } from "./colormap";
 import { decodeBinary, decodeText, type ImageFrame } from "./decode";
 import { el } from "./dom";
-import { AXIS_LABELS, Forms, boundLine, poseLine } from "./forms";
+import { AXIS_LABELS, Forms, boundLine, poseLine, showPose } from "./forms";
+import { NoiseMap } from "./noisemap";
 import { History } from "./history";
 import { MoveForm } from "./moveform";
 import { localeDecimal } from "./numbers";
@@ -23,6 +24,7 @@ import { boundArray, fmt, poseArray, velocityArray } from "./units";
 class Dashboard {
   readonly api = new Api();
   private readonly forms = new Forms(localeDecimal(typeof navigator !== "undefined" ? navigator.language : undefined), () => void this.refreshState());
+  private readonly noise = new NoiseMap(this.api, this.forms);
   private readonly moveForm = new MoveForm(this.api, this.forms);
   private readonly history = new History(this.api, {
     activeRun: () => this.state?.run?.id,
@@ -215,7 +217,7 @@ class Dashboard {
         }
         break;
       case "stage":
-        if (m.pose) this.showPose(poseArray(m.pose), m.motion ?? "");
+        if (m.pose) showPose(poseArray(m.pose), m.motion ?? "");
         this.moveForm.onStage(m.motion, m.moves, m.pose);
         break;
       case "lagged":
@@ -355,13 +357,14 @@ class Dashboard {
       // to switch tokens stays until a token is used.
       if (!this.switchingToken) el("token-bar").hidden = true;
       el("btn-change-token").hidden = !this.api.token;
-      this.showPose(poseArray(s.pose), s.motion ?? "");
+      showPose(poseArray(s.pose), s.motion ?? "");
       this.moveForm.showLimits(s);
       this.moveForm.onStage(s.motion, s.moves, s.pose);
       showAccess(s.access ?? "open", !!s.run);
       this.showRunHeader(s);
       showController(s.controller);
       showCalibration(s.calibration);
+      this.noise.show(s.noise);
       const d = s.desired;
       if (this.history.viewing === null) {
         el("desired-info").textContent = d
@@ -434,11 +437,6 @@ class Dashboard {
     this.ws?.close();
     await this.refreshState();
     void this.history.load();
-  }
-
-  private showPose(p: number[], motion: string): void {
-    const axes = p.map((v, i) => `${AXIS_LABELS[i]!.split(" ")[0]} ${v.toFixed(i < 3 ? 3 : 5)}${i < 3 ? " µm" : "°"}`);
-    el("pose").textContent = `${axes.join(", ")} — ${motion}`;
   }
 
 

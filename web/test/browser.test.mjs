@@ -490,3 +490,31 @@ test("the calibration button fits the camera's geometry from the specimen and sh
     srv.stop();
   }
 });
+
+test("the noise map is measured from the page and shown with its summary; too few frames are refused before sending", { timeout: 90_000 }, async () => {
+  const srv = await startServer();
+  try {
+    const page = await (await browser.newContext({ viewport: { width: 1280, height: 900 } })).newPage();
+    const errors = [];
+    page.on("pageerror", (e) => errors.push(String(e)));
+    await page.goto(srv.url);
+    await page.waitForFunction(() => document.getElementById("conn")?.textContent === "connected");
+    assert.equal(await page.textContent("#noise-summary"), "no noise map yet");
+    await page.fill("#noise-frames", "1");
+    await page.click("#btn-noise");
+    await page.waitForFunction(() => document.getElementById("msg-noise")?.textContent?.startsWith("Nothing sent."));
+    await page.fill("#noise-frames", "6");
+    await page.click("#btn-noise");
+    await page.waitForFunction(() => document.getElementById("msg-noise")?.textContent === "Noise map measured.", null, { timeout: 60_000 });
+    // The simulated camera's σ is 1 grey level (configs/sim.toml).
+    const line = await page.textContent("#noise-summary");
+    const mean = Number(/mean ([\d.]+)/.exec(line)?.[1]);
+    assert.ok(Math.abs(mean - 1.0) < 0.3, line);
+    await page.waitForFunction(() => !document.getElementById("fig-noise")?.hidden && (document.getElementById("img-noise")?.naturalWidth ?? 0) > 0);
+    await page.reload();
+    await page.waitForFunction(() => document.getElementById("noise-summary")?.textContent?.startsWith("σ per pixel over 6 frames"));
+    assert.deepEqual(errors, []);
+  } finally {
+    srv.stop();
+  }
+});

@@ -1,0 +1,50 @@
+// The noise map panel (the seed's Fig. 6 on the page): `POST /api/noise-map` over n frames at
+// rest, its summary and the map (darker = noisier) shown; the state's last map on every load.
+// `noiseLine` is pure (unit-tested).
+import type { Api } from "./api";
+import { el } from "./dom";
+import type { Forms } from "./forms";
+
+/// The summary in an operator's words, or "" when there is none.
+export function noiseLine(v: unknown): string {
+  const s = (v ?? {}) as { frames?: number; mean_sigma?: number; median_sigma?: number; max_sigma?: number; sigma_for_bound?: number };
+  if (typeof s.mean_sigma !== "number") return "";
+  const f = (x: number | undefined): string => (typeof x === "number" ? x.toFixed(2) : "—");
+  return `σ per pixel over ${s.frames ?? "?"} frames: mean ${f(s.mean_sigma)}, median ${f(s.median_sigma)}, max ${f(s.max_sigma)} grey levels; the precision bound assumes ${f(s.sigma_for_bound)}`;
+}
+
+export class NoiseMap {
+  private shown = "";
+
+  constructor(private readonly api: Api, private readonly forms: Forms) {
+    el("form-noise").addEventListener("submit", (e) => {
+      e.preventDefault();
+      void this.measure();
+    });
+  }
+
+  /// The state's last map: its line, and the image when it changed.
+  show(v: unknown): void {
+    const line = noiseLine(v);
+    el("noise-summary").textContent = line || "no noise map yet";
+    if (line && line !== this.shown) {
+      this.shown = line;
+      void this.api.blobUrl("/api/images/noise.png").then((u) => {
+        const img = el<HTMLImageElement>("img-noise");
+        img.src = u;
+        el("fig-noise").hidden = false;
+      }, () => undefined);
+    }
+  }
+
+  private async measure(): Promise<void> {
+    const body = this.forms.read("noise");
+    if (!body) return;
+    const button = el<HTMLButtonElement>("btn-noise");
+    button.disabled = true;
+    this.forms.say("noise", "Measuring: the stage stays at rest…");
+    const r = await this.forms.act("noise", () => this.api.post<unknown>("/api/noise-map", body), "Noise map measured.");
+    button.disabled = document.body.classList.contains("read-only");
+    if (r) this.show(r);
+  }
+}
