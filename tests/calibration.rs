@@ -17,12 +17,7 @@ fn lab(toml_text: &str) -> Lab {
 }
 
 fn nominal(lab: &Lab) -> Nominal {
-    Nominal {
-        camera: lab.believed_camera.clone(),
-        pivot: lab.believed.eye.pivot,
-        mode: lab.believed.eye.pivot_mode,
-        thickness_m: lab.believed.plate_from_specimen.translation.vector.z,
-    }
+    Nominal::believed(lab)
 }
 
 /// The believed camera is the default bench's whatever the truth.

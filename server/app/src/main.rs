@@ -403,13 +403,7 @@ fn calibrate(
         _ => None,
     };
     let (mut stage, mut camera) = photoservo::devices::build(&cfg, texture)?;
-    let lab = &cfg.lab;
-    let nominal = photoservo::calibrate::Nominal {
-        camera: lab.believed_camera.clone(),
-        pivot: lab.believed.eye.pivot,
-        mode: lab.believed.eye.pivot_mode,
-        thickness_m: lab.believed.plate_from_specimen.translation.vector.z,
-    };
+    let nominal = photoservo::calibrate::Nominal::believed(&cfg.lab);
     let c = photoservo::calibrate::calibrate(stage.as_mut(), camera.as_mut(), &nominal, &plan, &mut || false)
         .map_err(|e| anyhow::anyhow!("calibration: {e}"))?;
     if let Some(out) = &write {

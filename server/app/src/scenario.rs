@@ -9,7 +9,7 @@ use crate::config::{Method, PoseUmDeg, Scenario};
 use crate::servo_loop::{self, Control, Iteration, LoopConfig, Outcome, Processing, Processor};
 use crate::sim;
 use photoservo_core::criteria::Monitor;
-use photoservo_core::servo::{Geometry, Servo};
+use photoservo_core::servo::Servo;
 use photoservo_core::{ImageF32, Pose};
 use photoservo_hw::rng::Rng;
 use photoservo_hw::{Camera, Stage};
@@ -73,15 +73,10 @@ pub fn run_trial(
     let mut believed = lab.believed;
     let mut calibration = None;
     if let Some(plan) = &sc.calibrate {
-        let nominal = crate::calibrate::Nominal {
-            camera: lab.believed_camera.clone(),
-            pivot: lab.believed.eye.pivot,
-            mode: lab.believed.eye.pivot_mode,
-            thickness_m: lab.believed.plate_from_specimen.translation.vector.z,
-        };
+        let nominal = crate::calibrate::Nominal::believed(lab);
         let c = crate::calibrate::calibrate(&mut stage, &mut cam, &nominal, plan, &mut || false)
             .map_err(|e| anyhow::anyhow!("calibration: {e}"))?;
-        believed = Geometry { optics: lab.believed.optics, ..c.geometry };
+        believed = c.geometry;
         calibration = Some(c.json());
     }
     let desired_img: ImageF32 = proc.acquire(&mut cam, sc.servo.desired_frames)?.clone();

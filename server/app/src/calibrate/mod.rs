@@ -47,6 +47,23 @@ pub struct Nominal {
     pub pivot: Vector3<f64>,
     pub mode: PivotMode,
     pub thickness_m: f64,
+    /// Kept as they are in the calibrated geometry (calibration does not see them).
+    pub optics: photoservo_core::defocus::BelievedOptics,
+}
+
+impl Nominal {
+    /// What a lab believes before calibrating: its believed camera as written, pivot and
+    /// thickness.
+    pub fn believed(lab: &crate::config::Lab) -> Self {
+        let b = &lab.believed;
+        Nominal {
+            camera: lab.believed_camera.clone(),
+            pivot: b.eye.pivot,
+            mode: b.eye.pivot_mode,
+            thickness_m: b.plate_from_specimen.translation.vector.z,
+            optics: b.optics,
+        }
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -296,7 +313,7 @@ pub fn calibrate(
         residual_px,
         moves,
         warnings,
-        geometry,
+        geometry: Geometry { optics: nominal.optics, ..geometry },
         start_image: first,
         end_image: last,
     })

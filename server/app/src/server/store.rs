@@ -232,6 +232,14 @@ pub fn open_reader(data_dir: &Path) -> Result<Connection, StoreError> {
 
 pub use super::telemetry::unix_now as now;
 
+/// A run's images (desired, initial, final), in the caller's transaction.
+fn insert_images(tx: &rusqlite::Transaction, id: i64, images: &[(&str, &Vec<u8>)]) -> Result<(), rusqlite::Error> {
+    for (kind, png) in images {
+        tx.execute("INSERT INTO run_images (run_id, kind, png) VALUES (?1, ?2, ?3)", params![id, kind, png])?;
+    }
+    Ok(())
+}
+
 fn event_run(id: i64, state: &str, detail: &str) -> Arc<str> {
     ServerMessage::Run { run_id: id, state: state.into(), detail: detail.into() }.to_json().into()
 }
@@ -280,12 +288,7 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                         params![now(), method, params.to_string(), desired_pose.to_string(), initial_pose.to_string(), precision_bound.to_string()],
                     )?;
                     let id = tx.last_insert_rowid();
-                    for (kind, png) in [("desired", &desired_png), ("initial", &initial_png)] {
-                        tx.execute(
-                            "INSERT INTO run_images (run_id, kind, png) VALUES (?1, ?2, ?3)",
-                            params![id, kind, png],
-                        )?;
-                    }
+                    insert_images(&tx, id, &[("desired", &desired_png), ("initial", &initial_png)])?;
                     tx.commit()?;
                     Ok(id)
                 })();
@@ -309,12 +312,8 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                         params![t, state, detail, params.to_string(), start_pose.to_string(), result.to_string()],
                     )?;
                     let id = tx.last_insert_rowid();
-                    for (kind, png) in &images {
-                        tx.execute(
-                            "INSERT INTO run_images (run_id, kind, png) VALUES (?1, ?2, ?3)",
-                            params![id, kind, png],
-                        )?;
-                    }
+                    let images: Vec<(&str, &Vec<u8>)> = images.iter().map(|(k, p)| (*k, p)).collect();
+                    insert_images(&tx, id, &images)?;
                     tx.commit()?;
                     Ok(id)
                 })();

@@ -125,13 +125,7 @@ impl Thread {
         let plan =
             request.resolve("", settle).map_err(|e| CommandError::Invalid { field: e.field, message: e.message })?;
         self.p.stage.wait_settled(settle).map_err(stage_error)?;
-        let lab = &self.p.lab;
-        let nominal = Nominal {
-            camera: lab.believed_camera.clone(),
-            pivot: lab.believed.eye.pivot,
-            mode: lab.believed.eye.pivot_mode,
-            thickness_m: lab.believed.plate_from_specimen.translation.vector.z,
-        };
+        let nominal = Nominal::believed(&self.p.lab);
         crate::server::store::check_free_space(&self.p.data_dir, self.p.min_free_bytes)
             .map_err(CommandError::Storage)?;
         let start = self.p.stage.pose().map_err(stage_error)?;
@@ -145,6 +139,7 @@ impl Thread {
             Ok(c) => {
                 let mut v = c.json();
                 v["applied"] = json!(apply);
+                v["toml"] = json!(c.toml("POST /api/calibrate"));
                 let images = vec![
                     ("initial", crate::server::images::encode_f32(&c.start_image)),
                     ("final", crate::server::images::encode_f32(&c.end_image)),
@@ -160,7 +155,7 @@ impl Thread {
             start_pose: serde_json::to_value(PoseUmDeg::from_array(start.to_um_deg())).unwrap_or(Value::Null),
             state: state.into(),
             detail,
-            result: value,
+            result: value.clone(),
             images,
             reply: tx,
         };
@@ -176,13 +171,11 @@ impl Thread {
             Err(e) => return Err(CommandError::Precondition(e.to_string())),
         };
         if apply {
-            self.p.lab.believed = photoservo_core::servo::Geometry { optics: self.p.lab.believed.optics, ..c.geometry };
-            self.p.lab.believed_camera = c.camera.clone();
+            self.p.lab.believed = c.geometry;
+            self.p.lab.believed_camera = c.camera;
         }
-        let mut v = c.json();
-        v["applied"] = json!(apply);
+        let mut v = value;
         v["record"] = json!(record);
-        v["toml"] = json!(c.toml("POST /api/calibrate"));
         self.p.state.send_modify(|s| s.calibration = Some(v.clone()));
         Ok(v)
     }
