@@ -171,6 +171,9 @@ fn the_readme_states_every_range() {
         r::CAL_BOX_UM,
         r::CAL_BOX_DEG,
         r::CAL_FRAMES,
+        r::PLAN_REPEAT,
+        r::PLAN_STEPS,
+        r::DWELL_S,
     ]);
     for range in named {
         let row = format!("{}` | {} |", range.name, range.describe());

@@ -325,7 +325,9 @@ pub type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStre
 pub fn numeric_properties(doc: &Value) -> Vec<(&'static str, &'static str, String, Value)> {
     let mut out = Vec::new();
     for (route, name) in [
-        ("/api/runs", "ServoConfig"),
+        ("/api/runs", "RunRequest"),
+        ("/api/targets", "TargetRequest"),
+        ("/api/plans", "PlanRequest"),
         ("/api/desired", "DesiredRequest"),
         ("/api/noise-map", "NoiseRequest"),
         ("/api/calibrate", "CalibrateRequest"),

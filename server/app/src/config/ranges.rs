@@ -177,6 +177,15 @@ pub const NOISE: &[Range] = &[NOISE_FRAMES];
 /// The calibration request's ranges.
 pub const CALIBRATE: &[Range] = &[CAL_BOX_UM, CAL_BOX_DEG, CAL_FRAMES];
 
+/// Plans (`POST /api/plans`): passes, steps per pass, the visits in all (a night of one-second
+/// runs), and a step's dwell.
+pub const PLAN_REPEAT: Range = Range::int("repeat", 1, 1000);
+pub const PLAN_STEPS: Range = Range::int("steps", 1, 100);
+pub const PLAN_TOTAL_STEPS: u32 = 10_000;
+pub const DWELL_S: Range = Range::real("dwell_s", 0.0, 3600.0);
+/// The plan request's top-level ranges.
+pub const PLAN: &[Range] = &[PLAN_REPEAT];
+
 /// Server and lab config (files the operator writes; ranges bound waits and sizes).
 pub const SETTLE_TIMEOUT_S: Range = Range::above("settle_timeout_s", 0.0, 600.0);
 pub const DEVICE_TIMEOUT_MS: Range = Range::int("timeout_ms", 1, 60_000);

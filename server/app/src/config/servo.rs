@@ -13,7 +13,7 @@ use photoservo_core::servo::{DepthModel, MatrixAt, ServoParams};
 use serde::{Deserialize, Serialize};
 
 /// Servo settings; absent fields take the `method` preset's value.
-#[derive(Clone, Debug, Default, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ServoConfig {
     /// "default", "seed", "seed-literal" or "visp": the preset the other fields override (a

@@ -3,13 +3,16 @@
 //! `{error, field?}` ([`ApiError`]); the unit is in every field name.
 //!
 //! Status codes: 400 malformed JSON or path, 401 missing or wrong token, 404 unknown route or
-//! id, 409 a run is active (or not, for stop), 412 no desired image, 413 body too large,
+//! id or name, 409 a run or plan is active (or not, for stop; or a target's name is taken),
+//! 412 no desired image, 413 body too large,
 //! 422 a value out of range or of the wrong type (the body names the field), 503 a device or
 //! the record store failed.
 
+use super::control::targets::TargetCapture;
 use super::control::{Command, CommandError};
 use super::http::{ApiError, Body};
 use super::protocol::{CalibrateRequest, DesiredRequest, Limits, MoveRequest, NoiseRequest, RunList, TelemetryList};
+use super::protocol::{PlanList, PlanRequest, TargetList, TargetRequest};
 use super::state::AppState;
 use super::store;
 use crate::config::ranges;
@@ -118,15 +121,44 @@ pub async fn stage_halt(State(st): State<AppState>) -> Result<Response, ApiError
     }
 }
 
-pub async fn start_run(State(st): State<AppState>, Body(req): Body<ServoConfig>) -> Result<Response, ApiError> {
+/// `POST /api/runs`: the servo settings, and `target` (a stored target's name) beside them.
+pub async fn start_run(State(st): State<AppState>, Body(req): Body<serde_json::Value>) -> Result<Response, ApiError> {
+    let mut fields = match req {
+        serde_json::Value::Object(m) => m,
+        _ => return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "the body must be a JSON object")),
+    };
+    let target = match fields.remove("target") {
+        None | Some(serde_json::Value::Null) => None,
+        Some(serde_json::Value::String(t)) => Some(t),
+        Some(other) => {
+            return Err(ApiError::field(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "target",
+                format!("must be a target's name, a string (got {other})"),
+            ));
+        }
+    };
+    // The rest is the servo settings, read as strictly as every body (the JSON numbers
+    // serialise back exactly: shortest round-trip).
+    let rest = serde_json::to_vec(&fields).unwrap_or_default();
+    let servo: ServoConfig = super::http::parse_body(&rest)?;
+    if let Some(t) = &target {
+        if !store::targets::valid_name(t) {
+            return Err(ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, "target", format!("no target named {t:?}")));
+        }
+    }
     let epoch = st.halt.epoch();
-    let id = ask(&st, |reply| Command::StartRun { request: Box::new(req), epoch, reply }).await?;
+    let id = ask(&st, |reply| Command::StartRun { request: Box::new(servo), target, epoch, reply }).await?;
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/api/runs/{id}"))], axum::Json(json!({"id": id})))
         .into_response())
 }
 
 fn parse_id(s: &str) -> Result<i64, ApiError> {
-    s.parse::<i64>().ok().filter(|v| *v > 0).ok_or_else(|| ApiError::not_found(format!("no run {s:?}")))
+    parse_id_of(s, "run")
+}
+
+fn parse_id_of(s: &str, what: &str) -> Result<i64, ApiError> {
+    s.parse::<i64>().ok().filter(|v| *v > 0).ok_or_else(|| ApiError::not_found(format!("no {what} {s:?}")))
 }
 
 #[derive(Deserialize)]
@@ -136,10 +168,9 @@ pub struct ListQuery {
     pub before: Option<i64>,
 }
 
-pub async fn list_runs(
-    State(st): State<AppState>,
+fn list_query(
     q: Result<Query<ListQuery>, axum::extract::rejection::QueryRejection>,
-) -> Result<Response, ApiError> {
+) -> Result<(u32, Option<i64>), ApiError> {
     let Query(q) = q.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("bad query: {e}")))?;
     let limit = ranges::LIST_LIMIT
         .check_int(q.limit.unwrap_or(20), "limit")
@@ -149,11 +180,19 @@ pub async fn list_runs(
             return Err(ApiError::field(
                 StatusCode::UNPROCESSABLE_ENTITY,
                 "before",
-                format!("must be a run id, 1 or more (got {b})"),
+                format!("must be an id, 1 or more (got {b})"),
             ));
         }
     }
-    let runs = db(&st, move |c| Ok(store::list_runs(c, limit, q.before)?)).await?;
+    Ok((limit, q.before))
+}
+
+pub async fn list_runs(
+    State(st): State<AppState>,
+    q: Result<Query<ListQuery>, axum::extract::rejection::QueryRejection>,
+) -> Result<Response, ApiError> {
+    let (limit, before) = list_query(q)?;
+    let runs = db(&st, move |c| Ok(store::list_runs(c, limit, before)?)).await?;
     let next_before = if runs.len() == limit as usize { runs.last().map(|r| r.id) } else { None };
     Ok(axum::Json(RunList { runs, next_before }).into_response())
 }
@@ -255,6 +294,129 @@ pub async fn calibrate(State(st): State<AppState>, Body(req): Body<CalibrateRequ
     let apply = req.apply.unwrap_or(true);
     let v = ask(&st, |reply| Command::Calibrate { request, apply, epoch, reply }).await?;
     Ok(axum::Json(v).into_response())
+}
+
+/// `POST /api/targets`: a desired image captured at the current pose, kept under its name.
+pub async fn create_target(State(st): State<AppState>, Body(req): Body<TargetRequest>) -> Result<Response, ApiError> {
+    let invalid = |e: crate::config::ConfigError| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message);
+    let frames =
+        ranges::FRAMES.check_int(req.frames.unwrap_or(st.default_desired_frames), "frames").map_err(invalid)?;
+    let median_window =
+        crate::config::median_window(req.median_window.unwrap_or(0), "median_window").map_err(invalid)?;
+    let gaussian_sigma =
+        crate::config::gaussian_sigma(req.gaussian_sigma.unwrap_or(0.0), "gaussian_sigma").map_err(invalid)?;
+    let name = match req.name {
+        Some(n) if store::targets::valid_name(&n) => n,
+        Some(n) => {
+            return Err(ApiError::field(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "name",
+                format!(
+                    "{n:?} is not a target name: 1 to {} letters, digits, '.', '_' or '-', starting with a letter or digit",
+                    store::targets::NAME_MAX
+                ),
+            ));
+        }
+        None => return Err(ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, "name", "a target needs a name")),
+    };
+    let request = TargetCapture { name, frames, median_window, gaussian_sigma, replace: req.replace.unwrap_or(false) };
+    let epoch = st.halt.epoch();
+    let info = ask(&st, |reply| Command::CaptureTarget { request, epoch, reply }).await?;
+    Ok((StatusCode::CREATED, [(header::LOCATION, format!("/api/targets/{}", info.name))], axum::Json(info))
+        .into_response())
+}
+
+pub async fn list_targets(State(st): State<AppState>) -> Result<Response, ApiError> {
+    let targets = db(&st, |c| Ok(store::targets::list(c)?)).await?;
+    Ok(axum::Json(TargetList { targets }).into_response())
+}
+
+fn no_target(name: &str) -> ApiError {
+    ApiError::not_found(format!("no target {name:?} (GET /api/targets lists them)"))
+}
+
+pub async fn get_target(State(st): State<AppState>, Path(name): Path<String>) -> Result<Response, ApiError> {
+    let n = name.clone();
+    let t = db(&st, move |c| Ok(store::targets::get(c, &n)?)).await?;
+    t.map(|t| axum::Json(t).into_response()).ok_or_else(|| no_target(&name))
+}
+
+pub async fn target_image(State(st): State<AppState>, Path(name): Path<String>) -> Result<Response, ApiError> {
+    let n = name.clone();
+    let img = db(&st, move |c| Ok(store::targets::png(c, &n)?)).await?;
+    img.map(png).ok_or_else(|| no_target(&name))
+}
+
+pub async fn delete_target(State(st): State<AppState>, Path(name): Path<String>) -> Result<Response, ApiError> {
+    if !store::targets::valid_name(&name) {
+        return Err(no_target(&name));
+    }
+    let n = name.clone();
+    ask(&st, |reply| Command::DeleteTarget { name: n, reply }).await?;
+    Ok(axum::Json(json!({"deleted": name})).into_response())
+}
+
+/// `POST /api/plans`: judged here (the shape), then by the control thread (what needs the lab).
+pub async fn start_plan(State(st): State<AppState>, Body(req): Body<PlanRequest>) -> Result<Response, ApiError> {
+    let plan = super::control::plan::judge(&req)
+        .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))?;
+    let epoch = st.halt.epoch();
+    let id = ask(&st, |reply| Command::StartPlan { plan: Box::new(plan), epoch, reply }).await?;
+    Ok((StatusCode::CREATED, [(header::LOCATION, format!("/api/plans/{id}"))], axum::Json(json!({"id": id})))
+        .into_response())
+}
+
+pub async fn list_plans(
+    State(st): State<AppState>,
+    q: Result<Query<ListQuery>, axum::extract::rejection::QueryRejection>,
+) -> Result<Response, ApiError> {
+    let (limit, before) = list_query(q)?;
+    let plans = db(&st, move |c| Ok(store::plans::list(c, limit, before)?)).await?;
+    let next_before = if plans.len() == limit as usize { plans.last().map(|r| r.id) } else { None };
+    Ok(axum::Json(PlanList { plans, next_before }).into_response())
+}
+
+pub async fn get_plan(State(st): State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    let id = parse_id_of(&id, "plan")?;
+    let plan =
+        db(&st, move |c| store::plans::get(c, id)?.ok_or_else(|| ApiError::not_found(format!("no plan {id}")))).await?;
+    Ok(axum::Json(plan).into_response())
+}
+
+pub async fn stop_plan(State(st): State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    let id = parse_id_of(&id, "plan")?;
+    let exists = db(&st, move |c| Ok(store::plans::get(c, id)?.is_some())).await?;
+    if !exists {
+        return Err(ApiError::not_found(format!("no plan {id}")));
+    }
+    ask(&st, |reply| Command::StopPlan { id, reply }).await?;
+    Ok(axum::Json(json!({"id": id, "stopping": true})).into_response())
+}
+
+/// `GET /api/plans/{id}/summary` (JSON) and `.../summary.csv`.
+pub async fn plan_summary(State(st): State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    summary(st, id, false).await
+}
+
+pub async fn plan_summary_csv(State(st): State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    summary(st, id, true).await
+}
+
+async fn summary(st: AppState, id: String, csv: bool) -> Result<Response, ApiError> {
+    let id = parse_id_of(&id, "plan")?;
+    let s = db(&st, move |c| store::plans::summary(c, id)?.ok_or_else(|| ApiError::not_found(format!("no plan {id}"))))
+        .await?;
+    if !csv {
+        return Ok(axum::Json(s).into_response());
+    }
+    Ok((
+        [
+            (header::CONTENT_TYPE, "text/csv; charset=utf-8"),
+            (header::CONTENT_DISPOSITION, "attachment; filename=\"summary.csv\""),
+        ],
+        store::plans::summary_csv(&s),
+    )
+        .into_response())
 }
 
 pub async fn metrics(State(st): State<AppState>) -> Response {

@@ -99,6 +99,14 @@ pub fn router(st: AppState) -> Router {
         .route("/api/runs/{id}/images/{name}", get(api::run_image))
         .route("/api/noise-map", post(api::noise_map))
         .route("/api/calibrate", post(api::calibrate))
+        .route("/api/targets", post(api::create_target).get(api::list_targets))
+        .route("/api/targets/{name}", get(api::get_target).delete(api::delete_target))
+        .route("/api/targets/{name}/image.png", get(api::target_image))
+        .route("/api/plans", post(api::start_plan).get(api::list_plans))
+        .route("/api/plans/{id}", get(api::get_plan))
+        .route("/api/plans/{id}/stop", post(api::stop_plan))
+        .route("/api/plans/{id}/summary", get(api::plan_summary))
+        .route("/api/plans/{id}/summary.csv", get(api::plan_summary_csv))
         .route("/api/openapi.json", get(openapi_json))
         .route("/api/ws", get(ws::upgrade))
         .route("/api/{*rest}", axum::routing::any(api::api_not_found))
@@ -118,7 +126,7 @@ pub fn router(st: AppState) -> Router {
         app.layer(
             tower_http::cors::CorsLayer::new()
                 .allow_origin(tower_http::cors::AllowOrigin::list(origins))
-                .allow_methods([axum::http::Method::GET, axum::http::Method::POST])
+                .allow_methods([axum::http::Method::GET, axum::http::Method::POST, axum::http::Method::DELETE])
                 .allow_headers([header::AUTHORIZATION, header::CONTENT_TYPE]),
         )
     };

@@ -27,7 +27,13 @@ pub const ROUTES: &[Route] = &[
         None,
         200,
     ),
-    ("post", "/api/runs", "Start a servo run; fields override the server's defaults.", Some("ServoConfig"), 201),
+    (
+        "post",
+        "/api/runs",
+        "Start a servo run to the desired image in memory, or to a stored `target`; the other fields override the server's defaults.",
+        Some("RunRequest"),
+        201,
+    ),
     ("get", "/api/runs", "Runs, newest first; ?limit=&before= to page.", None, 200),
     ("get", "/api/runs/{id}", "One run: parameters, state, outcome, final error, timings.", None, 200),
     ("post", "/api/runs/{id}/stop", "End the run after the current step; the record is kept.", None, 200),
@@ -47,6 +53,35 @@ pub const ROUTES: &[Route] = &[
         Some("CalibrateRequest"),
         200,
     ),
+    (
+        "post",
+        "/api/targets",
+        "Capture a desired image at the current pose and keep it under a name (survives restarts); 409 if the name is taken.",
+        Some("TargetRequest"),
+        201,
+    ),
+    ("get", "/api/targets", "Stored targets by name: pose, acquisition, precision bound.", None, 200),
+    ("get", "/api/targets/{name}", "One stored target.", None, 200),
+    ("delete", "/api/targets/{name}", "Delete a stored target; 409 while the active plan visits it.", None, 200),
+    ("get", "/api/targets/{name}/image.png", "A stored target's image, filtered as captured.", None, 200),
+    (
+        "post",
+        "/api/plans",
+        "Run steps (target visits, moves, dwells) in order, `repeat` times; each visit a recorded run.",
+        Some("PlanRequest"),
+        201,
+    ),
+    ("get", "/api/plans", "Plans, newest first; ?limit=&before= to page.", None, 200),
+    ("get", "/api/plans/{id}", "One plan: the request, its progress, its runs.", None, 200),
+    ("post", "/api/plans/{id}/stop", "End the plan after the current run's step; the records are kept.", None, 200),
+    (
+        "get",
+        "/api/plans/{id}/summary",
+        "Per target: each visit's final error, iterations and time; the spread of the final poses.",
+        None,
+        200,
+    ),
+    ("get", "/api/plans/{id}/summary.csv", "The summary as CSV, one row per visit.", None, 200),
     ("get", "/api/openapi.json", "This document.", None, 200),
     ("get", "/api/ws", "WebSocket: telemetry, run and stage events as JSON text, images as binary.", None, 101),
     ("get", "/metrics", "Prometheus metrics.", None, 200),
@@ -107,10 +142,23 @@ fn state_ranges(schema: &mut Value, ranges: &[Range]) {
     }
 }
 
+/// `POST /api/runs`: the servo settings and the stored `target` beside them.
+fn run_request(servo: &Value) -> Value {
+    let mut v = servo.clone();
+    v["properties"]["target"] = json!({"type": ["string", "null"], "pattern": super::store::targets::NAME_PATTERN,
+        "minLength": 1, "maxLength": super::store::targets::NAME_MAX,
+        "description": "A stored target's name (GET /api/targets); absent: the desired image in memory."});
+    v
+}
+
 /// The values a path parameter takes.
 fn path_schema(path: &str, name: &str) -> Value {
     match (path, name) {
         (_, "id") => json!({"type": "integer", "minimum": 1, "maximum": i64::MAX}),
+        (p, "name") if p.starts_with("/api/targets/") => {
+            json!({"type": "string", "pattern": super::store::targets::NAME_PATTERN,
+            "minLength": 1, "maxLength": super::store::targets::NAME_MAX})
+        }
         ("/api/images/{name}", _) => json!({"enum": ["desired.png", "current.png", "error.png", "noise.png"]}),
         (_, "name") => json!({"enum": ["desired.png", "initial.png", "final.png"]}),
         (_, "file") => json!({"enum": ["telemetry.csv", "telemetry.json"]}),
@@ -141,7 +189,7 @@ pub fn document() -> Value {
         if !params.is_empty() {
             op["parameters"] = json!(params);
         }
-        if *path == "/api/runs" && *method == "get" {
+        if (*path == "/api/runs" || *path == "/api/plans") && *method == "get" {
             op["parameters"] = json!([
                 {"name": "limit", "in": "query", "schema": {"type": "integer", "minimum": ranges::LIST_LIMIT.min as u64, "maximum": ranges::LIST_LIMIT.max as u64}},
                 {"name": "before", "in": "query", "schema": {"type": "integer", "minimum": 1, "maximum": i64::MAX}},
@@ -150,7 +198,7 @@ pub fn document() -> Value {
         if let Some(b) = body {
             op["requestBody"] = json!({"required": false, "content": {"application/json": {"schema": {"$ref": format!("#/components/schemas/{b}")}}}});
         }
-        if *path == "/api/runs" && *method == "post" {
+        if (*path == "/api/runs" || *path == "/api/plans" || *path == "/api/targets") && *method == "post" {
             op["responses"]["507"] = error.clone();
         }
         if *path != "/api/health" {
@@ -171,6 +219,19 @@ pub fn document() -> Value {
     schemas
         .insert("CalibrateRequest".into(), schema::<super::protocol::CalibrateRequest>(ranges::CALIBRATE, &mut defs));
     schemas.insert("ServoConfig".into(), schema::<crate::config::ServoConfig>(ranges::SERVO, &mut defs));
+    schemas.insert("RunRequest".into(), run_request(&schemas["ServoConfig"]));
+    let mut target = schema::<super::protocol::TargetRequest>(ranges::DESIRED, &mut defs);
+    target["required"] = json!(["name"]);
+    target["properties"]["name"] = json!({"type": "string", "pattern": super::store::targets::NAME_PATTERN,
+        "minLength": 1, "maxLength": super::store::targets::NAME_MAX,
+        "description": "1 to 64 letters, digits, '.', '_' or '-', starting with a letter or digit"});
+    schemas.insert("TargetRequest".into(), target);
+    schemas.insert("PlanRequest".into(), schema::<super::protocol::PlanRequest>(ranges::PLAN, &mut defs));
+    if let Some(step) = defs.get_mut("PlanStep") {
+        state_ranges(step, &[ranges::DWELL_S]);
+        step["properties"]["target"] = json!({"type": ["string", "null"], "pattern": super::store::targets::NAME_PATTERN,
+            "minLength": 1, "maxLength": super::store::targets::NAME_MAX});
+    }
     if let Some(axes) = defs.get_mut(AXES_SCHEMA) {
         let per_axis: Vec<Range> = crate::config::PoseUmDeg::FIELDS
             .iter()

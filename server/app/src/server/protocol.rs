@@ -10,6 +10,9 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+mod plans;
+pub use plans::*;
+
 /// `POST /api/desired`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
@@ -144,6 +147,12 @@ pub struct RunInfo {
     pub state: String,
     pub iteration: u64,
     pub method: String,
+    /// The stored target it servos to (none: the desired image in memory).
+    #[serde(default)]
+    pub target: Option<String>,
+    /// The plan it belongs to.
+    #[serde(default)]
+    pub plan_id: Option<i64>,
 }
 
 /// Every text frame the server sends on `/api/ws`, tagged by `type`.
@@ -173,6 +182,13 @@ pub enum ServerMessage {
     /// This client fell behind; `skipped` messages were dropped for it.
     Lagged {
         skipped: u64,
+    },
+    /// A plan's progress: after each step, and its end.
+    Plan(PlanInfo),
+    /// A target stored (or replaced) or deleted.
+    Target {
+        name: String,
+        deleted: bool,
     },
     Error {
         error: String,
@@ -225,6 +241,19 @@ pub struct RunRecord {
     /// A calibration's result (method "calibration"; runs have none).
     #[serde(default)]
     pub result: Option<Value>,
+    /// The stage's pose at the end.
+    #[serde(default)]
+    pub final_pose: Option<PoseUmDeg>,
+    /// The stored target it servoed to.
+    #[serde(default)]
+    pub target: Option<String>,
+    /// The plan it belongs to, and its place there (1-based pass and step).
+    #[serde(default)]
+    pub plan_id: Option<i64>,
+    #[serde(default)]
+    pub plan_pass: Option<u32>,
+    #[serde(default)]
+    pub plan_step: Option<u32>,
 }
 
 /// `GET /api/runs`.
@@ -320,6 +349,11 @@ pub struct StateResponse {
     pub desired: Option<DesiredInfo>,
     pub run: Option<RunInfo>,
     pub last_run: Option<RunInfo>,
+    /// The active plan's progress, and the last plan's.
+    #[serde(default)]
+    pub plan: Option<PlanInfo>,
+    #[serde(default)]
+    pub last_plan: Option<PlanInfo>,
     /// The last noise map's summary.
     pub noise: Option<Value>,
     /// The last calibration's result (`POST /api/calibrate`), and whether runs use it.
@@ -345,7 +379,12 @@ fn roots() -> Vec<(&'static str, Value)> {
         ("MoveRequest", s::<MoveRequest>()),
         ("MoveResponse", s::<MoveResponse>()),
         ("DesiredRequest", s::<DesiredRequest>()),
-        ("RunRequest", s::<crate::config::ServoConfig>()),
+        ("RunRequest", s::<RunRequest>()),
+        ("TargetRequest", s::<TargetRequest>()),
+        ("TargetList", s::<TargetList>()),
+        ("PlanRequest", s::<PlanRequest>()),
+        ("PlanList", s::<PlanList>()),
+        ("PlanSummary", s::<PlanSummary>()),
     ]
 }
 

@@ -9,10 +9,15 @@
 //! control thread stops a run that can no longer be recorded, and [`check_free_space`] refuses
 //! to start one on a data directory with too little room.
 //!
-//! Schema: `runs` (one row per run: parameters, state, outcome, summary as JSON text),
-//! `iterations` (run_id, iteration, telemetry JSON), `run_images` (run_id, kind, PNG).
+//! Schema: `runs` (one row per run: parameters, state, outcome, summary as JSON text; the
+//! target and plan it belongs to), `iterations` (run_id, iteration, telemetry JSON),
+//! `run_images` (run_id, kind, PNG), [`targets`] (named desired images), [`plans`] (plans and
+//! their progress; their summary is read from their runs).
 
-use super::protocol::{RunRecord, ServerMessage};
+pub mod plans;
+pub mod targets;
+
+use super::protocol::{PlanInfo, RunRecord, ServerMessage, TargetInfo};
 use rusqlite::{Connection, OptionalExtension, params};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -46,8 +51,30 @@ pub enum StoreMsg {
         precision_bound: Value,
         desired_png: Vec<u8>,
         initial_png: Vec<u8>,
+        link: RunLink,
         reply: Sender<Result<i64, String>>,
     },
+    /// A target stored (replacing one of the same name); streamed as a `target` event.
+    SaveTarget {
+        info: TargetInfo,
+        /// The mean image ([`targets::mean_bytes`]).
+        mean: Vec<u8>,
+        png: Vec<u8>,
+        reply: Sender<Result<(), String>>,
+    },
+    /// Replies whether there was such a target.
+    DeleteTarget {
+        name: String,
+        reply: Sender<Result<bool, String>>,
+    },
+    /// A new plan: replies its id (also written into its progress).
+    CreatePlan {
+        request: Value,
+        info: PlanInfo,
+        reply: Sender<Result<i64, String>>,
+    },
+    /// A plan's progress or end; recorded, then streamed as a `plan` event.
+    PlanProgress(PlanInfo),
     /// A whole calibration (`POST /api/calibrate`), kept like a run: method "calibration", its
     /// request as the parameters, the start pose, its result (or why it failed), the images at
     /// the start pose before and after the moves.
@@ -101,6 +128,15 @@ fn free_bytes(_dir: &Path) -> Option<u64> {
     None
 }
 
+/// What a run belongs to: the target it servos to, the plan and its place there.
+#[derive(Clone, Debug, Default)]
+pub struct RunLink {
+    pub target: Option<String>,
+    pub plan_id: Option<i64>,
+    pub pass: Option<u32>,
+    pub step: Option<u32>,
+}
+
 /// How a run ended, as recorded.
 pub struct RunEnd {
     pub run_id: i64,
@@ -108,6 +144,7 @@ pub struct RunEnd {
     pub detail: String,
     pub iterations: usize,
     pub final_error: Value,
+    pub final_pose: Value,
     pub ms_per_iteration_median: f64,
     pub final_png: Vec<u8>,
 }
@@ -126,8 +163,17 @@ fn record_end(conn: &Connection, e: &RunEnd) -> Result<(), rusqlite::Error> {
     };
     tx.execute(
         "UPDATE runs SET state = ?2, detail = ?3, iterations = ?4, final_error = ?5,
-         ms_per_iteration_median = ?6, ended_at = ?7 WHERE id = ?1",
-        params![e.run_id, e.state, detail, recorded, e.final_error.to_string(), e.ms_per_iteration_median, now()],
+         ms_per_iteration_median = ?6, ended_at = ?7, final_pose = ?8 WHERE id = ?1",
+        params![
+            e.run_id,
+            e.state,
+            detail,
+            recorded,
+            e.final_error.to_string(),
+            e.ms_per_iteration_median,
+            now(),
+            e.final_pose.to_string()
+        ],
     )?;
     tx.execute(
         "INSERT OR REPLACE INTO run_images (run_id, kind, png) VALUES (?1, 'final', ?2)",
@@ -196,11 +242,25 @@ pub fn open_writer(data_dir: &Path) -> Result<Connection, StoreError> {
             PRIMARY KEY (run_id, kind)
          );",
     )?;
-    // Records written before calibrations were kept lack their `result` column.
-    let has_result: bool = c.prepare("SELECT 1 FROM pragma_table_info('runs') WHERE name = 'result'")?.exists([])?;
-    if !has_result {
-        c.execute_batch("ALTER TABLE runs ADD COLUMN result TEXT")?;
+    c.execute_batch(targets::SCHEMA)?;
+    c.execute_batch(plans::SCHEMA)?;
+    // Records written by earlier versions lack the later columns: calibrations' `result`, then
+    // the final pose and the target and plan a run belongs to.
+    for (column, kind) in [
+        ("result", "TEXT"),
+        ("final_pose", "TEXT"),
+        ("target", "TEXT"),
+        ("plan_id", "INTEGER"),
+        ("plan_pass", "INTEGER"),
+        ("plan_step", "INTEGER"),
+    ] {
+        let has: bool = c.prepare("SELECT 1 FROM pragma_table_info('runs') WHERE name = ?1")?.exists([column])?;
+        if !has {
+            c.execute_batch(&format!("ALTER TABLE runs ADD COLUMN {column} {kind}"))?;
+        }
     }
+    c.execute_batch("CREATE INDEX IF NOT EXISTS runs_by_plan ON runs (plan_id) WHERE plan_id IS NOT NULL")?;
+    plans::mark_interrupted(&c, now())?;
     c.execute(
         "UPDATE runs SET state = 'interrupted', detail = 'the server stopped during the run', ended_at = ?1,
          iterations = (SELECT COUNT(*) FROM iterations WHERE run_id = runs.id)
@@ -278,14 +338,17 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                 precision_bound,
                 desired_png,
                 initial_png,
+                link,
                 reply,
             } => {
                 let r = (|| -> Result<i64, rusqlite::Error> {
                     let tx = conn.unchecked_transaction()?;
                     tx.execute(
-                        "INSERT INTO runs (created_at, state, method, params, desired_pose, initial_pose, precision_bound)
-                         VALUES (?1, 'running', ?2, ?3, ?4, ?5, ?6)",
-                        params![now(), method, params.to_string(), desired_pose.to_string(), initial_pose.to_string(), precision_bound.to_string()],
+                        "INSERT INTO runs (created_at, state, method, params, desired_pose, initial_pose, precision_bound,
+                                           target, plan_id, plan_pass, plan_step)
+                         VALUES (?1, 'running', ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
+                        params![now(), method, params.to_string(), desired_pose.to_string(), initial_pose.to_string(),
+                                precision_bound.to_string(), link.target, link.plan_id, link.pass, link.step],
                     )?;
                     let id = tx.last_insert_rowid();
                     insert_images(&tx, id, &[("desired", &desired_png), ("initial", &initial_png)])?;
@@ -348,6 +411,45 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                     let _ = events.send(event_run(e.run_id, &e.state, &e.detail));
                 }
             }
+            StoreMsg::SaveTarget { info, mean, png, reply } => {
+                let r = targets::save(&conn, &info, &mean, &png)
+                    .map_err(|e| format!("the target {:?} cannot be written: {e}", info.name));
+                match &r {
+                    Ok(()) => {
+                        let ev = ServerMessage::Target { name: info.name.clone(), deleted: false };
+                        let _ = events.send(ev.to_json().into());
+                    }
+                    Err(e) => fail(e.clone()),
+                }
+                let _ = reply.send(r);
+            }
+            StoreMsg::DeleteTarget { name, reply } => {
+                let r =
+                    targets::delete(&conn, &name).map_err(|e| format!("the target {name:?} cannot be deleted: {e}"));
+                if let Ok(true) = r {
+                    let _ = events.send(ServerMessage::Target { name, deleted: true }.to_json().into());
+                }
+                let _ = reply.send(r);
+            }
+            StoreMsg::CreatePlan { request, mut info, reply } => {
+                let r = plans::create(&conn, &request, &mut info, now())
+                    .map_err(|e| format!("the plan's record cannot be written: {e}"));
+                match &r {
+                    Ok(_) => {
+                        let _ = events.send(ServerMessage::Plan(info).to_json().into());
+                    }
+                    Err(e) => fail(e.clone()),
+                }
+                let _ = reply.send(r);
+            }
+            StoreMsg::PlanProgress(info) => {
+                match plans::progress(&conn, &info, now()) {
+                    Ok(()) => {}
+                    Err(e) => fail(format!("cannot record the progress of plan {}: {e}", info.id)),
+                }
+                // Streamed even when the write failed: the plan is what it is.
+                let _ = events.send(ServerMessage::Plan(info).to_json().into());
+            }
             StoreMsg::Publish(ev) => {
                 let _ = events.send(ev);
             }
@@ -383,11 +485,17 @@ fn run_row(r: &rusqlite::Row) -> rusqlite::Result<RunRecord> {
         iterations: r.get::<_, i64>(11)?.max(0) as u64,
         ms_per_iteration_median: r.get(12)?,
         result: parse(r.get(13)?),
+        final_pose: parse(r.get(14)?),
+        target: r.get(15)?,
+        plan_id: r.get(16)?,
+        plan_pass: r.get(17)?,
+        plan_step: r.get(18)?,
     })
 }
 
 const RUN_COLUMNS: &str = "id, created_at, ended_at, state, detail, method, params, desired_pose, initial_pose,
-    precision_bound, final_error, iterations, ms_per_iteration_median, result";
+    precision_bound, final_error, iterations, ms_per_iteration_median, result, final_pose, target, plan_id,
+    plan_pass, plan_step";
 
 /// Runs newest first, `limit` of them with id below `before` (if given).
 pub fn list_runs(c: &Connection, limit: u32, before: Option<i64>) -> Result<Vec<RunRecord>, StoreError> {

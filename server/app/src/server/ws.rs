@@ -29,13 +29,17 @@ struct Subs {
     images: bool,
 }
 
+/// The records' lifecycle events (the `runs` topic): runs, plans, targets.
+const LIFECYCLE: [&str; 3] = ["{\"type\":\"run\"", "{\"type\":\"plan\"", "{\"type\":\"target\""];
+
 impl Subs {
     const ALL: Subs = Subs { telemetry: true, runs: true, stage: true, images: true };
     fn wants(&self, event: &str) -> bool {
         // Events are produced by this server: their type is the first field.
         if event.starts_with("{\"type\":\"telemetry\"") {
             self.telemetry
-        } else if event.starts_with("{\"type\":\"run\"") {
+        } else if LIFECYCLE.iter().any(|t| event.starts_with(t)) {
+            // Runs, plans and targets: the records' lifecycle.
             self.runs
         } else {
             self.stage

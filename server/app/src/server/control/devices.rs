@@ -49,12 +49,29 @@ impl Thread {
         Ok(mean)
     }
 
+    /// Captures the desired image and makes it the runs' default.
     pub(super) fn capture(
         &mut self,
         frames: u32,
         median_window: Option<usize>,
         gaussian_sigma: Option<f64>,
     ) -> Result<DesiredInfo, CommandError> {
+        let d = self.acquire_desired(frames, median_window, gaussian_sigma)?;
+        let info = d.info.clone();
+        self.p.images.set_desired(&d.shown);
+        self.desired = Some(d);
+        self.p.state.send_modify(|s| s.desired = Some(info.clone()));
+        Ok(info)
+    }
+
+    /// A desired image at the current pose, the stage at rest: the mean of n* frames (eq. 16),
+    /// filtered, with its precision bound for the server's default run settings.
+    pub(super) fn acquire_desired(
+        &mut self,
+        frames: u32,
+        median_window: Option<usize>,
+        gaussian_sigma: Option<f64>,
+    ) -> Result<Desired, CommandError> {
         self.p.stage.wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s)).map_err(stage_error)?;
         let pose = self.p.stage.pose().map_err(stage_error)?;
         let mean = self.grab_mean(frames)?;
@@ -78,12 +95,7 @@ impl Thread {
             gaussian_sigma,
             precision_bound: bound,
         };
-        self.desired = Some(Desired { mean, shown, info: info.clone() });
-        self.p.state.send_modify(|s| s.desired = Some(info.clone()));
-        if let Some(d) = &self.desired {
-            self.p.images.set_desired(&d.shown);
-        }
-        Ok(info)
+        Ok(Desired { mean, shown, info })
     }
 
     /// Per-frame noise σ for the precision bound: measured by a noise map, else the simulated

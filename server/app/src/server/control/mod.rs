@@ -18,14 +18,19 @@
 //! - [`devices`]: device operations on request (move, capture the desired image, noise map);
 //! - [`run`]: the run state machine, from the request to the recorded end;
 //! - [`publish`]: what the thread publishes while idle (the stage's pose and motion, the live
-//!   view).
+//!   view);
+//! - [`targets`]: stored targets (capture, delete, load for a run);
+//! - [`plan`]: plans, a series of target visits and moves run here step by step.
 //!
 //! Run states: idle → running → converged | max_iterations | stopped | failed | diverged
-//! (and `interrupted` for a run the process did not survive).
+//! (and `interrupted` for a run the process did not survive). Plan states: running →
+//! completed | stopped | failed (and `interrupted`).
 
 mod devices;
+pub mod plan;
 mod publish;
 mod run;
+pub mod targets;
 
 use super::images::ImageSlot;
 use super::metrics::Metrics;
@@ -37,6 +42,7 @@ use photoservo_core::{ImageF32, ImageU8, Pose};
 use photoservo_hw::halt::HaltGuard;
 use photoservo_hw::{Camera, CameraError, Stage, StageError};
 use serde_json::Value;
+use std::cell::Cell;
 use std::sync::Arc;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender};
 use std::time::{Duration, Instant};
@@ -82,8 +88,28 @@ pub enum Command {
     },
     StartRun {
         request: Box<ServoConfig>,
+        /// A stored target (none: the desired image in memory).
+        target: Option<String>,
         epoch: u64,
         reply: Reply<i64>,
+    },
+    CaptureTarget {
+        request: targets::TargetCapture,
+        epoch: u64,
+        reply: Reply<super::protocol::TargetInfo>,
+    },
+    DeleteTarget {
+        name: String,
+        reply: Reply<()>,
+    },
+    StartPlan {
+        plan: Box<plan::Plan>,
+        epoch: u64,
+        reply: Reply<i64>,
+    },
+    StopPlan {
+        id: i64,
+        reply: Reply<()>,
     },
     StopRun {
         id: i64,
@@ -122,6 +148,7 @@ pub struct ControlParts {
     pub record_health: super::store::RecordHealth,
 }
 
+#[derive(Clone)]
 struct Desired {
     /// The mean of n* frames, before filtering (each run applies its own filters).
     mean: ImageF32,
@@ -141,6 +168,78 @@ struct Thread {
     last_controller: Option<Instant>,
     measured_sigma: Option<f64>,
     shutting_down: bool,
+    /// The run store read from here (stored targets), opened on first use.
+    reader: Option<rusqlite::Connection>,
+    /// The plan being run.
+    plan: Option<ActivePlan>,
+}
+
+/// The plan being run, as commands arriving meanwhile see it.
+struct ActivePlan {
+    id: i64,
+    /// The targets it visits (not deleted while it runs).
+    targets: Vec<String>,
+    /// A stop was asked for: the plan ends after the current step's run stops.
+    stop: Cell<bool>,
+}
+
+/// What a command arriving while the thread is busy asked of it.
+enum Asked {
+    Nothing,
+    /// Stop the run in progress (and the plan).
+    Stop,
+    Shutdown,
+}
+
+/// Answers a command that arrives during a run (`run`) or a plan: a stop of either acts (a
+/// run's stop ends its plan too: the operator's stop is for the whole series), a target the
+/// plan does not visit may be deleted, anything else is busy.
+fn answer_busy(cmd: Command, run: Option<i64>, plan: Option<&ActivePlan>, store: &Sender<StoreMsg>) -> Asked {
+    let what = match (run, plan) {
+        (Some(r), Some(p)) => format!("plan {} is active (run {r})", p.id),
+        (Some(r), None) => format!("run {r} is active"),
+        (None, Some(p)) => format!("plan {} is active", p.id),
+        (None, None) => "the lab is busy".to_string(),
+    };
+    let busy = || CommandError::Busy(what.clone());
+    let stop_plan = || {
+        if let Some(p) = plan {
+            p.stop.set(true)
+        }
+    };
+    match cmd {
+        Command::StopRun { id, reply } => {
+            if Some(id) == run {
+                stop_plan();
+                let _ = reply.send(Ok(()));
+                return Asked::Stop;
+            }
+            let _ = reply.send(Err(CommandError::Busy(format!("run {id} is not active; {what}"))));
+        }
+        Command::StopPlan { id, reply } => {
+            if plan.is_some_and(|p| p.id == id) {
+                stop_plan();
+                let _ = reply.send(Ok(()));
+                return Asked::Stop;
+            }
+            let _ = reply.send(Err(CommandError::Busy(format!("plan {id} is not active; {what}"))));
+        }
+        Command::Shutdown => {
+            stop_plan();
+            return Asked::Shutdown;
+        }
+        Command::DeleteTarget { name, reply } => {
+            let _ = reply.send(targets::delete(store, &name, plan.map(|p| (p.id, &p.targets[..]))));
+        }
+        Command::Move { reply, .. } => drop(reply.send(Err(busy()))),
+        Command::CaptureDesired { reply, .. } => drop(reply.send(Err(busy()))),
+        Command::StartRun { reply, .. } => drop(reply.send(Err(busy()))),
+        Command::NoiseMap { reply, .. } => drop(reply.send(Err(busy()))),
+        Command::Calibrate { reply, .. } => drop(reply.send(Err(busy()))),
+        Command::CaptureTarget { reply, .. } => drop(reply.send(Err(busy()))),
+        Command::StartPlan { reply, .. } => drop(reply.send(Err(busy()))),
+    }
+    Asked::Nothing
 }
 
 /// Starts the control thread.
@@ -159,6 +258,8 @@ pub fn spawn(parts: ControlParts, rx: Receiver<Command>) -> std::thread::JoinHan
                 last_controller: None,
                 measured_sigma: None,
                 shutting_down: false,
+                reader: None,
+                plan: None,
             };
             t.publish_stage();
             t.main_loop();
@@ -233,15 +334,33 @@ impl Thread {
                 let r = armed(&self.p.halt, epoch).and_then(|_| self.capture(frames, median_window, gaussian_sigma));
                 let _ = reply.send(r);
             }
-            Command::StartRun { request, epoch, reply } => {
+            Command::StartRun { request, target, epoch, reply } => {
                 if let Err(e) = armed(&self.p.halt, epoch) {
                     let _ = reply.send(Err(e));
                 } else {
-                    self.start_run(request, reply);
+                    let link = super::store::RunLink { target, ..Default::default() };
+                    self.start_run(run::RunOrder { request: *request, link, target_field: "target".into() }, reply);
                 }
             }
             Command::StopRun { id, reply } => {
                 let _ = reply.send(Err(CommandError::Busy(format!("run {id} is not active"))));
+            }
+            Command::CaptureTarget { request, epoch, reply } => {
+                let r = armed(&self.p.halt, epoch).and_then(|_| self.capture_target(&request));
+                let _ = reply.send(r);
+            }
+            Command::DeleteTarget { name, reply } => {
+                let _ = reply.send(targets::delete(&self.p.store, &name, None));
+            }
+            Command::StartPlan { plan, epoch, reply } => {
+                if let Err(e) = armed(&self.p.halt, epoch) {
+                    let _ = reply.send(Err(e));
+                } else {
+                    self.run_plan(*plan, epoch, reply);
+                }
+            }
+            Command::StopPlan { id, reply } => {
+                let _ = reply.send(Err(CommandError::Busy(format!("plan {id} is not active"))));
             }
             Command::NoiseMap { frames, epoch, reply } => {
                 let r = armed(&self.p.halt, epoch).and_then(|_| self.noise_map(frames));

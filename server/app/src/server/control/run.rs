@@ -5,11 +5,12 @@
 //! commands: `stop` ends the run after the current step, a halt (through the guard) at once,
 //! anything else is refused as busy; a run that can no longer be recorded stops.
 
-use super::{Command, CommandError, Reply, Thread, camera_error, panic_text, pose_edge, stage_error};
+use super::{ActivePlan, Asked, Command, CommandError, Desired, Reply, Thread, answer_busy, camera_error, panic_text};
+use super::{pose_edge, stage_error};
 use crate::config::{Method, ServoConfig, ServoSettings};
 use crate::scenario::median;
 use crate::server::protocol::{BoundUmDeg, RunInfo};
-use crate::server::store::{RunEnd, StoreMsg};
+use crate::server::store::{RunEnd, RunLink, StoreMsg};
 use crate::server::telemetry::Telemetry;
 use crate::servo_loop::{self, Control, LoopConfig, Outcome, Processing, Processor};
 use photoservo_core::criteria::Monitor;
@@ -17,12 +18,29 @@ use photoservo_core::servo::Servo;
 use photoservo_core::{ImageF32, Pose};
 use serde_json::Value;
 use std::cell::{Cell, RefCell};
-use std::sync::mpsc::Receiver;
+use std::sync::mpsc::{Receiver, Sender};
 use std::time::{Duration, Instant};
 
+/// What to run: the settings over the server's defaults, and what the run belongs to (its
+/// target: none for the desired image in memory; its plan). `target_field` is named when the
+/// target cannot be used.
+pub(super) struct RunOrder {
+    pub request: ServoConfig,
+    pub link: RunLink,
+    pub target_field: String,
+}
+
+/// How a run ended, for the plan that ran it.
+pub(super) struct RunEnded {
+    pub id: i64,
+    pub state: String,
+    pub detail: String,
+}
+
 /// A run ready to go: recorded, with everything the loop needs.
-struct Prepared {
+pub(super) struct Prepared {
     id: i64,
+    link: RunLink,
     settings: ServoSettings,
     proc: Processor,
     servo: Servo,
@@ -44,37 +62,67 @@ struct Driven {
     shutdown: bool,
 }
 
+impl Prepared {
+    pub(super) fn id(&self) -> i64 {
+        self.id
+    }
+}
+
 impl Thread {
-    pub(super) fn start_run(&mut self, request: Box<ServoConfig>, reply: Reply<i64>) {
-        let mut prepared = match self.prepare_run(&request) {
-            Ok(p) => p,
+    pub(super) fn start_run(&mut self, order: RunOrder, reply: Reply<i64>) {
+        match self.prepare_run(&order) {
+            Ok(prepared) => {
+                let _ = reply.send(Ok(prepared.id));
+                self.go(prepared);
+            }
             Err(e) => {
                 let _ = reply.send(Err(e));
-                return;
             }
-        };
-        let _ = reply.send(Ok(prepared.id));
+        }
+    }
+
+    /// Drives a prepared run to its recorded end.
+    pub(super) fn go(&mut self, mut prepared: Prepared) -> RunEnded {
         let method = prepared.settings.method.name();
-        self.p.state.send_modify(|s| {
-            s.run = Some(RunInfo { id: prepared.id, state: "running".into(), iteration: 0, method: method.into() })
-        });
+        let info = RunInfo {
+            id: prepared.id,
+            state: "running".into(),
+            iteration: 0,
+            method: method.into(),
+            target: prepared.link.target.clone(),
+            plan_id: prepared.link.plan_id,
+        };
+        self.p.state.send_modify(|s| s.run = Some(info));
+        if prepared.link.target.is_some() {
+            // The desired image shown is the one this run servos to.
+            self.p.images.set_desired(&prepared.desired);
+        }
         self.p.metrics.runs_started.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let driven = self.drive(&mut prepared);
-        self.finish(prepared, driven);
+        self.finish(prepared, driven)
     }
 
     /// The request judged first (a bad field is named whatever the lab's state), then the
     /// preconditions, the run's images and bounds, and its record.
-    fn prepare_run(&mut self, request: &ServoConfig) -> Result<Prepared, CommandError> {
-        let merged = self.p.servo_defaults.overlay(request);
+    pub(super) fn prepare_run(&mut self, order: &RunOrder) -> Result<Prepared, CommandError> {
+        let merged = self.p.servo_defaults.overlay(&order.request);
         let settings = merged
             .method(Method::Default, "")
             .and_then(|m| merged.resolve(m, ""))
             .and_then(|s| s.check_bench(&self.p.lab.believed, "").map(|()| s))
             .map_err(|e| CommandError::Invalid { field: e.field, message: e.message })?;
-        let Some(desired) = self.desired.as_ref() else {
-            return Err(CommandError::Precondition("capture a desired image first (POST /api/desired)".into()));
+        let desired: Desired = match &order.link.target {
+            Some(name) => self.load_target(name, &order.target_field)?,
+            None => match self.desired.as_ref() {
+                Some(d) => d.clone(),
+                None => {
+                    return Err(CommandError::Precondition(
+                        "capture a desired image first (POST /api/desired), or name a stored target".into(),
+                    ));
+                }
+            },
         };
+        let desired = &desired;
         crate::server::store::check_free_space(&self.p.data_dir, self.p.min_free_bytes)
             .map_err(CommandError::Storage)?;
         // The desired image through this run's filters.
@@ -102,6 +150,7 @@ impl Thread {
             precision_bound: json(serde_json::to_value(BoundUmDeg::from_si(&bound_fine))),
             desired_png: crate::server::images::encode_f32(&des),
             initial_png: crate::server::images::encode_f32(&initial_img),
+            link: order.link.clone(),
             reply: tx,
         };
         let id = match self.p.store.send(msg).ok().and_then(|_| rx.recv().ok()) {
@@ -109,7 +158,8 @@ impl Thread {
             Some(Err(e)) => return Err(CommandError::Unavailable(e)),
             None => return Err(CommandError::Unavailable("the run store is gone".into())),
         };
-        Ok(Prepared { id, settings, proc, servo, desired: des, q_star, initial_pose, bound_far, bound_fine })
+        let link = order.link.clone();
+        Ok(Prepared { id, link, settings, proc, servo, desired: des, q_star, initial_pose, bound_far, bound_fine })
     }
 
     /// The servo loop, with every iteration recorded, published and offered to the encoder.
@@ -129,7 +179,7 @@ impl Thread {
         let mut last_image = Instant::now() - frame_period;
         let flags = RunFlags::default();
         let believed = self.p.lab.believed;
-        let (rx, store, images, state, metrics, health, guard) = (
+        let (rx, store, images, state, metrics, health, guard, plan) = (
             &self.rx,
             &self.p.store,
             &self.p.images,
@@ -137,6 +187,7 @@ impl Thread {
             &self.p.metrics,
             &self.p.record_health,
             &self.p.halt,
+            self.plan.as_ref(),
         );
         let desired = &r.desired;
         let mut hook = |it: &servo_loop::Iteration, img: &ImageF32| {
@@ -155,7 +206,7 @@ impl Thread {
                 last_image = Instant::now();
                 images.offer(img, Some(desired), id, it.iteration);
             }
-            flags.check(rx, id);
+            flags.check(rx, id, plan, store);
             if guard.halted() {
                 flags.stop.set(true);
             }
@@ -168,7 +219,7 @@ impl Thread {
         };
         // While the stage settles only a halt interrupts; stop finishes the step.
         let mut poll = || {
-            flags.check(rx, id);
+            flags.check(rx, id, plan, store);
             if guard.halted() { Control::Stop } else { Control::Continue }
         };
         let (stage, camera) = (&mut self.p.stage, &mut self.p.camera);
@@ -192,7 +243,7 @@ impl Thread {
     }
 
     /// The stage left stopped, the final image, the record's end, the published last run.
-    fn finish(&mut self, mut r: Prepared, d: Driven) {
+    fn finish(&mut self, mut r: Prepared, d: Driven) -> RunEnded {
         let halted = self.p.halt.halted();
         if halted {
             let _ = self.p.stage.stop();
@@ -202,6 +253,7 @@ impl Thread {
         }
         let final_pose = self.p.stage.pose().unwrap_or(r.initial_pose);
         let final_error = pose_edge(&final_pose.minus(&r.q_star));
+        let final_pose = pose_edge(&final_pose);
         // The final image is taken even after a halt: the guard is re-armed for it (no motion).
         self.p.halt.arm();
         let final_png = match r.proc.acquire(self.p.camera.as_mut(), 1) {
@@ -230,19 +282,32 @@ impl Thread {
         let _ = self.p.store.send(StoreMsg::EndRun(RunEnd {
             run_id: r.id,
             state: state_name.clone(),
-            detail,
+            detail: detail.clone(),
             iterations,
             final_error: serde_json::to_value(final_error).unwrap_or(Value::Null),
+            final_pose: serde_json::to_value(final_pose).unwrap_or(Value::Null),
             ms_per_iteration_median: median(&mut totals),
             final_png,
         }));
-        let (id, method) = (r.id, r.settings.method.name().to_string());
+        let last = RunInfo {
+            id: r.id,
+            state: state_name.clone(),
+            iteration: iterations as u64,
+            method: r.settings.method.name().to_string(),
+            target: r.link.target.clone(),
+            plan_id: r.link.plan_id,
+        };
         self.p.state.send_modify(|s| {
             s.run = None;
-            s.last_run =
-                Some(RunInfo { id, state: state_name.clone(), iteration: iterations as u64, method: method.clone() });
+            s.last_run = Some(last);
         });
+        if r.link.target.is_some() {
+            if let Some(d) = &self.desired {
+                self.p.images.set_desired(&d.shown);
+            }
+        }
         self.publish_stage();
+        RunEnded { id: r.id, state: state_name, detail }
     }
 }
 
@@ -256,33 +321,18 @@ struct RunFlags {
 }
 
 impl RunFlags {
-    /// Reads pending commands: stop acts on the run; the rest are refused as busy.
-    fn check(&self, rx: &Receiver<Command>, id: i64) {
+    /// Reads pending commands: stop acts on the run (and its plan); the rest are answered as
+    /// [`answer_busy`] says.
+    fn check(&self, rx: &Receiver<Command>, id: i64, plan: Option<&ActivePlan>, store: &Sender<StoreMsg>) {
         while let Ok(cmd) = rx.try_recv() {
-            let busy = CommandError::Busy(format!("run {id} is active"));
-            match cmd {
-                Command::StopRun { id: rid, reply } => {
-                    if rid == id {
-                        self.stop.set(true);
-                        let _ = reply.send(Ok(()));
-                    } else {
-                        let _ = reply.send(Err(CommandError::Busy(format!("run {rid} is not active; run {id} is"))));
-                    }
-                }
-                Command::Shutdown => {
+            match answer_busy(cmd, Some(id), plan, store) {
+                Asked::Nothing => {}
+                Asked::Stop => self.stop.set(true),
+                Asked::Shutdown => {
                     self.stop.set(true);
                     self.shutdown.set(true);
                 }
-                Command::Move { reply, .. } => busy_reply(reply, busy),
-                Command::CaptureDesired { reply, .. } => busy_reply(reply, busy),
-                Command::StartRun { reply, .. } => busy_reply(reply, busy),
-                Command::NoiseMap { reply, .. } => busy_reply(reply, busy),
-                Command::Calibrate { reply, .. } => busy_reply(reply, busy),
             }
         }
     }
-}
-
-fn busy_reply<T>(reply: Reply<T>, e: CommandError) {
-    let _ = reply.send(Err(e));
 }

@@ -1,0 +1,177 @@
+//! Targets and plans on the wire: `POST /api/targets` and `/api/plans`, their records, the
+//! plan's progress (in the state and on the stream) and its summary (the repeatability of the
+//! final poses per target).
+
+use super::MoveRequest;
+use crate::config::{PoseUmDeg, ServoConfig};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+/// `POST /api/targets`: capture a desired image at the current pose and keep it under a name.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct TargetRequest {
+    /// 1 to 64 characters: letters, digits, `.`, `_` and `-`, starting with a letter or digit.
+    pub name: Option<String>,
+    /// Frames averaged (n*, eq. 16).
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub frames: Option<u32>,
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub median_window: Option<usize>,
+    pub gaussian_sigma: Option<f64>,
+    /// Replace a target of the same name (false: 409 when it exists).
+    pub replace: Option<bool>,
+}
+
+/// A stored target: where it was captured, how, and its precision bound.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct TargetInfo {
+    pub name: String,
+    /// Unix time, seconds.
+    pub captured_at: f64,
+    pub pose: PoseUmDeg,
+    pub frames: u32,
+    pub median_window: Option<usize>,
+    pub gaussian_sigma: Option<f64>,
+    pub width: u32,
+    pub height: u32,
+    /// For the server's default run settings, with the noise known when it was captured.
+    pub precision_bound: Option<super::BoundUmDeg>,
+    /// `/api/targets/{name}/image.png`.
+    pub image: String,
+}
+
+/// `GET /api/targets`, by name.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct TargetList {
+    pub targets: Vec<TargetInfo>,
+}
+
+/// `POST /api/runs`: a stored target to servo to (absent: the desired image in memory), and
+/// the servo settings that override the server's defaults.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RunRequest {
+    pub target: Option<String>,
+    #[serde(flatten)]
+    pub servo: ServoConfig,
+}
+
+/// One step of a plan: a visit to a stored target, or a move; then an optional dwell.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlanStep {
+    /// Servo to this stored target (a run, recorded as any other and linked to the plan).
+    pub target: Option<String>,
+    /// Before the run, move the stage to the pose the target was captured at (open loop), for
+    /// targets outside each other's convergence domain (false: servo from where the stage is).
+    pub approach: Option<bool>,
+    /// This visit's servo settings over the plan's (`servo`) and the server's.
+    pub servo: Option<ServoConfig>,
+    /// Or move the stage, as `POST /api/stage/move` does (absolute, or `relative`).
+    #[serde(rename = "move")]
+    pub move_to: Option<MoveRequest>,
+    /// Seconds to wait after the step, the stage at rest.
+    pub dwell_s: Option<f64>,
+}
+
+/// `POST /api/plans`: steps run in order on the control thread, `repeat` times.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlanRequest {
+    /// A label for the operator (up to 200 characters).
+    pub name: Option<String>,
+    pub steps: Vec<PlanStep>,
+    /// Passes over the steps (1).
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub repeat: Option<u32>,
+    /// When a step fails (a run that does not converge, a move refused): "stop" the plan
+    /// (default) or "continue" with the next step.
+    pub on_failure: Option<String>,
+    /// Servo settings for every visit, over the server's defaults.
+    pub servo: Option<ServoConfig>,
+}
+
+/// A plan's progress: in `GET /api/state` (`plan`, `last_plan`), on the stream (`type: plan`),
+/// and in its record.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct PlanInfo {
+    pub id: i64,
+    pub name: Option<String>,
+    /// running, then completed, stopped, failed; interrupted if the server did not survive it.
+    pub state: String,
+    pub detail: String,
+    /// Steps per pass and passes.
+    pub steps: u32,
+    pub repeat: u32,
+    /// The step being run (or the last one), 1-based: pass `pass`, step `step` of it.
+    pub pass: u32,
+    pub step: u32,
+    /// Steps finished (of `total` = steps × repeat), and how many of them failed.
+    pub done: u32,
+    pub total: u32,
+    pub failed: u32,
+    /// The run in progress, or the last one the plan started.
+    pub run_id: Option<i64>,
+}
+
+/// `GET /api/plans/{id}` and the entries of `GET /api/plans`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct PlanRecord {
+    pub id: i64,
+    pub created_at: f64,
+    pub ended_at: Option<f64>,
+    /// The plan as posted.
+    pub request: Value,
+    pub progress: PlanInfo,
+    /// Its runs in order.
+    pub runs: Vec<i64>,
+}
+
+/// `GET /api/plans`, newest first.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct PlanList {
+    pub plans: Vec<PlanRecord>,
+    pub next_before: Option<i64>,
+}
+
+/// One visit of a target in a plan: its run and how it ended.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Visit {
+    pub run_id: i64,
+    pub pass: u32,
+    pub step: u32,
+    pub state: String,
+    pub iterations: u64,
+    /// From the run's start to its recorded end, seconds.
+    pub duration_s: Option<f64>,
+    /// Final stage pose minus the target's pose.
+    pub final_error: Option<PoseUmDeg>,
+    /// The stage's pose at the end.
+    pub final_pose: Option<PoseUmDeg>,
+}
+
+/// One target's visits and the spread of their final poses.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct TargetSummary {
+    pub target: String,
+    pub visits: Vec<Visit>,
+    /// Visits that converged: the repeatability is theirs.
+    pub converged: u32,
+    /// Sample standard deviation (n − 1) of the converged visits' final poses, per axis
+    /// (null with fewer than two).
+    pub repeatability_std: Option<PoseUmDeg>,
+    /// Largest minus smallest final pose of the converged visits, per axis.
+    pub repeatability_range: Option<PoseUmDeg>,
+    /// Mean final error of the converged visits (the bias against the target's pose).
+    pub mean_final_error: Option<PoseUmDeg>,
+    pub median_iterations: Option<f64>,
+    pub median_duration_s: Option<f64>,
+}
+
+/// `GET /api/plans/{id}/summary`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct PlanSummary {
+    pub plan: PlanInfo,
+    pub targets: Vec<TargetSummary>,
+}
