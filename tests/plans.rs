@@ -69,9 +69,24 @@ async fn targets_survive_a_restart_and_kill_9_and_a_run_to_one_converges() {
     srv.sigterm();
     let mut srv = Server::start(&config("fast.toml"), d.path(), &[]);
     assert_eq!(json(srv.addr, "GET", "/api/targets", None).await.1, list);
+    // kill -9 in the middle of a plan (its dwell): the plan is `interrupted` at the next start.
+    let (s, v) = post(srv.addr, "/api/plans", json!({"steps": [{"target": "site-a", "dwell_s": 600}]})).await;
+    assert_eq!(s, 201, "{v}");
+    let plan = format!("/api/plans/{}", v["id"]);
+    let t = Instant::now();
+    while json(srv.addr, "GET", &plan, None).await.1["progress"]["done"] != 1 {
+        assert!(t.elapsed() < Duration::from_secs(60), "the plan's visit did not end");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
     srv.kill9();
     let srv = Server::start(&config("fast.toml"), d.path(), &[]);
     assert_eq!(json(srv.addr, "GET", "/api/targets", None).await.1, list);
+    let rec = json(srv.addr, "GET", &plan, None).await.1;
+    assert_eq!(
+        (rec["progress"]["state"].as_str(), rec["runs"].as_array().map(|r| r.len())),
+        (Some("interrupted"), Some(1)),
+        "{rec}"
+    );
     assert_eq!(http_bytes(srv.addr, "GET", "/api/targets/site-a/image.png", None, None).await.1, png);
     assert_eq!(json(srv.addr, "GET", "/api/targets/site-b", None).await.1, b);
 
@@ -328,4 +343,15 @@ async fn bad_plans_and_targets_get_422_naming_the_field() {
     // Nothing was recorded by the refusals.
     let (_, plans) = call(&app, "GET", "/api/plans", json!({})).await;
     assert_eq!(plans["plans"].as_array().map(|p| p.len()), Some(0), "{plans}");
+}
+
+/// The README shows the Python example that `tests/python-example` runs, as it is.
+#[test]
+fn the_readme_shows_the_python_example_as_it_is_tested() {
+    let readme = std::fs::read_to_string(common::root().join("README.md")).unwrap();
+    let script = std::fs::read_to_string(common::root().join("tests/python/repeatability.py")).unwrap();
+    assert!(
+        readme.contains(&format!("```python\n{script}```")),
+        "README's copy of tests/python/repeatability.py differs"
+    );
 }

@@ -8,7 +8,9 @@ export function showAccess(access: string, runActive: boolean): void {
   document.body.classList.toggle("read-only", viewer);
   el("access").hidden = !viewer;
   const reason = "read-only: the viewer's token cannot move the stage, capture or run";
-  document.querySelectorAll<HTMLInputElement | HTMLButtonElement | HTMLSelectElement>("#controls input, #controls button, #controls select").forEach((c) => {
+  document.querySelectorAll<HTMLInputElement | HTMLButtonElement | HTMLSelectElement>(
+    "#controls input, #controls button, #controls select, #targets form input, #targets form button, #targets form select, #targets button.acts",
+  ).forEach((c) => {
     if (viewer) {
       if (c.dataset["readOnly"] === undefined) c.dataset["title"] = c.title;
       c.disabled = true;

@@ -4,7 +4,7 @@
 // seq u32 | run id u32 | iteration u32 | scale f32 | PNG bytes.
 import type { ServerMessage } from "./protocol.gen";
 
-const TYPES = new Set(["hello", "telemetry", "run", "stage", "lagged", "error", "subscribed"]);
+const TYPES = new Set(["hello", "telemetry", "run", "plan", "target", "stage", "lagged", "error", "subscribed"]);
 
 /// A text frame as a protocol message, or null if it is not one.
 export function decodeText(text: string): ServerMessage | null {

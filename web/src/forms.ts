@@ -7,7 +7,7 @@ import { type FieldError, type FieldSpec, medianRule, readFields } from "./numbe
 import type { StateResponse } from "./protocol.gen";
 import { POSE_FIELDS, boundArray } from "./units";
 
-export type Section = "capture" | "move" | "run" | "calibrate" | "noise" | "halt";
+export type Section = "capture" | "move" | "run" | "calibrate" | "noise" | "target" | "plan" | "halt";
 export const AXIS_LABELS = ["x (µm)", "y (µm)", "z (µm)", "θx (°)", "θy (°)", "θz (°)"];
 export const FORMS: Record<Exclude<Section, "halt">, FieldSpec[]> = {
   capture: [
@@ -17,6 +17,11 @@ export const FORMS: Record<Exclude<Section, "halt">, FieldSpec[]> = {
   ],
   move: POSE_FIELDS.map((f, i) => ({ id: `mv-${f}`, key: f, label: `Stage ${AXIS_LABELS[i]}` })),
   noise: [{ id: "noise-frames", key: "frames", label: "Noise map: frames", integer: true, min: 2, max: 1000 }],
+  target: [{ id: "tgt-frames", key: "frames", label: "Target: frames", integer: true, min: 1, max: 1000 }],
+  plan: [
+    { id: "plan-repeat", key: "repeat", label: "Plan: repeat", integer: true, min: 1, max: 1000 },
+    { id: "plan-dwell", key: "dwell_s", label: "Plan: dwell (s)", min: 0, max: 3600 },
+  ],
   calibrate: [
     { id: "cal-box-um", key: "box_um", label: "Calibration: box (µm)", min: Number.MIN_VALUE, max: 1000 },
     { id: "cal-box-deg", key: "box_deg", label: "Calibration: box (°)", min: Number.MIN_VALUE, max: 5 },
@@ -42,6 +47,8 @@ export function humanize(e: ApiError, label?: string): string {
   if (e.status === 409) {
     const run = /run (\d+) is active/.exec(m);
     if (run) return `A run is active (run ${run[1]}): stop it first.`;
+    const plan = /plan (\d+) is active/.exec(m);
+    if (plan) return `A plan is active (plan ${plan[1]}): stop it first.`;
     if (/halted/.test(m)) return "Halted by the operator before this finished. Send it again if you still want it.";
     return m.charAt(0).toUpperCase() + m.slice(1);
   }

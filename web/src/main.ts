@@ -3,7 +3,7 @@
 // What lives where: this file joins the page (connection, messages, live plots and images,
 // state, token); `forms` reads the forms and says what requests did; `moveform` is the Move form;
 // `history` the table of runs and a past run on display; `plots` the charts; `access` a viewer's
-// read-only page; `controller` and `calibration` their panels.
+// read-only page; `controller` and `calibration` their panels; `targets` targets and plans.
 import { showCalibration } from "./calibration";
 import { showAccess } from "./access";
 import { showController } from "./controller";
@@ -14,6 +14,7 @@ import { decodeBinary, decodeText, type ImageFrame } from "./decode";
 import { el } from "./dom";
 import { AXIS_LABELS, Forms, boundLine, poseLine, showPose } from "./forms";
 import { NoiseMap } from "./noisemap";
+import { Targets } from "./targets";
 import { History } from "./history";
 import { MoveForm } from "./moveform";
 import { localeDecimal } from "./numbers";
@@ -25,6 +26,7 @@ class Dashboard {
   readonly api = new Api();
   private readonly forms = new Forms(localeDecimal(typeof navigator !== "undefined" ? navigator.language : undefined), () => void this.refreshState());
   private readonly noise = new NoiseMap(this.api, this.forms);
+  private readonly targets = new Targets(this.api, this.forms);
   private readonly moveForm = new MoveForm(this.api, this.forms);
   private readonly history = new History(this.api, {
     activeRun: () => this.state?.run?.id,
@@ -73,23 +75,13 @@ class Dashboard {
     this.moveForm.build();
     el("btn-halt").addEventListener("click", () => void this.halt());
     // Enter in a field submits its form; nothing is sent unless every field parses.
-    el("form-capture").addEventListener("submit", (e) => {
-      e.preventDefault();
-      void this.capture();
-    });
-    el("form-move").addEventListener("submit", (e) => {
-      e.preventDefault();
-      void this.moveForm.send();
-    });
-    el("form-run").addEventListener("submit", (e) => {
-      e.preventDefault();
-      void this.startRun();
-    });
+    const submit = (id: string, f: () => Promise<void>): void =>
+      el(id).addEventListener("submit", (e) => (e.preventDefault(), void f()));
+    submit("form-capture", () => this.capture());
+    submit("form-move", () => this.moveForm.send());
+    submit("form-run", () => this.startRun());
+    submit("form-calibrate", () => this.calibrate());
     el("btn-stop").addEventListener("click", () => void this.stopRun());
-    el("form-calibrate").addEventListener("submit", (e) => {
-      e.preventDefault();
-      void this.calibrate();
-    });
     el("btn-fill-current").addEventListener("click", () => this.moveForm.fill(this.state?.pose, "the current pose"));
     el("btn-fill-desired").addEventListener("click", () => this.moveForm.fill(this.state?.desired?.pose, "the desired image's pose"));
     document.addEventListener("keydown", (e) => {
@@ -129,6 +121,7 @@ class Dashboard {
     this.trajXZ.draw();
     void this.refreshState();
     void this.history.load();
+    void this.targets.load();
     this.connect();
     setInterval(() => void this.refreshState(), 2000);
   }
@@ -184,6 +177,12 @@ class Dashboard {
     switch (m.type) {
       case "telemetry":
         this.onTelemetry(m);
+        break;
+      case "plan":
+        this.targets.onPlan(m);
+        break;
+      case "target":
+        void this.targets.load();
         break;
       case "run":
         el("run-status").textContent = `run ${m.run_id}: ${m.state}${m.state === "running" ? "" : ` — ${m.detail}`}`;
@@ -365,6 +364,7 @@ class Dashboard {
       showController(s.controller);
       showCalibration(s.calibration);
       this.noise.show(s.noise);
+      this.targets.showPlan(s.plan, s.last_plan);
       const d = s.desired;
       if (this.history.viewing === null) {
         el("desired-info").textContent = d

@@ -518,3 +518,68 @@ test("the noise map is measured from the page and shown with its summary; too fe
     srv.stop();
   }
 });
+
+test("targets are stored, run to and deleted from the page; a plan over them runs, stops, and shows its repeatability", { timeout: 180_000 }, async () => {
+  const srv = await startServer();
+  try {
+    const page = await (await browser.newContext({ viewport: { width: 1280, height: 900 } })).newPage();
+    const errors = [];
+    page.on("pageerror", (e) => errors.push(String(e)));
+    await page.goto(srv.url);
+    await page.waitForFunction(() => document.getElementById("conn")?.textContent === "connected");
+    assert.equal(await page.isVisible("#targets-empty"), true);
+    // A bad name is refused before sending.
+    await page.fill("#tgt-name", "-x");
+    await page.click("#btn-target");
+    await page.waitForFunction(() => document.getElementById("msg-target")?.textContent?.startsWith("Nothing sent."));
+    assert.ok(await page.$eval("#tgt-name", (e) => e.classList.contains("invalid")));
+    await page.fill("#tgt-name", "site-a");
+    await page.fill("#tgt-frames", "2");
+    await page.click("#btn-target");
+    await page.waitForFunction(() => document.getElementById("msg-target")?.textContent === "Target site-a stored.");
+    await page.waitForFunction(() => (document.querySelector('tr[data-target="site-a"] img.thumb')?.naturalWidth ?? 0) > 0);
+    assert.match(await page.textContent('tr[data-target="site-a"]'), /x 0\.000 µm/);
+    assert.equal(await page.isVisible("#targets-empty"), false);
+    // The second target 40 µm away; the stage left there.
+    await fetch(`${srv.url}/api/stage/move`, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify({ x_um: 40 }) });
+    await waitFor(async () => (await state(srv.url)).motion === "stopped", "the move's end");
+    await page.fill("#tgt-name", "site-b");
+    await page.click("#btn-target");
+    await page.waitForFunction(() => document.querySelectorAll("#targets-body tr").length === 2);
+    assert.match(await page.textContent('tr[data-target="site-b"]'), /x 40\.000 µm/);
+    // Run to site-a with a click: the run servos back to x = 0.
+    await page.click('tr[data-target="site-a"] button:has-text("Run to")');
+    const run = await waitFor(async () => { const s = await state(srv.url); return s.last_run?.target === "site-a" && !s.run && s.last_run; }, "the run to site-a", 60_000);
+    assert.equal(run.state, "converged");
+    assert.ok(Math.abs((await state(srv.url)).pose.x_um) < 1);
+    // A plan of two passes over both, from the form; its summary appears when it ends.
+    await page.fill("#plan-steps", "site-b, site-a");
+    await page.fill("#plan-repeat", "2");
+    await page.click("#btn-plan");
+    await page.waitForFunction(() => /^plan 1: completed, 4 of 4 steps — 4 steps done$/.test(document.getElementById("plan-progress")?.textContent ?? ""), null, { timeout: 90_000 });
+    await page.waitForFunction(() => document.getElementById("plan-summary")?.dataset["plan"] === "1" && document.querySelectorAll("#summary-body tr").length === 2);
+    const rows = await page.$$eval("#summary-body tr", (trs) => trs.map((tr) => [...tr.children].map((td) => td.textContent)));
+    assert.deepEqual(rows.map((r) => r.slice(0, 3)), [["site-b", "2", "2"], ["site-a", "2", "2"]]);
+    assert.ok(rows.every((r) => r.slice(4).every((v) => v !== "—" && Number.isFinite(Number(v)))), JSON.stringify(rows));
+    await page.waitForFunction(() => document.querySelector('#plans-body tr[data-plan="1"]')?.textContent?.includes("completed"));
+    // A long plan stopped from the page: the plan says stopped, the stage is at rest.
+    await page.fill("#plan-repeat", "200");
+    await page.click("#btn-plan");
+    await page.waitForFunction(() => / running, /.test(document.getElementById("plan-progress")?.textContent ?? ""), null, { timeout: 30_000 });
+    await page.click("#btn-plan-stop");
+    await page.waitForFunction(() => /^plan 2: stopped/.test(document.getElementById("plan-progress")?.textContent ?? ""), null, { timeout: 60_000 });
+    assert.match(await page.textContent("#plan-progress"), /stopped by the operator/);
+    await page.waitForFunction(() => /^Plan 2 stopped: stopped by the operator$/.test(document.getElementById("msg-plan")?.textContent ?? ""));
+    await waitFor(async () => (await state(srv.url)).motion === "stopped", "the stage at rest");
+    // Delete takes two clicks.
+    const del = 'tr[data-target="site-b"] button:has-text("Delete")';
+    await page.click(del);
+    assert.equal((await (await fetch(`${srv.url}/api/targets`)).json()).targets.length, 2, "one click only asks");
+    await page.click('tr[data-target="site-b"] button:has-text("click again")');
+    await page.waitForFunction(() => document.querySelectorAll("#targets-body tr").length === 1);
+    await page.screenshot({ path: join(out, "targets-and-plans.png"), fullPage: true });
+    assert.deepEqual(errors, []);
+  } finally {
+    srv.stop();
+  }
+});

@@ -45,3 +45,17 @@ describe("decodeBinary", () => {
     expect(decodeBinary(c.buffer)).toBeNull();
   });
 });
+
+describe("decodeText knows every message the server sends", () => {
+  it("accepts each `type` of the generated ServerMessage union (a new message cannot be dropped unseen)", async () => {
+    // Node's fs by a computed name: the dashboard's TypeScript has no Node types.
+    const fs = "node:fs";
+    const { readFileSync } = (await import(/* @vite-ignore */ fs)) as { readFileSync(p: URL, enc: string): string };
+    const gen = readFileSync(new URL("../src/protocol.gen.ts", import.meta.url), "utf8");
+    const union = /export type ServerMessage = (.*);/.exec(gen)?.[1] ?? "";
+    const types = [...union.matchAll(/type: "([a-z_]+)"/g)].map((m) => m[1]);
+    expect(types).toContain("plan");
+    expect(types.length).toBeGreaterThanOrEqual(9);
+    for (const t of types) expect(decodeText(JSON.stringify({ type: t })), t).not.toBeNull();
+  });
+});

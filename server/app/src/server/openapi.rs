@@ -226,7 +226,13 @@ pub fn document() -> Value {
         "minLength": 1, "maxLength": super::store::targets::NAME_MAX,
         "description": "1 to 64 letters, digits, '.', '_' or '-', starting with a letter or digit"});
     schemas.insert("TargetRequest".into(), target);
-    schemas.insert("PlanRequest".into(), schema::<super::protocol::PlanRequest>(ranges::PLAN, &mut defs));
+    let mut plan = schema::<super::protocol::PlanRequest>(ranges::PLAN, &mut defs);
+    plan["required"] = json!(["steps"]);
+    plan["properties"]["steps"]["minItems"] = json!(ranges::PLAN_STEPS.min as u64);
+    plan["properties"]["steps"]["maxItems"] = json!(ranges::PLAN_STEPS.max as u64);
+    plan["properties"]["on_failure"] =
+        json!({"enum": ["stop", "continue", null], "description": "stop (default) or continue"});
+    schemas.insert("PlanRequest".into(), plan);
     if let Some(step) = defs.get_mut("PlanStep") {
         state_ranges(step, &[ranges::DWELL_S]);
         step["properties"]["target"] = json!({"type": ["string", "null"], "pattern": super::store::targets::NAME_PATTERN,

@@ -280,15 +280,16 @@ impl Thread {
                 }
                 (info.pass, info.step) = (pass, i as u32 + 1);
                 let end = self.step(plan, step, i, info, epoch);
+                // A step a stop or a halt cut short is neither done nor failed.
+                if let Some(end) = self.interrupted(epoch) {
+                    return end;
+                }
                 info.done += 1;
                 if !end.ok {
                     info.failed += 1;
                 }
                 info.detail = format!("pass {pass}, step {}: {}", i + 1, end.detail);
                 self.progress(info);
-                if let Some(end) = self.interrupted(epoch) {
-                    return end;
-                }
                 if !end.ok && !plan.continue_on_failure {
                     return ("failed", format!("pass {pass}, step {} failed: {}", i + 1, end.detail));
                 }

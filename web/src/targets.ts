@@ -1,0 +1,237 @@
+// The Targets and plans panel: store a target here (name, frames), the stored targets with
+// their thumbnail and pose (run to one with a click, delete one with two), a plan over named
+// targets (order, repeat, dwell, on failure, approach) with its progress and stop, the recent
+// plans, and a plan's summary (per target: visits, converged, the spread of the final poses).
+// `planRequest`, `planLine` and `summaryRows` are pure (unit-tested).
+import type { Api } from "./api";
+import { el } from "./dom";
+import { type Forms, poseLine } from "./forms";
+import type { PlanInfo, PlanList, PlanRequest, PlanSummary, TargetInfo, TargetList } from "./protocol.gen";
+import { POSE_FIELDS, fmt, poseArray } from "./units";
+
+const NAME = /^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$/;
+
+/// The plan the form describes: the names in order (commas or spaces between them), or why
+/// there is none.
+export function planRequest(
+  names: string,
+  numbers: Record<string, number>,
+  onFailure: string,
+  approach: boolean,
+): PlanRequest | string {
+  const list = names.split(/[\s,]+/).filter((n) => n.length > 0);
+  if (list.length === 0) return "name the targets to visit, in order";
+  const bad = list.find((n) => !NAME.test(n));
+  if (bad !== undefined) return `"${bad}" is not a target name`;
+  const dwell = numbers["dwell_s"];
+  const steps = list.map((target) => ({
+    target,
+    ...(approach ? { approach: true } : {}),
+    ...(dwell !== undefined && dwell > 0 ? { dwell_s: dwell } : {}),
+  }));
+  return { steps, repeat: numbers["repeat"] ?? 1, on_failure: onFailure };
+}
+
+/// A plan's progress in an operator's words.
+export function planLine(p: PlanInfo): string {
+  const where = p.state === "running" && p.pass > 0 ? `, pass ${p.pass} of ${p.repeat}, step ${p.step} of ${p.steps}` : "";
+  const failed = p.failed > 0 ? `, ${p.failed} failed` : "";
+  const run = p.run_id !== null && p.run_id !== undefined && p.state === "running" ? ` (run ${p.run_id})` : "";
+  return `plan ${p.id}${p.name ? ` "${p.name}"` : ""}: ${p.state}, ${p.done} of ${p.total} steps${failed}${where}${run} — ${p.detail}`;
+}
+
+/// The summary table: one row per target (visits, converged, median iterations, then σ per axis).
+export function summaryRows(s: PlanSummary): string[][] {
+  return s.targets.map((t) => [
+    t.target,
+    String(t.visits.length),
+    String(t.converged),
+    t.median_iterations === null || t.median_iterations === undefined ? "—" : String(t.median_iterations),
+    ...POSE_FIELDS.map((f, i) => fmt(t.repeatability_std?.[f], "", i < 3 ? 4 : 5)),
+  ]);
+}
+
+function cell(tr: HTMLTableRowElement, text: string): HTMLTableCellElement {
+  const td = document.createElement("td");
+  td.textContent = text;
+  tr.appendChild(td);
+  return td;
+}
+
+export class Targets {
+  private active: number | null = null;
+  /// The last plan end said beside the Plan form.
+  private ended: { id: number; text: string; bad: boolean } | null = null;
+
+  constructor(private readonly api: Api, private readonly forms: Forms) {
+    el("form-target").addEventListener("submit", (e) => {
+      e.preventDefault();
+      void this.store();
+    });
+    el("form-plan").addEventListener("submit", (e) => {
+      e.preventDefault();
+      void this.startPlan();
+    });
+    el("btn-plan-stop").addEventListener("click", () => void this.stopPlan());
+    el("btn-targets").addEventListener("click", () => void this.load());
+  }
+
+  /// The stored targets and the recent plans.
+  async load(): Promise<void> {
+    try {
+      const list = await this.api.get<TargetList>("/api/targets");
+      const body = el("targets-body");
+      body.innerHTML = "";
+      for (const t of list.targets) body.appendChild(this.row(t));
+      el("targets-empty").hidden = list.targets.length > 0;
+      const plans = await this.api.get<PlanList>("/api/plans?limit=10");
+      const pb = el("plans-body");
+      pb.innerHTML = "";
+      for (const p of plans.plans) pb.appendChild(this.planRow(p.progress, p.created_at));
+    } catch {
+      /* shown by the state read (401, unreachable) */
+    }
+  }
+
+  /// The state's plan: the active one's progress (stop enabled), else the last one's.
+  showPlan(active: PlanInfo | null | undefined, last: PlanInfo | null | undefined): void {
+    const p = active ?? last;
+    el("plan-progress").textContent = p ? planLine(p) : "no plan yet";
+    el("plan-progress").dataset["state"] = p?.state ?? "";
+    this.active = active?.id ?? null;
+    if (!document.body.classList.contains("read-only")) el("btn-plan-stop").toggleAttribute("disabled", this.active === null);
+  }
+
+  /// A `plan` message: its progress; at its end, the lists and its summary.
+  onPlan(p: PlanInfo): void {
+    this.showPlan(p.state === "running" ? p : null, p);
+    if (p.state !== "running") {
+      // How it ended replaces what was said of it (a stop's own answer may come later: see stopPlan).
+      this.ended = { id: p.id, text: `Plan ${p.id} ${p.state}: ${p.detail}`, bad: p.state === "failed" || p.state === "interrupted" };
+      this.forms.say("plan", this.ended.text, this.ended.bad);
+      void this.load();
+      void this.summary(p.id);
+    }
+  }
+
+  private row(t: TargetInfo): HTMLTableRowElement {
+    const tr = document.createElement("tr");
+    tr.dataset["target"] = t.name;
+    const img = document.createElement("img");
+    img.className = "thumb";
+    img.alt = `target ${t.name}`;
+    void this.api.blobUrl(t.image).then((u) => (img.src = u), () => undefined);
+    cell(tr, "").appendChild(img);
+    cell(tr, t.name);
+    cell(tr, poseLine(poseArray(t.pose)));
+    cell(tr, `${new Date(t.captured_at * 1000).toLocaleString()}, ${t.frames} frames`);
+    const actions = cell(tr, "");
+    const run = document.createElement("button");
+    run.type = "button";
+    run.textContent = "Run to";
+    run.className = "acts";
+    run.title = `Servo to ${t.name} from where the stage is`;
+    run.addEventListener("click", () => void this.forms.act("target", () => this.api.post<{ id: number }>("/api/runs", { target: t.name }), `Run to ${t.name} started.`));
+    const del = document.createElement("button");
+    del.type = "button";
+    del.textContent = "Delete";
+    del.className = "acts";
+    del.addEventListener("click", () => {
+      // Two clicks: the first asks.
+      if (del.dataset["armed"] !== "1") {
+        del.dataset["armed"] = "1";
+        del.textContent = "Delete? click again";
+        return;
+      }
+      void this.forms
+        .act("target", () => this.api.request("DELETE", `/api/targets/${encodeURIComponent(t.name)}`), `Target ${t.name} deleted.`)
+        .then(() => this.load());
+    });
+    for (const b of [run, del]) b.disabled = document.body.classList.contains("read-only");
+    actions.append(run, del);
+    return tr;
+  }
+
+  private planRow(p: PlanInfo, created: number): HTMLTableRowElement {
+    const tr = document.createElement("tr");
+    tr.dataset["plan"] = String(p.id);
+    tr.tabIndex = 0;
+    tr.title = `Show plan ${p.id}'s summary (Enter)`;
+    for (const c of [String(p.id), p.state, `${p.done} of ${p.total}${p.failed ? `, ${p.failed} failed` : ""}`, new Date(created * 1000).toLocaleString(), p.name ?? ""]) cell(tr, c);
+    tr.addEventListener("click", () => void this.summary(p.id));
+    tr.addEventListener("keydown", (e) => {
+      if (e.key === "Enter") void this.summary(p.id);
+    });
+    return tr;
+  }
+
+  /// A plan's summary under the plans, with its CSV.
+  async summary(id: number): Promise<void> {
+    try {
+      const s = await this.api.get<PlanSummary>(`/api/plans/${id}/summary`);
+      el("summary-title").textContent = `Plan ${id}: ${s.plan.state} — the spread (σ, n − 1) of the converged visits' final poses`;
+      const body = el("summary-body");
+      body.innerHTML = "";
+      for (const r of summaryRows(s)) {
+        const tr = document.createElement("tr");
+        for (const c of r) cell(tr, c);
+        body.appendChild(tr);
+      }
+      el("plan-summary").hidden = false;
+      el("plan-summary").dataset["plan"] = String(id);
+      const a = el<HTMLAnchorElement>("dl-summary");
+      a.onclick = (e) => {
+        e.preventDefault();
+        void this.api.blobUrl(`/api/plans/${id}/summary.csv`).then((u) => {
+          const link = document.createElement("a");
+          link.href = u;
+          link.download = `plan-${id}-summary.csv`;
+          link.click();
+        });
+      };
+    } catch {
+      /* a plan that is gone: nothing to show */
+    }
+  }
+
+  private async store(): Promise<void> {
+    const body = this.forms.read("target");
+    if (!body) return;
+    const name = el<HTMLInputElement>("tgt-name").value.trim();
+    if (!NAME.test(name)) {
+      el("tgt-name").classList.add("invalid");
+      this.forms.say("target", "Nothing sent. Target: a name of letters, digits, '.', '_' or '-', starting with a letter or digit.", true);
+      return;
+    }
+    el("tgt-name").classList.remove("invalid");
+    const replace = el<HTMLInputElement>("tgt-replace").checked;
+    const r = await this.forms.act("target", () => this.api.post<TargetInfo>("/api/targets", { ...body, name, replace }), `Target ${name} stored.`);
+    if (r) void this.load();
+  }
+
+  private async startPlan(): Promise<void> {
+    const numbers = this.forms.read("plan");
+    if (!numbers) return;
+    const req = planRequest(
+      el<HTMLInputElement>("plan-steps").value,
+      numbers,
+      el<HTMLSelectElement>("plan-failure").value,
+      el<HTMLInputElement>("plan-approach").checked,
+    );
+    if (typeof req === "string") {
+      el("plan-steps").classList.add("invalid");
+      this.forms.say("plan", `Nothing sent. Plan: ${req}.`, true);
+      return;
+    }
+    el("plan-steps").classList.remove("invalid");
+    const r = await this.forms.act("plan", () => this.api.post<{ id: number }>("/api/plans", req), "Plan started.");
+    if (r) this.forms.say("plan", `Plan ${r.id} started.`);
+  }
+
+  private async stopPlan(): Promise<void> {
+    if (this.active === null) return;
+    const id = this.active;
+    await this.forms.act("plan", () => this.api.post(`/api/plans/${id}/stop`), `Stopping plan ${id} after this step…`);
+    if (this.ended?.id === id) this.forms.say("plan", this.ended.text, this.ended.bad);
+  }
+}
