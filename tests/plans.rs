@@ -355,3 +355,44 @@ fn the_readme_shows_the_python_example_as_it_is_tested() {
         "README's copy of tests/python/repeatability.py differs"
     );
 }
+
+/// `on_failure`: a visit that does not converge (one iteration allowed) stops the plan there,
+/// or the plan goes on and counts it; the summary's repeatability is the converged visits'.
+#[tokio::test]
+async fn a_failed_step_stops_the_plan_or_is_counted_as_the_plan_says() {
+    let d = TempDir::new("plans-failure");
+    let srv = Server::start(&config("fast.toml"), d.path(), &[]);
+    let addr = srv.addr;
+    store_target(addr, "a").await;
+    let steps = json!([{"move": {"x_um": 30}}, {"target": "a", "servo": {"max_iterations": 1}},
+                       {"move": {"x_um": 30}}, {"target": "a"}]);
+    let (s, v) = post(addr, "/api/plans", json!({"steps": steps})).await;
+    assert_eq!(s, 201, "{v}");
+    let rec = until_ended(addr, &format!("/api/plans/{}", v["id"]), 120).await;
+    let p = &rec["progress"];
+    assert_eq!(
+        (p["state"].as_str(), p["done"].as_u64(), p["failed"].as_u64()),
+        (Some("failed"), Some(2), Some(1)),
+        "{rec}"
+    );
+    assert!(p["detail"].as_str().unwrap().starts_with("pass 1, step 2 failed: run "), "{rec}");
+    assert!(p["detail"].as_str().unwrap().contains("max_iterations"), "{rec}");
+    assert_eq!(rec["runs"].as_array().unwrap().len(), 1, "the plan stopped at the failed visit: {rec}");
+
+    let (s, v) = post(addr, "/api/plans", json!({"steps": steps, "on_failure": "continue"})).await;
+    assert_eq!(s, 201, "{v}");
+    let id = v["id"].as_i64().unwrap();
+    let rec = until_ended(addr, &format!("/api/plans/{id}"), 120).await;
+    let p = &rec["progress"];
+    assert_eq!(
+        (p["state"].as_str(), p["done"].as_u64(), p["failed"].as_u64()),
+        (Some("completed"), Some(4), Some(1)),
+        "{rec}"
+    );
+    assert_eq!(p["detail"], "4 steps done, 1 failed");
+    let sum = json(addr, "GET", &format!("/api/plans/{id}/summary"), None).await.1;
+    let t = &sum["targets"][0];
+    assert_eq!((t["visits"].as_array().unwrap().len(), t["converged"].as_u64()), (2, Some(1)), "{sum}");
+    assert!(t["repeatability_std"].is_null(), "one converged visit has no spread: {t}");
+    assert_eq!(t["visits"][0]["state"], "max_iterations");
+}
