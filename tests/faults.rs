@@ -266,7 +266,7 @@ fn records_from_before_calibrations_open_and_keep_their_runs() {
         .unwrap();
     }
     let c = photoservo::server::store::open_writer(d.path()).expect("opens");
-    let runs = photoservo::server::store::list_runs(&c, 10, None).unwrap();
+    let runs = photoservo::server::store::list_runs(&c, 10, None, &Default::default()).unwrap();
     assert_eq!(runs.len(), 1);
     assert_eq!((runs[0].state.as_str(), runs[0].result.as_ref()), ("converged", None));
     let ok: String = c.query_row("PRAGMA quick_check", [], |r| r.get(0)).unwrap();

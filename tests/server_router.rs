@@ -222,3 +222,50 @@ async fn calibrate_answers_the_fit_and_the_state_shows_it() {
     let (s, _) = call(&app, "POST", "/api/desired", Some("{}"), None).await;
     assert_eq!(s, StatusCode::CREATED);
 }
+
+/// `GET /api/runs?method=&state=&since=&until=`: each filter keeps exactly the runs it names
+/// (checked against the unfiltered list), and a bad time is refused naming it.
+#[tokio::test]
+async fn the_history_filters_by_method_outcome_and_time() {
+    let d = common::TempDir::new("router-filter");
+    let (app, _lab) = app(d.path(), "");
+    assert_eq!(call(&app, "POST", "/api/desired", Some(r#"{"frames": 2}"#), None).await.0, StatusCode::CREATED);
+    let mut ids = Vec::new();
+    for body in [r#"{}"#, r#"{"method": "seed", "max_iterations": 1}"#, r#"{"max_iterations": 1}"#] {
+        call(&app, "POST", "/api/stage/move", Some(r#"{"x_um": 20, "relative": true}"#), None).await;
+        let (s, v) = call(&app, "POST", "/api/runs", Some(body), None).await;
+        assert_eq!(s, StatusCode::CREATED, "{v}");
+        let id = v["id"].as_i64().unwrap();
+        let t = std::time::Instant::now();
+        while call(&app, "GET", &format!("/api/runs/{id}"), None, None).await.1["state"] == "running" {
+            assert!(t.elapsed().as_secs() < 60);
+            tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+        }
+        ids.push(id);
+    }
+    let all = call(&app, "GET", "/api/runs", None, None).await.1["runs"].as_array().unwrap().clone();
+    assert_eq!(all.len(), 3);
+    let want = |f: &dyn Fn(&Value) -> bool| -> Vec<i64> {
+        all.iter().filter(|r| f(r)).map(|r| r["id"].as_i64().unwrap()).collect()
+    };
+    let got = |q: String| {
+        let app = app.clone();
+        async move {
+            let (s, v) = call(&app, "GET", &format!("/api/runs?{q}"), None, None).await;
+            assert_eq!(s, StatusCode::OK, "{q}: {v}");
+            v["runs"].as_array().unwrap().iter().map(|r| r["id"].as_i64().unwrap()).collect::<Vec<_>>()
+        }
+    };
+    assert_eq!(got("method=seed".into()).await, want(&|r| r["method"] == "seed"));
+    assert_eq!(got("method=seed".into()).await, vec![ids[1]]);
+    assert_eq!(got("state=max_iterations".into()).await, want(&|r| r["state"] == "max_iterations"));
+    assert_eq!(got("state=max_iterations&method=default".into()).await, vec![ids[2]]);
+    let t1 = all.iter().find(|r| r["id"] == ids[1]).unwrap()["created_at"].as_f64().unwrap();
+    assert_eq!(got(format!("since={t1}")).await, want(&|r| r["created_at"].as_f64().unwrap() >= t1));
+    assert_eq!(got(format!("until={t1}")).await, vec![ids[0]]);
+    assert_eq!(got("method=visp".into()).await, Vec::<i64>::new());
+    let (s, v) = call(&app, "GET", "/api/runs?since=-1", None, None).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_error(&v, Some("since"));
+    assert_eq!(call(&app, "GET", "/api/runs?until=soon", None, None).await.0, StatusCode::BAD_REQUEST);
+}

@@ -1,12 +1,44 @@
-// The run history: the table of runs (newest first, "Older runs" pages back), and one past run
-// on display in place of the live view: its plots, its images captioned as the run's, its
-// desired pose and bound, its downloads.
+// The run history: the table of runs (newest first, "Older runs" pages back), filtered by
+// method, outcome and dates, with runs ticked for comparison; and one past run on display in
+// place of the live view: its plots, its images captioned as the run's, its desired pose and
+// bound, its downloads. `filterQuery` is pure (unit-tested).
 import { showCalibration } from "./calibration";
 import { type Api, ApiError } from "./api";
 import { el } from "./dom";
 import { boundLine, humanize, poseLine } from "./forms";
 import type { RunList, RunRecord, TelemetryList, TelemetryMsg } from "./protocol.gen";
 import { poseArray } from "./units";
+
+/// The history's filter as the form says it: method, outcome, and the days from and to
+/// (local dates, the last day included).
+export interface Filter {
+  method: string;
+  state: string;
+  since: string;
+  until: string;
+}
+
+function readFilter(): Filter {
+  const v = (id: string): string => el<HTMLInputElement | HTMLSelectElement>(id).value;
+  return { method: v("flt-method"), state: v("flt-state"), since: v("flt-since"), until: v("flt-until") };
+}
+
+/// The query of a filter: `&method=..&state=..&since=..&until=..` (Unix seconds of local
+/// midnights; "to" a date means up to the end of that day), only what is set.
+export function filterQuery(f: Filter): string {
+  const day = (d: string, plus: number): number | null => {
+    const m = /^(\d{4})-(\d{2})-(\d{2})$/.exec(d);
+    return m ? new Date(Number(m[1]), Number(m[2]) - 1, Number(m[3]) + plus).getTime() / 1000 : null;
+  };
+  const parts: string[] = [];
+  if (f.method) parts.push(`method=${encodeURIComponent(f.method)}`);
+  if (f.state) parts.push(`state=${encodeURIComponent(f.state)}`);
+  const since = day(f.since, 0);
+  const until = day(f.until, 1);
+  if (since !== null) parts.push(`since=${since}`);
+  if (until !== null) parts.push(`until=${until}`);
+  return parts.map((p) => `&${p}`).join("");
+}
 
 /// What the history needs of the page.
 export interface HistoryHost {
@@ -21,21 +53,27 @@ export interface HistoryHost {
 export class History {
   /// The past run on display, or null for the live view.
   viewing: number | null = null;
+  /// The runs ticked for comparison (kept across pages and filters).
+  readonly picked = new Set<number>();
   private nextBefore: number | null = null;
 
   constructor(
     private readonly api: Api,
     private readonly host: HistoryHost,
-  ) {}
+  ) {
+    for (const id of ["flt-method", "flt-state", "flt-since", "flt-until"]) el(id).addEventListener("change", () => void this.load());
+  }
 
-  /// The newest runs; `older` pages back through the rest.
+  /// The newest runs that pass the filter; `older` pages back through the rest.
   async load(older = false): Promise<void> {
     try {
       const q = older && this.nextBefore !== null ? `&before=${this.nextBefore}` : "";
-      const list = await this.api.get<RunList>(`/api/runs?limit=50${q}`);
+      const list = await this.api.get<RunList>(`/api/runs?limit=50${q}${filterQuery(readFilter())}`);
       const body = el("history-body");
       if (!older) body.innerHTML = "";
       for (const r of list.runs) body.appendChild(this.row(r));
+      el("history-empty").hidden = body.children.length > 0;
+      this.onPicked();
       this.nextBefore = list.next_before ?? null;
       el("btn-older").hidden = this.nextBefore === null;
       this.markViewed();
@@ -57,6 +95,21 @@ export class History {
       new Date(r.created_at * 1000).toLocaleString(),
       r.final_error ? poseLine(poseArray(r.final_error)) : "—",
     ];
+    const pick = document.createElement("input");
+    pick.type = "checkbox";
+    pick.className = "pick";
+    pick.dataset["run"] = String(r.id);
+    pick.setAttribute("aria-label", `compare run ${r.id}`);
+    pick.checked = this.picked.has(r.id);
+    pick.addEventListener("click", (e) => e.stopPropagation());
+    pick.addEventListener("change", () => {
+      if (pick.checked) this.picked.add(r.id);
+      else this.picked.delete(r.id);
+      this.onPicked();
+    });
+    const first = document.createElement("td");
+    first.appendChild(pick);
+    tr.appendChild(first);
     for (const c of cells) {
       const td = document.createElement("td");
       td.textContent = c;
@@ -70,6 +123,12 @@ export class History {
       }
     });
     return tr;
+  }
+
+  private onPicked(): void {
+    const b = el<HTMLButtonElement>("btn-compare");
+    b.disabled = this.picked.size < 2;
+    b.textContent = this.picked.size < 2 ? "Compare ticked runs" : `Compare ${this.picked.size} runs`;
   }
 
   private markViewed(): void {

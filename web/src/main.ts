@@ -1,9 +1,10 @@
 // The operator's dashboard: live images and plots from /api/ws, controls over REST, run history.
 //
 // What lives where: this file joins the page (connection, messages, live plots and images,
-// state, token); `forms` reads the forms and says what requests did; `moveform` is the Move form;
-// `history` the table of runs and a past run on display; `plots` the charts; `access` a viewer's
-// read-only page; `controller` and `calibration` their panels; `targets` targets and plans.
+// state, token); `forms` reads the forms and says what requests did; `moveform` the Move form;
+// `history` the runs and a past run on display; `plots` the charts; `access` a viewer's page;
+// `controller`, `calibration`, `noisemap`, `targets` (targets and plans) and `compare` (ticked
+// runs overlaid) their panels.
 import { showCalibration } from "./calibration";
 import { showAccess } from "./access";
 import { showController } from "./controller";
@@ -13,6 +14,7 @@ import { colorizeError } from "./colormap";
 import { decodeBinary, decodeText, type ImageFrame } from "./decode";
 import { el } from "./dom";
 import { AXIS_LABELS, Forms, boundLine, poseLine, showPose } from "./forms";
+import { Compare } from "./compare";
 import { NoiseMap } from "./noisemap";
 import { Targets } from "./targets";
 import { History } from "./history";
@@ -27,6 +29,7 @@ class Dashboard {
   private readonly forms = new Forms(localeDecimal(typeof navigator !== "undefined" ? navigator.language : undefined), () => void this.refreshState());
   private readonly noise = new NoiseMap(this.api, this.forms);
   private readonly targets = new Targets(this.api, this.forms);
+  private readonly compare = new Compare(this.api, () => [...this.history.picked]);
   private readonly moveForm = new MoveForm(this.api, this.forms);
   private readonly history = new History(this.api, {
     activeRun: () => this.state?.run?.id,
@@ -91,11 +94,8 @@ class Dashboard {
     el("btn-live").addEventListener("click", () => this.showLive());
     el("btn-history").addEventListener("click", () => void this.history.load());
     el("btn-older").addEventListener("click", () => void this.history.load(true));
-    el<HTMLInputElement>("log-scale").addEventListener("change", (e) => {
-      const on = (e.target as HTMLInputElement).checked;
-      this.errT.setLog(on);
-      this.errR.setLog(on);
-    });
+    const logScale = el<HTMLInputElement>("log-scale");
+    logScale.addEventListener("change", () => [this.errT, this.errR].forEach((c) => c.setLog(logScale.checked)));
     for (const id of ["btn-token", "btn-change-token"]) {
       el(id).addEventListener("click", () => {
         this.switchingToken = true;
@@ -109,6 +109,7 @@ class Dashboard {
     });
     window.addEventListener("resize", () => {
       [this.velT, this.velR, this.errT, this.errR, this.img].forEach((c) => c.resize());
+      this.compare.resize();
       this.dirty = true;
     });
     const frame = (): void => {

@@ -583,3 +583,61 @@ test("targets are stored, run to and deleted from the page; a plan over them run
     srv.stop();
   }
 });
+
+test("the history filters by method, outcome and date; two ticked runs are overlaid for comparison", { timeout: 180_000 }, async () => {
+  const srv = await startServer();
+  const post = (p, b) => fetch(`${srv.url}${p}`, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(b) }).then((r) => r.json());
+  try {
+    await post("/api/desired", { frames: 2 });
+    const ids = [];
+    for (const body of [{}, { method: "seed", max_iterations: 15 }]) {
+      await post("/api/stage/move", { x_um: 30, relative: true });
+      await waitFor(async () => (await state(srv.url)).motion === "stopped", "the move's end");
+      ids.push((await post("/api/runs", body)).id);
+      await waitFor(async () => { const s = await state(srv.url); return !s.run && s.last_run?.id === ids.at(-1); }, "the run's end", 90_000);
+    }
+    const page = await (await browser.newContext({ viewport: { width: 1280, height: 900 } })).newPage();
+    const errors = [];
+    page.on("pageerror", (e) => errors.push(String(e)));
+    await page.goto(srv.url);
+    await page.waitForFunction(() => document.querySelectorAll("#history-body tr").length === 2);
+    const shown = () => page.$$eval("#history-body tr", (trs) => trs.map((tr) => Number(tr.dataset.run)));
+    await page.selectOption("#flt-method", "seed");
+    await page.waitForFunction(() => document.querySelectorAll("#history-body tr").length === 1);
+    assert.deepEqual(await shown(), [ids[1]]);
+    await page.selectOption("#flt-method", "");
+    await page.selectOption("#flt-state", "converged");
+    await page.waitForFunction((id) => [...document.querySelectorAll("#history-body tr")].every((tr) => tr.dataset.run === String(id)), ids[0]);
+    await page.selectOption("#flt-state", "diverged");
+    await page.waitForFunction(() => !document.getElementById("history-empty")?.hidden);
+    await page.selectOption("#flt-state", "");
+    // Tomorrow onwards holds nothing; today holds both.
+    const day = (d) => `${d.getFullYear()}-${String(d.getMonth() + 1).padStart(2, "0")}-${String(d.getDate()).padStart(2, "0")}`;
+    await page.fill("#flt-since", day(new Date(Date.now() + 86_400_000)));
+    await page.dispatchEvent("#flt-since", "change");
+    await page.waitForFunction(() => document.querySelectorAll("#history-body tr").length === 0);
+    await page.fill("#flt-since", day(new Date()));
+    await page.dispatchEvent("#flt-since", "change");
+    await page.waitForFunction(() => document.querySelectorAll("#history-body tr").length === 2);
+    // Tick both and compare: three charts, one series per run, every iteration of each.
+    assert.equal(await page.isDisabled("#btn-compare"), true);
+    for (const id of ids) await page.check(`#history-body input.pick[data-run="${id}"]`);
+    assert.equal(await page.textContent("#btn-compare"), "Compare 2 runs");
+    await page.click("#btn-compare");
+    await page.waitForFunction(() => !document.getElementById("compare")?.hidden);
+    const runs = await Promise.all(ids.map((id) => fetch(`${srv.url}/api/runs/${id}`).then((r) => r.json())));
+    const longest = Math.max(...runs.map((r) => r.iterations));
+    for (const id of ["cmp-t", "cmp-r", "cmp-img"]) {
+      await page.waitForFunction((id) => Number(document.getElementById(id)?.dataset.points) > 0, id);
+      assert.equal(Number(await page.getAttribute(`#${id}`, "data-points")), longest, id);
+      const legend = await page.textContent(`#${id} .u-legend`);
+      for (const r of runs) assert.ok(legend.includes(`run ${r.id} (${r.method}, ${r.state})`), legend);
+    }
+    assert.equal(await page.textContent("#compare-title"), `Comparing runs ${ids.join(", ")}`);
+    // Ticking did not open a run in place of the live view.
+    assert.equal(await page.textContent("#view-title"), "Live");
+    assert.deepEqual(errors, []);
+  } finally {
+    srv.stop();
+  }
+});

@@ -141,6 +141,8 @@ pub const MOVE: [Range; 6] = [
     Range::real("rz_deg", -40.0, 40.0),
 ];
 
+/// `GET /api/runs?since=&until=`: Unix seconds.
+pub const LIST_TIME: Range = Range::real("since", 0.0, 1e11).with_rule("Unix seconds");
 /// `GET /api/runs?limit=`.
 pub const LIST_LIMIT: Range = Range::int("limit", 1, 500);
 

@@ -187,12 +187,39 @@ fn list_query(
     Ok((limit, q.before))
 }
 
+/// `GET /api/runs`: the page and the filter.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunQuery {
+    pub limit: Option<u32>,
+    pub before: Option<i64>,
+    /// Only runs of this method ("default", "seed", ..., "calibration").
+    pub method: Option<String>,
+    /// Only runs that ended so ("converged", "stopped", ...; "running").
+    pub state: Option<String>,
+    /// Only runs started at or after / before this Unix time, seconds.
+    pub since: Option<f64>,
+    pub until: Option<f64>,
+}
+
 pub async fn list_runs(
     State(st): State<AppState>,
-    q: Result<Query<ListQuery>, axum::extract::rejection::QueryRejection>,
+    q: Result<Query<RunQuery>, axum::extract::rejection::QueryRejection>,
 ) -> Result<Response, ApiError> {
-    let (limit, before) = list_query(q)?;
-    let runs = db(&st, move |c| Ok(store::list_runs(c, limit, before)?)).await?;
+    let Query(q) = q.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("bad query: {e}")))?;
+    let (limit, before) = list_query(Ok(Query(ListQuery { limit: q.limit, before: q.before })))?;
+    let time = |v: Option<f64>, name: &str| -> Result<Option<f64>, ApiError> {
+        v.map(|t| ranges::LIST_TIME.check(t, name))
+            .transpose()
+            .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))
+    };
+    let filter = store::RunFilter {
+        method: q.method.filter(|m| !m.is_empty()),
+        state: q.state.filter(|s| !s.is_empty()),
+        since: time(q.since, "since")?,
+        until: time(q.until, "until")?,
+    };
+    let runs = db(&st, move |c| Ok(store::list_runs(c, limit, before, &filter)?)).await?;
     let next_before = if runs.len() == limit as usize { runs.last().map(|r| r.id) } else { None };
     Ok(axum::Json(RunList { runs, next_before }).into_response())
 }

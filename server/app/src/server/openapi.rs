@@ -34,7 +34,13 @@ pub const ROUTES: &[Route] = &[
         Some("RunRequest"),
         201,
     ),
-    ("get", "/api/runs", "Runs, newest first; ?limit=&before= to page.", None, 200),
+    (
+        "get",
+        "/api/runs",
+        "Runs, newest first; ?limit=&before= to page; ?method=&state=&since=&until= to filter.",
+        None,
+        200,
+    ),
     ("get", "/api/runs/{id}", "One run: parameters, state, outcome, final error, timings.", None, 200),
     ("post", "/api/runs/{id}/stop", "End the run after the current step; the record is kept.", None, 200),
     ("get", "/api/runs/{id}/{file}", "telemetry.csv or telemetry.json.", None, 200),
@@ -194,6 +200,17 @@ pub fn document() -> Value {
                 {"name": "limit", "in": "query", "schema": {"type": "integer", "minimum": ranges::LIST_LIMIT.min as u64, "maximum": ranges::LIST_LIMIT.max as u64}},
                 {"name": "before", "in": "query", "schema": {"type": "integer", "minimum": 1, "maximum": i64::MAX}},
             ]);
+        }
+        if *path == "/api/runs" && *method == "get" {
+            let time = json!({"type": "number", "minimum": ranges::LIST_TIME.min, "maximum": ranges::LIST_TIME.max});
+            for p in [
+                json!({"name": "method", "in": "query", "schema": {"type": "string"}, "description": "only runs of this method"}),
+                json!({"name": "state", "in": "query", "schema": {"type": "string"}, "description": "only runs in this state"}),
+                json!({"name": "since", "in": "query", "schema": time, "description": "started at or after, Unix seconds"}),
+                json!({"name": "until", "in": "query", "schema": time, "description": "started before, Unix seconds"}),
+            ] {
+                op["parameters"].as_array_mut().expect("set above").push(p);
+            }
         }
         if let Some(b) = body {
             op["requestBody"] = json!({"required": false, "content": {"application/json": {"schema": {"$ref": format!("#/components/schemas/{b}")}}}});

@@ -19,7 +19,7 @@ pub mod plans;
 mod runs;
 pub mod targets;
 
-pub use runs::{get_run, image, list_runs, telemetry, telemetry_csv};
+pub use runs::{RunFilter, get_run, image, list_runs, telemetry, telemetry_csv};
 
 use super::protocol::{PlanInfo, ServerMessage, TargetInfo};
 use rusqlite::{Connection, params};

@@ -33,10 +33,32 @@ const RUN_COLUMNS: &str = "id, created_at, ended_at, state, detail, method, para
     precision_bound, final_error, iterations, ms_per_iteration_median, result, final_pose, target, plan_id,
     plan_pass, plan_step";
 
-/// Runs newest first, `limit` of them with id below `before` (if given).
-pub fn list_runs(c: &Connection, limit: u32, before: Option<i64>) -> Result<Vec<RunRecord>, StoreError> {
-    let mut st = c.prepare(&format!("SELECT {RUN_COLUMNS} FROM runs WHERE id < ?1 ORDER BY id DESC LIMIT ?2"))?;
-    let rows = st.query_map(params![before.unwrap_or(i64::MAX), limit], run_row)?;
+/// Which runs a listing shows: by method, by outcome, by start time (Unix seconds, `since`
+/// included, `until` excluded); `None` lets everything through.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunFilter {
+    pub method: Option<String>,
+    pub state: Option<String>,
+    pub since: Option<f64>,
+    pub until: Option<f64>,
+}
+
+/// Runs newest first, `limit` of them with id below `before` (if given), as `filter` says.
+pub fn list_runs(
+    c: &Connection,
+    limit: u32,
+    before: Option<i64>,
+    filter: &RunFilter,
+) -> Result<Vec<RunRecord>, StoreError> {
+    let mut st = c.prepare(&format!(
+        "SELECT {RUN_COLUMNS} FROM runs WHERE id < ?1
+         AND (?3 IS NULL OR method = ?3) AND (?4 IS NULL OR state = ?4)
+         AND (?5 IS NULL OR created_at >= ?5) AND (?6 IS NULL OR created_at < ?6)
+         ORDER BY id DESC LIMIT ?2"
+    ))?;
+    let f = filter;
+    let rows =
+        st.query_map(params![before.unwrap_or(i64::MAX), limit, f.method, f.state, f.since, f.until], run_row)?;
     Ok(rows.collect::<Result<_, _>>()?)
 }
 
