@@ -71,8 +71,8 @@ class Dashboard {
   private readonly errT = new TimeChart(el("plot-err-t"), "Pose error, translation (dashed: precision bound)", "error (µm)", errorWithBound(["x", "y", "z"], "µm", 1e-3));
   private readonly errR = new TimeChart(el("plot-err-r"), "Pose error, rotation (dashed: precision bound)", "angle error (°)", errorWithBound(["θx", "θy", "θz"], "°", 1e-6 * (180 / Math.PI)));
   private readonly img = new TimeChart(el("plot-img"), "Image error per pixel", "RMS (grey levels)", [{ label: "RMS (grey levels)", color: "#333" }]);
-  private readonly trajXY = new Trajectory(el<HTMLCanvasElement>("traj-xy"), "x (mm)", "y (mm)");
-  private readonly trajXZ = new Trajectory(el<HTMLCanvasElement>("traj-xz"), "x (mm)", "z (mm)");
+  // The object's trajectory in three projections: x-y, x-z, y-z.
+  private readonly traj = ([["x", "y"], ["x", "z"], ["y", "z"]] as const).map(([a, b]) => new Trajectory(el<HTMLCanvasElement>(`traj-${a}${b}`), a, b));
 
   init(): void {
     this.moveForm.build();
@@ -118,8 +118,7 @@ class Dashboard {
     };
     requestAnimationFrame(frame);
     // Axes and frames before the first run.
-    this.trajXY.draw();
-    this.trajXZ.draw();
+    this.traj.forEach((t) => t.draw());
     void this.refreshState();
     void this.history.load();
     void this.targets.load();
@@ -291,8 +290,7 @@ class Dashboard {
   private redrawNow(): void {
     this.dirty = false;
     [this.velT, this.velR, this.errT, this.errR, this.img].forEach((c) => c.redraw());
-    this.trajXY.draw();
-    this.trajXZ.draw();
+    this.traj.forEach((t) => t.draw());
   }
 
   private pushTelemetry(t: TelemetryMsg): void {
@@ -306,15 +304,13 @@ class Dashboard {
     this.errT.push(x, [...e.slice(0, 3), ...b.slice(0, 3)]);
     this.errR.push(x, [...e.slice(3), ...b.slice(3)]);
     this.img.push(x, [t.image_error_rms]);
-    this.trajXY.push(t.object_camera.x_mm, t.object_camera.y_mm);
-    this.trajXZ.push(t.object_camera.x_mm, t.object_camera.z_mm);
+    this.traj.forEach((tr) => tr.push(t.object_camera));
   }
 
   private clearPlots(): void {
     this.plotted = 0;
     [this.velT, this.velR, this.errT, this.errR, this.img].forEach((c) => c.clear());
-    this.trajXY.clear();
-    this.trajXZ.clear();
+    this.traj.forEach((t) => t.clear());
   }
 
   private setImage(id: string, url: string): void {

@@ -147,19 +147,34 @@ export function errorWithBound(names: string[], unit: string, floor: number): Se
 }
 
 /// A 2-D trajectory drawn on a canvas with labelled, equal-scale axes.
+type Axis = "x" | "y" | "z";
+
+/// The unit a trajectory's axes read best in: mm from a span of 1 mm, µm from 1 µm, nm below;
+/// `scale` turns millimetres into it.
+export function trajectoryUnit(spanMm: number): { unit: string; scale: number } {
+  if (spanMm >= 1) return { unit: "mm", scale: 1 };
+  if (spanMm >= 1e-3) return { unit: "µm", scale: 1e3 };
+  return { unit: "nm", scale: 1e6 };
+}
+
 export class Trajectory {
   private xs: number[] = [];
   private ys: number[] = [];
+  private xLabel: string;
+  private yLabel: string;
 
-  constructor(private readonly canvas: HTMLCanvasElement, private readonly xLabel: string, private readonly yLabel: string) {}
+  /// One projection of the object's points in the camera frame (millimetres as streamed).
+  constructor(private readonly canvas: HTMLCanvasElement, private readonly xAxis: Axis, private readonly yAxis: Axis) {
+    [this.xLabel, this.yLabel] = [xAxis, yAxis];
+  }
 
-  push(x: number, y: number): void {
+  push(p: { x_mm: number; y_mm: number; z_mm: number }): void {
     if (this.xs.length >= CAPACITY) {
       this.xs.shift();
       this.ys.shift();
     }
-    this.xs.push(x);
-    this.ys.push(y);
+    this.xs.push(p[`${this.xAxis}_mm`]);
+    this.ys.push(p[`${this.yAxis}_mm`]);
   }
 
   clear(): void {
@@ -203,14 +218,18 @@ export class Trajectory {
       return;
     }
     let [x0, x1, y0, y1] = [Math.min(...this.xs), Math.max(...this.xs), Math.min(...this.ys), Math.max(...this.ys)];
-    const span = Math.max(x1 - x0, y1 - y0, 1e-6) * 1.1;
+    // A single point still spans 10 nm, so that its axes have a scale.
+    const span = Math.max(x1 - x0, y1 - y0, 1e-5) * 1.1;
     const [cx, cy] = [(x0 + x1) / 2, (y0 + y1) / 2];
     [x0, x1, y0, y1] = [cx - span / 2, cx + span / 2, cy - span / 2, cy + span / 2];
     const k = side / span;
     const px = (x: number): number => box.left + (x - x0) * k;
     const py = (y: number): number => box.top + side - (y - y0) * k;
-    const digits = Math.max(0, Math.min(6, Math.ceil(-Math.log10(span)) + 2));
-    const f = (v: number): string => v.toFixed(digits);
+    // Labels in the unit the span reads best in, with the digits it needs.
+    const u = trajectoryUnit(span);
+    [this.xLabel, this.yLabel] = [`${this.xAxis} (${u.unit})`, `${this.yAxis} (${u.unit})`];
+    const digits = Math.max(0, Math.min(3, Math.ceil(-Math.log10(span * u.scale)) + 2));
+    const f = (v: number): string => (v * u.scale).toFixed(digits);
     g.fillStyle = "#222";
     g.textAlign = "left";
     g.fillText(f(x0), box.left, box.top + side + 14);

@@ -76,6 +76,9 @@ test("an operator runs the seed-fig5 task from the dashboard and finds it in the
     const points = await page.$eval("#plot-err-t", (e) => Number(e.dataset.points));
     assert.ok(points > 5, `pose-error plot has ${points} points`);
     assert.ok(Number(await page.$eval("#traj-xy", (e) => e.dataset.points)) > 5, "trajectory drawn");
+    assert.ok(Number(await page.$eval("#traj-yz", (e) => e.dataset.points)) > 5, "the third projection drawn");
+    // Metric axes in the unit the motion reads best in (a 0.5 mm move: micrometres).
+    assert.match(await page.getAttribute("#traj-xy", "aria-label"), /^trajectory, y \(µm\) against x \(µm\), \d+ points/);
     await page.screenshot({ path: join(out, "dashboard-live-1280x800.png"), fullPage: true });
 
     // The run in the history: open it, see its plots, download its CSV.

@@ -48,3 +48,15 @@ describe("error colour map", () => {
     expect(Array.from(px)).toEqual([255, 255, 255, 255]);
   });
 });
+
+import { trajectoryUnit } from "../src/plots";
+
+describe("trajectoryUnit", () => {
+  it("reads a span in mm from 1 mm, in µm from 1 µm, in nm below", () => {
+    expect(trajectoryUnit(2.5)).toEqual({ unit: "mm", scale: 1 });
+    expect(trajectoryUnit(1)).toEqual({ unit: "mm", scale: 1 });
+    expect(trajectoryUnit(0.5)).toEqual({ unit: "µm", scale: 1e3 });
+    expect(trajectoryUnit(1e-3)).toEqual({ unit: "µm", scale: 1e3 });
+    expect(trajectoryUnit(1.1e-5)).toEqual({ unit: "nm", scale: 1e6 });
+  });
+});
