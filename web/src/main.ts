@@ -3,8 +3,8 @@
 // What lives where: this file joins the page (connection, messages, live plots and images,
 // state, token); `forms` reads the forms and says what requests did; `moveform` the Move form;
 // `history` the runs and a past run on display; `plots` the charts; `access` a viewer's page;
-// `controller`, `calibration`, `noisemap`, `targets` (targets and plans) and `compare` (ticked
-// runs overlaid) their panels.
+// `controller`, `calibration`, `noisemap`, `targets` (targets and plans), `compare` (ticked
+// runs overlaid) their panels; `inspector` any image at full resolution.
 import { showCalibration } from "./calibration";
 import { showAccess } from "./access";
 import { showController } from "./controller";
@@ -15,6 +15,7 @@ import { decodeBinary, decodeText, type ImageFrame } from "./decode";
 import { el } from "./dom";
 import { AXIS_LABELS, Forms, boundLine, poseLine, showPose } from "./forms";
 import { Compare } from "./compare";
+import { Inspector } from "./inspector";
 import { NoiseMap } from "./noisemap";
 import { Targets } from "./targets";
 import { History } from "./history";
@@ -30,6 +31,7 @@ class Dashboard {
   private readonly noise = new NoiseMap(this.api, this.forms);
   private readonly targets = new Targets(this.api, this.forms);
   private readonly compare = new Compare(this.api, () => [...this.history.picked]);
+  readonly inspector = new Inspector(() => (this.state?.noise as { max_sigma?: number } | null | undefined)?.max_sigma);
   private readonly moveForm = new MoveForm(this.api, this.forms);
   private readonly history = new History(this.api, {
     activeRun: () => this.state?.run?.id,

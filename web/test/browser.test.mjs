@@ -644,3 +644,56 @@ test("the history filters by method, outcome and date; two ticked runs are overl
     srv.stop();
   }
 });
+
+test("an image opens at full resolution with zoom, pan and the pixel values under the cursor; the error scale is the operator's", { timeout: 120_000 }, async () => {
+  const srv = await startServer();
+  const post = (p, b) => fetch(`${srv.url}${p}`, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(b) }).then((r) => r.json());
+  try {
+    await post("/api/desired", { frames: 2 });
+    await post("/api/stage/move", { x_um: 20 });
+    await waitFor(async () => (await state(srv.url)).motion === "stopped", "the move's end");
+    await post("/api/noise-map", { frames: 4 });
+    const page = await (await browser.newContext({ viewport: { width: 1280, height: 900 } })).newPage();
+    const errors = [];
+    page.on("pageerror", (e) => errors.push(String(e)));
+    await page.goto(srv.url);
+    await page.waitForFunction(() => ["img-current", "img-desired", "img-noise"].every((id) => (document.getElementById(id)?.naturalWidth ?? 0) > 0));
+    await page.click("#img-current");
+    await page.waitForFunction(() => document.getElementById("inspector")?.open);
+    // Fit shows the whole 512² image; 1:1 is one image pixel per canvas pixel; the wheel zooms.
+    assert.ok(Math.abs(Number(await page.getAttribute("#insp-canvas", "data-zoom")) - 600 / 512) < 1e-6);
+    await page.click("#insp-one");
+    assert.equal(await page.getAttribute("#insp-canvas", "data-zoom"), "1");
+    const box = await page.locator("#insp-canvas").boundingBox();
+    await page.mouse.move(box.x + box.width / 2, box.y + box.height / 2);
+    await page.mouse.wheel(0, -100);
+    await page.waitForFunction(() => document.getElementById("insp-canvas")?.dataset.zoom === "1.25");
+    // The readout: current, desired and their difference, integers in grey levels.
+    await page.mouse.move(box.x + box.width / 2 + 3, box.y + box.height / 2 + 2);
+    const line = await page.textContent("#insp-readout");
+    const m = /^x (\d+), y (\d+): current (\d+), desired (\d+), error (-?\d+) grey levels$/.exec(line);
+    assert.ok(m, line);
+    assert.equal(Number(m[5]), Number(m[3]) - Number(m[4]), line);
+    // Dragging pans: the same screen point shows another pixel.
+    await page.mouse.down();
+    await page.mouse.move(box.x + box.width / 2 + 83, box.y + box.height / 2 + 42, { steps: 4 });
+    await page.mouse.up();
+    await page.mouse.move(box.x + box.width / 2 + 3, box.y + box.height / 2 + 2);
+    const moved = /^x (\d+), y (\d+)/.exec(await page.textContent("#insp-readout"));
+    assert.ok(Number(moved[1]) < Number(m[1]) - 50, `${moved} after ${m}`);
+    // The error image in the operator's scale.
+    await page.selectOption("#insp-kind", "error");
+    assert.match(await page.textContent("#insp-scale-said"), /^± \d+\.\d grey levels \(the largest \|error\|\)$/);
+    await page.fill("#insp-scale", "10");
+    assert.equal(await page.textContent("#insp-scale-said"), "± 10.0 grey levels");
+    // The noise map: σ under the cursor.
+    await page.selectOption("#insp-kind", "noise");
+    await page.mouse.move(box.x + box.width / 2, box.y + box.height / 2);
+    assert.match(await page.textContent("#insp-readout"), /^x \d+, y \d+: σ \d+\.\d\d grey levels$/);
+    await page.click("#insp-close");
+    await page.waitForFunction(() => !document.getElementById("inspector")?.open);
+    assert.deepEqual(errors, []);
+  } finally {
+    srv.stop();
+  }
+});
