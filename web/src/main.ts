@@ -4,7 +4,7 @@
 // state, token); `forms` reads the forms and says what requests did; `moveform` the Move form;
 // `history` the runs and a past run on display; `plots` the charts; `access` a viewer's page;
 // `controller`, `calibration`, `noisemap`, `targets` (targets and plans), `compare` (ticked
-// runs overlaid) their panels; `inspector` any image at full resolution.
+// runs overlaid) their panels; `inspector` any image at full resolution; `export` SVG and PNG.
 import { showCalibration } from "./calibration";
 import { showAccess } from "./access";
 import { showController } from "./controller";
@@ -15,6 +15,7 @@ import { decodeBinary, decodeText, type ImageFrame } from "./decode";
 import { el } from "./dom";
 import { AXIS_LABELS, Forms, boundLine, poseLine, showPose } from "./forms";
 import { Compare } from "./compare";
+import { Exporter } from "./export";
 import { Inspector } from "./inspector";
 import { NoiseMap } from "./noisemap";
 import { Targets } from "./targets";
@@ -78,6 +79,8 @@ class Dashboard {
 
   init(): void {
     this.moveForm.build();
+    const charts = (): [string, TimeChart][] => [["plot-vel-t", this.velT], ["plot-vel-r", this.velR], ["plot-err-t", this.errT], ["plot-err-r", this.errR], ["plot-img", this.img]];
+    new Exporter({ charts: () => charts().map(([id, c]) => ({ id, figure: c.figure() })), trajectories: () => this.traj.map((t) => ({ title: "object in the camera frame", ...t.figure() })), name: () => (this.history.viewing === null ? "live" : `run-${this.history.viewing}`) });
     el("btn-halt").addEventListener("click", () => void this.halt());
     // Enter in a field submits its form; nothing is sent unless every field parses.
     const submit = (id: string, f: () => Promise<void>): void =>

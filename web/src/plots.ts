@@ -20,6 +20,17 @@ export interface SeriesDef {
   floor?: number;
 }
 
+/// A chart's content, as exported (`export.ts`).
+export interface ChartFigure {
+  title: string;
+  xLabel: string;
+  yLabel: string;
+  log: boolean;
+  series: SeriesDef[];
+  /// x first, then one column per series (NaN: no value).
+  columns: number[][];
+}
+
 /// A time chart: the x column is the iteration.
 export class TimeChart {
   readonly data: SeriesSet;
@@ -92,6 +103,12 @@ export class TimeChart {
       const floor = this.defs[i - 1]?.floor ?? 0;
       return c.map((v) => (Number.isFinite(v) ? (Math.abs(v) > floor ? Math.abs(v) : floor > 0 ? floor : Number.NaN) : Number.NaN));
     });
+  }
+
+  /// What the chart shows, for an export: title, labels, the series and their columns (x first),
+  /// as drawn (|value| floored on the log scale).
+  figure(): ChartFigure {
+    return { title: this.title, xLabel: "iteration", yLabel: this.yLabel, log: this.log, series: this.defs, columns: this.columns() };
   }
 
   setLog(on: boolean): void {
@@ -185,6 +202,13 @@ export class Trajectory {
 
   get length(): number {
     return this.xs.length;
+  }
+
+  /// The points, for an export: in the unit the span reads best in.
+  figure(): { xLabel: string; yLabel: string; xs: number[]; ys: number[] } {
+    const range = (a: number[]): number => (a.length > 0 ? Math.max(...a) - Math.min(...a) : 0);
+    const u = trajectoryUnit(Math.max(range(this.xs), range(this.ys), 1e-5) * 1.1);
+    return { xLabel: `${this.xAxis} (${u.unit})`, yLabel: `${this.yAxis} (${u.unit})`, xs: this.xs.map((v) => v * u.scale), ys: this.ys.map((v) => v * u.scale) };
   }
 
   /// Equal scales on both axes, both ends of each axis labelled, the start (hollow circle) and

@@ -599,7 +599,7 @@ test("the history filters by method, outcome and date; two ticked runs are overl
       ids.push((await post("/api/runs", body)).id);
       await waitFor(async () => { const s = await state(srv.url); return !s.run && s.last_run?.id === ids.at(-1); }, "the run's end", 90_000);
     }
-    const page = await (await browser.newContext({ viewport: { width: 1280, height: 900 } })).newPage();
+    const page = await (await browser.newContext({ viewport: { width: 1280, height: 900 }, acceptDownloads: true })).newPage();
     const errors = [];
     page.on("pageerror", (e) => errors.push(String(e)));
     await page.goto(srv.url);
@@ -639,6 +639,20 @@ test("the history filters by method, outcome and date; two ticked runs are overl
     assert.equal(await page.textContent("#compare-title"), `Comparing runs ${ids.join(", ")}`);
     // Ticking did not open a run in place of the live view.
     assert.equal(await page.textContent("#view-title"), "Live");
+    // A run opened from the history exports its panels: SVG drawn from its data, PNG from that.
+    await page.click(`#history-body tr[data-run="${ids[0]}"] td:nth-child(2)`);
+    await page.waitForFunction((id) => document.getElementById("view-title")?.textContent?.startsWith(`Run ${id} `), ids[0]);
+    const [svgDl] = await Promise.all([page.waitForEvent("download"), page.click('#plot-err-t .plot-save button[data-panel="err-t"]:has-text("SVG")')]);
+    assert.equal(svgDl.suggestedFilename(), `photoservo-run-${ids[0]}-err-t.svg`);
+    const svg = readFileSync(await svgDl.path(), "utf8");
+    assert.ok(svg.startsWith("<svg") && svg.includes("Pose error, translation (dashed: precision bound)"), svg.slice(0, 200));
+    const first = /<polyline points="([^"]*)"/.exec(svg)[1].split(" ");
+    assert.equal(first.length, runs[0].iterations, "one point per iteration of the run");
+    const [pngDl] = await Promise.all([page.waitForEvent("download"), page.click("#btn-save-png")]);
+    assert.equal(pngDl.suggestedFilename(), `photoservo-run-${ids[0]}-figures.png`);
+    const png = readFileSync(await pngDl.path());
+    assert.equal(png.subarray(1, 4).toString(), "PNG");
+    assert.equal(png.readUInt32BE(16), 2 * 1280, "the set, two panels wide, at twice its size");
     assert.deepEqual(errors, []);
   } finally {
     srv.stop();
