@@ -99,6 +99,10 @@ export class Targets {
     el("plan-progress").textContent = p ? planLine(p) : "no plan yet";
     el("plan-progress").dataset["state"] = p?.state ?? "";
     this.active = active?.id ?? null;
+    // The header says an active plan's place, so that a monitor sees it from anywhere.
+    const head = el("plan-head");
+    head.hidden = !active;
+    head.textContent = active ? `plan ${active.id}: ${active.done} of ${active.total} steps${active.failed ? `, ${active.failed} failed` : ""}` : "";
     if (!document.body.classList.contains("read-only")) el("btn-plan-stop").toggleAttribute("disabled", this.active === null);
   }
 

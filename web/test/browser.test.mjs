@@ -711,3 +711,42 @@ test("an image opens at full resolution with zoom, pan and the pixel values unde
     srv.stop();
   }
 });
+
+test("a monitor on a phone with the viewer's token watches an overnight plan: its place in the header, no controls, no sideways scroll", { timeout: 120_000 }, async () => {
+  const token = "phone-operator-token-0123456789";
+  const viewer = "phone-viewer-token-0123456789ab";
+  const srv = await startServer({ PHOTOSERVO_TOKEN: token, PHOTOSERVO_VIEWER_TOKEN: viewer });
+  const post = (p, b) => fetch(`${srv.url}${p}`, { method: "POST", headers: { "content-type": "application/json", authorization: `Bearer ${token}` }, body: JSON.stringify(b) }).then((r) => r.json());
+  try {
+    await post("/api/targets", { name: "a", frames: 2 });
+    await post("/api/stage/move", { x_um: 30 });
+    await waitFor(async () => (await state(srv.url, token)).motion === "stopped", "the move's end");
+    await post("/api/targets", { name: "b", frames: 2 });
+    const plan = await post("/api/plans", { steps: [{ target: "a" }, { target: "b", dwell_s: 0.5 }], repeat: 100 });
+    const ctx = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 2, isMobile: true, hasTouch: true });
+    await ctx.addInitScript((t) => localStorage.setItem("photoservo.token", t), viewer);
+    const page = await ctx.newPage();
+    const errors = [];
+    page.on("pageerror", (e) => errors.push(String(e)));
+    await page.goto(srv.url);
+    await page.waitForFunction(() => document.body.classList.contains("read-only") && document.getElementById("conn")?.textContent === "connected");
+    await page.waitForFunction((id) => new RegExp(`^plan ${id}: \\d+ of 200 steps$`).test(document.getElementById("plan-head")?.textContent ?? ""), plan.id, { timeout: 30_000 });
+    const done = async () => Number(/: (\d+) of/.exec(await page.textContent("#plan-head"))[1]);
+    const first = await done();
+    await page.waitForFunction((n) => Number(/: (\d+) of/.exec(document.getElementById("plan-head")?.textContent ?? "")?.[1]) > n, first, { timeout: 30_000 });
+    assert.equal(await page.isVisible("#controls"), false, "a viewer's phone shows no controls");
+    assert.equal(await page.isVisible("#form-plan"), false);
+    assert.equal(await page.isVisible("#plot-err-t"), true);
+    assert.equal(await page.isVisible("#btn-halt"), true, "HALT stays");
+    const wide = await page.evaluate(() => document.documentElement.scrollWidth);
+    assert.ok(wide <= 390, `no sideways scroll: ${wide} px`);
+    // The viewer's token may halt: the plan ends, stopped, and the header says so no more.
+    await page.click("#btn-halt");
+    await page.waitForFunction(() => document.getElementById("plan-head")?.hidden === true, null, { timeout: 30_000 });
+    assert.match(await page.textContent("#plan-progress"), /stopped, .* halted by the operator$/);
+    await page.screenshot({ path: join(out, "phone-viewer-plan.png"), fullPage: false });
+    assert.deepEqual(errors, []);
+  } finally {
+    srv.stop();
+  }
+});
