@@ -6,6 +6,7 @@
 // (8-bit). `View` arithmetic and the readouts are pure (unit-tested).
 import { diverging } from "./colormap";
 import { el } from "./dom";
+import { noiseLine } from "./noisemap";
 
 /// Where the image sits on the canvas: screen = offset + image · zoom.
 export interface View {
@@ -71,8 +72,8 @@ export class Inspector {
   private view: View = { zoom: 1, ox: 0, oy: 0 };
   private drag: { x: number; y: number; v: View } | null = null;
 
-  /// `maxSigma` says the last noise map's largest σ (its summary).
-  constructor(private readonly maxSigma: () => number | undefined) {
+  /// `noise` is the last noise map's summary (the state's `noise`).
+  constructor(private readonly noise: () => unknown) {
     const open = (id: string, kind: Kind): void => {
       const e = el(id);
       e.classList.add("inspectable");
@@ -142,6 +143,8 @@ export class Inspector {
     const d = el<HTMLDialogElement>("inspector");
     if (!d.open) d.showModal();
     el("insp-scale-row").hidden = kind !== "error";
+    // The noise map comes with its statistics.
+    el("insp-stats").textContent = kind === "noise" ? noiseLine(this.noise()) : "";
     this.render();
     this.fitView();
   }
@@ -209,7 +212,7 @@ export class Inspector {
     const i = p[1] * this.w + p[0];
     const at = `x ${p[0]}, y ${p[1]}: `;
     if (this.kind === "noise") {
-      const m = this.maxSigma();
+      const m = (this.noise() as { max_sigma?: number } | null | undefined)?.max_sigma;
       const grey = this.cur?.[i] ?? 0;
       r.textContent = at + (m === undefined ? `grey ${grey}` : `σ ${sigmaFromGrey(grey, m).toFixed(2)} grey levels`);
       return;

@@ -32,7 +32,7 @@ class Dashboard {
   private readonly noise = new NoiseMap(this.api, this.forms);
   private readonly targets = new Targets(this.api, this.forms);
   private readonly compare = new Compare(this.api, () => [...this.history.picked]);
-  readonly inspector = new Inspector(() => (this.state?.noise as { max_sigma?: number } | null | undefined)?.max_sigma);
+  readonly inspector = new Inspector(() => this.state?.noise);
   private readonly moveForm = new MoveForm(this.api, this.forms);
   private readonly history = new History(this.api, {
     activeRun: () => this.state?.run?.id,

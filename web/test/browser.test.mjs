@@ -704,6 +704,7 @@ test("an image opens at full resolution with zoom, pan and the pixel values unde
     await page.selectOption("#insp-kind", "noise");
     await page.mouse.move(box.x + box.width / 2, box.y + box.height / 2);
     assert.match(await page.textContent("#insp-readout"), /^x \d+, y \d+: σ \d+\.\d\d grey levels$/);
+    assert.match(await page.textContent("#insp-stats"), /^σ per pixel over 4 frames: mean /);
     await page.click("#insp-close");
     await page.waitForFunction(() => !document.getElementById("inspector")?.open);
     assert.deepEqual(errors, []);
