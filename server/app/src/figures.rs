@@ -7,6 +7,8 @@
 //!   its colour; (c) the image error RMS per pixel, grey levels, log scale; (d) the object's
 //!   trajectory in the camera frame, mm (the simulator's true geometry, which the servo does
 //!   not see). Every trial is overlaid (thin lines when there are several).
+//! - [`domain_map`], [`sweep_plot`] (in `studies`): a domain study's success map, a sweep's
+//!   success rate and iterations against a swept field.
 //! - [`error_image_png`]: an error image I − I* colour-mapped for the seed's Fig. 7: blue
 //!   negative, white zero, red positive, saturating at ±[`ERROR_IMAGE_RANGE`] grey levels.
 //!
@@ -72,34 +74,47 @@ pub struct FigureInfo<'a> {
     pub truth: &'a Geometry,
 }
 
+/// Draws `$draw(&root, $args...)` (generic over the backend) to `$path`, SVG or PNG by its
+/// extension, `$size` pixels.
+macro_rules! render {
+    ($path:expr, $size:expr, $draw:ident ( $($arg:expr),* )) => {{
+        let path: &Path = $path;
+        let size: (u32, u32) = $size;
+        register_font();
+        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+        let shown = path.display().to_string();
+        match ext.as_str() {
+            "svg" => {
+                let mut text = String::new();
+                {
+                    let root = SVGBackend::with_string(&mut text, size).into_drawing_area();
+                    $draw(&root, $($arg),*)?;
+                    root.present().map_err(|e| FigureError::Draw(e.to_string()))?;
+                }
+                std::fs::write(path, text).map_err(|source| FigureError::Write { path: shown, source })
+            }
+            "png" => {
+                let mut rgb = vec![0u8; (size.0 * size.1 * 3) as usize];
+                {
+                    let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+                    $draw(&root, $($arg),*)?;
+                    root.present().map_err(|e| FigureError::Draw(e.to_string()))?;
+                }
+                let img = image::RgbImage::from_raw(size.0, size.1, rgb).expect("buffer of the figure's size");
+                img.save_with_format(path, image::ImageFormat::Png)
+                    .map_err(|source| FigureError::Encode { path: shown, source })
+            }
+            _ => Err(FigureError::Format(shown)),
+        }
+    }};
+}
+
+mod studies;
+pub use studies::{domain_map, sweep_plot};
+
 /// Draws the panels to `path`, SVG or PNG by its extension.
 pub fn plot(path: &Path, trials: &[TrialResult], info: &FigureInfo) -> Result<(), FigureError> {
-    register_font();
-    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
-    let shown = path.display().to_string();
-    match ext.as_str() {
-        "svg" => {
-            let mut text = String::new();
-            {
-                let root = SVGBackend::with_string(&mut text, SIZE).into_drawing_area();
-                draw(&root, trials, info)?;
-                root.present().map_err(|e| FigureError::Draw(e.to_string()))?;
-            }
-            std::fs::write(path, text).map_err(|source| FigureError::Write { path: shown, source })
-        }
-        "png" => {
-            let mut rgb = vec![0u8; (SIZE.0 * SIZE.1 * 3) as usize];
-            {
-                let root = BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area();
-                draw(&root, trials, info)?;
-                root.present().map_err(|e| FigureError::Draw(e.to_string()))?;
-            }
-            let img = image::RgbImage::from_raw(SIZE.0, SIZE.1, rgb).expect("buffer of the figure's size");
-            img.save_with_format(path, image::ImageFormat::Png)
-                .map_err(|source| FigureError::Encode { path: shown, source })
-        }
-        _ => Err(FigureError::Format(shown)),
-    }
+    render!(path, SIZE, draw(trials, info))
 }
 
 fn err<E: std::fmt::Display>(e: E) -> FigureError {

@@ -9,10 +9,11 @@
 //! - [`noise`]: the noise map of the seed's Fig. 6 (server and command line alike).
 //! - [`scenario`]: `photoservo scenario`, trials, the result table, JSON and CSV.
 //! - [`figures`]: the seed's figures from a scenario's telemetry (plots, error images).
+//! - [`study`]: sweeps over scenario fields, domain maps, and merging a study's shards.
 //! - [`server`]: `photoservo serve`: control thread, REST, WebSocket, run records.
 //!
 //! Layering, bottom to top: `config` (which knows only the core and hw crates), `noise` →
-//! `servo_loop` → `calibrate` → `sim`, `devices`, `scenario` → `figures`, `server` (itself layered, see its doc) → the binary. No
+//! `servo_loop` → `calibrate` → `sim`, `devices`, `scenario` → `study`, `figures`, `server` (itself layered, see its doc) → the binary. No
 //! module imports one above it, and none imports, directly or through others, a module that
 //! imports it.
 
@@ -25,3 +26,4 @@ pub mod scenario;
 pub mod server;
 pub mod servo_loop;
 pub mod sim;
+pub mod study;

@@ -1,10 +1,12 @@
 //! The `photoservo` binary.
 
+mod study_cmd;
+
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
-use photoservo::config::{PoseUmDeg, ScenarioFile};
 use std::path::PathBuf;
 use std::process::ExitCode;
+use study_cmd::{Figures, Overrides, StudyArgs};
 
 #[derive(Parser)]
 #[command(name = "photoservo", version, about = "6-DoF photometric visual servoing of a hexapod under a microscope")]
@@ -118,81 +120,50 @@ enum Command {
         /// Iterations whose error images --frames saves, e.g. 1,30,46.
         #[arg(long, value_name = "N,N,...", requires = "frames")]
         at: Option<String>,
+        #[command(flatten)]
+        study: StudyArgs,
     },
-}
-
-/// What `scenario` draws besides its report.
-struct Figures {
-    plot: Option<PathBuf>,
-    frames: Option<PathBuf>,
-    at: Option<String>,
-}
-
-fn parse_at(s: &str) -> anyhow::Result<Vec<usize>> {
-    let v: Vec<usize> = s
-        .split(',')
-        .map(|p| p.trim().parse::<usize>())
-        .collect::<Result<_, _>>()
-        .with_context(|| format!("--at: {s:?} is not comma-separated iteration numbers (1, 2, ...)"))?;
-    if v.is_empty() || v.contains(&0) || v.len() > 1000 {
-        bail!("--at: iterations count from 1, at most 1000 of them (got {s:?})");
-    }
-    Ok(v)
-}
-
-fn parse_initial(s: &str) -> anyhow::Result<PoseUmDeg> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|p| p.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .with_context(|| format!("--initial: {s:?} is not six comma-separated numbers"))?;
-    if v.len() != 6 {
-        bail!("--initial: expected 6 values x_um,y_um,z_um,rx_deg,ry_deg,rz_deg, got {}", v.len());
-    }
-    Ok(PoseUmDeg::from_array([v[0], v[1], v[2], v[3], v[4], v[5]]))
-}
-
-/// What the command line changes in a scenario file.
-#[derive(clap::Args)]
-struct Overrides {
-    /// Initial pose: x_um,y_um,z_um,rx_deg,ry_deg,rz_deg.
-    #[arg(long, value_name = "x_um,y_um,z_um,rx_deg,ry_deg,rz_deg", allow_hyphen_values = true)]
-    initial: Option<String>,
-    /// Specimen texture (PNG or JPEG).
-    #[arg(long, value_name = "PATH")]
-    texture: Option<PathBuf>,
-    /// Sensor noise σ per frame, grey levels.
-    #[arg(long, value_name = "S")]
-    noise_sigma: Option<f64>,
-    /// Seed of the trial draws and the sensor noise.
-    #[arg(long, value_name = "N")]
-    seed: Option<u64>,
-    /// Number of trials.
-    #[arg(long, value_name = "K")]
-    trials: Option<usize>,
-    /// Override the file's method: "default", "seed", "seed-literal" or "visp".
-    #[arg(long, value_name = "METHOD")]
-    method: Option<String>,
-    /// Turn the file's disturbances off (lighting drift, dust): the clean reference on the
-    /// same trials, poses and noise.
-    #[arg(long)]
-    clean: bool,
-    /// Run the task on this bench (a bench file's [lab], e.g. configs/benches/real.toml, the
-    /// seed's real bench), the file's own [lab] laid over it; replaces the file's `bench`.
-    #[arg(long, value_name = "BENCH.toml")]
-    bench: Option<PathBuf>,
-    /// Calibrate the bench at the desired pose first (the file's [calibrate], or the default
-    /// ±50 µm, ±0.3° moves) and servo with the calibrated belief.
-    #[arg(long)]
-    calibrate: bool,
+    /// Run a scenario over every combination of field values (`--set servo.lambda=0.3,1,3`) and
+    /// report one row per combination.
+    Sweep {
+        /// The scenario file (TOML).
+        file: PathBuf,
+        /// A field by its dotted name and its values: --set lab.sensor.noise_sigma=0,2,4
+        /// (repeat for a product).
+        #[arg(long, value_name = "FIELD=V1,V2,...")]
+        set: Vec<String>,
+        /// Print one JSON object (every combination's report) instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Write the rows as CSV.
+        #[arg(long, value_name = "OUT.csv")]
+        csv: Option<PathBuf>,
+        /// Draw success rate and median iterations against the first swept field.
+        #[arg(long, value_name = "OUT.svg|OUT.png")]
+        plot: Option<PathBuf>,
+        #[command(flatten)]
+        overrides: Overrides,
+        #[command(flatten)]
+        study: StudyArgs,
+    },
+    /// Merge the shards of a study (`scenario --shard I/N` outputs) into what one run prints.
+    Merge {
+        /// The shards' JSON files, in any order.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+    },
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Some(Command::Scenario { file, json, csv, overrides, plot, frames, at }) => {
-            scenario(file, json, csv, overrides, Figures { plot, frames, at })
+        Some(Command::Scenario { file, json, csv, overrides, plot, frames, at, study }) => {
+            study_cmd::scenario(file, json, csv, overrides, Figures { plot, frames, at }, study)
         }
+        Some(Command::Sweep { file, set, json, csv, plot, overrides, study }) => {
+            study_cmd::sweep(file, set, overrides, study, json, csv, plot)
+        }
+        Some(Command::Merge { files }) => study_cmd::merge(files),
         Some(Command::Serve { config, listen, static_dir, data_dir }) => serve(config, listen, static_dir, data_dir),
         None => serve(None, None, None, None),
         Some(Command::Emulate { tcp, pty, speed_mm_s, unreferenced, reference_ms }) => {
@@ -215,92 +186,6 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
-}
-
-fn scenario(file: PathBuf, json: bool, csv: Option<PathBuf>, o: Overrides, figures: Figures) -> anyhow::Result<()> {
-    let Overrides { initial, texture, noise_sigma, seed, trials, method, clean, bench, calibrate } = o;
-    let capture = match &figures.at {
-        Some(s) => parse_at(s)?,
-        None => Vec::new(),
-    };
-    if let Some(p) = &figures.plot {
-        let ext = p.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
-        if ext != "svg" && ext != "png" {
-            bail!("--plot: {} must end in .svg or .png", p.display());
-        }
-    }
-    if let Some(d) = &figures.frames {
-        std::fs::create_dir_all(d).with_context(|| format!("--frames: cannot create {}", d.display()))?;
-    }
-    let mut sf = ScenarioFile::load(&file, bench.as_deref()).with_context(|| format!("{}", file.display()))?;
-    if let Some(s) = initial {
-        sf.initial = Some(parse_initial(&s)?);
-    }
-    if let Some(t) = texture {
-        // Relative to the working directory, as any command-line path.
-        sf.lab.texture = Some(std::env::current_dir()?.join(t));
-    }
-    if let Some(s) = noise_sigma {
-        sf.lab.sensor.noise_sigma = Some(s);
-    }
-    if let Some(s) = seed {
-        sf.seed = Some(s);
-    }
-    if let Some(k) = trials {
-        sf.trials = Some(k);
-    }
-    if let Some(m) = method {
-        sf.method = Some(m);
-    }
-    if calibrate && sf.calibrate.is_none() {
-        sf.calibrate = Some(Default::default());
-    }
-    if clean {
-        let s = &mut sf.lab.sensor;
-        (s.drift_gain, s.drift_offset, s.dust_fraction) = (None, None, None);
-    }
-    let base = file.parent().map(|p| p.to_path_buf()).unwrap_or_default();
-    let sc = sf.resolve(&base).with_context(|| format!("{}", file.display()))?;
-    let name = file.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let report = photoservo::scenario::run(&sc, &name, &capture)?;
-    if let Some(out) = &figures.plot {
-        let title = format!("{name}, method {}", sc.servo.method.name());
-        let info = photoservo::figures::FigureInfo { title: &title, period_s: sc.servo.period_s, truth: &sc.lab.truth };
-        photoservo::figures::plot(out, &report.trials, &info)?;
-    }
-    if let Some(dir) = &figures.frames {
-        let several = report.trials.len() > 1;
-        for (k, t) in report.trials.iter().enumerate() {
-            for (i, e) in &t.error_images {
-                let f = if several { format!("error-t{k}-{i}.png") } else { format!("error-{i}.png") };
-                let path = dir.join(f);
-                let png = photoservo::figures::error_image_png(e)?;
-                std::fs::write(&path, png).with_context(|| format!("cannot write {}", path.display()))?;
-            }
-            let missing: Vec<String> = capture
-                .iter()
-                .filter(|i| !t.error_images.iter().any(|(j, _)| j == *i))
-                .map(|i| i.to_string())
-                .collect();
-            if !missing.is_empty() {
-                eprintln!(
-                    "note: trial {k} ended after {} iterations: no error image for iteration {}",
-                    t.iterations,
-                    missing.join(", ")
-                );
-            }
-        }
-    }
-    if let Some(out) = csv {
-        std::fs::write(&out, report.csv(sc.servo.period_s))
-            .with_context(|| format!("cannot write {}", out.display()))?;
-    }
-    if json {
-        println!("{}", report.json());
-    } else {
-        print!("{}", report.table());
-    }
-    Ok(())
 }
 
 fn serve(

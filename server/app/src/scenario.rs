@@ -4,6 +4,12 @@
 //! end, report the final pose error (stage pose minus desired pose), the precision bound, the
 //! image error and the timings. With several trials, the initial poses are drawn uniformly
 //! within ±|initial| of the desired pose per axis (seeded), and the report adds the success rate.
+//!
+//! A study's trials are independent: all initial poses are drawn first, in trial order, and
+//! each trial's noise is seeded by its index, so that the trials may run on several threads
+//! ([`RunOptions::jobs`]) or in slices on several machines ([`Shard`]) and give the same results
+//! in the same order. The report's summary is computed from the per-trial results alone
+//! ([`summary_json`]), so that merged shards summarise as one run does.
 
 use crate::config::{Method, PoseUmDeg, Scenario};
 use crate::servo_loop::{self, Control, Iteration, LoopConfig, Outcome, Processing, Processor};
@@ -21,6 +27,8 @@ use std::time::{Duration, Instant};
 /// The result of one trial.
 #[derive(Clone, Debug)]
 pub struct TrialResult {
+    /// The trial's index in the study (0-based): its seed and its place in the report.
+    pub index: usize,
     pub initial: Pose,
     pub outcome: Outcome,
     pub iterations: usize,
@@ -136,6 +144,7 @@ pub fn run_trial(
     let success = matches!(outcome, Outcome::Converged(_))
         && (0..6).all(|i| err[i].abs() <= sc.target[i].max(sc.success_bound_factor * bound_edge[i]));
     Ok(TrialResult {
+        index: trial,
         initial,
         iterations: telemetry.len(),
         outcome,
@@ -171,29 +180,152 @@ pub struct Report {
     pub trials: Vec<TrialResult>,
     pub method: Method,
     pub name: String,
+    /// The slice of the study this report holds, and the study's number of trials.
+    pub shard: Option<(Shard, usize)>,
+}
+
+/// The I-th of N disjoint slices of a study's trials (1-based: `--shard 2/4`): trials
+/// [(I − 1)·T/N, I·T/N), contiguous, so that N shards cover every trial once.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl Shard {
+    pub fn parse(s: &str) -> anyhow::Result<Shard> {
+        let bad = || anyhow::anyhow!("--shard: {s:?} is not I/N with 1 <= I <= N <= 100000 (e.g. 2/4)");
+        let (i, n) = s.split_once('/').ok_or_else(bad)?;
+        let (index, count) =
+            (i.trim().parse::<usize>().map_err(|_| bad())?, n.trim().parse::<usize>().map_err(|_| bad())?);
+        if index == 0 || index > count || count > 100_000 {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+
+    pub fn range(&self, trials: usize) -> std::ops::Range<usize> {
+        (self.index - 1) * trials / self.count..self.index * trials / self.count
+    }
+}
+
+/// How a study's trials run.
+#[derive(Clone, Copy, Debug)]
+pub struct RunOptions {
+    /// Threads running trials at once (1 or more).
+    pub jobs: usize,
+    /// Only this slice of the trials.
+    pub shard: Option<Shard>,
+    /// A progress line on stderr when it is a terminal.
+    pub progress: bool,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions { jobs: 1, shard: None, progress: false }
+    }
+}
+
+/// The machine's cores: the default `--jobs`.
+pub fn cores() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}
+
+/// Every trial's initial pose, drawn in trial order from the scenario's seed.
+pub fn initial_poses(sc: &Scenario) -> Vec<Pose> {
+    let mut rng = Rng::new(sc.seed ^ 0x0712_1A15);
+    (0..sc.trials).map(|_| initial_pose(sc, &mut rng)).collect()
 }
 
 /// Runs every trial; `capture` names the iterations whose error images each trial keeps.
 pub fn run(sc: &Scenario, name: &str, capture: &[usize]) -> anyhow::Result<Report> {
+    run_with(sc, name, capture, initial_poses(sc), RunOptions::default())
+}
+
+/// Runs the trials of `initials` (one per trial, in order) that `opts.shard` selects, on
+/// `opts.jobs` threads; the report holds them in trial order whatever the threads did.
+pub fn run_with(
+    sc: &Scenario,
+    name: &str,
+    capture: &[usize],
+    initials: Vec<Pose>,
+    opts: RunOptions,
+) -> anyhow::Result<Report> {
     let texture = Arc::new(sim::texture(&sc.lab)?);
-    let mut rng = Rng::new(sc.seed ^ 0x0712_1A15);
-    let tty = std::io::stderr().is_terminal() && sc.trials > 1;
-    let start = Instant::now();
-    let mut trials = Vec::with_capacity(sc.trials);
-    for k in 0..sc.trials {
-        let initial = initial_pose(sc, &mut rng);
-        trials.push(run_trial(sc, texture.clone(), initial, k, capture)?);
-        if tty {
-            let done = k + 1;
-            let ok = trials.iter().filter(|t| t.success).count();
-            let left = start.elapsed().as_secs_f64() / done as f64 * (sc.trials - done) as f64;
-            eprint!("\rtrials {done}/{}  success {ok}/{done}  ~{left:.0} s left   ", sc.trials);
+    let total = initials.len();
+    let range = opts.shard.map_or(0..total, |s| s.range(total));
+    let todo: Vec<usize> = range.collect();
+    let tty = opts.progress && std::io::stderr().is_terminal() && todo.len() > 1;
+    let progress = Progress::new(todo.len(), tty);
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: std::sync::Mutex<Vec<Option<anyhow::Result<TrialResult>>>> =
+        std::sync::Mutex::new((0..todo.len()).map(|_| None).collect());
+    let jobs = opts.jobs.clamp(1, todo.len().max(1));
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| {
+                loop {
+                    let slot = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(&k) = todo.get(slot) else { break };
+                    let r = run_trial(sc, texture.clone(), initials[k], k, capture);
+                    let failed = r.is_err();
+                    progress.done(r.as_ref().is_ok_and(|t| t.success));
+                    results.lock().unwrap_or_else(|p| p.into_inner())[slot] = Some(r);
+                    if failed {
+                        // The first error ends the study: the other threads take no new trial.
+                        next.store(usize::MAX / 2, std::sync::atomic::Ordering::Relaxed);
+                    }
+                }
+            });
+        }
+    });
+    progress.finish();
+    let mut trials = Vec::with_capacity(todo.len());
+    for r in results.into_inner().unwrap_or_else(|p| p.into_inner()).into_iter().flatten() {
+        trials.push(r?);
+    }
+    Ok(Report { trials, method: sc.servo.method, name: name.to_string(), shard: opts.shard.map(|s| (s, total)) })
+}
+
+/// The progress line: trials done, success so far, elapsed and remaining time.
+struct Progress {
+    total: usize,
+    on: bool,
+    start: Instant,
+    counts: std::sync::Mutex<(usize, usize)>,
+}
+
+impl Progress {
+    fn new(total: usize, on: bool) -> Self {
+        Progress { total, on, start: Instant::now(), counts: std::sync::Mutex::new((0, 0)) }
+    }
+
+    fn done(&self, success: bool) {
+        let mut c = self.counts.lock().unwrap_or_else(|p| p.into_inner());
+        c.0 += 1;
+        c.1 += usize::from(success);
+        if self.on {
+            eprint!("\r{}", progress_line(c.0, self.total, c.1, self.start.elapsed().as_secs_f64()));
         }
     }
-    if tty {
-        eprintln!();
+
+    fn finish(&self) {
+        if self.on {
+            eprintln!();
+        }
     }
-    Ok(Report { trials, method: sc.servo.method, name: name.to_string() })
+}
+
+/// `[#####.....] 37/200 trials, 35 succeeded (94.6 %), 12 s elapsed, ~53 s left`.
+pub fn progress_line(done: usize, total: usize, ok: usize, elapsed_s: f64) -> String {
+    let width = 24;
+    let filled = (done * width).checked_div(total).unwrap_or(width);
+    let bar: String = (0..width).map(|i| if i < filled { '#' } else { '.' }).collect();
+    let rate = if done > 0 { 100.0 * ok as f64 / done as f64 } else { 0.0 };
+    let left = if done > 0 { elapsed_s / done as f64 * (total - done) as f64 } else { f64::NAN };
+    format!(
+        "[{bar}] {done}/{total} trials, {ok} succeeded ({rate:.1} %), {elapsed_s:.0} s elapsed, ~{left:.0} s left   "
+    )
 }
 
 fn pose_json(a: [f64; 6]) -> Value {
@@ -202,63 +334,101 @@ fn pose_json(a: [f64; 6]) -> Value {
     json!({"x_um": f(p.x_um), "y_um": f(p.y_um), "z_um": f(p.z_um), "rx_deg": f(p.rx_deg), "ry_deg": f(p.ry_deg), "rz_deg": f(p.rz_deg)})
 }
 
-impl Report {
-    pub fn json(&self) -> Value {
-        let first = &self.trials[0];
-        let trial_json = |t: &TrialResult| {
-            let mut v = json!({
-                "converged": matches!(t.outcome, Outcome::Converged(_)),
-                "outcome": t.outcome.name(),
-                "outcome_detail": t.outcome.detail(),
-                "success": t.success,
-                "iterations": t.iterations,
-                "initial": pose_json(t.initial.to_um_deg()),
-                "final_error": pose_json(t.final_error.to_um_deg()),
-                "precision_bound": pose_json(Pose::from_array(t.bound).to_um_deg()),
-                "image_error_rms": t.image_error_rms,
-                "ms_per_iteration_median": t.ms_per_iteration_median,
-                "compute_ms_median": t.compute_ms_median,
-            });
-            if let Some(c) = &t.calibration {
-                v["calibration"] = c.clone();
-            }
-            v
-        };
-        if self.trials.len() == 1 {
-            let mut v = trial_json(first);
-            v["method"] = json!(self.method.name());
-            v["scenario"] = json!(self.name);
-            return v;
+/// One trial as the report states it.
+fn trial_json(t: &TrialResult) -> Value {
+    let mut v = json!({
+        "trial": t.index,
+        "converged": matches!(t.outcome, Outcome::Converged(_)),
+        "outcome": t.outcome.name(),
+        "outcome_detail": t.outcome.detail(),
+        "success": t.success,
+        "iterations": t.iterations,
+        "initial": pose_json(t.initial.to_um_deg()),
+        "final_error": pose_json(t.final_error.to_um_deg()),
+        "precision_bound": pose_json(Pose::from_array(t.bound).to_um_deg()),
+        "image_error_rms": t.image_error_rms,
+        "ms_per_iteration_median": t.ms_per_iteration_median,
+        "compute_ms_median": t.compute_ms_median,
+    });
+    if let Some(c) = &t.calibration {
+        v["calibration"] = c.clone();
+    }
+    v
+}
+
+/// The report of a study from its per-trial results alone (so that shards merged by
+/// `photoservo merge` summarise exactly as one run does): one trial is reported as itself;
+/// several as the success rate, the medians and maxima of |final error| per axis, the median
+/// iterations and image error, the first trial's precision bound, and the median over trials
+/// of each trial's median time per iteration.
+pub fn summary_json(name: &str, method: &str, per_trial: &[Value]) -> Value {
+    if per_trial.len() == 1 {
+        let mut v = per_trial[0].clone();
+        if let Some(o) = v.as_object_mut() {
+            o.remove("trial");
         }
-        let n = self.trials.len();
-        let mut abs_err = [0.0; 6];
-        let mut max_err = [0.0f64; 6];
-        for i in 0..6 {
-            let mut col: Vec<f64> = self.trials.iter().map(|t| t.final_error.to_um_deg()[i].abs()).collect();
+        v["method"] = json!(method);
+        v["scenario"] = json!(name);
+        return v;
+    }
+    study_json(name, method, per_trial)
+}
+
+/// The summary of any number of trials, with their list (see [`summary_json`]).
+fn study_json(name: &str, method: &str, per_trial: &[Value]) -> Value {
+    let n = per_trial.len();
+    let num = |t: &Value, k: &str| t[k].as_f64().unwrap_or(f64::NAN);
+    let mut abs_err = [f64::NAN; 6];
+    let mut max_err = [f64::NAN; 6];
+    for (i, axis) in PoseUmDeg::FIELDS.iter().enumerate() {
+        let mut col: Vec<f64> =
+            per_trial.iter().map(|t| t["final_error"][axis].as_f64().unwrap_or(f64::NAN).abs()).collect();
+        if n > 0 {
             max_err[i] = col.iter().cloned().fold(0.0, f64::max);
             abs_err[i] = median(&mut col);
         }
-        let mut its: Vec<f64> = self.trials.iter().map(|t| t.iterations as f64).collect();
-        let mut rms: Vec<f64> = self.trials.iter().map(|t| t.image_error_rms).collect();
-        let mut ms: Vec<f64> = self.trials.iter().flat_map(|t| t.telemetry.iter().map(|i| i.total_ms)).collect();
-        let mut cms: Vec<f64> = self.trials.iter().flat_map(|t| t.telemetry.iter().map(|i| i.compute_ms)).collect();
-        json!({
-            "scenario": self.name,
-            "method": self.method.name(),
-            "trials": n,
-            "converged": self.trials.iter().all(|t| matches!(t.outcome, Outcome::Converged(_))),
-            "converged_count": self.trials.iter().filter(|t| matches!(t.outcome, Outcome::Converged(_))).count(),
-            "success_rate": self.trials.iter().filter(|t| t.success).count() as f64 / n as f64,
-            "iterations": median(&mut its.clone()),
-            "iterations_median": median(&mut its),
-            "final_error": pose_json(abs_err),
-            "final_error_max": pose_json(max_err),
-            "precision_bound": pose_json(Pose::from_array(first.bound).to_um_deg()),
-            "image_error_rms": median(&mut rms),
-            "ms_per_iteration_median": median(&mut ms),
-            "compute_ms_median": median(&mut cms),
-            "per_trial": self.trials.iter().map(trial_json).collect::<Vec<_>>(),
-        })
+    }
+    let col = |k: &str| per_trial.iter().map(|t| num(t, k)).collect::<Vec<f64>>();
+    let count = |f: &dyn Fn(&Value) -> bool| per_trial.iter().filter(|t| f(t)).count();
+    let converged = count(&|t| t["converged"] == true);
+    let mut its = col("iterations");
+    json!({
+        "scenario": name,
+        "method": method,
+        "trials": n,
+        "converged": n > 0 && converged == n,
+        "converged_count": converged,
+        "success_rate": if n > 0 { json!(count(&|t| t["success"] == true) as f64 / n as f64) } else { Value::Null },
+        "iterations": finite(median(&mut its.clone())),
+        "iterations_median": finite(median(&mut its)),
+        "final_error": pose_json(abs_err),
+        "final_error_max": pose_json(max_err),
+        "precision_bound": per_trial.first().map(|t| t["precision_bound"].clone()).unwrap_or(Value::Null),
+        "image_error_rms": finite(median(&mut col("image_error_rms"))),
+        "ms_per_iteration_median": finite(median(&mut col("ms_per_iteration_median"))),
+        "compute_ms_median": finite(median(&mut col("compute_ms_median"))),
+        "per_trial": per_trial,
+    })
+}
+
+fn finite(v: f64) -> Value {
+    if v.is_finite() { json!(v) } else { Value::Null }
+}
+
+impl Report {
+    /// The report; a shard's also says which slice it holds (`shard`: index, count, the
+    /// study's trials), which `photoservo merge` reads.
+    pub fn json(&self) -> Value {
+        let per_trial: Vec<Value> = self.trials.iter().map(trial_json).collect();
+        match self.shard {
+            None => summary_json(&self.name, self.method.name(), &per_trial),
+            Some((s, total)) => {
+                // A shard summarises its own slice, always as a list (one trial too, or none).
+                let mut v = study_json(&self.name, self.method.name(), &per_trial);
+                v["shard"] = json!({"index": s.index, "count": s.count, "trials": total});
+                v
+            }
+        }
     }
 
     pub fn table(&self) -> String {
@@ -347,5 +517,37 @@ impl Report {
             }
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Shards cover the trials once, in order, whatever the counts (more shards than trials too).
+    #[test]
+    fn shards_partition_the_trials() {
+        for (trials, count) in [(8, 4), (7, 3), (3, 10), (200, 7), (1, 1)] {
+            let mut all = Vec::new();
+            for index in 1..=count {
+                all.extend(Shard { index, count }.range(trials));
+            }
+            assert_eq!(all, (0..trials).collect::<Vec<_>>(), "{trials} trials in {count}");
+        }
+        assert_eq!(Shard::parse("2/4").unwrap(), Shard { index: 2, count: 4 });
+        for bad in ["0/4", "5/4", "4", "a/4", "1/0", "1/100001"] {
+            assert!(Shard::parse(bad).is_err(), "{bad}");
+        }
+    }
+
+    /// The progress line: the bar, counts, rate and the time left at the pace so far.
+    #[test]
+    fn the_progress_line_says_done_success_and_time_left() {
+        let l = progress_line(50, 200, 45, 20.0);
+        assert!(
+            l.starts_with("[######..................] 50/200 trials, 45 succeeded (90.0 %), 20 s elapsed, ~60 s left"),
+            "{l}"
+        );
+        assert!(progress_line(200, 200, 200, 80.0).contains("[########################] 200/200"));
     }
 }

@@ -81,11 +81,29 @@ impl ScenarioFile {
     /// given (a command line's), else the file's own `bench` (relative to the file). Errors
     /// name the field, prefixed `bench: ` for one in the bench file.
     pub fn load(path: &Path, bench: Option<&Path>) -> Result<Self, ConfigError> {
+        Self::load_with(path, bench, &[])
+    }
+
+    /// As [`ScenarioFile::load`], with fields set by their dotted names first (`photoservo
+    /// sweep --set servo.lambda=0.3`): each value replaces the file's, and the result is read and
+    /// judged as the file itself is (an unknown name or a bad value is named).
+    pub fn load_with(path: &Path, bench: Option<&Path>, sets: &[(String, toml::Value)]) -> Result<Self, ConfigError> {
         let read = |p: &Path, field: &str| {
             std::fs::read_to_string(p)
                 .map_err(|e| ConfigError { field: field.into(), message: format!("cannot read {}: {e}", p.display()) })
         };
-        let mut sf = Self::parse(&read(path, "file")?)?;
+        let mut text = read(path, "file")?;
+        if !sets.is_empty() {
+            let mut table: toml::Table = toml::from_str(&text).map_err(|e| toml_error(&text, &e))?;
+            for (name, value) in sets {
+                set_dotted(&mut table, name, value.clone())?;
+            }
+            text = toml::to_string(&table).map_err(|e| ConfigError {
+                field: "file".into(),
+                message: format!("cannot write the scenario back: {e}"),
+            })?;
+        }
+        let mut sf = Self::parse(&text)?;
         let base = path.parent().unwrap_or(Path::new("."));
         let bench = match (bench, &sf.bench) {
             (Some(b), _) => Some(b.to_path_buf()),
@@ -149,4 +167,31 @@ impl ScenarioFile {
             lab,
         })
     }
+}
+
+/// Sets `name` (dotted: `lab.sensor.noise_sigma`) in `table`, creating the tables on the way;
+/// a name through a value that is not a table is refused naming it.
+pub fn set_dotted(table: &mut toml::Table, name: &str, value: toml::Value) -> Result<(), ConfigError> {
+    let parts: Vec<&str> = name.split('.').collect();
+    if parts.iter().any(|p| p.is_empty()) {
+        return Err(ConfigError {
+            field: name.into(),
+            message: "not a field's dotted name (e.g. servo.lambda)".into(),
+        });
+    }
+    let mut t = table;
+    for (i, p) in parts[..parts.len() - 1].iter().enumerate() {
+        let entry = t.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        t = match entry {
+            toml::Value::Table(inner) => inner,
+            _ => {
+                return Err(ConfigError {
+                    field: parts[..=i].join("."),
+                    message: format!("is a value, not a table: {name} cannot be set"),
+                });
+            }
+        };
+    }
+    t.insert(parts[parts.len() - 1].to_string(), value);
+    Ok(())
 }

@@ -1,0 +1,209 @@
+//! Studies over the scenario runner: sweeps of any scenario field over a product of values
+//! (`photoservo sweep`), domain maps over a 2-D grid of initial offsets (`scenario --domain`),
+//! and the merge of a study's shards (`photoservo merge`), which gives exactly what one run
+//! prints (the summary is recomputed from the per-trial results, [`scenario::summary_json`]).
+
+use crate::config::{ConfigError, PoseUmDeg, Scenario};
+use crate::scenario;
+use photoservo_core::Pose;
+use serde_json::{Value, json};
+
+/// `--set name=v1,v2,...`: a field's dotted name and its values, each read as a TOML value
+/// (a number, a boolean, or a bare word as a string: `method=seed,default`).
+pub fn parse_set(s: &str) -> Result<(String, Vec<toml::Value>), ConfigError> {
+    let bad = |m: &str| ConfigError { field: "--set".into(), message: format!("{s:?}: {m}") };
+    let (name, values) = s.split_once('=').ok_or_else(|| bad("expected name=v1,v2,... (e.g. servo.lambda=0.3,1,3)"))?;
+    let name = name.trim();
+    if name.is_empty() {
+        return Err(bad("no field name before '='"));
+    }
+    let vals: Vec<toml::Value> = values.split(',').map(|v| toml_value(v.trim())).collect();
+    if vals.is_empty() || values.trim().is_empty() {
+        return Err(ConfigError { field: name.into(), message: "no values after '='".into() });
+    }
+    Ok((name.to_string(), vals))
+}
+
+fn toml_value(v: &str) -> toml::Value {
+    let doc = format!("v = {v}");
+    match toml::from_str::<toml::Table>(&doc) {
+        Ok(mut t) => t.remove("v").unwrap_or(toml::Value::String(v.into())),
+        Err(_) => toml::Value::String(v.to_string()),
+    }
+}
+
+/// Every combination of the sets' values, the first set varying slowest.
+pub fn combinations(sets: &[(String, Vec<toml::Value>)]) -> Vec<Vec<(String, toml::Value)>> {
+    let mut out: Vec<Vec<(String, toml::Value)>> = vec![Vec::new()];
+    for (name, values) in sets {
+        out = out
+            .into_iter()
+            .flat_map(|prefix| {
+                values.iter().map(move |v| {
+                    let mut c = prefix.clone();
+                    c.push((name.clone(), v.clone()));
+                    c
+                })
+            })
+            .collect();
+    }
+    out
+}
+
+/// A TOML value as a CSV cell and a label.
+pub fn cell(v: &toml::Value) -> String {
+    match v {
+        toml::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
+/// One row of a sweep: the combination's values, then the study's success rate, median
+/// iterations, median and max |final error| per axis, and the precision bound.
+pub fn sweep_row(combo: &[(String, toml::Value)], report: &Value) -> Vec<String> {
+    let num = |v: &Value| v.as_f64().map(|x| x.to_string()).unwrap_or_default();
+    let mut row: Vec<String> = combo.iter().map(|(_, v)| cell(v)).collect();
+    let rate = if report["per_trial"].is_array() {
+        num(&report["success_rate"])
+    } else {
+        // A single trial reports itself: its success is the rate.
+        if report["success"] == true { "1".into() } else { "0".into() }
+    };
+    row.push(rate);
+    row.push(num(if report["per_trial"].is_array() { &report["iterations_median"] } else { &report["iterations"] }));
+    for key in ["final_error", "final_error_max", "precision_bound"] {
+        let k = if key == "final_error_max" && !report["per_trial"].is_array() { "final_error" } else { key };
+        for a in PoseUmDeg::FIELDS {
+            row.push(
+                report[k][a]
+                    .as_f64()
+                    .map(|x| if key == "precision_bound" { x } else { x.abs() }.to_string())
+                    .unwrap_or_default(),
+            );
+        }
+    }
+    row
+}
+
+/// The header of [`sweep_row`]'s rows.
+pub fn sweep_header(sets: &[(String, Vec<toml::Value>)]) -> Vec<String> {
+    let mut h: Vec<String> = sets.iter().map(|(n, _)| n.clone()).collect();
+    h.push("success_rate".into());
+    h.push("iterations_median".into());
+    for prefix in ["error_median_", "error_max_", "bound_"] {
+        h.extend(PoseUmDeg::FIELDS.iter().map(|a| format!("{prefix}{a}")));
+    }
+    h
+}
+
+/// The axes a domain map spans (`--domain x_um,rz_deg`), as indices into the pose.
+pub fn parse_domain(s: &str) -> Result<[usize; 2], ConfigError> {
+    let names: Vec<&str> = s.split(',').map(str::trim).collect();
+    let index = |n: &str| PoseUmDeg::FIELDS.iter().position(|f| *f == n);
+    match names.as_slice() {
+        [a, b] if a != b => match (index(a), index(b)) {
+            (Some(i), Some(j)) => Ok([i, j]),
+            _ => Err(ConfigError {
+                field: "--domain".into(),
+                message: format!("{s:?}: two of x_um, y_um, z_um, rx_deg, ry_deg, rz_deg"),
+            }),
+        },
+        _ => Err(ConfigError {
+            field: "--domain".into(),
+            message: format!("{s:?}: two different axes, e.g. x_um,rz_deg"),
+        }),
+    }
+}
+
+/// The initial poses of a domain map: a `grid` × `grid` lattice over ±|initial − desired| of
+/// the two axes (the others at the desired pose), row by row, the first axis varying fastest.
+pub fn domain_initials(sc: &Scenario, axes: [usize; 2], grid: usize) -> Vec<Pose> {
+    let d = sc.desired.to_array();
+    let half = sc.initial.minus(&sc.desired).to_array();
+    let at = |i: usize, k: usize| {
+        if grid == 1 { 0.0 } else { -half[i].abs() + 2.0 * half[i].abs() * k as f64 / (grid - 1) as f64 }
+    };
+    let mut out = Vec::with_capacity(grid * grid);
+    for j in 0..grid {
+        for i in 0..grid {
+            let mut q = d;
+            q[axes[0]] = (d[axes[0]] + at(axes[0], i)).clamp(sc.lab.limits.min[axes[0]], sc.lab.limits.max[axes[0]]);
+            q[axes[1]] = (d[axes[1]] + at(axes[1], j)).clamp(sc.lab.limits.min[axes[1]], sc.lab.limits.max[axes[1]]);
+            out.push(Pose::from_array(q));
+        }
+    }
+    out
+}
+
+/// Merges the shards of one study into the report one run prints. Each must be a shard of the
+/// same study (scenario, method, count, trials), every shard index once, every trial once.
+pub fn merge(shards: &[(String, Value)]) -> anyhow::Result<Value> {
+    anyhow::ensure!(!shards.is_empty(), "merge: no shard files given");
+    let key = |v: &Value| {
+        (v["scenario"].clone(), v["method"].clone(), v["shard"]["count"].clone(), v["shard"]["trials"].clone())
+    };
+    let (first_name, first) = &shards[0];
+    let want = key(first);
+    let count = first["shard"]["count"]
+        .as_u64()
+        .ok_or_else(|| anyhow::anyhow!("{first_name}: not a shard's report (no shard.count)"))?;
+    let total = first["shard"]["trials"].as_u64().unwrap_or(0) as usize;
+    let mut seen = vec![false; count as usize];
+    let mut trials: Vec<Option<Value>> = vec![None; total];
+    for (name, v) in shards {
+        anyhow::ensure!(
+            key(v) == want,
+            "{name}: a shard of another study than {first_name} (scenario, method, shard count or trials differ)"
+        );
+        let i = v["shard"]["index"]
+            .as_u64()
+            .filter(|i| *i >= 1 && *i <= count)
+            .ok_or_else(|| anyhow::anyhow!("{name}: no shard index in 1..={count}"))?;
+        anyhow::ensure!(!seen[i as usize - 1], "{name}: shard {i}/{count} given twice");
+        seen[i as usize - 1] = true;
+        for t in v["per_trial"].as_array().into_iter().flatten() {
+            let k = t["trial"]
+                .as_u64()
+                .filter(|k| (*k as usize) < total)
+                .ok_or_else(|| anyhow::anyhow!("{name}: a trial without its index"))? as usize;
+            anyhow::ensure!(trials[k].is_none(), "{name}: trial {k} is in two shards");
+            trials[k] = Some(t.clone());
+        }
+    }
+    let missing: Vec<String> =
+        seen.iter().enumerate().filter(|(_, s)| !**s).map(|(i, _)| format!("{}/{count}", i + 1)).collect();
+    anyhow::ensure!(missing.is_empty(), "merge: shards {} are missing", missing.join(", "));
+    let per_trial: Vec<Value> = trials
+        .into_iter()
+        .enumerate()
+        .map(|(k, t)| t.ok_or_else(|| anyhow::anyhow!("merge: trial {k} is in no shard")))
+        .collect::<anyhow::Result<_>>()?;
+    let name = first["scenario"].as_str().unwrap_or_default();
+    let method = first["method"].as_str().unwrap_or_default();
+    Ok(scenario::summary_json(name, method, &per_trial))
+}
+
+/// The CSV of a sweep's rows.
+pub fn csv(header: &[String], rows: &[Vec<String>]) -> String {
+    let quote = |c: &String| {
+        if c.contains(',') || c.contains('"') { format!("\"{}\"", c.replace('"', "\"\"")) } else { c.clone() }
+    };
+    let mut s = header.iter().map(quote).collect::<Vec<_>>().join(",");
+    s.push('\n');
+    for r in rows {
+        s.push_str(&r.iter().map(quote).collect::<Vec<_>>().join(","));
+        s.push('\n');
+    }
+    s
+}
+
+/// A sweep's result as JSON: the swept fields and, per combination, its values and report.
+pub fn sweep_json(sets: &[(String, Vec<toml::Value>)], results: &[(Vec<(String, toml::Value)>, Value)]) -> Value {
+    json!({
+        "fields": sets.iter().map(|(n, v)| json!({"name": n, "values": v.iter().map(cell).collect::<Vec<_>>()})).collect::<Vec<_>>(),
+        "combinations": results.iter().map(|(c, r)| json!({
+            "set": c.iter().map(|(n, v)| (n.clone(), json!(cell(v)))).collect::<serde_json::Map<_, _>>(),
+            "report": r,
+        })).collect::<Vec<_>>(),
+    })
+}
