@@ -43,13 +43,16 @@ with connect(ws_url, subprotocols=[f"bearer.{token}"] if token else None) as ws:
     ws.send(json.dumps({"subscribe": ["runs"]}))
     plan = call("POST", "/api/plans", name="repeatability", repeat=10, on_failure="continue",
                 steps=[{"target": "site-a"}, {"target": "site-b"}])
+    shown = None
     for text in ws:
         m = json.loads(text)
         if m["type"] == "plan" and m["id"] == plan["id"]:
-            print(f"\rplan {m['id']}: {m['done']}/{m['total']} steps, {m['failed']} failed", end="")
             if m["state"] != "running":
-                print(f" - {m['state']}: {m['detail']}")
+                print(f"plan {m['id']} {m['state']}: {m['detail']}")
                 break
+            if m["done"] != shown:
+                shown = m["done"]
+                print(f"plan {m['id']}: {m['done']}/{m['total']} steps, {m['failed']} failed")
 
 summary = call("GET", f"/api/plans/{plan['id']}/summary")
 axes = ["x_um", "y_um", "z_um", "rx_deg", "ry_deg", "rz_deg"]

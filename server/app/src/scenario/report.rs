@@ -1,0 +1,200 @@
+//! The report of a study: one trial's JSON, the summary computed from the per-trial results
+//! alone ([`summary_json`], shared with `photoservo merge`), the table, the telemetry CSV.
+
+use super::{Report, TrialResult, median};
+use crate::config::PoseUmDeg;
+use crate::servo_loop::Outcome;
+use photoservo_core::Pose;
+use serde_json::{Value, json};
+
+fn pose_json(a: [f64; 6]) -> Value {
+    let p = PoseUmDeg::from_array(a);
+    let f = |v: f64| if v.is_finite() { json!(v) } else { Value::Null };
+    json!({"x_um": f(p.x_um), "y_um": f(p.y_um), "z_um": f(p.z_um), "rx_deg": f(p.rx_deg), "ry_deg": f(p.ry_deg), "rz_deg": f(p.rz_deg)})
+}
+
+/// One trial as the report states it.
+fn trial_json(t: &TrialResult) -> Value {
+    let mut v = json!({
+        "trial": t.index,
+        "converged": matches!(t.outcome, Outcome::Converged(_)),
+        "outcome": t.outcome.name(),
+        "outcome_detail": t.outcome.detail(),
+        "success": t.success,
+        "iterations": t.iterations,
+        "initial": pose_json(t.initial.to_um_deg()),
+        "final_error": pose_json(t.final_error.to_um_deg()),
+        "precision_bound": pose_json(Pose::from_array(t.bound).to_um_deg()),
+        "image_error_rms": t.image_error_rms,
+        "ms_per_iteration_median": t.ms_per_iteration_median,
+        "compute_ms_median": t.compute_ms_median,
+    });
+    if let Some(c) = &t.calibration {
+        v["calibration"] = c.clone();
+    }
+    v
+}
+
+/// The report of a study from its per-trial results alone (so that shards merged by
+/// `photoservo merge` summarise exactly as one run does): one trial is reported as itself;
+/// several as the success rate, the medians and maxima of |final error| per axis, the median
+/// iterations and image error, the first trial's precision bound, and the median over trials
+/// of each trial's median time per iteration.
+pub fn summary_json(name: &str, method: &str, per_trial: &[Value]) -> Value {
+    if per_trial.len() == 1 {
+        let mut v = per_trial[0].clone();
+        if let Some(o) = v.as_object_mut() {
+            o.remove("trial");
+        }
+        v["method"] = json!(method);
+        v["scenario"] = json!(name);
+        return v;
+    }
+    study_json(name, method, per_trial)
+}
+
+/// The summary of any number of trials, with their list (see [`summary_json`]).
+fn study_json(name: &str, method: &str, per_trial: &[Value]) -> Value {
+    let n = per_trial.len();
+    let num = |t: &Value, k: &str| t[k].as_f64().unwrap_or(f64::NAN);
+    let mut abs_err = [f64::NAN; 6];
+    let mut max_err = [f64::NAN; 6];
+    for (i, axis) in PoseUmDeg::FIELDS.iter().enumerate() {
+        let mut col: Vec<f64> =
+            per_trial.iter().map(|t| t["final_error"][axis].as_f64().unwrap_or(f64::NAN).abs()).collect();
+        if n > 0 {
+            max_err[i] = col.iter().cloned().fold(0.0, f64::max);
+            abs_err[i] = median(&mut col);
+        }
+    }
+    let col = |k: &str| per_trial.iter().map(|t| num(t, k)).collect::<Vec<f64>>();
+    let count = |f: &dyn Fn(&Value) -> bool| per_trial.iter().filter(|t| f(t)).count();
+    let converged = count(&|t| t["converged"] == true);
+    let mut its = col("iterations");
+    json!({
+        "scenario": name,
+        "method": method,
+        "trials": n,
+        "converged": n > 0 && converged == n,
+        "converged_count": converged,
+        "success_rate": if n > 0 { json!(count(&|t| t["success"] == true) as f64 / n as f64) } else { Value::Null },
+        "iterations": finite(median(&mut its.clone())),
+        "iterations_median": finite(median(&mut its)),
+        "final_error": pose_json(abs_err),
+        "final_error_max": pose_json(max_err),
+        "precision_bound": per_trial.first().map(|t| t["precision_bound"].clone()).unwrap_or(Value::Null),
+        "image_error_rms": finite(median(&mut col("image_error_rms"))),
+        "ms_per_iteration_median": finite(median(&mut col("ms_per_iteration_median"))),
+        "compute_ms_median": finite(median(&mut col("compute_ms_median"))),
+        "per_trial": per_trial,
+    })
+}
+
+fn finite(v: f64) -> Value {
+    if v.is_finite() { json!(v) } else { Value::Null }
+}
+
+impl Report {
+    /// The report; a shard's also says which slice it holds (`shard`: index, count, the
+    /// study's trials), which `photoservo merge` reads.
+    pub fn json(&self) -> Value {
+        let per_trial: Vec<Value> = self.trials.iter().map(trial_json).collect();
+        match self.shard {
+            None => summary_json(&self.name, self.method.name(), &per_trial),
+            Some((s, total)) => {
+                // A shard summarises its own slice, always as a list (one trial too, or none).
+                let mut v = study_json(&self.name, self.method.name(), &per_trial);
+                v["shard"] = json!({"index": s.index, "count": s.count, "trials": total});
+                v
+            }
+        }
+    }
+
+    pub fn table(&self) -> String {
+        use std::fmt::Write;
+        let mut s = String::new();
+        let n = self.trials.len();
+        let _ = writeln!(s, "scenario {}  (method {})", self.name, self.method.name());
+        if n > 1 {
+            let j = self.json();
+            let _ = writeln!(
+                s,
+                "trials {n}: success rate {:.1}%, converged {}/{n}, median iterations {}",
+                j["success_rate"].as_f64().unwrap_or(0.0) * 100.0,
+                j["converged_count"],
+                j["iterations_median"]
+            );
+            let _ =
+                writeln!(s, "{:<4} {:>16} {:>16} {:>16}", "axis", "median |error|", "max |error|", "precision bound");
+            let names = ["x", "y", "z", "rx", "ry", "rz"];
+            for (i, name) in names.iter().enumerate() {
+                let k = PoseUmDeg::FIELDS[i];
+                let unit = if i < 3 { "um" } else { "deg" };
+                let _ = writeln!(
+                    s,
+                    "{:<4} {:>12.5} {unit:<3} {:>12.5} {unit:<3} {:>12.5} {unit:<3}",
+                    name,
+                    j["final_error"][k].as_f64().unwrap_or(f64::NAN),
+                    j["final_error_max"][k].as_f64().unwrap_or(f64::NAN),
+                    j["precision_bound"][k].as_f64().unwrap_or(f64::NAN)
+                );
+            }
+            let _ = writeln!(
+                s,
+                "image error RMS per pixel (median) {:.3}; ms per iteration (median) {:.2}, of which compute {:.2}",
+                j["image_error_rms"].as_f64().unwrap_or(f64::NAN),
+                j["ms_per_iteration_median"].as_f64().unwrap_or(f64::NAN),
+                j["compute_ms_median"].as_f64().unwrap_or(f64::NAN)
+            );
+            return s;
+        }
+        let t = &self.trials[0];
+        let _ = writeln!(
+            s,
+            "outcome {} ({}) after {} iterations; success: {}",
+            t.outcome.name(),
+            t.outcome.detail(),
+            t.iterations,
+            t.success
+        );
+        let _ = writeln!(s, "{:<4} {:>16} {:>16}", "axis", "final error", "precision bound");
+        let e = t.final_error.to_um_deg();
+        let b = Pose::from_array(t.bound).to_um_deg();
+        for (i, name) in ["x", "y", "z", "rx", "ry", "rz"].iter().enumerate() {
+            let unit = if i < 3 { "um" } else { "deg" };
+            let _ = writeln!(s, "{:<4} {:>12.5} {unit:<3} {:>12.5} {unit:<3}", name, e[i], b[i]);
+        }
+        let _ = writeln!(
+            s,
+            "image error RMS per pixel {:.3}; ms per iteration (median) {:.2}, of which compute {:.2}",
+            t.image_error_rms, t.ms_per_iteration_median, t.compute_ms_median
+        );
+        s
+    }
+
+    /// Per-iteration telemetry as CSV (one row per iteration, all trials).
+    pub fn csv(&self, period_s: f64) -> String {
+        use std::fmt::Write;
+        let mut s = String::from(
+            "trial,iteration,t_s,level,x_um,y_um,z_um,rx_deg,ry_deg,rz_deg,err_x_um,err_y_um,err_z_um,err_rx_deg,err_ry_deg,err_rz_deg,\
+             vx_um_s,vy_um_s,vz_um_s,vrx_deg_s,vry_deg_s,vrz_deg_s,image_error_rms,mu,motion_px,compute_ms,total_ms\n",
+        );
+        for (k, t) in self.trials.iter().enumerate() {
+            for it in &t.telemetry {
+                let p = it.pose.to_um_deg();
+                let e = it.pose_error.to_um_deg();
+                let v = Pose::from_vector(&(it.report.step / period_s)).to_um_deg();
+                let _ = write!(s, "{k},{},{:.6},{}", it.iteration, it.t_s, it.report.level);
+                for x in p.iter().chain(e.iter()).chain(v.iter()) {
+                    let _ = write!(s, ",{x:.9}");
+                }
+                let _ = writeln!(
+                    s,
+                    ",{:.6},{:e},{:.6},{:.4},{:.4}",
+                    it.report.rms, it.report.mu, it.report.motion_px, it.compute_ms, it.total_ms
+                );
+            }
+        }
+        s
+    }
+}
