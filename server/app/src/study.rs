@@ -207,3 +207,44 @@ pub fn sweep_json(sets: &[(String, Vec<toml::Value>)], results: &[(Vec<(String, 
         })).collect::<Vec<_>>(),
     })
 }
+
+/// A number for people: four significant digits, no float noise (`0.25650000000000006` →
+/// `0.2565`); anything else as it is.
+pub fn short(cell: &str) -> String {
+    match cell.parse::<f64>() {
+        Ok(v) if v.is_finite() && v != 0.0 => {
+            let digits = (4 - 1 - v.abs().log10().floor() as i32).max(0) as usize;
+            let t = format!("{v:.digits$}");
+            if t.contains('.') { t.trim_end_matches('0').trim_end_matches('.').to_string() } else { t }
+        }
+        _ => cell.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_for_people_have_four_significant_digits() {
+        assert_eq!(short("0.25650000000000006"), "0.2565");
+        assert_eq!(short("0.46000000000000002"), "0.46");
+        assert_eq!(short("2000"), "2000");
+        assert_eq!(short("12.421500000000002"), "12.42");
+        assert_eq!(short("0.0002864788975654116"), "0.0002865");
+        assert_eq!(short("0"), "0");
+        assert_eq!(short("visp"), "visp");
+    }
+
+    /// The product, the first set varying slowest.
+    #[test]
+    fn combinations_are_the_product_in_order() {
+        let sets = vec![parse_set("a=1,2").unwrap(), parse_set("b=x,y,z").unwrap()];
+        let c = combinations(&sets);
+        let cells: Vec<String> =
+            c.iter().map(|c| c.iter().map(|(_, v)| cell(v)).collect::<Vec<_>>().join(" ")).collect();
+        assert_eq!(cells, ["1 x", "1 y", "1 z", "2 x", "2 y", "2 z"]);
+        assert_eq!(parse_set("servo.photometric=true").unwrap().1, vec![toml::Value::Boolean(true)]);
+        assert_eq!(parse_set("s=0.5").unwrap().1, vec![toml::Value::Float(0.5)]);
+    }
+}

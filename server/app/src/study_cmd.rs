@@ -305,7 +305,7 @@ pub fn sweep(
         let shown = sets.len() + 2 + 6;
         println!("{}", header[..shown].join("  "));
         for r in &rows {
-            println!("{}", r[..shown].join("  "));
+            println!("{}", r[..shown].iter().map(|c| study::short(c)).collect::<Vec<_>>().join("  "));
         }
     }
     Ok(())

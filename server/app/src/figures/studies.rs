@@ -172,7 +172,11 @@ fn draw_sweep<DB: DrawingBackend>(
             .y_desc(title)
             .label_style((FONT, 12))
             .x_label_formatter(&|v| {
-                if numeric { format!("{v}") } else { names.get(v.round() as usize).cloned().unwrap_or_default() }
+                if numeric {
+                    crate::study::short(&v.to_string())
+                } else {
+                    names.get(v.round() as usize).cloned().unwrap_or_default()
+                }
             })
             .draw()
             .map_err(err)?;
