@@ -235,7 +235,16 @@ async fn a_stop_or_a_halt_mid_plan_leaves_the_stage_stopped_and_the_plan_stopped
     store_target(addr, "a").await;
     move_to(addr, json!({"x_um": 20})).await;
     store_target(addr, "b").await;
+    move_to(addr, json!({"x_um": 60})).await;
+    store_target(addr, "c").await;
     let id = long_plan(addr).await;
+    // While the plan runs: a target it visits is not deleted, another one is; nothing else runs.
+    let (s, v) = json(addr, "DELETE", "/api/targets/a", None).await;
+    assert_eq!(s, 409, "{v}");
+    assert!(v["error"].as_str().unwrap().contains(&format!("plan {id} visits target")), "{v}");
+    assert_eq!(json(addr, "DELETE", "/api/targets/c", None).await.0, 200);
+    assert_eq!(post(addr, "/api/runs", json!({"target": "b"})).await.0, 409);
+    assert_eq!(post(addr, "/api/targets", json!({"name": "d"})).await.0, 409);
     let (s, v) = post(addr, &format!("/api/plans/{id}/stop"), json!({})).await;
     assert_eq!(s, 200, "{v}");
     let rec = until_ended(addr, &format!("/api/plans/{id}"), 60).await;
@@ -395,4 +404,25 @@ async fn a_failed_step_stops_the_plan_or_is_counted_as_the_plan_says() {
     assert_eq!((t["visits"].as_array().unwrap().len(), t["converged"].as_u64()), (2, Some(1)), "{sum}");
     assert!(t["repeatability_std"].is_null(), "one converged visit has no spread: {t}");
     assert_eq!(t["visits"][0]["state"], "max_iterations");
+}
+
+/// `approach`: a target 3 mm away, outside the servo's convergence domain, is reached by
+/// moving to its recorded pose first; the run starts there and converges.
+#[tokio::test]
+async fn approach_moves_to_the_targets_pose_before_servoing() {
+    let d = TempDir::new("plans-approach");
+    let srv = Server::start(&config("fast.toml"), d.path(), &[]);
+    let addr = srv.addr;
+    let a = store_target(addr, "a").await;
+    move_to(addr, json!({"x_um": 3000, "y_um": -2000})).await;
+    let (s, v) = post(addr, "/api/plans", json!({"steps": [{"target": "a", "approach": true}]})).await;
+    assert_eq!(s, 201, "{v}");
+    let rec = until_ended(addr, &format!("/api/plans/{}", v["id"]), 120).await;
+    assert_eq!(rec["progress"]["state"], "completed", "{rec}");
+    let run = json(addr, "GET", &format!("/api/runs/{}", rec["runs"][0]), None).await.1;
+    assert_eq!(run["state"], "converged", "{run}");
+    for k in ["x_um", "y_um"] {
+        let (start, goal) = (run["initial_pose"][k].as_f64().unwrap(), a["pose"][k].as_f64().unwrap());
+        assert!((start - goal).abs() < 5.0, "the run started at the target's pose after the approach: {k} {run}");
+    }
 }
