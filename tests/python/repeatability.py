@@ -44,8 +44,10 @@ with connect(ws_url, subprotocols=[f"bearer.{token}"] if token else None) as ws:
     plan = call("POST", "/api/plans", name="repeatability", repeat=10, on_failure="continue",
                 steps=[{"target": "site-a"}, {"target": "site-b"}])
     shown = None
-    for text in ws:
-        m = json.loads(text)
+    for frame in ws:
+        if isinstance(frame, bytes):
+            continue  # an image sent before the subscription took effect
+        m = json.loads(frame)
         if m["type"] == "plan" and m["id"] == plan["id"]:
             if m["state"] != "running":
                 print(f"plan {m['id']} {m['state']}: {m['detail']}")
