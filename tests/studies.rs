@@ -218,3 +218,30 @@ fn a_domain_map_lays_its_trials_on_the_grid_and_draws_the_success_map() {
         assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains(named), "{args:?}");
     }
 }
+
+/// A sweep's combinations in shards: merged, the same JSON (but for timings) and the same CSV
+/// byte for byte as the unsharded sweep.
+#[test]
+fn a_sweeps_shards_merge_into_the_unsharded_sweep() {
+    let d = Dir::new("sweep-shards");
+    let csv_whole = d.0.join("whole.csv");
+    let csv_merged = d.0.join("merged.csv");
+    let set = "servo.lambda=0.5,1,2";
+    let whole = ok(&["sweep", STUDY, "--set", set, "--json", "--csv", csv_whole.to_str().unwrap()]);
+    let mut files = Vec::new();
+    for i in 1..=2 {
+        let text = ok(&["sweep", STUDY, "--set", set, "--shard", &format!("{i}/2")]);
+        let v: Value = serde_json::from_str(&text).unwrap();
+        assert_eq!((v["shard"]["index"].as_u64(), v["shard"]["combinations"].as_u64()), (Some(i), Some(3)), "{v}");
+        let f = d.0.join(format!("s{i}.json"));
+        std::fs::write(&f, text).unwrap();
+        files.push(f.display().to_string());
+    }
+    let merged = ok(&["merge", &files[1], &files[0], "--json", "--csv", csv_merged.to_str().unwrap()]);
+    assert_eq!(without_timings(&merged), without_timings(&whole));
+    assert_eq!(std::fs::read_to_string(&csv_merged).unwrap(), std::fs::read_to_string(&csv_whole).unwrap());
+    let out = run(&["merge", &files[0]]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("2/2"));
+    let out = run(&["sweep", STUDY, "--set", set, "--shard", "1/2", "--csv", "x.csv"]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("merge"));
+}

@@ -151,6 +151,15 @@ enum Command {
         /// The shards' JSON files, in any order.
         #[arg(required = true)]
         files: Vec<PathBuf>,
+        /// A sweep's shards: print the merged sweep's JSON instead of its table.
+        #[arg(long)]
+        json: bool,
+        /// A sweep's shards: write the merged rows as CSV.
+        #[arg(long, value_name = "OUT.csv")]
+        csv: Option<PathBuf>,
+        /// A sweep's shards: draw the merged sweep.
+        #[arg(long, value_name = "OUT.svg|OUT.png")]
+        plot: Option<PathBuf>,
     },
 }
 
@@ -161,9 +170,11 @@ fn main() -> ExitCode {
             study_cmd::scenario(file, json, csv, overrides, Figures { plot, frames, at }, study)
         }
         Some(Command::Sweep { file, set, json, csv, plot, overrides, study }) => {
-            study_cmd::sweep(file, set, overrides, study, json, csv, plot)
+            study_cmd::sweep(file, set, overrides, study, study_cmd::Outputs { json, csv, plot })
         }
-        Some(Command::Merge { files }) => study_cmd::merge(files),
+        Some(Command::Merge { files, json, csv, plot }) => {
+            study_cmd::merge(files, study_cmd::Outputs { json, csv, plot })
+        }
         Some(Command::Serve { config, listen, static_dir, data_dir }) => serve(config, listen, static_dir, data_dir),
         None => serve(None, None, None, None),
         Some(Command::Emulate { tcp, pty, speed_mm_s, unreferenced, reference_ms }) => {

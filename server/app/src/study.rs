@@ -197,15 +197,79 @@ pub fn csv(header: &[String], rows: &[Vec<String>]) -> String {
     s
 }
 
-/// A sweep's result as JSON: the swept fields and, per combination, its values and report.
-pub fn sweep_json(sets: &[(String, Vec<toml::Value>)], results: &[(Vec<(String, toml::Value)>, Value)]) -> Value {
+/// One combination of a sweep: its index among all, its values, its report.
+pub type SweepResult = (usize, Vec<(String, toml::Value)>, Value);
+
+/// A sweep's result as JSON: the swept fields and, per combination, its index, values and report.
+pub fn sweep_json(sets: &[(String, Vec<toml::Value>)], results: &[SweepResult]) -> Value {
     json!({
         "fields": sets.iter().map(|(n, v)| json!({"name": n, "values": v.iter().map(cell).collect::<Vec<_>>()})).collect::<Vec<_>>(),
-        "combinations": results.iter().map(|(c, r)| json!({
+        "combinations": results.iter().map(|(k, c, r)| json!({
+            "index": k,
             "set": c.iter().map(|(n, v)| (n.clone(), json!(cell(v)))).collect::<serde_json::Map<_, _>>(),
             "report": r,
         })).collect::<Vec<_>>(),
     })
+}
+
+/// Merges a sweep's shards (`sweep --shard I/N --json` outputs): the same fields, every shard
+/// once, every combination once; gives the sets and the results in combination order.
+pub fn merge_sweep(shards: &[(String, Value)]) -> anyhow::Result<(Vec<(String, Vec<toml::Value>)>, Vec<SweepResult>)> {
+    let (first_name, first) = &shards[0];
+    let count = first["shard"]["count"]
+        .as_u64()
+        .ok_or_else(|| anyhow::anyhow!("{first_name}: not a shard's sweep (no shard.count)"))?;
+    let total = first["shard"]["combinations"].as_u64().unwrap_or(0) as usize;
+    let mut seen = vec![false; count as usize];
+    let mut found: Vec<Option<Value>> = vec![None; total];
+    for (name, v) in shards {
+        anyhow::ensure!(
+            v["fields"] == first["fields"]
+                && v["shard"]["count"] == first["shard"]["count"]
+                && v["shard"]["combinations"] == first["shard"]["combinations"],
+            "{name}: a shard of another sweep than {first_name} (fields or shard count differ)"
+        );
+        let i = v["shard"]["index"]
+            .as_u64()
+            .filter(|i| *i >= 1 && *i <= count)
+            .ok_or_else(|| anyhow::anyhow!("{name}: no shard index in 1..={count}"))?;
+        anyhow::ensure!(!seen[i as usize - 1], "{name}: shard {i}/{count} given twice");
+        seen[i as usize - 1] = true;
+        for c in v["combinations"].as_array().into_iter().flatten() {
+            let k = c["index"]
+                .as_u64()
+                .filter(|k| (*k as usize) < total)
+                .ok_or_else(|| anyhow::anyhow!("{name}: a combination without its index"))?
+                as usize;
+            anyhow::ensure!(found[k].is_none(), "{name}: combination {k} is in two shards");
+            found[k] = Some(c.clone());
+        }
+    }
+    let missing: Vec<String> =
+        seen.iter().enumerate().filter(|(_, s)| !**s).map(|(i, _)| format!("{}/{count}", i + 1)).collect();
+    anyhow::ensure!(missing.is_empty(), "merge: shards {} are missing", missing.join(", "));
+    let sets: Vec<(String, Vec<toml::Value>)> = first["fields"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|f| {
+            let values = f["values"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .map(|v| toml_value(v.as_str().unwrap_or_default()))
+                .collect();
+            (f["name"].as_str().unwrap_or_default().to_string(), values)
+        })
+        .collect();
+    let mut results = Vec::with_capacity(total);
+    for (k, c) in found.into_iter().enumerate() {
+        let c = c.ok_or_else(|| anyhow::anyhow!("merge: combination {k} is in no shard"))?;
+        let combo =
+            sets.iter().map(|(n, _)| (n.clone(), toml_value(c["set"][n].as_str().unwrap_or_default()))).collect();
+        results.push((k, combo, c["report"].clone()));
+    }
+    Ok((sets, results))
 }
 
 /// A number for people: four significant digits, no float noise (`0.25650000000000006` →

@@ -240,31 +240,15 @@ pub fn scenario(
     Ok(())
 }
 
-/// `photoservo sweep FILE --set a=1,2 --set b=x,y`: the scenario over every combination.
-pub fn sweep(
-    file: PathBuf,
-    set: Vec<String>,
-    o: Overrides,
-    study_args: StudyArgs,
-    json: bool,
-    csv: Option<PathBuf>,
-    plot: Option<PathBuf>,
-) -> anyhow::Result<()> {
+/// `photoservo sweep FILE --set a=1,2 --set b=x,y`: the scenario over every combination (or,
+/// with `--shard I/N`, over the I-th slice of them, printed as JSON for `photoservo merge`).
+pub fn sweep(file: PathBuf, set: Vec<String>, o: Overrides, study_args: StudyArgs, out: Outputs) -> anyhow::Result<()> {
     anyhow::ensure!(
         !set.is_empty(),
         "sweep: name what to sweep with --set FIELD=V1,V2,... (e.g. --set servo.lambda=0.3,1,3)"
     );
-    anyhow::ensure!(
-        study_args.shard.is_none() && study_args.domain.is_none(),
-        "sweep: --shard and --domain belong to `scenario`"
-    );
-    if let Some(p) = &plot {
-        anyhow::ensure!(
-            p.extension().is_some_and(|e| e == "svg" || e == "png"),
-            "--plot: {} must end in .svg or .png",
-            p.display()
-        );
-    }
+    anyhow::ensure!(study_args.domain.is_none(), "sweep: --domain belongs to `scenario`");
+    out.check()?;
     let sets: Vec<(String, Vec<toml::Value>)> = set.iter().map(|s| study::parse_set(s)).collect::<Result<_, _>>()?;
     let combos = study::combinations(&sets);
     anyhow::ensure!(combos.len() <= 10_000, "sweep: {} combinations, more than 10000", combos.len());
@@ -276,43 +260,81 @@ pub fn sweep(
         })?;
         scenarios.push((sc, name));
     }
-    let opts = study_args.options(json)?;
-    let mut results = Vec::with_capacity(combos.len());
-    let mut rows = Vec::new();
-    for (k, (c, (sc, name))) in combos.iter().zip(&scenarios).enumerate() {
+    let opts = study_args.options(out.json)?;
+    let slice = opts.shard.map_or(0..combos.len(), |s| s.range(combos.len()));
+    if opts.shard.is_some() {
+        anyhow::ensure!(
+            out.csv.is_none() && out.plot.is_none(),
+            "sweep --shard prints its JSON: write --csv and --plot from `photoservo merge`"
+        );
+    }
+    // Each combination's trials run on the jobs; the shard, if any, slices the combinations.
+    let trial_opts = scenario::RunOptions { shard: None, ..opts };
+    let mut results = Vec::with_capacity(slice.len());
+    for k in slice {
+        let (c, (sc, name)) = (&combos[k], &scenarios[k]);
         if opts.progress && std::io::IsTerminal::is_terminal(&std::io::stderr()) {
-            eprintln!(
-                "combination {}/{}: {}",
-                k + 1,
-                combos.len(),
-                c.iter().map(|(n, v)| format!("{n}={}", study::cell(v))).collect::<Vec<_>>().join(" ")
-            );
+            let said = c.iter().map(|(n, v)| format!("{n}={}", study::cell(v))).collect::<Vec<_>>().join(" ");
+            eprintln!("combination {}/{}: {said}", k + 1, combos.len());
         }
-        let report = scenario::run_with(sc, name, &[], scenario::initial_poses(sc), opts)?.json();
-        rows.push(study::sweep_row(c, &report));
-        results.push((c.clone(), report));
+        let report = scenario::run_with(sc, name, &[], scenario::initial_poses(sc), trial_opts)?.json();
+        results.push((k, c.clone(), report));
     }
-    let header = study::sweep_header(&sets);
-    if let Some(out) = &csv {
-        std::fs::write(out, study::csv(&header, &rows)).with_context(|| format!("cannot write {}", out.display()))?;
+    if let Some(s) = opts.shard {
+        let mut v = study::sweep_json(&sets, &results);
+        v["shard"] = serde_json::json!({"index": s.index, "count": s.count, "combinations": combos.len()});
+        println!("{v}");
+        return Ok(());
     }
-    if let Some(out) = &plot {
-        photoservo::figures::sweep_plot(out, &sets, &results)?;
-    }
-    if json {
-        println!("{}", study::sweep_json(&sets, &results));
-    } else {
-        let shown = sets.len() + 2 + 6;
-        println!("{}", header[..shown].join("  "));
-        for r in &rows {
-            println!("{}", r[..shown].iter().map(|c| study::short(c)).collect::<Vec<_>>().join("  "));
-        }
-    }
-    Ok(())
+    out.write(&sets, &results)
 }
 
-/// `photoservo merge SHARD.json...`: the report one run would have printed.
-pub fn merge(files: Vec<PathBuf>) -> anyhow::Result<()> {
+/// What a sweep writes: the table or its JSON, the CSV, the plot (a merged sweep too).
+pub struct Outputs {
+    pub json: bool,
+    pub csv: Option<PathBuf>,
+    pub plot: Option<PathBuf>,
+}
+
+impl Outputs {
+    fn check(&self) -> anyhow::Result<()> {
+        if let Some(p) = &self.plot {
+            anyhow::ensure!(
+                p.extension().is_some_and(|e| e == "svg" || e == "png"),
+                "--plot: {} must end in .svg or .png",
+                p.display()
+            );
+        }
+        Ok(())
+    }
+
+    fn write(&self, sets: &[(String, Vec<toml::Value>)], results: &[study::SweepResult]) -> anyhow::Result<()> {
+        let header = study::sweep_header(sets);
+        let rows: Vec<Vec<String>> = results.iter().map(|(_, c, r)| study::sweep_row(c, r)).collect();
+        if let Some(out) = &self.csv {
+            std::fs::write(out, study::csv(&header, &rows))
+                .with_context(|| format!("cannot write {}", out.display()))?;
+        }
+        if let Some(out) = &self.plot {
+            photoservo::figures::sweep_plot(out, sets, results)?;
+        }
+        if self.json {
+            println!("{}", study::sweep_json(sets, results));
+        } else {
+            let shown = sets.len() + 2 + 6;
+            println!("{}", header[..shown].join("  "));
+            for r in &rows {
+                println!("{}", r[..shown].iter().map(|c| study::short(c)).collect::<Vec<_>>().join("  "));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `photoservo merge SHARD.json...`: the report one run would have printed (a scenario's, or a
+/// sweep's, whose table, CSV and plot it can then write).
+pub fn merge(files: Vec<PathBuf>, out: Outputs) -> anyhow::Result<()> {
+    out.check()?;
     let mut shards = Vec::with_capacity(files.len());
     for f in &files {
         let text = std::fs::read_to_string(f).with_context(|| format!("cannot read {}", f.display()))?;
@@ -320,6 +342,11 @@ pub fn merge(files: Vec<PathBuf>) -> anyhow::Result<()> {
             serde_json::from_str(&text).with_context(|| format!("{}: not a shard's JSON", f.display()))?;
         shards.push((f.display().to_string(), v));
     }
+    if shards.first().is_some_and(|(_, v)| v["combinations"].is_array()) {
+        let (sets, results) = study::merge_sweep(&shards)?;
+        return out.write(&sets, &results);
+    }
+    anyhow::ensure!(out.csv.is_none() && out.plot.is_none(), "merge: --csv and --plot are for a sweep's shards");
     println!("{}", study::merge(&shards)?);
     Ok(())
 }

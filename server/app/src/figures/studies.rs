@@ -107,7 +107,7 @@ fn draw_domain<DB: DrawingBackend>(
 pub fn sweep_plot(
     path: &Path,
     sets: &[(String, Vec<toml::Value>)],
-    results: &[(Vec<(String, toml::Value)>, Value)],
+    results: &[crate::study::SweepResult],
 ) -> Result<(), FigureError> {
     render!(path, (1200, 520), draw_sweep(sets, results))
 }
@@ -124,7 +124,7 @@ const LINE_COLOURS: [RGBColor; 6] = [
 fn draw_sweep<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     sets: &[(String, Vec<toml::Value>)],
-    results: &[(Vec<(String, toml::Value)>, Value)],
+    results: &[crate::study::SweepResult],
 ) -> Result<(), FigureError> {
     root.fill(&WHITE).map_err(err)?;
     let field = &sets[0].0;
@@ -133,7 +133,7 @@ fn draw_sweep<DB: DrawingBackend>(
         toml::Value::Float(f) => Some(*f),
         _ => None,
     };
-    let numeric = results.iter().all(|(c, _)| x_of(c).is_some());
+    let numeric = results.iter().all(|(_, c, _)| x_of(c).is_some());
     // Categorical first fields (a method) are placed at 0, 1, 2, ... in their order.
     let x_at = |c: &[(String, toml::Value)]| {
         if numeric { x_of(c).unwrap_or(0.0) } else { sets[0].1.iter().position(|v| *v == c[0].1).unwrap_or(0) as f64 }
@@ -141,7 +141,7 @@ fn draw_sweep<DB: DrawingBackend>(
     // One line per combination of the other fields: (x, success rate, median iterations).
     type Line = (String, Vec<(f64, f64, f64)>);
     let mut groups: Vec<Line> = Vec::new();
-    for (c, r) in results {
+    for (_, c, r) in results {
         let label = c[1..].iter().map(|(n, v)| format!("{n}={}", crate::study::cell(v))).collect::<Vec<_>>().join(" ");
         let row = crate::study::sweep_row(c, r);
         let rate: f64 = row[c.len()].parse().unwrap_or(f64::NAN);
