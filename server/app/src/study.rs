@@ -200,6 +200,9 @@ pub fn csv(header: &[String], rows: &[Vec<String>]) -> String {
 /// One combination of a sweep: its index among all, its values, its report.
 pub type SweepResult = (usize, Vec<(String, toml::Value)>, Value);
 
+/// A sweep's fields and the values each takes.
+pub type Sets = Vec<(String, Vec<toml::Value>)>;
+
 /// A sweep's result as JSON: the swept fields and, per combination, its index, values and report.
 pub fn sweep_json(sets: &[(String, Vec<toml::Value>)], results: &[SweepResult]) -> Value {
     json!({
@@ -214,7 +217,7 @@ pub fn sweep_json(sets: &[(String, Vec<toml::Value>)], results: &[SweepResult]) 
 
 /// Merges a sweep's shards (`sweep --shard I/N --json` outputs): the same fields, every shard
 /// once, every combination once; gives the sets and the results in combination order.
-pub fn merge_sweep(shards: &[(String, Value)]) -> anyhow::Result<(Vec<(String, Vec<toml::Value>)>, Vec<SweepResult>)> {
+pub fn merge_sweep(shards: &[(String, Value)]) -> anyhow::Result<(Sets, Vec<SweepResult>)> {
     let (first_name, first) = &shards[0];
     let count = first["shard"]["count"]
         .as_u64()
@@ -248,7 +251,7 @@ pub fn merge_sweep(shards: &[(String, Value)]) -> anyhow::Result<(Vec<(String, V
     let missing: Vec<String> =
         seen.iter().enumerate().filter(|(_, s)| !**s).map(|(i, _)| format!("{}/{count}", i + 1)).collect();
     anyhow::ensure!(missing.is_empty(), "merge: shards {} are missing", missing.join(", "));
-    let sets: Vec<(String, Vec<toml::Value>)> = first["fields"]
+    let sets: Sets = first["fields"]
         .as_array()
         .into_iter()
         .flatten()
