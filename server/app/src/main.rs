@@ -6,7 +6,7 @@ use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use study_cmd::{Figures, Overrides, StudyArgs};
+use study_cmd::{Figures, Outputs, Overrides, StudyArgs};
 
 #[derive(Parser)]
 #[command(name = "photoservo", version, about = "6-DoF photometric visual servoing of a hexapod under a microscope")]
@@ -132,15 +132,8 @@ enum Command {
         /// (repeat for a product).
         #[arg(long, value_name = "FIELD=V1,V2,...")]
         set: Vec<String>,
-        /// Print one JSON object (every combination's report) instead of the table.
-        #[arg(long)]
-        json: bool,
-        /// Write the rows as CSV.
-        #[arg(long, value_name = "OUT.csv")]
-        csv: Option<PathBuf>,
-        /// Draw success rate and median iterations against the first swept field.
-        #[arg(long, value_name = "OUT.svg|OUT.png")]
-        plot: Option<PathBuf>,
+        #[command(flatten)]
+        out: Outputs,
         #[command(flatten)]
         overrides: Overrides,
         #[command(flatten)]
@@ -151,15 +144,9 @@ enum Command {
         /// The shards' JSON files, in any order.
         #[arg(required = true)]
         files: Vec<PathBuf>,
-        /// A sweep's shards: print the merged sweep's JSON instead of its table.
-        #[arg(long)]
-        json: bool,
-        /// A sweep's shards: write the merged rows as CSV.
-        #[arg(long, value_name = "OUT.csv")]
-        csv: Option<PathBuf>,
-        /// A sweep's shards: draw the merged sweep.
-        #[arg(long, value_name = "OUT.svg|OUT.png")]
-        plot: Option<PathBuf>,
+        /// For a sweep's shards (a scenario's always print JSON).
+        #[command(flatten)]
+        out: Outputs,
     },
 }
 
@@ -169,12 +156,8 @@ fn main() -> ExitCode {
         Some(Command::Scenario { file, json, csv, overrides, plot, frames, at, study }) => {
             study_cmd::scenario(file, json, csv, overrides, Figures { plot, frames, at }, study)
         }
-        Some(Command::Sweep { file, set, json, csv, plot, overrides, study }) => {
-            study_cmd::sweep(file, set, overrides, study, study_cmd::Outputs { json, csv, plot })
-        }
-        Some(Command::Merge { files, json, csv, plot }) => {
-            study_cmd::merge(files, study_cmd::Outputs { json, csv, plot })
-        }
+        Some(Command::Sweep { file, set, out, overrides, study }) => study_cmd::sweep(file, set, overrides, study, out),
+        Some(Command::Merge { files, out }) => study_cmd::merge(files, out),
         Some(Command::Serve { config, listen, static_dir, data_dir }) => serve(config, listen, static_dir, data_dir),
         None => serve(None, None, None, None),
         Some(Command::Emulate { tcp, pty, speed_mm_s, unreferenced, reference_ms }) => {

@@ -135,25 +135,32 @@ pub fn domain_initials(sc: &Scenario, axes: [usize; 2], grid: usize) -> Vec<Pose
     out
 }
 
-/// Merges the shards of one study into the report one run prints. Each must be a shard of the
-/// same study (scenario, method, count, trials), every shard index once, every trial once.
-pub fn merge(shards: &[(String, Value)]) -> anyhow::Result<Value> {
-    anyhow::ensure!(!shards.is_empty(), "merge: no shard files given");
-    let key = |v: &Value| {
-        (v["scenario"].clone(), v["method"].clone(), v["shard"]["count"].clone(), v["shard"]["trials"].clone())
-    };
+/// Where a kind of shard keeps its parts: `shard.<total>` counts them, `<items>` lists them, each
+/// with its `<index>`; `study` and `noun` name them in errors.
+struct Parts {
+    total: &'static str,
+    items: &'static str,
+    index: &'static str,
+    study: &'static str,
+    noun: &'static str,
+}
+
+/// The parts of a study's shards in their order: every shard of the same study (`same`, and the
+/// same shard count and total) once, every part once.
+fn join_shards(shards: &[(String, Value)], p: &Parts, same: impl Fn(&Value) -> bool) -> anyhow::Result<Vec<Value>> {
     let (first_name, first) = &shards[0];
-    let want = key(first);
     let count = first["shard"]["count"]
         .as_u64()
-        .ok_or_else(|| anyhow::anyhow!("{first_name}: not a shard's report (no shard.count)"))?;
-    let total = first["shard"]["trials"].as_u64().unwrap_or(0) as usize;
+        .ok_or_else(|| anyhow::anyhow!("{first_name}: not a shard's output (no shard.count)"))?;
+    let total = first["shard"][p.total].as_u64().unwrap_or(0) as usize;
     let mut seen = vec![false; count as usize];
-    let mut trials: Vec<Option<Value>> = vec![None; total];
+    let mut parts: Vec<Option<Value>> = vec![None; total];
     for (name, v) in shards {
         anyhow::ensure!(
-            key(v) == want,
-            "{name}: a shard of another study than {first_name} (scenario, method, shard count or trials differ)"
+            same(v) && v["shard"]["count"] == first["shard"]["count"] && v["shard"][p.total] == first["shard"][p.total],
+            "{name}: a shard of another {}, shard count or {} differ) than {first_name}",
+            p.study,
+            p.total
         );
         let i = v["shard"]["index"]
             .as_u64()
@@ -161,23 +168,37 @@ pub fn merge(shards: &[(String, Value)]) -> anyhow::Result<Value> {
             .ok_or_else(|| anyhow::anyhow!("{name}: no shard index in 1..={count}"))?;
         anyhow::ensure!(!seen[i as usize - 1], "{name}: shard {i}/{count} given twice");
         seen[i as usize - 1] = true;
-        for t in v["per_trial"].as_array().into_iter().flatten() {
-            let k = t["trial"]
+        for t in v[p.items].as_array().into_iter().flatten() {
+            let k = t[p.index]
                 .as_u64()
                 .filter(|k| (*k as usize) < total)
-                .ok_or_else(|| anyhow::anyhow!("{name}: a trial without its index"))? as usize;
-            anyhow::ensure!(trials[k].is_none(), "{name}: trial {k} is in two shards");
-            trials[k] = Some(t.clone());
+                .ok_or_else(|| anyhow::anyhow!("{name}: a {} without its index", p.noun))? as usize;
+            anyhow::ensure!(parts[k].is_none(), "{name}: {} {k} is in two shards", p.noun);
+            parts[k] = Some(t.clone());
         }
     }
     let missing: Vec<String> =
         seen.iter().enumerate().filter(|(_, s)| !**s).map(|(i, _)| format!("{}/{count}", i + 1)).collect();
     anyhow::ensure!(missing.is_empty(), "merge: shards {} are missing", missing.join(", "));
-    let per_trial: Vec<Value> = trials
+    parts
         .into_iter()
         .enumerate()
-        .map(|(k, t)| t.ok_or_else(|| anyhow::anyhow!("merge: trial {k} is in no shard")))
-        .collect::<anyhow::Result<_>>()?;
+        .map(|(k, t)| t.ok_or_else(|| anyhow::anyhow!("merge: {} {k} is in no shard", p.noun)))
+        .collect()
+}
+
+/// Merges the shards of one study into the report one run prints. Each must be a shard of the
+/// same study (scenario, method, count, trials), every shard index once, every trial once.
+pub fn merge(shards: &[(String, Value)]) -> anyhow::Result<Value> {
+    anyhow::ensure!(!shards.is_empty(), "merge: no shard files given");
+    let first = &shards[0].1;
+    let same = |v: &Value| {
+        let key = |v: &Value| (v["scenario"].clone(), v["method"].clone());
+        key(v) == key(first)
+    };
+    let what =
+        Parts { total: "trials", items: "per_trial", index: "trial", study: "study (scenario, method", noun: "trial" };
+    let per_trial = join_shards(shards, &what, same)?;
     let name = first["scenario"].as_str().unwrap_or_default();
     let method = first["method"].as_str().unwrap_or_default();
     Ok(scenario::summary_json(name, method, &per_trial))
@@ -218,39 +239,16 @@ pub fn sweep_json(sets: &[(String, Vec<toml::Value>)], results: &[SweepResult]) 
 /// Merges a sweep's shards (`sweep --shard I/N --json` outputs): the same fields, every shard
 /// once, every combination once; gives the sets and the results in combination order.
 pub fn merge_sweep(shards: &[(String, Value)]) -> anyhow::Result<(Sets, Vec<SweepResult>)> {
-    let (first_name, first) = &shards[0];
-    let count = first["shard"]["count"]
-        .as_u64()
-        .ok_or_else(|| anyhow::anyhow!("{first_name}: not a shard's sweep (no shard.count)"))?;
-    let total = first["shard"]["combinations"].as_u64().unwrap_or(0) as usize;
-    let mut seen = vec![false; count as usize];
-    let mut found: Vec<Option<Value>> = vec![None; total];
-    for (name, v) in shards {
-        anyhow::ensure!(
-            v["fields"] == first["fields"]
-                && v["shard"]["count"] == first["shard"]["count"]
-                && v["shard"]["combinations"] == first["shard"]["combinations"],
-            "{name}: a shard of another sweep than {first_name} (fields or shard count differ)"
-        );
-        let i = v["shard"]["index"]
-            .as_u64()
-            .filter(|i| *i >= 1 && *i <= count)
-            .ok_or_else(|| anyhow::anyhow!("{name}: no shard index in 1..={count}"))?;
-        anyhow::ensure!(!seen[i as usize - 1], "{name}: shard {i}/{count} given twice");
-        seen[i as usize - 1] = true;
-        for c in v["combinations"].as_array().into_iter().flatten() {
-            let k = c["index"]
-                .as_u64()
-                .filter(|k| (*k as usize) < total)
-                .ok_or_else(|| anyhow::anyhow!("{name}: a combination without its index"))?
-                as usize;
-            anyhow::ensure!(found[k].is_none(), "{name}: combination {k} is in two shards");
-            found[k] = Some(c.clone());
-        }
-    }
-    let missing: Vec<String> =
-        seen.iter().enumerate().filter(|(_, s)| !**s).map(|(i, _)| format!("{}/{count}", i + 1)).collect();
-    anyhow::ensure!(missing.is_empty(), "merge: shards {} are missing", missing.join(", "));
+    anyhow::ensure!(!shards.is_empty(), "merge: no shard files given");
+    let first = &shards[0].1;
+    let what = Parts {
+        total: "combinations",
+        items: "combinations",
+        index: "index",
+        study: "sweep (fields",
+        noun: "combination",
+    };
+    let found = join_shards(shards, &what, |v| v["fields"] == first["fields"])?;
     let sets: Sets = first["fields"]
         .as_array()
         .into_iter()
@@ -265,9 +263,8 @@ pub fn merge_sweep(shards: &[(String, Value)]) -> anyhow::Result<(Sets, Vec<Swee
             (f["name"].as_str().unwrap_or_default().to_string(), values)
         })
         .collect();
-    let mut results = Vec::with_capacity(total);
+    let mut results = Vec::with_capacity(found.len());
     for (k, c) in found.into_iter().enumerate() {
-        let c = c.ok_or_else(|| anyhow::anyhow!("merge: combination {k} is in no shard"))?;
         let combo =
             sets.iter().map(|(n, _)| (n.clone(), toml_value(c["set"][n].as_str().unwrap_or_default()))).collect();
         results.push((k, combo, c["report"].clone()));

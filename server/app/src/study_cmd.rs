@@ -290,9 +290,16 @@ pub fn sweep(file: PathBuf, set: Vec<String>, o: Overrides, study_args: StudyArg
 }
 
 /// What a sweep writes: the table or its JSON, the CSV, the plot (a merged sweep too).
+#[derive(clap::Args)]
 pub struct Outputs {
+    /// Print one JSON object (every combination's report) instead of the table.
+    #[arg(long)]
     pub json: bool,
+    /// Write the rows as CSV.
+    #[arg(long, value_name = "OUT.csv")]
     pub csv: Option<PathBuf>,
+    /// Draw success rate and median iterations against the first swept field.
+    #[arg(long, value_name = "OUT.svg|OUT.png")]
     pub plot: Option<PathBuf>,
 }
 

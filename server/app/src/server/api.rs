@@ -69,17 +69,27 @@ pub async fn state(State(st): State<AppState>, role: Option<axum::Extension<supe
     axum::Json(snap).into_response()
 }
 
+/// A desired image's acquisition as a request gives it (desired image or target): frames (the
+/// server's n* when absent), median window, Gaussian σ, each checked against its range.
+fn acquisition(
+    st: &AppState,
+    frames: Option<u32>,
+    median_window: Option<usize>,
+    gaussian_sigma: Option<f64>,
+) -> Result<(u32, Option<usize>, Option<f64>), ApiError> {
+    let invalid = |e: crate::config::ConfigError| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message);
+    let frames = ranges::FRAMES.check_int(frames.unwrap_or(st.default_desired_frames), "frames").map_err(invalid)?;
+    let median_window = crate::config::median_window(median_window.unwrap_or(0), "median_window").map_err(invalid)?;
+    let gaussian_sigma =
+        crate::config::gaussian_sigma(gaussian_sigma.unwrap_or(0.0), "gaussian_sigma").map_err(invalid)?;
+    Ok((frames, median_window, gaussian_sigma))
+}
+
 pub async fn capture_desired(
     State(st): State<AppState>,
     Body(req): Body<DesiredRequest>,
 ) -> Result<Response, ApiError> {
-    let invalid = |e: crate::config::ConfigError| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message);
-    let frames =
-        ranges::FRAMES.check_int(req.frames.unwrap_or(st.default_desired_frames), "frames").map_err(invalid)?;
-    let median_window =
-        crate::config::median_window(req.median_window.unwrap_or(0), "median_window").map_err(invalid)?;
-    let gaussian_sigma =
-        crate::config::gaussian_sigma(req.gaussian_sigma.unwrap_or(0.0), "gaussian_sigma").map_err(invalid)?;
+    let (frames, median_window, gaussian_sigma) = acquisition(&st, req.frames, req.median_window, req.gaussian_sigma)?;
     let epoch = st.halt.epoch();
     let info =
         ask(&st, |reply| Command::CaptureDesired { frames, median_window, gaussian_sigma, epoch, reply }).await?;
@@ -325,13 +335,7 @@ pub async fn calibrate(State(st): State<AppState>, Body(req): Body<CalibrateRequ
 
 /// `POST /api/targets`: a desired image captured at the current pose, kept under its name.
 pub async fn create_target(State(st): State<AppState>, Body(req): Body<TargetRequest>) -> Result<Response, ApiError> {
-    let invalid = |e: crate::config::ConfigError| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message);
-    let frames =
-        ranges::FRAMES.check_int(req.frames.unwrap_or(st.default_desired_frames), "frames").map_err(invalid)?;
-    let median_window =
-        crate::config::median_window(req.median_window.unwrap_or(0), "median_window").map_err(invalid)?;
-    let gaussian_sigma =
-        crate::config::gaussian_sigma(req.gaussian_sigma.unwrap_or(0.0), "gaussian_sigma").map_err(invalid)?;
+    let (frames, median_window, gaussian_sigma) = acquisition(&st, req.frames, req.median_window, req.gaussian_sigma)?;
     let name = match req.name {
         Some(n) if store::targets::valid_name(&n) => n,
         Some(n) => {
