@@ -8,38 +8,41 @@
 //! neighbours along each axis. All buffers are allocated once.
 
 use crate::image::ImageF32;
+use rustfft::{Fft, FftPlanner};
+use std::sync::Arc;
 
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub(crate) struct C {
-    pub(crate) re: f32,
-    pub(crate) im: f32,
-}
+/// A complex sample of a spectrum (rustfft's `Complex<f32>`).
+pub type C = rustfft::num_complex::Complex32;
 
-impl C {
-    fn mul(self, o: C) -> C {
-        C { re: self.re * o.re - self.im * o.im, im: self.re * o.im + self.im * o.re }
-    }
-    fn conj(self) -> C {
-        C { re: self.re, im: -self.im }
-    }
-    pub(crate) fn norm(self) -> f32 {
-        (self.re * self.re + self.im * self.im).sqrt()
-    }
-}
-
-/// A 2-D FFT of n x n (n a power of two) with its twiddles, a column buffer and a Hann window.
-pub(crate) struct Fft2 {
-    pub(crate) n: usize,
+/// A 2-D FFT of n x n (n a power of two) with rustfft's plans, a transpose buffer, the plans'
+/// scratch and a Hann window.
+///
+/// Why rustfft and not our own radix-2 (which this replaced): its SIMD kernels (AVX, SSE, NEON,
+/// chosen at run time) do a 256² forward + inverse in 0.88 ms against our 4.43 ms (5.0x), 512²
+/// in 6.1 ms against 24.4 ms (4.0x), and the servo's whole Fourier-Mellin global step at 512²
+/// in 1.66 ms against 3.67 ms (`cargo bench -p photoservo-core --bench crates -- fft2`,
+/// `--bench iteration -- Fourier`; medians, this 2-core machine), for no system dependency.
+/// Both transforms are unnormalised (the inverse of the forward is n² times the input), as ours
+/// were: phase correlation only needs the peak's place and its ratio to the mean.
+pub struct Fft2 {
+    pub n: usize,
     window: Vec<f32>,
-    tw: Vec<C>,
-    col: Vec<C>,
+    forward: Arc<dyn Fft<f32>>,
+    inverse: Arc<dyn Fft<f32>>,
+    scratch: Vec<C>,
+    transposed: Vec<C>,
 }
 
 impl Fft2 {
     /// For the largest power of two n ≤ min(width, height, 256).
-    pub(crate) fn fitting(width: usize, height: usize) -> Self {
+    pub fn fitting(width: usize, height: usize) -> Self {
         let side = width.min(height).min(256);
         let n = if side.is_power_of_two() { side } else { side.next_power_of_two() / 2 };
+        Self::new(n)
+    }
+
+    /// For n x n.
+    pub fn new(n: usize) -> Self {
         let hann = |i: usize| 0.5 - 0.5 * (2.0 * std::f32::consts::PI * i as f32 / n as f32).cos();
         let mut window = vec![0f32; n * n];
         for j in 0..n {
@@ -47,17 +50,15 @@ impl Fft2 {
                 window[j * n + i] = hann(i) * hann(j);
             }
         }
-        let tw: Vec<C> = (0..n / 2)
-            .map(|k| {
-                let a = -2.0 * std::f64::consts::PI * k as f64 / n as f64;
-                C { re: a.cos() as f32, im: a.sin() as f32 }
-            })
-            .collect();
-        Fft2 { n, window, tw, col: vec![C::default(); n] }
+        let mut planner = FftPlanner::new();
+        let forward = planner.plan_fft_forward(n);
+        let inverse = planner.plan_fft_inverse(n);
+        let len = forward.get_inplace_scratch_len().max(inverse.get_inplace_scratch_len());
+        Fft2 { n, window, forward, inverse, scratch: vec![C::default(); len], transposed: vec![C::default(); n * n] }
     }
 
     /// The central n x n crop of `img`, mean removed and Hann-windowed, into `buf`.
-    pub(crate) fn load(&self, img: &ImageF32, buf: &mut [C]) {
+    pub fn load(&self, img: &ImageF32, buf: &mut [C]) {
         let n = self.n;
         let (x0, y0) = ((img.width - n) / 2, (img.height - n) / 2);
         let mut mean = 0f64;
@@ -69,58 +70,34 @@ impl Fft2 {
         let mean = (mean / (n * n) as f64) as f32;
         for j in 0..n {
             for i in 0..n {
-                buf[j * n + i] = C { re: (img.get(x0 + i, y0 + j) - mean) * self.window[j * n + i], im: 0.0 };
+                buf[j * n + i] = C::new((img.get(x0 + i, y0 + j) - mean) * self.window[j * n + i], 0.0);
             }
         }
     }
 
-    /// Rows then columns, in place.
-    pub(crate) fn run(&mut self, buf: &mut [C], inverse: bool) {
+    /// F[k, l] = Σ_j Σ_i buf[j, i] e^(∓2πi (k j + l i) / n) in place (− forward, + inverse,
+    /// unnormalised): rows, then the columns as rows of the transpose.
+    pub fn run(&mut self, buf: &mut [C], inverse: bool) {
         let n = self.n;
-        for row in buf.chunks_exact_mut(n) {
-            fft(row, &self.tw, inverse);
-        }
-        for i in 0..n {
-            for j in 0..n {
-                self.col[j] = buf[j * n + i];
-            }
-            fft(&mut self.col, &self.tw, inverse);
-            for j in 0..n {
-                buf[j * n + i] = self.col[j];
-            }
-        }
+        let plan = if inverse { &self.inverse } else { &self.forward };
+        plan.process_with_scratch(buf, &mut self.scratch);
+        transpose(buf, &mut self.transposed, n);
+        plan.process_with_scratch(&mut self.transposed, &mut self.scratch);
+        transpose(&self.transposed, buf, n);
     }
 }
 
-/// In-place radix-2 FFT of `a` (length a power of two), with precomputed twiddles.
-pub(crate) fn fft(a: &mut [C], tw: &[C], inverse: bool) {
-    let n = a.len();
-    let mut j = 0;
-    for i in 1..n {
-        let mut bit = n >> 1;
-        while j & bit != 0 {
-            j ^= bit;
-            bit >>= 1;
-        }
-        j |= bit;
-        if i < j {
-            a.swap(i, j);
-        }
-    }
-    let mut len = 2;
-    while len <= n {
-        let step = n / len;
-        for start in (0..n).step_by(len) {
-            for k in 0..len / 2 {
-                let w = tw[k * step];
-                let w = if inverse { w.conj() } else { w };
-                let u = a[start + k];
-                let v = a[start + k + len / 2].mul(w);
-                a[start + k] = C { re: u.re + v.re, im: u.im + v.im };
-                a[start + k + len / 2] = C { re: u.re - v.re, im: u.im - v.im };
+/// `dst` = the transpose of the n x n `src`, in 32 x 32 tiles (both stay in cache).
+fn transpose(src: &[C], dst: &mut [C], n: usize) {
+    const T: usize = 32;
+    for jb in (0..n).step_by(T) {
+        for ib in (0..n).step_by(T) {
+            for j in jb..(jb + T).min(n) {
+                for i in ib..(ib + T).min(n) {
+                    dst[i * n + j] = src[j * n + i];
+                }
             }
         }
-        len <<= 1;
     }
 }
 
@@ -155,9 +132,8 @@ impl PhaseCorrelator {
         self.fft.load(current, &mut self.buf);
         self.fft.run(&mut self.buf, false);
         for (b, r) in self.buf.iter_mut().zip(&self.reference) {
-            let x = b.mul(r.conj());
-            let m = (x.re * x.re + x.im * x.im).sqrt().max(1e-20);
-            *b = C { re: x.re / m, im: x.im / m };
+            let x = *b * r.conj();
+            *b = x / x.norm().max(1e-20);
         }
         self.fft.run(&mut self.buf, true);
         let (mut best, mut at, mut sum) = (f32::MIN, 0usize, 0f64);
@@ -224,27 +200,27 @@ pub(crate) mod tests {
         }
     }
 
-    /// The FFT matches a direct DFT.
+    /// The 2-D transform, forward and inverse, matches a direct 2-D DFT (the row, column and
+    /// transpose wiring and the sign of each direction).
     #[test]
-    fn fft_matches_direct_dft() {
-        let n = 16;
-        let x: Vec<C> = (0..n).map(|k| C { re: ((k * 7) % 5) as f32 - 2.0, im: ((k * 3) % 4) as f32 }).collect();
-        let tw: Vec<C> = (0..n / 2)
-            .map(|k| {
-                let a = -2.0 * std::f64::consts::PI * k as f64 / n as f64;
-                C { re: a.cos() as f32, im: a.sin() as f32 }
-            })
-            .collect();
-        let mut y = x.clone();
-        fft(&mut y, &tw, false);
-        for (k, yk) in y.iter().enumerate() {
-            let (mut re, mut im) = (0f64, 0f64);
-            for (t, xt) in x.iter().enumerate() {
-                let a = -2.0 * std::f64::consts::PI * (k * t) as f64 / n as f64;
-                re += xt.re as f64 * a.cos() - xt.im as f64 * a.sin();
-                im += xt.re as f64 * a.sin() + xt.im as f64 * a.cos();
+    fn fft2_matches_direct_dft() {
+        let n = 8;
+        let x: Vec<C> = (0..n * n).map(|k| C::new(((k * 7) % 5) as f32 - 2.0, ((k * 3) % 4) as f32)).collect();
+        for inverse in [false, true] {
+            let mut y = x.clone();
+            Fft2::new(n).run(&mut y, inverse);
+            let sign = if inverse { 1.0 } else { -1.0 };
+            for (kl, ykl) in y.iter().enumerate() {
+                let (k, l) = (kl / n, kl % n);
+                let (mut re, mut im) = (0f64, 0f64);
+                for (ji, xji) in x.iter().enumerate() {
+                    let (j, i) = (ji / n, ji % n);
+                    let a = sign * 2.0 * std::f64::consts::PI * ((k * j + l * i) % n) as f64 / n as f64;
+                    re += xji.re as f64 * a.cos() - xji.im as f64 * a.sin();
+                    im += xji.re as f64 * a.sin() + xji.im as f64 * a.cos();
+                }
+                assert!((ykl.re as f64 - re).abs() < 1e-3 && (ykl.im as f64 - im).abs() < 1e-3, "({k}, {l})");
             }
-            assert!((yk.re as f64 - re).abs() < 1e-4 && (yk.im as f64 - im).abs() < 1e-4);
         }
     }
 }

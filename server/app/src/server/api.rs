@@ -18,7 +18,7 @@ use super::store;
 use crate::config::ranges;
 use crate::config::{PoseUmDeg, ServoConfig};
 use axum::extract::{Path, Query, State};
-use axum::http::{StatusCode, header};
+use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use serde_json::json;
@@ -450,8 +450,11 @@ async fn summary(st: AppState, id: String, csv: bool) -> Result<Response, ApiErr
         .into_response())
 }
 
-pub async fn metrics(State(st): State<AppState>) -> Response {
-    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], st.metrics.render()).into_response()
+/// The exposition in the format the scraper accepts (see [`super::metrics`]).
+pub async fn metrics(State(st): State<AppState>, headers: HeaderMap) -> Response {
+    let accept = headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).unwrap_or("");
+    let (content_type, body) = st.metrics.render(accept);
+    ([(header::CONTENT_TYPE, content_type)], body).into_response()
 }
 
 pub async fn api_not_found() -> ApiError {

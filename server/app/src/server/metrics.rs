@@ -1,64 +1,184 @@
-//! Counters for `GET /metrics` (Prometheus text format).
+//! `GET /metrics`: the server's counters, gauges and histograms, kept and encoded by
+//! `prometheus-client` (the Prometheus project's own Rust client), so that the exposition's
+//! names, types, HELP lines, label escaping and histogram buckets follow the format by
+//! construction. Served as the Prometheus text format 0.0.4, or as OpenMetrics 1.0 to a scraper
+//! that asks for it (`Accept: application/openmetrics-text`, as Prometheus itself does).
+//!
+//! Two histograms: `photoservo_iteration_seconds`, the wall time of each servo iteration (image,
+//! computation, motion), and `photoservo_telemetry_latency_seconds`, from the end of an
+//! iteration to its telemetry message written to a WebSocket client (through the record store
+//! and the broadcast), one observation per client and message.
 
-use std::fmt::Write;
-use std::sync::atomic::{AtomicU64, Ordering};
+use prometheus_client::encoding::{prometheus_text, text};
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::{Histogram, exponential_buckets};
+use prometheus_client::registry::{Registry, Unit};
+use std::sync::atomic::AtomicU64;
 
 pub const OUTCOMES: [&str; 6] = ["converged", "max_iterations", "diverged", "stopped", "failed", "interrupted"];
 
-#[derive(Default)]
+/// The content type of the Prometheus text format.
+pub const PROMETHEUS_TEXT: &str = "text/plain; version=0.0.4; charset=utf-8";
+/// The content type of OpenMetrics 1.0.
+pub const OPENMETRICS_TEXT: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
+
+type Outcome = [(&'static str, &'static str); 1];
+
 pub struct Metrics {
-    pub iterations: AtomicU64,
-    /// Last loop period, microseconds.
-    pub last_period_us: AtomicU64,
-    pub period_sum_us: AtomicU64,
-    pub runs_started: AtomicU64,
-    pub runs_by_outcome: [AtomicU64; 6],
-    pub ws_clients: AtomicU64,
-    pub ws_frames_dropped: AtomicU64,
-    pub http_requests: AtomicU64,
+    registry: Registry,
+    iterations: Counter,
+    iteration_seconds: Histogram,
+    last_period: Gauge<f64, AtomicU64>,
+    runs_started: Counter,
+    runs: Family<Outcome, Counter>,
+    ws_clients: Gauge,
+    ws_frames_dropped: Counter,
+    telemetry_latency: Histogram,
+    http_requests: Counter,
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        let mut registry = Registry::with_prefix("photoservo");
+        let iterations = Counter::default();
+        registry.register("iterations", "Servo iterations since start", iterations.clone());
+        // 0.5 ms to about 4 s: a 128² simulated step to a slow camera's frame.
+        let iteration_seconds = Histogram::new(exponential_buckets(5e-4, 2.0, 14));
+        registry.register_with_unit(
+            "iteration",
+            "Wall time of a servo iteration (image, computation, motion)",
+            Unit::Seconds,
+            iteration_seconds.clone(),
+        );
+        let last_period = Gauge::<f64, AtomicU64>::default();
+        registry.register_with_unit(
+            "loop_period",
+            "Wall time of the last servo iteration",
+            Unit::Seconds,
+            last_period.clone(),
+        );
+        let runs_started = Counter::default();
+        registry.register("runs_started", "Runs started", runs_started.clone());
+        let runs = Family::<Outcome, Counter>::default();
+        for o in OUTCOMES {
+            drop(runs.get_or_create(&[("outcome", o)]));
+        }
+        registry.register("runs", "Runs ended, by outcome", runs.clone());
+        let ws_clients = Gauge::default();
+        registry.register("websocket_clients", "WebSocket clients connected", ws_clients.clone());
+        let ws_frames_dropped = Counter::default();
+        registry.register(
+            "websocket_frames_dropped",
+            "Messages skipped for slow WebSocket clients",
+            ws_frames_dropped.clone(),
+        );
+        // 0.1 ms to about 3 s.
+        let telemetry_latency = Histogram::new(exponential_buckets(1e-4, 2.0, 15));
+        registry.register_with_unit(
+            "telemetry_latency",
+            "From the end of a servo iteration to its telemetry written to a WebSocket client",
+            Unit::Seconds,
+            telemetry_latency.clone(),
+        );
+        let http_requests = Counter::default();
+        registry.register("http_requests", "HTTP requests served", http_requests.clone());
+        Metrics {
+            registry,
+            iterations,
+            iteration_seconds,
+            last_period,
+            runs_started,
+            runs,
+            ws_clients,
+            ws_frames_dropped,
+            telemetry_latency,
+            http_requests,
+        }
+    }
 }
 
 impl Metrics {
+    /// One servo iteration of `total_ms` milliseconds.
     pub fn record_iteration(&self, total_ms: f64) {
-        let us = (total_ms * 1e3) as u64;
-        self.iterations.fetch_add(1, Ordering::Relaxed);
-        self.last_period_us.store(us, Ordering::Relaxed);
-        self.period_sum_us.fetch_add(us, Ordering::Relaxed);
+        let s = total_ms * 1e-3;
+        self.iterations.inc();
+        self.iteration_seconds.observe(s);
+        self.last_period.set(s);
     }
+    pub fn record_run_started(&self) {
+        self.runs_started.inc();
+    }
+    /// A run ended with `outcome` (one of [`OUTCOMES`]; another is not counted).
     pub fn record_outcome(&self, outcome: &str) {
-        if let Some(i) = OUTCOMES.iter().position(|o| *o == outcome) {
-            self.runs_by_outcome[i].fetch_add(1, Ordering::Relaxed);
+        if let Some(o) = OUTCOMES.iter().find(|o| **o == outcome) {
+            self.runs.get_or_create(&[("outcome", o)]).inc();
         }
     }
-    pub fn render(&self) -> String {
-        let g = |a: &AtomicU64| a.load(Ordering::Relaxed);
+    pub fn client_connected(&self) {
+        self.ws_clients.inc();
+    }
+    pub fn client_left(&self) {
+        self.ws_clients.dec();
+    }
+    pub fn frames_dropped(&self, n: u64) {
+        self.ws_frames_dropped.inc_by(n);
+    }
+    /// A telemetry message written to a client `seconds` after its iteration ended.
+    pub fn record_telemetry_latency(&self, seconds: f64) {
+        self.telemetry_latency.observe(seconds);
+    }
+    pub fn record_request(&self) {
+        self.http_requests.inc();
+    }
+
+    /// The exposition and its content type: OpenMetrics when `accept` names it, else the
+    /// Prometheus text format.
+    pub fn render(&self, accept: &str) -> (&'static str, String) {
         let mut s = String::new();
-        let _ = writeln!(s, "# HELP photoservo_iterations_total Servo iterations since start.");
-        let _ = writeln!(s, "# TYPE photoservo_iterations_total counter");
-        let _ = writeln!(s, "photoservo_iterations_total {}", g(&self.iterations));
-        let _ = writeln!(s, "# HELP photoservo_loop_period_seconds Duration of the last servo iteration.");
-        let _ = writeln!(s, "# TYPE photoservo_loop_period_seconds gauge");
-        let _ = writeln!(s, "photoservo_loop_period_seconds {}", g(&self.last_period_us) as f64 * 1e-6);
-        let _ = writeln!(s, "# HELP photoservo_loop_period_seconds_sum Total time in servo iterations.");
-        let _ = writeln!(s, "# TYPE photoservo_loop_period_seconds_sum counter");
-        let _ = writeln!(s, "photoservo_loop_period_seconds_sum {}", g(&self.period_sum_us) as f64 * 1e-6);
-        let _ = writeln!(s, "# HELP photoservo_runs_started_total Runs started.");
-        let _ = writeln!(s, "# TYPE photoservo_runs_started_total counter");
-        let _ = writeln!(s, "photoservo_runs_started_total {}", g(&self.runs_started));
-        let _ = writeln!(s, "# HELP photoservo_runs_total Runs ended, by outcome.");
-        let _ = writeln!(s, "# TYPE photoservo_runs_total counter");
-        for (i, o) in OUTCOMES.iter().enumerate() {
-            let _ = writeln!(s, "photoservo_runs_total{{outcome=\"{o}\"}} {}", g(&self.runs_by_outcome[i]));
+        if accept.contains("application/openmetrics-text") {
+            // Writing into a String cannot fail.
+            let _ = text::encode(&mut s, &self.registry);
+            (OPENMETRICS_TEXT, s)
+        } else {
+            let _ = prometheus_text::encode(&mut s, &self.registry);
+            (PROMETHEUS_TEXT, s)
         }
-        let _ = writeln!(s, "# HELP photoservo_websocket_clients WebSocket clients connected.");
-        let _ = writeln!(s, "# TYPE photoservo_websocket_clients gauge");
-        let _ = writeln!(s, "photoservo_websocket_clients {}", g(&self.ws_clients));
-        let _ = writeln!(s, "# HELP photoservo_websocket_frames_dropped_total Messages skipped for slow clients.");
-        let _ = writeln!(s, "# TYPE photoservo_websocket_frames_dropped_total counter");
-        let _ = writeln!(s, "photoservo_websocket_frames_dropped_total {}", g(&self.ws_frames_dropped));
-        let _ = writeln!(s, "# HELP photoservo_http_requests_total HTTP requests served.");
-        let _ = writeln!(s, "# TYPE photoservo_http_requests_total counter");
-        let _ = writeln!(s, "photoservo_http_requests_total {}", g(&self.http_requests));
-        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The samples the README and dashboards query keep their names, in both formats, and a
+    /// histogram's count, sum and +Inf bucket agree with what was observed.
+    #[test]
+    fn names_and_histogram_sums() {
+        let m = Metrics::default();
+        for ms in [2.0, 3.0, 5.0] {
+            m.record_iteration(ms);
+        }
+        m.record_outcome("converged");
+        m.record_outcome("no such outcome");
+        for accept in ["", "application/openmetrics-text; version=1.0.0"] {
+            let (_, s) = m.render(accept);
+            assert!(s.contains("photoservo_iterations_total 3\n"), "{s}");
+            assert!(s.contains("photoservo_runs_total{outcome=\"converged\"} 1\n"), "{s}");
+            assert!(s.contains("photoservo_runs_total{outcome=\"diverged\"} 0\n"), "{s}");
+            assert!(s.contains("photoservo_iteration_seconds_count 3\n"), "{s}");
+            assert!(s.contains("photoservo_iteration_seconds_bucket{le=\"+Inf\"} 3\n"), "{s}");
+            // Buckets of 0.5 ms · 2^k count observations up to their bound: 2 ms is in le=0.002.
+            assert!(s.contains("photoservo_iteration_seconds_bucket{le=\"0.002\"} 1\n"), "{s}");
+            let sum: f64 = s
+                .lines()
+                .find_map(|l| l.strip_prefix("photoservo_iteration_seconds_sum "))
+                .and_then(|v| v.parse().ok())
+                .unwrap();
+            assert!((sum - 0.010).abs() < 1e-12, "{sum}");
+            assert!(s.contains("photoservo_loop_period_seconds 0.005\n"), "{s}");
+        }
+        assert!(m.render("application/openmetrics-text").1.ends_with("# EOF\n"));
     }
 }

@@ -62,7 +62,7 @@ pub const BODY_LIMIT: usize = 64 * 1024;
 /// Counts the request, refuses a body announced beyond the limit at once (not waited for), then
 /// holds it against the [`Gate`]; the caller's role goes on as a request extension.
 async fn guard(State(st): State<AppState>, mut req: Request, next: Next) -> Response {
-    st.metrics.http_requests.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    st.metrics.record_request();
     let declared = req.headers().get(header::CONTENT_LENGTH).and_then(|v| v.to_str().ok()?.parse::<u64>().ok());
     if declared.is_some_and(|n| n > BODY_LIMIT as u64) {
         let mut r = ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "request body too large").into_response();

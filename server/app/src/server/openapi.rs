@@ -247,6 +247,11 @@ pub fn document() -> Value {
     plan["required"] = json!(["steps"]);
     plan["properties"]["steps"]["minItems"] = json!(ranges::PLAN_STEPS.min as u64);
     plan["properties"]["steps"]["maxItems"] = json!(ranges::PLAN_STEPS.max as u64);
+    // Required, so no default (the struct's serde default, [], would break minItems: external
+    // validators refuse a default outside its own schema).
+    if let Some(steps) = plan["properties"]["steps"].as_object_mut() {
+        steps.remove("default");
+    }
     plan["properties"]["on_failure"] =
         json!({"enum": ["stop", "continue", null], "description": "stop (default) or continue"});
     schemas.insert("PlanRequest".into(), plan);

@@ -6,6 +6,7 @@ use super::control::Command;
 use super::images::ImageSlot;
 use super::metrics::Metrics;
 use super::protocol::StateResponse as StateSnapshot;
+use super::store::Event;
 use photoservo_hw::TravelLimits;
 use photoservo_hw::halt::HaltLatch;
 use std::path::PathBuf;
@@ -18,7 +19,7 @@ use tokio::sync::{broadcast, watch};
 pub struct AppState {
     pub control: Sender<Command>,
     pub state: watch::Receiver<StateSnapshot>,
-    pub events: broadcast::Sender<Arc<str>>,
+    pub events: broadcast::Sender<Event>,
     pub images: Arc<ImageSlot>,
     pub metrics: Arc<Metrics>,
     pub data_dir: PathBuf,

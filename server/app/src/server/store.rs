@@ -308,8 +308,28 @@ fn event_run(id: i64, state: &str, detail: &str) -> Arc<str> {
     ServerMessage::Run { run_id: id, state: state.into(), detail: detail.into() }.to_json().into()
 }
 
+/// One message of the event stream (the JSON every WebSocket client is sent), and for an
+/// iteration's telemetry when that iteration ended (for the latency histogram).
+#[derive(Clone, Debug)]
+pub struct Event {
+    pub json: Arc<str>,
+    pub iteration_ended: Option<std::time::Instant>,
+}
+
+impl From<Arc<str>> for Event {
+    fn from(json: Arc<str>) -> Self {
+        Event { json, iteration_ended: None }
+    }
+}
+
+impl From<String> for Event {
+    fn from(json: String) -> Self {
+        Event { json: json.into(), iteration_ended: None }
+    }
+}
+
 /// The writer loop: commits each message, then publishes its event.
-pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sender<Arc<str>>, health: RecordHealth) {
+pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sender<Event>, health: RecordHealth) {
     let fail = |what: String| {
         eprintln!("photoservo: {what}");
         *health.lock().unwrap_or_else(|p| p.into_inner()) = Some(what);
@@ -327,7 +347,7 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
             match record_end(&conn, &e) {
                 Ok(()) => {
                     eprintln!("photoservo: recorded the end of run {}", e.run_id);
-                    let _ = events.send(event_run(e.run_id, &e.state, &e.detail));
+                    let _ = events.send(event_run(e.run_id, &e.state, &e.detail).into());
                 }
                 Err(_) => pending_end = Some(e),
             }
@@ -363,7 +383,7 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                 match &r {
                     Ok(id) => {
                         *health.lock().unwrap_or_else(|p| p.into_inner()) = None;
-                        let _ = events.send(event_run(*id, "running", "started"));
+                        let _ = events.send(event_run(*id, "running", "started").into());
                     }
                     Err(e) => fail(e.clone()),
                 }
@@ -387,7 +407,7 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                 let r = r.map_err(|e| format!("the calibration's record cannot be written: {e}"));
                 match &r {
                     Ok(id) => {
-                        let _ = events.send(event_run(*id, &state, &detail));
+                        let _ = events.send(event_run(*id, &state, &detail).into());
                     }
                     Err(e) => fail(e.clone()),
                 }
@@ -402,7 +422,7 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                 );
                 match r {
                     Ok(_) => {
-                        let _ = events.send(json);
+                        let _ = events.send(Event { json, iteration_ended: Some(t.ended) });
                     }
                     Err(e) => fail(format!("cannot record iteration {iteration} of run {run_id}: {e}")),
                 }
@@ -412,7 +432,7 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                     fail(format!("cannot record the end of run {} (retrying each second): {err}", e.run_id));
                     pending_end = Some(e);
                 } else {
-                    let _ = events.send(event_run(e.run_id, &e.state, &e.detail));
+                    let _ = events.send(event_run(e.run_id, &e.state, &e.detail).into());
                 }
             }
             StoreMsg::SaveTarget { info, mean, png, reply } => {
@@ -455,7 +475,7 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                 let _ = events.send(ServerMessage::Plan(info).to_json().into());
             }
             StoreMsg::Publish(ev) => {
-                let _ = events.send(ev);
+                let _ = events.send(ev.into());
             }
             StoreMsg::Flush(reply) => {
                 let _ = reply.send(());

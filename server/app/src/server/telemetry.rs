@@ -27,6 +27,9 @@ pub struct Telemetry {
     pub t_unix: f64,
     /// The specimen's origin in the camera frame, mm (believed geometry).
     pub object_camera: [f64; 3],
+    /// When the iteration ended, on this process's monotonic clock (the stream's latency
+    /// histogram starts here; not streamed).
+    pub ended: std::time::Instant,
 }
 
 impl Telemetry {
@@ -54,6 +57,7 @@ impl Telemetry {
             total_ms: it.total_ms,
             t_unix: unix_now(),
             object_camera: [o.x, o.y, o.z],
+            ended: std::time::Instant::now(),
         }
     }
 

@@ -17,7 +17,6 @@ use super::state::AppState;
 use axum::extract::State;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::response::{IntoResponse, Response};
-use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 use tokio::sync::broadcast::error::RecvError;
 
@@ -95,7 +94,7 @@ fn stage_event(st: &AppState) -> String {
 }
 
 async fn client(mut socket: WebSocket, st: AppState) {
-    st.metrics.ws_clients.fetch_add(1, Ordering::Relaxed);
+    st.metrics.client_connected();
     let mut events = st.events.subscribe();
     let mut images = st.images.subscribe();
     let mut state = st.state.clone();
@@ -115,13 +114,16 @@ async fn client(mut socket: WebSocket, st: AppState) {
     while ok {
         tokio::select! {
             ev = events.recv() => match ev {
-                Ok(text) => {
-                    if subs.wants(&text) {
-                        ok = send(&mut socket, Message::Text((*text).into())).await;
+                Ok(ev) => {
+                    if subs.wants(&ev.json) {
+                        ok = send(&mut socket, Message::Text((*ev.json).into())).await;
+                        if let (true, Some(ended)) = (ok, ev.iteration_ended) {
+                            st.metrics.record_telemetry_latency(ended.elapsed().as_secs_f64());
+                        }
                     }
                 }
                 Err(RecvError::Lagged(n)) => {
-                    st.metrics.ws_frames_dropped.fetch_add(n, Ordering::Relaxed);
+                    st.metrics.frames_dropped(n);
                     ok = send(&mut socket, Message::Text(ServerMessage::Lagged { skipped: n }.to_json().into())).await;
                 }
                 Err(RecvError::Closed) => break,
@@ -199,7 +201,7 @@ async fn client(mut socket: WebSocket, st: AppState) {
             }
         }
     }
-    st.metrics.ws_clients.fetch_sub(1, Ordering::Relaxed);
+    st.metrics.client_left();
 }
 
 fn topics(s: &Subs) -> Vec<Topic> {

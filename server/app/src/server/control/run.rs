@@ -97,7 +97,7 @@ impl Thread {
             // The desired image shown is the one this run servos to.
             self.p.images.set_desired(&prepared.desired);
         }
-        self.p.metrics.runs_started.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.p.metrics.record_run_started();
         let driven = self.drive(&mut prepared);
         self.finish(prepared, driven)
     }
