@@ -4,7 +4,7 @@
 //! each with a 4xx (JSON on the API) or closes that one connection, and keeps serving.
 
 mod common;
-use common::{Server, TempDir, http, http_bytes};
+use common::{Server, TempDir, http, raw_http_bytes};
 use futures_util::{SinkExt, StreamExt};
 use std::time::Duration;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -50,7 +50,7 @@ async fn static_paths_cannot_leave_the_static_directory() {
         "/%00/../Cargo.toml",
         "/app.js%00.html",
     ] {
-        let (st, body) = http_bytes(s.addr, "GET", path, None, None).await;
+        let (st, body) = raw_http_bytes(s.addr, "GET", path).await;
         let text = String::from_utf8_lossy(&body);
         assert!((400..500).contains(&st), "{path}: {st}");
         assert!(!text.contains("[workspace]") && !text.contains("root:x:0:0"), "{path} leaked a file: {text:.200}");

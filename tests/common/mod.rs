@@ -1,5 +1,6 @@
 //! Helpers for the server tests: an in-process lab for router tests, the real binary on
-//! port 0 for end-to-end tests, a minimal HTTP/1.1 client, and temporary data directories.
+//! port 0 for end-to-end tests, an HTTP client (reqwest; raw bytes for malformed requests), and
+//! temporary data directories.
 #![allow(dead_code)]
 
 use photoservo::config::ServeFile;
@@ -122,7 +123,7 @@ fn unsafe_kill(pid: u32, sig: &str) {
     let _ = Command::new("kill").arg(format!("-{sig}")).arg(pid.to_string()).status();
 }
 
-/// One HTTP/1.1 request; returns status and body.
+/// One HTTP request through reqwest (a client we did not write); returns status and body.
 pub async fn http(
     addr: SocketAddr,
     method: &str,
@@ -134,6 +135,9 @@ pub async fn http(
     (s, String::from_utf8_lossy(&b).into_owned())
 }
 
+/// One HTTP request through reqwest; returns status and the body's bytes. Paths must be valid
+/// URL paths (reqwest normalises `..` and `\`): malformed requests go through
+/// [`raw_http_bytes`].
 pub async fn http_bytes(
     addr: SocketAddr,
     method: &str,
@@ -141,19 +145,28 @@ pub async fn http_bytes(
     body: Option<Vec<u8>>,
     token: Option<&str>,
 ) -> (u16, Vec<u8>) {
-    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-    let body = body.unwrap_or_default();
-    let mut req =
-        format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: {}\r\n", body.len());
-    if !body.is_empty() {
-        req.push_str("Content-Type: application/json\r\n");
+    // A client per request: each test has its own runtime, and a pooled connection must not
+    // outlive it. No proxy, whatever the environment says.
+    let client = reqwest::Client::builder().no_proxy().build().unwrap();
+    let method = reqwest::Method::from_bytes(method.as_bytes()).unwrap();
+    let mut req = client.request(method, format!("http://{addr}{path}"));
+    if let Some(b) = body.filter(|b| !b.is_empty()) {
+        req = req.header(reqwest::header::CONTENT_TYPE, "application/json").body(b);
     }
     if let Some(t) = token {
-        req.push_str(&format!("Authorization: Bearer {t}\r\n"));
+        req = req.bearer_auth(t);
     }
-    req.push_str("\r\n");
+    let r = req.send().await.unwrap_or_else(|e| panic!("{path}: {e}"));
+    let status = r.status().as_u16();
+    (status, r.bytes().await.unwrap_or_else(|e| panic!("{path}: body: {e}")).to_vec())
+}
+
+/// One HTTP/1.1 request written byte for byte on a socket, the path as given (for the requests
+/// a URL library would repair: `/../`, `\`, `%00`); returns status and body (de-chunked).
+pub async fn raw_http_bytes(addr: SocketAddr, method: &str, path: &str) -> (u16, Vec<u8>) {
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let req = format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: 0\r\n\r\n");
     s.write_all(req.as_bytes()).await.unwrap();
-    s.write_all(&body).await.unwrap();
     let mut buf = Vec::new();
     s.read_to_end(&mut buf).await.unwrap();
     let split = buf.windows(4).position(|w| w == b"\r\n\r\n").expect("headers");

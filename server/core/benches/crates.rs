@@ -68,6 +68,13 @@ fn filters(c: &mut Criterion) {
             c.bench_function(&format!("gaussian σ={sigma} {n}x{n} f32 (imageproc, radius 2σ)"), |b| {
                 b.iter(|| imageproc::filter::gaussian_blur_f32(black_box(&src_f32), sigma as f32))
             });
+            // The same kernel as ours (radius 3σ), through imageproc's separable filter.
+            let r = (3.0 * sigma).ceil() as i64;
+            let raw: Vec<f64> = (-r..=r).map(|i| (-((i * i) as f64) / (2.0 * sigma * sigma)).exp()).collect();
+            let kernel: Vec<f32> = raw.iter().map(|k| (k / raw.iter().sum::<f64>()) as f32).collect();
+            c.bench_function(&format!("gaussian σ={sigma} {n}x{n} f32 (imageproc, our radius 3σ kernel)"), |b| {
+                b.iter(|| imageproc::filter::separable_filter_equal(black_box(&src_f32), &kernel))
+            });
         }
     }
 }

@@ -5,7 +5,7 @@
 //! ([`Roi::inset`]).
 //! - [`median`]: w x w median, eq. 17, w odd in 3..=9. The 3x3 case uses the exact
 //!   column-sort identity med = med3(max of column minima, med of column medians, min of column
-//!   maxima); larger windows select the median of the gathered window.
+//!   maxima); larger windows by forgetful selection across a block of pixels at once.
 //! - [`gaussian`]: separable Gaussian with radius ceil(3σ), σ ≤ 10 pixels.
 //! - [`gradient`]: the five-point central difference
 //!   I'(u) ≈ (I(u-2) - 8 I(u-1) + 8 I(u+1) - I(u+2)) / 12, exact for polynomials up to degree 4,
@@ -73,7 +73,7 @@ fn med3(a: f32, b: f32, c: f32) -> f32 {
 pub fn median(src: &ImageF32, w: usize, dst: &mut ImageF32, scratch: &mut Scratch) {
     assert!(w % 2 == 1 && (3..=9).contains(&w), "median window must be odd, 3..=9");
     assert!(src.same_size(dst));
-    if w == 3 { median3(src, dst, scratch) } else { median_general(src, w, dst) }
+    if w == 3 { median3(src, dst, scratch) } else { median_general(src, w, dst, scratch) }
 }
 
 fn median3(src: &ImageF32, dst: &mut ImageF32, s: &mut Scratch) {
@@ -115,24 +115,89 @@ fn median3(src: &ImageF32, dst: &mut ImageF32, s: &mut Scratch) {
     }
 }
 
-fn median_general(src: &ImageF32, w: usize, dst: &mut ImageF32) {
+/// The w x w median (w = 5, 7, 9) by forgetful selection (Paeth), branch-free and across
+/// pixels: the window's n = w² values of each pixel are gathered into n lanes (lane k holds
+/// value k of the window for every pixel of a block of the row); a set of n/2 + 2 lanes starts,
+/// and each round moves the set's minimum and maximum to its ends (compare-exchanges, min and
+/// max over the block's pixels at once), drops both (neither can be the median of the whole
+/// window: each has at least as many values beyond it outside the set as inside), and takes the
+/// next lane in, until all are in and one lane is left: the median. Exact (a selection, not an
+/// estimate): 5x5 at 512² in about a fifth of the time of a per-pixel `select_nth` (the
+/// README's dependency section has the figures against imageproc).
+fn median_general(src: &ImageF32, w: usize, dst: &mut ImageF32, s: &mut Scratch) {
+    const BLOCK: usize = 64;
     let (wd, ht) = (src.width, src.height);
-    let r = (w / 2) as isize;
-    let mut win = [0f32; 81];
-    let k = w * w;
+    let r = w / 2;
+    let n = w * w;
+    let padded = wd + 2 * r;
+    ensure(&mut s.a, w * padded);
+    ensure(&mut s.b, n * BLOCK);
+    let mut ids = [0usize; 81];
     for v in 0..ht {
-        for u in 0..wd {
-            let mut n = 0;
-            for dv in -r..=r {
-                let row = src.row(clampi(v as isize + dv, ht));
-                for du in -r..=r {
-                    win[n] = row[clampi(u as isize + du, wd)];
-                    n += 1;
+        // The window's rows, each padded by r replicated pixels on both sides.
+        for dv in 0..w {
+            let row = src.row(clampi(v as isize + dv as isize - r as isize, ht));
+            let p = &mut s.a[dv * padded..(dv + 1) * padded];
+            p[r..r + wd].copy_from_slice(row);
+            let (first, last) = (row[0], row[wd - 1]);
+            p[..r].fill(first);
+            p[r + wd..].fill(last);
+        }
+        for u0 in (0..wd).step_by(BLOCK) {
+            let len = BLOCK.min(wd - u0);
+            // Gather: lane (dv·w + du) holds src(u0 + i + du − r, v + dv − r), clamped.
+            for dv in 0..w {
+                for du in 0..w {
+                    let (lane, at) = ((dv * w + du) * BLOCK, dv * padded + u0 + du);
+                    s.b[lane..lane + len].copy_from_slice(&s.a[at..at + len]);
                 }
             }
-            let (_, m, _) = win[..k].select_nth_unstable_by(k / 2, |a, b| a.total_cmp(b));
-            dst.data[v * wd + u] = *m;
+            let lanes = &mut s.b[..n * BLOCK];
+            let m = n / 2 + 2;
+            for (k, id) in ids.iter_mut().enumerate().take(m) {
+                *id = k;
+            }
+            let mut next = m;
+            let (mut lo, mut hi) = (0usize, m);
+            loop {
+                // The set is ids[lo..hi]: its minimum to ids[lo], its maximum to ids[hi − 1].
+                for j in lo + 1..hi {
+                    compare_exchange(lanes, ids[lo], ids[j], len, BLOCK);
+                }
+                for j in lo + 1..hi - 1 {
+                    compare_exchange(lanes, ids[j], ids[hi - 1], len, BLOCK);
+                }
+                lo += 1;
+                hi -= 1;
+                if next < n {
+                    ids[hi] = next;
+                    hi += 1;
+                    next += 1;
+                } else if hi - lo == 1 {
+                    break;
+                }
+            }
+            let median = ids[lo] * BLOCK;
+            dst.data[v * wd + u0..v * wd + u0 + len].copy_from_slice(&lanes[median..median + len]);
         }
+    }
+}
+
+/// Lanes a and b (each `len` values at a · stride, b · stride) ← their pixelwise min and max.
+#[inline(always)]
+fn compare_exchange(lanes: &mut [f32], a: usize, b: usize, len: usize, stride: usize) {
+    let (a, b) = (a * stride, b * stride);
+    let (la, lb) = if a < b {
+        let (x, y) = lanes.split_at_mut(b);
+        (&mut x[a..a + len], &mut y[..len])
+    } else {
+        let (x, y) = lanes.split_at_mut(a);
+        (&mut y[..len], &mut x[b..b + len])
+    };
+    for (x, y) in la.iter_mut().zip(lb.iter_mut()) {
+        let (p, q) = (*x, *y);
+        *x = fmin(p, q);
+        *y = fmax(p, q);
     }
 }
 

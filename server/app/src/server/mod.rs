@@ -44,7 +44,7 @@ use axum::extract::{DefaultBodyLimit, Request, State};
 use axum::http::{StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
+use axum::routing::{MethodRouter, delete, get, post};
 use control::{Command, ControlParts};
 use http::ApiError;
 use images::ImageSlot;
@@ -83,34 +83,50 @@ async fn openapi_json() -> Response {
     axum::Json(openapi::document()).into_response()
 }
 
-/// The whole HTTP surface.
+/// The handler of one row of [`openapi::ROUTES`]. The router is built from that table, so a
+/// route cannot be served without being documented; a row without a handler here fails at
+/// start-up (and every router test).
+fn handler(method: &str, path: &str) -> MethodRouter<AppState> {
+    match (method, path) {
+        ("get", "/api/health") => get(api::health),
+        ("get", "/api/state") => get(api::state),
+        ("post", "/api/desired") => post(api::capture_desired),
+        ("get", "/api/images/{name}") => get(api::live_image),
+        ("post", "/api/stage/move") => post(api::stage_move),
+        ("post", "/api/stage/halt") => post(api::stage_halt),
+        ("post", "/api/runs") => post(api::start_run),
+        ("get", "/api/runs") => get(api::list_runs),
+        ("get", "/api/runs/{id}") => get(api::get_run),
+        ("post", "/api/runs/{id}/stop") => post(api::stop_run),
+        ("get", "/api/runs/{id}/{file}") => get(api::run_file),
+        ("get", "/api/runs/{id}/images/{name}") => get(api::run_image),
+        ("post", "/api/noise-map") => post(api::noise_map),
+        ("post", "/api/calibrate") => post(api::calibrate),
+        ("post", "/api/targets") => post(api::create_target),
+        ("get", "/api/targets") => get(api::list_targets),
+        ("get", "/api/targets/{name}") => get(api::get_target),
+        ("delete", "/api/targets/{name}") => delete(api::delete_target),
+        ("get", "/api/targets/{name}/image.png") => get(api::target_image),
+        ("post", "/api/plans") => post(api::start_plan),
+        ("get", "/api/plans") => get(api::list_plans),
+        ("get", "/api/plans/{id}") => get(api::get_plan),
+        ("post", "/api/plans/{id}/stop") => post(api::stop_plan),
+        ("get", "/api/plans/{id}/summary") => get(api::plan_summary),
+        ("get", "/api/plans/{id}/summary.csv") => get(api::plan_summary_csv),
+        ("get", "/api/openapi.json") => get(openapi_json),
+        ("get", "/api/ws") => get(ws::upgrade),
+        ("get", "/metrics") => get(api::metrics),
+        _ => panic!("{method} {path} is in the OpenAPI route table but has no handler"),
+    }
+}
+
+/// The whole HTTP surface: every row of [`openapi::ROUTES`] (one path's methods merged), a
+/// JSON 404 for other /api paths, the dashboard's files for the rest.
 pub fn router(st: AppState) -> Router {
-    let api = Router::new()
-        .route("/api/health", get(api::health))
-        .route("/api/state", get(api::state))
-        .route("/api/desired", post(api::capture_desired))
-        .route("/api/images/{name}", get(api::live_image))
-        .route("/api/stage/move", post(api::stage_move))
-        .route("/api/stage/halt", post(api::stage_halt))
-        .route("/api/runs", post(api::start_run).get(api::list_runs))
-        .route("/api/runs/{id}", get(api::get_run))
-        .route("/api/runs/{id}/stop", post(api::stop_run))
-        .route("/api/runs/{id}/{file}", get(api::run_file))
-        .route("/api/runs/{id}/images/{name}", get(api::run_image))
-        .route("/api/noise-map", post(api::noise_map))
-        .route("/api/calibrate", post(api::calibrate))
-        .route("/api/targets", post(api::create_target).get(api::list_targets))
-        .route("/api/targets/{name}", get(api::get_target).delete(api::delete_target))
-        .route("/api/targets/{name}/image.png", get(api::target_image))
-        .route("/api/plans", post(api::start_plan).get(api::list_plans))
-        .route("/api/plans/{id}", get(api::get_plan))
-        .route("/api/plans/{id}/stop", post(api::stop_plan))
-        .route("/api/plans/{id}/summary", get(api::plan_summary))
-        .route("/api/plans/{id}/summary.csv", get(api::plan_summary_csv))
-        .route("/api/openapi.json", get(openapi_json))
-        .route("/api/ws", get(ws::upgrade))
+    let api = openapi::ROUTES
+        .iter()
+        .fold(Router::new(), |r, (method, path, ..)| r.route(path, handler(method, path)))
         .route("/api/{*rest}", axum::routing::any(api::api_not_found))
-        .route("/metrics", get(api::metrics))
         .method_not_allowed_fallback(api::method_not_allowed);
     let static_files = tower_http::services::ServeDir::new(&st.static_dir).append_index_html_on_directories(true);
     let app = api
