@@ -71,7 +71,8 @@ fn filters(c: &mut Criterion) {
             // The same kernel as ours (radius 3σ), through imageproc's separable filter.
             let r = (3.0 * sigma).ceil() as i64;
             let raw: Vec<f64> = (-r..=r).map(|i| (-((i * i) as f64) / (2.0 * sigma * sigma)).exp()).collect();
-            let kernel: Vec<f32> = raw.iter().map(|k| (k / raw.iter().sum::<f64>()) as f32).collect();
+            let sum: f64 = raw.iter().sum();
+            let kernel: Vec<f32> = raw.iter().map(|k| (k / sum) as f32).collect();
             c.bench_function(&format!("gaussian σ={sigma} {n}x{n} f32 (imageproc, our radius 3σ kernel)"), |b| {
                 b.iter(|| imageproc::filter::separable_filter_equal(black_box(&src_f32), &kernel))
             });

@@ -2,6 +2,8 @@
 //! must agree exactly on 8-bit images (both replicate the border pixels), the Gaussian with
 //! imageproc's separable filter given our kernel to float rounding.
 
+mod common;
+
 use imageproc::image::{GrayImage, ImageBuffer, Luma};
 use photoservo_core::ImageF32;
 use photoservo_core::filters::{Scratch, gaussian, median};
@@ -9,17 +11,15 @@ use photoservo_core::filters::{Scratch, gaussian, median};
 /// A w x h image of integer grey levels: a smooth pattern and strong pixel noise, with
 /// saturated specks (the outliers a median is for).
 fn grey(w: usize, h: usize, seed: u64) -> ImageF32 {
-    let mut s = seed | 1;
+    let mut r = common::Lcg(seed);
     let data = (0..w * h)
         .map(|k| {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
             let (u, v) = ((k % w) as f64, (k / w) as f64);
-            let value = 128.0 + 60.0 * (u * 0.21).sin() * (v * 0.13).cos() + (s % 61) as f64 - 30.0;
-            let value = if s % 97 == 0 {
+            let x = r.next();
+            let value = 128.0 + 60.0 * (u * 0.21).sin() * (v * 0.13).cos() + 60.0 * x - 30.0;
+            let value = if x < 0.01 {
                 255.0
-            } else if s % 89 == 0 {
+            } else if x > 0.99 {
                 0.0
             } else {
                 value
