@@ -152,3 +152,71 @@ async fn websocket_garbage_gets_an_error_and_oversized_messages_close_only_that_
     let (st, _) = http(s.addr, "GET", "/api/health", None, None).await;
     assert_eq!(st, 200);
 }
+
+/// The body of a raw response, after its headers.
+fn body_of(resp: &str) -> &str {
+    resp.split_once("\r\n\r\n").map_or("", |(_, b)| b)
+}
+
+/// The edges an outside tester found, each answered as the API promises: a path that is not
+/// UTF-8 once decoded is a JSON 400 (it was plain text); a body typed `text/html` or
+/// `application/octet-stream` is 415, not parsed as JSON; two `Host` headers are 400 (the first
+/// won); and none of them moves the stage.
+#[tokio::test]
+async fn requests_at_the_edges_get_json_refusals_and_move_nothing() {
+    let (_d, s) = server("bad-edges");
+    let addr = s.addr;
+    let (st, body) = raw_http_bytes(addr, "GET", "/api/runs/%FF%FE/telemetry.json").await;
+    assert_eq!(st, 400);
+    common::assert_json_error(axum::http::StatusCode::BAD_REQUEST, &body, "a path that is not UTF-8");
+    for ct in ["text/html", "application/octet-stream", "application/xml"] {
+        let body = r#"{"x_um": 100}"#;
+        let req = format!(
+            "POST /api/stage/move HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Type: {ct}\r\nContent-Length: {}\r\n\r\n{body}",
+            body.len()
+        );
+        let resp = raw(addr, req.as_bytes()).await;
+        assert!(resp.starts_with("HTTP/1.1 415"), "{ct}: {resp}");
+        let v: serde_json::Value = serde_json::from_str(body_of(&resp)).unwrap();
+        assert_eq!(v["field"], "Content-Type", "{v}");
+    }
+    let req = format!(
+        "POST /api/stage/move HTTP/1.1\r\nHost: {addr}\r\nHost: evil.example\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: 13\r\n\r\n{{\"x_um\": 100}}"
+    );
+    let resp = raw(addr, req.as_bytes()).await;
+    assert!(resp.starts_with("HTTP/1.1 400"), "two Host headers: {resp}");
+    assert!(body_of(&resp).contains("Host"), "{resp}");
+    let (_, st) = common::json(addr, "GET", "/api/state", None).await;
+    assert_eq!(st["moves"], 0, "{st}");
+}
+
+/// A client that closes its WebSocket with a code no endpoint may send (999) gets a close
+/// frame back (1002, protocol error) before the connection ends, as RFC 6455 §7.4 asks; it was
+/// dropped without one.
+#[tokio::test]
+async fn a_websocket_closed_with_an_invalid_code_gets_a_close_frame() {
+    let (_d, s) = server("bad-ws-close");
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{}/api/ws", s.addr)).await.unwrap();
+    // Code 999: below the range any endpoint may send (RFC 6455 §7.4.2).
+    let raw_close = Message::Close(Some(tokio_tungstenite::tungstenite::protocol::CloseFrame {
+        code: 999.into(),
+        reason: "".into(),
+    }));
+    ws.send(raw_close).await.unwrap();
+    let mut close = None;
+    let _ = tokio::time::timeout(Duration::from_secs(5), async {
+        while let Some(m) = ws.next().await {
+            match m {
+                Ok(Message::Close(c)) => {
+                    close = Some(c);
+                    break;
+                }
+                Ok(_) => {}
+                Err(_) => break,
+            }
+        }
+    })
+    .await;
+    let frame = close.expect("a close frame before the end").expect("with a code");
+    assert_eq!(u16::from(frame.code), 1002, "{frame:?}");
+}

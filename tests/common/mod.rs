@@ -62,15 +62,27 @@ pub struct Server {
 
 impl Server {
     pub fn start(config: &Path, data: &Path, env: &[(&str, &str)]) -> Server {
-        Self::spawn(config, data, env, None)
+        Self::spawn(config, data, env, None, None)
+    }
+    /// As [`Server::start`], under `ulimit -n descriptors` (soft and hard: the server cannot
+    /// raise it).
+    pub fn start_with_descriptors(config: &Path, data: &Path, descriptors: u32) -> Server {
+        Self::spawn(config, data, &[], None, Some(descriptors))
     }
     /// As [`Server::start`], with the server's stdout (after the address line) and stderr
     /// written to `log`.
     pub fn start_logged(config: &Path, data: &Path, log: &Path) -> Server {
-        Self::spawn(config, data, &[], Some(log))
+        Self::spawn(config, data, &[], Some(log), None)
     }
-    fn spawn(config: &Path, data: &Path, env: &[(&str, &str)], log: Option<&Path>) -> Server {
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_photoservo"));
+    fn spawn(config: &Path, data: &Path, env: &[(&str, &str)], log: Option<&Path>, fds: Option<u32>) -> Server {
+        let mut cmd = match fds {
+            None => Command::new(env!("CARGO_BIN_EXE_photoservo")),
+            Some(n) => {
+                let mut c = Command::new("sh");
+                c.arg("-c").arg(format!("ulimit -n {n} && exec \"$0\" \"$@\"")).arg(env!("CARGO_BIN_EXE_photoservo"));
+                c
+            }
+        };
         cmd.arg("serve")
             .arg("--config")
             .arg(config)

@@ -21,20 +21,22 @@
 use crate::camera::{Camera, CameraError};
 use crate::stage::{Halt, MotionState, Stage, StageError, TravelLimits};
 use photoservo_core::{ImageU8, Pose};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// The shared halt: an epoch counter, the gate, and the stage's halt handle.
 pub struct HaltLatch {
     epoch: AtomicU64,
+    /// The process is ending (SIGTERM, SIGINT): the halt that ends its operation says so.
+    shutdown: AtomicBool,
     gate: Mutex<()>,
     stage: Arc<dyn Halt>,
 }
 
 impl HaltLatch {
     pub fn new(stage: Arc<dyn Halt>) -> Arc<Self> {
-        Arc::new(HaltLatch { epoch: AtomicU64::new(0), gate: Mutex::new(()), stage })
+        Arc::new(HaltLatch { epoch: AtomicU64::new(0), shutdown: AtomicBool::new(false), gate: Mutex::new(()), stage })
     }
 
     /// Halts: every armed guard sees it from now on, and the stage is told to stop, at once and
@@ -45,6 +47,14 @@ impl HaltLatch {
         let _gate = self.gate.lock().unwrap_or_else(|p| p.into_inner());
         let second = self.stage.halt();
         first.and(second)
+    }
+
+    /// The halt of a process that is ending: the stage stops at once, whatever its owner is
+    /// doing (a calibration, a 1000-frame noise map), and the owner's operation, ended by it,
+    /// can tell the shutdown from an operator's halt ([`HaltGuard::shutting_down`]).
+    pub fn halt_for_shutdown(&self) -> Result<(), StageError> {
+        self.shutdown.store(true, Ordering::SeqCst);
+        self.halt()
     }
 
     /// How many halts there have been.
@@ -73,6 +83,10 @@ impl HaltGuard {
     /// Starts an operation now.
     pub fn arm(&self) {
         self.arm_at(self.latch.epoch());
+    }
+    /// Whether the halt was the process ending ([`HaltLatch::halt_for_shutdown`]).
+    pub fn shutting_down(&self) -> bool {
+        self.latch.shutdown.load(Ordering::SeqCst)
     }
     /// Whether a halt came since the operation started.
     pub fn halted(&self) -> bool {

@@ -245,6 +245,36 @@ mod tests {
         assert!((p.rz - 1.000e-3).abs() < 1e-15);
     }
 
+    /// Each travel limit, given in degrees as an operator types it, is held inside the travel
+    /// (20° is not on the µrad grid: rounding it to the nearest step read back 20.0000086°),
+    /// within one resolution step of it, and a later move that keeps that axis is accepted.
+    #[test]
+    fn the_travel_limits_are_held_inside_the_travel() {
+        let limits = TravelLimits::table1();
+        let mut s = SimStage::new(limits, StageSpeed::INSTANT, Pose::ZERO);
+        for (axis, deg) in [(3, 10.0f64), (3, -10.0), (4, 10.0), (4, -10.0), (5, 20.0), (5, -20.0)] {
+            let mut a = [0.0; 6];
+            a[axis] = deg.to_radians();
+            s.move_to(&Pose::from_array(a)).unwrap();
+            let held = s.pose().unwrap();
+            limits.check(&held).unwrap_or_else(|e| panic!("{deg}° on axis {axis} read back outside: {e}"));
+            assert!((held.to_array()[axis] - a[axis]).abs() <= limits.resolution[axis]);
+            let mut next = held.to_array();
+            next[0] = 1e-6;
+            s.move_to(&Pose::from_array(next)).unwrap_or_else(|e| panic!("the next move after {deg}°: {e}"));
+        }
+        // Every value inside the travel quantises inside it, within one step.
+        for k in 0..=20_000 {
+            for i in 0..6 {
+                let v = limits.min[i] + (limits.max[i] - limits.min[i]) * f64::from(k) / 20_000.0;
+                let mut a = [0.0; 6];
+                a[i] = v;
+                let q = limits.quantize(&Pose::from_array(a)).to_array()[i];
+                assert!(q >= limits.min[i] && q <= limits.max[i] && (q - v).abs() <= limits.resolution[i]);
+            }
+        }
+    }
+
     #[test]
     fn a_move_takes_distance_over_speed() {
         let speed = StageSpeed { linear_m_s: 0.01, angular_rad_s: 1.0 };

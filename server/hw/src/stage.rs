@@ -72,12 +72,25 @@ impl TravelLimits {
         Ok(())
     }
 
-    /// The pose the stage can actually hold: each axis rounded to its resolution.
+    /// The pose the stage can actually hold: each axis rounded to its resolution, and a pose
+    /// inside the travel kept inside it. A limit need not be on the resolution's grid (20° is
+    /// 349 065.85 µrad): rounding it to the nearest step would land half a step outside the
+    /// travel (20.000 008 6°), and every later move that keeps that axis would be refused, so
+    /// a value past the last grid step inside a limit takes that step (the limit itself when
+    /// the grid point is within rounding of it).
     pub fn quantize(&self, q: &Pose) -> Pose {
         let a = q.to_array();
         let mut o = [0.0; 6];
         for i in 0..6 {
-            o[i] = (a[i] / self.resolution[i]).round() * self.resolution[i];
+            let r = self.resolution[i];
+            let mut v = (a[i] / r).round() * r;
+            if a[i] <= self.max[i] && v > self.max[i] {
+                v = ((self.max[i] / r).floor() * r).min(self.max[i]);
+            }
+            if a[i] >= self.min[i] && v < self.min[i] {
+                v = ((self.min[i] / r).ceil() * r).max(self.min[i]);
+            }
+            o[i] = v;
         }
         Pose::from_array(o)
     }

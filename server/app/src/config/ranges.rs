@@ -206,8 +206,11 @@ pub const NUMERICAL_APERTURE: Range =
     Range::real("numerical_aperture", 0.0, 0.95).with_rule("0 for an infinite depth of field");
 pub const FOCUS_OFFSET_UM: Range = Range::real("focus_offset_um", -10_000.0, 10_000.0);
 /// Calibration: the half-widths of its moves (the travel is checked as well).
-pub const CAL_BOX_UM: Range = Range::above("box_um", 0.0, 1000.0);
-pub const CAL_BOX_DEG: Range = Range::above("box_deg", 0.0, 5.0);
+/// The calibration box: a move must shift the image by pixels for its motion to be measured
+/// (below 1 µm and 0.01° the moves are within the noise of the registration, and the fit saw
+/// noise: 5e-324 µm was answered "the view is mirrored").
+pub const CAL_BOX_UM: Range = Range::real("box_um", 1.0, 1000.0);
+pub const CAL_BOX_DEG: Range = Range::real("box_deg", 0.01, 5.0);
 /// Frames per calibration image: 13 images are taken, so fewer than a capture may.
 pub const CAL_FRAMES: Range = Range::int("frames", 1, 64);
 /// Radial distortion coefficients (normalised coordinates; at a microscope's narrow field,

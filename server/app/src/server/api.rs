@@ -11,7 +11,7 @@
 use super::control::targets::TargetCapture;
 use super::control::{Command, CommandError};
 use super::http::{ApiError, Body};
-use super::protocol::{CalibrateRequest, DesiredRequest, Limits, MoveRequest, NoiseRequest, RunList, TelemetryList};
+use super::protocol::{CalibrateRequest, DesiredRequest, Limits, MoveRequest, NoiseRequest, RunList};
 use super::protocol::{PlanList, PlanRequest, TargetList, TargetRequest};
 use super::state::AppState;
 use super::store;
@@ -30,15 +30,17 @@ async fn ask<T>(
     st: &AppState,
     make: impl FnOnce(oneshot::Sender<Result<T, CommandError>>) -> Command,
 ) -> Result<T, ApiError> {
-    let (tx, rx) = oneshot::channel();
-    st.control
-        .send(make(tx))
-        .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "the control thread has stopped"))?;
-    match tokio::time::timeout(Duration::from_secs(300), rx).await {
-        Ok(Ok(r)) => r.map_err(ApiError::from),
-        Ok(Err(_)) => Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "the control thread dropped the request")),
-        Err(_) => Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "the control thread did not answer in time")),
-    }
+    use super::control::mailbox::{AskError, TAKE_WITHIN};
+    let unavailable = |m: String| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, m);
+    st.control.ask(TAKE_WITHIN, make).await.map_err(|e| match e {
+        AskError::Refused(e) => ApiError::from(e),
+        AskError::Gone => unavailable("the control thread has stopped".into()),
+        AskError::NotTaken(d) => unavailable(format!(
+            "the control thread was busy and did not take this request within {} s: it was withdrawn and will not be carried out",
+            d.as_secs()
+        )),
+        AskError::Dropped => unavailable("the control thread dropped the request (an internal error; the stage was stopped)".into()),
+    })
 }
 
 /// Read-only database work off the async runtime.
@@ -256,25 +258,48 @@ pub async fn run_file(
     Path((id, file)): Path<(String, String)>,
 ) -> Result<Response, ApiError> {
     let id = parse_id(&id)?;
-    let (rows, run) = db(&st, move |c| Ok((store::telemetry(c, id)?, store::get_run(c, id)?))).await?;
-    let Some(run) = run else {
-        return Err(ApiError::not_found(format!("no run {id}")));
-    };
-    match file.as_str() {
-        "telemetry.json" => {
-            let list = TelemetryList { run_id: id, run: Some(run), telemetry: rows };
-            Ok(axum::Json(list).into_response())
-        }
-        "telemetry.csv" => Ok((
+    let (format, headers) = match file.as_str() {
+        "telemetry.json" => (
+            store::TelemetryFormat::Json,
+            [(header::CONTENT_TYPE, "application/json"), (header::CACHE_CONTROL, "no-store")],
+        ),
+        "telemetry.csv" => (
+            store::TelemetryFormat::Csv,
             [
                 (header::CONTENT_TYPE, "text/csv; charset=utf-8"),
                 (header::CONTENT_DISPOSITION, "attachment; filename=\"telemetry.csv\""),
             ],
-            store::telemetry_csv(&rows, Some(&run)),
-        )
-            .into_response()),
-        _ => Err(ApiError::not_found(format!("no file {file:?} for run {id}"))),
-    }
+        ),
+        _ => return Err(ApiError::not_found(format!("no file {file:?} for run {id}"))),
+    };
+    let Some(run) = db(&st, move |c| Ok(store::get_run(c, id)?)).await? else {
+        return Err(ApiError::not_found(format!("no run {id}")));
+    };
+    Ok((headers, telemetry_stream(&st, run, format)).into_response())
+}
+
+/// A run's telemetry download, streamed: a blocking task reads the rows in order and hands
+/// over chunks of about 32 KiB through a channel of four, so a download holds a few chunks,
+/// never the whole run (ten concurrent downloads of a 30 000-iteration run took 380 MB when
+/// each was built in memory). A read error mid-way ends the body with an error, so the client
+/// sees a broken transfer, not a short file.
+fn telemetry_stream(
+    st: &AppState,
+    run: super::protocol::RunRecord,
+    format: store::TelemetryFormat,
+) -> axum::body::Body {
+    let (tx, rx) = tokio::sync::mpsc::channel::<Result<axum::body::Bytes, std::io::Error>>(4);
+    let dir = st.data_dir.clone();
+    tokio::task::spawn_blocking(move || {
+        let r = store::open_reader(&dir)
+            .and_then(|c| store::write_telemetry(&c, &run, format, |chunk| tx.blocking_send(Ok(chunk.into())).is_ok()));
+        if let Err(e) = r {
+            let _ = tx.blocking_send(Err(std::io::Error::other(e.to_string())));
+        }
+    });
+    axum::body::Body::from_stream(futures_util::stream::unfold(rx, |mut rx| async move {
+        rx.recv().await.map(|chunk| (chunk, rx))
+    }))
 }
 
 fn png(bytes: Vec<u8>) -> Response {

@@ -25,8 +25,8 @@ impl Gate {
     /// Ok with the caller's role (None when no token is configured: everything is open), or
     /// the refusal to send back.
     pub fn check(&self, req: &Request) -> Result<Option<Role>, Response> {
-        if let Err(e) = host_allowed(self, req) {
-            return Err(ApiError::field(StatusCode::FORBIDDEN, "Host", e).into_response());
+        if let Err((status, e)) = host_allowed(self, req) {
+            return Err(ApiError::field(status, "Host", e).into_response());
         }
         let path = req.uri().path();
         let guarded = (path.starts_with("/api/") && path != "/api/health") || path == "/metrics";
@@ -37,7 +37,7 @@ impl Gate {
             return Err(ApiError::field(StatusCode::FORBIDDEN, "Origin", e).into_response());
         }
         let read_only = matches!(*req.method(), axum::http::Method::GET | axum::http::Method::HEAD);
-        if !read_only && browser_form_type(req) {
+        if !read_only && !json_or_none(req) {
             return Err(ApiError::field(
                 StatusCode::UNSUPPORTED_MEDIA_TYPE,
                 "Content-Type",
@@ -189,7 +189,15 @@ impl HostRule {
     }
 }
 
-fn host_allowed(gate: &Gate, req: &Request) -> Result<(), String> {
+fn host_allowed(gate: &Gate, req: &Request) -> Result<(), (StatusCode, String)> {
+    // RFC 9112 §3.2: a request with more than one Host is refused (which would count: the
+    // first, the last, the one a proxy saw?).
+    if req.headers().get_all(header::HOST).iter().nth(1).is_some() {
+        return Err((
+            StatusCode::BAD_REQUEST,
+            "more than one Host header: a request names one host (RFC 9112 §3.2)".into(),
+        ));
+    }
     let Some(host) = req.headers().get(header::HOST) else {
         return Ok(());
     };
@@ -197,9 +205,12 @@ fn host_allowed(gate: &Gate, req: &Request) -> Result<(), String> {
     if gate.hosts.allows(host) {
         Ok(())
     } else {
-        Err(format!(
-            "host {host:?} is not served here: this server answers to the loopback names (127.0.0.1, localhost, [::1]) \
-             and to auth.allowed_hosts"
+        Err((
+            StatusCode::FORBIDDEN,
+            format!(
+                "host {host:?} is not served here: this server answers to the loopback names (127.0.0.1, localhost, [::1]) \
+                 and to auth.allowed_hosts"
+            ),
         ))
     }
 }
@@ -220,10 +231,15 @@ fn origin_allowed(gate: &Gate, req: &Request) -> Result<(), String> {
     }
 }
 
-/// Content types a browser may send cross-site without asking first (a "simple" request): a
-/// JSON API refuses them, so that a web page cannot post to the lab behind its operator's back.
-fn browser_form_type(req: &Request) -> bool {
-    let ct = req.headers().get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("");
-    let ct = ct.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
-    matches!(ct.as_str(), "text/plain" | "application/x-www-form-urlencoded" | "multipart/form-data")
+/// A body that says it is JSON (`application/json`, `application/*+json`, any parameters), or
+/// says nothing. Everything else is refused: the types a browser may send cross-site without
+/// asking first (`text/plain`, forms), so that a web page cannot post to the lab behind its
+/// operator's back, and any other (`text/html`, `application/octet-stream`), which a JSON API
+/// must not parse as JSON.
+fn json_or_none(req: &Request) -> bool {
+    let Some(ct) = req.headers().get(header::CONTENT_TYPE) else {
+        return true;
+    };
+    let ct = ct.to_str().unwrap_or("").split(';').next().unwrap_or("").trim().to_ascii_lowercase();
+    ct == "application/json" || (ct.starts_with("application/") && ct.ends_with("+json"))
 }

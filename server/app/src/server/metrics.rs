@@ -37,6 +37,8 @@ pub struct Metrics {
     ws_frames_dropped: Counter,
     telemetry_latency: Histogram,
     http_requests: Counter,
+    stage_moves: Counter,
+    stage_moving: Gauge,
 }
 
 impl Default for Metrics {
@@ -84,8 +86,18 @@ impl Default for Metrics {
         );
         let http_requests = Counter::default();
         registry.register("http_requests", "HTTP requests served", http_requests.clone());
+        let stage_moves = Counter::default();
+        registry.register(
+            "stage_moves",
+            "Moves commanded to the stage, by anyone (moves, runs, plans, calibrations)",
+            stage_moves.clone(),
+        );
+        let stage_moving = Gauge::default();
+        registry.register("stage_moving", "1 while the stage was last seen moving, else 0", stage_moving.clone());
         Metrics {
             registry,
+            stage_moves,
+            stage_moving,
             iterations,
             iteration_seconds,
             last_period,
@@ -128,6 +140,12 @@ impl Metrics {
     /// A telemetry message written to a client `seconds` after its iteration ended.
     pub fn record_telemetry_latency(&self, seconds: f64) {
         self.telemetry_latency.observe(seconds);
+    }
+    pub fn stage_moved(&self) {
+        self.stage_moves.inc();
+    }
+    pub fn stage_moving(&self, moving: bool) {
+        self.stage_moving.set(i64::from(moving));
     }
     pub fn record_request(&self) {
         self.http_requests.inc();

@@ -58,10 +58,14 @@ use tokio::sync::{broadcast, watch};
 
 /// Largest request body accepted.
 pub const BODY_LIMIT: usize = 64 * 1024;
+/// From the end of a request's headers to the end of its body: 64 KiB arrive in milliseconds,
+/// and a body trickled a byte at a time must not hold its connection (or move the stage late).
+pub const BODY_READ_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
 
-/// Counts the request, refuses a body announced beyond the limit at once (not waited for), then
-/// holds it against the [`Gate`]; the caller's role goes on as a request extension.
-async fn guard(State(st): State<AppState>, mut req: Request, next: Next) -> Response {
+/// Counts the request, refuses a body announced beyond the limit at once (not waited for),
+/// holds it against the [`Gate`], then reads its body within [`BODY_READ_TIMEOUT`] (408
+/// after); the caller's role goes on as a request extension.
+async fn guard(State(st): State<AppState>, req: Request, next: Next) -> Response {
     st.metrics.record_request();
     let declared = req.headers().get(header::CONTENT_LENGTH).and_then(|v| v.to_str().ok()?.parse::<u64>().ok());
     if declared.is_some_and(|n| n > BODY_LIMIT as u64) {
@@ -69,18 +73,74 @@ async fn guard(State(st): State<AppState>, mut req: Request, next: Next) -> Resp
         r.headers_mut().insert(header::CONNECTION, header::HeaderValue::from_static("close"));
         return r;
     }
-    match st.gate.check(&req) {
-        Ok(Some(role)) => {
-            req.extensions_mut().insert(role);
-            next.run(req).await
-        }
-        Ok(None) => next.run(req).await,
-        Err(refusal) => refusal,
+    let role = match st.gate.check(&req) {
+        Ok(role) => role,
+        Err(refusal) => return refusal,
+    };
+    let (mut parts, body) = req.into_parts();
+    if let Some(role) = role {
+        parts.extensions.insert(role);
     }
+    let close = |mut r: Response| {
+        r.headers_mut().insert(header::CONNECTION, header::HeaderValue::from_static("close"));
+        r
+    };
+    let bytes = match tokio::time::timeout(BODY_READ_TIMEOUT, axum::body::to_bytes(body, BODY_LIMIT)).await {
+        Ok(Ok(b)) => b,
+        Ok(Err(e)) => {
+            let too_large = std::error::Error::source(&e).is_some_and(|s| s.is::<http_body_util::LengthLimitError>());
+            return close(if too_large {
+                ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "request body too large").into_response()
+            } else {
+                ApiError::new(StatusCode::BAD_REQUEST, format!("cannot read the body: {e}")).into_response()
+            });
+        }
+        Err(_) => {
+            return close(
+                ApiError::new(
+                    StatusCode::REQUEST_TIMEOUT,
+                    format!(
+                        "the request body did not arrive within {} s of its headers: nothing was done",
+                        BODY_READ_TIMEOUT.as_secs()
+                    ),
+                )
+                .into_response(),
+            );
+        }
+    };
+    let api = parts.uri.path().starts_with("/api/") || parts.uri.path() == "/metrics";
+    let resp = next.run(Request::from_parts(parts, axum::body::Body::from(bytes))).await;
+    if api { json_errors(resp).await } else { resp }
 }
 
-async fn openapi_json() -> Response {
-    axum::Json(openapi::document()).into_response()
+/// Every error of the API is JSON `{error}`: a rejection answered in plain text by an extractor
+/// (a path that is not UTF-8 once decoded, a query that does not parse) is carried over with its
+/// text as the error.
+async fn json_errors(resp: Response) -> Response {
+    let status = resp.status();
+    let is_json = resp
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|ct| ct.starts_with("application/json"));
+    if !(status.is_client_error() || status.is_server_error()) || is_json {
+        return resp;
+    }
+    let (parts, body) = resp.into_parts();
+    let text = axum::body::to_bytes(body, BODY_LIMIT).await.unwrap_or_default();
+    let text = String::from_utf8_lossy(&text).trim().to_string();
+    let text = if text.is_empty() { status.canonical_reason().unwrap_or("error").to_string() } else { text };
+    let mut r = ApiError::new(status, text).into_response();
+    for (k, v) in parts.headers.iter() {
+        if k != header::CONTENT_TYPE && k != header::CONTENT_LENGTH {
+            r.headers_mut().insert(k.clone(), v.clone());
+        }
+    }
+    r
+}
+
+async fn openapi_json(State(st): State<AppState>) -> Response {
+    axum::Json(openapi::document_for(&st.limits)).into_response()
 }
 
 /// The handler of one row of [`openapi::ROUTES`]. The router is built from that table, so a
@@ -159,7 +219,12 @@ pub struct Lab {
 
 /// Builds the devices, the threads and the shared state.
 pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static_dir: PathBuf) -> anyhow::Result<Lab> {
-    let conn = store::open_writer(&cfg.data_dir)?;
+    let records = store::Records::open(&cfg.data_dir)?;
+    if let Some(why) = records.read_only() {
+        eprintln!(
+            "photoservo: starting read-only: {why}; runs, targets, plans and calibrations are refused until there is room (reads and the halt are served)"
+        );
+    }
     let (events, _) = broadcast::channel(1024);
     let (store_tx, store_rx) = std::sync::mpsc::channel();
     let record_health = store::RecordHealth::default();
@@ -167,7 +232,7 @@ pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static
         let (events, health) = (events.clone(), record_health.clone());
         std::thread::Builder::new().name("photoservo-store".into()).spawn(move || {
             yield_to_the_loop();
-            store::writer(conn, store_rx, events, health)
+            store::writer(records, store_rx, events, health)
         })?
     };
     let (w, h) = camera.size();
@@ -181,11 +246,15 @@ pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static
     }
     let metrics = Arc::new(Metrics::default());
     let (state_tx, state_rx) = watch::channel(StateSnapshot::default());
-    let (control_tx, control_rx) = std::sync::mpsc::channel();
+
+    let (control_tx, control_rx) = control::mailbox::channel();
     let limits = stage.limits();
     // The halt reaches the stage from the handlers; the control thread's devices obey it.
     let halt = HaltLatch::new(stage.halt_handle());
     let guard = HaltGuard::new(halt.clone());
+    // Watched inside the guard: every accepted move is counted and published, and the guard's
+    // halt-aware settle wait polls through it (so a calibration's motion is seen too).
+    let stage = control::publish::Watched::new(stage, state_tx.clone(), metrics.clone());
     let stage: Box<dyn Stage> = Box::new(Guarded::new(stage, guard.clone()));
     let camera: Box<dyn Camera> = Box::new(Guarded::new(camera, guard.clone()));
     // The default run's n*: validated when the config was read.
@@ -212,6 +281,7 @@ pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static
     };
     let control_thread = control::spawn(parts, control_rx);
     let (shutdown_tx, shutdown_rx) = watch::channel(false);
+    let budget = listener::Budget::from_process();
     let state = AppState {
         control: control_tx,
         state: state_rx,
@@ -230,6 +300,8 @@ pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static
         image_rate_hz: cfg.image_rate_hz,
         default_desired_frames,
         shutdown: shutdown_rx,
+        budget,
+        websocket_slots: Arc::new(tokio::sync::Semaphore::new(budget.websocket)),
         static_dir,
     };
     Ok(Lab { state, control_thread, store_thread, shutdown_tx })
@@ -254,13 +326,17 @@ pub async fn serve(
     let control = lab.state.control.clone();
     let shutdown_tx = lab.shutdown_tx;
     let images = lab.state.images.clone();
+    let halt = lab.state.halt.clone();
     let signal = async move {
         wait_for_signal().await;
         eprintln!("photoservo: shutting down");
-        let _ = control.send(Command::Shutdown);
+        control.tell(Command::Shutdown);
+        // The stage stops now, whatever the control thread is doing: a run, a calibration or a
+        // long noise map ends at its next device call instead of moving on for seconds.
+        let _ = tokio::task::spawn_blocking(move || halt.halt_for_shutdown()).await;
         let _ = shutdown_tx.send(true);
     };
-    listener::serve(listener, app, signal).await;
+    listener::serve(listener, app, lab.state.budget, signal).await;
     let (control_thread, store_thread) = (lab.control_thread, lab.store_thread);
     // The control thread ends the run and stops the stage; the store then drains (its last
     // sender was the control thread's) and records it.

@@ -172,7 +172,64 @@ fn path_schema(path: &str, name: &str) -> Value {
     }
 }
 
+/// The document for the seed's Table I travel (see [`document_for`]).
 pub fn document() -> Value {
+    document_for(&photoservo_hw::TravelLimits::table1())
+}
+
+/// The median window's values: odd from 3 to 9, or 0 and 1 for none (a range cannot say odd).
+fn median_window_schema() -> Value {
+    json!({"type": ["integer", "null"], "enum": [0, 1, 3, 5, 7, 9, null],
+           "description": format!("Median filter window ({})", ranges::MEDIAN_WINDOW.describe())})
+}
+
+/// A move's axes within what the stage accepts: an absolute move (relative absent or false)
+/// within the configured travel, a relative one within its span (from one end to the other).
+/// The request's own properties keep the span; the travel is a branch of `anyOf`.
+fn move_request(base: &Value, limits: &photoservo_hw::TravelLimits) -> Value {
+    let mut v = base.clone();
+    let edge = |i: usize, x: f64| if i < 3 { x * 1e6 } else { x.to_degrees() };
+    let mut absolute = Map::new();
+    for (i, name) in crate::config::PoseUmDeg::FIELDS.iter().enumerate() {
+        let (lo, hi) = (edge(i, limits.min[i]), edge(i, limits.max[i]));
+        v["properties"][*name]["minimum"] = json!(lo - hi);
+        v["properties"][*name]["maximum"] = json!(hi - lo);
+        absolute.insert((*name).into(), json!({"type": ["number", "null"], "minimum": lo, "maximum": hi}));
+    }
+    let mut abs = json!({"properties": absolute});
+    abs["properties"]["relative"] = json!({"enum": [false, null]});
+    v["anyOf"] = json!([{"required": ["relative"], "properties": {"relative": {"const": true}}}, abs]);
+    v["description"] = json!(format!(
+        "Absolute within the travel ({}), or relative within its span; absent axes stay.",
+        crate::config::PoseUmDeg::FIELDS
+            .iter()
+            .enumerate()
+            .map(|(i, n)| format!("{n} {}..{}", edge(i, limits.min[i]), edge(i, limits.max[i])))
+            .collect::<Vec<_>>()
+            .join(", ")
+    ));
+    v
+}
+
+/// A plan step is one of: a target visit (with its approach and servo settings), a move naming
+/// at least one axis, a dwell alone; each may be followed by a dwell.
+fn plan_step_rules() -> Value {
+    let none = json!({"type": "null"});
+    let axes: Vec<Value> = crate::config::PoseUmDeg::FIELDS
+        .iter()
+        .map(|a| json!({"required": [a], "properties": {*a: {"type": "number"}}}))
+        .collect();
+    json!([
+        {"required": ["target"], "properties": {"target": {"type": "string"}, "move": none}},
+        {"required": ["move"], "properties": {"move": {"type": "object", "anyOf": axes},
+            "target": none, "approach": none, "servo": none}},
+        {"required": ["dwell_s"], "properties": {"dwell_s": {"type": "number", "exclusiveMinimum": 0},
+            "target": none, "move": none, "approach": none, "servo": none}},
+    ])
+}
+
+/// The document for a stage of travel `limits` (the served one names the configured travel).
+pub fn document_for(limits: &photoservo_hw::TravelLimits) -> Value {
     let mut paths = serde_json::Map::new();
     let error = json!({"description": "error", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}});
     for (method, path, summary, body, ok) in ROUTES {
@@ -215,7 +272,7 @@ pub fn document() -> Value {
         if let Some(b) = body {
             op["requestBody"] = json!({"required": false, "content": {"application/json": {"schema": {"$ref": format!("#/components/schemas/{b}")}}}});
         }
-        if (*path == "/api/runs" || *path == "/api/plans" || *path == "/api/targets") && *method == "post" {
+        if matches!(*path, "/api/runs" | "/api/plans" | "/api/targets" | "/api/calibrate") && *method == "post" {
             op["responses"]["507"] = error.clone();
         }
         if *path != "/api/health" {
@@ -231,7 +288,8 @@ pub fn document() -> Value {
         json!({"type": "object", "required": ["error"], "properties": {"error": {"type": "string"}, "field": {"type": "string"}}}),
     );
     schemas.insert("DesiredRequest".into(), schema::<super::protocol::DesiredRequest>(ranges::DESIRED, &mut defs));
-    schemas.insert("MoveRequest".into(), schema::<super::protocol::MoveRequest>(&ranges::MOVE, &mut defs));
+    let moves = schema::<super::protocol::MoveRequest>(&ranges::MOVE, &mut defs);
+    schemas.insert("MoveRequest".into(), move_request(&moves, limits));
     schemas.insert("NoiseRequest".into(), schema::<super::protocol::NoiseRequest>(ranges::NOISE, &mut defs));
     schemas
         .insert("CalibrateRequest".into(), schema::<super::protocol::CalibrateRequest>(ranges::CALIBRATE, &mut defs));
@@ -270,8 +328,16 @@ pub fn document() -> Value {
         axes["description"] = json!("Per-axis magnitudes, µm and degrees: all six, each positive.");
         axes["required"] = json!(crate::config::PoseUmDeg::FIELDS);
     }
+    if let Some(step) = defs.get_mut("PlanStep") {
+        step["anyOf"] = plan_step_rules();
+    }
     for (k, v) in defs {
         schemas.entry(k).or_insert(v);
+    }
+    for s in schemas.values_mut() {
+        if let Some(p) = s.get_mut("properties").and_then(|p| p.get_mut("median_window")) {
+            *p = median_window_schema();
+        }
     }
     json!({
         "openapi": "3.1.0",

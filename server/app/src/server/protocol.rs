@@ -338,8 +338,8 @@ pub struct StateResponse {
     pub pose: Option<PoseUmDeg>,
     /// stopped, holding, moving, calibrating, referencing, standby.
     pub motion: Option<String>,
-    /// How many moves `POST /api/stage/move` has commanded since the server started; a move's
-    /// reply carries its number. A client knows its move has ended when `moves` has reached
+    /// How many moves the stage has been commanded since the server started, by anyone (a
+    /// move, a run's steps, a plan, a calibration); a move's reply carries its number. A client knows its move has ended when `moves` has reached
     /// that number and `motion` is no longer `moving` (the stream may skip the `moving` state of
     /// a short move: it sends the latest state, not every one).
     #[serde(default)]

@@ -2,7 +2,7 @@
 //! the event stream, the images, the gate), cheap to clone.
 
 use super::auth::Gate;
-use super::control::Command;
+use super::control::mailbox::Handle;
 use super::images::ImageSlot;
 use super::metrics::Metrics;
 use super::protocol::StateResponse as StateSnapshot;
@@ -11,13 +11,12 @@ use photoservo_hw::TravelLimits;
 use photoservo_hw::halt::HaltLatch;
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::mpsc::Sender;
 use tokio::sync::{broadcast, watch};
 
 /// What every handler shares. Cheap to clone.
 #[derive(Clone)]
 pub struct AppState {
-    pub control: Sender<Command>,
+    pub control: Handle,
     pub state: watch::Receiver<StateSnapshot>,
     pub events: broadcast::Sender<Event>,
     pub images: Arc<ImageSlot>,
@@ -31,5 +30,9 @@ pub struct AppState {
     pub image_rate_hz: f64,
     pub default_desired_frames: u32,
     pub shutdown: watch::Receiver<bool>,
+    /// The sockets the server holds at most (cut from the descriptor limit).
+    pub budget: super::listener::Budget,
+    /// One permit per WebSocket client ([`super::listener::Budget::websocket`]).
+    pub websocket_slots: Arc<tokio::sync::Semaphore>,
     pub static_dir: PathBuf,
 }

@@ -19,7 +19,7 @@ pub mod plans;
 mod runs;
 pub mod targets;
 
-pub use runs::{RunFilter, get_run, image, list_runs, telemetry, telemetry_csv};
+pub use runs::{RunFilter, TelemetryFormat, get_run, image, list_runs, telemetry, telemetry_csv, write_telemetry};
 
 use super::protocol::{PlanInfo, ServerMessage, TargetInfo};
 use rusqlite::{Connection, params};
@@ -37,6 +37,9 @@ pub enum StoreError {
     Sql(#[from] rusqlite::Error),
     #[error("run records cannot be written: {0}")]
     Unwritable(String),
+    /// The file system holding the records is full: the server starts read-only.
+    #[error("run records cannot be written: the file system holding {0} is full")]
+    Full(String),
     #[error(
         "database {path} is damaged: {detail}. Nothing was written to it. To recover, move it aside \
          (mv {path} {path}.damaged; `sqlite3 {path}.damaged .recover` may save its runs) and start again, \
@@ -79,12 +82,18 @@ pub enum StoreMsg {
     },
     /// A plan's progress or end; recorded, then streamed as a `plan` event.
     PlanProgress(PlanInfo),
-    /// A whole calibration (`POST /api/calibrate`), kept like a run: method "calibration", its
-    /// request as the parameters, the start pose, its result (or why it failed), the images at
-    /// the start pose before and after the moves.
-    RecordCalibration {
+    /// A calibration begins (`POST /api/calibrate`), kept like a run: method "calibration",
+    /// state `running` (so that a process killed during it leaves it `interrupted`), its
+    /// request as the parameters, the start pose; replies its id.
+    BeginCalibration {
         params: Value,
         start_pose: Value,
+        reply: Sender<Result<i64, String>>,
+    },
+    /// A calibration's end: its result (or why it failed), the images at the start pose before
+    /// and after the moves.
+    RecordCalibration {
+        id: i64,
         state: String,
         detail: String,
         result: Value,
@@ -200,11 +209,21 @@ fn open(path: &Path) -> Result<Connection, StoreError> {
 pub fn open_writer(data_dir: &Path) -> Result<Connection, StoreError> {
     std::fs::create_dir_all(data_dir).map_err(|e| StoreError::Unwritable(format!("{}: {e}", data_dir.display())))?;
     // Say plainly when the directory cannot be written (SQLite would only say "unable to open").
-    let probe = data_dir.join(".photoservo-write-test");
-    std::fs::write(&probe, b"ok")
-        .map_err(|e| StoreError::Unwritable(format!("{} is not writable: {e}", data_dir.display())))?;
-    let _ = std::fs::remove_file(&probe);
     let path = db_path(data_dir);
+    let probe = data_dir.join(".photoservo-write-test");
+    std::fs::write(&probe, b"ok").map_err(|e| {
+        let _ = std::fs::remove_file(&probe);
+        if is_full_io(&e) {
+            StoreError::Full(path.display().to_string())
+        } else {
+            StoreError::Unwritable(format!(
+                "the data directory {} is not writable ({e}), so {} cannot be",
+                data_dir.display(),
+                path.display()
+            ))
+        }
+    })?;
+    let _ = std::fs::remove_file(&probe);
     if std::fs::metadata(&path).is_ok_and(|m| m.len() == 0) {
         eprintln!(
             "photoservo: warning: {} is empty (0 bytes): starting with no run history. If it held runs, \
@@ -214,6 +233,27 @@ pub fn open_writer(data_dir: &Path) -> Result<Connection, StoreError> {
     }
     let c = open(&path)?;
     check_integrity(&c, &path)?;
+    migrate(&c).map_err(|e| match &e {
+        StoreError::Sql(rusqlite::Error::SqliteFailure(f, _)) if f.code == rusqlite::ErrorCode::DiskFull => {
+            StoreError::Full(path.display().to_string())
+        }
+        _ => e,
+    })?;
+    Ok(c)
+}
+
+/// Whether an I/O error says the file system is full.
+fn is_full_io(e: &std::io::Error) -> bool {
+    e.kind() == std::io::ErrorKind::StorageFull || e.kind() == std::io::ErrorKind::QuotaExceeded
+}
+
+/// Whether a write failed for want of room (SQLite's SQLITE_FULL).
+pub fn is_full(e: &rusqlite::Error) -> bool {
+    matches!(e, rusqlite::Error::SqliteFailure(f, _) if f.code == rusqlite::ErrorCode::DiskFull)
+}
+
+/// The schema, its migrations, and the runs and plans a stopped process left `running`.
+fn migrate(c: &Connection) -> Result<(), StoreError> {
     c.execute_batch(
         "PRAGMA journal_mode = WAL;
          PRAGMA synchronous = NORMAL;
@@ -264,14 +304,91 @@ pub fn open_writer(data_dir: &Path) -> Result<Connection, StoreError> {
         }
     }
     c.execute_batch("CREATE INDEX IF NOT EXISTS runs_by_plan ON runs (plan_id) WHERE plan_id IS NOT NULL")?;
-    plans::mark_interrupted(&c, now())?;
+    plans::mark_interrupted(c, now())?;
     c.execute(
         "UPDATE runs SET state = 'interrupted', detail = 'the server stopped during the run', ended_at = ?1,
          iterations = (SELECT COUNT(*) FROM iterations WHERE run_id = runs.id)
          WHERE state = 'running'",
         params![now()],
     )?;
-    Ok(c)
+    Ok(())
+}
+
+/// Which file a path names (device and inode), to see the record file replaced under an open
+/// connection: SQLite goes on writing into the old file and its WAL, which no reader sees.
+/// Device, inode, and whether it is a regular file.
+type FileIdentity = (u64, u64, bool);
+
+#[cfg(unix)]
+fn file_identity(path: &Path) -> Option<FileIdentity> {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata(path).ok().map(|m| (m.dev(), m.ino(), m.is_file()))
+}
+#[cfg(not(unix))]
+fn file_identity(path: &Path) -> Option<FileIdentity> {
+    std::fs::metadata(path).ok().map(|m| (0, 0, m.is_file()))
+}
+
+/// The writer's connection, or why there is none: the records are written while the file the
+/// server opened is still the one at its path; otherwise (a full disk at start, the file
+/// replaced or removed) every write is refused with the reason, and the file is reopened each
+/// second until it can be.
+pub struct Records {
+    data_dir: PathBuf,
+    conn: Option<(Connection, Option<FileIdentity>)>,
+    unwritable: String,
+    last_try: std::time::Instant,
+}
+
+impl Records {
+    /// Opens the records; a full file system starts them read-only (reads and the halt are
+    /// served, writes refused until there is room), any other failure is the caller's.
+    pub fn open(data_dir: &Path) -> Result<Records, StoreError> {
+        let mut r = Records {
+            data_dir: data_dir.to_path_buf(),
+            conn: None,
+            unwritable: String::new(),
+            last_try: std::time::Instant::now(),
+        };
+        match open_writer(data_dir) {
+            Ok(c) => r.conn = Some((c, file_identity(&db_path(data_dir)))),
+            Err(e @ StoreError::Full(_)) => r.unwritable = e.to_string(),
+            Err(e) => return Err(e),
+        }
+        Ok(r)
+    }
+    /// Why writes are refused, if they are.
+    pub fn read_only(&self) -> Option<&str> {
+        self.conn.is_none().then_some(self.unwritable.as_str())
+    }
+    /// The connection, after checking that its file is still the one at the path (else it is
+    /// dropped, and `fail` told once), or reopening it when a second has passed since the last
+    /// try; None while the records cannot be written.
+    fn get(&mut self, fail: &dyn Fn(String)) -> Option<&Connection> {
+        let path = db_path(&self.data_dir);
+        if let Some((_, id)) = &self.conn {
+            let now = file_identity(&path);
+            if now.is_none() || now != *id {
+                self.unwritable = format!(
+                    "the record file {} was replaced or removed while the server had it open: records cannot be kept, so runs are refused until it can be opened again",
+                    path.display()
+                );
+                fail(self.unwritable.clone());
+                self.conn = None;
+                self.last_try = std::time::Instant::now();
+            }
+        } else if self.last_try.elapsed() >= std::time::Duration::from_secs(1) {
+            self.last_try = std::time::Instant::now();
+            match open_writer(&self.data_dir) {
+                Ok(c) => {
+                    eprintln!("photoservo: the records in {} can be written again", path.display());
+                    self.conn = Some((c, file_identity(&path)));
+                }
+                Err(e) => self.unwritable = e.to_string(),
+            }
+        }
+        self.conn.as_ref().map(|(c, _)| c)
+    }
 }
 
 /// SQLite's own `quick_check` (b-tree structure, page and record formats) before anything is
@@ -286,12 +403,31 @@ fn check_integrity(c: &Connection, path: &Path) -> Result<(), StoreError> {
     if rows.len() == 1 && rows[0] == "ok" { Ok(()) } else { Err(damaged(format!("quick_check: {}", rows.join("; ")))) }
 }
 
-/// A read-only connection for request handlers.
+/// A read-only connection for request handlers. On a full file system a reader of the WAL
+/// database cannot set up its shared-memory file, so reads fall back to the file alone, opened
+/// immutable (what was checkpointed: everything, after a clean shutdown).
 pub fn open_reader(data_dir: &Path) -> Result<Connection, StoreError> {
-    let c = Connection::open_with_flags(db_path(data_dir), rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
-        .map_err(|source| StoreError::Open { path: db_path(data_dir).display().to_string(), source })?;
-    c.busy_timeout(std::time::Duration::from_secs(5))?;
-    Ok(c)
+    let path = db_path(data_dir);
+    let open = || -> Result<Connection, rusqlite::Error> {
+        let c = Connection::open_with_flags(&path, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)?;
+        c.busy_timeout(std::time::Duration::from_secs(5))?;
+        // Opening is lazy: read the schema now, so a reader that cannot read fails here.
+        c.query_row("SELECT COUNT(*) FROM sqlite_master", [], |_| Ok(()))?;
+        Ok(c)
+    };
+    match open() {
+        Ok(c) => Ok(c),
+        Err(e) if path.is_file() && free_bytes(data_dir).is_some_and(|f| f < 64 * 1024) => {
+            let uri = format!(
+                "file:{}?immutable=1",
+                path.display().to_string().replace('%', "%25").replace('?', "%3f").replace('#', "%23")
+            );
+            let flags = rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY | rusqlite::OpenFlags::SQLITE_OPEN_URI;
+            Connection::open_with_flags(uri, flags)
+                .map_err(|_| StoreError::Open { path: path.display().to_string(), source: e })
+        }
+        Err(source) => Err(StoreError::Open { path: path.display().to_string(), source }),
+    }
 }
 
 pub use super::telemetry::unix_now as now;
@@ -328,8 +464,27 @@ impl From<String> for Event {
     }
 }
 
+/// Answers a message while the records cannot be written: every write refused with `why`; a
+/// run's end kept to retry; events that need no record published.
+fn refuse(msg: StoreMsg, why: &str, events: &broadcast::Sender<Event>, pending_end: &mut Option<RunEnd>) {
+    let no = why.to_string();
+    match msg {
+        StoreMsg::CreateRun { reply, .. } => drop(reply.send(Err(no))),
+        StoreMsg::SaveTarget { reply, .. } => drop(reply.send(Err(no))),
+        StoreMsg::DeleteTarget { reply, .. } => drop(reply.send(Err(no))),
+        StoreMsg::CreatePlan { reply, .. } => drop(reply.send(Err(no))),
+        StoreMsg::BeginCalibration { reply, .. } => drop(reply.send(Err(no))),
+        StoreMsg::RecordCalibration { reply, .. } => drop(reply.send(Err(no))),
+        StoreMsg::Iteration(_) => {}
+        StoreMsg::EndRun(e) => *pending_end = Some(e),
+        StoreMsg::PlanProgress(info) => drop(events.send(ServerMessage::Plan(info).to_json().into())),
+        StoreMsg::Publish(ev) => drop(events.send(ev.into())),
+        StoreMsg::Flush(reply) => drop(reply.send(())),
+    }
+}
+
 /// The writer loop: commits each message, then publishes its event.
-pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sender<Event>, health: RecordHealth) {
+pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::Sender<Event>, health: RecordHealth) {
     let fail = |what: String| {
         eprintln!("photoservo: {what}");
         *health.lock().unwrap_or_else(|p| p.into_inner()) = Some(what);
@@ -343,8 +498,16 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => None,
             Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
         };
+        let Some(conn) = records.get(&fail) else {
+            if let Some(msg) = msg {
+                let why = records.read_only().unwrap_or("run records cannot be written").to_string();
+                *health.lock().unwrap_or_else(|p| p.into_inner()) = Some(why.clone());
+                refuse(msg, &why, &events, &mut pending_end);
+            }
+            continue;
+        };
         if let Some(e) = pending_end.take() {
-            match record_end(&conn, &e) {
+            match record_end(conn, &e) {
                 Ok(()) => {
                     eprintln!("photoservo: recorded the end of run {}", e.run_id);
                     let _ = events.send(event_run(e.run_id, &e.state, &e.detail).into());
@@ -389,16 +552,31 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                 }
                 let _ = reply.send(r);
             }
-            StoreMsg::RecordCalibration { params, start_pose, state, detail, result, images, reply } => {
+            StoreMsg::BeginCalibration { params, start_pose, reply } => {
+                let r = conn
+                    .execute(
+                        "INSERT INTO runs (created_at, state, detail, method, params, desired_pose, initial_pose)
+                         VALUES (?1, 'running', 'calibrating', 'calibration', ?2, ?3, ?3)",
+                        params![now(), params.to_string(), start_pose.to_string()],
+                    )
+                    .map(|_| conn.last_insert_rowid())
+                    .map_err(|e| format!("the calibration's record cannot be written: {e}"));
+                match &r {
+                    Ok(id) => {
+                        *health.lock().unwrap_or_else(|p| p.into_inner()) = None;
+                        let _ = events.send(event_run(*id, "running", "calibrating").into());
+                    }
+                    Err(e) => fail(e.clone()),
+                }
+                let _ = reply.send(r);
+            }
+            StoreMsg::RecordCalibration { id, state, detail, result, images, reply } => {
                 let r = (|| -> Result<i64, rusqlite::Error> {
                     let tx = conn.unchecked_transaction()?;
-                    let t = now();
                     tx.execute(
-                        "INSERT INTO runs (created_at, ended_at, state, detail, method, params, desired_pose, initial_pose, result)
-                         VALUES (?1, ?1, ?2, ?3, 'calibration', ?4, ?5, ?5, ?6)",
-                        params![t, state, detail, params.to_string(), start_pose.to_string(), result.to_string()],
+                        "UPDATE runs SET ended_at = ?2, state = ?3, detail = ?4, result = ?5 WHERE id = ?1",
+                        params![id, now(), state, detail, result.to_string()],
                     )?;
-                    let id = tx.last_insert_rowid();
                     let images: Vec<(&str, &Vec<u8>)> = images.iter().map(|(k, p)| (*k, p)).collect();
                     insert_images(&tx, id, &images)?;
                     tx.commit()?;
@@ -428,7 +606,7 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                 }
             }
             StoreMsg::EndRun(e) => {
-                if let Err(err) = record_end(&conn, &e) {
+                if let Err(err) = record_end(conn, &e) {
                     fail(format!("cannot record the end of run {} (retrying each second): {err}", e.run_id));
                     pending_end = Some(e);
                 } else {
@@ -436,7 +614,7 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                 }
             }
             StoreMsg::SaveTarget { info, mean, png, reply } => {
-                let r = targets::save(&conn, &info, &mean, &png)
+                let r = targets::save(conn, &info, &mean, &png)
                     .map_err(|e| format!("the target {:?} cannot be written: {e}", info.name));
                 match &r {
                     Ok(()) => {
@@ -448,15 +626,14 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                 let _ = reply.send(r);
             }
             StoreMsg::DeleteTarget { name, reply } => {
-                let r =
-                    targets::delete(&conn, &name).map_err(|e| format!("the target {name:?} cannot be deleted: {e}"));
+                let r = targets::delete(conn, &name).map_err(|e| format!("the target {name:?} cannot be deleted: {e}"));
                 if let Ok(true) = r {
                     let _ = events.send(ServerMessage::Target { name, deleted: true }.to_json().into());
                 }
                 let _ = reply.send(r);
             }
             StoreMsg::CreatePlan { request, mut info, reply } => {
-                let r = plans::create(&conn, &request, &mut info, now())
+                let r = plans::create(conn, &request, &mut info, now())
                     .map_err(|e| format!("the plan's record cannot be written: {e}"));
                 match &r {
                     Ok(_) => {
@@ -467,7 +644,7 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
                 let _ = reply.send(r);
             }
             StoreMsg::PlanProgress(info) => {
-                match plans::progress(&conn, &info, now()) {
+                match plans::progress(conn, &info, now()) {
                     Ok(()) => {}
                     Err(e) => fail(format!("cannot record the progress of plan {}: {e}", info.id)),
                 }
@@ -482,8 +659,8 @@ pub fn writer(conn: Connection, rx: Receiver<StoreMsg>, events: broadcast::Sende
             }
         }
     }
-    if let Some(e) = pending_end {
-        if let Err(err) = record_end(&conn, &e) {
+    if let (Some(e), Some(conn)) = (pending_end, records.get(&fail)) {
+        if let Err(err) = record_end(conn, &e) {
             eprintln!("photoservo: the end of run {} was not recorded: {err}", e.run_id);
         }
     }

@@ -77,11 +77,22 @@ pub async fn upgrade(
                 .into_response();
         }
     };
+    // A client's descriptor is held for as long as it stays: past the budget, refused.
+    let Ok(slot) = st.websocket_slots.clone().try_acquire_owned() else {
+        return super::http::ApiError::new(
+            axum::http::StatusCode::SERVICE_UNAVAILABLE,
+            format!("the server already streams to its limit of {} WebSocket clients", st.budget.websocket),
+        )
+        .into_response();
+    };
     // The auth layer has checked the token; echo the protocol that carried it.
     ws.protocols(offered_bearer_protocols(&headers))
         .max_message_size(MAX_CLIENT_MESSAGE)
         .max_frame_size(MAX_CLIENT_MESSAGE)
-        .on_upgrade(move |socket| client(socket, st))
+        .on_upgrade(move |socket| async move {
+            let _slot = slot;
+            client(socket, st).await
+        })
 }
 
 async fn send(socket: &mut WebSocket, msg: Message) -> bool {
@@ -192,7 +203,15 @@ async fn client(mut socket: WebSocket, st: AppState) {
                     let _ = send(&mut socket, Message::Close(Some(axum::extract::ws::CloseFrame { code, reason: reason.into() }))).await;
                     break;
                 }
-                Some(Ok(Message::Close(_))) | None => break,
+                // The peer closed: tungstenite has queued the answering close frame (1002 for a
+                // code no endpoint may send, such as 999; the peer's own code else), which goes
+                // out on the next flush, so flush before hanging up (RFC 6455 §7.4; dropping the
+                // socket here cut the TCP connection without one).
+                Some(Ok(Message::Close(_))) => {
+                    let _ = tokio::time::timeout(Duration::from_secs(2), futures_util::SinkExt::flush(&mut socket)).await;
+                    break;
+                }
+                None => break,
                 Some(Ok(_)) => {}
             },
             _ = shutdown.changed() => {

@@ -141,11 +141,32 @@ impl Thread {
         crate::server::store::check_free_space(&self.p.data_dir, self.p.min_free_bytes)
             .map_err(CommandError::Storage)?;
         let start = self.p.stage.pose().map_err(stage_error)?;
+        // Recorded before the first move (a process killed during it leaves it `interrupted`);
+        // not begun at all when it cannot be recorded.
+        let (tx, rx) = std::sync::mpsc::channel();
+        let begin = crate::server::store::StoreMsg::BeginCalibration {
+            params: serde_json::to_value(request).unwrap_or(Value::Null),
+            start_pose: serde_json::to_value(PoseUmDeg::from_array(start.to_um_deg())).unwrap_or(Value::Null),
+            reply: tx,
+        };
+        let id = match self.p.store.send(begin).ok().and_then(|_| rx.recv().ok()) {
+            Some(Ok(id)) => id,
+            Some(Err(e)) => return Err(CommandError::Storage(e)),
+            None => return Err(CommandError::Unavailable("the run store has stopped".into())),
+        };
         let guard = self.p.halt.clone();
         let result =
             crate::calibrate::calibrate(self.p.stage.as_mut(), self.p.camera.as_mut(), &nominal, &plan, &mut || {
                 guard.halted()
             });
+        // A halt ends the calibration at its next device call, which may be a move or a settle
+        // (the stage's error) or a grab (the camera's) as well as its own check.
+        let result = result.map_err(|e| match e {
+            E::Stage(photoservo_hw::StageError::Halted) | E::Camera(photoservo_hw::CameraError::Interrupted) => {
+                E::Halted
+            }
+            e => e,
+        });
         // Kept like a run, whatever the outcome.
         let (state, detail, value, images) = match &result {
             Ok(c) => {
@@ -158,13 +179,15 @@ impl Thread {
                 ];
                 ("calibrated", format!("residual {:.4} px", c.residual_px), v, images)
             }
+            Err(E::Halted) if self.p.halt.shutting_down() => {
+                ("stopped", "stopped: the server shut down".to_string(), Value::Null, Vec::new())
+            }
             Err(E::Halted) => ("halted", "halted by the operator".to_string(), Value::Null, Vec::new()),
             Err(e) => ("failed", e.to_string(), Value::Null, Vec::new()),
         };
         let (tx, rx) = std::sync::mpsc::channel();
         let msg = crate::server::store::StoreMsg::RecordCalibration {
-            params: serde_json::to_value(request).unwrap_or(Value::Null),
-            start_pose: serde_json::to_value(PoseUmDeg::from_array(start.to_um_deg())).unwrap_or(Value::Null),
+            id,
             state: state.into(),
             detail,
             result: value.clone(),

@@ -15,6 +15,8 @@
 //! every iteration to the store thread, which records it before it is streamed.
 //!
 //! - this file: the commands, their errors, the thread and its command loop;
+//! - [`mailbox`]: the channel, where each request is either taken by the thread and answered or
+//!   withdrawn by its sender and never carried out;
 //! - [`devices`]: device operations on request (move, capture the desired image, noise map);
 //! - [`run`]: the run state machine, from the request to the recorded end;
 //! - [`publish`]: what the thread publishes while idle (the stage's pose and motion, the live
@@ -27,8 +29,9 @@
 //! completed | stopped | failed (and `interrupted`).
 
 mod devices;
+pub mod mailbox;
 pub mod plan;
-mod publish;
+pub mod publish;
 mod run;
 pub mod targets;
 
@@ -44,7 +47,7 @@ use photoservo_hw::{Camera, CameraError, Stage, StageError};
 use serde_json::Value;
 use std::cell::Cell;
 use std::sync::Arc;
-use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender};
+use std::sync::mpsc::{RecvTimeoutError, Sender};
 use std::time::{Duration, Instant};
 use tokio::sync::{oneshot, watch};
 
@@ -159,7 +162,7 @@ struct Desired {
 
 struct Thread {
     p: ControlParts,
-    rx: Receiver<Command>,
+    rx: mailbox::Inbox,
     desired: Option<Desired>,
     preview: Processor,
     frame: ImageU8,
@@ -243,7 +246,7 @@ fn answer_busy(cmd: Command, run: Option<i64>, plan: Option<&ActivePlan>, store:
 }
 
 /// Starts the control thread.
-pub fn spawn(parts: ControlParts, rx: Receiver<Command>) -> std::thread::JoinHandle<()> {
+pub fn spawn(parts: ControlParts, rx: mailbox::Inbox) -> std::thread::JoinHandle<()> {
     std::thread::Builder::new()
         .name("photoservo-control".into())
         .spawn(move || {

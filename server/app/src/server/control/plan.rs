@@ -244,7 +244,7 @@ impl Thread {
         info.id = match self.p.store.send(msg).ok().and_then(|_| rx.recv().ok()) {
             Some(Ok(id)) => id,
             Some(Err(e)) => {
-                let _ = reply.send(Err(CommandError::Unavailable(e)));
+                let _ = reply.send(Err(CommandError::Storage(e)));
                 return;
             }
             None => {
@@ -306,6 +306,9 @@ impl Thread {
     /// Why the plan must end now, if it must: a halt since it was requested, a stop, the server
     /// shutting down.
     fn interrupted(&mut self, epoch: u64) -> Option<(&'static str, String)> {
+        if self.shutting_down || self.p.halt.shutting_down() {
+            return Some(("stopped", "stopped: the server shut down".into()));
+        }
         if armed(&self.p.halt, epoch).is_err() {
             return Some(("stopped", "halted by the operator".into()));
         }

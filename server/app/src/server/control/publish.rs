@@ -1,10 +1,112 @@
 //! What the control thread publishes: the stage's pose and motion on the watch channel (when
 //! they change, and with each move's number), and, while idle, the live view at the configured
 //! image rate.
+//!
+//! Every motion is seen, whoever commands it (a move, a run, a plan, a calibration): the
+//! thread's stage is [`Watched`], which counts each commanded move and publishes the motion
+//! and pose while the stage is polled, so `GET /api/state`, the stream's `stage` messages
+//! and `/metrics` follow a calibration's twelve moves as they follow an operator's one.
 
 use super::{Thread, pose_edge};
-use crate::server::protocol::Controller;
+use crate::server::metrics::Metrics;
+use crate::server::protocol::{Controller, StateResponse};
+use photoservo_core::Pose;
+use photoservo_hw::stage::{ControllerInfo, Halt, MotionState, Stage, StageError, TravelLimits};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
+use tokio::sync::watch;
+
+/// While the stage is polled, its pose is read and published at most this often.
+pub const POSE_PERIOD: Duration = Duration::from_millis(50);
+
+/// A stage that publishes what it is told and what it says: each accepted `move_to` counts
+/// one move (the state's `moves`, `/metrics`' `photoservo_stage_moves_total`) and publishes
+/// `moving`; each `motion` read publishes a change of motion at once, with the pose read then,
+/// and the pose every [`POSE_PERIOD`] while moving.
+pub struct Watched<S> {
+    inner: S,
+    state: watch::Sender<StateResponse>,
+    metrics: Arc<Metrics>,
+    last_pose: Option<Instant>,
+}
+
+impl<S: Stage> Watched<S> {
+    pub fn new(inner: S, state: watch::Sender<StateResponse>, metrics: Arc<Metrics>) -> Self {
+        Watched { inner, state, metrics, last_pose: None }
+    }
+
+    fn publish(&mut self, motion: MotionState) {
+        let name = motion_name(motion);
+        let changed = self.state.borrow().motion.as_deref() != Some(name);
+        if !changed && self.last_pose.is_some_and(|t| t.elapsed() < POSE_PERIOD) {
+            return;
+        }
+        let pose = self.inner.pose().ok().map(|q| pose_edge(&q));
+        self.last_pose = Some(Instant::now());
+        self.metrics.stage_moving(motion == MotionState::Moving);
+        self.state.send_if_modified(|s| {
+            let changed = s.motion.as_deref() != Some(name) || (pose.is_some() && s.pose != pose);
+            s.motion = Some(name.to_string());
+            if pose.is_some() {
+                s.pose = pose;
+            }
+            changed
+        });
+    }
+}
+
+/// The motion's name on the wire.
+pub fn motion_name(m: MotionState) -> &'static str {
+    match m {
+        MotionState::Stopped => "stopped",
+        MotionState::Holding => "holding",
+        MotionState::Moving => "moving",
+        MotionState::Calibrating => "calibrating",
+        MotionState::Referencing => "referencing",
+        MotionState::Standby => "standby",
+    }
+}
+
+impl<S: Stage> Stage for Watched<S> {
+    fn limits(&self) -> TravelLimits {
+        self.inner.limits()
+    }
+    fn pose(&mut self) -> Result<Pose, StageError> {
+        self.inner.pose()
+    }
+    fn move_to(&mut self, target: &Pose) -> Result<(), StageError> {
+        self.inner.move_to(target)?;
+        self.metrics.stage_moved();
+        self.metrics.stage_moving(true);
+        self.last_pose = None;
+        self.state.send_modify(|s| {
+            s.moves += 1;
+            s.motion = Some(motion_name(MotionState::Moving).to_string());
+        });
+        Ok(())
+    }
+    fn motion(&mut self) -> Result<MotionState, StageError> {
+        let m = self.inner.motion()?;
+        self.publish(m);
+        Ok(m)
+    }
+    fn stop(&mut self) -> Result<(), StageError> {
+        let r = self.inner.stop();
+        if let Ok(m) = self.inner.motion() {
+            self.last_pose = None;
+            self.publish(m);
+        }
+        r
+    }
+    fn halt_handle(&self) -> Arc<dyn Halt> {
+        self.inner.halt_handle()
+    }
+    fn controller(&mut self) -> Result<Option<ControllerInfo>, StageError> {
+        self.inner.controller()
+    }
+    // wait_settled: the trait's polling, through `motion` above (the guard wraps this stage, so
+    // its halt-aware wait polls here too).
+}
 
 /// How often the idle thread reads what the stage's controller says of itself (the EPICS
 /// driver reads `%info status` every 10 s).
@@ -53,16 +155,17 @@ impl Thread {
         self.publish(true)
     }
 
+    /// The pose and motion read now; the moves were counted by the [`Watched`] stage as they
+    /// were commanded, so `moved` only marks the change for the stream.
     fn publish(&mut self, moved: bool) -> u64 {
         let pose = self.p.stage.pose().ok();
         let motion = self.p.stage.motion().ok();
         let mut moves = 0;
         self.p.state.send_if_modified(|s| {
-            let (np, nm) = (pose.map(|q| pose_edge(&q)), motion.map(|m| format!("{m:?}").to_lowercase()));
+            let (np, nm) = (pose.map(|q| pose_edge(&q)), motion.map(|m| motion_name(m).to_string()));
             let changed = moved || s.pose != np || s.motion != nm;
             s.pose = np;
             s.motion = nm;
-            s.moves += u64::from(moved);
             moves = s.moves;
             changed
         });

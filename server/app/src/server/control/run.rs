@@ -5,7 +5,7 @@
 //! commands: `stop` ends the run after the current step, a halt (through the guard) at once,
 //! anything else is refused as busy; a run that can no longer be recorded stops.
 
-use super::{ActivePlan, Asked, Command, CommandError, Desired, Reply, Thread, answer_busy, camera_error, panic_text};
+use super::{ActivePlan, Asked, CommandError, Desired, Reply, Thread, answer_busy, camera_error, panic_text};
 use super::{pose_edge, stage_error};
 use crate::config::{Method, ServoConfig, ServoSettings};
 use crate::scenario::median;
@@ -18,7 +18,7 @@ use photoservo_core::servo::Servo;
 use photoservo_core::{ImageF32, Pose};
 use serde_json::Value;
 use std::cell::{Cell, RefCell};
-use std::sync::mpsc::{Receiver, Sender};
+use std::sync::mpsc::Sender;
 use std::time::{Duration, Instant};
 
 /// What to run: the settings over the server's defaults, and what the run belongs to (its
@@ -155,7 +155,7 @@ impl Thread {
         };
         let id = match self.p.store.send(msg).ok().and_then(|_| rx.recv().ok()) {
             Some(Ok(id)) => id,
-            Some(Err(e)) => return Err(CommandError::Unavailable(e)),
+            Some(Err(e)) => return Err(CommandError::Storage(e)),
             None => return Err(CommandError::Unavailable("the run store is gone".into())),
         };
         let link = order.link.clone();
@@ -269,10 +269,10 @@ impl Thread {
         };
         let detail = if let Some(e) = &d.unrecorded {
             format!("stopped: {e}")
+        } else if d.shutdown || (halted && self.p.halt.shutting_down()) {
+            "stopped: the server shut down".to_string()
         } else if halted {
             "halted by the operator".to_string()
-        } else if d.shutdown {
-            "stopped: the server shut down".to_string()
         } else {
             d.outcome.detail()
         };
@@ -323,7 +323,7 @@ struct RunFlags {
 impl RunFlags {
     /// Reads pending commands: stop acts on the run (and its plan); the rest are answered as
     /// [`answer_busy`] says.
-    fn check(&self, rx: &Receiver<Command>, id: i64, plan: Option<&ActivePlan>, store: &Sender<StoreMsg>) {
+    fn check(&self, rx: &super::mailbox::Inbox, id: i64, plan: Option<&ActivePlan>, store: &Sender<StoreMsg>) {
         while let Ok(cmd) = rx.try_recv() {
             match answer_busy(cmd, Some(id), plan, store) {
                 Asked::Nothing => {}

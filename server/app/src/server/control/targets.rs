@@ -27,7 +27,8 @@ fn ask_store<T>(
 ) -> Result<T, CommandError> {
     let (tx, rx) = std::sync::mpsc::channel();
     store.send(make(tx)).map_err(|_| unavailable("the run store is gone"))?;
-    rx.recv().map_err(|_| unavailable("the run store is gone"))?.map_err(CommandError::Unavailable)
+    // A write the store could not make (a full disk, the file gone): 507, as the API documents.
+    rx.recv().map_err(|_| unavailable("the run store is gone"))?.map_err(CommandError::Storage)
 }
 
 /// Deletes a target, unless the active plan visits it.

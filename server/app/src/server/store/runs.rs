@@ -68,15 +68,93 @@ pub fn get_run(c: &Connection, id: i64) -> Result<Option<RunRecord>, StoreError>
 
 /// The run's telemetry messages in order.
 pub fn telemetry(c: &Connection, id: i64) -> Result<Vec<ServerMessage>, StoreError> {
-    let mut st = c.prepare("SELECT telemetry FROM iterations WHERE run_id = ?1 ORDER BY iteration")?;
-    let rows = st.query_map(params![id], |r| r.get::<_, String>(0))?;
     let mut out = Vec::new();
-    for r in rows {
-        if let Ok(m) = serde_json::from_str(&r?) {
+    each_row(c, id, |text| {
+        if let Ok(m) = serde_json::from_str(text) {
             out.push(m);
         }
-    }
+        true
+    })?;
     Ok(out)
+}
+
+/// Calls `f` with each stored telemetry message's JSON, in order, until it returns false.
+fn each_row(c: &Connection, id: i64, mut f: impl FnMut(&str) -> bool) -> Result<(), StoreError> {
+    let mut st = c.prepare("SELECT telemetry FROM iterations WHERE run_id = ?1 ORDER BY iteration")?;
+    let mut rows = st.query(params![id])?;
+    while let Some(row) = rows.next()? {
+        let text = row.get_ref(0)?.as_str().map_err(rusqlite::Error::from)?;
+        if !f(text) {
+            break;
+        }
+    }
+    Ok(())
+}
+
+/// A telemetry download's format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TelemetryFormat {
+    /// `telemetry.json`: `{"run_id", "run", "telemetry": [messages]}` (the shape of
+    /// [`TelemetryList`](crate::server::protocol::TelemetryList)).
+    Json,
+    /// `telemetry.csv`: [`telemetry_csv`]'s columns.
+    Csv,
+}
+
+/// A download's chunks are at least this long (except the last).
+pub const CHUNK_BYTES: usize = 32 * 1024;
+
+/// Writes a run's telemetry download in chunks of about [`CHUNK_BYTES`] to `sink`, row by row
+/// from the database (a 30 000-iteration run is never held whole); stops early when `sink`
+/// returns false (the client went away).
+pub fn write_telemetry(
+    c: &Connection,
+    run: &RunRecord,
+    format: TelemetryFormat,
+    mut sink: impl FnMut(Vec<u8>) -> bool,
+) -> Result<(), StoreError> {
+    let mut buf = String::with_capacity(2 * CHUNK_BYTES);
+    let mut open = true;
+    let mut flush = |buf: &mut String, open: &mut bool, force: bool| {
+        if *open && (force || buf.len() >= CHUNK_BYTES) {
+            *open = sink(std::mem::replace(buf, String::with_capacity(2 * CHUNK_BYTES)).into_bytes());
+        }
+        *open
+    };
+    let desired = run.desired_pose.map(|p| p.to_array());
+    match format {
+        TelemetryFormat::Json => {
+            buf.push_str(&format!(
+                "{{\"run_id\":{},\"run\":{},\"telemetry\":[",
+                run.id,
+                serde_json::to_string(run).unwrap_or_else(|_| "null".into())
+            ));
+        }
+        TelemetryFormat::Csv => buf.push_str(&csv_header()),
+    }
+    let mut first = true;
+    each_row(c, run.id, |text| {
+        match format {
+            TelemetryFormat::Json => {
+                if !first {
+                    buf.push(',');
+                }
+                buf.push_str(text);
+            }
+            TelemetryFormat::Csv => {
+                if let Ok(ServerMessage::Telemetry(t)) = serde_json::from_str(text) {
+                    csv_row(&mut buf, &t, desired);
+                }
+            }
+        }
+        first = false;
+        flush(&mut buf, &mut open, false)
+    })?;
+    if format == TelemetryFormat::Json {
+        buf.push_str("]}");
+    }
+    flush(&mut buf, &mut open, true);
+    Ok(())
 }
 
 pub fn image(c: &Connection, id: i64, kind: &str) -> Result<Option<Vec<u8>>, StoreError> {
@@ -84,51 +162,59 @@ pub fn image(c: &Connection, id: i64, kind: &str) -> Result<Option<Vec<u8>>, Sto
         .optional()?)
 }
 
-/// Per-iteration telemetry as CSV.
 /// The telemetry as CSV, one row per iteration: errors, velocities, the pose, the precision
 /// bound (empty where unobservable), the object in the camera frame, the image error, Unix time,
 /// and the run's desired pose on every row (so that a row stands alone in a spreadsheet).
 pub fn telemetry_csv(rows: &[ServerMessage], run: Option<&RunRecord>) -> String {
-    use std::fmt::Write;
+    let mut s = csv_header();
+    let desired = run.and_then(|r| r.desired_pose).map(|p| p.to_array());
+    for r in rows {
+        if let ServerMessage::Telemetry(t) = r {
+            csv_row(&mut s, t, desired);
+        }
+    }
+    s
+}
+
+fn csv_header() -> String {
     let axes = ["x_um", "y_um", "z_um", "rx_deg", "ry_deg", "rz_deg"];
     let cols = |prefix: &str, suffix: &str| axes.map(|a| format!("{prefix}{a}{suffix}")).join(",");
-    let mut s = format!(
+    format!(
         "iteration,t_s,t_unix,{},{},{},{},object_x_mm,object_y_mm,object_z_mm,image_error_rms,cost,mu,level,{}\n",
         cols("pose_error_", ""),
         cols("velocity_", "_s"),
         cols("pose_", ""),
         cols("bound_", ""),
         cols("desired_", ""),
-    );
-    let desired = run.and_then(|r| r.desired_pose).map(|p| p.to_array());
-    for r in rows {
-        let ServerMessage::Telemetry(t) = r else { continue };
-        let (v, o, b) = (&t.velocity, &t.object_camera, &t.precision_bound);
-        let _ = write!(s, "{},{},{}", t.iteration, t.t_s, t.t_unix);
-        for x in t.pose_error.to_array() {
-            let _ = write!(s, ",{x}");
-        }
-        for x in [v.x_um_s, v.y_um_s, v.z_um_s, v.rx_deg_s, v.ry_deg_s, v.rz_deg_s] {
-            let _ = write!(s, ",{x}");
-        }
-        for x in t.pose.to_array() {
-            let _ = write!(s, ",{x}");
-        }
-        for x in [b.x_um, b.y_um, b.z_um, b.rx_deg, b.ry_deg, b.rz_deg] {
-            match x {
-                Some(x) => write!(s, ",{x}"),
-                None => write!(s, ","),
-            }
-            .ok();
-        }
-        let _ = write!(s, ",{},{},{},{},{},{},{}", o.x_mm, o.y_mm, o.z_mm, t.image_error_rms, t.cost, t.mu, t.level);
-        match desired {
-            Some(d) => d.iter().for_each(|x| {
-                let _ = write!(s, ",{x}");
-            }),
-            None => s.push_str(",,,,,,"),
-        }
-        s.push('\n');
+    )
+}
+
+fn csv_row(s: &mut String, t: &crate::server::protocol::TelemetryMsg, desired: Option<[f64; 6]>) {
+    use std::fmt::Write;
+    let (v, o, b) = (&t.velocity, &t.object_camera, &t.precision_bound);
+    let _ = write!(s, "{},{},{}", t.iteration, t.t_s, t.t_unix);
+    for x in t.pose_error.to_array() {
+        let _ = write!(s, ",{x}");
     }
-    s
+    for x in [v.x_um_s, v.y_um_s, v.z_um_s, v.rx_deg_s, v.ry_deg_s, v.rz_deg_s] {
+        let _ = write!(s, ",{x}");
+    }
+    for x in t.pose.to_array() {
+        let _ = write!(s, ",{x}");
+    }
+    for x in [b.x_um, b.y_um, b.z_um, b.rx_deg, b.ry_deg, b.rz_deg] {
+        match x {
+            Some(x) => write!(s, ",{x}"),
+            None => write!(s, ","),
+        }
+        .ok();
+    }
+    let _ = write!(s, ",{},{},{},{},{},{},{}", o.x_mm, o.y_mm, o.z_mm, t.image_error_rms, t.cost, t.mu, t.level);
+    match desired {
+        Some(d) => d.iter().for_each(|x| {
+            let _ = write!(s, ",{x}");
+        }),
+        None => s.push_str(",,,,,,"),
+    }
+    s.push('\n');
 }
