@@ -179,3 +179,24 @@ async fn telemetry_downloads_are_streamed() {
     eprintln!("10 concurrent downloads of 30 000 iterations: peak RSS {} -> {} MB", before / 1024, after / 1024);
     assert!(after - before < 60 * 1024, "peak RSS {before} -> {after} kB");
 }
+
+/// A server that cannot open its records refuses to start with one sentence that names the
+/// file once and says why (it said the path three times, SQLite's message inside its own).
+#[test]
+fn start_up_refusals_name_the_file_once_and_say_why() {
+    let d = TempDir::new("storage-start-refusal");
+    let db = d.path().join("photoservo.sqlite");
+    std::fs::create_dir(&db).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_photoservo"))
+        .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
+        .arg(d.path())
+        .arg("--config")
+        .arg(root().join("tests/configs/fast.toml"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    let line = err.lines().find(|l| l.contains("photoservo.sqlite")).unwrap_or_else(|| panic!("{err}"));
+    assert_eq!(line.matches(&db.display().to_string()).count(), 1, "{line}");
+    assert!(line.contains("is a directory"), "{line}");
+}

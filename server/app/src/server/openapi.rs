@@ -179,7 +179,8 @@ pub fn document() -> Value {
 
 /// The median window's values: odd from 3 to 9, or 0 and 1 for none (a range cannot say odd).
 fn median_window_schema() -> Value {
-    json!({"type": ["integer", "null"], "enum": [0, 1, 3, 5, 7, 9, null],
+    let r = ranges::MEDIAN_WINDOW;
+    json!({"type": ["integer", "null"], "minimum": r.min as u64, "maximum": r.max as u64, "enum": [0, 1, 3, 5, 7, 9, null],
            "description": format!("Median filter window ({})", ranges::MEDIAN_WINDOW.describe())})
 }
 

@@ -31,11 +31,13 @@ use tokio::sync::broadcast;
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
-    #[error("database {path}: {source}")]
-    Open { path: String, source: rusqlite::Error },
+    /// Said once: SQLite's message names the path again, and its own cause repeats it.
+    #[error("cannot open the run records {path}: {}", why_not_opened(.cause, .path))]
+    Open { path: String, cause: rusqlite::Error },
     #[error("database: {0}")]
     Sql(#[from] rusqlite::Error),
-    #[error("run records cannot be written: {0}")]
+    /// Why the records cannot be written, naming the directory and the file.
+    #[error("{0}")]
     Unwritable(String),
     /// The file system holding the records is full: the server starts read-only.
     #[error("run records cannot be written: the file system holding {0} is full")]
@@ -195,19 +197,36 @@ fn record_end(conn: &Connection, e: &RunEnd) -> Result<(), rusqlite::Error> {
     tx.commit()
 }
 
+/// What SQLite says of a failed open, without the path it repeats.
+fn why_not_opened(e: &rusqlite::Error, path: &str) -> String {
+    if Path::new(path).is_dir() {
+        return "it is a directory, not a database file".into();
+    }
+    match e {
+        rusqlite::Error::SqliteFailure(f, _) => f.to_string().split_once(": ").map_or(f.to_string(), |(_, d)| d.to_lowercase()),
+        other => other.to_string(),
+    }
+}
+
 pub fn db_path(data_dir: &Path) -> PathBuf {
     data_dir.join("photoservo.sqlite")
 }
 
 fn open(path: &Path) -> Result<Connection, StoreError> {
-    let c = Connection::open(path).map_err(|source| StoreError::Open { path: path.display().to_string(), source })?;
+    let c = Connection::open(path).map_err(|source| StoreError::Open { path: path.display().to_string(), cause: source })?;
     c.busy_timeout(std::time::Duration::from_secs(5))?;
     Ok(c)
 }
 
 /// Opens (creating) the database, marks interrupted runs, and returns the writer's connection.
 pub fn open_writer(data_dir: &Path) -> Result<Connection, StoreError> {
-    std::fs::create_dir_all(data_dir).map_err(|e| StoreError::Unwritable(format!("{}: {e}", data_dir.display())))?;
+    std::fs::create_dir_all(data_dir).map_err(|e| {
+        StoreError::Unwritable(format!(
+            "cannot create the data directory {} ({e}), where the run records {} are kept",
+            data_dir.display(),
+            db_path(data_dir).display()
+        ))
+    })?;
     // Say plainly when the directory cannot be written (SQLite would only say "unable to open").
     let path = db_path(data_dir);
     let probe = data_dir.join(".photoservo-write-test");
@@ -217,9 +236,9 @@ pub fn open_writer(data_dir: &Path) -> Result<Connection, StoreError> {
             StoreError::Full(path.display().to_string())
         } else {
             StoreError::Unwritable(format!(
-                "the data directory {} is not writable ({e}), so {} cannot be",
-                data_dir.display(),
-                path.display()
+                "the run records {} cannot be written: the data directory {} is not writable ({e})",
+                path.display(),
+                data_dir.display()
             ))
         }
     })?;
@@ -424,9 +443,9 @@ pub fn open_reader(data_dir: &Path) -> Result<Connection, StoreError> {
             );
             let flags = rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY | rusqlite::OpenFlags::SQLITE_OPEN_URI;
             Connection::open_with_flags(uri, flags)
-                .map_err(|_| StoreError::Open { path: path.display().to_string(), source: e })
+                .map_err(|_| StoreError::Open { path: path.display().to_string(), cause: e })
         }
-        Err(source) => Err(StoreError::Open { path: path.display().to_string(), source }),
+        Err(source) => Err(StoreError::Open { path: path.display().to_string(), cause: source }),
     }
 }
 
