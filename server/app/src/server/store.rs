@@ -203,7 +203,9 @@ fn why_not_opened(e: &rusqlite::Error, path: &str) -> String {
         return "it is a directory, not a database file".into();
     }
     match e {
-        rusqlite::Error::SqliteFailure(f, _) => f.to_string().split_once(": ").map_or(f.to_string(), |(_, d)| d.to_lowercase()),
+        rusqlite::Error::SqliteFailure(f, _) => {
+            f.to_string().split_once(": ").map_or(f.to_string(), |(_, d)| d.to_lowercase())
+        }
         other => other.to_string(),
     }
 }
@@ -213,7 +215,8 @@ pub fn db_path(data_dir: &Path) -> PathBuf {
 }
 
 fn open(path: &Path) -> Result<Connection, StoreError> {
-    let c = Connection::open(path).map_err(|source| StoreError::Open { path: path.display().to_string(), cause: source })?;
+    let c = Connection::open(path)
+        .map_err(|source| StoreError::Open { path: path.display().to_string(), cause: source })?;
     c.busy_timeout(std::time::Duration::from_secs(5))?;
     Ok(c)
 }
