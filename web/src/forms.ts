@@ -4,8 +4,8 @@
 import { ApiError } from "./api";
 import { el } from "./dom";
 import { type FieldError, type FieldSpec, medianRule, readFields } from "./numbers";
-import type { StateResponse } from "./protocol.gen";
-import { POSE_FIELDS, boundArray } from "./units";
+import type { DesiredInfo, StateResponse } from "./protocol.gen";
+import { POSE_FIELDS, boundArray, poseArray } from "./units";
 
 export type Section = "capture" | "move" | "run" | "calibrate" | "noise" | "target" | "plan" | "halt";
 export const AXIS_LABELS = ["x (µm)", "y (µm)", "z (µm)", "θx (°)", "θy (°)", "θz (°)"];
@@ -70,6 +70,14 @@ export function humanize(e: ApiError, label?: string): string {
 export function showPose(p: number[], motion: string): void {
   const axes = p.map((v, i) => `${AXIS_LABELS[i]!.split(" ")[0]} ${v.toFixed(i < 3 ? 3 : 5)}${i < 3 ? " µm" : "°"}`);
   el("pose").textContent = `${axes.join(", ")} — ${motion}`;
+}
+
+/// What the runs servo to: the desired image in memory, or, during a run to a stored target,
+/// the target (named), with when and where it was captured.
+export function referenceLine(d: DesiredInfo | null | undefined): string {
+  if (!d) return "no desired image yet";
+  const when = new Date(d.captured_at * 1000).toLocaleTimeString();
+  return `${d.target ? `target ${d.target}, ` : ""}captured ${when} at (${poseLine(poseArray(d.pose))}), ${d.frames} frames`;
 }
 
 /// Six axes on one line, one number format for all (never `4.01e-4` beside `0.00149`).

@@ -12,8 +12,9 @@ import { Api, ApiError } from "./api";
 import { Alarm, type RunView, pageTitle, runAlarm } from "./attention";
 import { colorizeError } from "./colormap";
 import { decodeBinary, decodeText, type ImageFrame } from "./decode";
+import { wireHalt } from "./halt";
 import { el } from "./dom";
-import { AXIS_LABELS, Forms, boundLine, poseLine, showPose } from "./forms";
+import { AXIS_LABELS, Forms, boundLine, poseLine, referenceLine, showPose } from "./forms";
 import { Compare } from "./compare";
 import { Exporter } from "./export";
 import { Inspector } from "./inspector";
@@ -81,7 +82,7 @@ class Dashboard {
     this.moveForm.build();
     const charts = (): [string, TimeChart][] => [["plot-vel-t", this.velT], ["plot-vel-r", this.velR], ["plot-err-t", this.errT], ["plot-err-r", this.errR], ["plot-img", this.img]];
     new Exporter({ charts: () => charts().map(([id, c]) => ({ id, figure: c.figure() })), trajectories: () => this.traj.map((t) => ({ title: "object in the camera frame", ...t.figure() })), name: () => (this.history.viewing === null ? "live" : `run-${this.history.viewing}`) });
-    el("btn-halt").addEventListener("click", () => void this.halt());
+    wireHalt(() => void this.halt());
     // Enter in a field submits its form; nothing is sent unless every field parses.
     const submit = (id: string, f: () => Promise<void>): void =>
       el(id).addEventListener("submit", (e) => (e.preventDefault(), void f()));
@@ -92,10 +93,6 @@ class Dashboard {
     el("btn-stop").addEventListener("click", () => void this.stopRun());
     el("btn-fill-current").addEventListener("click", () => this.moveForm.fill(this.state?.pose, "the current pose"));
     el("btn-fill-desired").addEventListener("click", () => this.moveForm.fill(this.state?.desired?.pose, "the desired image's pose"));
-    document.addEventListener("keydown", (e) => {
-      // Escape halts from anywhere on the page (except while typing a token).
-      if (e.key === "Escape" && (e.target as HTMLElement | null)?.id !== "token") void this.halt();
-    });
     el("btn-live").addEventListener("click", () => this.showLive());
     el("btn-history").addEventListener("click", () => void this.history.load());
     el("btn-older").addEventListener("click", () => void this.history.load(true));
@@ -207,6 +204,9 @@ class Dashboard {
             if (this.history.viewing === null) this.clearPlots();
           }
           this.moveForm.stale("a run moves the stage");
+          // Stop and the run's reference at once, not at the next 2 s poll.
+          if (this.state?.access !== "viewer") el("btn-stop").removeAttribute("disabled");
+          void this.refreshState();
         } else {
           // The run's messages stop being true: say how it ended instead.
           const bad = ["failed", "diverged", "interrupted"].includes(m.state);
@@ -369,15 +369,18 @@ class Dashboard {
       this.targets.showPlan(s.plan, s.last_plan);
       const d = s.desired;
       if (this.history.viewing === null) {
-        el("desired-info").textContent = d
-          ? `captured ${new Date(d.captured_at * 1000).toLocaleTimeString()} at (${poseLine(poseArray(d.pose))}), ${d.frames} frames`
-          : "no desired image yet";
+        el("desired-info").textContent = referenceLine(d);
         el("bound").textContent = s.precision_bound ? boundLine(s.precision_bound) : "—";
       }
       if (s.access !== "viewer") el("btn-stop").toggleAttribute("disabled", !s.run);
       if (s.run && this.history.viewing === null && (this.liveRun !== s.run.id || this.firstState)) {
         this.liveRun = s.run.id;
         void this.backfill(s.run.id);
+      }
+      if (!s.run && s.last_run && this.firstState && this.history.viewing === null && this.liveRun === null) {
+        // A page opened after a run shows that run, as the header says it ended.
+        this.liveRun = s.last_run.id;
+        void this.backfill(s.last_run.id);
       }
       if (s.run && this.firstState) el<HTMLSelectElement>("run-method").value = s.run.method;
       this.firstState = false;
@@ -492,8 +495,12 @@ class Dashboard {
     this.clearPlots();
     this.lastIteration = 0;
     void this.refreshState();
-    const id = this.state?.run?.id ?? this.liveRun;
-    if (id !== null && id !== undefined) void this.backfill(id);
+    // The active run, else the one last shown live, else the last run the lab ran.
+    const id = this.state?.run?.id ?? this.liveRun ?? this.state?.last_run?.id ?? null;
+    if (id !== null) {
+      this.liveRun = id;
+      void this.backfill(id);
+    }
   }
 }
 

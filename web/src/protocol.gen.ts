@@ -4,7 +4,7 @@
 export type BoundUmDeg = { rx_deg?: number | null; ry_deg?: number | null; rz_deg?: number | null; x_um?: number | null; y_um?: number | null; z_um?: number | null; };
 export type Controller = { read_at: number; status: Array<ControllerStatus>; version: Array<string>; };
 export type ControllerStatus = { name: string; value: string; };
-export type DesiredInfo = { captured_at: number; frames: number; gaussian_sigma?: number | null; median_window?: number | null; pose: PoseUmDeg; precision_bound?: BoundUmDeg | null; };
+export type DesiredInfo = { captured_at: number; frames: number; gaussian_sigma?: number | null; median_window?: number | null; pose: PoseUmDeg; precision_bound?: BoundUmDeg | null; target?: string | null; };
 export type Limits = { max: PoseUmDeg; min: PoseUmDeg; resolution: PoseUmDeg; };
 export type PlanInfo = { detail: string; done: number; failed: number; id: number; name?: string | null; pass: number; repeat: number; run_id?: number | null; state: string; step: number; steps: number; total: number; };
 export type PlanRecord = { created_at: number; ended_at?: number | null; id: number; progress: PlanInfo; request: unknown; runs: Array<number>; };

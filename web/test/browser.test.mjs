@@ -751,3 +751,85 @@ test("a monitor on a phone with the viewer's token watches an overnight plan: it
     srv.stop();
   }
 });
+
+test("the page tells the truth of the reference and the halt: a target run's reference, Esc in a dialog, HALT above it, the last run after opening", { timeout: 180_000 }, async () => {
+  const srv = await startServer();
+  const api = async (method, path, body) => {
+    const r = await fetch(srv.url + path, { method, headers: body ? { "Content-Type": "application/json" } : {}, body: body ? JSON.stringify(body) : undefined });
+    return [r.status, await r.json().catch(() => null)];
+  };
+  const stopped = async () => {
+    for (let i = 0; i < 300; i++) {
+      const [, s] = await api("GET", "/api/state");
+      if (s.motion === "stopped" && !s.run) return s;
+      await new Promise((ok) => setTimeout(ok, 100));
+    }
+    throw new Error("the stage never stopped");
+  };
+  try {
+    // A desired image at 0 in memory, a target stored elsewhere, the stage back at 0.
+    assert.equal((await api("POST", "/api/desired", { frames: 1 }))[0], 201);
+    assert.equal((await api("POST", "/api/stage/move", { x_um: 200, y_um: -150, rz_deg: 1 }))[0], 200);
+    await stopped();
+    assert.equal((await api("POST", "/api/targets", { name: "site-b", frames: 1 }))[0], 201);
+    assert.equal((await api("POST", "/api/stage/move", { x_um: 0, y_um: 0, rz_deg: 0 }))[0], 200);
+    await stopped();
+    const ctx = await browser.newContext({ viewport: { width: 1280, height: 800 } });
+    const page = await ctx.newPage();
+    await page.goto(srv.url);
+    await page.waitForFunction(() => document.getElementById("conn")?.textContent === "connected");
+    await page.waitForFunction(() => !document.getElementById("desired-info")?.textContent?.startsWith("target"));
+    // During the run to site-b the state, and the page, name site-b and its pose.
+    // (Held for 90 iterations, 3 s at 30 fps: the stop rule never fires, so the page has time to see it.)
+    const hold = { x_um: 1e-9, y_um: 1e-9, z_um: 1e-9, rx_deg: 1e-12, ry_deg: 1e-12, rz_deg: 1e-12 };
+    const [s, run] = await api("POST", "/api/runs", { target: "site-b", max_iterations: 90, bound_factor: 0, rising_iterations: 0, step_threshold: hold });
+    assert.equal(s, 201);
+    const [, during] = await api("GET", "/api/state");
+    assert.equal(during.desired?.target, "site-b", JSON.stringify(during.desired));
+    assert.ok(Math.abs(during.desired.pose.x_um - 200) < 0.01, JSON.stringify(during.desired));
+    await page.waitForFunction(() => document.getElementById("desired-info")?.textContent?.startsWith("target site-b"), null, { timeout: 5_000 });
+    assert.match(await page.textContent("#desired-info"), /x 200\.000 µm/);
+    await page.waitForFunction((id) => document.getElementById("run-status")?.dataset.run === String(id) && document.getElementById("run-status")?.dataset.state !== "running", run.id, { timeout: 90_000 });
+    // After it, the reference is the desired image in memory again.
+    const [, after] = await api("GET", "/api/state");
+    assert.equal(after.desired?.target, undefined, JSON.stringify(after.desired));
+    await page.waitForFunction(() => !document.getElementById("desired-info")?.textContent?.startsWith("target"), null, { timeout: 5_000 });
+
+    // Esc in the inspector closes it and does not halt; its own HALT halts.
+    assert.equal((await api("POST", "/api/stage/move", { x_um: 5000 }))[0], 200);
+    await page.click("#img-current");
+    await page.waitForSelector("#inspector[open]");
+    assert.ok(await page.isVisible("#insp-halt"), "HALT is in the dialog");
+    await page.keyboard.press("Escape");
+    await page.waitForFunction(() => !document.getElementById("inspector")?.open);
+    await new Promise((ok) => setTimeout(ok, 300));
+    const [, moving] = await api("GET", "/api/state");
+    assert.equal(moving.motion, "moving", "Esc closed the dialog and did not halt the 5 mm move");
+    await page.click("#img-current");
+    await page.waitForSelector("#inspector[open]");
+    await page.click("#insp-halt");
+    await page.waitForFunction(() => document.getElementById("msg-halt")?.textContent?.toLowerCase().includes("halted"), null, { timeout: 5_000 });
+    const [, halted] = await api("GET", "/api/state");
+    assert.ok(halted.pose.x_um < 4999, `halted on the way: ${halted.pose.x_um}`);
+    await page.keyboard.press("Escape");
+    await ctx.close();
+
+    // A page opened after the run shows that run's plots, as its header says how it ended.
+    const ctx2 = await browser.newContext({ viewport: { width: 1280, height: 800 } });
+    const page2 = await ctx2.newPage();
+    await page2.goto(srv.url);
+    await page2.waitForFunction(() => Number(document.getElementById("plot-err-t")?.dataset.points ?? 0) > 1, null, { timeout: 10_000 });
+    // And so does "Back to live" from a past run, on a page that never saw the run live.
+    await page2.reload();
+    await page2.waitForFunction(() => document.getElementById("conn")?.textContent === "connected");
+    await page2.click("#btn-history");
+    await page2.waitForSelector("#history-body tr");
+    await page2.click("#history-body tr:first-child");
+    await page2.waitForFunction(() => document.getElementById("view-title")?.textContent?.startsWith("Run"));
+    await page2.click("#btn-live");
+    await page2.waitForFunction(() => Number(document.getElementById("plot-err-t")?.dataset.points ?? 0) > 1, null, { timeout: 10_000 });
+    await ctx2.close();
+  } finally {
+    srv.stop();
+  }
+});

@@ -66,7 +66,7 @@ impl From<store::StoreError> for ApiError {
 /// too large → 413. No body at all is `{}`; only whitespace is malformed.
 pub struct Body<T>(pub T);
 
-impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for Body<T> {
+impl<T: DeserializeOwned + serde::Serialize, S: Send + Sync> FromRequest<S> for Body<T> {
     type Rejection = ApiError;
 
     async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
@@ -81,8 +81,26 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for Body<T> {
     }
 }
 
+/// Where the body has an array and the request, read back, has an object: serde's derived
+/// structs also read a JSON array as their fields in order (schemathesis found
+/// `"servo": [null, null]` starting a plan), which no JSON schema of ours allows.
+fn array_for_object(input: &serde_json::Value, read: &serde_json::Value, path: &str) -> Option<String> {
+    use serde_json::Value;
+    match (input, read) {
+        (Value::Array(_), Value::Object(_)) => Some(path.to_string()),
+        (Value::Object(i), Value::Object(r)) => i.iter().find_map(|(k, v)| {
+            let p = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+            r.get(k).and_then(|rv| array_for_object(v, rv, &p))
+        }),
+        (Value::Array(i), Value::Array(r)) => {
+            i.iter().zip(r).enumerate().find_map(|(n, (iv, rv))| array_for_object(iv, rv, &format!("{path}[{n}]")))
+        }
+        _ => None,
+    }
+}
+
 /// Parses a request body (see [`Body`]).
-pub fn parse_body<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
+pub fn parse_body<T: DeserializeOwned + serde::Serialize>(bytes: &[u8]) -> Result<T, ApiError> {
     // No body at all is `{}`; a body that is only whitespace is not JSON (schemathesis found
     // `\r` starting a run).
     if !bytes.is_empty() && bytes.iter().all(|b| b.is_ascii_whitespace()) {
@@ -121,5 +139,35 @@ pub fn parse_body<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     // One JSON value and nothing after it: `{..}garbage` or two objects are not a request.
     de.end()
         .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("malformed JSON: data after the object ({e})")))?;
+    if let (Ok(input), Ok(read)) = (serde_json::from_slice::<serde_json::Value>(text), serde_json::to_value(&value)) {
+        if let Some(field) = array_for_object(&input, &read, "") {
+            return Err(ApiError::field(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                field,
+                "invalid type: an array, expected an object",
+            ));
+        }
+    }
     Ok(value)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::server::protocol::PlanRequest;
+
+    /// A JSON array where the request has an object is refused naming the field, at any depth
+    /// (serde's derived structs read an array as their fields in order); arrays where the
+    /// request has one, and objects, pass.
+    #[test]
+    fn an_array_in_place_of_an_object_is_refused_by_name() {
+        let body = br#"{"servo": [null, null], "steps": [{"dwell_s": 1}]}"#;
+        let e = parse_body::<PlanRequest>(body).unwrap_err();
+        assert_eq!((e.status, e.field.as_deref()), (StatusCode::UNPROCESSABLE_ENTITY, Some("servo")), "{e:?}");
+        let body = br#"{"steps": [{"dwell_s": 1}, {"target": "a", "servo": [null]}]}"#;
+        let e = parse_body::<PlanRequest>(body).unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("steps[1].servo"), "{e:?}");
+        let ok = parse_body::<PlanRequest>(br#"{"servo": {"lambda": 0.5}, "steps": [{"dwell_s": 1}]}"#).unwrap();
+        assert_eq!(ok.steps.len(), 1);
+    }
 }

@@ -291,6 +291,10 @@ pub struct DesiredInfo {
     pub gaussian_sigma: Option<f64>,
     /// For the server's default run settings.
     pub precision_bound: Option<BoundUmDeg>,
+    /// The stored target this is, when the run in progress servos to one (absent: the desired
+    /// image in memory, `POST /api/desired`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target: Option<String>,
 }
 
 /// What the stage's controller says of itself (the SmarPod's `%info version` and `%info

@@ -94,6 +94,7 @@ impl Thread {
             median_window,
             gaussian_sigma,
             precision_bound: bound,
+            target: None,
         };
         Ok(Desired { mean, shown, info })
     }

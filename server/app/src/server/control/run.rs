@@ -46,6 +46,8 @@ pub(super) struct Prepared {
     servo: Servo,
     /// The desired image through the run's filters (shown beside the current one).
     desired: ImageF32,
+    /// What the reference is: its pose, acquisition, bound, and the target it is, if one.
+    reference: crate::server::protocol::DesiredInfo,
     q_star: Pose,
     initial_pose: Pose,
     /// Precision bounds with `frames` and with `frames_fine` per image, SI.
@@ -94,8 +96,11 @@ impl Thread {
         };
         self.p.state.send_modify(|s| s.run = Some(info));
         if prepared.link.target.is_some() {
-            // The desired image shown is the one this run servos to.
+            // The reference shown (the state's `desired`, desired.png, the stream's desired
+            // frame) is the one this run servos to: the stored target's, until the run ends.
             self.p.images.set_desired(&prepared.desired);
+            let info = prepared.reference.clone();
+            self.p.state.send_modify(|s| s.desired = Some(info));
         }
         self.p.metrics.record_run_started();
         let driven = self.drive(&mut prepared);
@@ -159,7 +164,8 @@ impl Thread {
             None => return Err(CommandError::Unavailable("the run store is gone".into())),
         };
         let link = order.link.clone();
-        Ok(Prepared { id, link, settings, proc, servo, desired: des, q_star, initial_pose, bound_far, bound_fine })
+        let reference = desired.info.clone();
+        Ok(Prepared { id, link, settings, proc, servo, desired: des, reference, q_star, initial_pose, bound_far, bound_fine })
     }
 
     /// The servo loop, with every iteration recorded, published and offered to the encoder.
@@ -302,9 +308,12 @@ impl Thread {
             s.last_run = Some(last);
         });
         if r.link.target.is_some() {
+            // Back to the desired image in memory (or none).
             if let Some(d) = &self.desired {
                 self.p.images.set_desired(&d.shown);
             }
+            let info = self.desired.as_ref().map(|d| d.info.clone());
+            self.p.state.send_modify(|s| s.desired = info);
         }
         self.publish_stage();
         RunEnded { id: r.id, state: state_name, detail }

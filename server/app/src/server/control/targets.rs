@@ -115,6 +115,7 @@ impl Thread {
             median_window: info.median_window,
             gaussian_sigma: info.gaussian_sigma,
             precision_bound: info.precision_bound,
+            target: Some(name.to_string()),
         };
         Ok(Desired { mean, shown, info })
     }
