@@ -165,7 +165,19 @@ impl Thread {
         };
         let link = order.link.clone();
         let reference = desired.info.clone();
-        Ok(Prepared { id, link, settings, proc, servo, desired: des, reference, q_star, initial_pose, bound_far, bound_fine })
+        Ok(Prepared {
+            id,
+            link,
+            settings,
+            proc,
+            servo,
+            desired: des,
+            reference,
+            q_star,
+            initial_pose,
+            bound_far,
+            bound_fine,
+        })
     }
 
     /// The servo loop, with every iteration recorded, published and offered to the encoder.
