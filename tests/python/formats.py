@@ -1,6 +1,9 @@
 """The server's documents read by parsers we did not write.
 
-- /api/openapi.json by openapi-spec-validator (the OpenAPI 3.1 meta-schema and its references);
+- /api/openapi.json by openapi-spec-validator (the OpenAPI 3.1 meta-schema and its references),
+  and its request schemas by jsonschema: requests the server refuses are refused by the document
+  too (an odd median window, an absolute move past the configured travel, an empty plan step,
+  a calibration box too small to measure);
 - /metrics by the Prometheus project's Python client: its Prometheus text parser and its strict
   OpenMetrics parser, after a run watched on the WebSocket, so that both histograms hold
   observations.
@@ -10,6 +13,7 @@
 import json
 import sys
 import time
+import urllib.error
 import urllib.request
 
 from openapi_spec_validator import validate
@@ -34,6 +38,49 @@ def call(method, path, body=None, accept=None):
 _, doc = call("GET", "/api/openapi.json")
 validate(json.loads(doc))
 print("openapi: valid OpenAPI", json.loads(doc)["openapi"])
+
+
+def status(method, path, body):
+    try:
+        call(method, path, body)
+        return 200
+    except urllib.error.HTTPError as e:
+        return e.code
+
+
+# The document refuses what the server refuses (schemathesis found it accepting these), read by
+# jsonschema (Draft 2020-12, OpenAPI 3.1's dialect) with the document's own references; each
+# case is also sent to the server, which must refuse it (4xx) and accept the valid twin.
+from jsonschema import Draft202012Validator  # noqa: E402
+from referencing import Registry, Resource  # noqa: E402
+from referencing.jsonschema import DRAFT202012  # noqa: E402
+
+spec = json.loads(doc)
+registry = Registry().with_resource("urn:photoservo", Resource.from_contents(spec, default_specification=DRAFT202012))
+
+
+def valid(schema_name, body):
+    schema = {"$ref": f"urn:photoservo#/components/schemas/{schema_name}"}
+    return Draft202012Validator(schema, registry=registry).is_valid(body)
+
+
+cases = [
+    ("DesiredRequest", "/api/desired", {"median_window": 8}, {"median_window": 7}),
+    ("MoveRequest", "/api/stage/move", {"z_um": 5999}, {"z_um": 2999}),
+    ("MoveRequest", "/api/stage/move", {"z_um": 6001, "relative": True}, {"z_um": -100, "relative": True}),
+    ("PlanRequest", "/api/plans", {"steps": [{"target": None, "move": None, "dwell_s": None}]}, {"steps": [{"dwell_s": 0.1}]}),
+    ("PlanRequest", "/api/plans", {"steps": [{"move": {"relative": True}}]}, {"steps": [{"move": {"x_um": 1}}]}),
+    ("CalibrateRequest", "/api/calibrate", {"box_um": 5e-324}, {"box_um": 50}),
+]
+for schema_name, path, bad, good in cases:
+    assert not valid(schema_name, bad), f"the document accepts {bad} for {path}"
+    assert valid(schema_name, good), f"the document refuses {good} for {path}"
+    got = status("POST", path, bad)
+    assert 400 <= got < 500, f"the server answered {got} to {bad} on {path}"
+    print(f"openapi: {path} {json.dumps(bad)} refused by the document and by the server ({got})")
+assert "507" in spec["paths"]["/api/calibrate"]["post"]["responses"], "calibrate documents its 507"
+# The valid twins that do not move or take long: the server accepts them.
+assert status("POST", "/api/desired", {"median_window": 7, "frames": 1}) == 200
 
 call("POST", "/api/desired", {"frames": 2})
 call("POST", "/api/stage/move", {"x_um": 15.0, "rz_deg": 0.1})
