@@ -13,7 +13,7 @@ import { Alarm, type RunView, pageTitle, runAlarm } from "./attention";
 import { colorizeError } from "./colormap";
 import { decodeBinary, decodeText, type ImageFrame } from "./decode";
 import { wireHalt } from "./halt";
-import { el } from "./dom";
+import { el, trackHeaderHeight } from "./dom";
 import { AXIS_LABELS, Forms, boundLine, poseLine, referenceLine, showPose } from "./forms";
 import { Compare } from "./compare";
 import { Exporter } from "./export";
@@ -83,6 +83,7 @@ class Dashboard {
     const charts = (): [string, TimeChart][] => [["plot-vel-t", this.velT], ["plot-vel-r", this.velR], ["plot-err-t", this.errT], ["plot-err-r", this.errR], ["plot-img", this.img]];
     new Exporter({ charts: () => charts().map(([id, c]) => ({ id, figure: c.figure() })), trajectories: () => this.traj.map((t) => ({ title: "object in the camera frame", ...t.figure() })), name: () => (this.history.viewing === null ? "live" : `run-${this.history.viewing}`) });
     wireHalt(() => void this.halt());
+    trackHeaderHeight();
     // Enter in a field submits its form; nothing is sent unless every field parses.
     const submit = (id: string, f: () => Promise<void>): void =>
       el(id).addEventListener("submit", (e) => (e.preventDefault(), void f()));

@@ -85,6 +85,10 @@ impl PoseUmDeg {
     pub fn from_pose(p: &Pose) -> Self {
         Self::from_array(p.to_um_deg())
     }
+    /// One line for a log: `x_um 500 y_um 500 z_um -1000 rx_deg 2 ry_deg -2 rz_deg -2`.
+    pub fn describe(&self) -> String {
+        Self::FIELDS.iter().zip(self.to_array()).map(|(f, v)| format!("{f} {v}")).collect::<Vec<_>>().join(" ")
+    }
     /// SI values, as a per-axis array (for thresholds and limits).
     pub fn to_si(&self) -> [f64; 6] {
         self.to_pose().to_array()

@@ -124,7 +124,10 @@ pub async fn stage_halt(State(st): State<AppState>) -> Result<Response, ApiError
     let latch = st.halt.clone();
     let r = tokio::time::timeout(Duration::from_secs(10), tokio::task::spawn_blocking(move || latch.halt())).await;
     match r {
-        Ok(Ok(Ok(()))) => Ok(axum::Json(json!({"halted": true})).into_response()),
+        Ok(Ok(Ok(()))) => {
+            eprintln!("photoservo: halted on request (POST /api/stage/halt)");
+            Ok(axum::Json(json!({"halted": true})).into_response())
+        }
         Ok(Ok(Err(e))) => Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, format!("stage: {e}"))),
         Ok(Err(e)) => Err(ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("halt task: {e}"))),
         Err(_) => {

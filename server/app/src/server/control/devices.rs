@@ -34,6 +34,8 @@ impl Thread {
         let goal = PoseUmDeg::from_array(goal);
         self.p.stage.move_to(&goal.to_pose()).map_err(stage_error)?;
         let number = self.publish_move();
+        // The operator's log: every move asked for (a run's steps are in its record).
+        eprintln!("photoservo: move {number} to {}", goal.describe());
         Ok(MoveResponse { target: goal, number })
     }
 
@@ -155,6 +157,7 @@ impl Thread {
             Some(Err(e)) => return Err(CommandError::Storage(e)),
             None => return Err(CommandError::Unavailable("the run store has stopped".into())),
         };
+        eprintln!("photoservo: calibration {id} started at {}", PoseUmDeg::from_array(start.to_um_deg()).describe());
         let guard = self.p.halt.clone();
         let result =
             crate::calibrate::calibrate(self.p.stage.as_mut(), self.p.camera.as_mut(), &nominal, &plan, &mut || {
@@ -196,6 +199,7 @@ impl Thread {
             reply: tx,
         };
         let record = self.p.store.send(msg).ok().and_then(|_| rx.recv().ok()).and_then(|r| r.ok());
+        eprintln!("photoservo: calibration {id} {state}");
         let c = match result {
             Ok(c) => c,
             Err(E::Halted) => return Err(CommandError::Halted("halted by the operator during the calibration".into())),

@@ -94,6 +94,11 @@ impl Thread {
             target: prepared.link.target.clone(),
             plan_id: prepared.link.plan_id,
         };
+        eprintln!(
+            "photoservo: run {} started ({method}{})",
+            prepared.id,
+            prepared.link.target.as_deref().map_or(String::new(), |t| format!(", to target {t}"))
+        );
         self.p.state.send_modify(|s| s.run = Some(info));
         if prepared.link.target.is_some() {
             // The reference shown (the state's `desired`, desired.png, the stream's desired
@@ -328,6 +333,7 @@ impl Thread {
             self.p.state.send_modify(|s| s.desired = info);
         }
         self.publish_stage();
+        eprintln!("photoservo: run {} {state_name} after {iterations} iterations: {detail}", r.id);
         RunEnded { id: r.id, state: state_name, detail }
     }
 }
