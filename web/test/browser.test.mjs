@@ -92,7 +92,7 @@ test("an operator runs the seed-fig5 task from the dashboard and finds it in the
     assert.ok(!(await page.isVisible("#img-error")), "the live error image is not shown beside a past run");
     assert.match(await page.textContent("#desired-info"), /^run 1's/);
     assert.equal(await page.$eval("#history-body tr:first-child", (e) => e.getAttribute("aria-selected")), "true");
-    assert.ok(await page.$eval("#view-title", (e) => { const r = e.getBoundingClientRect(); return r.top >= 0 && r.bottom <= window.innerHeight; }), "the run's title is in view");
+    assert.ok(await page.$eval("#view-title", (e) => { const r = e.getBoundingClientRect(); const h = document.querySelector("header").getBoundingClientRect(); return r.top >= h.bottom && r.bottom <= window.innerHeight; }), "the run's title is in view, below the sticky header");
     const [download] = await Promise.all([page.waitForEvent("download"), page.click("#dl-csv")]);
     const csv = readFileSync(await download.path(), "utf8").trim().split("\n");
     assert.ok(csv[0].startsWith("iteration,t_s,t_unix,pose_error_x_um"), csv[0]);
@@ -745,6 +745,10 @@ test("a monitor on a phone with the viewer's token watches an overnight plan: it
     await page.click("#btn-halt");
     await page.waitForFunction(() => document.getElementById("plan-head")?.hidden === true, null, { timeout: 30_000 });
     assert.match(await page.textContent("#plan-progress"), /stopped, .* halted by the operator$/);
+    // How the last run ended is read whole in the header (it was cut: "last run 9 (seed… h…").
+    await page.waitForFunction(() => /^last run \d+/.test(document.getElementById("run-status")?.textContent ?? ""), null, { timeout: 10_000 });
+    assert.ok(await page.$eval("#run-status", (e) => e.scrollWidth <= e.clientWidth + 1), "the outcome is not cut");
+    assert.ok(await page.$eval("#btn-halt", (e) => { const r = e.getBoundingClientRect(); return r.right <= window.innerWidth && r.top >= 0; }), "HALT stays on the screen");
     await page.screenshot({ path: join(out, "phone-viewer-plan.png"), fullPage: false });
     assert.deepEqual(errors, []);
   } finally {
