@@ -327,16 +327,25 @@ async fn a_calibrations_motion_is_in_the_state_and_the_metrics() {
     assert!(counted >= 12, "{counted}");
 }
 
-async fn calibrating(addr: SocketAddr) {
+/// The slow lab's binary on `data`, in the middle of a calibration (two moves made, moving).
+async fn calibrating(data: &std::path::Path) -> Server {
+    let server = Server::start(&root().join("tests/configs/slow.toml"), data, &[]);
+    let addr = server.addr;
+    // The request's answer is lost with the process; the record is what the test reads.
+    tokio::spawn(async move {
+        let client = reqwest::Client::builder().no_proxy().build().unwrap();
+        let _ = client.post(format!("http://{addr}/api/calibrate")).body("{}").send().await;
+    });
     let t = Instant::now();
     loop {
         let (_, st) = json(addr, "GET", "/api/state", None).await;
         if st["moves"].as_u64().unwrap_or(0) >= 2 && st["motion"] == "moving" {
-            return;
+            break;
         }
         assert!(t.elapsed() < Duration::from_secs(60), "the calibration never moved: {st}");
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
+    server
 }
 
 async fn calibration_record(addr: SocketAddr) -> Value {
@@ -351,17 +360,13 @@ async fn calibration_record(addr: SocketAddr) -> Value {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_during_a_calibration_stops_it_at_once() {
     let d = TempDir::new("safety-sigterm-cal");
-    let config = root().join("tests/configs/slow.toml");
-    let mut server = Server::start(&config, d.path(), &[]);
-    let addr = server.addr;
-    let _cal = tokio::spawn(async move { json(addr, "POST", "/api/calibrate", Some("{}")).await });
-    calibrating(addr).await;
+    let mut server = calibrating(d.path()).await;
     let t = Instant::now();
     let status = server.sigterm();
     let took = t.elapsed();
     eprintln!("SIGTERM during a calibration: exited {status} in {took:?}");
     assert!(took < Duration::from_secs(3), "{took:?}");
-    let server = Server::start(&config, d.path(), &[]);
+    let server = Server::start(&root().join("tests/configs/slow.toml"), d.path(), &[]);
     let r = calibration_record(server.addr).await;
     assert_eq!(r["state"], "stopped", "{r}");
     assert!(r["detail"].as_str().unwrap().contains("shut down"), "{r}");
@@ -372,13 +377,9 @@ async fn sigterm_during_a_calibration_stops_it_at_once() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn kill_9_during_a_calibration_leaves_it_interrupted() {
     let d = TempDir::new("safety-kill-cal");
-    let config = root().join("tests/configs/slow.toml");
-    let mut server = Server::start(&config, d.path(), &[]);
-    let addr = server.addr;
-    let _cal = tokio::spawn(async move { json(addr, "POST", "/api/calibrate", Some("{}")).await });
-    calibrating(addr).await;
+    let mut server = calibrating(d.path()).await;
     server.kill9();
-    let server = Server::start(&config, d.path(), &[]);
+    let server = Server::start(&root().join("tests/configs/slow.toml"), d.path(), &[]);
     let r = calibration_record(server.addr).await;
     assert_eq!(r["state"], "interrupted", "{r}");
     assert_eq!(r["method"], "calibration", "{r}");

@@ -44,6 +44,21 @@ async fn timed_halt(addr: SocketAddr) -> (u16, Duration) {
     (r.map_or(0, |(s, _)| s), t.elapsed())
 }
 
+/// Five halts from new connections, `gap` apart: each answered 200 within a second; the times,
+/// printed with `what` (the README quotes them).
+async fn five_halts(addr: SocketAddr, what: &str, gap: Duration) {
+    let mut halts = Vec::new();
+    for _ in 0..5 {
+        let (s, t) = timed_halt(addr).await;
+        assert_eq!(s, 200, "the halt {what} was not answered (after {t:?})");
+        halts.push(t);
+        tokio::time::sleep(gap).await;
+    }
+    halts.sort();
+    eprintln!("halt {what}: median {:?}, max {:?}", halts[2], halts[4]);
+    assert!(halts[4] < Duration::from_secs(1), "{what}: {halts:?}");
+}
+
 async fn assert_never_moved(addr: SocketAddr) {
     let (s, st) = json(addr, "GET", "/api/state", None).await;
     assert_eq!(s, 200, "{st}");
@@ -81,16 +96,7 @@ async fn trickled_bodies_neither_keep_the_halt_out_nor_move_the_stage() {
         socks
     });
     tokio::time::sleep(Duration::from_millis(500)).await;
-    let mut halts = Vec::new();
-    for _ in 0..5 {
-        let (s, t) = timed_halt(addr).await;
-        assert_eq!(s, 200, "the halt was not answered among 600 trickling clients (after {t:?})");
-        halts.push(t);
-        tokio::time::sleep(Duration::from_millis(300)).await;
-    }
-    halts.sort();
-    eprintln!("halt among 600 trickled bodies: median {:?}, max {:?}", halts[2], halts[4]);
-    assert!(halts[4] < Duration::from_secs(1), "{halts:?}");
+    five_halts(addr, "among 600 trickled bodies", Duration::from_millis(300)).await;
     let mut socks = trickle.await.unwrap();
     let mut statuses = std::collections::BTreeMap::new();
     for s in socks.iter_mut() {
@@ -152,15 +158,7 @@ async fn websocket_floods_are_bounded_and_the_halt_answers() {
     eprintln!("500 WebSocket upgrades under ulimit -n 400: {} streamed, {refused} refused, {other} failed", open.len());
     assert_eq!(open.len(), budget.websocket, "{refused} refused, {other} failed");
     assert_eq!(other, 0);
-    let mut halts = Vec::new();
-    for _ in 0..5 {
-        let (s, t) = timed_halt(addr).await;
-        assert_eq!(s, 200, "halt with the WebSocket budget taken (after {t:?})");
-        halts.push(t);
-    }
-    halts.sort();
-    eprintln!("halt with {} WebSocket clients: median {:?}, max {:?}", open.len(), halts[2], halts[4]);
-    assert!(halts[4] < Duration::from_secs(1), "{halts:?}");
+    five_halts(addr, &format!("with {} WebSocket clients", open.len()), Duration::ZERO).await;
     let (s, _) = json(addr, "GET", "/api/state", None).await;
     assert_eq!(s, 200);
 }
@@ -181,15 +179,7 @@ async fn idle_connections_past_the_budget_leave_the_halt_a_lane() {
         }
     }
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let mut halts = Vec::new();
-    for _ in 0..5 {
-        let (s, t) = timed_halt(addr).await;
-        assert_eq!(s, 200, "halt among 600 idle connections (after {t:?})");
-        halts.push(t);
-    }
-    halts.sort();
-    eprintln!("halt among 600 idle connections (ulimit -n 400): median {:?}, max {:?}", halts[2], halts[4]);
-    assert!(halts[4] < Duration::from_secs(1), "{halts:?}");
+    five_halts(addr, "among 600 idle connections (ulimit -n 400)", Duration::ZERO).await;
     // Anything but the halt on the lane: refused, naming the limit, in JSON.
     let mut s = TcpStream::connect(addr).await.unwrap();
     s.write_all(format!("GET /api/state HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes()).await.unwrap();
