@@ -23,12 +23,12 @@ export const FORMS: Record<Exclude<Section, "halt">, FieldSpec[]> = {
     { id: "plan-dwell", key: "dwell_s", label: "Plan: dwell (s)", min: 0, max: 3600 },
   ],
   calibrate: [
-    { id: "cal-box-um", key: "box_um", label: "Calibration: box (µm)", min: Number.MIN_VALUE, max: 1000 },
-    { id: "cal-box-deg", key: "box_deg", label: "Calibration: box (°)", min: Number.MIN_VALUE, max: 5 },
+    { id: "cal-box-um", key: "box_um", label: "Calibration: box (µm)", min: 1, max: 1000 },
+    { id: "cal-box-deg", key: "box_deg", label: "Calibration: box (°)", min: 0.01, max: 5 },
     { id: "cal-frames", key: "frames", label: "Calibration: frames", integer: true, min: 1, max: 64 },
   ],
   run: [
-    { id: "run-lambda", key: "lambda", label: "Run: λ", min: Number.MIN_VALUE, max: 100 },
+    { id: "run-lambda", key: "lambda", label: "Run: λ", above: 0, max: 100 },
     { id: "run-mu", key: "mu", label: "Run: μ", min: 0, max: 1e6 },
     { id: "run-frames", key: "frames", label: "Run: frames", integer: true, min: 1, max: 1000 },
     { id: "run-median", key: "median_window", label: "Run: median window", integer: true, check: medianRule },

@@ -8,7 +8,7 @@
 // move's `moving` may never be seen, and the reply and the stream race each other.
 import type { Api } from "./api";
 import { el } from "./dom";
-import { AXIS_LABELS, type Forms } from "./forms";
+import { AXIS_LABELS, FORMS, type Forms } from "./forms";
 import type { MoveResponse, PoseUmDeg, StateResponse } from "./protocol.gen";
 import { POSE_FIELDS, fmt, poseArray } from "./units";
 
@@ -58,10 +58,16 @@ export class MoveForm {
     });
   }
 
+  /// The travel, from the state: an absolute move stays in it, a relative one within its span,
+  /// checked here with the travel's own numbers (the page showed −6000 … 6000 and the server
+  /// answered "must be −12000 to 12000").
+  private travel: { lo: number[]; hi: number[] } | null = null;
+
   showLimits(s: StateResponse): void {
     if (!s.limits) return;
     const lo = poseArray(s.limits.min);
     const hi = poseArray(s.limits.max);
+    this.travel = { lo, hi };
     POSE_FIELDS.forEach((f, i) => {
       el(`lim-${f}`).textContent = `${fmt(lo[i], "", 0)} … ${fmt(hi[i], "", 0)}`;
     });
@@ -81,9 +87,14 @@ export class MoveForm {
   }
 
   async send(): Promise<void> {
+    const relative = el<HTMLInputElement>("mv-relative").checked;
+    const t = this.travel;
+    FORMS.move.forEach((spec, i) => {
+      spec.min = t ? (relative ? t.lo[i]! - t.hi[i]! : t.lo[i]) : undefined;
+      spec.max = t ? (relative ? t.hi[i]! - t.lo[i]! : t.hi[i]) : undefined;
+    });
     const fields = this.forms.read("move");
     if (!fields) return;
-    const relative = el<HTMLInputElement>("mv-relative").checked;
     if (Object.keys(fields).length === 0) {
       this.forms.say("move", "Nothing sent: fill in at least one axis (or use Current pose / Desired pose).", true);
       return;

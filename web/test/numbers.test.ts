@@ -1,7 +1,7 @@
 // The strict number reader against a table of what an operator may type, in a point locale
 // and a comma locale: what it must accept, with its value, and what it must refuse.
 import { describe, expect, it } from "vitest";
-import { localeDecimal, medianRule, parseDecimal, readFields } from "../src/numbers";
+import { localeDecimal, medianRule, parseDecimal, readFields, bound } from "../src/numbers";
 
 describe("parseDecimal", () => {
   it("accepts plain, signed, decimal and exponent forms", () => {
@@ -46,5 +46,35 @@ describe("readFields", () => {
   });
   it("knows the median rule: 0, 1, 3, 5, 7, 9", () => {
     expect([0, 1, 2, 3, 4, 5, 9, 11].map((w) => medianRule(w) === null)).toEqual([true, true, false, true, false, true, true, false]);
+  });
+});
+
+describe("what an outside tester typed", () => {
+  it("refuses a point followed by thousands groups where the comma is the decimal mark (de-DE's 1.250 is 1250)", () => {
+    for (const t of ["1.250", "12.500", "1.250.000", "-1.000"]) {
+      const p = parseDecimal(t, ",");
+      expect(p.ok, t).toBe(false);
+      if (!p.ok) expect(p.reason).toMatch(/ambiguous/);
+    }
+    expect(parseDecimal("1.25", ",")).toEqual({ ok: true, value: 1.25 });
+    expect(parseDecimal("1,250", ",")).toEqual({ ok: true, value: 1.25 });
+    expect(parseDecimal("1.250", ".")).toEqual({ ok: true, value: 1.25 });
+  });
+  it("refuses what is too small to tell from 0, and keeps a real 0", () => {
+    expect(parseDecimal("1e-400").ok).toBe(false);
+    expect(parseDecimal("0.000e-400")).toEqual({ ok: true, value: 0 });
+    expect(parseDecimal("-0")).toEqual({ ok: true, value: -0 });
+  });
+  it("says the range with the bounds the page shows: greater than 0 for λ, no 309-digit numbers", () => {
+    const lambda = [{ id: "l", key: "lambda", label: "λ", above: 0, max: 100 }];
+    const r = readFields(lambda, () => "-0");
+    expect(r.ok).toBe(false);
+    if (!r.ok) expect(r.errors[0]!.reason).toBe("must be greater than 0 and at most 100");
+    const x = [{ id: "x", key: "x_um", label: "x", min: -6000, max: 6000 }];
+    const big = readFields(x, () => "1e308");
+    expect(big.ok).toBe(false);
+    if (!big.ok) expect(big.errors[0]!.reason).toBe("must be -6000 to 6000");
+    expect(bound(1e308)).toBe("1e308");
+    expect(bound(5e-324)).toBe("5e-324");
   });
 });

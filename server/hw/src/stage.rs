@@ -16,9 +16,15 @@ pub enum MotionState {
     Standby,
 }
 
+/// A value in an error: four decimals, in exponent form when that would print more than a line
+/// (1e308 µm).
+fn edge(v: f64) -> String {
+    if v.abs() >= 1e9 { format!("{v:.4e}") } else { format!("{v:.4}") }
+}
+
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum StageError {
-    #[error("{axis} = {value_edge:.4} {unit} is outside the travel [{min_edge:.4}, {max_edge:.4}] {unit}")]
+    #[error("{axis} = {} {unit} is outside the travel [{min_edge:.4}, {max_edge:.4}] {unit}", edge(*.value_edge))]
     OutOfTravel { axis: &'static str, value_edge: f64, min_edge: f64, max_edge: f64, unit: &'static str },
     #[error("pose unreachable by the stage")]
     Unreachable,

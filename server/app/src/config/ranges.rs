@@ -25,6 +25,12 @@ pub struct Range {
     pub rule: &'static str,
 }
 
+/// A value in a message: as written for the ordinary ones, in exponent form past 10^15 or
+/// below 10^-6 (1e308 was printed with its 309 digits).
+pub fn compact(v: f64) -> String {
+    if v != 0.0 && (v.abs() >= 1e15 || v.abs() < 1e-6) { format!("{v:e}") } else { format!("{v}") }
+}
+
 impl Range {
     pub const fn int(name: &'static str, min: u64, max: u64) -> Range {
         Range { name, min: min as f64, max: max as f64, min_exclusive: false, integer: true, rule: "" }
@@ -62,7 +68,10 @@ impl Range {
         if self.contains(v) {
             Ok(v)
         } else {
-            Err(ConfigError { field: field.into(), message: format!("must be {} (got {v})", self.describe()) })
+            Err(ConfigError {
+                field: field.into(),
+                message: format!("must be {} (got {})", self.describe(), compact(v)),
+            })
         }
     }
 

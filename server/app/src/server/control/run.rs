@@ -74,8 +74,11 @@ impl Thread {
     pub(super) fn start_run(&mut self, order: RunOrder, reply: Reply<i64>) {
         match self.prepare_run(&order) {
             Ok(prepared) => {
+                // Published before the answer: a client that reads the state once it has its id
+                // sees the run and its reference.
+                self.begin(&prepared);
                 let _ = reply.send(Ok(prepared.id));
-                self.go(prepared);
+                self.drive_to_end(prepared);
             }
             Err(e) => {
                 let _ = reply.send(Err(e));
@@ -84,7 +87,18 @@ impl Thread {
     }
 
     /// Drives a prepared run to its recorded end.
-    pub(super) fn go(&mut self, mut prepared: Prepared) -> RunEnded {
+    pub(super) fn go(&mut self, prepared: Prepared) -> RunEnded {
+        self.begin(&prepared);
+        self.drive_to_end(prepared)
+    }
+
+    fn drive_to_end(&mut self, mut prepared: Prepared) -> RunEnded {
+        let driven = self.drive(&mut prepared);
+        self.finish(prepared, driven)
+    }
+
+    /// The run published as active, with its reference; logged and counted.
+    fn begin(&mut self, prepared: &Prepared) {
         let method = prepared.settings.method.name();
         let info = RunInfo {
             id: prepared.id,
@@ -108,8 +122,6 @@ impl Thread {
             self.p.state.send_modify(|s| s.desired = Some(info));
         }
         self.p.metrics.record_run_started();
-        let driven = self.drive(&mut prepared);
-        self.finish(prepared, driven)
     }
 
     /// The request judged first (a bad field is named whatever the lab's state), then the
