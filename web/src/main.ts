@@ -51,6 +51,8 @@ class Dashboard {
   /// The last run end said beside the Run form (the stop's own answer must not cover it).
   private endSaid: { id: number; text: string; bad: boolean } | null = null;
   private dirty = false;
+  /// Run and plan events received (see refreshState).
+  private lifecycleEvents = 0;
   private state: StateResponse | null = null;
   private urls: Record<string, string> = {};
   /// The last iteration plotted of the live run (backfill and stream meet there without a gap
@@ -177,6 +179,8 @@ class Dashboard {
   }
 
   private onMessage(m: ServerMessage): void {
+    // A state read answered before a run's or a plan's event must not undo it (refreshState).
+    if (m.type === "run" || m.type === "plan") this.lifecycleEvents++;
     switch (m.type) {
       case "telemetry":
         this.onTelemetry(m);
@@ -353,7 +357,11 @@ class Dashboard {
 
   private async refreshState(): Promise<void> {
     try {
+      const seen = this.lifecycleEvents;
       const s = await this.api.get<StateResponse>("/api/state");
+      // A run or plan event came while the state was read: the read may be older than the
+      // event, so read again rather than show a stopped plan running.
+      if (this.lifecycleEvents !== seen) return void this.refreshState();
       this.state = s;
       // A prompt the server caused (401) goes once the state reads; one the operator opened
       // to switch tokens stays until a token is used.
