@@ -799,22 +799,26 @@ test("the page tells the truth of the reference and the halt: a target run's ref
     assert.equal(after.desired?.target, undefined, JSON.stringify(after.desired));
     await page.waitForFunction(() => !document.getElementById("desired-info")?.textContent?.startsWith("target"), null, { timeout: 5_000 });
 
-    // Esc in the inspector closes it and does not halt; its own HALT halts.
-    assert.equal((await api("POST", "/api/stage/move", { x_um: 5000 }))[0], 200);
+    // Esc in the inspector closes it and does not halt; its own HALT halts. Each check comes
+    // right after its own long move (the whole x travel, 2.4 s at 5 mm/s), whatever the load.
+    assert.equal((await api("POST", "/api/stage/move", { x_um: -5900 }))[0], 200);
+    await stopped();
     await page.click("#img-current");
     await page.waitForSelector("#inspector[open]");
     assert.ok(await page.isVisible("#insp-halt"), "HALT is in the dialog");
+    assert.equal((await api("POST", "/api/stage/move", { x_um: 5900 }))[0], 200);
     await page.keyboard.press("Escape");
     await page.waitForFunction(() => !document.getElementById("inspector")?.open);
-    await new Promise((ok) => setTimeout(ok, 300));
     const [, moving] = await api("GET", "/api/state");
-    assert.equal(moving.motion, "moving", "Esc closed the dialog and did not halt the 5 mm move");
+    assert.equal(moving.motion, "moving", "Esc closed the dialog and did not halt the move");
+    await stopped();
     await page.click("#img-current");
     await page.waitForSelector("#inspector[open]");
+    assert.equal((await api("POST", "/api/stage/move", { x_um: -5900 }))[0], 200);
     await page.click("#insp-halt");
     await page.waitForFunction(() => document.getElementById("msg-halt")?.textContent?.toLowerCase().includes("halted"), null, { timeout: 5_000 });
     const [, halted] = await api("GET", "/api/state");
-    assert.ok(halted.pose.x_um < 4999, `halted on the way: ${halted.pose.x_um}`);
+    assert.ok(halted.pose.x_um > -5899, `halted on the way: ${halted.pose.x_um}`);
     await page.keyboard.press("Escape");
     await ctx.close();
 
