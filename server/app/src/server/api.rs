@@ -101,32 +101,20 @@ pub async fn capture_desired(
 pub async fn stage_move(State(st): State<AppState>, Body(req): Body<MoveRequest>) -> Result<Response, ApiError> {
     let vals = req.target.to_array();
     let relative = req.relative.unwrap_or(false);
-    // An absolute value is held against the configured travel and said in its numbers (the page
-    // shows the travel); a relative one against the travel's span.
-    let (lo, hi) = (PoseUmDeg::from_pose(&photoservo_core::Pose::from_array(st.limits.min)).to_array(), {
-        PoseUmDeg::from_pose(&photoservo_core::Pose::from_array(st.limits.max)).to_array()
-    });
     let mut a = [0.0; 6];
     let mut given = [false; 6];
     for i in 0..6 {
         if let Some(v) = vals[i] {
             let field = PoseUmDeg::FIELDS[i];
-            // Compared in SI, as the stage compares (20° is exactly the limit there).
-            let mut one = [0.0; 6];
-            one[i] = v;
-            let si = photoservo_core::Pose::from_um_deg(one).to_array()[i];
-            let inside = (st.limits.min[i]..=st.limits.max[i]).contains(&si);
-            if !relative && !inside {
-                return Err(ApiError::field(
-                    StatusCode::UNPROCESSABLE_ENTITY,
-                    field,
-                    format!(
-                        "must be within the travel, {} to {} (got {})",
-                        ranges::compact(lo[i]),
-                        ranges::compact(hi[i]),
-                        ranges::compact(v)
-                    ),
-                ));
+            // An absolute value is held against the configured travel by the stage's own check
+            // (in SI, as the stage compares; its message names the travel the page shows); a
+            // relative one against the travel's span below.
+            if !relative {
+                let mut one = [0.0; 6];
+                one[i] = v;
+                st.limits
+                    .check(&photoservo_core::Pose::from_um_deg(one))
+                    .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, field, e.to_string()))?;
             }
             ranges::MOVE[i]
                 .check(v, field)
