@@ -46,7 +46,7 @@ fn run(lab: &Lab, plan: &Plan) -> (Result<photoservo::calibrate::Calibration, Ca
     let texture = Arc::new(photoservo::sim::texture(lab).unwrap());
     let (mut stage, mut cam) = photoservo::sim::devices(lab, texture, Pose::ZERO, 7);
     let q0 = stage.pose().unwrap();
-    let r = calibrate(&mut stage, &mut cam, &nominal(lab), plan, &mut || false);
+    let r = calibrate(&mut stage, &mut cam, &nominal(lab), plan, &mut |_, _| false);
     (r, q0, stage.pose().unwrap())
 }
 
@@ -190,7 +190,7 @@ fn a_specimen_that_moves_fails_naming_it_and_the_stage_returns() {
     let (mut stage, cam) = photoservo::sim::devices(&lab, texture, Pose::ZERO, 7);
     let mut cam = cam.with_effect(Box::new(Bumped));
     let q0 = stage.pose().unwrap();
-    let r = calibrate(&mut stage, &mut cam, &nominal(&lab), &Plan::default(), &mut || false);
+    let r = calibrate(&mut stage, &mut cam, &nominal(&lab), &Plan::default(), &mut |_, _| false);
     assert!(matches!(r, Err(CalibrationError::Moved(px)) if px > 1.0), "{r:?}");
     assert!(r.unwrap_err().to_string().contains("specimen moved"));
     assert_eq!(stage.pose().unwrap(), q0);
@@ -203,7 +203,7 @@ fn a_box_outside_the_travel_fails_before_moving() {
     let start = Pose { x: 5.99e-3, ..Pose::ZERO };
     let (mut stage, mut cam) = photoservo::sim::devices(&lab, texture, start, 7);
     let start = stage.pose().unwrap();
-    let r = calibrate(&mut stage, &mut cam, &nominal(&lab), &Plan::default(), &mut || false);
+    let r = calibrate(&mut stage, &mut cam, &nominal(&lab), &Plan::default(), &mut |_, _| false);
     let e = r.unwrap_err();
     assert!(matches!(e, CalibrationError::Travel(ref m, _) if m == "+x"), "{e:?}");
     assert!(e.to_string().contains("+x"));
@@ -215,13 +215,32 @@ fn a_halt_ends_it_with_the_stage_back_at_the_start() {
     let lab = truth_lab(&TRUTHS[0], "");
     let texture = Arc::new(photoservo::sim::texture(&lab).unwrap());
     let (mut stage, mut cam) = photoservo::sim::devices(&lab, texture, Pose::ZERO, 7);
-    let mut polls = 0;
-    let r = calibrate(&mut stage, &mut cam, &nominal(&lab), &Plan::default(), &mut || {
-        polls += 1;
-        polls > 3
+    let mut steps = Vec::new();
+    let r = calibrate(&mut stage, &mut cam, &nominal(&lab), &Plan::default(), &mut |done, total| {
+        steps.push((done, total));
+        done == 3
     });
     assert!(matches!(r, Err(CalibrationError::Halted)), "{r:?}");
     assert_eq!(stage.pose().unwrap(), Pose::ZERO);
+    assert_eq!(steps.iter().map(|s| s.0).collect::<Vec<_>>(), [0, 1, 2, 3], "it stopped where told");
+}
+
+/// The progress it reports counts the moves it makes: every planned move once, in order, then
+/// all done before the return; the total is the number of moves in the result.
+#[test]
+fn the_progress_counts_each_planned_move_once() {
+    let lab = truth_lab(&TRUTHS[0], "");
+    let texture = Arc::new(photoservo::sim::texture(&lab).unwrap());
+    let (mut stage, mut cam) = photoservo::sim::devices(&lab, texture, Pose::ZERO, 7);
+    let mut steps = Vec::new();
+    let c = calibrate(&mut stage, &mut cam, &nominal(&lab), &Plan::default(), &mut |done, total| {
+        steps.push((done, total));
+        false
+    })
+    .expect("calibrates");
+    let n = c.moves.len();
+    assert!(n >= 6, "{n}");
+    assert_eq!(steps, (0..=n).map(|k| (k, n)).collect::<Vec<_>>());
 }
 
 fn bin() -> std::process::Command {

@@ -89,7 +89,7 @@ fn the_literal_seed_law_diverges_on_fig5() {
     let v = scenario("configs/scenarios/seed-fig5.toml", &["--method", "seed-literal"]);
     assert_eq!(v["outcome"], "diverged", "{v}");
     let detail = v["outcome_detail"].as_str().unwrap();
-    assert!(detail.contains("outside the allowed") && (detail.contains("rx") || detail.contains("ry")), "{v}");
+    assert!(detail.contains("outside the allowed") && (detail.contains("θx") || detail.contains("θy")), "{v}");
 }
 
 /// `method = "visp"`, ViSP's photometric servo written from its example, converges from the

@@ -223,6 +223,49 @@ async fn calibrate_answers_the_fit_and_the_state_shows_it() {
     assert_eq!(s, StatusCode::CREATED);
 }
 
+/// A calibration says how far it is while it moves (the state's `busy`: its record, moves done
+/// of planned, never going back; tests/calibration.rs counts the steps themselves), says what it replaced (`before`: the configured camera), and
+/// `POST /api/calibration/revert` puts exactly that belief back: its `configured` is the fit's
+/// `before`, and the state's calibration is no longer applied.
+#[tokio::test]
+async fn a_calibration_shows_its_progress_and_can_be_reverted() {
+    let d = common::TempDir::new("router-cal-progress");
+    let (app, _lab) = app(d.path(), "");
+    let cal = {
+        let app = app.clone();
+        tokio::spawn(async move { call(&app, "POST", "/api/calibrate", Some("{\"frames\": 2}"), None).await })
+    };
+    let mut seen: Vec<(i64, u64, u64)> = Vec::new();
+    while !cal.is_finished() {
+        let (_, st) = call(&app, "GET", "/api/state", None, None).await;
+        if let Some(b) = st.get("busy").filter(|b| !b.is_null()) {
+            assert_eq!(b["kind"], "calibration", "{st}");
+            let entry = (b["id"].as_i64().unwrap(), b["done"].as_u64().unwrap(), b["total"].as_u64().unwrap());
+            if seen.last() != Some(&entry) {
+                seen.push(entry);
+            }
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
+    let (s, v) = cal.await.unwrap();
+    assert_eq!(s, StatusCode::OK, "{v}");
+    let record = v["record"].as_i64().unwrap();
+    assert!(!seen.is_empty(), "the progress was published");
+    assert!(seen.iter().all(|&(id, done, total)| id == record && done <= total && total >= 6), "{seen:?}");
+    assert!(seen.windows(2).all(|w| w[0].1 <= w[1].1), "never backwards: {seen:?}");
+    let (_, st) = call(&app, "GET", "/api/state", None, None).await;
+    assert!(st.get("busy").is_none_or(|b| b.is_null()), "cleared at the end: {st}");
+    // What it replaced: the configured camera, with its defaults (3°, 1°, 20 µm, 50 mm).
+    assert_eq!(v["before"]["camera"]["pixel_um"], 20.0, "{v}");
+    assert_eq!(v["before"]["camera"]["working_distance_mm"], 50.0, "{v}");
+    let (s, r) = call(&app, "POST", "/api/calibration/revert", None, None).await;
+    assert_eq!(s, StatusCode::OK, "{r}");
+    assert_eq!(r["configured"], v["before"], "the belief put back is the one replaced");
+    let (_, st) = call(&app, "GET", "/api/state", None, None).await;
+    assert_eq!(st["calibration"]["applied"], false, "{st}");
+    assert_eq!(st["calibration"]["reverted"], true, "{st}");
+}
+
 /// `GET /api/runs?method=&state=&since=&until=`: each filter keeps exactly the runs it names
 /// (checked against the unfiltered list), and a bad time is refused naming it.
 #[tokio::test]

@@ -1,45 +1,55 @@
 // The calibration panel: what `POST /api/calibrate` (and the state's `calibration`) says, in an
 // operator's words. `calibrationRows` is pure (unit-tested); `showCalibration` writes the panel.
 import { el } from "./dom";
+import { sig } from "./format";
 
-/// One line per fitted quantity: value ± standard uncertainty with its unit, the working
+/// One line per fitted quantity: value ± standard uncertainty (two significant digits) with its
+/// unit, what it replaced ("was ..."; the geometry the servo believed before), the working
 /// distance marked unobservable under parallel projection; then the residual, each warning,
 /// and whether the runs use the fit.
 export function calibrationRows(v: unknown): [string, string][] {
-  const c = (v ?? {}) as {
-    camera?: Record<string, number | null>;
-    stage?: Record<string, number | null>;
+  type Side = { camera?: Record<string, number | null>; stage?: Record<string, number | null> };
+  const c = (v ?? {}) as Side & {
     uncertainty?: Record<string, number | null>;
     residual_px?: number;
     warnings?: string[];
     applied?: boolean;
+    reverted?: boolean;
+    before?: Side;
   };
   if (!c.camera) return [];
   const u = c.uncertainty ?? {};
-  const fields: [string, string, string, number][] = [
-    ["rotation_deg", "Rotation about the axis", "°", 3],
-    ["tilt_deg", "Tilt", "°", 3],
-    ["tilt_direction_deg", "Tilt about the axis at", "° from the camera's x", 1],
-    ["pixel_um", "Pixel pitch (object side)", " µm", 4],
-    ["working_distance_mm", "Working distance", " mm", 2],
-    ["offset_x_um", "Axis meets the specimen at x", " µm", 1],
-    ["offset_y_um", "Axis meets the specimen at y", " µm", 1],
-    ["specimen_thickness_mm", "Specimen above the pivot", " mm", 3],
+  // key, label, unit, decimals of the value, words after the number
+  const fields: [string, string, string, number, string][] = [
+    ["rotation_deg", "Rotation about the axis", "°", 3, ""],
+    ["tilt_deg", "Tilt", "°", 3, ""],
+    ["tilt_direction_deg", "Tilt about the axis at", "°", 1, " from the camera's x"],
+    ["pixel_um", "Pixel pitch (object side)", " µm", 4, ""],
+    ["working_distance_mm", "Working distance", " mm", 2, ""],
+    ["offset_x_um", "Axis meets the specimen at x", " µm", 1, ""],
+    ["offset_y_um", "Axis meets the specimen at y", " µm", 1, ""],
+    ["specimen_thickness_mm", "Specimen above the pivot", " mm", 3, ""],
   ];
+  const read = (side: Side | undefined, key: string): number | null | undefined =>
+    key === "specimen_thickness_mm" ? side?.stage?.[key] : side?.camera?.[key];
   const rows: [string, string][] = [];
-  for (const [key, label, unit, digits] of fields) {
-    const value = key === "specimen_thickness_mm" ? c.stage?.[key] : c.camera[key];
+  for (const [key, label, unit, digits, words] of fields) {
+    const value = read(c, key);
     if (value === null || value === undefined) {
       rows.push([label, "unobservable (parallel projection)"]);
       continue;
     }
     const s = u[key];
-    const pm = typeof s === "number" && Number.isFinite(s) ? ` ± ${s.toFixed(digits)}${unit}` : "";
-    rows.push([label, `${value.toFixed(digits)}${unit}${pm}`]);
+    const pm = typeof s === "number" && Number.isFinite(s) ? ` ± ${sig(s, 2)}${unit}` : "";
+    const was = read(c.before, key);
+    const before = typeof was === "number" ? ` (was ${was.toFixed(digits)}${unit})` : "";
+    rows.push([label, `${value.toFixed(digits)}${unit}${pm}${words}${before}`]);
   }
-  if (typeof c.residual_px === "number") rows.push(["Residual", `${c.residual_px.toFixed(4)} px`]);
+  if (typeof c.residual_px === "number") rows.push(["Residual", `${sig(c.residual_px, 2)} px`]);
   for (const w of c.warnings ?? []) rows.push(["Warning", w]);
-  if (c.applied !== undefined) rows.push(["Runs use it", c.applied ? "yes" : "no (not applied)"]);
+  if (c.applied !== undefined) {
+    rows.push(["Runs use it", c.applied ? "yes" : c.reverted ? "no (reverted to the configured geometry)" : "no (not applied)"]);
+  }
   return rows;
 }
 
@@ -49,6 +59,9 @@ export function showCalibration(v: unknown): void {
   dl.replaceChildren();
   const rows = calibrationRows(v);
   el("cal-summary").textContent = rows.length ? "" : "not calibrated: the servo believes the config's geometry";
+  // Something to undo: an applied fit (a viewer's page keeps every control disabled).
+  const applied = (v as { applied?: boolean } | null)?.applied === true;
+  el<HTMLButtonElement>("btn-cal-revert").disabled = !applied || document.body.classList.contains("read-only");
   for (const [k, val] of rows) {
     const dt = document.createElement("dt");
     dt.textContent = k;

@@ -1,10 +1,11 @@
 // The operator's forms: each field's request key, label and rule; reading a form (nothing is
 // sent unless every field parses); the message beside the form; the server's errors in an
-// operator's words; and the one-line pose and bound format the page uses everywhere.
+// operator's words; and the live pose, reference and bound lines (numbers as format.ts has them).
 import { ApiError } from "./api";
 import { el } from "./dom";
 import { type FieldError, type FieldSpec, medianRule, readFields } from "./numbers";
 import type { DesiredInfo, StateResponse } from "./protocol.gen";
+import { magnitudeLine, positionLine } from "./format";
 import { POSE_FIELDS, boundArray, poseArray } from "./units";
 
 export type Section = "capture" | "move" | "run" | "calibrate" | "noise" | "target" | "plan" | "halt";
@@ -49,6 +50,8 @@ export function humanize(e: ApiError, label?: string): string {
     if (run) return `A run is active (run ${run[1]}): stop it first.`;
     const plan = /plan (\d+) is active/.exec(m);
     if (plan) return `A plan is active (plan ${plan[1]}): stop it first.`;
+    // The page's own control, not the request's field.
+    if (/send "replace": true/.test(m)) return `${m.charAt(0).toUpperCase()}${m.slice(1).replace(/delete it, or send "replace": true/, 'delete it, or tick "replace" to overwrite it')}.`;
     if (/halted/.test(m)) return "Halted by the operator before this finished. Send it again if you still want it.";
     return m.charAt(0).toUpperCase() + m.slice(1);
   }
@@ -68,8 +71,7 @@ export function humanize(e: ApiError, label?: string): string {
 
 /// The live pose line: six axes and the motion.
 export function showPose(p: number[], motion: string): void {
-  const axes = p.map((v, i) => `${AXIS_LABELS[i]!.split(" ")[0]} ${v.toFixed(i < 3 ? 3 : 5)}${i < 3 ? " µm" : "°"}`);
-  el("pose").textContent = `${axes.join(", ")} — ${motion}`;
+  el("pose").textContent = `${positionLine(p)} — ${motion}`;
 }
 
 /// What the runs servo to: the desired image in memory, or, during a run to a stored target,
@@ -77,23 +79,12 @@ export function showPose(p: number[], motion: string): void {
 export function referenceLine(d: DesiredInfo | null | undefined): string {
   if (!d) return "no desired image yet";
   const when = new Date(d.captured_at * 1000).toLocaleTimeString();
-  return `${d.target ? `target ${d.target}, ` : ""}captured ${when} at (${poseLine(poseArray(d.pose))}), ${d.frames} frames`;
+  return `${d.target ? `target ${d.target}, ` : ""}captured ${when} at (${positionLine(poseArray(d.pose))}), ${d.frames} frames`;
 }
 
-/// Six axes on one line, one number format for all (never `4.01e-4` beside `0.00149`).
-export function poseLine(a: number[]): string {
-  const finite = a.filter((v) => Number.isFinite(v) && v !== 0).map(Math.abs);
-  const sci = finite.some((v) => v < 1e-3 || v >= 1e6);
-  return a
-    .map((v, i) => {
-      const n = !Number.isFinite(v) ? "—" : sci ? v.toExponential(2) : v.toFixed(i < 3 ? 3 : 4);
-      return `${AXIS_LABELS[i]!.split(" ")[0]} ${n}${i < 3 ? " µm" : "°"}`;
-    })
-    .join(", ");
-}
-
+/// A precision bound on one line (significant digits; "—" where an axis is unobservable).
 export function boundLine(b: StateResponse["precision_bound"]): string {
-  return poseLine(boundArray(b));
+  return magnitudeLine(boundArray(b));
 }
 
 /// The forms' messages and requests: one place says what a request did, beside its form.

@@ -5,7 +5,8 @@
 import { showCalibration } from "./calibration";
 import { type Api, ApiError } from "./api";
 import { el } from "./dom";
-import { boundLine, humanize, poseLine } from "./forms";
+import { boundLine, humanize } from "./forms";
+import { magnitudeLine, positionLine } from "./format";
 import type { RunList, RunRecord, TelemetryList, TelemetryMsg } from "./protocol.gen";
 import { poseArray } from "./units";
 
@@ -93,7 +94,7 @@ export class History {
       String(r.iterations),
       r.method,
       new Date(r.created_at * 1000).toLocaleString(),
-      r.final_error ? poseLine(poseArray(r.final_error)) : "—",
+      r.final_error ? magnitudeLine(poseArray(r.final_error)) : "—",
     ];
     const pick = document.createElement("input");
     pick.type = "checkbox";
@@ -172,7 +173,7 @@ export class History {
     el("cap-desired").textContent = `desired (run ${id})`;
     // The error image is live only: not shown beside a past run's images.
     el("fig-error").hidden = true;
-    el("desired-info").textContent = run.desired_pose ? `run ${id}'s, at (${poseLine(poseArray(run.desired_pose))})` : "—";
+    el("desired-info").textContent = run.desired_pose ? `run ${id}'s, at (${positionLine(poseArray(run.desired_pose))})` : "—";
     el("bound").textContent = run.precision_bound ? `run ${id}'s: ${boundLine(run.precision_bound)}` : "—";
     el("run-images").hidden = true;
     for (const k of ["desired", "initial", "final"] as const) {

@@ -5,6 +5,7 @@
 // `history` the runs and a past run on display; `plots` the charts; `access` a viewer's page;
 // `controller`, `calibration`, `noisemap`, `targets` (targets and plans), `compare` (ticked
 // runs overlaid) their panels; `inspector` any image at full resolution; `export` SVG and PNG.
+import { showBusy } from "./busy";
 import { showCalibration } from "./calibration";
 import { showAccess } from "./access";
 import { showController } from "./controller";
@@ -14,7 +15,7 @@ import { colorizeError } from "./colormap";
 import { decodeBinary, decodeText, type ImageFrame } from "./decode";
 import { wireHalt } from "./halt";
 import { el, trackHeaderHeight } from "./dom";
-import { AXIS_LABELS, Forms, boundLine, poseLine, referenceLine, showPose } from "./forms";
+import { AXIS_LABELS, Forms, boundLine, referenceLine, showPose } from "./forms";
 import { Compare } from "./compare";
 import { Exporter } from "./export";
 import { Inspector } from "./inspector";
@@ -25,7 +26,8 @@ import { MoveForm } from "./moveform";
 import { localeDecimal } from "./numbers";
 import { TimeChart, Trajectory, axisSeries, errorWithBound } from "./plots";
 import type { ServerMessage, StateResponse, TelemetryList, TelemetryMsg } from "./protocol.gen";
-import { boundArray, fmt, poseArray, velocityArray } from "./units";
+import { sig } from "./format";
+import { boundArray, poseArray, velocityArray } from "./units";
 
 class Dashboard {
   readonly api = new Api();
@@ -93,6 +95,7 @@ class Dashboard {
     submit("form-move", () => this.moveForm.send());
     submit("form-run", () => this.startRun());
     submit("form-calibrate", () => this.calibrate());
+    el("btn-cal-revert").addEventListener("click", () => void this.revertCalibration());
     el("btn-stop").addEventListener("click", () => void this.stopRun());
     el("btn-fill-current").addEventListener("click", () => this.moveForm.fill(this.state?.pose, "the current pose"));
     el("btn-fill-desired").addEventListener("click", () => this.moveForm.fill(this.state?.desired?.pose, "the desired image's pose"));
@@ -226,6 +229,7 @@ class Dashboard {
         }
         break;
       case "stage":
+        showBusy(m.busy);
         if (m.pose) showPose(poseArray(m.pose), m.motion ?? "");
         this.moveForm.onStage(m.motion, m.moves, m.pose);
         break;
@@ -243,7 +247,7 @@ class Dashboard {
   }
 
   private onTelemetry(t: TelemetryMsg): void {
-    el("iteration").textContent = `iteration ${t.iteration}, image error ${fmt(t.image_error_rms, "", 3)} grey levels, level ${t.level}`;
+    el("iteration").textContent = `iteration ${t.iteration}, image error ${sig(t.image_error_rms)} grey levels, level ${t.level}`;
     if (this.titleRun?.state === "running" && this.titleRun.id === t.run_id) {
       this.titleRun.iteration = t.iteration;
       this.updateTitle();
@@ -349,8 +353,9 @@ class Dashboard {
     const data = g.getImageData(0, 0, c.width, c.height);
     colorizeError(data.data);
     g.putImageData(data, 0, 0);
-    el("error-scale-neg").textContent = `−${fmt(scale, "", 1)}`;
-    el("error-scale-pos").textContent = `+${fmt(scale, "", 1)}`;
+    // The server holds the scale through a run (and per desired image): frames compare.
+    el("error-scale-neg").textContent = `−${sig(scale)}`;
+    el("error-scale-pos").textContent = `+${sig(scale)}`;
   }
 
   // ---- state and controls ----
@@ -374,6 +379,7 @@ class Dashboard {
       this.showRunHeader(s);
       showController(s.controller);
       showCalibration(s.calibration);
+      showBusy(s.busy);
       this.noise.show(s.noise);
       this.targets.showPlan(s.plan, s.last_plan);
       const d = s.desired;
@@ -474,6 +480,12 @@ class Dashboard {
     const r = await this.forms.act("calibrate", () => this.api.post<unknown>("/api/calibrate", body), "Calibrated: the next runs use this geometry.");
     button.disabled = document.body.classList.contains("read-only");
     if (r) showCalibration(r);
+  }
+
+  /// Undoes the applied calibration: the runs believe the configured geometry again.
+  private async revertCalibration(): Promise<void> {
+    const r = await this.forms.act<{ calibration: unknown }>("calibrate", () => this.api.post("/api/calibration/revert"), "Reverted: the next runs use the configured geometry.");
+    if (r?.calibration) showCalibration(r.calibration);
   }
 
   private async startRun(): Promise<void> {

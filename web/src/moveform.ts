@@ -10,7 +10,9 @@ import type { Api } from "./api";
 import { el } from "./dom";
 import { AXIS_LABELS, FORMS, type Forms } from "./forms";
 import type { MoveResponse, PoseUmDeg, StateResponse } from "./protocol.gen";
-import { POSE_FIELDS, fmt, poseArray } from "./units";
+import { angle, length } from "./format";
+import { bound } from "./numbers";
+import { POSE_FIELDS, poseArray } from "./units";
 
 /// Closer than this to its target, a stage is at it: 10 nm, 1e-4° (1.7 µrad), ten times the
 /// SmarPod's resolution.
@@ -28,7 +30,7 @@ export function endOfMove(target: number[], pose: number[]): string {
   const off = (from: number, to: number): number => Math.max(...target.slice(from, to).map((t, i) => Math.abs(t - pose[from + i]!)));
   const t = off(0, 3);
   const r = off(3, 6);
-  if (!(t <= AT_TARGET_UM && r <= AT_TARGET_DEG)) return `Stopped off the target: by ${fmt(t, "", 3)} µm, ${fmt(r, "", 5)}°.`;
+  if (!(t <= AT_TARGET_UM && r <= AT_TARGET_DEG)) return `Stopped off the target: by ${length(t)}, ${angle(r)}.`;
   return "At the target.";
 }
 
@@ -69,7 +71,7 @@ export class MoveForm {
     const hi = poseArray(s.limits.max);
     this.travel = { lo, hi };
     POSE_FIELDS.forEach((f, i) => {
-      el(`lim-${f}`).textContent = `${fmt(lo[i], "", 0)} … ${fmt(hi[i], "", 0)}`;
+      el(`lim-${f}`).textContent = `${bound(lo[i]!)} … ${bound(hi[i]!)}`;
     });
   }
 

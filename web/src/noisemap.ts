@@ -4,12 +4,13 @@
 import type { Api } from "./api";
 import { el } from "./dom";
 import type { Forms } from "./forms";
+import { sig } from "./format";
 
 /// The summary in an operator's words, or "" when there is none.
 export function noiseLine(v: unknown): string {
   const s = (v ?? {}) as { frames?: number; mean_sigma?: number; median_sigma?: number; max_sigma?: number; sigma_for_bound?: number };
   if (typeof s.mean_sigma !== "number") return "";
-  const f = (x: number | undefined): string => (typeof x === "number" ? x.toFixed(2) : "—");
+  const f = (x: number | undefined): string => sig(x);
   return `σ per pixel over ${s.frames ?? "?"} frames: mean ${f(s.mean_sigma)}, median ${f(s.median_sigma)}, max ${f(s.max_sigma)} grey levels; the precision bound assumes ${f(s.sigma_for_bound)}`;
 }
 
@@ -33,6 +34,7 @@ export class NoiseMap {
         const img = el<HTMLImageElement>("img-noise");
         img.src = u;
         el("fig-noise").hidden = false;
+        el("noise-scale-max").textContent = sig((v as { max_sigma?: number }).max_sigma);
       }, () => undefined);
     }
   }

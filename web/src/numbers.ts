@@ -44,11 +44,11 @@ export function parseDecimal(text: string, decimal = "."): Parsed {
   return { ok: true, value: v };
 }
 
-/// A bound in a message: as written for the ordinary ones, in exponent form past 1e6 or below
-/// 1e-3 (never 309 digits).
+/// A bound in a message and beside its field (one spelling for both): as written for the
+/// ordinary ones, in exponent form past 1e6 or below 1e-3 (never 309 digits), with a true minus.
 export function bound(v: number): string {
   const a = Math.abs(v);
-  return a !== 0 && (a >= 1e6 || a < 1e-3) ? v.toExponential().replace("e+", "e") : String(v);
+  return (a !== 0 && (a >= 1e6 || a < 1e-3) ? v.toExponential().replace("e+", "e") : String(v)).replace(/-/g, "−");
 }
 
 /// What one form field must hold.

@@ -2,6 +2,8 @@
 // `photoservo protocol-ts`. Do not edit: a test fails when this file is stale.
 
 export type BoundUmDeg = { rx_deg?: number | null; ry_deg?: number | null; rz_deg?: number | null; x_um?: number | null; y_um?: number | null; z_um?: number | null; };
+export type Busy = { done: number; id?: number | null; kind: BusyKind; total: number; };
+export type BusyKind = "calibration" | "noise_map";
 export type Controller = { read_at: number; status: Array<ControllerStatus>; version: Array<string>; };
 export type ControllerStatus = { name: string; value: string; };
 export type DesiredInfo = { captured_at: number; frames: number; gaussian_sigma?: number | null; median_window?: number | null; pose: PoseUmDeg; precision_bound?: BoundUmDeg | null; target?: string | null; };
@@ -20,9 +22,9 @@ export type TelemetryMsg = { compute_ms: number; cost: number; image_error_rms: 
 export type Topic = "telemetry" | "runs" | "stage" | "images";
 export type VelocityUmDeg = { rx_deg_s: number; ry_deg_s: number; rz_deg_s: number; x_um_s: number; y_um_s: number; z_um_s: number; };
 export type Visit = { duration_s?: number | null; final_error?: PoseUmDeg | null; final_pose?: PoseUmDeg | null; iterations: number; pass: number; run_id: number; state: string; step: number; };
-export type ServerMessage = { image_header: string; image_rate_hz: number; type: "hello"; version: string; } | TelemetryMsg & { type: "telemetry"; } | { detail: string; run_id: number; state: string; type: "run"; } | { motion?: string | null; moves: number; pose?: PoseUmDeg | null; run?: RunInfo | null; type: "stage"; } | { skipped: number; type: "lagged"; } | PlanInfo & { type: "plan"; } | { deleted: boolean; name: string; type: "target"; } | { error: string; type: "error"; } | { topics: Array<Topic>; type: "subscribed"; };
+export type ServerMessage = { image_header: string; image_rate_hz: number; type: "hello"; version: string; } | TelemetryMsg & { type: "telemetry"; } | { detail: string; run_id: number; state: string; type: "run"; } | { busy?: Busy | null; motion?: string | null; moves: number; pose?: PoseUmDeg | null; run?: RunInfo | null; type: "stage"; } | { skipped: number; type: "lagged"; } | PlanInfo & { type: "plan"; } | { deleted: boolean; name: string; type: "target"; } | { error: string; type: "error"; } | { topics: Array<Topic>; type: "subscribed"; };
 export type ClientMessage = { subscribe: Array<Topic>; };
-export type StateResponse = { access?: string | null; calibration?: unknown; controller?: Controller | null; desired?: DesiredInfo | null; last_plan?: PlanInfo | null; last_run?: RunInfo | null; limits?: Limits | null; motion?: string | null; moves?: number; noise?: unknown; plan?: PlanInfo | null; pose?: PoseUmDeg | null; precision_bound?: BoundUmDeg | null; run?: RunInfo | null; };
+export type StateResponse = { access?: string | null; busy?: Busy | null; calibration?: unknown; controller?: Controller | null; desired?: DesiredInfo | null; last_plan?: PlanInfo | null; last_run?: RunInfo | null; limits?: Limits | null; motion?: string | null; moves?: number; noise?: unknown; plan?: PlanInfo | null; pose?: PoseUmDeg | null; precision_bound?: BoundUmDeg | null; run?: RunInfo | null; };
 export type RunList = { next_before?: number | null; runs: Array<RunRecord>; };
 export type TelemetryList = { run?: RunRecord | null; run_id: number; telemetry: Array<ServerMessage>; };
 export type MoveRequest = { relative?: boolean | null; rx_deg?: number | null; ry_deg?: number | null; rz_deg?: number | null; x_um?: number | null; y_um?: number | null; z_um?: number | null; };

@@ -5,9 +5,10 @@
 // `planRequest`, `planLine` and `summaryRows` are pure (unit-tested).
 import type { Api } from "./api";
 import { el } from "./dom";
-import { type Forms, poseLine } from "./forms";
-import type { PlanInfo, PlanList, PlanRequest, PlanSummary, TargetInfo, TargetList } from "./protocol.gen";
-import { POSE_FIELDS, fmt, poseArray } from "./units";
+import { type Forms } from "./forms";
+import { positionLine, sig } from "./format";
+import type { PlanInfo, PlanList, PlanRequest, PlanSummary, TargetInfo, TargetList, TargetSummary } from "./protocol.gen";
+import { POSE_FIELDS, poseArray } from "./units";
 
 const NAME = /^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$/;
 
@@ -40,15 +41,35 @@ export function planLine(p: PlanInfo): string {
   return `plan ${p.id}${p.name ? ` "${p.name}"` : ""}: ${p.state}, ${p.done} of ${p.total} steps${failed}${where}${run} — ${p.detail}`;
 }
 
-/// The summary table: one row per target (visits, converged, median iterations, then σ per axis).
+/// The mean and the largest |e_t| (µm) and |e_r| (°) of the converged visits' final errors, or
+/// null without one.
+export function finalErrorStats(t: TargetSummary): { meanT: number; maxT: number; meanR: number; maxR: number } | null {
+  const norms = t.visits
+    .filter((v) => v.state === "converged" && v.final_error)
+    .map((v) => {
+      const e = poseArray(v.final_error);
+      return [Math.hypot(e[0]!, e[1]!, e[2]!), Math.hypot(e[3]!, e[4]!, e[5]!)] as const;
+    });
+  if (!norms.length) return null;
+  const mean = (k: 0 | 1): number => norms.reduce((a, n) => a + n[k], 0) / norms.length;
+  const max = (k: 0 | 1): number => Math.max(...norms.map((n) => n[k]));
+  return { meanT: mean(0), maxT: max(0), meanR: mean(1), maxR: max(1) };
+}
+
+/// The summary table: one row per target (visits, converged, median iterations, the mean and
+/// largest final error, then σ per axis), in the page's one number format.
 export function summaryRows(s: PlanSummary): string[][] {
-  return s.targets.map((t) => [
-    t.target,
-    String(t.visits.length),
-    String(t.converged),
-    t.median_iterations === null || t.median_iterations === undefined ? "—" : String(t.median_iterations),
-    ...POSE_FIELDS.map((f, i) => fmt(t.repeatability_std?.[f], "", i < 3 ? 4 : 5)),
-  ]);
+  return s.targets.map((t) => {
+    const e = finalErrorStats(t);
+    return [
+      t.target,
+      String(t.visits.length),
+      String(t.converged),
+      t.median_iterations === null || t.median_iterations === undefined ? "—" : String(t.median_iterations),
+      ...(e ? [e.meanT, e.maxT, e.meanR, e.maxR].map((v) => sig(v)) : ["—", "—", "—", "—"]),
+      ...POSE_FIELDS.map((f) => sig(t.repeatability_std?.[f])),
+    ];
+  });
 }
 
 function cell(tr: HTMLTableRowElement, text: string): HTMLTableCellElement {
@@ -74,6 +95,12 @@ export class Targets {
     });
     el("btn-plan-stop").addEventListener("click", () => void this.stopPlan());
     el("btn-targets").addEventListener("click", () => void this.load());
+    // A refusal stops being true once the name or "replace" changes.
+    for (const id of ["tgt-name", "tgt-replace"]) {
+      el(id).addEventListener("input", () => {
+        if (el("msg-target").classList.contains("error")) this.forms.say("target", "");
+      });
+    }
   }
 
   /// The stored targets and the recent plans.
@@ -127,7 +154,7 @@ export class Targets {
     void this.api.blobUrl(t.image).then((u) => (img.src = u), () => undefined);
     cell(tr, "").appendChild(img);
     cell(tr, t.name);
-    cell(tr, poseLine(poseArray(t.pose)));
+    cell(tr, positionLine(poseArray(t.pose)));
     cell(tr, `${new Date(t.captured_at * 1000).toLocaleString()}, ${t.frames} frames`);
     const actions = cell(tr, "");
     const run = document.createElement("button");
@@ -173,7 +200,7 @@ export class Targets {
   async summary(id: number): Promise<void> {
     try {
       const s = await this.api.get<PlanSummary>(`/api/plans/${id}/summary`);
-      el("summary-title").textContent = `Plan ${id}: ${s.plan.state} — the spread (σ, n − 1) of the converged visits' final poses`;
+      el("summary-title").textContent = `Plan ${id}: ${s.plan.state} — the converged visits' final errors and spread`;
       const body = el("summary-body");
       body.innerHTML = "";
       for (const r of summaryRows(s)) {
@@ -229,7 +256,10 @@ export class Targets {
     }
     el("plan-steps").classList.remove("invalid");
     const r = await this.forms.act("plan", () => this.api.post<{ id: number }>("/api/plans", req), "Plan started.");
-    if (r) this.forms.say("plan", `Plan ${r.id} started.`);
+    if (r) {
+      this.forms.say("plan", `Plan ${r.id} started.`);
+      if (el("msg-target").classList.contains("error")) this.forms.say("target", "");
+    }
   }
 
   private async stopPlan(): Promise<void> {

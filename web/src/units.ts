@@ -42,11 +42,3 @@ export const mmFromUm = (um: number): number => um / 1000;
 export const umFromMm = (mm: number): number => mm * 1000;
 export const radFromDeg = (deg: number): number => (deg * Math.PI) / 180;
 export const degFromRad = (rad: number): number => (rad * 180) / Math.PI;
-
-/// A number for display with its unit: fixed digits, or scientific below 1e-3.
-export function fmt(v: number | null | undefined, unit = "", digits = 3): string {
-  if (v === null || v === undefined || Number.isNaN(v)) return "—";
-  const a = Math.abs(v);
-  const s = a !== 0 && (a < 1e-3 || a >= 1e6) ? v.toExponential(2) : v.toFixed(digits);
-  return unit ? `${s} ${unit}` : s;
-}

@@ -62,7 +62,7 @@ test("an operator runs the seed-fig5 task from the dashboard and finds it in the
     for (const [k, v] of Object.entries(FIG5)) await page.fill(`#mv-${k}`, String(v));
     await page.fill("#mv-rz_deg", "30");
     await page.click("#btn-move");
-    await page.waitForFunction(() => document.getElementById("msg-move")?.textContent?.includes("Stage θz (°): must be -20 to 20"));
+    await page.waitForFunction(() => document.getElementById("msg-move")?.textContent?.includes("Stage θz (°): must be −20 to 20"));
     assert.ok(await page.$eval("#mv-rz_deg", (e) => e.classList.contains("invalid")));
     await page.fill("#mv-rz_deg", "-2");
     await page.click("#btn-move");

@@ -11,12 +11,27 @@ describe("calibrationRows", () => {
       warnings: [],
       applied: true,
     });
-    expect(rows[0]).toEqual(["Rotation about the axis", "37.013° ± 0.005°"]);
-    expect(rows).toContainEqual(["Pixel pitch (object side)", "12.9938 µm ± 0.0008 µm"]);
-    expect(rows).toContainEqual(["Specimen above the pivot", "1.303 mm ± 0.001 mm"]);
+    expect(rows[0]).toEqual(["Rotation about the axis", "37.013° ± 0.0047°"]);
+    expect(rows).toContainEqual(["Pixel pitch (object side)", "12.9938 µm ± 0.00080 µm"]);
+    // An uncertainty below the value's last decimal keeps its digits (it was "± 0.000 mm").
+    expect(rows).toContainEqual(["Specimen above the pivot", "1.303 mm ± 0.00090 mm"]);
     expect(rows).toContainEqual(["Tilt about the axis at", "0.0° from the camera's x"]);
     expect(rows).toContainEqual(["Residual", "0.0011 px"]);
     expect(rows.at(-1)).toEqual(["Runs use it", "yes"]);
+  });
+
+  it("says the unit once, before the words, and what each value replaced", () => {
+    const rows = calibrationRows({
+      camera: { rotation_deg: 3.01, tilt_deg: 1, tilt_direction_deg: 0.04, pixel_um: 20, working_distance_mm: 50, offset_x_um: 0, offset_y_um: 0 },
+      stage: { specimen_thickness_mm: 0.8 },
+      uncertainty: { tilt_direction_deg: 0.3 },
+      before: { camera: { rotation_deg: 3, tilt_direction_deg: 0 }, stage: { specimen_thickness_mm: 0.8 } },
+      applied: false,
+      reverted: true,
+    });
+    expect(rows).toContainEqual(["Tilt about the axis at", "0.0° ± 0.30° from the camera's x (was 0.0°)"]);
+    expect(rows[0]).toEqual(["Rotation about the axis", "3.010° (was 3.000°)"]);
+    expect(rows.at(-1)).toEqual(["Runs use it", "no (reverted to the configured geometry)"]);
   });
 
   it("marks the working distance unobservable and lists warnings", () => {

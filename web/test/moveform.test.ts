@@ -24,7 +24,7 @@ describe("what the form says when a move ends", () => {
     const pose = [...target];
     pose[1] = -20.25; // 0.25 µm short on y
     pose[5] = -1.002; // 0.002° on θz
-    expect(endOfMove(target, pose)).toBe("Stopped off the target: by 0.250 µm, 0.00200°.");
+    expect(endOfMove(target, pose)).toBe("Stopped off the target: by 250 nm, 0.00200°.");
   });
   it("never says at the target for an unknown pose", () => {
     const pose = [...target];

@@ -73,8 +73,8 @@ describe("what an outside tester typed", () => {
     const x = [{ id: "x", key: "x_um", label: "x", min: -6000, max: 6000 }];
     const big = readFields(x, () => "1e308");
     expect(big.ok).toBe(false);
-    if (!big.ok) expect(big.errors[0]!.reason).toBe("must be -6000 to 6000");
+    if (!big.ok) expect(big.errors[0]!.reason).toBe("must be −6000 to 6000");
     expect(bound(1e308)).toBe("1e308");
-    expect(bound(5e-324)).toBe("5e-324");
+    expect(bound(5e-324)).toBe("5e−324");
   });
 });

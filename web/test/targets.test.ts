@@ -1,6 +1,6 @@
 import { describe, expect, it } from "vitest";
-import { planLine, planRequest, summaryRows } from "../src/targets";
-import type { PlanInfo, PlanSummary } from "../src/protocol.gen";
+import { finalErrorStats, planLine, planRequest, summaryRows } from "../src/targets";
+import type { PlanInfo, PlanSummary, TargetSummary } from "../src/protocol.gen";
 
 describe("planRequest", () => {
   it("turns the names into visits in order, with the dwell and approach on each", () => {
@@ -51,7 +51,23 @@ describe("summaryRows", () => {
       ],
     } as unknown as PlanSummary;
     const rows = summaryRows(s);
-    expect(rows[0]).toEqual(["a", "0", "5", "9", "0.0057", "0.1000", "0.0000", "4.10e-4", "0.00000", "3.00e-5"]);
-    expect(rows[1]).toEqual(["b", "0", "1", "—", "—", "—", "—", "—", "—", "—"]);
+    // One notation down the column: 3 significant digits, no exponent (it was 4.10e-4 beside 0.1000).
+    expect(rows[0]).toEqual(["a", "0", "5", "9", "—", "—", "—", "—", "0.00567", "0.100", "0", "0.000410", "0", "0.0000300"]);
+    expect(rows[1]).toEqual(["b", "0", "1", "—", "—", "—", "—", "—", "—", "—", "—", "—", "—", "—"]);
+  });
+});
+
+describe("finalErrorStats", () => {
+  it("takes the mean and largest |e_t| and |e_r| over the converged visits only", () => {
+    const visit = (state: string, e: Record<string, number>) => ({ run_id: 1, pass: 1, step: 1, state, iterations: 5, final_error: e });
+    const t = {
+      target: "a", converged: 2, visits: [
+        visit("converged", { x_um: 3, y_um: 4, z_um: 0, rx_deg: 0, ry_deg: 0, rz_deg: 0.002 }),
+        visit("converged", { x_um: 0, y_um: 0, z_um: 1, rx_deg: 0, ry_deg: 0, rz_deg: 0 }),
+        visit("diverged", { x_um: 900, y_um: 0, z_um: 0, rx_deg: 1, ry_deg: 0, rz_deg: 0 }),
+      ],
+    } as unknown as TargetSummary;
+    expect(finalErrorStats(t)).toEqual({ meanT: 3, maxT: 5, meanR: 0.001, maxR: 0.002 });
+    expect(finalErrorStats({ ...t, visits: [] })).toBeNull();
   });
 });

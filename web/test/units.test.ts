@@ -1,6 +1,6 @@
 import { describe, expect, it } from "vitest";
 import { colorizeError, diverging, errorFromGrey } from "../src/colormap";
-import { boundArray, degFromRad, fmt, mmFromUm, poseArray, poseFromArray, radFromDeg, umFromMm, unitOf } from "../src/units";
+import { boundArray, degFromRad, mmFromUm, poseArray, poseFromArray, radFromDeg, umFromMm, unitOf } from "../src/units";
 
 describe("units", () => {
   it("converts lengths and angles both ways", () => {
@@ -22,12 +22,6 @@ describe("units", () => {
     expect(boundArray({ x_um: 0.1, z_um: null })).toEqual([0.1, NaN, NaN, NaN, NaN, NaN]);
   });
 
-  it("formats small values in scientific notation and missing ones as a dash", () => {
-    expect(fmt(0.00002, "°")).toBe("2.00e-5 °");
-    expect(fmt(12.3456, "µm", 2)).toBe("12.35 µm");
-    expect(fmt(null)).toBe("—");
-    expect(fmt(Number.NaN)).toBe("—");
-  });
 });
 
 describe("error colour map", () => {

@@ -283,7 +283,7 @@ fn calibrate(
     };
     let (mut stage, mut camera) = photoservo::devices::build(&cfg, texture)?;
     let nominal = photoservo::calibrate::Nominal::believed(&cfg.lab);
-    let c = photoservo::calibrate::calibrate(stage.as_mut(), camera.as_mut(), &nominal, &plan, &mut || false)
+    let c = photoservo::calibrate::calibrate(stage.as_mut(), camera.as_mut(), &nominal, &plan, &mut |_, _| false)
         .map_err(|e| anyhow::anyhow!("calibration: {e}"))?;
     if let Some(out) = &write {
         std::fs::write(out, c.toml(&name)).with_context(|| format!("cannot write {}", out.display()))?;
@@ -334,8 +334,8 @@ fn noise_map(
     // At rest: the stage stopped where it is.
     stage.stop().map_err(|e| anyhow::anyhow!("stage: {e}"))?;
     let (w, h) = camera.size();
-    let (acc, kept) =
-        photoservo::noise::acquire(camera.as_mut(), frames, true).map_err(|e| anyhow::anyhow!("camera: {e}"))?;
+    let (acc, kept) = photoservo::noise::acquire(camera.as_mut(), frames, true, &mut |_| ())
+        .map_err(|e| anyhow::anyhow!("camera: {e}"))?;
     let sigma = acc.sigma();
     let s = photoservo::noise::summarise(&sigma, frames);
     let png = photoservo::server::images::encode_gray(w, h, &photoservo::noise::map_levels(&sigma));

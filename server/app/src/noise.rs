@@ -80,15 +80,22 @@ pub fn map_levels(sigma: &[f64]) -> Vec<u8> {
     sigma.iter().map(|v| (255.0 - v * scale).round().clamp(0.0, 255.0) as u8).collect()
 }
 
-/// Grabs `frames` frames into an accumulator, keeping them when `keep` (for [`errors_at_rest`]).
-pub fn acquire(cam: &mut dyn Camera, frames: u32, keep: bool) -> Result<(Accumulator, Vec<ImageU8>), CameraError> {
+/// Grabs `frames` frames into an accumulator, keeping them when `keep` (for [`errors_at_rest`]);
+/// `grabbed` hears the count after each frame.
+pub fn acquire(
+    cam: &mut dyn Camera,
+    frames: u32,
+    keep: bool,
+    grabbed: &mut dyn FnMut(u32),
+) -> Result<(Accumulator, Vec<ImageU8>), CameraError> {
     let (w, h) = cam.size();
     let mut acc = Accumulator::new(w, h);
     let mut kept = Vec::new();
     let mut frame = ImageU8::new(w, h);
-    for _ in 0..frames {
+    for k in 0..frames {
         cam.grab(&mut frame)?;
         acc.add(&frame);
+        grabbed(k + 1);
         if keep {
             kept.push(frame.clone());
         }

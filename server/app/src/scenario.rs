@@ -85,7 +85,7 @@ pub fn run_trial(
     let mut calibration = None;
     if let Some(plan) = &sc.calibrate {
         let nominal = crate::calibrate::Nominal::believed(lab);
-        let c = crate::calibrate::calibrate(&mut stage, &mut cam, &nominal, plan, &mut || false)
+        let c = crate::calibrate::calibrate(&mut stage, &mut cam, &nominal, plan, &mut |_, _| false)
             .map_err(|e| anyhow::anyhow!("calibration: {e}"))?;
         believed = c.geometry;
         calibration = Some(c.json());

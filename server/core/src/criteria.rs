@@ -66,12 +66,12 @@ impl std::fmt::Display for DivergeReason {
                 write!(f, "image error rose for {iterations} iterations in a row")
             }
             DivergeReason::LeftBox { axis, error, limit } => {
-                let (e, l, unit) = if axis.starts_with('r') {
-                    (error.to_degrees(), limit.to_degrees(), "deg")
-                } else {
-                    (error * 1e6, limit * 1e6, "um")
+                // The operator's symbols (the dashboard's θx and °), not the field names.
+                let (name, e, l, unit) = match axis.strip_prefix('r') {
+                    Some(a) => (format!("θ{a}"), error.to_degrees(), limit.to_degrees(), "°"),
+                    None => (axis.to_string(), error * 1e6, limit * 1e6, " µm"),
                 };
-                write!(f, "pose error on {axis} is {e:.3} {unit}, outside the allowed ±{l:.3} {unit}")
+                write!(f, "pose error on {name} is {e:.3}{unit}, outside the allowed ±{l:.3}{unit}")
             }
         }
     }

@@ -145,9 +145,10 @@ pub(super) fn solve(
 /// The start of the fit, read off the x and y moves' image motions: the rotation from the
 /// direction of the image of +x against the model's at rotation 0, the pitch from its length.
 pub(super) fn initial_guess(data: &Data, n: &Nominal, names: &[String]) -> Result<[f64; 8], CalibrationError> {
-    let wd = n.camera.working_distance_mm.unwrap_or(50.0);
+    use crate::config::lab::camera_defaults as d;
+    let wd = n.camera.working_distance_mm.unwrap_or(d::WORKING_DISTANCE_MM);
     let thickness = n.thickness_m * 1e3;
-    let base = [0.0, 0.0, n.camera.pixel_um.unwrap_or(20.0), wd, 0.0, 0.0, thickness, 0.0];
+    let base = [0.0, 0.0, n.camera.pixel_um.unwrap_or(d::PIXEL_UM), wd, 0.0, 0.0, thickness, 0.0];
     let g0 = model_geometry(n, &base).ok_or_else(|| CalibrationError::Fit("the nominal camera is invalid".into()))?;
     let (cu, cv) = ((n.camera_width() as f64 - 1.0) / 2.0, (n.camera_height() as f64 - 1.0) / 2.0);
     let motion = |name: &str, model: bool| -> Option<(f64, f64)> {

@@ -182,14 +182,15 @@ fn gradient_rms(img: &photoservo_core::ImageF32) -> f64 {
     (s / n.max(1) as f64).sqrt()
 }
 
-/// Calibrates (see the module doc): the stage starts and ends at its current pose; `halted` is
-/// polled between moves.
+/// Calibrates (see the module doc): the stage starts and ends at its current pose. `step` is
+/// called before each planned move with (moves done, moves planned), and once more with both
+/// equal before the return to the start: its `true` halts the calibration there.
 pub fn calibrate(
     stage: &mut dyn Stage,
     camera: &mut dyn Camera,
     nominal: &Nominal,
     plan: &Plan,
-    halted: &mut dyn FnMut() -> bool,
+    step: &mut dyn FnMut(usize, usize) -> bool,
 ) -> Result<Calibration, CalibrationError> {
     let q0 = stage.pose()?;
     let planned = moves(plan, &q0);
@@ -207,14 +208,17 @@ pub fn calibrate(
     }
     let mut images = Vec::with_capacity(planned.len());
     let result = (|| {
-        for (name, q) in &planned {
-            if halted() {
+        for (k, (name, q)) in planned.iter().enumerate() {
+            if step(k, planned.len()) {
                 return Err(CalibrationError::Halted);
             }
             stage.move_to(q)?;
             stage.wait_settled(plan.settle)?;
             let reported = stage.pose()?;
             images.push((name.clone(), reported, proc.acquire(camera, plan.frames)?.clone()));
+        }
+        if step(planned.len(), planned.len()) {
+            return Err(CalibrationError::Halted);
         }
         Ok(())
     })();

@@ -1,7 +1,31 @@
 //! The calibration's result in the config's words: values, JSON, the TOML fragment.
 
-use super::{Calibration, FIELDS};
+use super::{Calibration, FIELDS, Nominal};
+use crate::config::CameraConfig;
 use serde_json::{Value, json};
+
+/// `{"camera": {...}, "stage": {...}}` of a camera (defaults filled in) and a specimen
+/// thickness: the shape of [`Calibration::json`]'s values, so that a fit and what it replaces
+/// compare field by field.
+fn geometry_json(camera: &CameraConfig, thickness_m: f64) -> Value {
+    let c = camera.with_defaults();
+    let wd = if c.projection.as_deref() == Some("parallel") { Value::Null } else { json!(c.working_distance_mm) };
+    json!({
+        "camera": {
+            "rotation_deg": c.rotation_deg, "tilt_deg": c.tilt_deg, "tilt_direction_deg": c.tilt_direction_deg,
+            "pixel_um": c.pixel_um,
+            "working_distance_mm": wd, "offset_x_um": c.offset_x_um, "offset_y_um": c.offset_y_um,
+        },
+        "stage": { "specimen_thickness_mm": thickness_m * 1e3 },
+    })
+}
+
+impl Nominal {
+    /// What the servo believed before a calibration, in [`Calibration::json`]'s shape.
+    pub fn json(&self) -> Value {
+        geometry_json(&self.camera, self.thickness_m)
+    }
+}
 
 impl Calibration {
     /// θ in the config's units, in [`FIELDS`]' order.
@@ -21,20 +45,12 @@ impl Calibration {
 
     /// `{"camera": {...}, "stage": {...}, "uncertainty": {...}, "residual_px": ...}`.
     pub fn json(&self) -> Value {
-        let c = &self.camera;
-        let unobservable = c.projection.as_deref() == Some("parallel");
-        let wd = if unobservable { Value::Null } else { json!(c.working_distance_mm) };
         let mut unc = serde_json::Map::new();
         for (i, f) in FIELDS.iter().enumerate() {
             unc.insert((*f).into(), self.uncertainty[i].map_or(Value::Null, |v| json!(v)));
         }
-        json!({
-            "camera": {
-                "rotation_deg": c.rotation_deg, "tilt_deg": c.tilt_deg, "tilt_direction_deg": c.tilt_direction_deg,
-                "pixel_um": c.pixel_um,
-                "working_distance_mm": wd, "offset_x_um": c.offset_x_um, "offset_y_um": c.offset_y_um,
-            },
-            "stage": { "specimen_thickness_mm": self.specimen_thickness_m * 1e3 },
+        let mut v = geometry_json(&self.camera, self.specimen_thickness_m);
+        let more = json!({
             "uncertainty": Value::Object(unc),
             "residual_px": self.residual_px,
             "warnings": self.warnings,
@@ -42,7 +58,11 @@ impl Calibration {
                 "move": m.name, "pose": crate::config::PoseUmDeg::from_array(m.pose.to_um_deg()),
                 "motion_px": [m.motion_px.0, m.motion_px.1], "residual_px": m.residual_px,
             })).collect::<Vec<_>>(),
-        })
+        });
+        if let (Value::Object(v), Value::Object(more)) = (&mut v, more) {
+            v.extend(more);
+        }
+        v
     }
 
     /// The believed geometry as a TOML fragment (`[lab.believed]`), for a config's or a

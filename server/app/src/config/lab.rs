@@ -40,6 +40,34 @@ pub struct CameraConfig {
     pub offset_y_um: Option<f64>,
 }
 
+/// The camera's defaults, said once: where a field is absent the geometry uses these.
+pub mod camera_defaults {
+    pub const PIXEL_UM: f64 = 20.0;
+    pub const WORKING_DISTANCE_MM: f64 = 50.0;
+    pub const ROTATION_DEG: f64 = 3.0;
+    pub const TILT_DEG: f64 = 1.0;
+    pub const TILT_DIRECTION_DEG: f64 = 0.0;
+    pub const OFFSET_UM: f64 = 0.0;
+}
+
+impl CameraConfig {
+    /// The geometric fields with their defaults filled in (what the geometry is built from).
+    pub fn with_defaults(&self) -> CameraConfig {
+        use camera_defaults as d;
+        CameraConfig {
+            projection: Some(self.projection.clone().unwrap_or_else(|| "perspective".into())),
+            pixel_um: Some(self.pixel_um.unwrap_or(d::PIXEL_UM)),
+            working_distance_mm: Some(self.working_distance_mm.unwrap_or(d::WORKING_DISTANCE_MM)),
+            rotation_deg: Some(self.rotation_deg.unwrap_or(d::ROTATION_DEG)),
+            tilt_deg: Some(self.tilt_deg.unwrap_or(d::TILT_DEG)),
+            tilt_direction_deg: Some(self.tilt_direction_deg.unwrap_or(d::TILT_DIRECTION_DEG)),
+            offset_x_um: Some(self.offset_x_um.unwrap_or(d::OFFSET_UM)),
+            offset_y_um: Some(self.offset_y_um.unwrap_or(d::OFFSET_UM)),
+            ..self.clone()
+        }
+    }
+}
+
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorConfig {
@@ -214,8 +242,9 @@ pub fn geometry(
             return err(&f("projection"), format!("unknown projection {other:?} (perspective or parallel)"));
         }
     };
-    let pitch = positive(cam.pixel_um.unwrap_or(20.0), &f("pixel_um"))? * 1e-6;
-    let wd = positive(cam.working_distance_mm.unwrap_or(50.0), &f("working_distance_mm"))? * 1e-3;
+    use camera_defaults as d;
+    let pitch = positive(cam.pixel_um.unwrap_or(d::PIXEL_UM), &f("pixel_um"))? * 1e-6;
+    let wd = positive(cam.working_distance_mm.unwrap_or(d::WORKING_DISTANCE_MM), &f("working_distance_mm"))? * 1e-3;
     let p = match projection {
         Projection::Perspective => wd / pitch,
         Projection::Parallel => 1.0 / pitch,
@@ -225,20 +254,20 @@ pub fn geometry(
     if !u0.is_finite() || !v0.is_finite() {
         return err(&f("u0"), "principal point must be finite");
     }
-    let rot = cam.rotation_deg.unwrap_or(3.0);
-    let tilt = cam.tilt_deg.unwrap_or(1.0);
+    let rot = cam.rotation_deg.unwrap_or(d::ROTATION_DEG);
+    let tilt = cam.tilt_deg.unwrap_or(d::TILT_DEG);
     if !rot.is_finite() || rot.abs() > 180.0 {
         return err(&f("rotation_deg"), "must be within ±180");
     }
     if !tilt.is_finite() || tilt.abs() > 30.0 {
         return err(&f("tilt_deg"), "must be within ±30");
     }
-    let tilt_dir = cam.tilt_direction_deg.unwrap_or(0.0);
+    let tilt_dir = cam.tilt_direction_deg.unwrap_or(d::TILT_DIRECTION_DEG);
     if !tilt_dir.is_finite() || tilt_dir.abs() > 360.0 {
         return err(&f("tilt_direction_deg"), "must be within ±360");
     }
-    let ox = cam.offset_x_um.unwrap_or(0.0) * 1e-6;
-    let oy = cam.offset_y_um.unwrap_or(0.0) * 1e-6;
+    let ox = cam.offset_x_um.unwrap_or(d::OFFSET_UM) * 1e-6;
+    let oy = cam.offset_y_um.unwrap_or(d::OFFSET_UM) * 1e-6;
     // The camera looks down (z_c = -z_F), turned about its axis and tilted about the axis at
     // `tilt_direction_deg` from its x axis: Rz(rot) Rz(dir) Rx(tilt) Rz(-dir).
     let down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);

@@ -6,7 +6,8 @@
 //! into PNGs once per frame and publishes an [`EncodedFrames`] that every WebSocket client and
 //! `GET /api/images/{current,error}.png` share.
 //!
-//! The error image is signed: grey 128 is zero, 0 and 255 are ∓`error_scale` grey levels.
+//! The error image is signed: grey 128 is zero, 0 and 255 are ∓`error_scale` grey levels; the
+//! scale is held per run and desired image ([`ErrorScale`]), so that frames compare.
 //!
 //! Binary WebSocket frames carry one image each, after a 24-byte little-endian header:
 //! `"PSIM"` | kind u8 (1 current, 2 error, 3 desired) | format u8 (1 PNG) | 2 reserved bytes |
@@ -64,6 +65,8 @@ pub struct ImageSlot {
     cv: Condvar,
     latest: watch::Sender<Option<Arc<EncodedFrames>>>,
     desired_png: Mutex<Option<Arc<Vec<u8>>>>,
+    /// Counts the desired images set: a new one restarts the error image's held scale.
+    desired_generation: std::sync::atomic::AtomicU64,
     noise_png: Mutex<Option<Arc<Vec<u8>>>>,
 }
 
@@ -83,6 +86,7 @@ impl ImageSlot {
             cv: Condvar::new(),
             latest,
             desired_png: Mutex::new(None),
+            desired_generation: Default::default(),
             noise_png: Mutex::new(None),
         })
     }
@@ -112,6 +116,7 @@ impl ImageSlot {
 
     pub fn set_desired(&self, des: &ImageF32) {
         *self.desired_png.lock().expect("image lock") = Some(Arc::new(encode_f32(des)));
+        self.desired_generation.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     }
     pub fn set_noise_map(&self, png: Vec<u8>) {
         *self.noise_png.lock().expect("image lock") = Some(Arc::new(png));
@@ -142,6 +147,7 @@ impl ImageSlot {
         let mut cur = ImageF32::new(w, h);
         let mut des = ImageF32::new(w, h);
         let mut seq = 0u32;
+        let mut held = ErrorScale::default();
         loop {
             let (has_des, run_id, iteration) = {
                 let mut g = self.inner.lock().expect("image lock");
@@ -159,8 +165,9 @@ impl ImageSlot {
             seq = seq.wrapping_add(1);
             let current = Arc::new(encode_f32(&cur));
             let (error, error_scale) = if has_des {
-                let (png, scale) = encode_error(&cur, &des);
-                (Some(Arc::new(png)), scale)
+                let key = (run_id, self.desired_generation.load(std::sync::atomic::Ordering::Relaxed));
+                let scale = held.update(key, &cur, &des);
+                (Some(Arc::new(encode_error(&cur, &des, scale))), scale)
             } else {
                 (None, 0.0)
             };
@@ -200,21 +207,86 @@ pub fn encode_f32(img: &ImageF32) -> Vec<u8> {
 
 /// The signed error I - I* as grey 128 ± 127 · e / scale, scale = the 99th percentile of |e|
 /// (at least 1 grey level). Returns the PNG and the scale.
-pub fn encode_error(cur: &ImageF32, des: &ImageF32) -> (Vec<u8>, f32) {
-    let mut mags: Vec<f32> = cur.data.iter().zip(&des.data).map(|(a, b)| (a - b).abs()).collect();
-    let k = (mags.len() as f64 * 0.99) as usize;
-    let scale = if mags.is_empty() {
-        1.0
-    } else {
-        let k = k.min(mags.len() - 1);
-        *mags.select_nth_unstable_by(k, |a, b| a.total_cmp(b)).1
-    }
-    .max(1.0);
+pub fn encode_error(cur: &ImageF32, des: &ImageF32, scale: f32) -> Vec<u8> {
     let data: Vec<u8> = cur
         .data
         .iter()
         .zip(&des.data)
         .map(|(a, b)| photoservo_core::image::quantize(128.0 + 127.0 * (a - b) / scale))
         .collect();
-    (encode_gray(cur.width, cur.height, &data), scale)
+    encode_gray(cur.width, cur.height, &data)
+}
+
+/// The error image's ± full scale, held so that frames compare: within one reference (a run,
+/// or the desired image between runs) it only grows, to the 99th percentile of |I − I*| rounded
+/// up to 1, 2 or 5 × 10^k grey levels (at least 1). A converged image then looks as quiet as it
+/// is beside the start, instead of re-normalised to look as loud (±120 → ±2 → ±3).
+#[derive(Debug, Default)]
+pub struct ErrorScale {
+    key: Option<(u32, u64)>,
+    held: f32,
+    mags: Vec<f32>,
+}
+
+impl ErrorScale {
+    /// The scale for this frame; `key` is (run id, desired image generation): a new run or a
+    /// new desired image starts the hold again.
+    pub fn update(&mut self, key: (u32, u64), cur: &ImageF32, des: &ImageF32) -> f32 {
+        if self.key != Some(key) {
+            self.key = Some(key);
+            self.held = 0.0;
+        }
+        self.mags.clear();
+        self.mags.extend(cur.data.iter().zip(&des.data).map(|(a, b)| (a - b).abs()));
+        let p99 = match self.mags.len() {
+            0 => 0.0,
+            n => *self.mags.select_nth_unstable_by(((n as f64 * 0.99) as usize).min(n - 1), |a, b| a.total_cmp(b)).1,
+        };
+        self.held = self.held.max(nice_ceil(p99.max(1.0)));
+        self.held
+    }
+}
+
+/// The least of 1, 2, 5 × 10^k at or above `v` (> 0).
+fn nice_ceil(v: f32) -> f32 {
+    let mag = 10f32.powf(v.log10().floor());
+    [1.0, 2.0, 5.0, 10.0].into_iter().map(|m| m * mag).find(|&s| s >= v * (1.0 - 1e-6)).unwrap_or(10.0 * mag)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pair(err: f32) -> (ImageF32, ImageF32) {
+        let des = ImageF32::new(10, 10);
+        let mut cur = ImageF32::new(10, 10);
+        cur.data.iter_mut().for_each(|v| *v = err);
+        (cur, des)
+    }
+
+    /// The scale is a 1-2-5 step at or above the 99th percentile, only grows within a run and
+    /// desired image (a converged image is drawn on the start's scale), and starts again with a
+    /// new run or a new desired image.
+    #[test]
+    fn the_error_scale_is_held_per_run_and_reference() {
+        let mut s = ErrorScale::default();
+        let (far, des) = pair(83.0);
+        let (near, _) = pair(1.5);
+        assert_eq!(s.update((1, 0), &far, &des), 100.0);
+        assert_eq!(s.update((1, 0), &near, &des), 100.0, "held while converging");
+        assert_eq!(s.update((2, 0), &near, &des), 2.0, "a new run starts again");
+        assert_eq!(s.update((2, 1), &pair(0.2).0, &des), 1.0, "at least one grey level");
+        assert_eq!(s.update((2, 1), &pair(5.0).0, &des), 5.0, "exactly a step stays on it");
+        let [lo, hi] = [super::nice_ceil(0.011), super::nice_ceil(2.01)];
+        assert!((lo - 0.02).abs() < 1e-7 && hi == 5.0, "{lo} {hi}");
+    }
+
+    /// The encoded grey reads back as the error through the documented map (128 + 127 e / s).
+    #[test]
+    fn the_error_image_encodes_the_documented_map() {
+        let (cur, des) = pair(-20.0);
+        let png = encode_error(&cur, &des, 50.0);
+        let img = image::load_from_memory(&png).unwrap().to_luma8();
+        assert_eq!(img.get_pixel(3, 3).0[0], (128.0f32 - 127.0 * 0.4).round() as u8);
+    }
 }

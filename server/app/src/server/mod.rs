@@ -162,6 +162,7 @@ fn handler(method: &str, path: &str) -> MethodRouter<AppState> {
         ("get", "/api/runs/{id}/images/{name}") => get(api::run_image),
         ("post", "/api/noise-map") => post(api::noise_map),
         ("post", "/api/calibrate") => post(api::calibrate),
+        ("post", "/api/calibration/revert") => post(api::revert_calibration),
         ("post", "/api/targets") => post(api::create_target),
         ("get", "/api/targets") => get(api::list_targets),
         ("get", "/api/targets/{name}") => get(api::get_target),

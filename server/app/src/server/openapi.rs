@@ -61,6 +61,13 @@ pub const ROUTES: &[Route] = &[
     ),
     (
         "post",
+        "/api/calibration/revert",
+        "Undo the applied calibrations: the runs believe the geometry the server started with again.",
+        None,
+        200,
+    ),
+    (
+        "post",
         "/api/targets",
         "Capture a desired image at the current pose and keep it under a name (survives restarts); 409 if the name is taken.",
         Some("TargetRequest"),

@@ -155,6 +155,27 @@ pub struct RunInfo {
     pub plan_id: Option<i64>,
 }
 
+/// A device operation under way that is not a run (it holds the control thread for seconds).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum BusyKind {
+    /// `POST /api/calibrate`: `done` of `total` moves.
+    Calibration,
+    /// `POST /api/noise-map`: `done` of `total` frames.
+    NoiseMap,
+}
+
+/// How far the operation under way is.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Busy {
+    pub kind: BusyKind,
+    /// The calibration's record (its run id in the history).
+    #[serde(default)]
+    pub id: Option<i64>,
+    pub done: u32,
+    pub total: u32,
+}
+
 /// Every text frame the server sends on `/api/ws`, tagged by `type`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "type", rename_all = "snake_case")]
@@ -178,6 +199,9 @@ pub enum ServerMessage {
         run: Option<RunInfo>,
         /// See [`StateResponse::moves`].
         moves: u64,
+        /// See [`StateResponse::busy`].
+        #[serde(default)]
+        busy: Option<Busy>,
     },
     /// This client fell behind; `skipped` messages were dropped for it.
     Lagged {
@@ -358,6 +382,9 @@ pub struct StateResponse {
     pub plan: Option<PlanInfo>,
     #[serde(default)]
     pub last_plan: Option<PlanInfo>,
+    /// A calibration or noise map under way, and how far it is.
+    #[serde(default)]
+    pub busy: Option<Busy>,
     /// The last noise map's summary.
     pub noise: Option<Value>,
     /// The last calibration's result (`POST /api/calibrate`), and whether runs use it.

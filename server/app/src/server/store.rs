@@ -14,8 +14,10 @@
 //! `run_images` (run_id, kind, PNG), [`targets`] (named desired images), [`plans`] (plans and
 //! their progress; their summary is read from their runs). This file: the schema and its
 //! messages and the writer; `open`: opening the records (schema, migrations, integrity, the
-//! read-only state); `runs`: reading runs back (and their CSV).
+//! read-only state); `runs`: reading runs back (and their CSV); `csv`: how a CSV cell writes
+//! a number.
 
+mod csv;
 mod open;
 pub mod plans;
 mod runs;

@@ -3,8 +3,9 @@
 //! n frames at rest, the seed's Fig. 6), whose σ feeds the precision bound.
 
 use super::{CommandError, Desired, Thread, camera_error, pose_edge, stage_error};
+use crate::calibrate::Nominal;
 use crate::config::{Method, PoseUmDeg};
-use crate::server::protocol::{BoundUmDeg, DesiredInfo, MoveResponse};
+use crate::server::protocol::{BoundUmDeg, Busy, BusyKind, DesiredInfo, MoveResponse};
 use crate::servo_loop::{Processing, Processor};
 use photoservo_core::ImageF32;
 use photoservo_core::servo::Servo;
@@ -114,7 +115,12 @@ impl Thread {
         }
         self.p.stage.wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s)).map_err(stage_error)?;
         let (w, h) = self.p.camera.size();
-        let (acc, _) = crate::noise::acquire(self.p.camera.as_mut(), frames, false).map_err(camera_error)?;
+        let state = &self.p.state;
+        let progress = |done| busy(state, Some(Busy { kind: BusyKind::NoiseMap, id: None, done, total: frames }));
+        progress(0);
+        let acquired = crate::noise::acquire(self.p.camera.as_mut(), frames, false, &mut |k| progress(k));
+        busy(state, None);
+        let (acc, _) = acquired.map_err(camera_error)?;
         let sigma = acc.sigma();
         let s = crate::noise::summarise(&sigma, frames);
         let png = crate::server::images::encode_gray(w, h, &crate::noise::map_levels(&sigma));
@@ -135,7 +141,7 @@ impl Thread {
         request: &crate::config::calibration::CalibrateConfig,
         apply: bool,
     ) -> Result<Value, CommandError> {
-        use crate::calibrate::{CalibrationError as E, Nominal};
+        use crate::calibrate::CalibrationError as E;
         let settle = Duration::from_secs_f64(self.p.lab.settle_timeout_s);
         let plan =
             request.resolve("", settle).map_err(|e| CommandError::Invalid { field: e.field, message: e.message })?;
@@ -159,10 +165,15 @@ impl Thread {
         };
         eprintln!("photoservo: calibration {id} started at {}", PoseUmDeg::from_array(start.to_um_deg()).describe());
         let guard = self.p.halt.clone();
+        let state = &self.p.state;
+        let mut step = |done: usize, total: usize| {
+            let (done, total) = (done as u32, total as u32);
+            busy(state, Some(Busy { kind: BusyKind::Calibration, id: Some(id), done, total }));
+            guard.halted()
+        };
         let result =
-            crate::calibrate::calibrate(self.p.stage.as_mut(), self.p.camera.as_mut(), &nominal, &plan, &mut || {
-                guard.halted()
-            });
+            crate::calibrate::calibrate(self.p.stage.as_mut(), self.p.camera.as_mut(), &nominal, &plan, &mut step);
+        busy(state, None);
         // A halt ends the calibration at its next device call, which may be a move or a settle
         // (the stage's error) or a grab (the camera's) as well as its own check.
         let result = result.map_err(|e| match e {
@@ -176,6 +187,8 @@ impl Thread {
             Ok(c) => {
                 let mut v = c.json();
                 v["applied"] = json!(apply);
+                // What the fit replaces (or would have), field by field.
+                v["before"] = nominal.json();
                 v["toml"] = json!(c.toml("POST /api/calibrate"));
                 let images = vec![
                     ("initial", crate::server::images::encode_f32(&c.start_image)),
@@ -219,4 +232,31 @@ impl Thread {
         self.p.state.send_modify(|s| s.calibration = Some(v.clone()));
         Ok(v)
     }
+
+    /// Back to the geometry the server started with: the runs believe it again, and the state's
+    /// calibration says it is no longer applied.
+    pub(super) fn revert_calibration(&mut self) -> Value {
+        let (geometry, camera) = self.configured.clone();
+        self.p.lab.believed = geometry;
+        self.p.lab.believed_camera = camera;
+        let mut reverted = None;
+        self.p.state.send_modify(|s| {
+            if let Some(c) = s.calibration.as_mut() {
+                c["applied"] = json!(false);
+                c["reverted"] = json!(true);
+            }
+            reverted = s.calibration.clone();
+        });
+        eprintln!("photoservo: calibration reverted to the configured geometry");
+        json!({ "configured": Nominal::believed(&self.p.lab).json(), "calibration": reverted })
+    }
+}
+
+/// Publishes the operation under way (a stage message on the stream), or its end.
+fn busy(state: &tokio::sync::watch::Sender<crate::server::protocol::StateResponse>, b: Option<Busy>) {
+    state.send_if_modified(|s| {
+        let changed = s.busy != b;
+        s.busy = b;
+        changed
+    });
 }

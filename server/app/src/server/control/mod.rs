@@ -129,6 +129,10 @@ pub enum Command {
         epoch: u64,
         reply: Reply<Value>,
     },
+    /// Back to the geometry the server started with (undoes every applied calibration).
+    RevertCalibration {
+        reply: Reply<Value>,
+    },
     Shutdown,
 }
 
@@ -175,6 +179,9 @@ struct Thread {
     reader: Option<rusqlite::Connection>,
     /// The plan being run.
     plan: Option<ActivePlan>,
+    /// The geometry the server started with (the config's, or its calibration file's): what
+    /// `POST /api/calibration/revert` restores.
+    configured: (photoservo_core::servo::Geometry, crate::config::CameraConfig),
 }
 
 /// The plan being run, as commands arriving meanwhile see it.
@@ -239,6 +246,7 @@ fn answer_busy(cmd: Command, run: Option<i64>, plan: Option<&ActivePlan>, store:
         Command::StartRun { reply, .. } => drop(reply.send(Err(busy()))),
         Command::NoiseMap { reply, .. } => drop(reply.send(Err(busy()))),
         Command::Calibrate { reply, .. } => drop(reply.send(Err(busy()))),
+        Command::RevertCalibration { reply } => drop(reply.send(Err(busy()))),
         Command::CaptureTarget { reply, .. } => drop(reply.send(Err(busy()))),
         Command::StartPlan { reply, .. } => drop(reply.send(Err(busy()))),
     }
@@ -254,6 +262,7 @@ pub fn spawn(parts: ControlParts, rx: mailbox::Inbox) -> std::thread::JoinHandle
             let mut t = Thread {
                 preview: Processor::new(w, h, Processing { median_window: None, gaussian_sigma: None }),
                 frame: ImageU8::new(w, h),
+                configured: (parts.lab.believed, parts.lab.believed_camera.clone()),
                 p: parts,
                 rx,
                 desired: None,
@@ -372,6 +381,9 @@ impl Thread {
             Command::Calibrate { request, apply, epoch, reply } => {
                 let r = armed(&self.p.halt, epoch).and_then(|_| self.calibrate(&request, apply));
                 let _ = reply.send(r);
+            }
+            Command::RevertCalibration { reply } => {
+                let _ = reply.send(Ok(self.revert_calibration()));
             }
             Command::Shutdown => self.shutting_down = true,
         }

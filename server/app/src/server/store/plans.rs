@@ -177,17 +177,13 @@ pub fn summary_csv(s: &PlanSummary) -> String {
         cols("range_")
     );
     let six = |out: &mut String, p: Option<PoseUmDeg>| match p {
-        Some(p) => p.to_array().iter().for_each(|x| {
-            let _ = write!(out, ",{x}");
-        }),
+        Some(p) => p.to_array().into_iter().for_each(|x| super::csv::cell(out, Some(x))),
         None => out.push_str(",,,,,,"),
     };
     for t in &s.targets {
         for v in &t.visits {
-            let _ = write!(out, "{},{},{},{},{},{},", t.target, v.run_id, v.pass, v.step, v.state, v.iterations);
-            if let Some(d) = v.duration_s {
-                let _ = write!(out, "{d}");
-            }
+            let _ = write!(out, "{},{},{},{},{},{}", t.target, v.run_id, v.pass, v.step, v.state, v.iterations);
+            super::csv::cell(&mut out, v.duration_s);
             six(&mut out, v.final_error);
             six(&mut out, v.final_pose);
             six(&mut out, t.repeatability_std);

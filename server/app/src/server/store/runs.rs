@@ -190,30 +190,20 @@ fn csv_header() -> String {
 }
 
 fn csv_row(s: &mut String, t: &crate::server::protocol::TelemetryMsg, desired: Option<[f64; 6]>) {
-    use std::fmt::Write;
+    use super::csv::cell;
     let (v, o, b) = (&t.velocity, &t.object_camera, &t.precision_bound);
-    let _ = write!(s, "{},{},{}", t.iteration, t.t_s, t.t_unix);
-    for x in t.pose_error.to_array() {
-        let _ = write!(s, ",{x}");
-    }
-    for x in [v.x_um_s, v.y_um_s, v.z_um_s, v.rx_deg_s, v.ry_deg_s, v.rz_deg_s] {
-        let _ = write!(s, ",{x}");
-    }
-    for x in t.pose.to_array() {
-        let _ = write!(s, ",{x}");
-    }
-    for x in [b.x_um, b.y_um, b.z_um, b.rx_deg, b.ry_deg, b.rz_deg] {
-        match x {
-            Some(x) => write!(s, ",{x}"),
-            None => write!(s, ","),
-        }
-        .ok();
-    }
-    let _ = write!(s, ",{},{},{},{},{},{},{}", o.x_mm, o.y_mm, o.z_mm, t.image_error_rms, t.cost, t.mu, t.level);
+    s.push_str(&t.iteration.to_string());
+    cell(s, Some(t.t_s));
+    cell(s, Some(t.t_unix));
+    let numbers =
+        t.pose_error.to_array().into_iter().chain([v.x_um_s, v.y_um_s, v.z_um_s, v.rx_deg_s, v.ry_deg_s, v.rz_deg_s]);
+    numbers.chain(t.pose.to_array()).for_each(|x| cell(s, Some(x)));
+    [b.x_um, b.y_um, b.z_um, b.rx_deg, b.ry_deg, b.rz_deg].into_iter().for_each(|x| cell(s, x));
+    [o.x_mm, o.y_mm, o.z_mm, t.image_error_rms, t.cost, t.mu].into_iter().for_each(|x| cell(s, Some(x)));
+    s.push(',');
+    s.push_str(&t.level.to_string());
     match desired {
-        Some(d) => d.iter().for_each(|x| {
-            let _ = write!(s, ",{x}");
-        }),
+        Some(d) => d.into_iter().for_each(|x| cell(s, Some(x))),
         None => s.push_str(",,,,,,"),
     }
     s.push('\n');
