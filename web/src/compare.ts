@@ -1,9 +1,11 @@
-// Run comparison: the runs ticked in the history overlaid, one colour per run, on log scales:
-// the translation and rotation pose error norms and the image error per pixel, per iteration.
+// Run comparison: the runs ticked in the history overlaid, one colour per run, on log scales
+// (the iteration too): the translation and rotation pose error norms and the image error per
+// pixel, per iteration; saved as one SVG or PNG sheet headed with the runs.
 // `alignRuns` (runs of different lengths on one iteration axis) and `errorNorms` are pure
 // (unit-tested).
 import type { Api } from "./api";
 import { el } from "./dom";
+import { captionSvg, chartSvg, download, sheetSvg, stackSvg } from "./export";
 import { TimeChart } from "./plots";
 import type { TelemetryList, TelemetryMsg } from "./protocol.gen";
 
@@ -33,9 +35,14 @@ export function alignRuns(runs: { iteration: number; value: number }[][]): { x: 
 
 export class Compare {
   private charts: TimeChart[] = [];
+  /// The runs on display, as the legend names them.
+  private labels: string[] = [];
 
   constructor(private readonly api: Api, private readonly picked: () => number[]) {
     el("btn-compare").addEventListener("click", () => void this.show());
+    for (const png of [false, true]) {
+      el(png ? "btn-cmp-png" : "btn-cmp-svg").addEventListener("click", () => void download(this.sheet(), `photoservo-compare-${this.labels.map((l) => l.split(" ")[1]).join("-")}`, png));
+    }
     el("btn-compare-close").addEventListener("click", () => {
       el("compare").hidden = true;
     });
@@ -60,12 +67,21 @@ export class Compare {
       el(id).innerHTML = "";
       const c = new TimeChart(el(id), title, y, defs.map((d) => ({ ...d, floor })));
       c.setLog(true);
+      // Iterations on a log scale too: an 8-iteration run beside an 800-iteration one.
+      c.setLogX(true);
       const a = alignRuns(runs.map((r) => r.t.map((m) => ({ iteration: m.iteration, value: f(m) }))));
       a.x.forEach((x, i) => c.push(x, a.ys[i] as number[]));
       c.redraw();
       return c;
     });
+    this.labels = runs.map((r) => r.label);
     el("compare").scrollIntoView({ block: "start" });
+  }
+
+  /// The three panels two by two under a heading that names the runs.
+  sheet(): string {
+    const head = captionSvg([`photoservo — comparison: ${this.labels.join("; ")}`, `saved ${new Date().toLocaleString()} from ${location.host}`]);
+    return stackSvg([head, sheetSvg(this.charts.map((c) => chartSvg(c.figure())), 2)]);
   }
 
   resize(): void {

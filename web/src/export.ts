@@ -5,6 +5,7 @@
 // `chartSvg`, `trajectorySvg` and `ticks` are pure (unit-tested).
 import { el } from "./dom";
 import type { ChartFigure } from "./plots";
+import type { RunInfo, RunRecord } from "./protocol.gen";
 
 const esc = (s: string): string => s.replace(/&/g, "&amp;").replace(/</g, "&lt;").replace(/>/g, "&gt;").replace(/"/g, "&quot;");
 
@@ -42,9 +43,11 @@ export function chartSvg(f: ChartFigure, w = 640, h = 400): string {
   let [y0, y1] = finite.length > 0 ? [Math.min(...finite), Math.max(...finite)] : [f.log ? 1e-4 : -1, 1];
   if (y1 === y0) [y0, y1] = f.log ? [y0 / 10, y1 * 10] : [y0 - 1, y1 + 1];
   if (f.log) [y0, y1] = [10 ** Math.floor(Math.log10(y0)), 10 ** Math.ceil(Math.log10(y1))];
-  const [x0, x1] = x.length > 0 ? [Math.min(...x), Math.max(...x) === Math.min(...x) ? Math.min(...x) + 1 : Math.max(...x)] : [0, 10];
+  let [x0, x1] = x.length > 0 ? [Math.min(...x), Math.max(...x) === Math.min(...x) ? Math.min(...x) + 1 : Math.max(...x)] : [0, 10];
+  if (f.logX) [x0, x1] = [Math.max(1, x0), Math.max(10, x1)];
+  const fx = (v: number): number => (f.logX ? Math.log10(v) : v);
   const fy = (v: number): number => (f.log ? Math.log10(v) : v);
-  const px = (v: number): number => m.l + ((v - x0) / (x1 - x0)) * (w - m.l - m.r);
+  const px = (v: number): number => m.l + ((fx(v) - fx(x0)) / (fx(x1) - fx(x0))) * (w - m.l - m.r);
   const py = (v: number): number => h - m.b - ((fy(v) - fy(y0)) / (fy(y1) - fy(y0))) * (h - m.t - m.b);
   const out: string[] = [
     `<svg xmlns="http://www.w3.org/2000/svg" width="${w}" height="${h}" viewBox="0 0 ${w} ${h}" font-family="sans-serif" font-size="12">`,
@@ -52,7 +55,7 @@ export function chartSvg(f: ChartFigure, w = 640, h = 400): string {
     `<text x="${w / 2}" y="20" text-anchor="middle" font-size="14" font-weight="bold">${esc(f.title)}</text>`,
     `<rect x="${m.l}" y="${m.t}" width="${w - m.l - m.r}" height="${h - m.t - m.b}" fill="none" stroke="#999"/>`,
   ];
-  for (const t of ticks(x0, x1, false, true)) {
+  for (const t of ticks(x0, x1, !!f.logX, true)) {
     out.push(`<line x1="${px(t)}" x2="${px(t)}" y1="${h - m.b}" y2="${h - m.b + 5}" stroke="#333"/>`);
     out.push(`<text x="${px(t)}" y="${h - m.b + 18}" text-anchor="middle">${label(t)}</text>`);
   }
@@ -69,7 +72,7 @@ export function chartSvg(f: ChartFigure, w = 640, h = 400): string {
     const runs: string[] = [];
     let cur: string[] = [];
     c.forEach((v, k) => {
-      if (Number.isFinite(v) && (!f.log || v > 0)) cur.push(`${px(x[k] as number).toFixed(2)},${py(v).toFixed(2)}`);
+      if (Number.isFinite(v) && (!f.log || v > 0) && (!f.logX || (x[k] as number) > 0)) cur.push(`${px(x[k] as number).toFixed(2)},${py(v).toFixed(2)}`);
       else if (cur.length > 0) (runs.push(cur.join(" ")), (cur = []));
     });
     if (cur.length > 0) runs.push(cur.join(" "));
@@ -84,9 +87,10 @@ export function chartSvg(f: ChartFigure, w = 640, h = 400): string {
   return out.join("\n");
 }
 
-/// A trajectory projection as SVG: equal scales, start (circle) and end (square) marked.
+/// A trajectory projection as SVG: equal scales, start (circle) and end (square) marked, with a
+/// legend of both markers in their colours under the title.
 export function trajectorySvg(title: string, t: { xLabel: string; yLabel: string; xs: number[]; ys: number[] }, side = 400): string {
-  const m = { l: 70, r: 16, t: 34, b: 50 };
+  const m = { l: 70, r: 16, t: 50, b: 50 };
   const n = t.xs.length;
   const lo = (a: number[]): number => (a.length > 0 ? Math.min(...a) : 0);
   const hi = (a: number[]): number => (a.length > 0 ? Math.max(...a) : 1);
@@ -102,6 +106,10 @@ export function trajectorySvg(title: string, t: { xLabel: string; yLabel: string
     `<svg xmlns="http://www.w3.org/2000/svg" width="${side}" height="${h}" viewBox="0 0 ${side} ${h}" font-family="sans-serif" font-size="12">`,
     `<rect width="${side}" height="${h}" fill="#fff"/>`,
     `<text x="${side / 2}" y="20" text-anchor="middle" font-size="14" font-weight="bold">${esc(title)}</text>`,
+    `<circle cx="${m.l + 4}" cy="36" r="4" fill="none" stroke="#222" stroke-width="1.5"/>`,
+    `<text x="${m.l + 12}" y="40">start</text>`,
+    `<rect x="${m.l + 52}" y="32.5" width="7" height="7" fill="#c75000"/>`,
+    `<text x="${m.l + 64}" y="40">end</text>`,
     `<rect x="${m.l}" y="${m.t}" width="${inner}" height="${inner}" fill="none" stroke="#999"/>`,
     `<text x="${m.l}" y="${m.t + inner + 16}">${f(cx - span / 2)}</text>`,
     `<text x="${m.l + inner}" y="${m.t + inner + 16}" text-anchor="end">${f(cx + span / 2)}</text>`,
@@ -124,7 +132,32 @@ function size(svg: string): [number, number] {
   return m ? [Number(m[1]), Number(m[2])] : [640, 400];
 }
 
-const inner = (svg: string): string => svg.replace(/^<svg[^>]*>/, "").replace(/<\/svg>$/, "");
+/// A part's content for a bigger document, its text attributes (font) kept on a group.
+const inner = (svg: string): string => {
+  const open = /^<svg[^>]*>/.exec(svg)?.[0] ?? "";
+  const attrs = [...open.matchAll(/\s(font-family|font-size)="[^"]*"/g)].map((a) => a[0]).join("");
+  return `<g${attrs}>${svg.replace(/^<svg[^>]*>/, "").replace(/<\/svg>$/, "")}</g>`;
+};
+
+/// What a sheet of figures is of: the past run on display (id, method, outcome, iterations,
+/// start, target), else the live view and the run it follows.
+export function figureCaption(shown: RunRecord | null, live: RunInfo | null | undefined): string[] {
+  if (shown) {
+    const target = shown.target ? `, target ${shown.target}` : "";
+    return [
+      `photoservo — run ${shown.id} (${shown.method}): ${shown.state} after ${shown.iterations} iterations`,
+      `started ${new Date(shown.created_at * 1000).toLocaleString()}${target}`,
+    ];
+  }
+  return [`photoservo — live view${live ? `: run ${live.id} (${live.method}), ${live.state}` : ""}`];
+}
+
+/// A sheet's heading: what the figures are of (run, method, outcome) and when they were saved.
+export function captionSvg(lines: string[], w = 1280): string {
+  const h = 16 + lines.length * 18;
+  const text = lines.map((l, i) => `<text x="12" y="${22 + i * 18}"${i === 0 ? ' font-size="15" font-weight="bold"' : ""}>${esc(l)}</text>`);
+  return `<svg xmlns="http://www.w3.org/2000/svg" width="${w}" height="${h}" viewBox="0 0 ${w} ${h}" font-family="sans-serif" font-size="12">\n<rect width="${w}" height="${h}" fill="#fff"/>\n${text.join("\n")}\n</svg>`;
+}
 
 /// SVGs one under the other, left-aligned, in one document.
 export function stackSvg(parts: string[]): string {
@@ -181,6 +214,8 @@ export interface FigureSource {
   charts(): { id: string; figure: ChartFigure }[];
   trajectories(): { title: string; xLabel: string; yLabel: string; xs: number[]; ys: number[] }[];
   name(): string;
+  /// The sheet's heading: what is shown (run id, method, outcome, when it started).
+  caption(): string[];
 }
 
 /// An SVG and a PNG button under each panel, and for the whole set in the plots' header.
@@ -202,6 +237,8 @@ export class Exporter {
       b.textContent = png ? "PNG" : "SVG";
       b.dataset["panel"] = panel;
       b.title = `Save this panel as ${b.textContent}`;
+      // Named for a screen reader by what it saves ("SVG" alone, six times, said nothing).
+      b.setAttribute("aria-label", `Save ${host.dataset["title"] ?? `the ${panel}`} as ${b.textContent}`);
       b.addEventListener("click", () => void download(svg(), `photoservo-${this.src.name()}-${panel}`, png));
       bar.appendChild(b);
     }
@@ -220,6 +257,7 @@ export class Exporter {
   /// The seed's four panels and the image error: the five charts two by two, then the
   /// trajectories under them.
   sheet(): string {
-    return stackSvg([sheetSvg(this.src.charts().map((c) => chartSvg(c.figure)), 2), this.trajectories()]);
+    const saved = `saved ${new Date().toLocaleString()} from ${location.host}`;
+    return stackSvg([captionSvg([...this.src.caption(), saved]), sheetSvg(this.src.charts().map((c) => chartSvg(c.figure)), 2), this.trajectories()]);
   }
 }

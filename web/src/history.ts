@@ -54,6 +54,8 @@ export interface HistoryHost {
 export class History {
   /// The past run on display, or null for the live view.
   viewing: number | null = null;
+  /// Its record (what an exported sheet is headed with).
+  shown: RunRecord | null = null;
   /// The runs ticked for comparison (kept across pages and filters).
   readonly picked = new Set<number>();
   private nextBefore: number | null = null;
@@ -157,6 +159,7 @@ export class History {
     }
     const run = t.run ?? (await this.api.get<RunRecord>(`/api/runs/${id}`));
     this.viewing = id;
+    this.shown = run;
     this.host.plot(t.telemetry.filter((m): m is TelemetryMsg & { type: "telemetry" } => m.type === "telemetry"));
     this.markViewed();
     el("plots").scrollIntoView({ block: "start" });
@@ -196,6 +199,7 @@ export class History {
   /// Back to the live view's titles and captions.
   leave(): void {
     this.viewing = null;
+    this.shown = null;
     el("view-title").textContent = "Live";
     el("btn-live").hidden = true;
     el("downloads").hidden = true;

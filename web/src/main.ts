@@ -17,7 +17,7 @@ import { wireHalt } from "./halt";
 import { el, trackHeaderHeight } from "./dom";
 import { AXIS_LABELS, Forms, boundLine, referenceLine, showPose } from "./forms";
 import { Compare } from "./compare";
-import { Exporter } from "./export";
+import { Exporter, figureCaption } from "./export";
 import { Inspector } from "./inspector";
 import { NoiseMap } from "./noisemap";
 import { Targets } from "./targets";
@@ -85,7 +85,12 @@ class Dashboard {
   init(): void {
     this.moveForm.build();
     const charts = (): [string, TimeChart][] => [["plot-vel-t", this.velT], ["plot-vel-r", this.velR], ["plot-err-t", this.errT], ["plot-err-r", this.errR], ["plot-img", this.img]];
-    new Exporter({ charts: () => charts().map(([id, c]) => ({ id, figure: c.figure() })), trajectories: () => this.traj.map((t) => ({ title: "object in the camera frame", ...t.figure() })), name: () => (this.history.viewing === null ? "live" : `run-${this.history.viewing}`) });
+    new Exporter({
+      charts: () => charts().map(([id, c]) => ({ id, figure: c.figure() })),
+      trajectories: () => this.traj.map((t) => t.figure()),
+      name: () => (this.history.viewing === null ? "live" : `run-${this.history.viewing}`),
+      caption: () => figureCaption(this.history.shown, this.state?.run ?? this.state?.last_run),
+    });
     wireHalt(() => void this.halt());
     trackHeaderHeight();
     // Enter in a field submits its form; nothing is sent unless every field parses.
@@ -331,7 +336,9 @@ class Dashboard {
     const old = this.urls[id];
     if (old) URL.revokeObjectURL(old);
     this.urls[id] = url;
-    el<HTMLImageElement>(id).src = url;
+    const img = el<HTMLImageElement>(id);
+    img.src = url;
+    img.hidden = false;
   }
 
   private async onImage(f: ImageFrame): Promise<void> {
@@ -354,8 +361,10 @@ class Dashboard {
     colorizeError(data.data);
     g.putImageData(data, 0, 0);
     // The server holds the scale through a run (and per desired image): frames compare.
-    el("error-scale-neg").textContent = `−${sig(scale)}`;
-    el("error-scale-pos").textContent = `+${sig(scale)}`;
+    // A 1-2-5 step, written as one ("5", not "5.00").
+    const s = String(Number(scale.toPrecision(3)));
+    el("error-scale-neg").textContent = `−${s}`;
+    el("error-scale-pos").textContent = `+${s}`;
   }
 
   // ---- state and controls ----

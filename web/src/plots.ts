@@ -2,6 +2,7 @@
 // the precision bound beside them (linear, or |error| on a log scale), the image error per
 // pixel (uPlot), and the object's trajectory in the camera frame (x-y and x-z views).
 import uPlot from "uplot";
+import { sig } from "./format";
 import { SeriesSet } from "./ring";
 
 /// One colour per axis, the same in every plot (x and θx alike): blue, vermillion, purple, each
@@ -26,6 +27,8 @@ export interface ChartFigure {
   xLabel: string;
   yLabel: string;
   log: boolean;
+  /// The iteration axis on a log scale (Compare: an 8-iteration run beside an 800-iteration one).
+  logX?: boolean;
   series: SeriesDef[];
   /// x first, then one column per series (NaN: no value).
   columns: number[][];
@@ -36,11 +39,13 @@ export class TimeChart {
   readonly data: SeriesSet;
   private plot: uPlot | null = null;
   private log = false;
+  private logX = false;
 
   constructor(private readonly el: HTMLElement, private readonly title: string, private readonly yLabel: string, private readonly defs: SeriesDef[]) {
     this.data = new SeriesSet(CAPACITY, defs.map((d) => d.label));
     this.el.setAttribute("role", "figure");
     this.el.setAttribute("aria-label", title);
+    this.el.dataset["title"] = title;
     this.build();
   }
 
@@ -57,7 +62,9 @@ export class TimeChart {
       height,
       scales: {
         // Before the first iteration the axes are drawn over a default range.
-        x: { time: false, range: (_u, min, max) => empty(min, max === min ? min + 1 : max, [0, 10]) },
+        x: this.logX
+          ? { time: false, distr: 3, range: (_u, min, max) => empty(min, max === min ? (min ?? 1) * 10 : max, [1, 10]) }
+          : { time: false, range: (_u, min, max) => empty(min, max === min ? min + 1 : max, [0, 10]) },
         y: this.log
           ? { distr: 3, range: (_u, min, max) => empty(min, max, [1e-4, 1]) }
           : { range: (_u, min, max) => (min === null || max === null ? [-1, 1] : uPlot.rangeNum(min, max, 0.1, true)) },
@@ -67,7 +74,9 @@ export class TimeChart {
           label: "iteration",
           incrs: ITERATION_INCRS,
           values: (_u, vals) => {
-            const labels = vals.map((v) => (Number.isInteger(v) ? String(v) : ""));
+            // On a log axis only 1, 2 and 5 × 10^k are named (uPlot ticks every integer).
+            const named = (v: number): boolean => Number.isInteger(v) && (!this.logX || /^[125]0*$/.test(String(v)));
+            const labels = vals.map((v) => (named(v) ? String(v) : ""));
             this.el.dataset["xTicks"] = labels.join(",");
             return labels;
           },
@@ -79,23 +88,35 @@ export class TimeChart {
     };
     this.plot = new uPlot(opts, this.columns() as uPlot.AlignedData, this.el);
     this.el.dataset["points"] = String(this.data.length);
-    // Legend toggles reachable and usable from the keyboard.
-    this.el.querySelectorAll<HTMLElement>(".u-legend .u-series").forEach((row, i) => {
-      if (i === 0) return;
-      row.tabIndex = 0;
+    // Legend toggles usable from the keyboard, one Tab stop per chart (a roving tab index:
+    // the arrow keys move between its series), not one per series (about 40 on the page).
+    const rows = [...this.el.querySelectorAll<HTMLElement>(".u-legend .u-series")].slice(1);
+    rows.forEach((row, i) => {
+      row.tabIndex = i === 0 ? 0 : -1;
       row.setAttribute("role", "button");
       row.setAttribute("aria-label", `show or hide ${row.textContent?.trim() ?? "series"}`);
       row.addEventListener("keydown", (e) => {
         if (e.key === "Enter" || e.key === " ") {
           e.preventDefault();
           (row.querySelector("th") ?? row).dispatchEvent(new MouseEvent("click", { bubbles: true }));
+        } else if (e.key === "ArrowRight" || e.key === "ArrowDown" || e.key === "ArrowLeft" || e.key === "ArrowUp") {
+          e.preventDefault();
+          const next = rows[(i + (e.key === "ArrowRight" || e.key === "ArrowDown" ? 1 : rows.length - 1)) % rows.length]!;
+          row.tabIndex = -1;
+          next.tabIndex = 0;
+          next.focus();
         }
       });
     });
   }
 
   private columns(): number[][] {
-    const cols = this.data.columns();
+    let cols = this.data.columns();
+    if (this.logX) {
+      // A log axis has no 0: iterations count from 1.
+      const keep = (cols[0] ?? []).map((x) => x > 0);
+      cols = cols.map((c) => c.filter((_v, i) => keep[i]));
+    }
     if (!this.log) return cols;
     // |value| on the log scale, floored so that an exact zero stays on the chart.
     return cols.map((c, i) => {
@@ -108,7 +129,15 @@ export class TimeChart {
   /// What the chart shows, for an export: title, labels, the series and their columns (x first),
   /// as drawn (|value| floored on the log scale).
   figure(): ChartFigure {
-    return { title: this.title, xLabel: "iteration", yLabel: this.yLabel, log: this.log, series: this.defs, columns: this.columns() };
+    return { title: this.title, xLabel: "iteration", yLabel: this.yLabel, log: this.log, logX: this.logX, series: this.defs, columns: this.columns() };
+  }
+
+  setLogX(on: boolean): void {
+    if (on !== this.logX) {
+      this.logX = on;
+      this.build();
+      this.redraw();
+    }
   }
 
   setLog(on: boolean): void {
@@ -127,6 +156,7 @@ export class TimeChart {
     const cols = this.columns();
     this.plot?.setData(cols as uPlot.AlignedData);
     this.el.dataset["points"] = String(this.data.length);
+    this.el.setAttribute("aria-label", chartSummary(this.title, this.defs, cols));
     // How many points of the first series are drawable (the log scale must not drop the tail).
     this.el.dataset["drawable"] = String((cols[1] ?? []).filter((v) => Number.isFinite(v)).length);
   }
@@ -139,6 +169,19 @@ export class TimeChart {
   resize(): void {
     this.build();
   }
+}
+
+/// A chart's text alternative: its title, how many iterations, and each series' last value.
+export function chartSummary(title: string, defs: readonly SeriesDef[], cols: readonly number[][]): string {
+  const x = cols[0] ?? [];
+  if (x.length === 0) return `${title}: no iterations yet`;
+  const last = defs.map((d, i) => {
+    const c = cols[i + 1] ?? [];
+    let k = c.length - 1;
+    while (k >= 0 && !Number.isFinite(c[k])) k--;
+    return `${d.label} ${k >= 0 ? sig(c[k]) : "—"}`;
+  });
+  return `${title}: ${x.length} iterations, up to iteration ${x[x.length - 1]}; last ${last.join(", ")}`;
 }
 
 /// A y tick label: plain where it reads well, with an exponent below 10^-3 and from 10^5.
@@ -205,10 +248,10 @@ export class Trajectory {
   }
 
   /// The points, for an export: in the unit the span reads best in.
-  figure(): { xLabel: string; yLabel: string; xs: number[]; ys: number[] } {
+  figure(): { title: string; xLabel: string; yLabel: string; xs: number[]; ys: number[] } {
     const range = (a: number[]): number => (a.length > 0 ? Math.max(...a) - Math.min(...a) : 0);
     const u = trajectoryUnit(Math.max(range(this.xs), range(this.ys), 1e-5) * 1.1);
-    return { xLabel: `${this.xAxis} (${u.unit})`, yLabel: `${this.yAxis} (${u.unit})`, xs: this.xs.map((v) => v * u.scale), ys: this.ys.map((v) => v * u.scale) };
+    return { title: `object in the camera frame: ${this.yAxis} against ${this.xAxis}`, xLabel: `${this.xAxis} (${u.unit})`, yLabel: `${this.yAxis} (${u.unit})`, xs: this.xs.map((v) => v * u.scale), ys: this.ys.map((v) => v * u.scale) };
   }
 
   /// Equal scales on both axes, both ends of each axis labelled, the start (hollow circle) and
@@ -231,7 +274,7 @@ export class Trajectory {
     c.dataset["points"] = String(this.xs.length);
     const n = this.xs.length;
     c.setAttribute("role", "img");
-    const box = { left: 62, right: 12, top: 26, bottom: 40 };
+    const box = { left: 62, right: 12, top: 42, bottom: 40 };
     const side = Math.max(40, Math.min(w - box.left - box.right, h - box.top - box.bottom));
     g.strokeStyle = "#999";
     g.strokeRect(box.left, box.top, side, side);
@@ -285,8 +328,19 @@ export class Trajectory {
     g.stroke();
     g.fillStyle = AXIS_COLORS[1];
     g.fillRect(ex - 3.5, ey - 3.5, 7, 7);
+    // The legend on its own line under the title (they overlapped on narrow canvases), each
+    // marker drawn as on the path.
+    const ly = 30;
+    g.strokeStyle = "#222";
+    g.beginPath();
+    g.arc(box.left + 4, ly - 4, 4, 0, 2 * Math.PI);
+    g.stroke();
     g.fillStyle = "#222";
-    g.fillText("○ start   ■ end", Math.max(box.left, w - 110), 14);
+    g.fillText("start", box.left + 12, ly);
+    g.fillStyle = AXIS_COLORS[1];
+    g.fillRect(box.left + 52, ly - 7.5, 7, 7);
+    g.fillStyle = "#222";
+    g.fillText("end", box.left + 64, ly);
     c.setAttribute(
       "aria-label",
       `trajectory, ${this.yLabel} against ${this.xLabel}, ${n} points, from (${f(this.xs[0] as number)}, ${f(this.ys[0] as number)}) to (${f(this.xs[n - 1] as number)}, ${f(this.ys[n - 1] as number)})`,

@@ -154,24 +154,28 @@ export class Targets {
     void this.api.blobUrl(t.image).then((u) => (img.src = u), () => undefined);
     cell(tr, "").appendChild(img);
     cell(tr, t.name);
+    // The actions beside the name: on a phone the long pose pushed them off-screen.
+    const actions = cell(tr, "");
     cell(tr, positionLine(poseArray(t.pose)));
     cell(tr, `${new Date(t.captured_at * 1000).toLocaleString()}, ${t.frames} frames`);
-    const actions = cell(tr, "");
     const run = document.createElement("button");
     run.type = "button";
     run.textContent = "Run to";
     run.className = "acts";
     run.title = `Servo to ${t.name} from where the stage is`;
+    run.setAttribute("aria-label", `Run to ${t.name}`);
     run.addEventListener("click", () => void this.forms.act("target", () => this.api.post<{ id: number }>("/api/runs", { target: t.name }), `Run to ${t.name} started.`));
     const del = document.createElement("button");
     del.type = "button";
     del.textContent = "Delete";
     del.className = "acts";
+    del.setAttribute("aria-label", `Delete ${t.name}`);
     del.addEventListener("click", () => {
       // Two clicks: the first asks.
       if (del.dataset["armed"] !== "1") {
         del.dataset["armed"] = "1";
         del.textContent = "Delete? click again";
+        del.setAttribute("aria-label", `Delete ${t.name}? Press again to confirm`);
         return;
       }
       void this.forms

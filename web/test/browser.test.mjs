@@ -841,3 +841,44 @@ test("the page tells the truth of the reference and the halt: a target run's ref
     srv.stop();
   }
 });
+
+// axe-core (Deque's rules, not ours) on the page as an operator sees it after a run, at both
+// sizes, and with the image inspector open: no WCAG 2.1 A or AA violation.
+const AXE = readFileSync(join(root, "web/node_modules/axe-core/axe.min.js"), "utf8");
+async function axeViolations(page) {
+  await page.addScriptTag({ content: AXE });
+  return page.evaluate(async () => {
+    const r = await window.axe.run(document, { runOnly: { type: "tag", values: ["wcag2a", "wcag2aa", "wcag21a", "wcag21aa"] } });
+    return r.violations.map((v) => `${v.id} (${v.impact}): ${v.help} — ${v.nodes.slice(0, 4).map((n) => n.target.join(" ")).join(", ")}`);
+  });
+}
+
+test("axe-core finds no WCAG A or AA violation on the page after a run, on a desk and a phone, nor in the inspector", { timeout: 180_000 }, async () => {
+  const srv = await startServer();
+  try {
+    const post = (p, b) => fetch(`${srv.url}${p}`, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(b ?? {}) }).then((r) => r.json());
+    await post("/api/desired", { frames: 2 });
+    await post("/api/stage/move", { x_um: 20, relative: true });
+    const run = await post("/api/runs", {});
+    for (let i = 0; i < 600 && (await (await fetch(`${srv.url}/api/runs/${run.id}`)).json()).state === "running"; i++) await new Promise((r) => setTimeout(r, 100));
+    for (const viewport of [{ width: 1440, height: 900 }, { width: 390, height: 844 }]) {
+      const ctx = await browser.newContext({ viewport });
+      const page = await ctx.newPage();
+      await page.goto(srv.url);
+      await page.waitForFunction(() => document.getElementById("conn")?.textContent === "connected");
+      await page.waitForFunction(() => document.querySelectorAll("#history-body tr").length > 0);
+      await page.waitForFunction(() => (document.getElementById("img-desired")?.naturalWidth ?? 0) > 0);
+      const v = await axeViolations(page);
+      assert.deepEqual(v, [], `at ${viewport.width}×${viewport.height}:\n${v.join("\n")}`);
+      if (viewport.width > 1000) {
+        await page.click("#img-current");
+        await page.waitForSelector("#inspector[open]");
+        const d = await axeViolations(page);
+        assert.deepEqual(d, [], `the inspector:\n${d.join("\n")}`);
+      }
+      await ctx.close();
+    }
+  } finally {
+    srv.stop();
+  }
+});

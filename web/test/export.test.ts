@@ -75,6 +75,32 @@ describe("stackSvg", () => {
     const b = '<svg xmlns="http://www.w3.org/2000/svg" width="1200" height="434"><circle/></svg>';
     const s = stackSvg([a, b]);
     expect(s).toContain('width="1280" height="1234"');
-    expect(s).toContain('<g transform="translate(0 800)"><circle/></g>');
+    expect(s).toContain('<g transform="translate(0 800)"><g><circle/></g></g>');
+  });
+  it("keeps each part's font on its group (the sheet's text was in the default serif)", async () => {
+    const { stackSvg } = await import("../src/export");
+    const a = '<svg xmlns="http://www.w3.org/2000/svg" width="10" height="10" font-family="sans-serif" font-size="12"><text/></svg>';
+    expect(stackSvg([a])).toContain('<g font-family="sans-serif" font-size="12"><text/></g>');
+  });
+});
+
+describe("figures", () => {
+  it("heads a sheet with the run on display, else the live view's run", async () => {
+    const { figureCaption } = await import("../src/export");
+    const run = { id: 12, method: "default", state: "converged", iterations: 9, created_at: 0, target: "site-b" };
+    const [first, second] = figureCaption(run as never, null);
+    expect(first).toBe("photoservo — run 12 (default): converged after 9 iterations");
+    expect(second).toMatch(/^started .+, target site-b$/);
+    expect(figureCaption(null, { id: 3, method: "seed", state: "running", iteration: 4 })).toEqual(["photoservo — live view: run 3 (seed), running"]);
+  });
+  it("draws the iteration axis on a log scale when asked: decade ticks, an 8-iteration run spread out", async () => {
+    const { chartSvg } = await import("../src/export");
+    const f = { title: "t", xLabel: "iteration", yLabel: "y", log: true, logX: true, series: [{ label: "a", color: "#000" }], columns: [[1, 2, 4, 8, 800], [1, 0.5, 0.1, 0.01, 0.001]] };
+    const svg = chartSvg(f, 640, 400);
+    const xs = [...svg.matchAll(/<text x="([\d.]+)" y="332" text-anchor="middle">(\d+)<\/text>/g)].map((m) => m[2]);
+    expect(xs).toEqual(["1", "10", "100"]);
+    // Iteration 8 lies 0.9 decades in of 2.9: past a quarter of the plot's width (linear: 1 %).
+    const pts = /<polyline points="([^"]+)"/.exec(svg)![1]!.split(" ").map((p) => Number(p.split(",")[0]));
+    expect((pts[3]! - pts[0]!) / (640 - 78 - 16)).toBeGreaterThan(0.25);
   });
 });

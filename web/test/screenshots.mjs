@@ -1,8 +1,11 @@
-// An operator's day, photographed at 390, 1280 and 1920 px so that anyone can look at what the
-// dashboard shows: the empty lab, a refused input, the desired image and a move, a run in
-// flight, the converged run, the run in the history, and the viewer's read-only page.
+// An operator's day, photographed at 390 × 844 (a phone), 1440 × 900 (a desk) and 1920 × 1080 so
+// that anyone can look at what the dashboard shows: the empty lab, a refused input, the desired
+// image and a move, a run in flight, the converged run, the run in the history, and the
+// viewer's read-only page.
 //   node web/test/screenshots.mjs            (needs target/debug/photoservo and Debian's chromium)
-// Writes tests/output/screenshots/<width>-<n>-<step>.png.
+// Writes tests/output/screenshots/<width>-<n>-<step>.png (whole pages), and the README's two
+// (what the screen shows during a run, at the phone's and the desk's size) into
+// docs/screenshots/, so that every run of the suite draws them again from the page as it is.
 import { spawn } from "node:child_process";
 import { mkdirSync, mkdtempSync, rmSync } from "node:fs";
 import { tmpdir } from "node:os";
@@ -14,6 +17,8 @@ const root = resolve(import.meta.dirname, "../..");
 const bin = process.env.PHOTOSERVO_BIN ?? join(root, "target/debug/photoservo");
 const out = join(root, "tests/output/screenshots");
 mkdirSync(out, { recursive: true });
+const docs = join(root, "docs/screenshots");
+mkdirSync(docs, { recursive: true });
 
 const OPERATOR = "screenshots-operator-token-0123";
 const VIEWER = "screenshots-viewer-token-01234";
@@ -34,10 +39,10 @@ const browser = await chromium.launch({ executablePath: process.env.CHROMIUM ?? 
   args: ["--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking"] });
 const written = [];
 try {
-  for (const width of [390, 1280, 1920]) {
+  for (const width of [390, 1440, 1920]) {
     const srv = await startServer();
     try {
-      const height = width === 390 ? 844 : width === 1280 ? 800 : 1080;
+      const height = width === 390 ? 844 : width === 1440 ? 900 : 1080;
       const ctx = await browser.newContext({ viewport: { width, height }, deviceScaleFactor: width === 390 ? 2 : 1 });
       const page = await ctx.newPage();
       let n = 0;
@@ -68,6 +73,13 @@ try {
       await page.click("#btn-start");
       await page.waitForFunction(() => Number(document.getElementById("plot-err-t")?.dataset.points ?? 0) >= 5, null, { timeout: 30_000 });
       await shot("run-in-flight");
+      if (width !== 1920) {
+        // What the screen shows, not the whole page: at 1440 × 900 the plots are in view.
+        const path = join(docs, width === 390 ? "phone-390x844-run.png" : "desk-1440x900-run.png");
+        await page.evaluate(() => window.scrollTo(0, 0));
+        await page.screenshot({ path });
+        written.push(path);
+      }
       await page.waitForFunction(() => ["converged", "max_iterations", "diverged", "failed"].includes(document.getElementById("run-status")?.dataset.state ?? ""), null, { timeout: 90_000 });
       await page.check("#log-scale");
       await page.waitForTimeout(500);
