@@ -4,6 +4,7 @@
 // decades on a log scale), one line per series in its colour and dash, the legend.
 // `chartSvg`, `trajectorySvg` and `ticks` are pure (unit-tested).
 import { el } from "./dom";
+import { tick } from "./format";
 import type { ChartFigure } from "./plots";
 import type { RunInfo, RunRecord } from "./protocol.gen";
 
@@ -28,11 +29,6 @@ export function ticks(lo: number, hi: number, log: boolean, integer = false, n =
   return out;
 }
 
-function label(v: number): string {
-  if (v === 0) return "0";
-  const a = Math.abs(v);
-  return a < 1e-3 || a >= 1e5 ? v.toExponential(0) : String(Number(v.toPrecision(4)));
-}
 
 /// One chart as SVG, `w` × `h` user units.
 export function chartSvg(f: ChartFigure, w = 640, h = 400): string {
@@ -57,11 +53,11 @@ export function chartSvg(f: ChartFigure, w = 640, h = 400): string {
   ];
   for (const t of ticks(x0, x1, !!f.logX, true)) {
     out.push(`<line x1="${px(t)}" x2="${px(t)}" y1="${h - m.b}" y2="${h - m.b + 5}" stroke="#333"/>`);
-    out.push(`<text x="${px(t)}" y="${h - m.b + 18}" text-anchor="middle">${label(t)}</text>`);
+    out.push(`<text x="${px(t)}" y="${h - m.b + 18}" text-anchor="middle">${tick(t)}</text>`);
   }
   for (const t of ticks(y0, y1, f.log)) {
     out.push(`<line x1="${m.l - 5}" x2="${w - m.r}" y1="${py(t)}" y2="${py(t)}" stroke="#eee"/>`);
-    out.push(`<text x="${m.l - 8}" y="${py(t) + 4}" text-anchor="end">${label(t)}</text>`);
+    out.push(`<text x="${m.l - 8}" y="${py(t) + 4}" text-anchor="end">${tick(t)}</text>`);
   }
   out.push(`<text x="${(m.l + w - m.r) / 2}" y="${h - m.b + 36}" text-anchor="middle">${esc(f.xLabel)}</text>`);
   out.push(`<text transform="translate(16 ${(m.t + h - m.b) / 2}) rotate(-90)" text-anchor="middle">${esc(f.yLabel)}</text>`);
@@ -100,7 +96,7 @@ export function trajectorySvg(title: string, t: { xLabel: string; yLabel: string
   const px = (v: number): number => m.l + ((v - (cx - span / 2)) / span) * inner;
   const py = (v: number): number => m.t + inner - ((v - (cy - span / 2)) / span) * inner;
   const h = m.t + inner + m.b;
-  const f = (v: number): string => label(v);
+  const f = (v: number): string => tick(v);
   const pts = t.xs.map((x, i) => `${px(x).toFixed(2)},${py(t.ys[i] as number).toFixed(2)}`).join(" ");
   const out = [
     `<svg xmlns="http://www.w3.org/2000/svg" width="${side}" height="${h}" viewBox="0 0 ${side} ${h}" font-family="sans-serif" font-size="12">`,

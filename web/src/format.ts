@@ -73,3 +73,13 @@ export function position(v: number | null | undefined, axis: number): string {
 export function positionLine(a: readonly number[]): string {
   return a.map((v, i) => `${AXIS_SYMBOLS[i]} ${position(v, i)}`).join(", ");
 }
+
+/// An axis tick (the page's charts and the exported figures alike): plain where it reads well,
+/// with an exponent below 10^-3 and from 10^5; uPlot's missing log ticks (null) are blank.
+export function tick(v: number | null): string {
+  if (v === null || !Number.isFinite(v)) return "";
+  if (v === 0) return "0";
+  const a = Math.abs(v);
+  if (a < 1e-3 || a >= 1e5) return v.toExponential(0);
+  return String(Number(v.toPrecision(4)));
+}

@@ -2,7 +2,7 @@
 // the precision bound beside them (linear, or |error| on a log scale), the image error per
 // pixel (uPlot), and the object's trajectory in the camera frame (x-y and x-z views).
 import uPlot from "uplot";
-import { sig } from "./format";
+import { sig, tick } from "./format";
 import { SeriesSet } from "./ring";
 
 /// One colour per axis, the same in every plot (x and θx alike): blue, vermillion, purple, each
@@ -182,16 +182,6 @@ export function chartSummary(title: string, defs: readonly SeriesDef[], cols: re
     return `${d.label} ${k >= 0 ? sig(c[k]) : "—"}`;
   });
   return `${title}: ${x.length} iterations, up to iteration ${x[x.length - 1]}; last ${last.join(", ")}`;
-}
-
-/// A y tick label: plain where it reads well, with an exponent below 10^-3 and from 10^5.
-export function tick(v: number | null): string {
-  // uPlot leaves out some ticks of a log axis as null.
-  if (v === null || !Number.isFinite(v)) return "";
-  if (v === 0) return "0";
-  const a = Math.abs(v);
-  if (a < 1e-3 || a >= 1e5) return v.toExponential(0);
-  return String(Number(v.toPrecision(4)));
 }
 
 export function axisSeries(names: string[], unit: string): SeriesDef[] {

@@ -550,6 +550,14 @@ test("targets are stored, run to and deleted from the page; a plan over them run
     await page.click("#btn-target");
     await page.waitForFunction(() => document.querySelectorAll("#targets-body tr").length === 2);
     assert.match(await page.textContent('tr[data-target="site-b"]'), /x 40\.000 µm/);
+    // A taken name is refused naming the page's checkbox, not the request's field, and the
+    // refusal goes once the name changes.
+    await page.click("#btn-target");
+    await page.waitForFunction(() => document.getElementById("msg-target")?.classList.contains("error"));
+    assert.match(await page.textContent("#msg-target"), /tick "replace" to overwrite it/);
+    assert.doesNotMatch(await page.textContent("#msg-target"), /"replace": true/);
+    await page.fill("#tgt-name", "site-c");
+    assert.equal(await page.textContent("#msg-target"), "");
     // Run to site-a with a click: the run servos back to x = 0.
     await page.click('tr[data-target="site-a"] button:has-text("Run to")');
     const run = await waitFor(async () => { const s = await state(srv.url); return s.last_run?.target === "site-a" && !s.run && s.last_run; }, "the run to site-a", 60_000);
@@ -637,6 +645,14 @@ test("the history filters by method, outcome and date; two ticked runs are overl
       for (const r of runs) assert.ok(legend.includes(`run ${r.id} (${r.method}, ${r.state})`), legend);
     }
     assert.equal(await page.textContent("#compare-title"), `Comparing runs ${ids.join(", ")}`);
+    // The iteration axis is logarithmic: only 1, 2, 5 × 10^k are named, from 1.
+    const xTicks = (await page.getAttribute("#cmp-t", "data-x-ticks")).split(",").filter(Boolean);
+    assert.ok(xTicks.length > 0 && xTicks.every((t) => /^[125]0*$/.test(t)) && xTicks[0] === "1", `log iteration ticks: ${xTicks}`);
+    // Its sheet is saved with the runs named at its head.
+    const [cmpDl] = await Promise.all([page.waitForEvent("download"), page.click("#btn-cmp-svg")]);
+    const cmp = readFileSync(await cmpDl.path(), "utf8");
+    for (const r of runs) assert.ok(cmp.includes(`run ${r.id} (${r.method}, ${r.state})`), cmp.slice(0, 400));
+    assert.equal((cmp.match(/<polyline /g) ?? []).length >= 6, true, "three panels, a line per run");
     // Ticking did not open a run in place of the live view.
     assert.equal(await page.textContent("#view-title"), "Live");
     // A run opened from the history exports its panels: SVG drawn from its data, PNG from that.
@@ -653,6 +669,11 @@ test("the history filters by method, outcome and date; two ticked runs are overl
     const png = readFileSync(await pngDl.path());
     assert.equal(png.subarray(1, 4).toString(), "PNG");
     assert.equal(png.readUInt32BE(16), 2 * 1280, "the set, two panels wide, at twice its size");
+    // The sheet is headed with the run it shows, and each trajectory panel with its own view.
+    const [sheetDl] = await Promise.all([page.waitForEvent("download"), page.click("#btn-save-svg")]);
+    const sheet = readFileSync(await sheetDl.path(), "utf8");
+    assert.ok(sheet.includes(`photoservo — run ${ids[0]} (${runs[0].method}): ${runs[0].state} after ${runs[0].iterations} iterations`), sheet.slice(0, 600));
+    for (const v of ["y against x", "z against x", "z against y"]) assert.ok(sheet.includes(`object in the camera frame: ${v}`), v);
     assert.deepEqual(errors, []);
   } finally {
     srv.stop();
@@ -741,6 +762,10 @@ test("a monitor on a phone with the viewer's token watches an overnight plan: it
     assert.equal(await page.isVisible("#btn-halt"), true, "HALT stays");
     const wide = await page.evaluate(() => document.documentElement.scrollWidth);
     assert.ok(wide <= 390, `no sideways scroll: ${wide} px`);
+    // A target's "Run to" and "Delete" on the screen, beside its name (the pose pushed them off).
+    await page.waitForSelector('tr[data-target="b"] button.acts');
+    const edges = await page.$$eval('tr[data-target="b"] button.acts', (bs) => bs.map((b) => b.getBoundingClientRect().right));
+    assert.ok(edges.length === 2 && edges.every((r) => r <= 390), `the target's buttons end at ${edges}`);
     // The viewer's token may halt: the plan ends, stopped, and the header says so no more.
     await page.click("#btn-halt");
     await page.waitForFunction(() => document.getElementById("plan-head")?.hidden === true, null, { timeout: 30_000 });
@@ -878,6 +903,80 @@ test("axe-core finds no WCAG A or AA violation on the page after a run, on a des
       }
       await ctx.close();
     }
+  } finally {
+    srv.stop();
+  }
+});
+
+test("at 1440 × 900 a run's plots and the Run form are in view, HALT keeps its place, the error scale holds, and a noise map and a calibration show their progress", { timeout: 180_000 }, async () => {
+  const srv = await startServer();
+  const api = async (method, path, body) => {
+    const r = await fetch(srv.url + path, { method, headers: body ? { "Content-Type": "application/json" } : {}, body: body ? JSON.stringify(body) : undefined });
+    return [r.status, await r.json().catch(() => null)];
+  };
+  try {
+    const ctx = await browser.newContext({ viewport: { width: 1440, height: 900 } });
+    const page = await ctx.newPage();
+    await page.goto(srv.url);
+    await page.waitForFunction(() => document.getElementById("conn")?.textContent === "connected");
+    // No desired image yet: said in words, not a broken image.
+    assert.equal(await page.isVisible("#img-desired"), false);
+    assert.match(await page.textContent("#img-desired + .ph"), /no desired image yet/);
+    assert.ok(await page.isVisible("#img-desired + .ph"));
+    // HALT at the header's top right at every width (it moved between three places).
+    for (const width of [1440, 720, 390]) {
+      await page.setViewportSize({ width, height: 900 });
+      const r = await page.$eval("#btn-halt", (e) => { const b = e.getBoundingClientRect(); const h = document.querySelector("header").getBoundingClientRect(); return { right: b.right, top: b.top - h.top, w: window.innerWidth }; });
+      assert.ok(r.w - r.right <= 16 && r.top <= 12, `HALT at ${width}: ${JSON.stringify(r)}`);
+    }
+    await page.setViewportSize({ width: 1440, height: 900 });
+    assert.equal((await api("POST", "/api/desired", { frames: 1 }))[0], 201);
+    await page.waitForFunction(() => (document.getElementById("img-desired")?.naturalWidth ?? 0) > 0);
+    assert.equal((await api("POST", "/api/stage/move", { x_um: 300, rz_deg: 1 }))[0], 200);
+    await page.waitForFunction(() => document.getElementById("pose")?.textContent?.endsWith("stopped") && document.getElementById("pose")?.textContent?.includes("x 300.000 µm"), null, { timeout: 20_000 });
+    // A run held for 60 iterations (the stop rule never fires), started from the page.
+    const hold = { x_um: 1e-9, y_um: 1e-9, z_um: 1e-9, rx_deg: 1e-12, ry_deg: 1e-12, rz_deg: 1e-12 };
+    const [s, run] = await api("POST", "/api/runs", { max_iterations: 60, bound_factor: 0, rising_iterations: 0, step_threshold: hold });
+    assert.equal(s, 201);
+    await page.waitForFunction(() => Number(document.getElementById("plot-err-t")?.dataset.points ?? 0) >= 3, null, { timeout: 20_000 });
+    const inView = (sel) => page.$eval(sel, (e) => { const b = e.getBoundingClientRect(); return b.top >= 0 && b.top < window.innerHeight - 40; });
+    assert.ok(await inView("#plot-vel-t canvas"), "a plot is in view during a run, without scrolling");
+    assert.ok(await inView("#btn-start"), "the Run form is in view");
+    // The error image's scale is held through the run: never smaller than a frame before.
+    const scales = [];
+    while ((await api("GET", `/api/runs/${run.id}`))[1].state === "running") {
+      scales.push(Number((await page.textContent("#error-scale-pos")).replace("+", "")));
+      await page.waitForTimeout(100);
+    }
+    const seen = scales.filter(Number.isFinite);
+    assert.ok(seen.length >= 3 && seen.every((v, i) => i === 0 || v >= seen[i - 1]), `held: ${seen}`);
+
+    // A noise map: its progress in the header and on its bar, then a thumbnail that leaves
+    // the Stage form in view.
+    await page.fill("#noise-frames", "40");
+    await page.click("#btn-noise");
+    await page.waitForFunction(() => /^noise map: frame \d+ of 40$/.test(document.getElementById("busy-head")?.textContent ?? ""), null, { timeout: 10_000 });
+    assert.ok(await page.isVisible("#noise-progress"));
+    await page.waitForFunction(() => document.getElementById("msg-noise")?.textContent === "Noise map measured.", null, { timeout: 30_000 });
+    assert.equal(await page.isVisible("#busy-head"), false, "the progress ends with the map");
+    await page.waitForFunction(() => (document.getElementById("img-noise")?.naturalWidth ?? 0) > 0);
+    assert.ok((await page.$eval("#img-noise", (e) => e.getBoundingClientRect().width)) <= 200, "a thumbnail");
+    assert.ok(await inView("#form-move"), "Stage stays in view after a noise map");
+
+    // A calibration: its moves counted in the header, each value beside what it replaced,
+    // and undone by "Revert to configured".
+    await page.fill("#cal-frames", "2");
+    await page.click("#btn-calibrate");
+    await page.waitForFunction(() => /^calibration \d+: move \d+ of \d+$/.test(document.getElementById("busy-head")?.textContent ?? ""), null, { timeout: 10_000 });
+    assert.ok(await page.isVisible("#cal-progress"));
+    await page.waitForFunction(() => document.getElementById("msg-calibrate")?.textContent?.startsWith("Calibrated"), null, { timeout: 60_000 });
+    assert.match(await page.textContent("#cal-result"), /Rotation about the axis[\d.]+° ± [\d.]+° \(was 3\.000°\)/);
+    assert.equal(await page.isDisabled("#btn-cal-revert"), false);
+    await page.click("#btn-cal-revert");
+    await page.waitForFunction(() => document.getElementById("msg-calibrate")?.textContent?.startsWith("Reverted"));
+    assert.match(await page.textContent("#cal-result"), /Runs use itno \(reverted to the configured geometry\)/);
+    assert.equal((await api("GET", "/api/state"))[1].calibration.applied, false);
+    await ctx.close();
   } finally {
     srv.stop();
   }
