@@ -41,18 +41,23 @@ fn seed_fig5_converges_within_targets_in_at_most_40_iterations() {
 }
 
 /// The seed's literal law near the goal takes steps (λ = 0.1 of its correction) that fall below the
-/// stage's 1 nm / 1 µrad before the correction falls below the precision bound: the run ends as
-/// converged ("the velocity converges"), saying what correction remains, instead of running to
-/// the iteration limit. The remaining error is a few nm: the resolution, not the law.
+/// stage's 1 nm / 1 µrad before the correction falls below the precision bound: the run ends
+/// instead of running to the iteration limit, and says how: converged only if the correction
+/// left is within 2.5 bounds on every axis, else stalled, naming the axis and how many bounds
+/// short (θz here: a few µrad, under the bound of 0.8 µrad but above the law's reach). What it
+/// says is checked against the simulator's truth, which the servo does not see.
 #[test]
 fn the_seed_law_ends_when_its_steps_fall_below_the_stage_resolution() {
     let v = scenario("configs/scenarios/seed-fig5.toml", &["--method", "seed-literal", "--initial", "50,0,0,0,0,0"]);
-    assert_eq!(v["outcome"], "converged", "{v}");
+    assert_eq!(v["outcome"], "stalled", "{v}");
     let detail = v["outcome_detail"].as_str().unwrap();
     assert!(
-        detail.contains("below the stage's resolution") && detail.contains("remaining predicted correction"),
+        detail.contains("below the stage's resolution") && detail.contains("precision bounds from the goal on θz"),
         "{v}"
     );
+    // True: the final error on θz is itself more than 2.5 of its bound.
+    let (e, b) = (v["final_error"]["rz_deg"].as_f64().unwrap(), v["precision_bound"]["rz_deg"].as_f64().unwrap());
+    assert!(e.abs() > 2.5 * b, "{e} against {b}");
     assert!(v["iterations"].as_u64().unwrap() < 500, "{v}");
     for (k, t) in AXES.iter().zip([0.05, 0.05, 0.05, 0.002, 0.002, 0.002]) {
         let e = v["final_error"][k].as_f64().unwrap().abs();
@@ -65,14 +70,28 @@ fn the_seed_law_ends_when_its_steps_fall_below_the_stage_resolution() {
 const SEED_ACCURACY: [f64; 6] = [0.46, 0.24, 5.19, 0.012, 0.030, 0.0003];
 
 /// `method = "seed"` (eq. 15 damped over the camera twist, μ = 1e-4, λ = 0.15) reproduces the
-/// seed: from both of its starts it converges in the order of its 380 iterations (≤ 1000) to at
-/// least its simulated accuracy on every axis (the error is the simulator's truth, which the
-/// servo does not see).
+/// seed: from both of its starts it ends in the order of its 380 iterations (≤ 1000) at least at
+/// its simulated accuracy on every axis (the error is the simulator's truth, which the servo
+/// does not see). Where its steps fall below the stage's resolution more than 2.5 bounds short
+/// (the seed called that converged), it says stalled, and the axis it names is that far off.
 #[test]
 fn the_seed_method_reproduces_the_seeds_convergence_and_accuracy() {
     for file in ["configs/scenarios/seed-fig5.toml", "configs/scenarios/seed-fig4.toml"] {
         let v = scenario(file, &["--method", "seed"]);
-        assert_eq!(v["outcome"], "converged", "{file}: {v}");
+        match v["outcome"].as_str() {
+            Some("converged") => {}
+            Some("stalled") => {
+                let d = v["outcome_detail"].as_str().unwrap();
+                let (axis, field) =
+                    [("θx", "rx_deg"), ("θy", "ry_deg"), ("θz", "rz_deg"), ("x", "x_um"), ("y", "y_um"), ("z", "z_um")]
+                        .into_iter()
+                        .find(|(a, _)| d.contains(&format!("from the goal on {a} ")))
+                        .expect("names its axis");
+                let (e, b) = (v["final_error"][field].as_f64().unwrap(), v["precision_bound"][field].as_f64().unwrap());
+                assert!(e.abs() > 2.0 * b, "{file}: stalled on {axis} but {e} is within 2 bounds of {b}");
+            }
+            _ => panic!("{file}: {v}"),
+        }
         let n = v["iterations"].as_u64().unwrap();
         assert!(n <= 1000, "{file}: {n} iterations");
         for (k, t) in AXES.iter().zip(SEED_ACCURACY) {

@@ -266,6 +266,38 @@ async fn a_calibration_shows_its_progress_and_can_be_reverted() {
     assert_eq!(st["calibration"]["reverted"], true, "{st}");
 }
 
+/// A converged run's record says whether its end agrees with its bound (`end_check`): made over
+/// at least three fine iterations, a verdict, a ratio per observable axis, in words; on the
+/// simulated lab (its noise what the bound assumes) it is consistent.
+#[tokio::test]
+async fn a_run_checks_its_end_against_its_bound() {
+    let d = common::TempDir::new("router-end-check");
+    let (app, _lab) = app(d.path(), "");
+    assert_eq!(call(&app, "POST", "/api/desired", Some(r#"{"frames": 2}"#), None).await.0, StatusCode::CREATED);
+    call(&app, "POST", "/api/stage/move", Some(r#"{"x_um": 30, "rz_deg": 0.2}"#), None).await;
+    let (s, v) = call(&app, "POST", "/api/runs", Some("{}"), None).await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+    let id = v["id"].as_i64().unwrap();
+    let t = std::time::Instant::now();
+    let run = loop {
+        let (_, r) = call(&app, "GET", &format!("/api/runs/{id}"), None, None).await;
+        if r["state"] != "running" {
+            break r;
+        }
+        assert!(t.elapsed().as_secs() < 120, "{r}");
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    };
+    assert_eq!(run["state"], "converged", "{run}");
+    let c = &run["end_check"];
+    assert!(c["iterations"].as_u64().is_some_and(|n| n >= 3), "{run}");
+    assert_eq!(c["verdict"], "consistent", "{run}");
+    assert!(c["detail"].as_str().unwrap().starts_with("consistent"), "{run}");
+    for a in ["x", "y", "rz"] {
+        let r = c["spread_over_expected"][a].as_f64().unwrap();
+        assert!((0.0..=2.0).contains(&r), "{a}: {r}");
+    }
+}
+
 /// `GET /api/runs?method=&state=&since=&until=`: each filter keeps exactly the runs it names
 /// (checked against the unfiltered list), and a bad time is refused naming it.
 #[tokio::test]

@@ -177,7 +177,10 @@ export class History {
     // The error image is live only: not shown beside a past run's images.
     el("fig-error").hidden = true;
     el("desired-info").textContent = run.desired_pose ? `run ${id}'s, at (${positionLine(poseArray(run.desired_pose))})` : "—";
-    el("bound").textContent = run.precision_bound ? `run ${id}'s: ${boundLine(run.precision_bound)}` : "—";
+    // The run's own evidence on its bound (the spread of its last corrections).
+    const check = run.end_check ? ` — ${run.end_check.detail}` : "";
+    el("bound").textContent = run.precision_bound ? `run ${id}'s: ${boundLine(run.precision_bound)}${check}` : "—";
+    el("bound").classList.toggle("error", run.end_check?.verdict === "optimistic");
     el("run-images").hidden = true;
     for (const k of ["desired", "initial", "final"] as const) {
       try {
@@ -208,6 +211,7 @@ export class History {
     el("cap-current").textContent = "current";
     el("cap-desired").textContent = "desired";
     el("fig-error").hidden = false;
+    el("bound").classList.remove("error");
     this.markViewed();
   }
 }

@@ -658,6 +658,8 @@ test("the history filters by method, outcome and date; two ticked runs are overl
     // A run opened from the history exports its panels: SVG drawn from its data, PNG from that.
     await page.click(`#history-body tr[data-run="${ids[0]}"] td:nth-child(2)`);
     await page.waitForFunction((id) => document.getElementById("view-title")?.textContent?.startsWith(`Run ${id} `), ids[0]);
+    // The run's own evidence on its bound, as the record says it, beside the bound.
+    if (runs[0].end_check) assert.ok((await page.textContent("#bound")).includes(runs[0].end_check.detail), await page.textContent("#bound"));
     const [svgDl] = await Promise.all([page.waitForEvent("download"), page.click('#plot-err-t .plot-save button[data-panel="err-t"]:has-text("SVG")')]);
     assert.equal(svgDl.suggestedFilename(), `photoservo-run-${ids[0]}-err-t.svg`);
     const svg = readFileSync(await svgDl.path(), "utf8");

@@ -47,6 +47,8 @@ pub struct TrialResult {
     pub error_images: Vec<(usize, ImageF32)>,
     /// The calibration run before the servo, when asked for (its JSON).
     pub calibration: Option<Value>,
+    /// The trial's end against its bound, as the server checks a run's.
+    pub end_check: Option<photoservo_core::precision::EndCheck>,
 }
 
 /// Per-frame noise σ the precision bound assumes: configured, or the simulated sensor's σ
@@ -96,6 +98,9 @@ pub fn run_trial(
         cam.set_effect(Some(Box::new(photoservo_hw::sim_camera::Dust::new(w, h, lab.dust_fraction, seed))));
     }
     let mut servo = Servo::new(sc.servo.params, believed, &desired_img, q_star);
+    if processing.is_identity() && sc.servo.noise_model {
+        servo.set_desired_noise(bound_sigma(sc), sc.servo.desired_frames);
+    }
     let bound_far = servo.precision_bound(bound_sigma(sc), sc.servo.frames, sc.servo.desired_frames);
     // The final images average frames_fine frames: their bound is the one the result is held to.
     let bound = servo.precision_bound(bound_sigma(sc), sc.servo.frames_fine, sc.servo.desired_frames);
@@ -135,7 +140,7 @@ pub fn run_trial(
     let final_img = proc.acquire(&mut cam, sc.servo.frames_fine)?;
     // As the servo measures it: after the photometric fit when the model is on.
     let image_error_rms = if sc.servo.params.photometric {
-        let (a, b) = photoservo_core::servo::affine_fit_bounded(final_img, servo.desired(), &servo.roi(), None);
+        let (a, b) = photoservo_core::servo::affine_fit_bounded(final_img, servo.desired(), &servo.roi(), None, 0.0);
         photoservo_core::servo::roi_rms_affine(final_img, servo.desired(), &servo.roi(), a, b)
     } else {
         photoservo_core::servo::roi_rms(final_img, servo.desired(), &servo.roi())
@@ -146,6 +151,21 @@ pub fn run_trial(
     let bound_edge = Pose::from_array(bound).to_um_deg();
     let success = matches!(outcome, Outcome::Converged(_))
         && (0..6).all(|i| err[i].abs() <= sc.target[i].max(sc.success_bound_factor * bound_edge[i]));
+    // The last fine, full-resolution iterations' corrections (as control/run.rs keeps them).
+    use photoservo_core::precision::{EndCheck, current_share};
+    let share = |n: u32| current_share(bound_sigma(sc), n, sc.servo.frames_fine, sc.servo.desired_frames);
+    let mut near: Vec<([f64; 6], [f64; 6], f64)> = telemetry
+        .iter()
+        .rev()
+        .take_while(|i| i.report.level == 0 && EndCheck::near(i.report.correction.as_slice(), &bound))
+        .take(8)
+        .map(|i| {
+            let (c, s) = (&i.report.correction, &i.report.step);
+            (std::array::from_fn(|k| c[k]), std::array::from_fn(|k| s[k]), share(i.frames))
+        })
+        .collect();
+    near.reverse();
+    let end_check = EndCheck::new(&near, &bound);
     Ok(TrialResult {
         index: trial,
         initial,
@@ -160,6 +180,7 @@ pub fn run_trial(
         telemetry,
         error_images,
         calibration,
+        end_check,
     })
 }
 

@@ -26,6 +26,14 @@ pub struct Processing {
     pub gaussian_sigma: Option<f64>,
 }
 
+impl Processing {
+    /// Whether the images are used as averaged, unfiltered (their noise then is v(n) per pixel,
+    /// independent between pixels, as the servo's noise corrections assume).
+    pub fn is_identity(&self) -> bool {
+        self.median_window.is_none_or(|k| k <= 1) && self.gaussian_sigma.is_none_or(|s| s <= 0.0)
+    }
+}
+
 /// Acquisition and processing buffers.
 pub struct Processor {
     pub processing: Processing,
@@ -112,6 +120,8 @@ pub enum Outcome {
     Diverged(String),
     Stopped,
     Failed(String),
+    /// The steps fell below the stage's resolution short of the goal (see `criteria`).
+    Stalled(String),
 }
 
 impl Outcome {
@@ -122,11 +132,12 @@ impl Outcome {
             Outcome::Diverged(_) => "diverged",
             Outcome::Stopped => "stopped",
             Outcome::Failed(_) => "failed",
+            Outcome::Stalled(_) => "stalled",
         }
     }
     pub fn detail(&self) -> String {
         match self {
-            Outcome::Converged(s) | Outcome::Diverged(s) | Outcome::Failed(s) => s.clone(),
+            Outcome::Converged(s) | Outcome::Diverged(s) | Outcome::Failed(s) | Outcome::Stalled(s) => s.clone(),
             Outcome::MaxIterations => "reached the iteration limit".into(),
             Outcome::Stopped => "stopped on request".into(),
         }
@@ -182,6 +193,7 @@ pub fn run(
         let q = stage.pose()?;
         let tc = Instant::now();
         let (frames, bound) = if near { (cfg.frames_fine, &cfg.bound_fine) } else { (cfg.frames, &cfg.bound) };
+        servo.set_current_frames(frames);
         let img = proc.acquire(cam, frames)?;
         let report = servo.step(img, &q);
         let compute_ms = tc.elapsed().as_secs_f64() * 1e3;
@@ -217,6 +229,7 @@ pub fn run(
             ))),
             Verdict::MaxIterations => Some(Outcome::MaxIterations),
             Verdict::Diverged(d) => Some(Outcome::Diverged(d.to_string())),
+            Verdict::Stalled(s) => Some(Outcome::Stalled(s.to_string())),
         };
         let mut it = Iteration {
             iteration,

@@ -10,10 +10,18 @@ use std::sync::Arc;
 
 /// Loads or generates the specimen texture.
 pub fn texture(lab: &Lab) -> Result<Texture, TextureError> {
-    match &lab.texture {
-        Some(p) => texture::from_file(p, lab.specimen_m.0, lab.specimen_m.1),
-        None => Ok(texture::procedural(lab.texture_seed, lab.specimen_m.0, lab.specimen_m.1, lab.texel_m)),
+    let mut t = match &lab.texture {
+        Some(p) => texture::from_file(p, lab.specimen_m.0, lab.specimen_m.1)?,
+        None => texture::procedural(lab.texture_seed, lab.specimen_m.0, lab.specimen_m.1, lab.texel_m),
+    };
+    // The contrast about the mean grey level: I' = Ī + c (I − Ī).
+    if lab.texture_contrast != 1.0 {
+        let d = &mut t.image.data;
+        let mean = (d.iter().map(|&v| v as f64).sum::<f64>() / d.len().max(1) as f64) as f32;
+        let c = lab.texture_contrast as f32;
+        d.iter_mut().for_each(|v| *v = mean + c * (*v - mean));
     }
+    Ok(t)
 }
 
 /// The simulated stage (at `initial`) and a camera that watches it.

@@ -59,7 +59,8 @@ pub fn cell(v: &toml::Value) -> String {
 }
 
 /// One row of a sweep: the combination's values, then the study's success rate, median
-/// iterations, median and max |final error| per axis, and the precision bound.
+/// iterations, median and max |final error| per axis, the precision bound, and its honesty
+/// (RMS and mean of error / bound per axis, the fraction within 3 bounds on all axes).
 pub fn sweep_row(combo: &[(String, toml::Value)], report: &Value) -> Vec<String> {
     let num = |v: &Value| v.as_f64().map(|x| x.to_string()).unwrap_or_default();
     let mut row: Vec<String> = combo.iter().map(|(_, v)| cell(v)).collect();
@@ -82,6 +83,12 @@ pub fn sweep_row(combo: &[(String, toml::Value)], report: &Value) -> Vec<String>
             );
         }
     }
+    // Whether the bound tells the truth over the combination's trials (scenario's `honesty`).
+    let h = &report["honesty"];
+    for key in ["rms_error_over_bound", "mean_error_over_bound"] {
+        row.extend(PoseUmDeg::FIELDS.iter().map(|a| num(&h[key][a])));
+    }
+    row.push(num(&h["within_3_bounds"]));
     row
 }
 
@@ -90,9 +97,10 @@ pub fn sweep_header(sets: &[(String, Vec<toml::Value>)]) -> Vec<String> {
     let mut h: Vec<String> = sets.iter().map(|(n, _)| n.clone()).collect();
     h.push("success_rate".into());
     h.push("iterations_median".into());
-    for prefix in ["error_median_", "error_max_", "bound_"] {
+    for prefix in ["error_median_", "error_max_", "bound_", "rms_error_over_bound_", "mean_error_over_bound_"] {
         h.extend(PoseUmDeg::FIELDS.iter().map(|a| format!("{prefix}{a}")));
     }
+    h.push("within_3_bounds".into());
     h
 }
 

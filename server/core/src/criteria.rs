@@ -7,7 +7,12 @@
 //!   falls below `cost_threshold`, or when the commanded steps stay below the stage's
 //!   resolution on every axis for `consecutive` iterations (the stage cannot execute them: the
 //!   velocity has converged, in the seed's words — the correction the image still predicts,
-//!   undamped, is reported with the outcome);
+//!   undamped, is reported with the outcome) and that correction is within [`STALL_BOUNDS`]
+//!   precision bounds on every observable axis;
+//! - stalled, when the commanded steps stay below the resolution but the correction the image
+//!   predicts is still more than [`STALL_BOUNDS`] bounds on some axis: the law cannot reach the
+//!   goal its own bound says it has not reached (the seed's law from 50 µm stopped 5 bounds
+//!   short and called it converged);
 //! - at `max_iterations`;
 //! - diverged, when the RMS image error rises by more than `rise_tolerance` (relative) for
 //!   `rising_iterations` iterations in a row, or when the pose leaves the allowed box around the
@@ -15,6 +20,10 @@
 
 use crate::pose::{AXES, Pose};
 use nalgebra::Vector6;
+
+/// How many precision bounds of predicted correction a run may leave when its steps fall below
+/// the stage's resolution and still say it converged.
+pub const STALL_BOUNDS: f64 = 2.5;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StopCriteria {
@@ -43,6 +52,34 @@ pub enum Verdict {
     Converged(StopReason),
     MaxIterations,
     Diverged(DivergeReason),
+    /// The steps fell below the resolution this far from the goal (the largest axis in bounds).
+    Stalled(StallReason),
+}
+
+/// Where a stalled run stopped short: the axis with the largest predicted correction in
+/// bounds, SI.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StallReason {
+    pub axis: &'static str,
+    pub correction: f64,
+    pub bound: f64,
+}
+
+impl std::fmt::Display for StallReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (name, scale, unit) = match self.axis.strip_prefix('r') {
+            Some(a) => (format!("θ{a}"), 180.0 / std::f64::consts::PI, "°"),
+            None => (self.axis.to_string(), 1e6, " µm"),
+        };
+        write!(
+            f,
+            "the commanded steps fell below the stage's resolution {:.1} precision bounds from the goal on {name} \
+             (predicted correction {:.5}{unit}, bound {:.5}{unit}): the law cannot make the remaining steps",
+            self.correction.abs() / self.bound,
+            self.correction * scale,
+            self.bound * scale
+        )
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -157,7 +194,18 @@ impl Monitor {
             let stuck = o.resolution.is_some_and(|r| (0..6).all(|i| o.commanded[i].abs() < r[i]));
             self.stuck = if stuck { self.stuck + 1 } else { 0 };
             if self.stuck >= self.stop.consecutive.max(1) {
-                return Verdict::Converged(StopReason::BelowResolution);
+                // Converged only where the image agrees: the correction it still predicts is
+                // within STALL_BOUNDS bounds on every axis it observes.
+                let worst = (0..6)
+                    .filter(|&i| o.bound[i].is_finite() && o.bound[i] > 0.0)
+                    .map(|i| (i, o.step[i].abs() / o.bound[i]))
+                    .max_by(|a, b| a.1.total_cmp(&b.1));
+                return match worst {
+                    Some((i, r)) if r > STALL_BOUNDS => {
+                        Verdict::Stalled(StallReason { axis: AXES[i], correction: o.step[i], bound: o.bound[i] })
+                    }
+                    _ => Verdict::Converged(StopReason::BelowResolution),
+                };
             }
         } else {
             self.small = 0;
@@ -216,5 +264,44 @@ mod tests {
             assert_eq!(m.observe(&obs(&big, Some(&res))), Verdict::Continue);
             assert_eq!(m.observe(&obs(&small, None)), Verdict::Continue);
         }
+    }
+
+    /// Below the resolution with the image still predicting more than STALL_BOUNDS bounds of
+    /// correction on an axis it observes: stalled, naming that axis and how far; within them,
+    /// converged; an unobservable axis (infinite bound) does not count.
+    #[test]
+    fn a_stop_short_of_the_bound_is_a_stall_not_a_convergence() {
+        let res = [1e-9, 1e-9, 1e-9, 1e-6, 1e-6, 1e-6];
+        let small = Vector6::new(0.6e-9, 0.2e-9, 0.0, 0.5e-6, 0.0, 0.0);
+        let e = Pose::ZERO;
+        let mut bound = [10e-9, 10e-9, 40e-9, 15e-6, 15e-6, 1e-6];
+        let run = |correction: &Vector6<f64>, bound: &[f64; 6]| {
+            let mut m = monitor();
+            let mut v = Verdict::Continue;
+            for _ in 0..3 {
+                v = m.observe(&Observation {
+                    step: correction,
+                    rms: 1.0,
+                    pose_error: &e,
+                    bound,
+                    fine: true,
+                    commanded: &small,
+                    resolution: Some(&res),
+                });
+            }
+            v
+        };
+        // The seed's law from 50 µm: 48 nm left on x, 4.8 bounds.
+        let far = Vector6::new(48e-9, 3.7e-9, -12.8e-9, 8.4e-6, -75e-6, 1.9e-6);
+        match run(&far, &bound) {
+            Verdict::Stalled(s) => {
+                assert_eq!((s.axis, s.correction), ("ry", -75e-6));
+                assert!(s.to_string().contains("5.0 precision bounds from the goal on θy"), "{s}");
+            }
+            v => panic!("{v:?}"),
+        }
+        let near = far * 0.4;
+        bound[4] = f64::INFINITY;
+        assert_eq!(run(&near, &bound), Verdict::Converged(StopReason::BelowResolution));
     }
 }

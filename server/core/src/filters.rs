@@ -272,6 +272,16 @@ impl Gradient {
             Gradient::SevenTap => 3,
         }
     }
+
+    /// The variance of one gradient component per unit of independent per-pixel noise
+    /// variance: 2 Σ c_k² (the kernel is antisymmetric, so each c_k weighs two pixels).
+    pub fn noise_gain(self) -> f64 {
+        let c: &[f64] = match self {
+            Gradient::FivePoint => &[8.0 / 12.0, -1.0 / 12.0],
+            Gradient::SevenTap => &[2047.0 / 8418.0, 913.0 / 8418.0, 112.0 / 8418.0],
+        };
+        2.0 * c.iter().map(|c| c * c).sum::<f64>()
+    }
 }
 
 /// The five-point central-difference gradient in grey levels per pixel: `gx` along u, `gy` along v.

@@ -14,7 +14,14 @@ pub const FIT_PIXELS: usize = 512 * 512;
 /// Least-squares gain and offset with cur ≈ a · des + b over `roi`, each pixel weighted by
 /// w = sqrt_w² when weights are given; a ROI of more than [`FIT_PIXELS`] pixels is fitted on
 /// evenly spaced rows (every n-th, n = ⌈pixels / FIT_PIXELS⌉).
-pub fn affine_fit(cur: &ImageF32, des: &ImageF32, roi: &Roi, sqrt_w: Option<&ImageF32>) -> (f64, f64) {
+///
+/// `des_noise` is the desired image's own noise variance per pixel (grey levels², 0 when
+/// unknown): noise in the regressor attenuates the least-squares gain to
+/// a var(I*) / (var(I*) + v*) (errors in variables), so the gain is taken as
+/// cov(I, I*) / (var(I*) − v*). On a noisy low-contrast specimen the attenuated gain made the
+/// model see the current image as too contrasted and the servo settle defocused, 3.4 bounds off
+/// in z on a micrograph at σ = 2.5. The correction is kept to at most halving the variance.
+pub fn affine_fit(cur: &ImageF32, des: &ImageF32, roi: &Roi, sqrt_w: Option<&ImageF32>, des_noise: f64) -> (f64, f64) {
     // Row bands in parallel, summed in band order (crate::par): the same sums on any machine.
     // Two numbers need no more than FIT_PIXELS pixels: past that, evenly spaced rows.
     let step = roi.count().div_ceil(FIT_PIXELS).max(1);
@@ -31,6 +38,7 @@ pub fn affine_fit(cur: &ImageF32, des: &ImageF32, roi: &Roi, sqrt_w: Option<&Ima
     if var <= 1e-9 {
         return (1.0, sc / n - sd / n);
     }
+    let var = (var - des_noise.max(0.0)).max(0.5 * var);
     let a = (scd / n - sc / n * sd / n) / var;
     (a, sc / n - a * sd / n)
 }
@@ -98,8 +106,14 @@ fn affine_sums(
 }
 
 /// [`affine_fit`] with the gain kept within [0.5, 2] (and the offset refitted for it).
-pub fn affine_fit_bounded(cur: &ImageF32, des: &ImageF32, roi: &Roi, sqrt_w: Option<&ImageF32>) -> (f64, f64) {
-    let (a, b) = affine_fit(cur, des, roi, sqrt_w);
+pub fn affine_fit_bounded(
+    cur: &ImageF32,
+    des: &ImageF32,
+    roi: &Roi,
+    sqrt_w: Option<&ImageF32>,
+    des_noise: f64,
+) -> (f64, f64) {
+    let (a, b) = affine_fit(cur, des, roi, sqrt_w, des_noise);
     if (0.5..=2.0).contains(&a) {
         return (a, b);
     }

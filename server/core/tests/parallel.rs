@@ -74,7 +74,7 @@ fn parallel_results_do_not_depend_on_the_core_count() {
         gradient(&cur, &mut gx, &mut gy);
         let mut ne2 = NormalEquations::default();
         accumulate_weighted(&cam, &depth, &roi, &gx, &gy, &cur, &des, None, &mut ne2);
-        (ne.h, ne.g, ne.cost, ne2.h, ne2.g, gx.data, gy.data, affine_fit(&cur, &des, &roi, None))
+        (ne.h, ne.g, ne.cost, ne2.h, ne2.g, gx.data, gy.data, affine_fit(&cur, &des, &roi, None, 0.0))
     };
     let pooled = run();
     let alone = on_one_thread(run);

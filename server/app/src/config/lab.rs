@@ -131,6 +131,9 @@ pub struct LabConfig {
     /// Texture image (PNG or JPEG); a seeded procedural texture when absent.
     pub texture: Option<PathBuf>,
     pub texture_seed: Option<u64>,
+    /// A gain on the specimen's grey levels about their mean, 0.05 to 1 (1): a low-contrast
+    /// specimen from any texture (`--set lab.texture_contrast=0.3`).
+    pub texture_contrast: Option<f64>,
     pub texel_um: Option<f64>,
     pub specimen_width_mm: Option<f64>,
     pub specimen_height_mm: Option<f64>,
@@ -181,6 +184,8 @@ pub struct OpticsConfig {
 pub struct Lab {
     pub texture: Option<PathBuf>,
     pub texture_seed: u64,
+    /// See [`LabConfig::texture_contrast`].
+    pub texture_contrast: f64,
     pub texel_m: f64,
     pub specimen_m: (f64, f64),
     pub background: f32,
@@ -435,6 +440,7 @@ impl LabConfig {
         Ok(Lab {
             texture,
             texture_seed: self.texture_seed.unwrap_or(1),
+            texture_contrast: real(self.texture_contrast, 1.0, r::TEXTURE_CONTRAST, "lab.texture_contrast")?,
             texel_m: texel,
             specimen_m: (sw, sh),
             background: nonneg(self.background.unwrap_or(60.0), "lab.background")? as f32,

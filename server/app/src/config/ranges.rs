@@ -126,6 +126,8 @@ pub const MAX_ITERATIONS: Range = Range::int("max_iterations", 1, 100_000);
 pub const CONSECUTIVE: Range = Range::int("consecutive", 1, 100);
 pub const RISING_ITERATIONS: Range = Range::int("rising_iterations", 0, 10_000).with_rule("0 for no such test");
 pub const LAMBDA: Range = Range::above("lambda", 0.0, 100.0);
+pub const TEXTURE_CONTRAST: Range =
+    Range::real("texture_contrast", 0.05, 1.0).with_rule("a gain about the mean grey level");
 pub const MU: Range = Range::real("mu", 0.0, 1e6);
 pub const MU_FINAL: Range = Range::real("mu_final", 0.0, 1e6);
 pub const MU_SWITCH_AFTER: Range = Range::int("mu_switch_after", 1, 100_000);

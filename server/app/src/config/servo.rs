@@ -71,6 +71,11 @@ pub struct ServoConfig {
     /// Model the defocus blur in the interaction matrix, with the believed numerical aperture
     /// and focus offset: z is then observed through blur (false).
     pub defocus: Option<bool>,
+    /// Take the image noise's own biases out (true): the desired image's noise from the
+    /// photometric gain, the gradients' noise from J_sᵀJ_s in the step and the precision bound
+    /// (when the images are unfiltered and σ is known). False: the raw least squares, as before
+    /// issue 28 (the honesty study's "before").
+    pub noise_model: Option<bool>,
     pub max_step: Option<PoseUmDeg>,
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
     pub max_iterations: Option<usize>,
@@ -103,6 +108,8 @@ pub struct ServoSettings {
     pub median_window: Option<usize>,
     pub gaussian_sigma: Option<f64>,
     pub noise_sigma: Option<f64>,
+    /// See [`ServoConfig::noise_model`].
+    pub noise_model: bool,
     pub period_s: f64,
 }
 
@@ -402,6 +409,7 @@ impl ServoConfig {
             median_window,
             gaussian_sigma,
             noise_sigma,
+            noise_model: self.noise_model.unwrap_or(true),
             period_s: real(self.period_s, 0.1, r::PERIOD_S, &f("period_s"))?,
         })
     }

@@ -32,6 +32,14 @@ fn trial_json(t: &TrialResult) -> Value {
     if let Some(c) = &t.calibration {
         v["calibration"] = c.clone();
     }
+    if let Some(c) = &t.end_check {
+        let spread: serde_json::Map<String, Value> = ["x", "y", "z", "rx", "ry", "rz"]
+            .iter()
+            .zip(c.spread_over_expected)
+            .map(|(k, r)| (k.to_string(), if r.is_finite() { json!(r) } else { Value::Null }))
+            .collect();
+        v["end_check"] = json!({ "optimistic": !c.optimistic().is_empty(), "spread_over_expected": spread });
+    }
     v
 }
 
@@ -67,6 +75,7 @@ fn study_json(name: &str, method: &str, per_trial: &[Value]) -> Value {
             abs_err[i] = median(&mut col);
         }
     }
+    let honesty = honesty(per_trial);
     let col = |k: &str| per_trial.iter().map(|t| num(t, k)).collect::<Vec<f64>>();
     let count = |f: &dyn Fn(&Value) -> bool| per_trial.iter().filter(|t| f(t)).count();
     let converged = count(&|t| t["converged"] == true);
@@ -83,10 +92,56 @@ fn study_json(name: &str, method: &str, per_trial: &[Value]) -> Value {
         "final_error": pose_json(abs_err),
         "final_error_max": pose_json(max_err),
         "precision_bound": per_trial.first().map(|t| t["precision_bound"].clone()).unwrap_or(Value::Null),
+        "honesty": honesty,
         "image_error_rms": finite(median(&mut col("image_error_rms"))),
         "ms_per_iteration_median": finite(median(&mut col("ms_per_iteration_median"))),
         "compute_ms_median": finite(median(&mut col("compute_ms_median"))),
         "per_trial": per_trial,
+    })
+}
+
+/// Whether the trials' precision bounds tell the truth: per axis, over the converged trials, the
+/// RMS and the mean of final error / bound (an honest bound: RMS about 1, mean about 0, the same
+/// sign over every start meaning a bias the bound does not count), and the fraction of trials
+/// within 3 bounds on all six axes. Null without a converged trial.
+fn honesty(per_trial: &[Value]) -> Value {
+    let ratios: Vec<[f64; 6]> = per_trial
+        .iter()
+        .filter(|t| t["converged"] == true)
+        .map(|t| {
+            let mut r = [f64::NAN; 6];
+            for (i, a) in PoseUmDeg::FIELDS.iter().enumerate() {
+                let (e, b) = (t["final_error"][a].as_f64(), t["precision_bound"][a].as_f64());
+                if let (Some(e), Some(b)) = (e, b) {
+                    r[i] = if b > 0.0 && b.is_finite() { e / b } else { f64::NAN };
+                }
+            }
+            r
+        })
+        .collect();
+    if ratios.is_empty() {
+        return Value::Null;
+    }
+    let per_axis = |f: &dyn Fn(&[f64]) -> f64| {
+        let mut out = [f64::NAN; 6];
+        for (i, o) in out.iter_mut().enumerate() {
+            let col: Vec<f64> = ratios.iter().map(|r| r[i]).filter(|v| v.is_finite()).collect();
+            if !col.is_empty() {
+                *o = f(&col);
+            }
+        }
+        pose_json(out)
+    };
+    let within = ratios.iter().filter(|r| r.iter().all(|v| !v.is_finite() || v.abs() <= 3.0)).count();
+    let checked: Vec<&Value> = per_trial.iter().filter_map(|t| t.get("end_check")).collect();
+    let flagged = checked.iter().filter(|c| c["optimistic"] == true).count();
+    json!({
+        "trials": ratios.len(),
+        "rms_error_over_bound": per_axis(&|c| (c.iter().map(|v| v * v).sum::<f64>() / c.len() as f64).sqrt()),
+        "mean_error_over_bound": per_axis(&|c| c.iter().sum::<f64>() / c.len() as f64),
+        "within_3_bounds": within as f64 / ratios.len() as f64,
+        // The trials whose own end check called the bound optimistic (of those checked).
+        "end_check_optimistic": if checked.is_empty() { Value::Null } else { json!(flagged as f64 / checked.len() as f64) },
     })
 }
 

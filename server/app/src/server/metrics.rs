@@ -17,7 +17,8 @@ use prometheus_client::metrics::histogram::{Histogram, exponential_buckets};
 use prometheus_client::registry::{Registry, Unit};
 use std::sync::atomic::AtomicU64;
 
-pub const OUTCOMES: [&str; 6] = ["converged", "max_iterations", "diverged", "stopped", "failed", "interrupted"];
+pub const OUTCOMES: [&str; 7] =
+    ["converged", "max_iterations", "stalled", "diverged", "stopped", "failed", "interrupted"];
 
 /// The content type of the Prometheus text format.
 pub const PROMETHEUS_TEXT: &str = "text/plain; version=0.0.4; charset=utf-8";

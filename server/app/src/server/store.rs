@@ -167,6 +167,8 @@ pub struct RunEnd {
     pub final_pose: Value,
     pub ms_per_iteration_median: f64,
     pub final_png: Vec<u8>,
+    /// The run's end against its bound (`EndCheckInfo` as JSON; null when not made).
+    pub end_check: Value,
 }
 
 /// Records the end of a run. The record's `iterations` is the number of telemetry rows it holds,
@@ -183,7 +185,7 @@ fn record_end(conn: &Connection, e: &RunEnd) -> Result<(), rusqlite::Error> {
     };
     tx.execute(
         "UPDATE runs SET state = ?2, detail = ?3, iterations = ?4, final_error = ?5,
-         ms_per_iteration_median = ?6, ended_at = ?7, final_pose = ?8 WHERE id = ?1",
+         ms_per_iteration_median = ?6, ended_at = ?7, final_pose = ?8, end_check = ?9 WHERE id = ?1",
         params![
             e.run_id,
             e.state,
@@ -192,7 +194,8 @@ fn record_end(conn: &Connection, e: &RunEnd) -> Result<(), rusqlite::Error> {
             e.final_error.to_string(),
             e.ms_per_iteration_median,
             now(),
-            e.final_pose.to_string()
+            e.final_pose.to_string(),
+            (!e.end_check.is_null()).then(|| e.end_check.to_string())
         ],
     )?;
     tx.execute(

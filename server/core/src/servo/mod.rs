@@ -156,6 +156,9 @@ struct Level {
     /// ∂I/∂Z of the image the matrix is taken at, when the defocus term is on.
     didz: ImageF32,
     desired_normal: NormalEquations,
+    /// Σ (p_x² L_xᵀL_x + p_y² L_yᵀL_y) over the ROI: what unit white noise in the desired
+    /// image's gradient adds to `desired_normal.h` in expectation (level 0 only).
+    gradient_noise_normal: Matrix6<f64>,
     rows: Option<DesiredRows>,
 }
 
@@ -178,6 +181,13 @@ pub struct Servo {
     iterations: usize,
     mu: f64,
     last_cost: Option<f64>,
+    /// The desired image's noise variance per pixel (grey levels²), when known: see
+    /// [`Servo::set_desired_noise`].
+    desired_noise: Option<f64>,
+    /// Per-frame σ (with the desired noise) and the current image's noise variance per pixel,
+    /// see [`Servo::set_current_frames`].
+    sigma: Option<f64>,
+    current_noise: f64,
 }
 
 impl Servo {
@@ -247,6 +257,16 @@ impl Servo {
                 None,
                 &mut desired_normal,
             );
+            // The geometry alone, through the same accumulation: unit gradients along u, then v.
+            let mut gradient_noise_normal = Matrix6::zeros();
+            if l == 0 {
+                let (one, zero) = (ImageF32::from_vec(w, h, vec![1.0; w * h]), ImageF32::new(w, h));
+                for (gx, gy) in [(&one, &zero), (&zero, &one)] {
+                    let mut n = NormalEquations::default();
+                    accumulate_defocused(&cam, &desired_depth, &roi, gx, gy, None, &zero, &zero, None, &mut n);
+                    gradient_noise_normal += n.h;
+                }
+            }
             levels.push(Level {
                 cam,
                 roi,
@@ -263,6 +283,7 @@ impl Servo {
                 gy: ImageF32::new(w, h),
                 didz,
                 desired_normal,
+                gradient_noise_normal,
                 rows,
             });
         }
@@ -290,7 +311,44 @@ impl Servo {
             iterations: 0,
             mu,
             last_cost: None,
+            desired_noise: None,
+            sigma: None,
+            current_noise: 0.0,
         }
+    }
+
+    /// The desired image's noise: per-frame σ and the frames it averages (unfiltered: a filter
+    /// changes the noise's variance and correlation, and the servo then corrects for neither).
+    /// With it the photometric fit is not attenuated by that noise
+    /// ([`crate::photometric::affine_fit`]) and the precision bound is taken from the
+    /// gradient's signal, not its noise ([`Self::desired_hessian_denoised`]).
+    pub fn set_desired_noise(&mut self, sigma: f64, desired_frames: u32) {
+        self.desired_noise = Some(precision::mean_variance(sigma, desired_frames));
+        self.sigma = Some(sigma);
+        self.current_noise = precision::mean_variance(sigma, 1);
+    }
+
+    /// The frames the next current images average (the loop's n, or its fine n near the goal),
+    /// for the noise the step takes out of its normal matrix (see [`Self::step`]).
+    pub fn set_current_frames(&mut self, frames: u32) {
+        if let Some(s) = self.sigma {
+            self.current_noise = precision::mean_variance(s, frames);
+        }
+    }
+
+    /// What the gradients' own noise adds to this iteration's H_L at full resolution, in
+    /// expectation: v_g Σ (p_x² L_xᵀL_x + p_y² L_yᵀL_y), v_g the kernel's gain times the noise
+    /// variance of the image the matrix is taken at (the mean ½(I + a I* + b), I, or a I*).
+    /// Zero when the noise is not known.
+    fn gradient_noise(&self, gain: f64) -> Matrix6<f64> {
+        let Some(des) = self.desired_noise else { return Matrix6::zeros() };
+        let (cur, des) = (self.current_noise, gain * gain * des);
+        let v = match self.params.matrix {
+            MatrixAt::Mean => 0.25 * (cur + des),
+            MatrixAt::Current => cur,
+            MatrixAt::Desired => des,
+        };
+        self.levels[0].gradient_noise_normal * (self.params.gradient.noise_gain() * v)
     }
 
     pub fn params(&self) -> &ServoParams {
@@ -327,9 +385,34 @@ impl Servo {
         m.transpose() * self.levels[0].desired_normal.h * m
     }
 
-    /// The precision bound per axis (SI) for per-frame noise σ and n, n* frames averaged.
+    /// J_sᵀJ_s at the desired image as the noise-free image would give it: the desired image's
+    /// gradient carries its own noise (variance `gain` v(n*) per component, `gain` the kernel's
+    /// [`Gradient::noise_gain`]), which adds v_g Σ (p_x² L_xᵀL_x + p_y² L_yᵀL_y) to H in
+    /// expectation, and most on a noisy low-contrast specimen: the bound from the raw H
+    /// promised more than the image holds (2.5 bounds on a micrograph at σ = 2.5). That term is
+    /// taken out; where the rest is not positive definite the noise hides the signal and the
+    /// bound is infinite on every axis.
+    pub fn desired_hessian_denoised(&self, variance: f64) -> Option<Matrix6<f64>> {
+        let l0 = &self.levels[0];
+        let vg = self.params.gradient.noise_gain() * variance;
+        let h = l0.desired_normal.h - l0.gradient_noise_normal * vg;
+        h.cholesky()?;
+        let m = self.geometry.eye.camera_twist_from_pose_rate(&self.desired_pose);
+        Some(m.transpose() * h * m)
+    }
+
+    /// The precision bound per axis (SI) for per-frame noise σ and n, n* frames averaged
+    /// ([`precision::bound`]), of [`Self::desired_hessian_denoised`] when the desired image's
+    /// noise is known, else of the raw [`Self::desired_hessian`].
     pub fn precision_bound(&self, sigma: f64, frames: u32, desired_frames: u32) -> [f64; 6] {
-        precision::bound(&self.desired_hessian(), precision::effective_variance(sigma, frames, desired_frames))
+        let v = precision::effective_variance(sigma, frames, desired_frames);
+        match self.desired_noise {
+            None => precision::bound(&self.desired_hessian(), v),
+            Some(des) => match self.desired_hessian_denoised(des) {
+                Some(h) => precision::bound(&h, v),
+                None => [f64::INFINITY; 6],
+            },
+        }
     }
 
     /// One iteration: `current` is the processed current image, `q` the believed stage pose.
@@ -372,12 +455,14 @@ impl Servo {
         // Far from the goal the images decorrelate and the fitted gain falls towards zero; light
         // does not change by more than a factor of two, so the gain is kept within [0.5, 2].
         let robust = self.params.robust;
+        // The desired image's own noise (at full resolution; a coarse level averages it away).
+        let des_noise = if active == 0 { self.desired_noise.unwrap_or(0.0) } else { 0.0 };
         let (mut gain, mut offset) =
-            if photometric { affine_fit_bounded(cur, &lev.des, &lev.roi, None) } else { (1.0, 0.0) };
+            if photometric { affine_fit_bounded(cur, &lev.des, &lev.roi, None, des_noise) } else { (1.0, 0.0) };
         // With robust weights, refit the light on the pixels they keep (dust would bias it).
         if photometric && robust {
             let w = lev.weights.compute(cur, &lev.des, gain, offset, &lev.roi, active == 0);
-            (gain, offset) = affine_fit_bounded(cur, &lev.des, &lev.roi, Some(w));
+            (gain, offset) = affine_fit_bounded(cur, &lev.des, &lev.roi, Some(w), des_noise);
         }
         // The mean matrix writes nothing (crate::mean_matrix); the others take a I* + b written.
         let defocus = self.defocus.filter(|_| active == 0);
@@ -440,6 +525,16 @@ impl Servo {
         });
         let rms = rms_full.unwrap_or_else(|| (ne.cost / ne.n.max(1) as f64).sqrt());
 
+        // The noise of the gradients inflates H_L (most on a noisy low-contrast specimen), which
+        // shrinks every step: the law then stopped short of the goal, from the side it came,
+        // as the step fell under the stop rule's threshold. Taken out at full resolution, as
+        // far as H_L stays positive definite (robust weights make the noise's share smaller).
+        if active == 0 {
+            let noise = self.gradient_noise(gain);
+            if let Some(f) = [1.0, 0.5, 0.25].into_iter().find(|f| (ne.h - noise * *f).cholesky().is_some()) {
+                ne.h -= noise * f;
+            }
+        }
         let m = self.geometry.eye.camera_twist_from_pose_rate(q);
         let mt = m.transpose();
         let h = mt * ne.h * m;

@@ -85,8 +85,14 @@ impl Thread {
         let bound =
             match defaults.resolve(defaults.method(Method::Default, "servo.").unwrap_or(Method::Default), "servo.") {
                 Ok(settings) => {
-                    let servo = Servo::new(settings.params, self.p.lab.believed, &shown, pose);
-                    self.sigma().map(|s| BoundUmDeg::from_si(&servo.precision_bound(s, settings.frames_fine, frames)))
+                    let mut servo = Servo::new(settings.params, self.p.lab.believed, &shown, pose);
+                    self.sigma().map(|s| {
+                        // As a run will hold it (control/run.rs): its noise known when unfiltered.
+                        if proc.processing.is_identity() && settings.noise_model {
+                            servo.set_desired_noise(s, frames);
+                        }
+                        BoundUmDeg::from_si(&servo.precision_bound(s, settings.frames_fine, frames))
+                    })
                 }
                 Err(_) => None,
             };

@@ -53,6 +53,9 @@ pub(super) struct Prepared {
     /// Precision bounds with `frames` and with `frames_fine` per image, SI.
     bound_far: [f64; 6],
     bound_fine: [f64; 6],
+    /// The current images' share of the fine bound with `frames` and with `frames_fine` (see
+    /// `precision::EndCheck`), when σ is known.
+    shares: Option<(f64, f64)>,
 }
 
 /// What the loop left behind.
@@ -62,7 +65,13 @@ struct Driven {
     totals: Vec<f64>,
     unrecorded: Option<String>,
     shutdown: bool,
+    /// The last iterations' (correction, commanded step, share of the bound) near the goal at
+    /// full resolution, oldest first (at most [`END_CHECK_ITERATIONS`]).
+    corrections: Vec<([f64; 6], [f64; 6], f64)>,
 }
+
+/// How many of the last iterations near the goal the end check looks at.
+const END_CHECK_ITERATIONS: usize = 8;
 
 impl Prepared {
     pub(super) fn id(&self) -> i64 {
@@ -153,13 +162,19 @@ impl Thread {
         let mut proc = Processor::new(w, h, processing);
         let des = proc.process(&desired.mean).clone();
         let q_star = desired.info.pose.to_pose();
-        let servo = Servo::new(settings.params, self.p.lab.believed, &des, q_star);
+        let mut servo = Servo::new(settings.params, self.p.lab.believed, &des, q_star);
         let (desired_frames, desired_pose) = (desired.info.frames, desired.info.pose);
         let sigma = self.sigma();
+        if let Some(s) = sigma.filter(|_| processing.is_identity() && settings.noise_model) {
+            servo.set_desired_noise(s, desired_frames);
+        }
         let bound_for =
             |n: u32| sigma.map(|s| servo.precision_bound(s, n, desired_frames)).unwrap_or([f64::INFINITY; 6]);
         // The run is held to the bound of its final, finely averaged images.
         let (bound_far, bound_fine) = (bound_for(settings.frames), bound_for(settings.frames_fine));
+        let share =
+            |s: f64, n: u32| photoservo_core::precision::current_share(s, n, settings.frames_fine, desired_frames);
+        let shares = sigma.map(|s| (share(s, settings.frames), share(s, settings.frames_fine)));
         let initial_pose = self.p.stage.pose().map_err(stage_error)?;
         let initial_img = proc.acquire(self.p.camera.as_mut(), settings.frames).map_err(camera_error)?.clone();
         let (tx, rx) = std::sync::mpsc::channel();
@@ -194,6 +209,7 @@ impl Thread {
             initial_pose,
             bound_far,
             bound_fine,
+            shares,
         })
     }
 
@@ -225,7 +241,20 @@ impl Thread {
             self.plan.as_ref(),
         );
         let desired = &r.desired;
+        // Allocated once: the ring of the last corrections near the goal.
+        let mut ring = [([0.0f64; 6], [0.0f64; 6], 0.0f64); END_CHECK_ITERATIONS];
+        let mut fine = 0usize;
+        let (frames_fine, shares, bound_fine) = (r.settings.frames_fine, r.shares.unwrap_or((0.0, 0.0)), r.bound_fine);
         let mut hook = |it: &servo_loop::Iteration, img: &ImageF32| {
+            let (c, s) = (&it.report.correction, &it.report.step);
+            if it.report.level == 0 && photoservo_core::precision::EndCheck::near(c.as_slice(), &bound_fine) {
+                let share = if it.frames == frames_fine { shares.1 } else { shares.0 };
+                ring[fine % END_CHECK_ITERATIONS] =
+                    (std::array::from_fn(|k| c[k]), std::array::from_fn(|k| s[k]), share);
+                fine += 1;
+            } else {
+                fine = 0;
+            }
             // The step took this iteration's wall time (image, computation, motion).
             let dt = (it.total_ms * 1e-3).max(1e-6);
             totals.push(it.total_ms);
@@ -274,7 +303,10 @@ impl Thread {
             let _ = self.p.stage.stop();
             Outcome::Failed(format!("internal error (stage stopped): {}", panic_text(&p)))
         });
-        Driven { outcome, totals, unrecorded: flags.unrecorded.take(), shutdown: flags.shutdown.get() }
+        // In order, oldest first (the ring wraps once it holds END_CHECK_ITERATIONS).
+        let n = fine.min(END_CHECK_ITERATIONS);
+        let corrections: Vec<_> = (fine - n..fine).map(|k| ring[k % END_CHECK_ITERATIONS]).collect();
+        Driven { outcome, totals, unrecorded: flags.unrecorded.take(), shutdown: flags.shutdown.get(), corrections }
     }
 
     /// The stage left stopped, the final image, the record's end, the published last run.
@@ -312,6 +344,10 @@ impl Thread {
             d.outcome.detail()
         };
         self.p.metrics.record_outcome(&state_name);
+        let end_check = r
+            .shares
+            .and_then(|_| photoservo_core::precision::EndCheck::new(&d.corrections, &r.bound_fine))
+            .map(|c| crate::server::protocol::EndCheckInfo::from_check(&c));
         let mut totals = d.totals;
         let iterations = totals.len();
         let _ = self.p.store.send(StoreMsg::EndRun(RunEnd {
@@ -323,6 +359,7 @@ impl Thread {
             final_pose: serde_json::to_value(final_pose).unwrap_or(Value::Null),
             ms_per_iteration_median: median(&mut totals),
             final_png,
+            end_check: end_check.as_ref().map_or(Value::Null, |c| serde_json::to_value(c).unwrap_or(Value::Null)),
         }));
         let last = RunInfo {
             id: r.id,

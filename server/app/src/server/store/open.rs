@@ -128,6 +128,7 @@ fn migrate(c: &Connection) -> Result<(), StoreError> {
         ("plan_id", "INTEGER"),
         ("plan_pass", "INTEGER"),
         ("plan_step", "INTEGER"),
+        ("end_check", "TEXT"),
     ] {
         let has: bool = c.prepare("SELECT 1 FROM pragma_table_info('runs') WHERE name = ?1")?.exists([column])?;
         if !has {

@@ -1,0 +1,110 @@
+//! The image noise's own biases, each checked against the noise-free truth by Monte Carlo:
+//! - the desired image's noise attenuates the photometric gain fitted on it (errors in
+//!   variables) unless its variance is given, and then the gain is the true one;
+//! - the noise of the desired image's gradient adds v_g Σ (p_x² L_xᵀL_x + p_y² L_yᵀL_y) to
+//!   J_sᵀJ_s in expectation, and `desired_hessian_denoised` takes exactly that out: its mean
+//!   over noisy desired images is the noise-free image's H, where the raw H is inflated.
+
+mod common;
+use photoservo_core::control::{Damping, Law};
+use photoservo_core::filters::{Gradient, Roi};
+use photoservo_core::precision::mean_variance;
+use photoservo_core::render::render;
+use photoservo_core::servo::{DepthModel, MatrixAt, Servo, ServoParams, affine_fit};
+use photoservo_core::{ImageF32, PivotMode, Pose, Projection};
+
+fn params() -> ServoParams {
+    ServoParams {
+        law: Law::GaussNewton,
+        matrix: MatrixAt::Mean,
+        lambda: 1.0,
+        max_step: [2e-3, 2e-3, 4e-3, 0.1, 0.1, 0.2],
+        pyramid_levels: 1,
+        level_switch_px: 0.3,
+        level_max_iterations: 6,
+        coarse_blur_sigma: 0.0,
+        border: 10,
+        global_steps: 0,
+        photometric: true,
+        robust: false,
+        depth: DepthModel::Plane,
+        damping: Damping::Pose,
+        gradient: Gradient::FivePoint,
+        defocus: false,
+    }
+}
+
+/// Gaussian noise of σ per pixel (Box-Muller on the tests' generator).
+fn add_noise(img: &ImageF32, sigma: f64, rng: &mut common::Lcg) -> ImageF32 {
+    let mut out = img.clone();
+    for v in out.data.iter_mut() {
+        let (u1, u2) = (rng.next().max(1e-12), rng.next());
+        *v += (sigma * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32;
+    }
+    out
+}
+
+/// A low-contrast view: the texture's grey levels squeezed about 128 by `contrast`.
+fn view(contrast: f32) -> (photoservo_core::servo::Geometry, ImageF32) {
+    let g = common::geometry(Projection::Perspective, 128, PivotMode::Relative);
+    let mut des = ImageF32::new(128, 128);
+    render(&g.camera, &g.camera_from_specimen(&Pose::ZERO), &common::smooth_texture(5), 60.0, &mut des);
+    des.data.iter_mut().for_each(|v| *v = 128.0 + contrast * (*v - 128.0));
+    (g, des)
+}
+
+#[test]
+fn the_photometric_gain_is_not_attenuated_by_the_desired_images_noise() {
+    let (_, clean) = view(0.3);
+    let roi = Roi::inset(128, 128, 4);
+    let mut rng = common::Lcg(11);
+    let sigma = 3.0;
+    // The current image: the true gain 1.2 and offset 5 on the noise-free view.
+    let mut cur = clean.clone();
+    cur.data.iter_mut().for_each(|v| *v = 1.2 * *v + 5.0);
+    let (mut raw, mut fixed) = (0.0, 0.0);
+    let n = 20;
+    for _ in 0..n {
+        let des = add_noise(&clean, sigma, &mut rng);
+        raw += affine_fit(&cur, &des, &roi, None, 0.0).0 / n as f64;
+        fixed += affine_fit(&cur, &des, &roi, None, sigma * sigma).0 / n as f64;
+    }
+    // The closed form of the attenuation, from the noise-free view's variance.
+    let (mut m, mut m2, mut k) = (0.0, 0.0, 0.0);
+    for v in roi.y0..roi.y1 {
+        for u in roi.x0..roi.x1 {
+            let x = clean.data[v * 128 + u] as f64;
+            m += x;
+            m2 += x * x;
+            k += 1.0;
+        }
+    }
+    let var = m2 / k - (m / k).powi(2);
+    let attenuated = 1.2 * var / (var + sigma * sigma);
+    assert!((raw - attenuated).abs() < 0.02, "raw gain {raw} against the closed form {attenuated}");
+    assert!(raw < 1.1, "the noise attenuates it: {raw}");
+    assert!((fixed - 1.2).abs() < 0.02, "corrected gain {fixed}");
+}
+
+#[test]
+fn the_denoised_hessian_is_the_noise_free_images_on_average() {
+    let (g, clean) = view(0.5);
+    let sigma = 1.5;
+    let h_clean = Servo::new(params(), g, &clean, Pose::ZERO).desired_hessian();
+    let mut rng = common::Lcg(3);
+    let n = 24;
+    let (mut raw, mut denoised) = (nalgebra::Matrix6::<f64>::zeros(), nalgebra::Matrix6::<f64>::zeros());
+    for _ in 0..n {
+        let des = add_noise(&clean, sigma, &mut rng);
+        let s = Servo::new(params(), g, &des, Pose::ZERO);
+        raw += s.desired_hessian() / n as f64;
+        denoised += s.desired_hessian_denoised(mean_variance(sigma, 1)).expect("positive definite") / n as f64;
+    }
+    // Axis by axis (the diagonal: the information per axis), relative to the noise-free H.
+    for i in 0..6 {
+        let (c, r, d) = (h_clean[(i, i)], raw[(i, i)], denoised[(i, i)]);
+        eprintln!("axis {i}: raw {:.3}, denoised {:.3} of the noise-free H", r / c, d / c);
+        assert!(r > 1.1 * c, "axis {i}: the raw H is inflated by the noise ({r} vs {c})");
+        assert!((d / c - 1.0).abs() < 0.03, "axis {i}: denoised {d} against noise-free {c}");
+    }
+}
