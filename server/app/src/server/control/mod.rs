@@ -253,6 +253,18 @@ fn answer_busy(cmd: Command, run: Option<i64>, plan: Option<&ActivePlan>, store:
     Asked::Nothing
 }
 
+impl Thread {
+    /// Answers a device operation; one a halt ended is answered only after the stage's pose and
+    /// motion where the halt left it are published, so that a client reading the state after
+    /// the 409 sees where the stage stopped, not the last pose seen while it moved.
+    fn reply_settled<T>(&mut self, reply: Reply<T>, r: Result<T, CommandError>) {
+        if matches!(r, Err(CommandError::Halted(_))) {
+            self.publish_stage();
+        }
+        let _ = reply.send(r);
+    }
+}
+
 /// Starts the control thread.
 pub fn spawn(parts: ControlParts, rx: mailbox::Inbox) -> std::thread::JoinHandle<()> {
     std::thread::Builder::new()
@@ -344,7 +356,7 @@ impl Thread {
             }
             Command::CaptureDesired { frames, median_window, gaussian_sigma, epoch, reply } => {
                 let r = armed(&self.p.halt, epoch).and_then(|_| self.capture(frames, median_window, gaussian_sigma));
-                let _ = reply.send(r);
+                self.reply_settled(reply, r);
             }
             Command::StartRun { request, target, epoch, reply } => {
                 if let Err(e) = armed(&self.p.halt, epoch) {
@@ -359,7 +371,7 @@ impl Thread {
             }
             Command::CaptureTarget { request, epoch, reply } => {
                 let r = armed(&self.p.halt, epoch).and_then(|_| self.capture_target(&request));
-                let _ = reply.send(r);
+                self.reply_settled(reply, r);
             }
             Command::DeleteTarget { name, reply } => {
                 let _ = reply.send(targets::delete(&self.p.store, &name, None));
@@ -376,11 +388,11 @@ impl Thread {
             }
             Command::NoiseMap { frames, epoch, reply } => {
                 let r = armed(&self.p.halt, epoch).and_then(|_| self.noise_map(frames));
-                let _ = reply.send(r);
+                self.reply_settled(reply, r);
             }
             Command::Calibrate { request, apply, epoch, reply } => {
                 let r = armed(&self.p.halt, epoch).and_then(|_| self.calibrate(&request, apply));
-                let _ = reply.send(r);
+                self.reply_settled(reply, r);
             }
             Command::RevertCalibration { reply } => {
                 let _ = reply.send(Ok(self.revert_calibration()));
