@@ -152,20 +152,15 @@ pub fn run_trial(
     let success = matches!(outcome, Outcome::Converged(_))
         && (0..6).all(|i| err[i].abs() <= sc.target[i].max(sc.success_bound_factor * bound_edge[i]));
     // The last fine, full-resolution iterations' corrections (as control/run.rs keeps them).
-    use photoservo_core::precision::{EndCheck, current_share};
-    let share = |n: u32| current_share(bound_sigma(sc), n, sc.servo.frames_fine, sc.servo.desired_frames);
-    let mut near: Vec<([f64; 6], [f64; 6], f64)> = telemetry
-        .iter()
-        .rev()
-        .take_while(|i| i.report.level == 0 && EndCheck::near(i.report.correction.as_slice(), &bound))
-        .take(8)
-        .map(|i| {
-            let (c, s) = (&i.report.correction, &i.report.step);
-            (std::array::from_fn(|k| c[k]), std::array::from_fn(|k| s[k]), share(i.frames))
-        })
-        .collect();
-    near.reverse();
-    let end_check = EndCheck::new(&near, &bound);
+    // The trial's end against its bound, from the telemetry as the server's loop pushes it.
+    let share = |n: u32| {
+        photoservo_core::precision::current_share(bound_sigma(sc), n, sc.servo.frames_fine, sc.servo.desired_frames)
+    };
+    let mut window = photoservo_core::precision::EndWindow::default();
+    for i in &telemetry {
+        window.push(i.report.level, i.report.correction.as_slice(), i.report.step.as_slice(), share(i.frames), &bound);
+    }
+    let end_check = window.check(&bound);
     Ok(TrialResult {
         index: trial,
         initial,

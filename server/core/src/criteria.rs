@@ -56,6 +56,15 @@ pub enum Verdict {
     Stalled(StallReason),
 }
 
+/// An axis as the operator reads it (θx, not rx), the factor from SI to its display unit, and
+/// that unit with its spacing ("°", " µm").
+fn operator_axis(axis: &str) -> (String, f64, &'static str) {
+    match axis.strip_prefix('r') {
+        Some(a) => (format!("θ{a}"), 180.0 / std::f64::consts::PI, "°"),
+        None => (axis.to_string(), 1e6, " µm"),
+    }
+}
+
 /// Where a stalled run stopped short: the axis with the largest predicted correction in
 /// bounds, SI.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -67,10 +76,7 @@ pub struct StallReason {
 
 impl std::fmt::Display for StallReason {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let (name, scale, unit) = match self.axis.strip_prefix('r') {
-            Some(a) => (format!("θ{a}"), 180.0 / std::f64::consts::PI, "°"),
-            None => (self.axis.to_string(), 1e6, " µm"),
-        };
+        let (name, scale, unit) = operator_axis(self.axis);
         write!(
             f,
             "the commanded steps fell below the stage's resolution {:.1} precision bounds from the goal on {name} \
@@ -104,10 +110,8 @@ impl std::fmt::Display for DivergeReason {
             }
             DivergeReason::LeftBox { axis, error, limit } => {
                 // The operator's symbols (the dashboard's θx and °), not the field names.
-                let (name, e, l, unit) = match axis.strip_prefix('r') {
-                    Some(a) => (format!("θ{a}"), error.to_degrees(), limit.to_degrees(), "°"),
-                    None => (axis.to_string(), error * 1e6, limit * 1e6, " µm"),
-                };
+                let (name, scale, unit) = operator_axis(axis);
+                let (e, l) = (error * scale, limit * scale);
                 write!(f, "pose error on {name} is {e:.3}{unit}, outside the allowed ±{l:.3}{unit}")
             }
         }

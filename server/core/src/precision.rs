@@ -117,6 +117,50 @@ impl EndCheck {
     }
 }
 
+/// How many of the last iterations near the goal an [`EndWindow`] keeps.
+pub const END_WINDOW: usize = 8;
+
+/// The last iterations near the goal at full resolution, in a ring allocated with it (the servo
+/// loop pushes every iteration; nothing allocates): what [`EndCheck::new`] is made from, for
+/// the server's runs and the scenarios' trials alike.
+#[derive(Clone, Debug)]
+pub struct EndWindow {
+    ring: [([f64; 6], [f64; 6], f64); END_WINDOW],
+    /// Iterations near the goal in a row, the latest last.
+    run: usize,
+}
+
+impl Default for EndWindow {
+    fn default() -> Self {
+        EndWindow { ring: [([0.0; 6], [0.0; 6], 0.0); END_WINDOW], run: 0 }
+    }
+}
+
+impl EndWindow {
+    /// One iteration: its level, predicted correction and commanded step (SI) and its images'
+    /// `share` of the fine `bound`. Anything but a full-resolution iteration [`EndCheck::near`]
+    /// the goal starts the window again.
+    pub fn push(&mut self, level: usize, correction: &[f64], step: &[f64], share: f64, bound: &[f64; 6]) {
+        if level != 0 || !EndCheck::near(correction, bound) {
+            self.run = 0;
+            return;
+        }
+        self.ring[self.run % END_WINDOW] =
+            (std::array::from_fn(|k| correction[k]), std::array::from_fn(|k| step[k]), share);
+        self.run += 1;
+    }
+
+    /// The check over the window, oldest first; None with fewer than three iterations.
+    pub fn check(&self, bound: &[f64; 6]) -> Option<EndCheck> {
+        let n = self.run.min(END_WINDOW);
+        let mut ordered = [([0.0; 6], [0.0; 6], 0.0); END_WINDOW];
+        for (o, k) in ordered.iter_mut().zip(self.run - n..self.run) {
+            *o = self.ring[k % END_WINDOW];
+        }
+        EndCheck::new(&ordered[..n], bound)
+    }
+}
+
 /// √(v(n) / (v(n_fine) + v(n*))): an n-frame current image's share of the fine bound.
 pub fn current_share(sigma: f64, frames: u32, frames_fine: u32, desired_frames: u32) -> f64 {
     let total = mean_variance(sigma, frames_fine) + mean_variance(sigma, desired_frames);
@@ -167,5 +211,27 @@ mod tests {
         assert!(EndCheck::new(&noisy[..2], &bound).is_none());
         // An n-frame image's share: with n = n_fine = n*, √½.
         assert!((current_share(2.0, 4, 4, 4) - 0.5f64.sqrt()).abs() < 1e-12);
+    }
+
+    /// The window keeps the last eight iterations near the goal, oldest first, and starts again
+    /// after one that is not: its check is the check of exactly those.
+    #[test]
+    fn the_window_checks_the_last_iterations_near_the_goal() {
+        let bound = [1.0; 6];
+        let it = |k: usize| ([0.1 * k as f64; 6], [0.05 * (k % 3) as f64; 6], 0.5);
+        let mut w = EndWindow::default();
+        w.push(0, &[50.0; 6], &[0.0; 6], 0.5, &bound);
+        assert!(w.check(&bound).is_none(), "a correction of 50 bounds is not near");
+        for k in 0..3 {
+            let (c, s, f) = it(k);
+            w.push(1, &c, &s, f, &bound);
+        }
+        assert!(w.check(&bound).is_none(), "a coarse level is not the end");
+        for k in 0..12 {
+            let (c, s, f) = it(k);
+            w.push(0, &c, &s, f, &bound);
+        }
+        let last: Vec<_> = (4..12).map(it).collect();
+        assert_eq!(w.check(&bound), EndCheck::new(&last, &bound));
     }
 }

@@ -19,9 +19,11 @@
 //!    sqrt(2 ΔqᵀHΔq / Σ|∇I|²), and moves one level finer when it falls below
 //!    `level_switch_px` or the level has had `level_max_iterations` iterations.
 //!
-//! The global step lives in [`global_step`] (a child module: it reads the servo's levels).
+//! The global step lives in [`global_step`] (a child module: it reads the servo's levels); the
+//! noise's own biases, taken out of the bound, the step and the photometric gain, in [`noise`].
 
 mod global_step;
+mod noise;
 
 use crate::camera::{CameraModel, DepthField};
 use crate::control::{self, Law};
@@ -156,9 +158,6 @@ struct Level {
     /// ∂I/∂Z of the image the matrix is taken at, when the defocus term is on.
     didz: ImageF32,
     desired_normal: NormalEquations,
-    /// Σ (p_x² L_xᵀL_x + p_y² L_yᵀL_y) over the ROI: what unit white noise in the desired
-    /// image's gradient adds to `desired_normal.h` in expectation (level 0 only).
-    gradient_noise_normal: Matrix6<f64>,
     rows: Option<DesiredRows>,
 }
 
@@ -181,13 +180,8 @@ pub struct Servo {
     iterations: usize,
     mu: f64,
     last_cost: Option<f64>,
-    /// The desired image's noise variance per pixel (grey levels²), when known: see
-    /// [`Servo::set_desired_noise`].
-    desired_noise: Option<f64>,
-    /// Per-frame σ (with the desired noise) and the current image's noise variance per pixel,
-    /// see [`Servo::set_current_frames`].
-    sigma: Option<f64>,
-    current_noise: f64,
+    /// The image noise at full resolution: see [`Servo::set_desired_noise`].
+    noise: noise::NoiseModel,
 }
 
 impl Servo {
@@ -257,16 +251,6 @@ impl Servo {
                 None,
                 &mut desired_normal,
             );
-            // The geometry alone, through the same accumulation: unit gradients along u, then v.
-            let mut gradient_noise_normal = Matrix6::zeros();
-            if l == 0 {
-                let (one, zero) = (ImageF32::from_vec(w, h, vec![1.0; w * h]), ImageF32::new(w, h));
-                for (gx, gy) in [(&one, &zero), (&zero, &one)] {
-                    let mut n = NormalEquations::default();
-                    accumulate_defocused(&cam, &desired_depth, &roi, gx, gy, None, &zero, &zero, None, &mut n);
-                    gradient_noise_normal += n.h;
-                }
-            }
             levels.push(Level {
                 cam,
                 roi,
@@ -283,7 +267,6 @@ impl Servo {
                 gy: ImageF32::new(w, h),
                 didz,
                 desired_normal,
-                gradient_noise_normal,
                 rows,
             });
         }
@@ -292,6 +275,7 @@ impl Servo {
             Law::LevenbergMarquardt { mu, .. } => mu,
         };
         let active = levels.len() - 1;
+        let noise = noise::NoiseModel::new(&levels[0].cam, &desired_depth, &levels[0].roi);
         let global = (params.global_steps > 0).then(|| {
             let g = levels.iter().position(|l| l.cam.width <= 256).unwrap_or(levels.len() - 1);
             (Box::new(FourierMellin::new(&levels[g].des_raw)), g)
@@ -311,9 +295,7 @@ impl Servo {
             iterations: 0,
             mu,
             last_cost: None,
-            desired_noise: None,
-            sigma: None,
-            current_noise: 0.0,
+            noise,
         }
     }
 
@@ -323,32 +305,13 @@ impl Servo {
     /// ([`crate::photometric::affine_fit`]) and the precision bound is taken from the
     /// gradient's signal, not its noise ([`Self::desired_hessian_denoised`]).
     pub fn set_desired_noise(&mut self, sigma: f64, desired_frames: u32) {
-        self.desired_noise = Some(precision::mean_variance(sigma, desired_frames));
-        self.sigma = Some(sigma);
-        self.current_noise = precision::mean_variance(sigma, 1);
+        self.noise.set_desired(sigma, desired_frames);
     }
 
     /// The frames the next current images average (the loop's n, or its fine n near the goal),
     /// for the noise the step takes out of its normal matrix (see [`Self::step`]).
     pub fn set_current_frames(&mut self, frames: u32) {
-        if let Some(s) = self.sigma {
-            self.current_noise = precision::mean_variance(s, frames);
-        }
-    }
-
-    /// What the gradients' own noise adds to this iteration's H_L at full resolution, in
-    /// expectation: v_g Σ (p_x² L_xᵀL_x + p_y² L_yᵀL_y), v_g the kernel's gain times the noise
-    /// variance of the image the matrix is taken at (the mean ½(I + a I* + b), I, or a I*).
-    /// Zero when the noise is not known.
-    fn gradient_noise(&self, gain: f64) -> Matrix6<f64> {
-        let Some(des) = self.desired_noise else { return Matrix6::zeros() };
-        let (cur, des) = (self.current_noise, gain * gain * des);
-        let v = match self.params.matrix {
-            MatrixAt::Mean => 0.25 * (cur + des),
-            MatrixAt::Current => cur,
-            MatrixAt::Desired => des,
-        };
-        self.levels[0].gradient_noise_normal * (self.params.gradient.noise_gain() * v)
+        self.noise.set_current_frames(frames);
     }
 
     pub fn params(&self) -> &ServoParams {
@@ -393,10 +356,7 @@ impl Servo {
     /// taken out; where the rest is not positive definite the noise hides the signal and the
     /// bound is infinite on every axis.
     pub fn desired_hessian_denoised(&self, variance: f64) -> Option<Matrix6<f64>> {
-        let l0 = &self.levels[0];
-        let vg = self.params.gradient.noise_gain() * variance;
-        let h = l0.desired_normal.h - l0.gradient_noise_normal * vg;
-        h.cholesky()?;
+        let h = self.noise.denoised(&self.levels[0].desired_normal.h, self.params.gradient, variance, &[1.0])?;
         let m = self.geometry.eye.camera_twist_from_pose_rate(&self.desired_pose);
         Some(m.transpose() * h * m)
     }
@@ -406,7 +366,7 @@ impl Servo {
     /// noise is known, else of the raw [`Self::desired_hessian`].
     pub fn precision_bound(&self, sigma: f64, frames: u32, desired_frames: u32) -> [f64; 6] {
         let v = precision::effective_variance(sigma, frames, desired_frames);
-        match self.desired_noise {
+        match self.noise.desired() {
             None => precision::bound(&self.desired_hessian(), v),
             Some(des) => match self.desired_hessian_denoised(des) {
                 Some(h) => precision::bound(&h, v),
@@ -456,7 +416,7 @@ impl Servo {
         // does not change by more than a factor of two, so the gain is kept within [0.5, 2].
         let robust = self.params.robust;
         // The desired image's own noise (at full resolution; a coarse level averages it away).
-        let des_noise = if active == 0 { self.desired_noise.unwrap_or(0.0) } else { 0.0 };
+        let des_noise = if active == 0 { self.noise.desired().unwrap_or(0.0) } else { 0.0 };
         let (mut gain, mut offset) =
             if photometric { affine_fit_bounded(cur, &lev.des, &lev.roi, None, des_noise) } else { (1.0, 0.0) };
         // With robust weights, refit the light on the pixels they keep (dust would bias it).
@@ -530,9 +490,11 @@ impl Servo {
         // as the step fell under the stop rule's threshold. Taken out at full resolution, as
         // far as H_L stays positive definite (robust weights make the noise's share smaller).
         if active == 0 {
-            let noise = self.gradient_noise(gain);
-            if let Some(f) = [1.0, 0.5, 0.25].into_iter().find(|f| (ne.h - noise * *f).cholesky().is_some()) {
-                ne.h -= noise * f;
+            let v = self.noise.step_variance(self.params.matrix, gain);
+            if v > 0.0 {
+                if let Some(h) = self.noise.denoised(&ne.h, self.params.gradient, v, &[1.0, 0.5, 0.25]) {
+                    ne.h = h;
+                }
             }
         }
         let m = self.geometry.eye.camera_twist_from_pose_rate(q);

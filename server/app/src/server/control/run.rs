@@ -65,13 +65,9 @@ struct Driven {
     totals: Vec<f64>,
     unrecorded: Option<String>,
     shutdown: bool,
-    /// The last iterations' (correction, commanded step, share of the bound) near the goal at
-    /// full resolution, oldest first (at most [`END_CHECK_ITERATIONS`]).
-    corrections: Vec<([f64; 6], [f64; 6], f64)>,
+    /// The last iterations near the goal, for the end check.
+    end: photoservo_core::precision::EndWindow,
 }
-
-/// How many of the last iterations near the goal the end check looks at.
-const END_CHECK_ITERATIONS: usize = 8;
 
 impl Prepared {
     pub(super) fn id(&self) -> i64 {
@@ -241,20 +237,12 @@ impl Thread {
             self.plan.as_ref(),
         );
         let desired = &r.desired;
-        // Allocated once: the ring of the last corrections near the goal.
-        let mut ring = [([0.0f64; 6], [0.0f64; 6], 0.0f64); END_CHECK_ITERATIONS];
-        let mut fine = 0usize;
+        let mut end = photoservo_core::precision::EndWindow::default();
         let (frames_fine, shares, bound_fine) = (r.settings.frames_fine, r.shares.unwrap_or((0.0, 0.0)), r.bound_fine);
         let mut hook = |it: &servo_loop::Iteration, img: &ImageF32| {
+            let share = if it.frames == frames_fine { shares.1 } else { shares.0 };
             let (c, s) = (&it.report.correction, &it.report.step);
-            if it.report.level == 0 && photoservo_core::precision::EndCheck::near(c.as_slice(), &bound_fine) {
-                let share = if it.frames == frames_fine { shares.1 } else { shares.0 };
-                ring[fine % END_CHECK_ITERATIONS] =
-                    (std::array::from_fn(|k| c[k]), std::array::from_fn(|k| s[k]), share);
-                fine += 1;
-            } else {
-                fine = 0;
-            }
+            end.push(it.report.level, c.as_slice(), s.as_slice(), share, &bound_fine);
             // The step took this iteration's wall time (image, computation, motion).
             let dt = (it.total_ms * 1e-3).max(1e-6);
             totals.push(it.total_ms);
@@ -303,10 +291,7 @@ impl Thread {
             let _ = self.p.stage.stop();
             Outcome::Failed(format!("internal error (stage stopped): {}", panic_text(&p)))
         });
-        // In order, oldest first (the ring wraps once it holds END_CHECK_ITERATIONS).
-        let n = fine.min(END_CHECK_ITERATIONS);
-        let corrections: Vec<_> = (fine - n..fine).map(|k| ring[k % END_CHECK_ITERATIONS]).collect();
-        Driven { outcome, totals, unrecorded: flags.unrecorded.take(), shutdown: flags.shutdown.get(), corrections }
+        Driven { outcome, totals, unrecorded: flags.unrecorded.take(), shutdown: flags.shutdown.get(), end }
     }
 
     /// The stage left stopped, the final image, the record's end, the published last run.
@@ -346,7 +331,7 @@ impl Thread {
         self.p.metrics.record_outcome(&state_name);
         let end_check = r
             .shares
-            .and_then(|_| photoservo_core::precision::EndCheck::new(&d.corrections, &r.bound_fine))
+            .and_then(|_| d.end.check(&r.bound_fine))
             .map(|c| crate::server::protocol::EndCheckInfo::from_check(&c));
         let mut totals = d.totals;
         let iterations = totals.len();

@@ -1,0 +1,84 @@
+//! The image noise's own biases, as the servo takes them out (issue 28): the gradients' noise
+//! inflates J_sᵀJ_s by v_g G in expectation, G = Σ (p_x² L_xᵀL_x + p_y² L_yᵀL_y) over the ROI
+//! (the geometry alone: what unit white noise in both gradient components adds), v_g the
+//! gradient kernel's [`Gradient::noise_gain`] times the noise variance of the image the matrix
+//! is taken at. Known only once the caller has said the desired image's noise
+//! ([`NoiseModel::set_desired`]); until then nothing is corrected.
+
+use crate::camera::{CameraModel, DepthField};
+use crate::feature::{NormalEquations, accumulate_defocused};
+use crate::filters::{Gradient, Roi};
+use crate::image::ImageF32;
+use crate::precision;
+use crate::servo::MatrixAt;
+use nalgebra::Matrix6;
+
+#[derive(Clone, Debug)]
+pub(super) struct NoiseModel {
+    /// G at full resolution.
+    geometry: Matrix6<f64>,
+    /// Per-frame σ, when known.
+    sigma: Option<f64>,
+    /// The desired image's noise variance per pixel (grey levels²), when known.
+    desired: Option<f64>,
+    /// The current image's, for the frames it averages.
+    current: f64,
+}
+
+impl NoiseModel {
+    /// G through the same accumulation as the photometric normal equations: unit gradients
+    /// along u, then along v, no error.
+    pub(super) fn new(cam: &CameraModel, depth: &DepthField, roi: &Roi) -> Self {
+        let (w, h) = (cam.width, cam.height);
+        let (one, zero) = (ImageF32::from_vec(w, h, vec![1.0; w * h]), ImageF32::new(w, h));
+        let mut geometry = Matrix6::zeros();
+        for (gx, gy) in [(&one, &zero), (&zero, &one)] {
+            let mut n = NormalEquations::default();
+            accumulate_defocused(cam, depth, roi, gx, gy, None, &zero, &zero, None, &mut n);
+            geometry += n.h;
+        }
+        NoiseModel { geometry, sigma: None, desired: None, current: 0.0 }
+    }
+
+    pub(super) fn set_desired(&mut self, sigma: f64, desired_frames: u32) {
+        self.sigma = Some(sigma);
+        self.desired = Some(precision::mean_variance(sigma, desired_frames));
+        self.current = precision::mean_variance(sigma, 1);
+    }
+
+    pub(super) fn set_current_frames(&mut self, frames: u32) {
+        if let Some(s) = self.sigma {
+            self.current = precision::mean_variance(s, frames);
+        }
+    }
+
+    /// The desired image's noise variance, when known.
+    pub(super) fn desired(&self) -> Option<f64> {
+        self.desired
+    }
+
+    /// `h` − f v_g G with v_g for an image of noise `variance`, for the largest f of
+    /// `fractions` that leaves it positive definite; None when none does.
+    pub(super) fn denoised(
+        &self,
+        h: &Matrix6<f64>,
+        gradient: Gradient,
+        variance: f64,
+        fractions: &[f64],
+    ) -> Option<Matrix6<f64>> {
+        let noise = self.geometry * (gradient.noise_gain() * variance);
+        fractions.iter().map(|f| h - noise * *f).find(|d| d.cholesky().is_some())
+    }
+
+    /// The noise variance of the image a step's matrix is taken at, with photometric `gain`:
+    /// the mean ½(I + a I* + b), I, or a I*; zero while the noise is unknown.
+    pub(super) fn step_variance(&self, matrix: MatrixAt, gain: f64) -> f64 {
+        let Some(des) = self.desired else { return 0.0 };
+        let (cur, des) = (self.current, gain * gain * des);
+        match matrix {
+            MatrixAt::Mean => 0.25 * (cur + des),
+            MatrixAt::Current => cur,
+            MatrixAt::Desired => des,
+        }
+    }
+}
