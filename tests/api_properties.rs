@@ -164,7 +164,9 @@ const PATH_VALUES: &[&str] = &[
 #[tokio::test]
 async fn every_operation_answers_without_5xx_and_every_4xx_is_json() {
     let d = TempDir::new("api-props");
-    let lab = common::lab("fast.toml", "", d.path());
+    // The probe's lab (a 128 × 128 camera): the largest valid requests generated (1000-frame
+    // captures and noise maps, calibrations) finish in a fraction of the time.
+    let lab = common::lab("probe.toml", "", d.path());
     let app = photoservo::server::router(lab.state.clone());
     let (s, _, b) = call_raw(&app, "GET", "/api/openapi.json", vec![], &[]).await;
     assert_eq!(s, 200);

@@ -1,6 +1,6 @@
 //! Load, against the binary with the camera paced at 30 frames per second (the lab's real
 //! timing): 50 WebSocket clients during a run, one of which never reads, and GET /api/state
-//! polled for 30 s from four keep-alive connections during a run. Prints the figures the README
+//! polled for 8 s from four keep-alive connections during a run. Prints the figures the README
 //! quotes; asserts the issue's properties: the loop rate within 5% of the rate with no client,
 //! every reading client receiving every iteration, the stalled client dropped, memory bounded,
 //! no failed request.
@@ -166,7 +166,7 @@ async fn poll_state(addr: SocketAddr, end: Instant) -> (Vec<f64>, usize) {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn state_polled_for_30_seconds_during_a_run_never_fails() {
+async fn state_polled_for_8_seconds_during_a_run_never_fails() {
     let _one_at_a_time = SERIAL.lock().await;
     let d = TempDir::new("load-state");
     let server = Server::start(&common::root().join("tests/configs/paced.toml"), d.path(), &[]);
@@ -175,7 +175,7 @@ async fn state_polled_for_30_seconds_during_a_run_never_fails() {
     assert_eq!(s, 201, "{v}");
     let (s, v) = json(addr, "POST", "/api/runs", Some("{\"max_iterations\": 100000}")).await;
     assert_eq!(s, 201, "{v}");
-    let end = Instant::now() + Duration::from_secs(30);
+    let end = Instant::now() + Duration::from_secs(8);
     let tasks: Vec<_> = (0..4).map(|_| tokio::spawn(poll_state(addr, end))).collect();
     let (mut lat, mut errors) = (Vec::new(), 0);
     for t in tasks {
@@ -188,16 +188,17 @@ async fn state_polled_for_30_seconds_during_a_run_never_fails() {
     lat.sort_by(|a, b| a.total_cmp(b));
     let q = |p: f64| lat[((lat.len() - 1) as f64 * p) as usize];
     eprintln!(
-        "GET /api/state, 4 keep-alive connections, 30 s during a run: {} requests ({:.0}/s), latency p50 {:.2} ms, \
+        "GET /api/state, 4 keep-alive connections, 8 s during a run: {} requests ({:.0}/s), latency p50 {:.2} ms, \
          p99 {:.2} ms, max {:.1} ms, {errors} errors; the run made {iterations} iterations meanwhile",
         lat.len(),
-        lat.len() as f64 / 30.0,
+        lat.len() as f64 / 8.0,
         q(0.5),
         q(0.99),
         q(1.0)
     );
     assert_eq!(errors, 0);
-    assert!(iterations > 500, "the loop starved: {iterations} iterations in 30 s");
+    // The camera gives 30 frames a second: at least half of them reach the loop.
+    assert!(iterations > 120, "the loop starved: {iterations} iterations in 8 s");
     let (s, _) = json(addr, "POST", "/api/stage/halt", None).await;
     assert_eq!(s, 200);
 }

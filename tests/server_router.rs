@@ -299,7 +299,7 @@ async fn a_run_checks_its_end_against_its_bound() {
 }
 
 /// `GET /api/runs?method=&state=&since=&until=`: each filter keeps exactly the runs it names
-/// (checked against the unfiltered list), and a bad time is refused naming it.
+/// (checked against the unfiltered list), and a bad time or state is refused naming it.
 #[tokio::test]
 async fn the_history_filters_by_method_outcome_and_time() {
     let d = common::TempDir::new("router-filter");
@@ -343,4 +343,9 @@ async fn the_history_filters_by_method_outcome_and_time() {
     assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY);
     assert_error(&v, Some("since"));
     assert_eq!(call(&app, "GET", "/api/runs?until=soon", None, None).await.0, StatusCode::BAD_REQUEST);
+    // A word that is no run state is refused by name (a typo does not read as "no such runs").
+    let (s, v) = call(&app, "GET", "/api/runs?state=convergd", None, None).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_error(&v, Some("state"));
+    assert!(v["error"].as_str().unwrap().contains("max_iterations"), "the message lists the states: {v}");
 }

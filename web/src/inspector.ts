@@ -7,6 +7,7 @@
 import { diverging } from "./colormap";
 import { el } from "./dom";
 import { noiseLine } from "./noisemap";
+import type { NoiseSummary } from "./protocol.gen";
 
 /// Where the image sits on the canvas: screen = offset + image · zoom.
 export interface View {
@@ -73,7 +74,7 @@ export class Inspector {
   private drag: { x: number; y: number; v: View } | null = null;
 
   /// `noise` is the last noise map's summary (the state's `noise`).
-  constructor(private readonly noise: () => unknown) {
+  constructor(private readonly noise: () => NoiseSummary | null | undefined) {
     const open = (id: string, kind: Kind): void => {
       const e = el(id);
       e.classList.add("inspectable");
@@ -212,7 +213,7 @@ export class Inspector {
     const i = p[1] * this.w + p[0];
     const at = `x ${p[0]}, y ${p[1]}: `;
     if (this.kind === "noise") {
-      const m = (this.noise() as { max_sigma?: number } | null | undefined)?.max_sigma;
+      const m = this.noise()?.max_sigma;
       const grey = this.cur?.[i] ?? 0;
       r.textContent = at + (m === undefined ? `grey ${grey}` : `σ ${sigmaFromGrey(grey, m).toFixed(2)} grey levels`);
       return;

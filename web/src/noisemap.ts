@@ -5,13 +5,12 @@ import type { Api } from "./api";
 import { el } from "./dom";
 import type { Forms } from "./forms";
 import { sig } from "./format";
+import type { NoiseSummary } from "./protocol.gen";
 
 /// The summary in an operator's words, or "" when there is none.
-export function noiseLine(v: unknown): string {
-  const s = (v ?? {}) as { frames?: number; mean_sigma?: number; median_sigma?: number; max_sigma?: number; sigma_for_bound?: number };
-  if (typeof s.mean_sigma !== "number") return "";
-  const f = (x: number | undefined): string => sig(x);
-  return `σ per pixel over ${s.frames ?? "?"} frames: mean ${f(s.mean_sigma)}, median ${f(s.median_sigma)}, max ${f(s.max_sigma)} grey levels; the precision bound assumes ${f(s.sigma_for_bound)}`;
+export function noiseLine(s: NoiseSummary | null | undefined): string {
+  if (!s) return "";
+  return `σ per pixel over ${s.frames} frames: mean ${sig(s.mean_sigma)}, median ${sig(s.median_sigma)}, max ${sig(s.max_sigma)} grey levels; the precision bound assumes ${sig(s.sigma_for_bound)}`;
 }
 
 export class NoiseMap {
@@ -25,7 +24,7 @@ export class NoiseMap {
   }
 
   /// The state's last map: its line, and the image when it changed.
-  show(v: unknown): void {
+  show(v: NoiseSummary | null | undefined): void {
     const line = noiseLine(v);
     el("noise-summary").textContent = line || "no noise map yet";
     if (line && line !== this.shown) {
@@ -34,7 +33,7 @@ export class NoiseMap {
         const img = el<HTMLImageElement>("img-noise");
         img.src = u;
         el("fig-noise").hidden = false;
-        el("noise-scale-max").textContent = sig((v as { max_sigma?: number }).max_sigma);
+        el("noise-scale-max").textContent = sig(v?.max_sigma);
       }, () => undefined);
     }
   }
@@ -45,7 +44,7 @@ export class NoiseMap {
     const button = el<HTMLButtonElement>("btn-noise");
     button.disabled = true;
     this.forms.say("noise", "Measuring: the stage stays at rest…");
-    const r = await this.forms.act("noise", () => this.api.post<unknown>("/api/noise-map", body), "Noise map measured.");
+    const r = await this.forms.act("noise", () => this.api.post<NoiseSummary>("/api/noise-map", body), "Noise map measured.");
     button.disabled = document.body.classList.contains("read-only");
     if (r) this.show(r);
   }

@@ -88,8 +88,12 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
         /// Address to listen on, overriding the file's (port 0 picks a free port).
-        #[arg(long, value_name = "ADDR")]
+        #[arg(long, value_name = "ADDR", conflicts_with = "listen_fd")]
         listen: Option<String>,
+        /// Serve on the listening TCP socket inherited as this descriptor (bound by whoever
+        /// started the server: a test on port 0, a service manager), instead of binding.
+        #[arg(long, value_name = "FD")]
+        listen_fd: Option<i32>,
         /// Directory of the dashboard's files (default: ./static).
         #[arg(long, value_name = "DIR")]
         static_dir: Option<PathBuf>,
@@ -158,8 +162,14 @@ fn main() -> ExitCode {
         }
         Some(Command::Sweep { file, set, out, overrides, study }) => study_cmd::sweep(file, set, overrides, study, out),
         Some(Command::Merge { files, out }) => study_cmd::merge(files, out),
-        Some(Command::Serve { config, listen, static_dir, data_dir }) => serve(config, listen, static_dir, data_dir),
-        None => serve(None, None, None, None),
+        Some(Command::Serve { config, listen, listen_fd, static_dir, data_dir }) => {
+            let listen = match listen_fd {
+                Some(fd) => Listen::Inherited(fd),
+                None => Listen::Address(listen),
+            };
+            serve(config, listen, static_dir, data_dir)
+        }
+        None => serve(None, Listen::Address(None), None, None),
         Some(Command::Emulate { tcp, pty, speed_mm_s, unreferenced, reference_ms }) => {
             emulate(tcp, pty, speed_mm_s, unreferenced, reference_ms)
         }
@@ -182,16 +192,58 @@ fn main() -> ExitCode {
     }
 }
 
+/// Where the server listens: an address to bind (the file's when none), or a socket bound by
+/// whoever started it.
+enum Listen {
+    Address(Option<String>),
+    Inherited(i32),
+}
+
+/// The listening socket inherited as descriptor `fd`, checked to be one.
+#[cfg(unix)]
+fn inherited_listener(fd: i32) -> anyhow::Result<std::net::TcpListener> {
+    use std::os::fd::FromRawFd;
+    let mut accepting: libc::c_int = 0;
+    let mut len = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
+    // SAFETY: a query of a descriptor number into a local int; it fails on a descriptor that
+    // is not an open socket.
+    let rc = unsafe {
+        libc::getsockopt(fd, libc::SOL_SOCKET, libc::SO_ACCEPTCONN, (&raw mut accepting).cast(), &raw mut len)
+    };
+    if rc != 0 || accepting == 0 {
+        anyhow::bail!("--listen-fd {fd}: not a listening socket ({})", std::io::Error::last_os_error());
+    }
+    // SAFETY: `fd` is an open listening socket handed to this process, owned from here on.
+    let listener = unsafe { std::net::TcpListener::from_raw_fd(fd) };
+    listener.local_addr().with_context(|| format!("--listen-fd {fd}: not a TCP socket"))?;
+    Ok(listener)
+}
+
+#[cfg(not(unix))]
+fn inherited_listener(fd: i32) -> anyhow::Result<std::net::TcpListener> {
+    anyhow::bail!("--listen-fd {fd}: inherited sockets are supported on Unix only")
+}
+
 fn serve(
     config: Option<PathBuf>,
-    listen: Option<String>,
+    listen: Listen,
     static_dir: Option<PathBuf>,
     data_dir: Option<PathBuf>,
 ) -> anyhow::Result<()> {
     let (file, name, mut sf) = read_serve_file(config)?;
-    if let Some(l) = listen {
-        sf.listen = Some(l);
-    }
+    let inherited = match listen {
+        Listen::Address(Some(l)) => {
+            sf.listen = Some(l);
+            None
+        }
+        Listen::Address(None) => None,
+        Listen::Inherited(fd) => {
+            let l = inherited_listener(fd)?;
+            // The address the Host rule and the log name is the socket's.
+            sf.listen = Some(l.local_addr()?.to_string());
+            Some(l)
+        }
+    };
     if let Some(d) = data_dir {
         sf.data_dir = Some(d);
     }
@@ -214,7 +266,21 @@ fn serve(
         .on_thread_start(photoservo::server::yield_to_the_loop)
         .enable_all()
         .build()?;
-    rt.block_on(photoservo::server::serve(cfg, stage, camera, static_dir))
+    rt.block_on(async move {
+        let lab = photoservo::server::start(&cfg, stage, camera, static_dir)?;
+        let listener = match inherited {
+            Some(l) => {
+                l.set_nonblocking(true)?;
+                tokio::net::TcpListener::from_std(l)?
+            }
+            None => tokio::net::TcpListener::bind(cfg.listen)
+                .await
+                .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", cfg.listen))?,
+        };
+        // The line scripts wait for (tests pass the listener instead).
+        println!("photoservo listening on http://{}", listener.local_addr()?);
+        photoservo::server::serve(lab, listener, photoservo::server::wait_for_signal()).await
+    })
 }
 
 fn emulate(

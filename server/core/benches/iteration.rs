@@ -9,7 +9,7 @@ use photoservo_core::control::{self, Law};
 use photoservo_core::feature::{NormalEquations, accumulate_weighted};
 use photoservo_core::filters::{Roi, Scratch, gradient, median};
 use photoservo_core::render::{Texture, render};
-use photoservo_core::servo::{DepthModel, Geometry, MatrixAt, Servo, ServoParams};
+use photoservo_core::servo::{Geometry, MatrixAt, Servo, ServoParams};
 use photoservo_core::{ImageF32, Pose};
 use std::hint::black_box;
 
@@ -36,18 +36,7 @@ fn params(matrix: MatrixAt) -> ServoParams {
         matrix,
         lambda: 0.1,
         max_step: [1e-3, 1e-3, 2e-3, 0.03, 0.03, 0.06],
-        pyramid_levels: 1,
-        level_switch_px: 0.3,
-        level_max_iterations: 6,
-        coarse_blur_sigma: 0.0,
-        border: 8,
-        global_steps: 0,
-        photometric: false,
-        robust: false,
-        depth: DepthModel::Plane,
-        damping: photoservo_core::control::Damping::Pose,
-        gradient: photoservo_core::filters::Gradient::FivePoint,
-        defocus: false,
+        ..ServoParams::default()
     }
 }
 

@@ -33,7 +33,7 @@
 //!   memory (photometric model and gradient computed on the fly).
 //! - [`par`]: every core on one image, in fixed row bands summed in band order (results do not
 //!   depend on the core count), on a persistent pool, without allocation.
-//! - `testing` (feature `testing`): the bench geometry shared by benches and tests.
+//! - `testing`: the bench geometry shared by benches and tests.
 //! - [`servo`]: the servo engine that ties these together, coarse-to-fine over an image
 //!   pyramid, allocation-free per iteration.
 //!
@@ -69,7 +69,6 @@ pub mod render;
 pub mod robust;
 pub mod servo;
 
-#[cfg(feature = "testing")]
 pub mod testing;
 
 pub use camera::{CameraModel, DepthField, Intrinsics, Projection};

@@ -133,10 +133,16 @@ thread_local! {
 /// Runs `f` with every band of this thread's parallel operations run on this thread alone, in
 /// band order: what a one-core machine does (to check that results do not depend on it).
 pub fn on_one_thread<R>(f: impl FnOnce() -> R) -> R {
-    let was = ALONE.with(|a| a.replace(true));
-    let r = f();
-    ALONE.with(|a| a.set(was));
-    r
+    /// Restores the caller's mode however `f` ends, a panic included (else the thread would
+    /// run alone for the rest of its life).
+    struct Restore(bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            ALONE.with(|a| a.set(self.0));
+        }
+    }
+    let _restore = Restore(ALONE.with(|a| a.replace(true)));
+    f()
 }
 
 /// Runs `f(b)` for every band b in 0..[`BANDS`], on the pool's workers and the calling thread,
@@ -207,6 +213,18 @@ pub fn for_each_band_mut<T: Send>(data: &mut [T], width: usize, height: usize, f
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A panic inside `on_one_thread` leaves the thread as it was: its next band loop may use
+    /// the pool again.
+    #[test]
+    fn on_one_thread_is_restored_after_a_panic() {
+        let alone = || ALONE.with(|a| a.get());
+        assert!(!alone());
+        let r = std::panic::catch_unwind(|| on_one_thread(|| panic!("inside")));
+        assert!(r.is_err());
+        assert!(!alone(), "the thread still runs alone after the panic");
+        on_one_thread(|| assert!(alone()));
+    }
 
     #[test]
     fn bands_cover_the_rows_once_in_order() {

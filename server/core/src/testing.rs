@@ -1,4 +1,4 @@
-//! A geometry for tests and benches (feature `testing`): the seed's bench as the simulated lab
+//! A geometry for tests and benches: the seed's bench as the simulated lab
 //! builds it, a perspective camera 50 mm above the specimen surface (p = 50 mm / 20 µm), looking
 //! down, turned `turn_deg` about its axis and tilted `tilt_deg`, principal point at the image
 //! centre, pivot at the plate's origin, a 0.8 mm specimen.

@@ -4,30 +4,12 @@
 //! does not zoom, so the step leaves it).
 
 mod common;
-use photoservo_core::control::Law;
 use photoservo_core::render::render;
-use photoservo_core::servo::{DepthModel, MatrixAt, Servo, ServoParams};
+use photoservo_core::servo::{Servo, ServoParams};
 use photoservo_core::{ImageF32, PivotMode, Pose, Projection};
 
 fn params() -> ServoParams {
-    ServoParams {
-        law: Law::GaussNewton,
-        matrix: MatrixAt::Mean,
-        lambda: 1.0,
-        max_step: [2e-3, 2e-3, 4e-3, 0.1, 0.1, 0.2],
-        pyramid_levels: 2,
-        level_switch_px: 0.3,
-        level_max_iterations: 6,
-        coarse_blur_sigma: 1.0,
-        border: 8,
-        global_steps: 1,
-        photometric: false,
-        robust: false,
-        depth: DepthModel::Plane,
-        damping: photoservo_core::control::Damping::Pose,
-        gradient: photoservo_core::filters::Gradient::FivePoint,
-        defocus: false,
-    }
+    ServoParams { pyramid_levels: 2, coarse_blur_sigma: 1.0, global_steps: 1, ..ServoParams::default() }
 }
 
 fn first_step(projection: Projection, q: Pose) -> Pose {

@@ -15,19 +15,11 @@ fn params(law: Law, lambda: f64, damping: Damping) -> ServoParams {
         law,
         matrix: MatrixAt::Desired,
         lambda,
-        max_step: [2e-3, 2e-3, 4e-3, 0.1, 0.1, 0.2],
-        pyramid_levels: 1,
-        level_switch_px: 0.3,
-        level_max_iterations: 6,
-        coarse_blur_sigma: 0.0,
         border: 10,
-        global_steps: 0,
-        photometric: false,
-        robust: false,
         depth: DepthModel::Constant,
         damping,
         gradient: Gradient::SevenTap,
-        defocus: false,
+        ..ServoParams::default()
     }
 }
 

@@ -6,7 +6,7 @@ mod common;
 use photoservo_core::control::Law;
 use photoservo_core::filters::{Scratch, gaussian, median};
 use photoservo_core::render::render;
-use photoservo_core::servo::{DepthModel, MatrixAt, Servo, ServoParams};
+use photoservo_core::servo::{MatrixAt, Servo, ServoParams};
 use photoservo_core::{ImageF32, PivotMode, Pose, Projection};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -50,20 +50,16 @@ fn servo_iterations_do_not_allocate() {
         let params = ServoParams {
             law: Law::LevenbergMarquardt { mu: 1e-3, adaptive: None, switch: None },
             matrix,
-            lambda: 1.0,
             max_step: [1e-3, 1e-3, 1e-3, 0.03, 0.03, 0.06],
             pyramid_levels: 3,
             level_switch_px: 0.0,
             level_max_iterations: 2,
             coarse_blur_sigma: 1.5,
-            border: 8,
             global_steps: 2,
             photometric: true,
             robust: true,
-            depth: DepthModel::Plane,
-            damping: photoservo_core::control::Damping::Pose,
-            gradient: photoservo_core::filters::Gradient::FivePoint,
             defocus,
+            ..ServoParams::default()
         };
         let mut servo = Servo::new(params, g, &des, q0);
         assert_eq!(servo.defocus().is_some(), defocus);

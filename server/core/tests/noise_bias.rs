@@ -6,32 +6,14 @@
 //!   over noisy desired images is the noise-free image's H, where the raw H is inflated.
 
 mod common;
-use photoservo_core::control::{Damping, Law};
-use photoservo_core::filters::{Gradient, Roi};
+use photoservo_core::filters::Roi;
 use photoservo_core::precision::mean_variance;
 use photoservo_core::render::render;
-use photoservo_core::servo::{DepthModel, MatrixAt, Servo, ServoParams, affine_fit};
+use photoservo_core::servo::{Servo, ServoParams, affine_fit};
 use photoservo_core::{ImageF32, PivotMode, Pose, Projection};
 
 fn params() -> ServoParams {
-    ServoParams {
-        law: Law::GaussNewton,
-        matrix: MatrixAt::Mean,
-        lambda: 1.0,
-        max_step: [2e-3, 2e-3, 4e-3, 0.1, 0.1, 0.2],
-        pyramid_levels: 1,
-        level_switch_px: 0.3,
-        level_max_iterations: 6,
-        coarse_blur_sigma: 0.0,
-        border: 10,
-        global_steps: 0,
-        photometric: true,
-        robust: false,
-        depth: DepthModel::Plane,
-        damping: Damping::Pose,
-        gradient: Gradient::FivePoint,
-        defocus: false,
-    }
+    ServoParams { border: 10, photometric: true, ..ServoParams::default() }
 }
 
 /// Gaussian noise of σ per pixel (Box-Muller on the tests' generator).

@@ -6,9 +6,9 @@
 //! (where the blur's first derivative vanishes).
 
 use photoservo_core::defocus::{BelievedOptics, Defocus, didz_into};
-use photoservo_core::filters::{Gradient, Roi};
+use photoservo_core::filters::Roi;
 use photoservo_core::render::Texture;
-use photoservo_core::servo::{DepthModel, Geometry, MatrixAt, Servo, ServoParams};
+use photoservo_core::servo::{Geometry, Servo, ServoParams};
 use photoservo_core::{ImageF32, Pose, Projection};
 use photoservo_hw::optics::Optics;
 use photoservo_hw::sim_camera::SimScene;
@@ -103,24 +103,8 @@ fn the_truths_change_with_depth_is_the_models() {
 }
 
 fn servo(g: Geometry, des: &ImageF32) -> Servo {
-    let params = ServoParams {
-        law: photoservo_core::control::Law::GaussNewton,
-        matrix: MatrixAt::Mean,
-        lambda: 1.0,
-        max_step: [1e-3, 1e-3, 1e-3, 0.03, 0.03, 0.06],
-        pyramid_levels: 1,
-        level_switch_px: 0.3,
-        level_max_iterations: 6,
-        coarse_blur_sigma: 0.0,
-        border: 8,
-        global_steps: 0,
-        photometric: false,
-        robust: false,
-        depth: DepthModel::Plane,
-        damping: photoservo_core::control::Damping::Pose,
-        gradient: Gradient::FivePoint,
-        defocus: true,
-    };
+    let params =
+        ServoParams { max_step: [1e-3, 1e-3, 1e-3, 0.03, 0.03, 0.06], defocus: true, ..ServoParams::default() };
     Servo::new(params, g, des, Pose::ZERO)
 }
 

@@ -254,18 +254,55 @@ struct Preset {
 }
 
 impl ServoConfig {
-    /// `over`'s fields where it has them, `self`'s elsewhere.
+    /// `over`'s fields where it has them, `self`'s elsewhere. (The destructuring names every
+    /// field once: a new field that is not overlaid does not compile.)
     pub fn overlay(&self, over: &ServoConfig) -> ServoConfig {
-        let mut base = serde_json::to_value(self).expect("servo config serialises");
-        let top = serde_json::to_value(over).expect("servo config serialises");
-        if let (Some(b), Some(t)) = (base.as_object_mut(), top.as_object()) {
-            for (k, v) in t {
-                if !v.is_null() {
-                    b.insert(k.clone(), v.clone());
-                }
-            }
+        macro_rules! overlay {
+            ($($f:ident),*) => {{
+                let ServoConfig { $($f),* } = over.clone();
+                let mut out = self.clone();
+                $( if $f.is_some() { out.$f = $f; } )*
+                out
+            }};
         }
-        serde_json::from_value(base).expect("merged servo config deserialises")
+        overlay!(
+            method,
+            law,
+            mu,
+            mu_final,
+            mu_switch_after,
+            mu_adaptive,
+            matrix,
+            lambda,
+            frames,
+            desired_frames,
+            frames_fine,
+            median_window,
+            gaussian_sigma,
+            pyramid_levels,
+            level_switch_px,
+            level_max_iterations,
+            coarse_blur_sigma,
+            global_steps,
+            photometric,
+            robust,
+            border_px,
+            depth,
+            damping,
+            gradient,
+            defocus,
+            noise_model,
+            max_step,
+            max_iterations,
+            step_threshold,
+            bound_factor,
+            consecutive,
+            cost_threshold,
+            rising_iterations,
+            allowed_box,
+            noise_sigma,
+            period_s
+        )
     }
 
     /// The method: this config's own, else `fallback`.
@@ -412,5 +449,35 @@ impl ServoConfig {
             noise_model: self.noise_model.unwrap_or(true),
             period_s: real(self.period_s, 0.1, r::PERIOD_S, &f("period_s"))?,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The overlay is the field-by-field merge of the two configs' JSON objects (the reference:
+    /// `over`'s non-null members over `base`'s), on configs that set different, overlapping
+    /// fields, nested poses included.
+    #[test]
+    fn overlay_is_the_merge_of_the_json_objects() {
+        let base: ServoConfig = serde_json::from_str(
+            r#"{"method": "seed", "mu": 0.01, "frames": 4, "matrix": "mean", "max_step": {"x_um": 50, "y_um": 50,
+                "z_um": 50, "rx_deg": 1, "ry_deg": 1, "rz_deg": 1}, "robust": true}"#,
+        )
+        .unwrap();
+        let over: ServoConfig = serde_json::from_str(
+            r#"{"mu": 0.5, "law": "lm", "robust": false, "allowed_box": {"x_um": 1, "y_um": 2, "z_um": 3,
+                "rx_deg": 4, "ry_deg": 5, "rz_deg": 6}, "period_s": 0.1}"#,
+        )
+        .unwrap();
+        let mut want = serde_json::to_value(&base).unwrap();
+        for (k, v) in serde_json::to_value(&over).unwrap().as_object().unwrap() {
+            if !v.is_null() {
+                want[k] = v.clone();
+            }
+        }
+        assert_eq!(serde_json::to_value(base.overlay(&over)).unwrap(), want);
+        assert_eq!(over.overlay(&ServoConfig::default()), over, "an empty overlay changes nothing");
     }
 }

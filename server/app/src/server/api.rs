@@ -8,7 +8,7 @@
 //! 422 a value out of range or of the wrong type (the body names the field), 503 a device or
 //! the record store failed.
 
-use super::control::{Command, CommandError};
+use super::control::{Acquisition, MoveOrder};
 use super::http::{ApiError, Body};
 use super::protocol::{CalibrateRequest, DesiredRequest, Limits, MoveRequest, NoiseRequest, RunList};
 use super::state::AppState;
@@ -21,31 +21,12 @@ use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use serde_json::json;
 use std::time::Duration;
-use tokio::sync::oneshot;
 
 mod plans;
 pub use plans::{
     create_target, delete_target, get_plan, get_target, list_plans, list_targets, plan_summary, plan_summary_csv,
     start_plan, stop_plan, target_image,
 };
-
-/// Sends a command to the control thread and waits for its answer.
-async fn ask<T>(
-    st: &AppState,
-    make: impl FnOnce(oneshot::Sender<Result<T, CommandError>>) -> Command,
-) -> Result<T, ApiError> {
-    use super::control::mailbox::{AskError, TAKE_WITHIN};
-    let unavailable = |m: String| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, m);
-    st.control.ask(TAKE_WITHIN, make).await.map_err(|e| match e {
-        AskError::Refused(e) => ApiError::from(e),
-        AskError::Gone => unavailable("the control thread has stopped".into()),
-        AskError::NotTaken(d) => unavailable(format!(
-            "the control thread was busy and did not take this request within {} s: it was withdrawn and will not be carried out",
-            d.as_secs()
-        )),
-        AskError::Dropped => unavailable("the control thread dropped the request (an internal error; the stage was stopped)".into()),
-    })
-}
 
 /// Read-only database work off the async runtime.
 async fn db<T: Send + 'static>(
@@ -67,7 +48,7 @@ pub async fn health() -> Response {
 
 pub async fn state(State(st): State<AppState>, role: Option<axum::Extension<super::auth::Role>>) -> Response {
     let mut snap = st.state.borrow().clone();
-    snap.access = Some(role.map_or("open", |r| r.0.name()).to_string());
+    snap.access = Some(role.map_or(super::protocol::Access::Open, |r| r.0.access()));
     let lim = st.limits;
     let edge = |a: [f64; 6]| PoseUmDeg::from_pose(&photoservo_core::Pose::from_array(a));
     snap.limits = Some(Limits { min: edge(lim.min), max: edge(lim.max), resolution: edge(lim.resolution) });
@@ -82,23 +63,21 @@ fn acquisition(
     frames: Option<u32>,
     median_window: Option<usize>,
     gaussian_sigma: Option<f64>,
-) -> Result<(u32, Option<usize>, Option<f64>), ApiError> {
+) -> Result<Acquisition, ApiError> {
     let invalid = |e: crate::config::ConfigError| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message);
     let frames = ranges::FRAMES.check_int(frames.unwrap_or(st.default_desired_frames), "frames").map_err(invalid)?;
     let median_window = crate::config::median_window(median_window.unwrap_or(0), "median_window").map_err(invalid)?;
     let gaussian_sigma =
         crate::config::gaussian_sigma(gaussian_sigma.unwrap_or(0.0), "gaussian_sigma").map_err(invalid)?;
-    Ok((frames, median_window, gaussian_sigma))
+    Ok(Acquisition { frames, median_window, gaussian_sigma })
 }
 
 pub async fn capture_desired(
     State(st): State<AppState>,
     Body(req): Body<DesiredRequest>,
 ) -> Result<Response, ApiError> {
-    let (frames, median_window, gaussian_sigma) = acquisition(&st, req.frames, req.median_window, req.gaussian_sigma)?;
-    let epoch = st.halt.epoch();
-    let info =
-        ask(&st, |reply| Command::CaptureDesired { frames, median_window, gaussian_sigma, epoch, reply }).await?;
+    let a = acquisition(&st, req.frames, req.median_window, req.gaussian_sigma)?;
+    let info = st.control.capture_desired(a).await?;
     Ok((StatusCode::CREATED, axum::Json(info)).into_response())
 }
 
@@ -127,8 +106,7 @@ pub async fn stage_move(State(st): State<AppState>, Body(req): Body<MoveRequest>
             given[i] = true;
         }
     }
-    let epoch = st.halt.epoch();
-    let m = ask(&st, |reply| Command::Move { target: PoseUmDeg::from_array(a), relative, given, epoch, reply }).await?;
+    let m = st.control.move_stage(MoveOrder { target: PoseUmDeg::from_array(a), relative, given }).await?;
     Ok(axum::Json(m).into_response())
 }
 
@@ -177,8 +155,7 @@ pub async fn start_run(State(st): State<AppState>, Body(req): Body<serde_json::V
             return Err(ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, "target", format!("no target named {t:?}")));
         }
     }
-    let epoch = st.halt.epoch();
-    let id = ask(&st, |reply| Command::StartRun { request: Box::new(servo), target, epoch, reply }).await?;
+    let id = st.control.start_run(servo, target).await?;
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/api/runs/{id}"))], axum::Json(json!({"id": id})))
         .into_response())
 }
@@ -245,7 +222,12 @@ pub async fn list_runs(
     };
     let filter = store::RunFilter {
         method: q.method.filter(|m| !m.is_empty()),
-        state: q.state.filter(|s| !s.is_empty()),
+        state: q
+            .state
+            .filter(|s| !s.is_empty())
+            .map(|s| s.parse::<super::protocol::RunState>())
+            .transpose()
+            .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, "state", e))?,
         since: time(q.since, "since")?,
         until: time(q.until, "until")?,
     };
@@ -267,7 +249,7 @@ pub async fn stop_run(State(st): State<AppState>, Path(id): Path<String>) -> Res
     if !exists {
         return Err(ApiError::not_found(format!("no run {id}")));
     }
-    ask(&st, |reply| Command::StopRun { id, reply }).await?;
+    st.control.stop_run(id).await?;
     Ok(axum::Json(json!({"id": id, "stopping": true})).into_response())
 }
 
@@ -358,8 +340,7 @@ pub async fn noise_map(State(st): State<AppState>, Body(req): Body<NoiseRequest>
     let frames = ranges::NOISE_FRAMES
         .check_int(req.frames.unwrap_or(50), "frames")
         .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))?;
-    let epoch = st.halt.epoch();
-    let v = ask(&st, |reply| Command::NoiseMap { frames, epoch, reply }).await?;
+    let v = st.control.noise_map(frames).await?;
     Ok(axum::Json(v).into_response())
 }
 
@@ -370,15 +351,13 @@ pub async fn calibrate(State(st): State<AppState>, Body(req): Body<CalibrateRequ
     request
         .resolve("", std::time::Duration::ZERO)
         .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))?;
-    let epoch = st.halt.epoch();
-    let apply = req.apply.unwrap_or(true);
-    let v = ask(&st, |reply| Command::Calibrate { request, apply, epoch, reply }).await?;
+    let v = st.control.calibrate(request, req.apply.unwrap_or(true)).await?;
     Ok(axum::Json(v).into_response())
 }
 
 /// `POST /api/calibration/revert`: the configured geometry again (409 during a run or plan).
 pub async fn revert_calibration(State(st): State<AppState>) -> Result<Response, ApiError> {
-    let v = ask(&st, |reply| Command::RevertCalibration { reply }).await?;
+    let v = st.control.revert_calibration().await?;
     Ok(axum::Json(v).into_response())
 }
 

@@ -6,6 +6,7 @@
 //! stop). Tokens are compared in constant time, both always.
 
 use super::http::ApiError;
+use super::protocol::Access;
 use axum::extract::Request;
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
@@ -117,10 +118,11 @@ pub enum Role {
 }
 
 impl Role {
-    pub fn name(&self) -> &'static str {
+    /// What it allows, as the state reports it.
+    pub fn access(self) -> Access {
         match self {
-            Role::Operator => "operator",
-            Role::Viewer => "viewer",
+            Role::Operator => Access::Operator,
+            Role::Viewer => Access::Viewer,
         }
     }
 }

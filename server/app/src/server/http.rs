@@ -2,6 +2,7 @@
 //! control thread's and the record store's errors) and the strict JSON [`Body`] extractor.
 
 use super::control::CommandError;
+use super::control::mailbox::AskError;
 use super::store;
 use axum::body::Bytes;
 use axum::extract::{FromRequest, Request};
@@ -52,6 +53,24 @@ impl From<CommandError> for ApiError {
             CommandError::Unavailable(m) => ApiError::new(StatusCode::SERVICE_UNAVAILABLE, m),
             CommandError::Storage(m) => ApiError::new(StatusCode::INSUFFICIENT_STORAGE, m),
             CommandError::Halted(m) => ApiError::new(StatusCode::CONFLICT, m),
+        }
+    }
+}
+
+/// A command the control thread refused, or never answered: 503 unless it refused it.
+impl From<AskError> for ApiError {
+    fn from(e: AskError) -> Self {
+        let unavailable = |m: String| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, m);
+        match e {
+            AskError::Refused(e) => ApiError::from(e),
+            AskError::Gone => unavailable("the control thread has stopped".into()),
+            AskError::NotTaken(d) => unavailable(format!(
+                "the control thread was busy and did not take this request within {} s: it was withdrawn and will not be carried out",
+                d.as_secs()
+            )),
+            AskError::Dropped => {
+                unavailable("the control thread dropped the request (an internal error; the stage was stopped)".into())
+            }
         }
     }
 }

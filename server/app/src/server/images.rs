@@ -115,17 +115,17 @@ impl ImageSlot {
     }
 
     pub fn set_desired(&self, des: &ImageF32) {
-        *self.desired_png.lock().expect("image lock") = Some(Arc::new(encode_f32(des)));
+        *lock(&self.desired_png) = Some(Arc::new(encode_f32(des)));
         self.desired_generation.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     }
     pub fn set_noise_map(&self, png: Vec<u8>) {
-        *self.noise_png.lock().expect("image lock") = Some(Arc::new(png));
+        *lock(&self.noise_png) = Some(Arc::new(png));
     }
     pub fn desired_png(&self) -> Option<Arc<Vec<u8>>> {
-        self.desired_png.lock().expect("image lock").clone()
+        lock(&self.desired_png).clone()
     }
     pub fn noise_png(&self) -> Option<Arc<Vec<u8>>> {
-        self.noise_png.lock().expect("image lock").clone()
+        lock(&self.noise_png).clone()
     }
     pub fn subscribe(&self) -> watch::Receiver<Option<Arc<EncodedFrames>>> {
         self.latest.subscribe()
@@ -134,14 +134,14 @@ impl ImageSlot {
         self.latest.borrow().clone()
     }
     pub fn close(&self) {
-        self.inner.lock().expect("image lock").closed = true;
+        lock(&self.inner).closed = true;
         self.cv.notify_all();
     }
 
     /// The encoder thread's loop.
     pub fn run_encoder(self: Arc<Self>) {
         let (w, h) = {
-            let g = self.inner.lock().expect("image lock");
+            let g = lock(&self.inner);
             (g.cur.width, g.cur.height)
         };
         let mut cur = ImageF32::new(w, h);
@@ -150,9 +150,9 @@ impl ImageSlot {
         let mut held = ErrorScale::default();
         loop {
             let (has_des, run_id, iteration) = {
-                let mut g = self.inner.lock().expect("image lock");
+                let mut g = lock(&self.inner);
                 while !g.fresh && !g.closed {
-                    g = self.cv.wait(g).expect("image lock");
+                    g = self.cv.wait(g).unwrap_or_else(|p| p.into_inner());
                 }
                 if g.closed {
                     return;
@@ -163,13 +163,23 @@ impl ImageSlot {
                 (g.has_des, g.run_id, g.iteration)
             };
             seq = seq.wrapping_add(1);
-            let current = Arc::new(encode_f32(&cur));
-            let (error, error_scale) = if has_des {
-                let key = (run_id, self.desired_generation.load(std::sync::atomic::Ordering::Relaxed));
-                let scale = held.update(key, &cur, &des);
-                (Some(Arc::new(encode_error(&cur, &des, scale))), scale)
-            } else {
-                (None, 0.0)
+            // A frame the encoder cannot draw is skipped (and said), never the end of the live
+            // view: the next frame is encoded as usual.
+            let generation = self.desired_generation.load(std::sync::atomic::Ordering::Relaxed);
+            let encoded = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                let current = Arc::new(encode_f32(&cur));
+                if has_des {
+                    let scale = held.update((run_id, generation), &cur, &des);
+                    (current, Some(Arc::new(encode_error(&cur, &des, scale))), scale)
+                } else {
+                    (current, None, 0.0)
+                }
+            }));
+            let Ok((current, error, error_scale)) = encoded else {
+                eprintln!(
+                    "photoservo: the live image of run {run_id}, iteration {iteration} could not be encoded; skipped"
+                );
+                continue;
             };
             let current_ws = ws_frame(KIND_CURRENT, seq, run_id, iteration, 0.0, &current).into();
             let error_ws = error.as_ref().map(|e| ws_frame(KIND_ERROR, seq, run_id, iteration, error_scale, e).into());
@@ -187,6 +197,13 @@ impl ImageSlot {
     }
 }
 
+/// The lock, whatever panicked while it was held: every field it guards is whole at every
+/// point a panic can happen (buffers copied or swapped, flags set), so a later image request is
+/// served instead of panicking too.
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 /// PNG of an 8-bit grey buffer (fast compression: this runs up to 20 times a second).
 pub fn encode_gray(width: usize, height: usize, data: &[u8]) -> Vec<u8> {
     use image::ImageEncoder;
@@ -196,7 +213,12 @@ pub fn encode_gray(width: usize, height: usize, data: &[u8]) -> Vec<u8> {
         image::codecs::png::CompressionType::Fast,
         image::codecs::png::FilterType::Sub,
     );
-    enc.write_image(data, width as u32, height as u32, image::ExtendedColorType::L8).expect("PNG into memory");
+    // Into memory, it fails only on a buffer that is not width × height: none (said, so that a
+    // bug shows), never a panic in a server path.
+    if let Err(e) = enc.write_image(data, width as u32, height as u32, image::ExtendedColorType::L8) {
+        eprintln!("photoservo: a {width}x{height} PNG could not be encoded: {e}");
+        return Vec::new();
+    }
     out
 }
 

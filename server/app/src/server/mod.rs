@@ -45,7 +45,7 @@ use axum::http::{StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{MethodRouter, delete, get, post};
-use control::{Command, ControlParts};
+use control::ControlParts;
 use http::ApiError;
 use images::ImageSlot;
 use metrics::Metrics;
@@ -284,7 +284,7 @@ pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static
     let (shutdown_tx, shutdown_rx) = watch::channel(false);
     let budget = listener::Budget::from_process();
     let state = AppState {
-        control: control_tx,
+        control: control::Control::new(control_tx, halt.clone()),
         state: state_rx,
         events,
         images,
@@ -308,30 +308,24 @@ pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static
     Ok(Lab { state, control_thread, store_thread, shutdown_tx })
 }
 
-/// Serves until SIGINT or SIGTERM: then the stage stops, a run in flight is recorded as
-/// stopped, WebSocket clients are closed.
+/// Serves `lab` on `listener` until `shutdown` completes (for the binary, SIGINT or SIGTERM:
+/// [`wait_for_signal`]); then the stage stops at once, a run in flight is recorded as stopped,
+/// WebSocket clients are closed, and the control and store threads are joined. The caller binds
+/// the listener (a test binds port 0 and knows the address before the first request).
 pub async fn serve(
-    cfg: Serve,
-    stage: Box<dyn Stage>,
-    camera: Box<dyn Camera>,
-    static_dir: PathBuf,
+    lab: Lab,
+    listener: tokio::net::TcpListener,
+    shutdown: impl std::future::Future<Output = ()>,
 ) -> anyhow::Result<()> {
-    let lab = start(&cfg, stage, camera, static_dir)?;
-    let listener = tokio::net::TcpListener::bind(cfg.listen)
-        .await
-        .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", cfg.listen))?;
-    let addr = listener.local_addr()?;
-    // The line tests and scripts wait for.
-    println!("photoservo listening on http://{addr}");
     let app = router(lab.state.clone());
     let control = lab.state.control.clone();
     let shutdown_tx = lab.shutdown_tx;
     let images = lab.state.images.clone();
     let halt = lab.state.halt.clone();
     let signal = async move {
-        wait_for_signal().await;
+        shutdown.await;
         eprintln!("photoservo: shutting down");
-        control.tell(Command::Shutdown);
+        control.shutdown();
         // The stage stops now, whatever the control thread is doing: a run, a calibration or a
         // long noise map ends at its next device call instead of moving on for seconds.
         let _ = tokio::task::spawn_blocking(move || halt.halt_for_shutdown()).await;
@@ -351,7 +345,8 @@ pub async fn serve(
     Ok(())
 }
 
-async fn wait_for_signal() {
+/// SIGINT or SIGTERM.
+pub async fn wait_for_signal() {
     let ctrl_c = tokio::signal::ctrl_c();
     #[cfg(unix)]
     {

@@ -270,7 +270,7 @@ pub fn document_for(limits: &photoservo_hw::TravelLimits) -> Value {
             let time = json!({"type": "number", "minimum": ranges::LIST_TIME.min, "maximum": ranges::LIST_TIME.max});
             for p in [
                 json!({"name": "method", "in": "query", "schema": {"type": "string"}, "description": "only runs of this method"}),
-                json!({"name": "state", "in": "query", "schema": {"type": "string"}, "description": "only runs in this state"}),
+                json!({"name": "state", "in": "query", "schema": {"type": "string", "enum": crate::server::protocol::RunState::ALL.iter().map(|s| s.as_str()).collect::<Vec<_>>()}, "description": "only runs in this state (422 naming `state` for another word)"}),
                 json!({"name": "since", "in": "query", "schema": time, "description": "started at or after, Unix seconds"}),
                 json!({"name": "until", "in": "query", "schema": time, "description": "started before, Unix seconds"}),
             ] {

@@ -12,8 +12,10 @@ use serde_json::Value;
 
 mod end_check;
 mod plans;
+mod states;
 pub use end_check::*;
 pub use plans::*;
+pub use states::*;
 
 /// `POST /api/desired`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -146,7 +148,7 @@ pub struct TelemetryMsg {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct RunInfo {
     pub id: i64,
-    pub state: String,
+    pub state: RunState,
     pub iteration: u64,
     pub method: String,
     /// The stored target it servos to (none: the desired image in memory).
@@ -192,12 +194,12 @@ pub enum ServerMessage {
     /// Run lifecycle: running, then converged, max_iterations, stopped, failed or diverged.
     Run {
         run_id: i64,
-        state: String,
+        state: RunState,
         detail: String,
     },
     Stage {
         pose: Option<PoseUmDeg>,
-        motion: Option<String>,
+        motion: Option<Motion>,
         run: Option<RunInfo>,
         /// See [`StateResponse::moves`].
         moves: u64,
@@ -253,7 +255,7 @@ pub struct RunRecord {
     pub id: i64,
     pub created_at: f64,
     pub ended_at: Option<f64>,
-    pub state: String,
+    pub state: RunState,
     pub detail: Option<String>,
     pub method: String,
     /// The run's parameters (servo settings).
@@ -326,6 +328,21 @@ pub struct DesiredInfo {
     pub target: Option<String>,
 }
 
+/// The last noise map (`POST /api/noise-map`, the state's `noise`): per-pixel σ over `frames`
+/// frames at rest, grey levels (the seed's Fig. 6).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct NoiseSummary {
+    pub frames: u32,
+    /// √(mean σ²) over the pixels.
+    pub mean_sigma: f64,
+    pub median_sigma: f64,
+    pub max_sigma: f64,
+    /// The σ the precision bound assumes from now on.
+    pub sigma_for_bound: f64,
+    /// The map itself (darker: noisier).
+    pub image: String,
+}
+
 /// What the stage's controller says of itself (the SmarPod's `%info version` and `%info
 /// status`; the simulated hexapod says what it is), read at start-up and every 10 s while idle.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -369,8 +386,7 @@ pub struct MoveResponse {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct StateResponse {
     pub pose: Option<PoseUmDeg>,
-    /// stopped, holding, moving, calibrating, referencing, standby.
-    pub motion: Option<String>,
+    pub motion: Option<Motion>,
     /// How many moves the stage has been commanded since the server started, by anyone (a
     /// move, a run's steps, a plan, a calibration); a move's reply carries its number. A client knows its move has ended when `moves` has reached
     /// that number and `motion` is no longer `moving` (the stream may skip the `moving` state of
@@ -391,14 +407,13 @@ pub struct StateResponse {
     #[serde(default)]
     pub busy: Option<Busy>,
     /// The last noise map's summary.
-    pub noise: Option<Value>,
+    pub noise: Option<NoiseSummary>,
     /// The last calibration's result (`POST /api/calibrate`), and whether runs use it.
     pub calibration: Option<Value>,
     pub limits: Option<Limits>,
     pub precision_bound: Option<BoundUmDeg>,
-    /// What the caller's token allows: "operator" (everything), "viewer" (watching and the
-    /// halt), or "open" (no token configured: everything).
-    pub access: Option<String>,
+    /// What the caller's token allows.
+    pub access: Option<Access>,
 }
 
 /// The types the dashboard imports, in the order they are written.

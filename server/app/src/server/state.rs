@@ -2,7 +2,7 @@
 //! the event stream, the images, the gate), cheap to clone.
 
 use super::auth::Gate;
-use super::control::mailbox::Handle;
+use super::control::Control;
 use super::images::ImageSlot;
 use super::metrics::Metrics;
 use super::protocol::StateResponse as StateSnapshot;
@@ -16,7 +16,8 @@ use tokio::sync::{broadcast, watch};
 /// What every handler shares. Cheap to clone.
 #[derive(Clone)]
 pub struct AppState {
-    pub control: Handle,
+    /// The control thread's typed handle.
+    pub control: Control,
     pub state: watch::Receiver<StateSnapshot>,
     pub events: broadcast::Sender<Event>,
     pub images: Arc<ImageSlot>,

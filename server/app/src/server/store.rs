@@ -26,7 +26,7 @@ pub mod targets;
 pub use open::{Records, db_path, open_reader, open_writer};
 pub use runs::{RunFilter, TelemetryFormat, get_run, image, list_runs, telemetry, telemetry_csv, write_telemetry};
 
-use super::protocol::{PlanInfo, ServerMessage, TargetInfo};
+use super::protocol::{PlanInfo, RunState, ServerMessage, TargetInfo};
 use rusqlite::{Connection, params};
 use serde_json::Value;
 use std::path::Path;
@@ -101,7 +101,7 @@ pub enum StoreMsg {
     /// and after the moves.
     RecordCalibration {
         id: i64,
-        state: String,
+        state: RunState,
         detail: String,
         result: Value,
         images: Vec<(&'static str, Vec<u8>)>,
@@ -160,7 +160,7 @@ pub struct RunLink {
 /// How a run ended, as recorded.
 pub struct RunEnd {
     pub run_id: i64,
-    pub state: String,
+    pub state: RunState,
     pub detail: String,
     pub iterations: usize,
     pub final_error: Value,
@@ -215,8 +215,8 @@ fn insert_images(tx: &rusqlite::Transaction, id: i64, images: &[(&str, &Vec<u8>)
     Ok(())
 }
 
-fn event_run(id: i64, state: &str, detail: &str) -> Arc<str> {
-    ServerMessage::Run { run_id: id, state: state.into(), detail: detail.into() }.to_json().into()
+fn event_run(id: i64, state: RunState, detail: &str) -> Arc<str> {
+    ServerMessage::Run { run_id: id, state, detail: detail.into() }.to_json().into()
 }
 
 /// One message of the event stream (the JSON every WebSocket client is sent), and for an
@@ -285,7 +285,7 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
             match record_end(conn, &e) {
                 Ok(()) => {
                     eprintln!("photoservo: recorded the end of run {}", e.run_id);
-                    let _ = events.send(event_run(e.run_id, &e.state, &e.detail).into());
+                    let _ = events.send(event_run(e.run_id, e.state, &e.detail).into());
                 }
                 Err(_) => pending_end = Some(e),
             }
@@ -321,7 +321,7 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                 match &r {
                     Ok(id) => {
                         *health.lock().unwrap_or_else(|p| p.into_inner()) = None;
-                        let _ = events.send(event_run(*id, "running", "started").into());
+                        let _ = events.send(event_run(*id, RunState::Running, "started").into());
                     }
                     Err(e) => fail(e.clone()),
                 }
@@ -339,7 +339,7 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                 match &r {
                     Ok(id) => {
                         *health.lock().unwrap_or_else(|p| p.into_inner()) = None;
-                        let _ = events.send(event_run(*id, "running", "calibrating").into());
+                        let _ = events.send(event_run(*id, RunState::Running, "calibrating").into());
                     }
                     Err(e) => fail(e.clone()),
                 }
@@ -360,7 +360,7 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                 let r = r.map_err(|e| format!("the calibration's record cannot be written: {e}"));
                 match &r {
                     Ok(id) => {
-                        let _ = events.send(event_run(*id, &state, &detail).into());
+                        let _ = events.send(event_run(*id, state, &detail).into());
                     }
                     Err(e) => fail(e.clone()),
                 }
@@ -385,7 +385,7 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                     fail(format!("cannot record the end of run {} (retrying each second): {err}", e.run_id));
                     pending_end = Some(e);
                 } else {
-                    let _ = events.send(event_run(e.run_id, &e.state, &e.detail).into());
+                    let _ = events.send(event_run(e.run_id, e.state, &e.detail).into());
                 }
             }
             StoreMsg::SaveTarget { info, mean, png, reply } => {

@@ -101,14 +101,8 @@ async fn send(socket: &mut WebSocket, msg: Message) -> bool {
 
 fn stage_event(st: &AppState) -> String {
     let s = st.state.borrow();
-    ServerMessage::Stage {
-        pose: s.pose,
-        motion: s.motion.clone(),
-        run: s.run.clone(),
-        moves: s.moves,
-        busy: s.busy.clone(),
-    }
-    .to_json()
+    ServerMessage::Stage { pose: s.pose, motion: s.motion, run: s.run.clone(), moves: s.moves, busy: s.busy.clone() }
+        .to_json()
 }
 
 async fn client(mut socket: WebSocket, st: AppState) {

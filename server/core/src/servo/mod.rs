@@ -91,6 +91,33 @@ pub struct ServoParams {
     pub defocus: bool,
 }
 
+/// The plain law: Gauss-Newton (eq. 3) at full resolution on the mean matrix, gain λ = 1, no
+/// pyramid, global step, photometric model, robust weights or defocus; steps at most 2 mm,
+/// 2 mm, 4 mm and 0.1, 0.1, 0.2 rad; 8 border pixels. The methods' presets (the app's config)
+/// start from their own values; tests and benches start here and name what they change.
+impl Default for ServoParams {
+    fn default() -> Self {
+        ServoParams {
+            law: Law::GaussNewton,
+            matrix: MatrixAt::Mean,
+            lambda: 1.0,
+            max_step: [2e-3, 2e-3, 4e-3, 0.1, 0.1, 0.2],
+            pyramid_levels: 1,
+            level_switch_px: 0.3,
+            level_max_iterations: 6,
+            coarse_blur_sigma: 0.0,
+            border: 8,
+            global_steps: 0,
+            photometric: false,
+            robust: false,
+            depth: DepthModel::Plane,
+            damping: control::Damping::Pose,
+            gradient: Gradient::FivePoint,
+            defocus: false,
+        }
+    }
+}
+
 /// What the servo believes of the bench: camera, eye-to-hand geometry, specimen placement.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Geometry {

@@ -1,8 +1,7 @@
 //! Stored targets (named desired images) and plans (series of runs that visit them): their
 //! REST handlers, on the same `ask` and `db` as the rest of [`super`].
 
-use super::{ListQuery, acquisition, ask, db, list_query, parse_id_of, png};
-use crate::server::control::Command;
+use super::{ListQuery, acquisition, db, list_query, parse_id_of, png};
 use crate::server::control::targets::TargetCapture;
 use crate::server::http::{ApiError, Body};
 use crate::server::protocol::{PlanList, PlanRequest, TargetList, TargetRequest};
@@ -15,7 +14,7 @@ use serde_json::json;
 
 /// `POST /api/targets`: a desired image captured at the current pose, kept under its name.
 pub async fn create_target(State(st): State<AppState>, Body(req): Body<TargetRequest>) -> Result<Response, ApiError> {
-    let (frames, median_window, gaussian_sigma) = acquisition(&st, req.frames, req.median_window, req.gaussian_sigma)?;
+    let a = acquisition(&st, req.frames, req.median_window, req.gaussian_sigma)?;
     let name = match req.name {
         Some(n) if store::targets::valid_name(&n) => n,
         Some(n) => {
@@ -30,9 +29,14 @@ pub async fn create_target(State(st): State<AppState>, Body(req): Body<TargetReq
         }
         None => return Err(ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, "name", "a target needs a name")),
     };
-    let request = TargetCapture { name, frames, median_window, gaussian_sigma, replace: req.replace.unwrap_or(false) };
-    let epoch = st.halt.epoch();
-    let info = ask(&st, |reply| Command::CaptureTarget { request, epoch, reply }).await?;
+    let request = TargetCapture {
+        name,
+        frames: a.frames,
+        median_window: a.median_window,
+        gaussian_sigma: a.gaussian_sigma,
+        replace: req.replace.unwrap_or(false),
+    };
+    let info = st.control.capture_target(request).await?;
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/api/targets/{}", info.name))], axum::Json(info))
         .into_response())
 }
@@ -63,7 +67,7 @@ pub async fn delete_target(State(st): State<AppState>, Path(name): Path<String>)
         return Err(no_target(&name));
     }
     let n = name.clone();
-    ask(&st, |reply| Command::DeleteTarget { name: n, reply }).await?;
+    st.control.delete_target(n).await?;
     Ok(axum::Json(json!({"deleted": name})).into_response())
 }
 
@@ -71,8 +75,7 @@ pub async fn delete_target(State(st): State<AppState>, Path(name): Path<String>)
 pub async fn start_plan(State(st): State<AppState>, Body(req): Body<PlanRequest>) -> Result<Response, ApiError> {
     let plan = crate::server::control::plan::judge(&req)
         .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))?;
-    let epoch = st.halt.epoch();
-    let id = ask(&st, |reply| Command::StartPlan { plan: Box::new(plan), epoch, reply }).await?;
+    let id = st.control.start_plan(plan).await?;
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/api/plans/{id}"))], axum::Json(json!({"id": id})))
         .into_response())
 }
@@ -100,7 +103,7 @@ pub async fn stop_plan(State(st): State<AppState>, Path(id): Path<String>) -> Re
     if !exists {
         return Err(ApiError::not_found(format!("no plan {id}")));
     }
-    ask(&st, |reply| Command::StopPlan { id, reply }).await?;
+    st.control.stop_plan(id).await?;
     Ok(axum::Json(json!({"id": id, "stopping": true})).into_response())
 }
 

@@ -2,10 +2,10 @@
 //! image (the mean of n* frames, eq. 16, then the filters), and the noise map (per-pixel σ over
 //! n frames at rest, the seed's Fig. 6), whose σ feeds the precision bound.
 
-use super::{CommandError, Desired, Thread, camera_error, pose_edge, stage_error};
+use super::{Acquisition, CommandError, Desired, MoveOrder, Thread, camera_error, pose_edge, stage_error};
 use crate::calibrate::Nominal;
 use crate::config::{Method, PoseUmDeg};
-use crate::server::protocol::{BoundUmDeg, Busy, BusyKind, DesiredInfo, MoveResponse};
+use crate::server::protocol::{BoundUmDeg, Busy, BusyKind, DesiredInfo, MoveResponse, NoiseSummary, RunState};
 use crate::servo_loop::{Processing, Processor};
 use photoservo_core::ImageF32;
 use photoservo_core::servo::Servo;
@@ -13,12 +13,8 @@ use serde_json::{Value, json};
 use std::time::Duration;
 
 impl Thread {
-    pub(super) fn do_move(
-        &mut self,
-        target: PoseUmDeg,
-        relative: bool,
-        given: [bool; 6],
-    ) -> Result<MoveResponse, CommandError> {
+    pub(super) fn do_move(&mut self, order: MoveOrder) -> Result<MoveResponse, CommandError> {
+        let MoveOrder { target, relative, given } = order;
         let now = self.p.stage.pose().map_err(stage_error)?;
         let cur = pose_edge(&now).to_array();
         let t = target.to_array();
@@ -53,13 +49,8 @@ impl Thread {
     }
 
     /// Captures the desired image and makes it the runs' default.
-    pub(super) fn capture(
-        &mut self,
-        frames: u32,
-        median_window: Option<usize>,
-        gaussian_sigma: Option<f64>,
-    ) -> Result<DesiredInfo, CommandError> {
-        let d = self.acquire_desired(frames, median_window, gaussian_sigma)?;
+    pub(super) fn capture(&mut self, a: Acquisition) -> Result<DesiredInfo, CommandError> {
+        let d = self.acquire_desired(a.frames, a.median_window, a.gaussian_sigma)?;
         let info = d.info.clone();
         self.p.images.set_desired(&d.shown);
         self.desired = Some(d);
@@ -114,7 +105,7 @@ impl Thread {
         self.measured_sigma.or_else(|| Some((self.p.lab.sensor.noise_sigma.powi(2) + 1.0 / 12.0).sqrt()))
     }
 
-    pub(super) fn noise_map(&mut self, frames: u32) -> Result<Value, CommandError> {
+    pub(super) fn noise_map(&mut self, frames: u32) -> Result<NoiseSummary, CommandError> {
         // The API checked the range; the buffers below are sized by the camera, not by `frames`.
         if let Err(e) = crate::config::ranges::NOISE_FRAMES.check_int(frames, "frames") {
             return Err(CommandError::Invalid { field: e.field, message: e.message });
@@ -132,9 +123,14 @@ impl Thread {
         let png = crate::server::images::encode_gray(w, h, &crate::noise::map_levels(&sigma));
         self.measured_sigma = Some(s.sigma_for_bound);
         self.p.images.set_noise_map(png);
-        let summary = json!({"frames": frames, "mean_sigma": s.mean_sigma, "median_sigma": s.median_sigma,
-                             "max_sigma": s.max_sigma, "sigma_for_bound": s.sigma_for_bound,
-                             "image": "/api/images/noise.png"});
+        let summary = NoiseSummary {
+            frames,
+            mean_sigma: s.mean_sigma,
+            median_sigma: s.median_sigma,
+            max_sigma: s.max_sigma,
+            sigma_for_bound: s.sigma_for_bound,
+            image: "/api/images/noise.png".into(),
+        };
         self.p.state.send_modify(|s| s.noise = Some(summary.clone()));
         Ok(summary)
     }
@@ -200,18 +196,18 @@ impl Thread {
                     ("initial", crate::server::images::encode_f32(&c.start_image)),
                     ("final", crate::server::images::encode_f32(&c.end_image)),
                 ];
-                ("calibrated", format!("residual {:.4} px", c.residual_px), v, images)
+                (RunState::Calibrated, format!("residual {:.4} px", c.residual_px), v, images)
             }
             Err(E::Halted) if self.p.halt.shutting_down() => {
-                ("stopped", "stopped: the server shut down".to_string(), Value::Null, Vec::new())
+                (RunState::Stopped, "stopped: the server shut down".to_string(), Value::Null, Vec::new())
             }
-            Err(E::Halted) => ("halted", "halted by the operator".to_string(), Value::Null, Vec::new()),
-            Err(e) => ("failed", e.to_string(), Value::Null, Vec::new()),
+            Err(E::Halted) => (RunState::Halted, "halted by the operator".to_string(), Value::Null, Vec::new()),
+            Err(e) => (RunState::Failed, e.to_string(), Value::Null, Vec::new()),
         };
         let (tx, rx) = std::sync::mpsc::channel();
         let msg = crate::server::store::StoreMsg::RecordCalibration {
             id,
-            state: state.into(),
+            state,
             detail,
             result: value.clone(),
             images,

@@ -1,7 +1,9 @@
 //! The control thread: the one owner of the stage and the camera.
 //!
-//! Handlers send [`Command`]s over a channel and get their answer on a oneshot. The thread runs
-//! at most one servo run at a time, inside itself; during a run it keeps reading commands
+//! An actor: handlers hold a [`Control`], a typed handle with one async method per command,
+//! which sends the [`Command`] through the [`mailbox`] and awaits its answer; the thread owns
+//! the devices and the lab's belief and answers each command once. It runs at most one servo
+//! run at a time, inside itself; during a run it keeps reading commands
 //! between iterations and while the stage settles: `stop` ends the run after the current step,
 //! anything that would touch the devices gets `Busy`.
 //!
@@ -14,7 +16,10 @@
 //! It publishes the state on a watch channel, hands images to the encoder thread, and sends
 //! every iteration to the store thread, which records it before it is streamed.
 //!
-//! - this file: the commands, their errors, the thread and its command loop;
+//! - this file: the thread, what it owns, and its command loop (one dispatch);
+//! - [`command`]: the commands with their payloads and typed answers, their refusals, and the
+//!   busy answers a command gets during a run or a plan;
+//! - [`handle`]: [`Control`], the handlers' side;
 //! - [`mailbox`]: the channel, where each request is either taken by the thread and answered or
 //!   withdrawn by its sender and never carried out;
 //! - [`devices`]: device operations on request (move, capture the desired image, noise map);
@@ -28,113 +33,33 @@
 //! (and `interrupted` for a run the process did not survive). Plan states: running →
 //! completed | stopped | failed (and `interrupted`).
 
+mod command;
 mod devices;
+mod handle;
 pub mod mailbox;
 pub mod plan;
 pub mod publish;
 mod run;
 pub mod targets;
+#[cfg(test)]
+mod tests;
 
 use super::images::ImageSlot;
 use super::metrics::Metrics;
-use super::protocol::{DesiredInfo, MoveResponse, StateResponse as StateSnapshot};
+use super::protocol::{DesiredInfo, StateResponse as StateSnapshot};
 use super::store::StoreMsg;
 use crate::config::{Lab, PoseUmDeg, ServoConfig};
 use crate::servo_loop::{Processing, Processor};
+pub use command::{Acquisition, Command, CommandError, DeviceOp, MoveOrder, Reply};
+use command::{ActivePlan, Asked, answer_busy};
+pub use handle::Control;
 use photoservo_core::{ImageF32, ImageU8, Pose};
 use photoservo_hw::halt::HaltGuard;
 use photoservo_hw::{Camera, CameraError, Stage, StageError};
-use serde_json::Value;
-use std::cell::Cell;
 use std::sync::Arc;
 use std::sync::mpsc::{RecvTimeoutError, Sender};
 use std::time::{Duration, Instant};
-use tokio::sync::{oneshot, watch};
-
-/// Why a command was refused; the API maps each kind to its status.
-#[derive(Debug, Clone, PartialEq)]
-pub enum CommandError {
-    /// 409: a run is active (or the command conflicts with the state).
-    Busy(String),
-    /// 412: a precondition is missing (no desired image).
-    Precondition(String),
-    /// 422: a parameter is out of range; names the field.
-    Invalid { field: String, message: String },
-    /// 404: no such run.
-    NotFound(String),
-    /// 503: a device or the store failed.
-    Unavailable(String),
-    /// 507: the data directory has no room for the run's records.
-    Storage(String),
-    /// 409: the operator halted the stage before the operation finished (or before it began).
-    Halted(String),
-}
-
-pub type Reply<T> = oneshot::Sender<Result<T, CommandError>>;
-
-/// A request to the control thread.
-/// `epoch` is the halt epoch when the request arrived: a halt since then refuses it.
-pub enum Command {
-    Move {
-        target: PoseUmDeg,
-        relative: bool,
-        given: [bool; 6],
-        epoch: u64,
-        reply: Reply<MoveResponse>,
-    },
-    CaptureDesired {
-        frames: u32,
-        median_window: Option<usize>,
-        gaussian_sigma: Option<f64>,
-        epoch: u64,
-        reply: Reply<DesiredInfo>,
-    },
-    StartRun {
-        request: Box<ServoConfig>,
-        /// A stored target (none: the desired image in memory).
-        target: Option<String>,
-        epoch: u64,
-        reply: Reply<i64>,
-    },
-    CaptureTarget {
-        request: targets::TargetCapture,
-        epoch: u64,
-        reply: Reply<super::protocol::TargetInfo>,
-    },
-    DeleteTarget {
-        name: String,
-        reply: Reply<()>,
-    },
-    StartPlan {
-        plan: Box<plan::Plan>,
-        epoch: u64,
-        reply: Reply<i64>,
-    },
-    StopPlan {
-        id: i64,
-        reply: Reply<()>,
-    },
-    StopRun {
-        id: i64,
-        reply: Reply<()>,
-    },
-    NoiseMap {
-        frames: u32,
-        epoch: u64,
-        reply: Reply<Value>,
-    },
-    Calibrate {
-        request: crate::config::calibration::CalibrateConfig,
-        apply: bool,
-        epoch: u64,
-        reply: Reply<Value>,
-    },
-    /// Back to the geometry the server started with (undoes every applied calibration).
-    RevertCalibration {
-        reply: Reply<Value>,
-    },
-    Shutdown,
-}
+use tokio::sync::watch;
 
 /// Everything the control thread needs.
 pub struct ControlParts {
@@ -182,75 +107,6 @@ struct Thread {
     /// The geometry the server started with (the config's, or its calibration file's): what
     /// `POST /api/calibration/revert` restores.
     configured: (photoservo_core::servo::Geometry, crate::config::CameraConfig),
-}
-
-/// The plan being run, as commands arriving meanwhile see it.
-struct ActivePlan {
-    id: i64,
-    /// The targets it visits (not deleted while it runs).
-    targets: Vec<String>,
-    /// A stop was asked for: the plan ends after the current step's run stops.
-    stop: Cell<bool>,
-}
-
-/// What a command arriving while the thread is busy asked of it.
-enum Asked {
-    Nothing,
-    /// Stop the run in progress (and the plan).
-    Stop,
-    Shutdown,
-}
-
-/// Answers a command that arrives during a run (`run`) or a plan: a stop of either acts (a
-/// run's stop ends its plan too: the operator's stop is for the whole series), a target the
-/// plan does not visit may be deleted, anything else is busy.
-fn answer_busy(cmd: Command, run: Option<i64>, plan: Option<&ActivePlan>, store: &Sender<StoreMsg>) -> Asked {
-    let what = match (run, plan) {
-        (Some(r), Some(p)) => format!("plan {} is active (run {r})", p.id),
-        (Some(r), None) => format!("run {r} is active"),
-        (None, Some(p)) => format!("plan {} is active", p.id),
-        (None, None) => "the lab is busy".to_string(),
-    };
-    let busy = || CommandError::Busy(what.clone());
-    let stop_plan = || {
-        if let Some(p) = plan {
-            p.stop.set(true)
-        }
-    };
-    match cmd {
-        Command::StopRun { id, reply } => {
-            if Some(id) == run {
-                stop_plan();
-                let _ = reply.send(Ok(()));
-                return Asked::Stop;
-            }
-            let _ = reply.send(Err(CommandError::Busy(format!("run {id} is not active; {what}"))));
-        }
-        Command::StopPlan { id, reply } => {
-            if plan.is_some_and(|p| p.id == id) {
-                stop_plan();
-                let _ = reply.send(Ok(()));
-                return Asked::Stop;
-            }
-            let _ = reply.send(Err(CommandError::Busy(format!("plan {id} is not active; {what}"))));
-        }
-        Command::Shutdown => {
-            stop_plan();
-            return Asked::Shutdown;
-        }
-        Command::DeleteTarget { name, reply } => {
-            let _ = reply.send(targets::delete(store, &name, plan.map(|p| (p.id, &p.targets[..]))));
-        }
-        Command::Move { reply, .. } => drop(reply.send(Err(busy()))),
-        Command::CaptureDesired { reply, .. } => drop(reply.send(Err(busy()))),
-        Command::StartRun { reply, .. } => drop(reply.send(Err(busy()))),
-        Command::NoiseMap { reply, .. } => drop(reply.send(Err(busy()))),
-        Command::Calibrate { reply, .. } => drop(reply.send(Err(busy()))),
-        Command::RevertCalibration { reply } => drop(reply.send(Err(busy()))),
-        Command::CaptureTarget { reply, .. } => drop(reply.send(Err(busy()))),
-        Command::StartPlan { reply, .. } => drop(reply.send(Err(busy()))),
-    }
-    Asked::Nothing
 }
 
 impl Thread {
@@ -350,54 +206,58 @@ impl Thread {
 
     fn handle_idle(&mut self, cmd: Command) {
         match cmd {
-            Command::Move { target, relative, given, epoch, reply } => {
-                let r = armed(&self.p.halt, epoch).and_then(|_| self.do_move(target, relative, given));
-                let _ = reply.send(r);
-            }
-            Command::CaptureDesired { frames, median_window, gaussian_sigma, epoch, reply } => {
-                let r = armed(&self.p.halt, epoch).and_then(|_| self.capture(frames, median_window, gaussian_sigma));
-                self.reply_settled(reply, r);
-            }
-            Command::StartRun { request, target, epoch, reply } => {
-                if let Err(e) = armed(&self.p.halt, epoch) {
-                    let _ = reply.send(Err(e));
-                } else {
-                    let link = super::store::RunLink { target, ..Default::default() };
-                    self.start_run(run::RunOrder { request: *request, link, target_field: "target".into() }, reply);
+            Command::Device { epoch, op } => {
+                if op.obeys_halt() {
+                    if let Err(e) = armed(&self.p.halt, epoch) {
+                        return op.refuse(e);
+                    }
                 }
+                self.perform(op, epoch);
             }
             Command::StopRun { id, reply } => {
                 let _ = reply.send(Err(CommandError::Busy(format!("run {id} is not active"))));
             }
-            Command::CaptureTarget { request, epoch, reply } => {
-                let r = armed(&self.p.halt, epoch).and_then(|_| self.capture_target(&request));
-                self.reply_settled(reply, r);
+            Command::StopPlan { id, reply } => {
+                let _ = reply.send(Err(CommandError::Busy(format!("plan {id} is not active"))));
             }
             Command::DeleteTarget { name, reply } => {
                 let _ = reply.send(targets::delete(&self.p.store, &name, None));
             }
-            Command::StartPlan { plan, epoch, reply } => {
-                if let Err(e) = armed(&self.p.halt, epoch) {
-                    let _ = reply.send(Err(e));
-                } else {
-                    self.run_plan(*plan, epoch, reply);
-                }
+            Command::Shutdown => self.shutting_down = true,
+        }
+    }
+
+    /// Carries out a device operation the halt allows (requested at halt epoch `epoch`).
+    fn perform(&mut self, op: DeviceOp, epoch: u64) {
+        match op {
+            DeviceOp::Move { order, reply } => {
+                let r = self.do_move(order);
+                let _ = reply.send(r);
             }
-            Command::StopPlan { id, reply } => {
-                let _ = reply.send(Err(CommandError::Busy(format!("plan {id} is not active"))));
-            }
-            Command::NoiseMap { frames, epoch, reply } => {
-                let r = armed(&self.p.halt, epoch).and_then(|_| self.noise_map(frames));
+            DeviceOp::CaptureDesired { acquisition, reply } => {
+                let r = self.capture(acquisition);
                 self.reply_settled(reply, r);
             }
-            Command::Calibrate { request, apply, epoch, reply } => {
-                let r = armed(&self.p.halt, epoch).and_then(|_| self.calibrate(&request, apply));
+            DeviceOp::StartRun { request, target, reply } => {
+                let link = super::store::RunLink { target, ..Default::default() };
+                self.start_run(run::RunOrder { request: *request, link, target_field: "target".into() }, reply);
+            }
+            DeviceOp::CaptureTarget { request, reply } => {
+                let r = self.capture_target(&request);
                 self.reply_settled(reply, r);
             }
-            Command::RevertCalibration { reply } => {
+            DeviceOp::StartPlan { plan, reply } => self.run_plan(*plan, epoch, reply),
+            DeviceOp::NoiseMap { frames, reply } => {
+                let r = self.noise_map(frames);
+                self.reply_settled(reply, r);
+            }
+            DeviceOp::Calibrate { request, apply, reply } => {
+                let r = self.calibrate(&request, apply);
+                self.reply_settled(reply, r);
+            }
+            DeviceOp::RevertCalibration { reply } => {
                 let _ = reply.send(Ok(self.revert_calibration()));
             }
-            Command::Shutdown => self.shutting_down = true,
         }
     }
 }

@@ -10,10 +10,10 @@
 //! failed step ends it unless `on_failure` is "continue"; the stage is left stopped.
 
 use super::run::{RunEnded, RunOrder};
-use super::{ActivePlan, Asked, CommandError, Reply, Thread, answer_busy, armed, stage_error};
+use super::{ActivePlan, Asked, CommandError, MoveOrder, Reply, Thread, answer_busy, armed, stage_error};
 use crate::config::ranges::{DWELL_S, MOVE, PLAN_REPEAT, PLAN_STEPS, PLAN_TOTAL_STEPS};
 use crate::config::{ConfigError, Method, PoseUmDeg, ServoConfig};
-use crate::server::protocol::{PlanInfo, PlanRequest};
+use crate::server::protocol::{PlanInfo, PlanRequest, PlanState, RunState};
 use crate::server::store::{RunLink, StoreMsg, targets};
 use std::cell::Cell;
 use std::sync::mpsc::RecvTimeoutError;
@@ -228,7 +228,7 @@ impl Thread {
         let mut info = PlanInfo {
             id: 0,
             name: plan.name.clone(),
-            state: "running".into(),
+            state: PlanState::Running,
             detail: "started".into(),
             steps,
             repeat: plan.repeat,
@@ -256,11 +256,11 @@ impl Thread {
         self.plan = Some(ActivePlan { id: info.id, targets: plan.targets(), stop: Cell::new(false) });
         self.p.state.send_modify(|s| s.plan = Some(info.clone()));
         let (state, detail) = self.passes(&plan, &mut info, epoch);
-        if state != "completed" {
+        if state != PlanState::Completed {
             // Left stopped, whatever the last step was doing (a halted stage is stopped already).
             let _ = self.p.stage.stop();
         }
-        info.state = state.into();
+        info.state = state;
         info.detail = detail;
         let _ = self.p.store.send(StoreMsg::PlanProgress(info.clone()));
         self.plan = None;
@@ -272,7 +272,7 @@ impl Thread {
     }
 
     /// The passes over the steps; returns how the plan ended.
-    fn passes(&mut self, plan: &Plan, info: &mut PlanInfo, epoch: u64) -> (&'static str, String) {
+    fn passes(&mut self, plan: &Plan, info: &mut PlanInfo, epoch: u64) -> (PlanState, String) {
         for pass in 1..=plan.repeat {
             for (i, step) in plan.steps.iter().enumerate() {
                 if let Some(end) = self.interrupted(epoch) {
@@ -291,7 +291,7 @@ impl Thread {
                 info.detail = format!("pass {pass}, step {}: {}", i + 1, end.detail);
                 self.progress(info);
                 if !end.ok && !plan.continue_on_failure {
-                    return ("failed", format!("pass {pass}, step {} failed: {}", i + 1, end.detail));
+                    return (PlanState::Failed, format!("pass {pass}, step {} failed: {}", i + 1, end.detail));
                 }
                 self.wait(step.dwell_s, epoch);
             }
@@ -300,23 +300,23 @@ impl Thread {
             0 => format!("{} steps done", info.done),
             n => format!("{} steps done, {n} failed", info.done),
         };
-        ("completed", detail)
+        (PlanState::Completed, detail)
     }
 
     /// Why the plan must end now, if it must: a halt since it was requested, a stop, the server
     /// shutting down.
-    fn interrupted(&mut self, epoch: u64) -> Option<(&'static str, String)> {
+    fn interrupted(&mut self, epoch: u64) -> Option<(PlanState, String)> {
         if self.shutting_down || self.p.halt.shutting_down() {
-            return Some(("stopped", "stopped: the server shut down".into()));
+            return Some((PlanState::Stopped, "stopped: the server shut down".into()));
         }
         if armed(&self.p.halt, epoch).is_err() {
-            return Some(("stopped", "halted by the operator".into()));
+            return Some((PlanState::Stopped, "halted by the operator".into()));
         }
         if self.shutting_down {
-            return Some(("stopped", "stopped: the server shut down".into()));
+            return Some((PlanState::Stopped, "stopped: the server shut down".into()));
         }
         if self.plan.as_ref().is_some_and(|p| p.stop.get()) {
-            return Some(("stopped", "stopped by the operator".into()));
+            return Some((PlanState::Stopped, "stopped by the operator".into()));
         }
         None
     }
@@ -337,10 +337,11 @@ impl Thread {
                         Ok(None) => return StepEnd { ok: false, detail: format!("no target named {target:?}") },
                         Err(e) => return failed(e),
                     };
-                    let moved = self.do_move(pose, false, [true; 6]).and_then(|_| {
-                        let _ = armed(&self.p.halt, epoch);
-                        self.p.stage.wait_settled(settle).map_err(stage_error)
-                    });
+                    let moved =
+                        self.do_move(MoveOrder { target: pose, relative: false, given: [true; 6] }).and_then(|_| {
+                            let _ = armed(&self.p.halt, epoch);
+                            self.p.stage.wait_settled(settle).map_err(stage_error)
+                        });
                     if let Err(e) = moved {
                         return StepEnd { ok: false, detail: format!("the approach to {target:?}: {}", say(&e)) };
                     }
@@ -363,10 +364,13 @@ impl Thread {
                 info.detail = format!("pass {}, step {}: run {} to {target:?}", info.pass, info.step, prepared.id());
                 self.progress(info);
                 let RunEnded { id, state, detail, .. } = self.go(prepared);
-                StepEnd { ok: state == "converged", detail: format!("run {id} to {target:?} {state}: {detail}") }
+                StepEnd {
+                    ok: state == RunState::Converged,
+                    detail: format!("run {id} to {target:?} {state}: {detail}"),
+                }
             }
             Action::Move { to, relative, given } => {
-                let moved = self.do_move(*to, *relative, *given).and_then(|m| {
+                let moved = self.do_move(MoveOrder { target: *to, relative: *relative, given: *given }).and_then(|m| {
                     self.p.stage.wait_settled(settle).map_err(stage_error)?;
                     Ok(m)
                 });
@@ -387,7 +391,9 @@ impl Thread {
         loop {
             let left = end.saturating_duration_since(Instant::now()).min(Duration::from_millis(50));
             match self.rx.recv_timeout(left) {
-                Ok(cmd) => match answer_busy(cmd, None, self.plan.as_ref(), &self.p.store) {
+                Ok(cmd) => match answer_busy(cmd, None, self.plan.as_ref(), &mut |name, in_use| {
+                    super::targets::delete(&self.p.store, name, in_use)
+                }) {
                     Asked::Nothing => continue,
                     Asked::Stop => return,
                     Asked::Shutdown => {

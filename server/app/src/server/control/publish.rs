@@ -9,7 +9,7 @@
 
 use super::{Thread, pose_edge};
 use crate::server::metrics::Metrics;
-use crate::server::protocol::{Controller, StateResponse};
+use crate::server::protocol::{Controller, Motion, StateResponse};
 use photoservo_core::Pose;
 use photoservo_hw::stage::{ControllerInfo, Halt, MotionState, Stage, StageError, TravelLimits};
 use std::sync::Arc;
@@ -36,8 +36,8 @@ impl<S: Stage> Watched<S> {
     }
 
     fn publish(&mut self, motion: MotionState) {
-        let name = motion_name(motion);
-        let changed = self.state.borrow().motion.as_deref() != Some(name);
+        let name = Motion::from(motion);
+        let changed = self.state.borrow().motion != Some(name);
         if !changed && self.last_pose.is_some_and(|t| t.elapsed() < POSE_PERIOD) {
             return;
         }
@@ -45,25 +45,13 @@ impl<S: Stage> Watched<S> {
         self.last_pose = Some(Instant::now());
         self.metrics.stage_moving(motion == MotionState::Moving);
         self.state.send_if_modified(|s| {
-            let changed = s.motion.as_deref() != Some(name) || (pose.is_some() && s.pose != pose);
-            s.motion = Some(name.to_string());
+            let changed = s.motion != Some(name) || (pose.is_some() && s.pose != pose);
+            s.motion = Some(name);
             if pose.is_some() {
                 s.pose = pose;
             }
             changed
         });
-    }
-}
-
-/// The motion's name on the wire.
-pub fn motion_name(m: MotionState) -> &'static str {
-    match m {
-        MotionState::Stopped => "stopped",
-        MotionState::Holding => "holding",
-        MotionState::Moving => "moving",
-        MotionState::Calibrating => "calibrating",
-        MotionState::Referencing => "referencing",
-        MotionState::Standby => "standby",
     }
 }
 
@@ -81,7 +69,7 @@ impl<S: Stage> Stage for Watched<S> {
         self.last_pose = None;
         self.state.send_modify(|s| {
             s.moves += 1;
-            s.motion = Some(motion_name(MotionState::Moving).to_string());
+            s.motion = Some(Motion::Moving);
         });
         Ok(())
     }
@@ -162,7 +150,7 @@ impl Thread {
         let motion = self.p.stage.motion().ok();
         let mut moves = 0;
         self.p.state.send_if_modified(|s| {
-            let (np, nm) = (pose.map(|q| pose_edge(&q)), motion.map(|m| motion_name(m).to_string()));
+            let (np, nm) = (pose.map(|q| pose_edge(&q)), motion.map(Motion::from));
             let changed = moved || s.pose != np || s.motion != nm;
             s.pose = np;
             s.motion = nm;

@@ -5,11 +5,11 @@
 //! commands: `stop` ends the run after the current step, a halt (through the guard) at once,
 //! anything else is refused as busy; a run that can no longer be recorded stops.
 
-use super::{ActivePlan, Asked, CommandError, Desired, Reply, Thread, answer_busy, camera_error, panic_text};
+use super::{ActivePlan, Asked, CommandError, Desired, Reply, Thread, answer_busy, camera_error, panic_text, targets};
 use super::{pose_edge, stage_error};
 use crate::config::{Method, ServoConfig, ServoSettings};
 use crate::scenario::median;
-use crate::server::protocol::{BoundUmDeg, RunInfo};
+use crate::server::protocol::{BoundUmDeg, RunInfo, RunState};
 use crate::server::store::{RunEnd, RunLink, StoreMsg};
 use crate::server::telemetry::Telemetry;
 use crate::servo_loop::{self, Control, LoopConfig, Outcome, Processing, Processor};
@@ -33,7 +33,7 @@ pub(super) struct RunOrder {
 /// How a run ended, for the plan that ran it.
 pub(super) struct RunEnded {
     pub id: i64,
-    pub state: String,
+    pub state: RunState,
     pub detail: String,
 }
 
@@ -107,7 +107,7 @@ impl Thread {
         let method = prepared.settings.method.name();
         let info = RunInfo {
             id: prepared.id,
-            state: "running".into(),
+            state: RunState::Running,
             iteration: 0,
             method: method.into(),
             target: prepared.link.target.clone(),
@@ -312,23 +312,10 @@ impl Thread {
             Ok(img) => crate::server::images::encode_f32(img),
             Err(_) => Vec::new(),
         };
-        let state_name = if d.unrecorded.is_some() {
-            "failed".to_string()
-        } else if halted {
-            "stopped".to_string()
-        } else {
-            d.outcome.name().to_string()
-        };
-        let detail = if let Some(e) = &d.unrecorded {
-            format!("stopped: {e}")
-        } else if d.shutdown || (halted && self.p.halt.shutting_down()) {
-            "stopped: the server shut down".to_string()
-        } else if halted {
-            "halted by the operator".to_string()
-        } else {
-            d.outcome.detail()
-        };
-        self.p.metrics.record_outcome(&state_name);
+        let ending =
+            Ending { unrecorded: d.unrecorded.as_deref(), halted, shutdown: d.shutdown || self.p.halt.shutting_down() };
+        let (state_name, detail) = ending.of(&d.outcome);
+        self.p.metrics.record_outcome(state_name.as_str());
         let end_check = r
             .shares
             .and_then(|_| d.end.check(&r.bound_fine))
@@ -337,7 +324,7 @@ impl Thread {
         let iterations = totals.len();
         let _ = self.p.store.send(StoreMsg::EndRun(RunEnd {
             run_id: r.id,
-            state: state_name.clone(),
+            state: state_name,
             detail: detail.clone(),
             iterations,
             final_error: serde_json::to_value(final_error).unwrap_or(Value::Null),
@@ -348,7 +335,7 @@ impl Thread {
         }));
         let last = RunInfo {
             id: r.id,
-            state: state_name.clone(),
+            state: state_name,
             iteration: iterations as u64,
             method: r.settings.method.name().to_string(),
             target: r.link.target.clone(),
@@ -386,7 +373,7 @@ impl RunFlags {
     /// [`answer_busy`] says.
     fn check(&self, rx: &super::mailbox::Inbox, id: i64, plan: Option<&ActivePlan>, store: &Sender<StoreMsg>) {
         while let Ok(cmd) = rx.try_recv() {
-            match answer_busy(cmd, Some(id), plan, store) {
+            match answer_busy(cmd, Some(id), plan, &mut |name, in_use| targets::delete(store, name, in_use)) {
                 Asked::Nothing => {}
                 Asked::Stop => self.stop.set(true),
                 Asked::Shutdown => {
@@ -394,6 +381,107 @@ impl RunFlags {
                     self.shutdown.set(true);
                 }
             }
+        }
+    }
+}
+
+/// What besides the servo loop's outcome decides how a run ended.
+struct Ending<'a> {
+    /// The records stopped being written (why).
+    unrecorded: Option<&'a str>,
+    /// The operator halted the stage (or the shutdown did).
+    halted: bool,
+    /// The server is shutting down.
+    shutdown: bool,
+}
+
+impl Ending<'_> {
+    /// The recorded state and detail. Precedence: a run that could no longer be recorded
+    /// failed, whatever else happened; a halt stopped it (said as the shutdown's when the
+    /// server is going down, else the operator's), whatever the loop concluded on its last
+    /// step; a shutdown's stop is said so; otherwise the loop's outcome.
+    fn of(&self, outcome: &Outcome) -> (RunState, String) {
+        if let Some(e) = self.unrecorded {
+            return (RunState::Failed, format!("stopped: {e}"));
+        }
+        let state = if self.halted { RunState::Stopped } else { run_state(outcome) };
+        let detail = if self.shutdown && (self.halted || matches!(outcome, Outcome::Stopped)) {
+            "stopped: the server shut down".to_string()
+        } else if self.halted {
+            "halted by the operator".to_string()
+        } else {
+            outcome.detail()
+        };
+        (state, detail)
+    }
+}
+
+/// The servo loop's outcome as a run state.
+fn run_state(o: &Outcome) -> RunState {
+    match o {
+        Outcome::Converged(_) => RunState::Converged,
+        Outcome::MaxIterations => RunState::MaxIterations,
+        Outcome::Diverged(_) => RunState::Diverged,
+        Outcome::Stopped => RunState::Stopped,
+        Outcome::Failed(_) => RunState::Failed,
+        Outcome::Stalled(_) => RunState::Stalled,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! How a run ended, decided without a device or HTTP.
+    use super::*;
+
+    fn end(unrecorded: Option<&str>, halted: bool, shutdown: bool, o: &Outcome) -> (RunState, String) {
+        Ending { unrecorded, halted, shutdown }.of(o)
+    }
+
+    /// The loop's own outcome stands when nothing else happened, each as its state, and its
+    /// name is the state's (the scenario reports and the server say the same word).
+    #[test]
+    fn the_loop_outcome_stands_alone() {
+        let all = [
+            Outcome::Converged("c".into()),
+            Outcome::MaxIterations,
+            Outcome::Diverged("d".into()),
+            Outcome::Stopped,
+            Outcome::Failed("f".into()),
+            Outcome::Stalled("s".into()),
+        ];
+        for o in &all {
+            let (s, detail) = end(None, false, false, o);
+            assert_eq!(s.as_str(), o.name());
+            assert_eq!(detail, o.detail());
+        }
+    }
+
+    /// A halt stops the run even when its last step converged or diverged: the stage did not
+    /// get there on its own.
+    #[test]
+    fn a_halt_overrides_the_loop() {
+        for o in [Outcome::Converged("c".into()), Outcome::Diverged("d".into()), Outcome::Stopped] {
+            assert_eq!(end(None, true, false, &o), (RunState::Stopped, "halted by the operator".into()));
+        }
+    }
+
+    /// A shutdown's halt or stop is said as the shutdown's, not the operator's.
+    #[test]
+    fn a_shutdown_is_named() {
+        let said = (RunState::Stopped, "stopped: the server shut down".to_string());
+        assert_eq!(end(None, true, true, &Outcome::Converged("c".into())), said);
+        assert_eq!(end(None, false, true, &Outcome::Stopped), said);
+        // A run that converged on its own just before the shutdown keeps its outcome.
+        assert_eq!(end(None, false, true, &Outcome::Converged("c".into())).0, RunState::Converged);
+    }
+
+    /// Nothing runs unrecorded: a run whose records failed is failed, before a halt or a
+    /// shutdown, with the store's reason.
+    #[test]
+    fn an_unrecorded_run_failed_whatever_else() {
+        for (halted, shutdown) in [(false, false), (true, false), (true, true)] {
+            let (s, detail) = end(Some("disk full"), halted, shutdown, &Outcome::Converged("c".into()));
+            assert_eq!((s, detail.as_str()), (RunState::Failed, "stopped: disk full"));
         }
     }
 }

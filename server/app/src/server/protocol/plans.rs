@@ -2,7 +2,7 @@
 //! plan's progress (in the state and on the stream) and its summary (the repeatability of the
 //! final poses per target).
 
-use super::MoveRequest;
+use super::{MoveRequest, PlanState, RunState};
 use crate::config::{PoseUmDeg, ServoConfig};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -98,8 +98,7 @@ pub struct PlanRequest {
 pub struct PlanInfo {
     pub id: i64,
     pub name: Option<String>,
-    /// running, then completed, stopped, failed; interrupted if the server did not survive it.
-    pub state: String,
+    pub state: PlanState,
     pub detail: String,
     /// Steps per pass and passes.
     pub steps: u32,
@@ -141,7 +140,7 @@ pub struct Visit {
     pub run_id: i64,
     pub pass: u32,
     pub step: u32,
-    pub state: String,
+    pub state: RunState,
     pub iterations: u64,
     /// From the run's start to its recorded end, seconds.
     pub duration_s: Option<f64>,

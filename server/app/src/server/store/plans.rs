@@ -4,7 +4,7 @@
 
 use super::{StoreError, parse};
 use crate::config::PoseUmDeg;
-use crate::server::protocol::{PlanInfo, PlanRecord, PlanSummary, TargetSummary, Visit};
+use crate::server::protocol::{PlanInfo, PlanRecord, PlanState, PlanSummary, RunState, TargetSummary, Visit};
 use rusqlite::{Connection, OptionalExtension, params};
 use serde_json::Value;
 
@@ -40,7 +40,7 @@ pub(super) fn create(c: &Connection, request: &Value, info: &mut PlanInfo, now: 
 
 /// Records the plan's progress (its end too, when it is no longer running).
 pub(super) fn progress(c: &Connection, info: &PlanInfo, now: f64) -> Result<(), rusqlite::Error> {
-    let ended = (info.state != "running").then_some(now);
+    let ended = (info.state != PlanState::Running).then_some(now);
     c.execute(
         "UPDATE plans SET state = ?2, detail = ?3, progress = ?4, ended_at = COALESCE(?5, ended_at) WHERE id = ?1",
         params![info.id, info.state, info.detail, serde_json::to_string(info).unwrap_or_default(), ended],
@@ -142,7 +142,7 @@ pub fn summary(c: &Connection, id: i64) -> Result<Option<PlanSummary>, StoreErro
         }
     }
     for t in &mut targets {
-        let good: Vec<&Visit> = t.visits.iter().filter(|v| v.state == "converged").collect();
+        let good: Vec<&Visit> = t.visits.iter().filter(|v| v.state == RunState::Converged).collect();
         t.converged = good.len() as u32;
         let poses: Vec<[f64; 6]> = good.iter().filter_map(|v| v.final_pose.map(|p| p.to_array())).collect();
         if let Some((std, range)) = spread(&poses) {

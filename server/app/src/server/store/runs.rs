@@ -1,7 +1,7 @@
 //! Reading runs back: the records, their telemetry and images, and the telemetry as CSV.
 
 use super::{StoreError, parse};
-use crate::server::protocol::{RunRecord, ServerMessage};
+use crate::server::protocol::{RunRecord, RunState, ServerMessage};
 use rusqlite::{Connection, OptionalExtension, params};
 use serde_json::Value;
 
@@ -39,7 +39,7 @@ const RUN_COLUMNS: &str = "id, created_at, ended_at, state, detail, method, para
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RunFilter {
     pub method: Option<String>,
-    pub state: Option<String>,
+    pub state: Option<RunState>,
     pub since: Option<f64>,
     pub until: Option<f64>,
 }
