@@ -8,12 +8,6 @@ use common::{FIG5, Server, TempDir, call_raw, json, wait_stopped};
 use serde_json::Value;
 use std::time::{Duration, Instant};
 
-async fn post(app: &axum::Router, path: &str, body: &str) -> (u16, Value) {
-    let (s, _, b) =
-        call_raw(app, "POST", path, body.as_bytes().to_vec(), &[("content-type", "application/json")]).await;
-    (s.as_u16(), serde_json::from_slice(&b).unwrap_or(Value::Null))
-}
-
 /// Halt waited for a 100-frame noise map and the stage finished its 10 mm move. Now the halt
 /// reaches the stage at once whatever the control thread is doing: the noise map (or the
 /// capture) in progress ends with 409 "halted", the stage stops where it was, far from the
@@ -120,14 +114,14 @@ async fn halt_does_not_wait_for_a_control_thread_blocked_in_a_slow_device() {
         photoservo::server::start(&cfg, Box::new(stage), Box::new(SlowCamera(cam)), common::root().join("static"))
             .unwrap();
     let app = photoservo::server::router(lab.state.clone());
-    let (s, r) = post(&app, "/api/stage/move", r#"{"x_um": 1000}"#).await;
+    let (s, r) = common::post(&app, "/api/stage/move", r#"{"x_um": 1000}"#).await;
     assert_eq!(s, 200, "{r}");
     let capture = {
         let app = app.clone();
-        tokio::spawn(async move { post(&app, "/api/desired", r#"{"frames": 3}"#).await })
+        tokio::spawn(async move { common::post(&app, "/api/desired", r#"{"frames": 3}"#).await })
     };
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let (s, r) = post(&app, "/api/stage/halt", "").await;
+    let (s, r) = common::post(&app, "/api/stage/halt", "").await;
     assert_eq!(s, 200, "{r}");
     assert!(!capture.is_finished(), "the halt was answered before the control thread's frame ended");
     let pose = |st: Vec<u8>| serde_json::from_slice::<Value>(&st).unwrap()["pose"]["x_um"].as_f64().unwrap();

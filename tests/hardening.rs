@@ -12,22 +12,6 @@ use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 
-fn app(data: &std::path::Path, extra: &str) -> (axum::Router, photoservo::server::Lab) {
-    let lab = common::lab("fast.toml", extra, data);
-    (photoservo::server::router(lab.state.clone()), lab)
-}
-
-async fn post(app: &axum::Router, path: &str, body: &str) -> (u16, Value) {
-    let (s, _, b) =
-        call_raw(app, "POST", path, body.as_bytes().to_vec(), &[("content-type", "application/json")]).await;
-    (s.as_u16(), serde_json::from_slice(&b).unwrap_or(Value::Null))
-}
-
-fn rss_kb(pid: u32) -> u64 {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-    s.lines().find(|l| l.starts_with("VmRSS:")).and_then(|l| l.split_whitespace().nth(1)?.parse().ok()).unwrap_or(0)
-}
-
 /// `max_iterations: 10^15` crashed the server (a vector sized by it); 4e9 too. Now: 422, and a
 /// burst of such requests on every numeric field changes the server's memory by a few MB at
 /// most, and the server answers the next request.
@@ -44,7 +28,7 @@ async fn huge_numbers_neither_crash_nor_grow_the_server() {
     for _ in 0..3 {
         json(addr, "POST", "/api/runs", Some("{\"max_iterations\": 1000000000000000}")).await;
     }
-    let before = rss_kb(srv.child.id());
+    let before = common::rss_kb(srv.child.id());
     for round in 0..3 {
         for (route, _, field, _) in &props {
             for v in ["1000000000000000", "4000000000", "1e308", "18446744073709551615"] {
@@ -54,7 +38,7 @@ async fn huge_numbers_neither_crash_nor_grow_the_server() {
             }
         }
     }
-    let after = rss_kb(srv.child.id());
+    let after = common::rss_kb(srv.child.id());
     let (s, _) = json(addr, "GET", "/api/health", None).await;
     assert_eq!(s, 200, "the server still answers");
     assert!(after < before + 8 * 1024, "memory grew from {before} kB to {after} kB");
@@ -68,20 +52,20 @@ async fn huge_numbers_neither_crash_nor_grow_the_server() {
 #[tokio::test]
 async fn trailing_data_after_the_body_is_refused_and_nothing_moves() {
     let d = TempDir::new("hard-trailing");
-    let (app, _lab) = app(d.path(), "");
+    let (app, _lab) = common::app("fast.toml", "", d.path());
     for body in [r#"{"x_um":50}garbage"#, r#"{"x_um":100} {"y_um":200}"#, "{\"x_um\":1}}", "{\"x_um\":1},"] {
-        let (s, r) = post(&app, "/api/stage/move", body).await;
+        let (s, r) = common::post(&app, "/api/stage/move", body).await;
         assert_eq!(s, 400, "{body}: {r}");
         assert!(r["error"].as_str().is_some(), "{r}");
     }
     // A body of whitespace alone is not JSON either (it started a run); no body at all is `{}`.
     for body in ["\r", " ", "\n\t"] {
-        let (s, r) = post(&app, "/api/runs", body).await;
+        let (s, r) = common::post(&app, "/api/runs", body).await;
         assert_eq!(s, 400, "{body:?}: {r}");
     }
-    assert_eq!(post(&app, "/api/runs", "").await.0, 412, "an empty body is {{}} (no desired image yet)");
+    assert_eq!(common::post(&app, "/api/runs", "").await.0, 412, "an empty body is {{}} (no desired image yet)");
     // Whitespace after the object is not data.
-    assert_eq!(post(&app, "/api/stage/move", "{\"x_um\": 0}\r\n \n").await.0, 200);
+    assert_eq!(common::post(&app, "/api/stage/move", "{\"x_um\": 0}\r\n \n").await.0, 200);
     let (_, _, st) = call_raw(&app, "GET", "/api/state", vec![], &[]).await;
     let st: Value = serde_json::from_slice(&st).unwrap();
     assert_eq!(st["pose"]["x_um"], 0.0, "{st}");
@@ -94,7 +78,7 @@ async fn trailing_data_after_the_body_is_refused_and_nothing_moves() {
 #[tokio::test]
 async fn a_loopback_server_answers_only_to_loopback_host_names() {
     let d = TempDir::new("hard-host");
-    let (app, _lab) = app(d.path(), "[auth]\nallowed_hosts = [\"lab-pc.local\"]\n");
+    let (app, _lab) = common::app("fast.toml", "[auth]\nallowed_hosts = [\"lab-pc.local\"]\n", d.path());
     let ws_headers = [
         ("connection", "upgrade"),
         ("upgrade", "websocket"),
@@ -121,7 +105,7 @@ async fn a_loopback_server_answers_only_to_loopback_host_names() {
         assert_eq!(call_raw(&app, "GET", "/api/state", vec![], &h).await.0, 200, "Host {host}");
     }
     assert_eq!(call_raw(&app, "GET", "/api/state", vec![], &[]).await.0, 200, "no Host");
-    assert_eq!(post(&app, "/api/stage/move", r#"{"x_um": 0}"#).await.0, 200);
+    assert_eq!(common::post(&app, "/api/stage/move", r#"{"x_um": 0}"#).await.0, 200);
 }
 
 /// The rule itself, for a listener beyond the loopback: unrestricted without allowed_hosts (the
@@ -153,7 +137,7 @@ fn a_bad_allowed_host_is_refused_naming_the_entry() {
 async fn the_bearer_scheme_is_case_insensitive_and_a_viewer_may_halt() {
     let d = TempDir::new("hard-bearer");
     let tokens = "[auth]\ntoken = \"operator-token-0123456789\"\nviewer_token = \"viewer-token-0123456789ab\"\n";
-    let (app, _lab) = app(d.path(), tokens);
+    let (app, _lab) = common::app("fast.toml", tokens, d.path());
     for scheme in ["Bearer", "bearer", "BEARER", "bEaReR"] {
         let h = format!("{scheme} {}", common::OPERATOR);
         assert_eq!(call_raw(&app, "GET", "/api/state", vec![], &[("authorization", &h)]).await.0, 200, "{scheme}");
@@ -171,7 +155,7 @@ async fn the_bearer_scheme_is_case_insensitive_and_a_viewer_may_halt() {
 #[tokio::test]
 async fn every_openapi_reference_resolves_from_the_root() {
     let d = TempDir::new("hard-refs");
-    let (app, _lab) = app(d.path(), "");
+    let (app, _lab) = common::app("fast.toml", "", d.path());
     let (_, _, doc) = call_raw(&app, "GET", "/api/openapi.json", vec![], &[]).await;
     let doc: Value = serde_json::from_slice(&doc).unwrap();
     fn walk(v: &Value, doc: &Value, n: &mut usize) {

@@ -15,11 +15,6 @@ use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 /// The two load tests measure the machine: never at the same time.
 static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
-fn rss_kb(pid: u32) -> u64 {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-    s.lines().find(|l| l.starts_with("VmRSS:")).and_then(|l| l.split_whitespace().nth(1)?.parse().ok()).unwrap_or(0)
-}
-
 async fn metric(addr: SocketAddr, name: &str) -> f64 {
     let (_, body) = common::http(addr, "GET", "/metrics", None, None).await;
     body.lines()
@@ -70,7 +65,7 @@ async fn fifty_websocket_clients_one_stalled_do_not_slow_the_loop() {
     assert_eq!(s, 201, "{v}");
     const N: usize = 150;
     let (_, alone) = timed_run(addr, N).await;
-    let rss_before = rss_kb(pid);
+    let rss_before = common::rss_kb(pid);
 
     let _stalled = stalled_client(addr).await;
     let mut readers = Vec::new();
@@ -115,7 +110,7 @@ async fn fifty_websocket_clients_one_stalled_do_not_slow_the_loop() {
         assert!(t.elapsed() < Duration::from_secs(40), "the stalled client was never dropped");
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
-    let rss_after = rss_kb(pid);
+    let rss_after = common::rss_kb(pid);
     let dropped = metric(addr, "photoservo_websocket_frames_dropped_total").await;
     eprintln!(
         "loop rate: {alone:.2} it/s alone, {loaded:.2} it/s with 49 reading + 1 stalled WebSocket clients \

@@ -8,24 +8,13 @@ mod common;
 use common::{TempDir, call_raw, numeric_properties};
 use serde_json::{Value, json};
 
-fn app(data: &std::path::Path, extra: &str) -> (axum::Router, photoservo::server::Lab) {
-    let lab = common::lab("fast.toml", extra, data);
-    (photoservo::server::router(lab.state.clone()), lab)
-}
-
-async fn post(app: &axum::Router, path: &str, body: &str) -> (u16, Value) {
-    let (s, _, b) =
-        call_raw(app, "POST", path, body.as_bytes().to_vec(), &[("content-type", "application/json")]).await;
-    (s.as_u16(), serde_json::from_slice(&b).unwrap_or(Value::Null))
-}
-
 /// Every numeric field of every request states a range in the OpenAPI document; the values
 /// just outside it (and absurd ones: 1e15, 4e9, -1) are refused with 422 naming the field, never
 /// clamped; both ends are accepted by validation (a run then asks for its desired image: 412).
 #[tokio::test]
 async fn every_numeric_field_has_a_stated_range_and_is_refused_outside_it() {
     let d = TempDir::new("hard-ranges");
-    let (app, _lab) = app(d.path(), "");
+    let (app, _lab) = common::app("fast.toml", "", d.path());
     let (_, _, doc) = call_raw(&app, "GET", "/api/openapi.json", vec![], &[]).await;
     let doc: Value = serde_json::from_slice(&doc).unwrap();
     let props = numeric_properties(&doc);
@@ -49,7 +38,7 @@ async fn every_numeric_field_has_a_stated_range_and_is_refused_outside_it() {
                 continue;
             }
             let body = json!({ field.as_str(): v }).to_string();
-            let (s, r) = post(&app, route, &body).await;
+            let (s, r) = common::post(&app, route, &body).await;
             assert_eq!(s, 422, "{route} {body}: {r}");
             assert_eq!(r["field"], field.as_str(), "{route} {body}: {r}");
         }
@@ -58,7 +47,7 @@ async fn every_numeric_field_has_a_stated_range_and_is_refused_outside_it() {
             for v in [lo, max] {
                 let v = if integer { v.round() } else { v };
                 let body = json!({ field.as_str(): v }).to_string();
-                let (s, r) = post(&app, route, &body).await;
+                let (s, r) = common::post(&app, route, &body).await;
                 assert_eq!(s, 412, "{body} should pass validation: {r}");
             }
         }
@@ -74,7 +63,7 @@ async fn every_numeric_field_has_a_stated_range_and_is_refused_outside_it() {
 #[tokio::test]
 async fn a_number_one_double_past_a_bound_is_outside_it() {
     let d = TempDir::new("hard-ulp");
-    let (app, _lab) = app(d.path(), "");
+    let (app, _lab) = common::app("fast.toml", "", d.path());
     let (_, _, doc) = call_raw(&app, "GET", "/api/openapi.json", vec![], &[]).await;
     let doc: Value = serde_json::from_slice(&doc).unwrap();
     // The probe's own literal first, then the shortest literal of the next double past a bound.
@@ -86,12 +75,12 @@ async fn a_number_one_double_past_a_bound_is_outside_it() {
             axes.keys().map(|k| format!("\"{k}\": {}", if k == axis { v } else { "1" })).collect();
         format!("{{\"max_step\": {{{}}}}}", fields.join(", "))
     };
-    let (s, r) = post(&app, "/api/runs", &axis_body("z_um", literal)).await;
+    let (s, r) = common::post(&app, "/api/runs", &axis_body("z_um", literal)).await;
     assert_eq!((s, r["field"].as_str()), (422, Some("max_step.z_um")), "{r}");
     let mut checked = 0;
     for (k, p) in axes {
         let past = p["maximum"].as_f64().unwrap().next_up().to_string();
-        let (s, r) = post(&app, "/api/runs", &axis_body(k, &past)).await;
+        let (s, r) = common::post(&app, "/api/runs", &axis_body(k, &past)).await;
         assert_eq!((s, r["field"].as_str()), (422, Some(format!("max_step.{k}").as_str())), "{k} = {past}: {r}");
         checked += 1;
     }
@@ -106,7 +95,7 @@ async fn a_number_one_double_past_a_bound_is_outside_it() {
         for v in past {
             let lit = v.to_string();
             assert_eq!(lit.parse::<f64>().unwrap(), v, "Rust's shortest literal reads back exactly");
-            let (s, r) = post(&app, route, &format!("{{\"{field}\": {lit}}}")).await;
+            let (s, r) = common::post(&app, route, &format!("{{\"{field}\": {lit}}}")).await;
             assert_eq!((s, r["field"].as_str()), (422, Some(field.as_str())), "{route} {field} = {lit}: {r}");
             checked += 1;
         }
@@ -120,22 +109,22 @@ async fn a_number_one_double_past_a_bound_is_outside_it() {
 #[tokio::test]
 async fn no_value_is_clamped_and_whole_floats_are_integers() {
     let d = TempDir::new("hard-clamp");
-    let (app, _lab) = app(d.path(), "");
+    let (app, _lab) = common::app("fast.toml", "", d.path());
     for (body, field) in [
         (r#"{"global_steps": 11}"#, "global_steps"),
         (r#"{"consecutive": 0}"#, "consecutive"),
         (r#"{"level_max_iterations": 0}"#, "level_max_iterations"),
         (r#"{"median_window": 284.0}"#, "median_window"),
     ] {
-        let (s, r) = post(&app, "/api/runs", body).await;
+        let (s, r) = common::post(&app, "/api/runs", body).await;
         assert_eq!((s, r["field"].as_str()), (422, Some(field)), "{body}: {r}");
         assert!(r["error"].as_str().unwrap().starts_with("must be"), "a range, not a type error: {r}");
     }
     // 3.0 is the integer 3: accepted (412: no desired image yet), as 3 is.
     for body in [r#"{"median_window": 3.0}"#, r#"{"median_window": 3}"#, r#"{"frames": 2e0}"#] {
-        assert_eq!(post(&app, "/api/runs", body).await.0, 412, "{body}");
+        assert_eq!(common::post(&app, "/api/runs", body).await.0, 412, "{body}");
     }
-    let (s, r) = post(&app, "/api/runs", r#"{"frames": 2.5}"#).await;
+    let (s, r) = common::post(&app, "/api/runs", r#"{"frames": 2.5}"#).await;
     assert_eq!((s, r["field"].as_str()), (422, Some("frames")), "{r}");
 }
 

@@ -9,11 +9,6 @@ use photoservo::config::ServeFile;
 use std::io::Read;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 
-fn app(data: &std::path::Path, extra: &str) -> (axum::Router, photoservo::server::Lab) {
-    let lab = common::lab("fast.toml", extra, data);
-    (photoservo::server::router(lab.state.clone()), lab)
-}
-
 const TOKENS: &str = "[auth]\ntoken = \"operator-token-0123456789\"\nviewer_token = \"viewer-token-0123456789ab\"\n";
 
 fn bearer(t: &str) -> String {
@@ -25,7 +20,7 @@ fn bearer(t: &str) -> String {
 #[tokio::test]
 async fn viewer_token_is_read_only_and_operator_token_moves_the_stage() {
     let d = TempDir::new("sec-roles");
-    let (app, _lab) = app(d.path(), TOKENS);
+    let (app, _lab) = common::app("fast.toml", TOKENS, d.path());
     let (op, viewer, wrong) = (bearer(OPERATOR), bearer(VIEWER), bearer("not-the-token-at-all-000"));
     let mv = br#"{"x_um": 10}"#.to_vec();
     for path in ["/api/state", "/api/runs", "/api/openapi.json", "/metrics"] {
@@ -66,7 +61,7 @@ async fn viewer_token_is_read_only_and_operator_token_moves_the_stage() {
 #[tokio::test]
 async fn foreign_origins_and_form_bodies_are_refused() {
     let d = TempDir::new("sec-origin");
-    let (app, _lab) = app(d.path(), "");
+    let (app, _lab) = common::app("fast.toml", "", d.path());
     let mv = br#"{"x_um": 10}"#.to_vec();
     let host = ("host", "127.0.0.1:8080");
     for (method, path, body) in
@@ -101,7 +96,7 @@ async fn foreign_origins_and_form_bodies_are_refused() {
 #[tokio::test]
 async fn cors_only_for_configured_origins() {
     let d = TempDir::new("sec-cors");
-    let (plain, _lab) = app(d.path(), "");
+    let (plain, _lab) = common::app("fast.toml", "", d.path());
     let pre = [
         ("host", "127.0.0.1:8080"),
         ("origin", "https://portal.example"),
@@ -114,7 +109,7 @@ async fn cors_only_for_configured_origins() {
     assert!(h.get("access-control-allow-origin").is_none());
 
     let d2 = TempDir::new("sec-cors2");
-    let (app2, _lab2) = app(d2.path(), "[http]\nallowed_origins = [\"https://portal.example\"]\n");
+    let (app2, _lab2) = common::app("fast.toml", "[http]\nallowed_origins = [\"https://portal.example\"]\n", d2.path());
     let (_, h, _) = call_raw(&app2, "OPTIONS", "/api/stage/move", vec![], &pre).await;
     assert_eq!(h["access-control-allow-origin"], "https://portal.example");
     let (s, h, _) = call_raw(&app2, "GET", "/api/state", vec![], &pre[..2]).await;

@@ -22,11 +22,6 @@ async fn call(app: &Router, method: &str, uri: &str, body: Option<&str>, token: 
     (status, serde_json::from_slice(&bytes).unwrap_or(Value::Null))
 }
 
-fn app(data: &std::path::Path, extra: &str) -> (Router, photoservo::server::Lab) {
-    let lab = common::lab("fast.toml", extra, data);
-    (photoservo::server::router(lab.state.clone()), lab)
-}
-
 /// Every 4xx has a JSON body with `error`, and `field` where one field is at fault.
 fn assert_error(v: &Value, field: Option<&str>) {
     assert!(v["error"].as_str().is_some_and(|s| !s.is_empty()), "no error text in {v}");
@@ -38,7 +33,7 @@ fn assert_error(v: &Value, field: Option<&str>) {
 #[tokio::test]
 async fn health_state_and_preconditions() {
     let d = common::TempDir::new("router");
-    let (app, _lab) = app(d.path(), "");
+    let (app, _lab) = common::app("fast.toml", "", d.path());
     let (s, v) = call(&app, "GET", "/api/health", None, None).await;
     assert_eq!((s, v["status"].as_str()), (StatusCode::OK, Some("ok")));
     let (s, v) = call(&app, "GET", "/api/state", None, None).await;
@@ -53,7 +48,7 @@ async fn health_state_and_preconditions() {
 #[tokio::test]
 async fn bad_input_gets_the_documented_4xx_and_the_server_keeps_serving() {
     let d = common::TempDir::new("router-bad");
-    let (app, _lab) = app(d.path(), "");
+    let (app, _lab) = common::app("fast.toml", "", d.path());
     let cases: &[(&str, &str, &str, StatusCode, Option<&str>)] = &[
         ("POST", "/api/stage/move", "{\"x_um\": ", StatusCode::BAD_REQUEST, None),
         ("POST", "/api/stage/move", "{\"x_um\": \"far\"}", StatusCode::UNPROCESSABLE_ENTITY, Some("x_um")),
@@ -98,7 +93,7 @@ async fn bad_input_gets_the_documented_4xx_and_the_server_keeps_serving() {
 #[tokio::test]
 async fn openapi_describes_every_route() {
     let d = common::TempDir::new("router-openapi");
-    let (app, _lab) = app(d.path(), "");
+    let (app, _lab) = common::app("fast.toml", "", d.path());
     let (s, doc) = call(&app, "GET", "/api/openapi.json", None, None).await;
     assert_eq!(s, StatusCode::OK);
     assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
@@ -123,7 +118,7 @@ async fn openapi_describes_every_route() {
 async fn auth_on_guards_every_api_route_but_health() {
     let d = common::TempDir::new("router-auth");
     let token = "correct-horse-battery-staple";
-    let (app, _lab) = app(d.path(), &format!("[auth]\ntoken = \"{token}\"\n"));
+    let (app, _lab) = common::app("fast.toml", &format!("[auth]\ntoken = \"{token}\"\n"), d.path());
     assert_eq!(call(&app, "GET", "/api/health", None, None).await.0, StatusCode::OK);
     let (s, v) = call(&app, "GET", "/api/state", None, None).await;
     assert_eq!(s, StatusCode::UNAUTHORIZED);
@@ -157,7 +152,7 @@ fn listening_beyond_loopback_without_a_token_refuses_to_start() {
 #[tokio::test]
 async fn two_runs_at_once_exactly_one_201() {
     let d = common::TempDir::new("router-race");
-    let (app, _lab) = app(d.path(), "");
+    let (app, _lab) = common::app("fast.toml", "", d.path());
     assert_eq!(call(&app, "POST", "/api/desired", None, None).await.0, StatusCode::CREATED);
     assert_eq!(call(&app, "POST", "/api/stage/move", Some(common::FIG5), None).await.0, StatusCode::OK);
     let a = call(&app, "POST", "/api/runs", Some("{\"max_iterations\": 200}"), None);
@@ -177,7 +172,7 @@ async fn two_runs_at_once_exactly_one_201() {
 #[tokio::test]
 async fn calibrate_answers_the_fit_and_the_state_shows_it() {
     let d = common::TempDir::new("router-cal");
-    let (app, _lab) = app(d.path(), "");
+    let (app, _lab) = common::app("fast.toml", "", d.path());
     let (s, v) = call(&app, "POST", "/api/calibrate", Some("{\"frames\": 2}"), None).await;
     assert_eq!(s, StatusCode::OK, "{v}");
     assert!((v["camera"]["rotation_deg"].as_f64().unwrap() - 3.0).abs() < 0.2, "{v}");
@@ -230,7 +225,7 @@ async fn calibrate_answers_the_fit_and_the_state_shows_it() {
 #[tokio::test]
 async fn a_calibration_shows_its_progress_and_can_be_reverted() {
     let d = common::TempDir::new("router-cal-progress");
-    let (app, _lab) = app(d.path(), "");
+    let (app, _lab) = common::app("fast.toml", "", d.path());
     let cal = {
         let app = app.clone();
         tokio::spawn(async move { call(&app, "POST", "/api/calibrate", Some("{\"frames\": 2}"), None).await })
@@ -272,7 +267,7 @@ async fn a_calibration_shows_its_progress_and_can_be_reverted() {
 #[tokio::test]
 async fn a_run_checks_its_end_against_its_bound() {
     let d = common::TempDir::new("router-end-check");
-    let (app, _lab) = app(d.path(), "");
+    let (app, _lab) = common::app("fast.toml", "", d.path());
     assert_eq!(call(&app, "POST", "/api/desired", Some(r#"{"frames": 2}"#), None).await.0, StatusCode::CREATED);
     call(&app, "POST", "/api/stage/move", Some(r#"{"x_um": 30, "rz_deg": 0.2}"#), None).await;
     let (s, v) = call(&app, "POST", "/api/runs", Some("{}"), None).await;
@@ -303,7 +298,7 @@ async fn a_run_checks_its_end_against_its_bound() {
 #[tokio::test]
 async fn the_history_filters_by_method_outcome_and_time() {
     let d = common::TempDir::new("router-filter");
-    let (app, _lab) = app(d.path(), "");
+    let (app, _lab) = common::app("fast.toml", "", d.path());
     assert_eq!(call(&app, "POST", "/api/desired", Some(r#"{"frames": 2}"#), None).await.0, StatusCode::CREATED);
     let mut ids = Vec::new();
     for body in [r#"{}"#, r#"{"method": "seed", "max_iterations": 1}"#, r#"{"max_iterations": 1}"#] {

@@ -2,25 +2,22 @@
 // operator's words. `calibrationRows` is pure (unit-tested); `showCalibration` writes the panel.
 import { el } from "./dom";
 import { sig } from "./format";
+import type { CalibrationResult, CameraGeometry, GeometryReport } from "./protocol.gen";
+
+/// A calibration as the panel shows it: the state's (`CalibrationInfo`, which may be reverted)
+/// or a record's (`CalibrationResult`).
+export type Shown = CalibrationResult & { reverted?: boolean | null };
+type Key = keyof CameraGeometry | "specimen_thickness_mm";
 
 /// One line per fitted quantity: value ± standard uncertainty (two significant digits) with its
 /// unit, what it replaced ("was ..."; the geometry the servo believed before), the working
 /// distance marked unobservable under parallel projection; then the residual, each warning,
 /// and whether the runs use the fit.
-export function calibrationRows(v: unknown): [string, string][] {
-  type Side = { camera?: Record<string, number | null>; stage?: Record<string, number | null> };
-  const c = (v ?? {}) as Side & {
-    uncertainty?: Record<string, number | null>;
-    residual_px?: number;
-    warnings?: string[];
-    applied?: boolean;
-    reverted?: boolean;
-    before?: Side;
-  };
-  if (!c.camera) return [];
-  const u = c.uncertainty ?? {};
+export function calibrationRows(c: Shown | null | undefined): [string, string][] {
+  if (!c) return [];
+  const u = c.uncertainty;
   // key, label, unit, decimals of the value, words after the number
-  const fields: [string, string, string, number, string][] = [
+  const fields: [Key, string, string, number, string][] = [
     ["rotation_deg", "Rotation about the axis", "°", 3, ""],
     ["tilt_deg", "Tilt", "°", 3, ""],
     ["tilt_direction_deg", "Tilt about the axis at", "°", 1, " from the camera's x"],
@@ -30,8 +27,8 @@ export function calibrationRows(v: unknown): [string, string][] {
     ["offset_y_um", "Axis meets the specimen at y", " µm", 1, ""],
     ["specimen_thickness_mm", "Specimen above the pivot", " mm", 3, ""],
   ];
-  const read = (side: Side | undefined, key: string): number | null | undefined =>
-    key === "specimen_thickness_mm" ? side?.stage?.[key] : side?.camera?.[key];
+  const read = (side: GeometryReport | null | undefined, key: Key): number | null | undefined =>
+    key === "specimen_thickness_mm" ? side?.stage.specimen_thickness_mm : side?.camera[key];
   const rows: [string, string][] = [];
   for (const [key, label, unit, digits, words] of fields) {
     const value = read(c, key);
@@ -46,21 +43,19 @@ export function calibrationRows(v: unknown): [string, string][] {
     rows.push([label, `${value.toFixed(digits)}${unit}${pm}${words}${before}`]);
   }
   if (typeof c.residual_px === "number") rows.push(["Residual", `${sig(c.residual_px, 2)} px`]);
-  for (const w of c.warnings ?? []) rows.push(["Warning", w]);
-  if (c.applied !== undefined) {
-    rows.push(["Runs use it", c.applied ? "yes" : c.reverted ? "no (reverted to the configured geometry)" : "no (not applied)"]);
-  }
+  for (const w of c.warnings) rows.push(["Warning", w]);
+  rows.push(["Runs use it", c.applied ? "yes" : c.reverted ? "no (reverted to the configured geometry)" : "no (not applied)"]);
   return rows;
 }
 
 /// Fills the panel's list (`#cal-result`) from a calibration, or says there is none.
-export function showCalibration(v: unknown): void {
+export function showCalibration(v: Shown | null | undefined): void {
   const dl = el("cal-result");
   dl.replaceChildren();
   const rows = calibrationRows(v);
   el("cal-summary").textContent = rows.length ? "" : "not calibrated: the servo believes the config's geometry";
   // Something to undo: an applied fit (a viewer's page keeps every control disabled).
-  const applied = (v as { applied?: boolean } | null)?.applied === true;
+  const applied = v?.applied === true;
   el<HTMLButtonElement>("btn-cal-revert").disabled = !applied || document.body.classList.contains("read-only");
   for (const [k, val] of rows) {
     const dt = document.createElement("dt");

@@ -1,8 +1,9 @@
 // Decoding what the server sends on /api/ws: JSON text frames (typed by the generated
-// protocol) and binary image frames behind a 24-byte little-endian header:
-// "PSIM" | kind u8 (1 current, 2 error, 3 desired) | format u8 (1 PNG) | 2 reserved |
-// seq u32 | run id u32 | iteration u32 | scale f32 | PNG bytes.
+// protocol) and binary image frames behind the header the server defines once
+// (server/app/src/server/protocol/image_frame.rs; its magic, length, kinds and offsets are
+// generated into protocol.gen.ts).
 import type { ServerMessage } from "./protocol.gen";
+import { IMAGE_FORMAT_PNG, IMAGE_HEADER_BYTES, IMAGE_KINDS, IMAGE_MAGIC, IMAGE_OFFSETS } from "./protocol.gen";
 
 const TYPES = new Set(["hello", "telemetry", "run", "plan", "target", "stage", "lagged", "error", "subscribed"]);
 
@@ -32,22 +33,23 @@ export interface ImageFrame {
   png: Uint8Array;
 }
 
-export const HEADER_BYTES = 24;
-const KINDS: Record<number, ImageKind> = { 1: "current", 2: "error", 3: "desired" };
+export const HEADER_BYTES = IMAGE_HEADER_BYTES;
+const O = IMAGE_OFFSETS;
+const KINDS: Record<number, ImageKind> = IMAGE_KINDS;
 
 export function decodeBinary(buf: ArrayBuffer): ImageFrame | null {
   if (buf.byteLength < HEADER_BYTES) return null;
   const d = new DataView(buf);
   const magic = String.fromCharCode(d.getUint8(0), d.getUint8(1), d.getUint8(2), d.getUint8(3));
-  if (magic !== "PSIM") return null;
-  const kind = KINDS[d.getUint8(4)];
-  if (kind === undefined || d.getUint8(5) !== 1) return null;
+  if (magic !== IMAGE_MAGIC) return null;
+  const kind = KINDS[d.getUint8(O.kind)];
+  if (kind === undefined || d.getUint8(O.format) !== IMAGE_FORMAT_PNG) return null;
   return {
     kind,
-    seq: d.getUint32(8, true),
-    runId: d.getUint32(12, true),
-    iteration: d.getUint32(16, true),
-    scale: d.getFloat32(20, true),
+    seq: d.getUint32(O.seq, true),
+    runId: d.getUint32(O.run, true),
+    iteration: d.getUint32(O.iteration, true),
+    scale: d.getFloat32(O.scale, true),
     png: new Uint8Array(buf, HEADER_BYTES),
   };
 }
@@ -56,12 +58,13 @@ export function decodeBinary(buf: ArrayBuffer): ImageFrame | null {
 export function encodeHeader(kind: ImageKind, seq: number, runId: number, iteration: number, scale: number): ArrayBuffer {
   const b = new ArrayBuffer(HEADER_BYTES);
   const d = new DataView(b);
-  "PSIM".split("").forEach((c, i) => d.setUint8(i, c.charCodeAt(0)));
-  d.setUint8(4, kind === "current" ? 1 : kind === "error" ? 2 : 3);
-  d.setUint8(5, 1);
-  d.setUint32(8, seq, true);
-  d.setUint32(12, runId, true);
-  d.setUint32(16, iteration, true);
-  d.setFloat32(20, scale, true);
+  IMAGE_MAGIC.split("").forEach((c, i) => d.setUint8(i, c.charCodeAt(0)));
+  const code = Object.entries(KINDS).find(([, k]) => k === kind)?.[0];
+  d.setUint8(O.kind, Number(code));
+  d.setUint8(O.format, IMAGE_FORMAT_PNG);
+  d.setUint32(O.seq, seq, true);
+  d.setUint32(O.run, runId, true);
+  d.setUint32(O.iteration, iteration, true);
+  d.setFloat32(O.scale, scale, true);
   return b;
 }

@@ -25,7 +25,7 @@ import { History } from "./history";
 import { MoveForm } from "./moveform";
 import { localeDecimal } from "./numbers";
 import { TimeChart, Trajectory, axisSeries, errorWithBound } from "./plots";
-import type { ServerMessage, StateResponse, TelemetryList, TelemetryMsg } from "./protocol.gen";
+import type { CalibrationInfo, CalibrationRevert, ServerMessage, StateResponse, TelemetryList, TelemetryMsg } from "./protocol.gen";
 import { sig } from "./format";
 import { boundArray, poseArray, velocityArray } from "./units";
 
@@ -486,14 +486,14 @@ class Dashboard {
     const button = el<HTMLButtonElement>("btn-calibrate");
     button.disabled = true;
     this.forms.say("calibrate", "Calibrating: the stage moves each axis both ways…");
-    const r = await this.forms.act("calibrate", () => this.api.post<unknown>("/api/calibrate", body), "Calibrated: the next runs use this geometry.");
+    const r = await this.forms.act("calibrate", () => this.api.post<CalibrationInfo>("/api/calibrate", body), "Calibrated: the next runs use this geometry.");
     button.disabled = document.body.classList.contains("read-only");
     if (r) showCalibration(r);
   }
 
   /// Undoes the applied calibration: the runs believe the configured geometry again.
   private async revertCalibration(): Promise<void> {
-    const r = await this.forms.act<{ calibration: unknown }>("calibrate", () => this.api.post("/api/calibration/revert"), "Reverted: the next runs use the configured geometry.");
+    const r = await this.forms.act<CalibrationRevert>("calibrate", () => this.api.post("/api/calibration/revert"), "Reverted: the next runs use the configured geometry.");
     if (r?.calibration) showCalibration(r.calibration);
   }
 

@@ -27,6 +27,7 @@
 
 mod fit;
 mod report;
+pub use report::{CalibrationReport, CameraGeometry, GeometryReport, MoveReport, StageGeometry, Uncertainty};
 
 use fit::{Data, camera_with, canonical, canonical_near, initial_guess, map, model_geometry};
 

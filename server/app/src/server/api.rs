@@ -10,11 +10,11 @@
 
 use super::control::{Acquisition, MoveOrder};
 use super::http::{ApiError, Body};
-use super::protocol::{CalibrateRequest, DesiredRequest, Limits, MoveRequest, NoiseRequest, RunList};
+use super::protocol::{CalibrateRequest, DesiredRequest, Limits, MoveRequest, NoiseRequest, RunList, RunRequest};
 use super::state::AppState;
 use super::store;
+use crate::config::PoseUmDeg;
 use crate::config::ranges;
-use crate::config::{PoseUmDeg, ServoConfig};
 use axum::extract::{Path, Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
@@ -130,26 +130,8 @@ pub async fn stage_halt(State(st): State<AppState>) -> Result<Response, ApiError
 }
 
 /// `POST /api/runs`: the servo settings, and `target` (a stored target's name) beside them.
-pub async fn start_run(State(st): State<AppState>, Body(req): Body<serde_json::Value>) -> Result<Response, ApiError> {
-    let mut fields = match req {
-        serde_json::Value::Object(m) => m,
-        _ => return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "the body must be a JSON object")),
-    };
-    let target = match fields.remove("target") {
-        None | Some(serde_json::Value::Null) => None,
-        Some(serde_json::Value::String(t)) => Some(t),
-        Some(other) => {
-            return Err(ApiError::field(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                "target",
-                format!("must be a target's name, a string (got {other})"),
-            ));
-        }
-    };
-    // The rest is the servo settings, read as strictly as every body (the JSON numbers
-    // serialise back exactly: shortest round-trip).
-    let rest = serde_json::to_vec(&fields).unwrap_or_default();
-    let servo: ServoConfig = super::http::parse_body(&rest)?;
+pub async fn start_run(State(st): State<AppState>, Body(req): Body<RunRequest>) -> Result<Response, ApiError> {
+    let RunRequest { target, servo } = req;
     if let Some(t) = &target {
         if !store::targets::valid_name(t) {
             return Err(ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, "target", format!("no target named {t:?}")));

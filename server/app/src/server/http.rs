@@ -173,7 +173,32 @@ pub fn parse_body<T: DeserializeOwned + serde::Serialize>(bytes: &[u8]) -> Resul
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::server::protocol::PlanRequest;
+    use crate::server::protocol::{PlanRequest, RunRequest};
+
+    /// `POST /api/runs` is one flat object, read strictly through one type: the target beside
+    /// the servo settings, an unknown field, a wrong type and a bad target each refused by name.
+    #[test]
+    fn a_run_request_is_read_strictly_and_names_the_field() {
+        let r = parse_body::<RunRequest>(br#"{"target": "site-a", "lambda": 0.5, "frames": 4}"#).unwrap();
+        assert_eq!((r.target.as_deref(), r.servo.lambda, r.servo.frames), (Some("site-a"), Some(0.5), Some(4)));
+        let r = parse_body::<RunRequest>(br#"{"target": null}"#).unwrap();
+        assert_eq!(r, RunRequest::default());
+        assert_eq!(parse_body::<RunRequest>(b"").unwrap(), RunRequest::default());
+        for (body, field) in [
+            (&br#"{"lambda": 0.5, "lamda": 1}"#[..], "lamda"),
+            (br#"{"target": 3}"#, "target"),
+            (br#"{"target": "a", "max_step": {"x_um": "far"}}"#, "max_step.x_um"),
+            (br#"{"frames": 2.5}"#, "frames"),
+        ] {
+            let e = parse_body::<RunRequest>(body).unwrap_err();
+            assert_eq!(
+                (e.status, e.field.as_deref()),
+                (StatusCode::UNPROCESSABLE_ENTITY, Some(field)),
+                "{}: {e:?}",
+                String::from_utf8_lossy(body)
+            );
+        }
+    }
 
     /// A JSON array where the request has an object is refused naming the field, at any depth
     /// (serde's derived structs read an array as their fields in order); arrays where the

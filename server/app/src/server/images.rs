@@ -9,11 +9,10 @@
 //! The error image is signed: grey 128 is zero, 0 and 255 are ∓`error_scale` grey levels; the
 //! scale is held per run and desired image ([`ErrorScale`]), so that frames compare.
 //!
-//! Binary WebSocket frames carry one image each, after a 24-byte little-endian header:
-//! `"PSIM"` | kind u8 (1 current, 2 error, 3 desired) | format u8 (1 PNG) | 2 reserved bytes |
-//! sequence u32 | run id u32 (0: none) | iteration u32 | scale f32 (the error's ± full scale in
-//! grey levels; 0 otherwise) | PNG bytes.
+//! Binary WebSocket frames carry one image each, after the header defined in
+//! [`super::protocol::image_frame`].
 
+use super::protocol::image_frame::{ImageFrame, ImageKind};
 use photoservo_core::ImageF32;
 use std::sync::{Arc, Condvar, Mutex};
 use tokio::sync::watch;
@@ -33,21 +32,9 @@ pub struct EncodedFrames {
     pub error_ws: Option<axum::body::Bytes>,
 }
 
-pub const KIND_CURRENT: u8 = 1;
-pub const KIND_ERROR: u8 = 2;
-pub const KIND_DESIRED: u8 = 3;
-
-/// The binary WebSocket frame for one image (see the module doc).
-pub fn ws_frame(kind: u8, seq: u32, run_id: u32, iteration: u32, scale: f32, png: &[u8]) -> Vec<u8> {
-    let mut v = Vec::with_capacity(24 + png.len());
-    v.extend_from_slice(b"PSIM");
-    v.extend_from_slice(&[kind, 1, 0, 0]);
-    v.extend_from_slice(&seq.to_le_bytes());
-    v.extend_from_slice(&run_id.to_le_bytes());
-    v.extend_from_slice(&iteration.to_le_bytes());
-    v.extend_from_slice(&scale.to_le_bytes());
-    v.extend_from_slice(png);
-    v
+/// The binary WebSocket frame for one image ([`ImageFrame`] before its PNG).
+pub fn ws_frame(kind: ImageKind, seq: u32, run_id: u32, iteration: u32, scale: f32, png: &[u8]) -> Vec<u8> {
+    ImageFrame { kind, seq, run_id, iteration, scale }.write(png)
 }
 
 struct Inner {
@@ -181,8 +168,9 @@ impl ImageSlot {
                 );
                 continue;
             };
-            let current_ws = ws_frame(KIND_CURRENT, seq, run_id, iteration, 0.0, &current).into();
-            let error_ws = error.as_ref().map(|e| ws_frame(KIND_ERROR, seq, run_id, iteration, error_scale, e).into());
+            let current_ws = ws_frame(ImageKind::Current, seq, run_id, iteration, 0.0, &current).into();
+            let error_ws =
+                error.as_ref().map(|e| ws_frame(ImageKind::Error, seq, run_id, iteration, error_scale, e).into());
             self.latest.send_replace(Some(Arc::new(EncodedFrames {
                 seq,
                 run_id,

@@ -10,9 +10,12 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+mod calibration;
 mod end_check;
+pub mod image_frame;
 mod plans;
 mod states;
+pub use calibration::*;
 pub use end_check::*;
 pub use plans::*;
 pub use states::*;
@@ -230,6 +233,20 @@ impl ServerMessage {
     pub fn to_json(&self) -> String {
         serde_json::to_string(self).expect("protocol messages serialise")
     }
+
+    /// The stream a broadcast message belongs to (none: a message to one client, always sent):
+    /// telemetry; the records' lifecycle (runs, plans, targets); the stage.
+    pub fn topic(&self) -> Option<Topic> {
+        match self {
+            ServerMessage::Telemetry(_) => Some(Topic::Telemetry),
+            ServerMessage::Run { .. } | ServerMessage::Plan(_) | ServerMessage::Target { .. } => Some(Topic::Runs),
+            ServerMessage::Stage { .. } => Some(Topic::Stage),
+            ServerMessage::Hello { .. }
+            | ServerMessage::Lagged { .. }
+            | ServerMessage::Error { .. }
+            | ServerMessage::Subscribed { .. } => None,
+        }
+    }
 }
 
 /// A stream a client can subscribe to.
@@ -268,7 +285,7 @@ pub struct RunRecord {
     pub ms_per_iteration_median: Option<f64>,
     /// A calibration's result (method "calibration"; runs have none).
     #[serde(default)]
-    pub result: Option<Value>,
+    pub result: Option<CalibrationResult>,
     /// The stage's pose at the end.
     #[serde(default)]
     pub final_pose: Option<PoseUmDeg>,
@@ -409,7 +426,7 @@ pub struct StateResponse {
     /// The last noise map's summary.
     pub noise: Option<NoiseSummary>,
     /// The last calibration's result (`POST /api/calibrate`), and whether runs use it.
-    pub calibration: Option<Value>,
+    pub calibration: Option<CalibrationInfo>,
     pub limits: Option<Limits>,
     pub precision_bound: Option<BoundUmDeg>,
     /// What the caller's token allows.
@@ -436,6 +453,7 @@ fn roots() -> Vec<(&'static str, Value)> {
         ("PlanRequest", s::<PlanRequest>()),
         ("PlanList", s::<PlanList>()),
         ("PlanSummary", s::<PlanSummary>()),
+        ("CalibrationRevert", s::<CalibrationRevert>()),
     ]
 }
 
@@ -535,5 +553,6 @@ pub fn typescript() -> String {
     for (name, ty) in roots_ts {
         out.push_str(&format!("export type {name} = {ty};\n"));
     }
+    out.push_str(&image_frame::typescript());
     out
 }

@@ -26,7 +26,7 @@ pub mod targets;
 pub use open::{Records, db_path, open_reader, open_writer};
 pub use runs::{RunFilter, TelemetryFormat, get_run, image, list_runs, telemetry, telemetry_csv, write_telemetry};
 
-use super::protocol::{PlanInfo, RunState, ServerMessage, TargetInfo};
+use super::protocol::{PlanInfo, RunState, ServerMessage, TargetInfo, Topic};
 use rusqlite::{Connection, params};
 use serde_json::Value;
 use std::path::Path;
@@ -103,15 +103,14 @@ pub enum StoreMsg {
         id: i64,
         state: RunState,
         detail: String,
-        result: Value,
+        /// None when it did not fit.
+        result: Option<super::protocol::CalibrationResult>,
         images: Vec<(&'static str, Vec<u8>)>,
         reply: Sender<Result<i64, String>>,
     },
     /// One iteration; recorded, then streamed as its JSON.
     Iteration(super::telemetry::Telemetry),
     EndRun(RunEnd),
-    /// An event that needs no record (stage state), published in order with the others.
-    Publish(Arc<str>),
     /// Replies once everything before it is committed.
     Flush(Sender<()>),
 }
@@ -215,8 +214,8 @@ fn insert_images(tx: &rusqlite::Transaction, id: i64, images: &[(&str, &Vec<u8>)
     Ok(())
 }
 
-fn event_run(id: i64, state: RunState, detail: &str) -> Arc<str> {
-    ServerMessage::Run { run_id: id, state, detail: detail.into() }.to_json().into()
+fn event_run(id: i64, state: RunState, detail: &str) -> Event {
+    Event::new(&ServerMessage::Run { run_id: id, state, detail: detail.into() })
 }
 
 /// One message of the event stream (the JSON every WebSocket client is sent), and for an
@@ -224,18 +223,15 @@ fn event_run(id: i64, state: RunState, detail: &str) -> Arc<str> {
 #[derive(Clone, Debug)]
 pub struct Event {
     pub json: Arc<str>,
+    /// The stream it belongs to, decided where the message is made (see
+    /// [`ServerMessage::topic`]).
+    pub topic: Option<Topic>,
     pub iteration_ended: Option<std::time::Instant>,
 }
 
-impl From<Arc<str>> for Event {
-    fn from(json: Arc<str>) -> Self {
-        Event { json, iteration_ended: None }
-    }
-}
-
-impl From<String> for Event {
-    fn from(json: String) -> Self {
-        Event { json: json.into(), iteration_ended: None }
+impl Event {
+    pub fn new(m: &ServerMessage) -> Event {
+        Event { json: m.to_json().into(), topic: m.topic(), iteration_ended: None }
     }
 }
 
@@ -252,8 +248,7 @@ fn refuse(msg: StoreMsg, why: &str, events: &broadcast::Sender<Event>, pending_e
         StoreMsg::RecordCalibration { reply, .. } => drop(reply.send(Err(no))),
         StoreMsg::Iteration(_) => {}
         StoreMsg::EndRun(e) => *pending_end = Some(e),
-        StoreMsg::PlanProgress(info) => drop(events.send(ServerMessage::Plan(info).to_json().into())),
-        StoreMsg::Publish(ev) => drop(events.send(ev.into())),
+        StoreMsg::PlanProgress(info) => drop(events.send(Event::new(&ServerMessage::Plan(info)))),
         StoreMsg::Flush(reply) => drop(reply.send(())),
     }
 }
@@ -285,7 +280,7 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
             match record_end(conn, &e) {
                 Ok(()) => {
                     eprintln!("photoservo: recorded the end of run {}", e.run_id);
-                    let _ = events.send(event_run(e.run_id, e.state, &e.detail).into());
+                    let _ = events.send(event_run(e.run_id, e.state, &e.detail));
                 }
                 Err(_) => pending_end = Some(e),
             }
@@ -321,7 +316,7 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                 match &r {
                     Ok(id) => {
                         *health.lock().unwrap_or_else(|p| p.into_inner()) = None;
-                        let _ = events.send(event_run(*id, RunState::Running, "started").into());
+                        let _ = events.send(event_run(*id, RunState::Running, "started"));
                     }
                     Err(e) => fail(e.clone()),
                 }
@@ -339,7 +334,7 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                 match &r {
                     Ok(id) => {
                         *health.lock().unwrap_or_else(|p| p.into_inner()) = None;
-                        let _ = events.send(event_run(*id, RunState::Running, "calibrating").into());
+                        let _ = events.send(event_run(*id, RunState::Running, "calibrating"));
                     }
                     Err(e) => fail(e.clone()),
                 }
@@ -350,7 +345,7 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                     let tx = conn.unchecked_transaction()?;
                     tx.execute(
                         "UPDATE runs SET ended_at = ?2, state = ?3, detail = ?4, result = ?5 WHERE id = ?1",
-                        params![id, now(), state, detail, result.to_string()],
+                        params![id, now(), state, detail, result.as_ref().and_then(|r| serde_json::to_string(r).ok())],
                     )?;
                     let images: Vec<(&str, &Vec<u8>)> = images.iter().map(|(k, p)| (*k, p)).collect();
                     insert_images(&tx, id, &images)?;
@@ -360,7 +355,7 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                 let r = r.map_err(|e| format!("the calibration's record cannot be written: {e}"));
                 match &r {
                     Ok(id) => {
-                        let _ = events.send(event_run(*id, state, &detail).into());
+                        let _ = events.send(event_run(*id, state, &detail));
                     }
                     Err(e) => fail(e.clone()),
                 }
@@ -368,14 +363,15 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
             }
             StoreMsg::Iteration(t) => {
                 let (run_id, iteration) = (t.run_id, t.iteration);
-                let json: Arc<str> = t.message().to_json().into();
+                let msg = t.message();
+                let json: Arc<str> = msg.to_json().into();
                 let r = conn.execute(
                     "INSERT OR REPLACE INTO iterations (run_id, iteration, telemetry) VALUES (?1, ?2, ?3)",
                     params![run_id, iteration as i64, &*json],
                 );
                 match r {
                     Ok(_) => {
-                        let _ = events.send(Event { json, iteration_ended: Some(t.ended) });
+                        let _ = events.send(Event { json, topic: msg.topic(), iteration_ended: Some(t.ended) });
                     }
                     Err(e) => fail(format!("cannot record iteration {iteration} of run {run_id}: {e}")),
                 }
@@ -385,7 +381,7 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                     fail(format!("cannot record the end of run {} (retrying each second): {err}", e.run_id));
                     pending_end = Some(e);
                 } else {
-                    let _ = events.send(event_run(e.run_id, e.state, &e.detail).into());
+                    let _ = events.send(event_run(e.run_id, e.state, &e.detail));
                 }
             }
             StoreMsg::SaveTarget { info, mean, png, reply } => {
@@ -394,7 +390,7 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                 match &r {
                     Ok(()) => {
                         let ev = ServerMessage::Target { name: info.name.clone(), deleted: false };
-                        let _ = events.send(ev.to_json().into());
+                        let _ = events.send(Event::new(&ev));
                     }
                     Err(e) => fail(e.clone()),
                 }
@@ -403,7 +399,7 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
             StoreMsg::DeleteTarget { name, reply } => {
                 let r = targets::delete(conn, &name).map_err(|e| format!("the target {name:?} cannot be deleted: {e}"));
                 if let Ok(true) = r {
-                    let _ = events.send(ServerMessage::Target { name, deleted: true }.to_json().into());
+                    let _ = events.send(Event::new(&ServerMessage::Target { name, deleted: true }));
                 }
                 let _ = reply.send(r);
             }
@@ -412,7 +408,7 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                     .map_err(|e| format!("the plan's record cannot be written: {e}"));
                 match &r {
                     Ok(_) => {
-                        let _ = events.send(ServerMessage::Plan(info).to_json().into());
+                        let _ = events.send(Event::new(&ServerMessage::Plan(info)));
                     }
                     Err(e) => fail(e.clone()),
                 }
@@ -424,10 +420,7 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                     Err(e) => fail(format!("cannot record the progress of plan {}: {e}", info.id)),
                 }
                 // Streamed even when the write failed: the plan is what it is.
-                let _ = events.send(ServerMessage::Plan(info).to_json().into());
-            }
-            StoreMsg::Publish(ev) => {
-                let _ = events.send(ev.into());
+                let _ = events.send(Event::new(&ServerMessage::Plan(info)));
             }
             StoreMsg::Flush(reply) => {
                 let _ = reply.send(());

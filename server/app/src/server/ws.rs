@@ -3,7 +3,7 @@
 //! Text frames are JSON: `{"type": "hello", ...}` on connect; `telemetry` per iteration (see
 //! `Telemetry::json`); `run` lifecycle events; `stage` when the pose or the motion changes;
 //! `lagged` `{skipped}` when this client fell behind and missed messages; `error` for a bad
-//! client message. Binary frames are images (header in [`super::images`]), at most
+//! client message. Binary frames are images (header in [`super::protocol::image_frame`]), at most
 //! `image_rate_hz` per second each, encoded once and shared by every client.
 //!
 //! A client may send `{"subscribe": ["telemetry", "runs", "stage", "images"]}` to receive only
@@ -11,7 +11,8 @@
 //! other clients (the broadcast never waits, images are "latest only"). A client that accepts
 //! nothing for 10 s is dropped.
 
-use super::images::{KIND_DESIRED, ws_frame};
+use super::images::ws_frame;
+use super::protocol::image_frame::{ImageKind, LAYOUT};
 use super::protocol::{ClientMessage, ServerMessage, Topic};
 use super::state::AppState;
 use axum::extract::State;
@@ -28,20 +29,16 @@ struct Subs {
     images: bool,
 }
 
-/// The records' lifecycle events (the `runs` topic): runs, plans, targets.
-const LIFECYCLE: [&str; 3] = ["{\"type\":\"run\"", "{\"type\":\"plan\"", "{\"type\":\"target\""];
-
 impl Subs {
     const ALL: Subs = Subs { telemetry: true, runs: true, stage: true, images: true };
-    fn wants(&self, event: &str) -> bool {
-        // Events are produced by this server: their type is the first field.
-        if event.starts_with("{\"type\":\"telemetry\"") {
-            self.telemetry
-        } else if LIFECYCLE.iter().any(|t| event.starts_with(t)) {
-            // Runs, plans and targets: the records' lifecycle.
-            self.runs
-        } else {
-            self.stage
+    /// Whether this client takes a broadcast message of `topic` (none: every client does).
+    fn wants(&self, topic: Option<Topic>) -> bool {
+        match topic {
+            Some(Topic::Telemetry) => self.telemetry,
+            Some(Topic::Runs) => self.runs,
+            Some(Topic::Stage) => self.stage,
+            Some(Topic::Images) => self.images,
+            None => true,
         }
     }
 }
@@ -118,8 +115,7 @@ async fn client(mut socket: WebSocket, st: AppState) {
     let hello = ServerMessage::Hello {
         version: env!("CARGO_PKG_VERSION").into(),
         image_rate_hz: st.image_rate_hz,
-        image_header: "PSIM kind:u8 format:u8 reserved:u16 seq:u32 run:u32 iteration:u32 scale:f32, little-endian"
-            .into(),
+        image_header: LAYOUT.into(),
     };
     let mut ok = send(&mut socket, Message::Text(hello.to_json().into())).await
         && send(&mut socket, Message::Text(stage_event(&st).into())).await;
@@ -127,7 +123,7 @@ async fn client(mut socket: WebSocket, st: AppState) {
         tokio::select! {
             ev = events.recv() => match ev {
                 Ok(ev) => {
-                    if subs.wants(&ev.json) {
+                    if subs.wants(ev.topic) {
                         ok = send(&mut socket, Message::Text((*ev.json).into())).await;
                         if let (true, Some(ended)) = (ok, ev.iteration_ended) {
                             st.metrics.record_telemetry_latency(ended.elapsed().as_secs_f64());
@@ -155,7 +151,7 @@ async fn client(mut socket: WebSocket, st: AppState) {
                         let key = std::sync::Arc::as_ptr(&d) as usize;
                         if desired_sent != Some(key) {
                             desired_sent = Some(key);
-                            ok = send(&mut socket, Message::Binary(ws_frame(KIND_DESIRED, f.seq, f.run_id, f.iteration, 0.0, &d).into())).await;
+                            ok = send(&mut socket, Message::Binary(ws_frame(ImageKind::Desired, f.seq, f.run_id, f.iteration, 0.0, &d).into())).await;
                         }
                     }
                     if ok {
@@ -194,9 +190,7 @@ async fn client(mut socket: WebSocket, st: AppState) {
                 }
                 Some(Err(e)) => {
                     // Say why before hanging up: 1009 for a message over the limit, 1002 else.
-                    let text = e.to_string();
-                    let too_big = text.contains("Space limit exceeded") || text.contains("too long") || text.contains("too big");
-                    let (code, reason) = if too_big {
+                    let (code, reason) = if too_big(e) {
                         (1009, format!("message too big: at most {MAX_CLIENT_MESSAGE} bytes"))
                     } else {
                         (1002, "protocol error".to_string())
@@ -222,6 +216,13 @@ async fn client(mut socket: WebSocket, st: AppState) {
         }
     }
     st.metrics.client_left();
+}
+
+/// Whether the stream's error is a client message over [`MAX_CLIENT_MESSAGE`] (tungstenite's
+/// capacity error, under axum's).
+fn too_big(e: axum::Error) -> bool {
+    use tungstenite::error::{CapacityError, Error};
+    matches!(e.into_inner().downcast_ref::<Error>(), Some(Error::Capacity(CapacityError::MessageTooLong { .. })))
 }
 
 fn topics(s: &Subs) -> Vec<Topic> {

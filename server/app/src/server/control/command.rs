@@ -12,8 +12,9 @@ use super::targets::TargetCapture;
 use crate::config::PoseUmDeg;
 use crate::config::ServoConfig;
 use crate::config::calibration::CalibrateConfig;
-use crate::server::protocol::{DesiredInfo, MoveResponse, NoiseSummary, TargetInfo};
-use serde_json::Value;
+use crate::server::protocol::{
+    CalibrationInfo, CalibrationRevert, DesiredInfo, MoveResponse, NoiseSummary, TargetInfo,
+};
 use std::cell::Cell;
 use tokio::sync::oneshot;
 
@@ -88,11 +89,11 @@ pub enum DeviceOp {
     Calibrate {
         request: CalibrateConfig,
         apply: bool,
-        reply: Reply<Value>,
+        reply: Reply<CalibrationInfo>,
     },
     /// Back to the geometry the server started with (undoes every applied calibration).
     RevertCalibration {
-        reply: Reply<Value>,
+        reply: Reply<CalibrationRevert>,
     },
 }
 

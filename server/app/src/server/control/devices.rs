@@ -5,11 +5,14 @@
 use super::{Acquisition, CommandError, Desired, MoveOrder, Thread, camera_error, pose_edge, stage_error};
 use crate::calibrate::Nominal;
 use crate::config::{Method, PoseUmDeg};
-use crate::server::protocol::{BoundUmDeg, Busy, BusyKind, DesiredInfo, MoveResponse, NoiseSummary, RunState};
+use crate::server::protocol::{
+    BoundUmDeg, Busy, BusyKind, CalibrationInfo, CalibrationResult, CalibrationRevert, DesiredInfo, MoveResponse,
+    NoiseSummary, RunState,
+};
 use crate::servo_loop::{Processing, Processor};
 use photoservo_core::ImageF32;
 use photoservo_core::servo::Servo;
-use serde_json::{Value, json};
+use serde_json::Value;
 use std::time::Duration;
 
 impl Thread {
@@ -142,7 +145,7 @@ impl Thread {
         &mut self,
         request: &crate::config::calibration::CalibrateConfig,
         apply: bool,
-    ) -> Result<Value, CommandError> {
+    ) -> Result<CalibrationInfo, CommandError> {
         use crate::calibrate::CalibrationError as E;
         let settle = Duration::from_secs_f64(self.p.lab.settle_timeout_s);
         let plan =
@@ -187,22 +190,24 @@ impl Thread {
         // Kept like a run, whatever the outcome.
         let (state, detail, value, images) = match &result {
             Ok(c) => {
-                let mut v = c.json();
-                v["applied"] = json!(apply);
-                // What the fit replaces (or would have), field by field.
-                v["before"] = nominal.json();
-                v["toml"] = json!(c.toml("POST /api/calibrate"));
+                let v = CalibrationResult {
+                    report: c.report(),
+                    applied: apply,
+                    // What the fit replaces (or would have), field by field.
+                    before: Some(nominal.geometry()),
+                    toml: Some(c.toml("POST /api/calibrate")),
+                };
                 let images = vec![
                     ("initial", crate::server::images::encode_f32(&c.start_image)),
                     ("final", crate::server::images::encode_f32(&c.end_image)),
                 ];
-                (RunState::Calibrated, format!("residual {:.4} px", c.residual_px), v, images)
+                (RunState::Calibrated, format!("residual {:.4} px", c.residual_px), Some(v), images)
             }
             Err(E::Halted) if self.p.halt.shutting_down() => {
-                (RunState::Stopped, "stopped: the server shut down".to_string(), Value::Null, Vec::new())
+                (RunState::Stopped, "stopped: the server shut down".to_string(), None, Vec::new())
             }
-            Err(E::Halted) => (RunState::Halted, "halted by the operator".to_string(), Value::Null, Vec::new()),
-            Err(e) => (RunState::Failed, e.to_string(), Value::Null, Vec::new()),
+            Err(E::Halted) => (RunState::Halted, "halted by the operator".to_string(), None, Vec::new()),
+            Err(e) => (RunState::Failed, e.to_string(), None, Vec::new()),
         };
         let (tx, rx) = std::sync::mpsc::channel();
         let msg = crate::server::store::StoreMsg::RecordCalibration {
@@ -229,28 +234,30 @@ impl Thread {
             self.p.lab.believed = c.geometry;
             self.p.lab.believed_camera = c.camera;
         }
-        let mut v = value;
-        v["record"] = json!(record);
-        self.p.state.send_modify(|s| s.calibration = Some(v.clone()));
-        Ok(v)
+        let Some(result) = value else {
+            return Err(CommandError::Unavailable("the calibration fitted but left no result".into()));
+        };
+        let info = CalibrationInfo { result, record, reverted: None };
+        self.p.state.send_modify(|s| s.calibration = Some(info.clone()));
+        Ok(info)
     }
 
     /// Back to the geometry the server started with: the runs believe it again, and the state's
     /// calibration says it is no longer applied.
-    pub(super) fn revert_calibration(&mut self) -> Value {
+    pub(super) fn revert_calibration(&mut self) -> CalibrationRevert {
         let (geometry, camera) = self.configured.clone();
         self.p.lab.believed = geometry;
         self.p.lab.believed_camera = camera;
         let mut reverted = None;
         self.p.state.send_modify(|s| {
             if let Some(c) = s.calibration.as_mut() {
-                c["applied"] = json!(false);
-                c["reverted"] = json!(true);
+                c.result.applied = false;
+                c.reverted = Some(true);
             }
             reverted = s.calibration.clone();
         });
         eprintln!("photoservo: calibration reverted to the configured geometry");
-        json!({ "configured": Nominal::believed(&self.p.lab).json(), "calibration": reverted })
+        CalibrationRevert { configured: Nominal::believed(&self.p.lab).geometry(), calibration: reverted }
     }
 }
 

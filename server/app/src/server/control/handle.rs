@@ -10,9 +10,10 @@ use super::targets::TargetCapture;
 use super::{Acquisition, Command, DeviceOp, MoveOrder, Reply};
 use crate::config::ServoConfig;
 use crate::config::calibration::CalibrateConfig;
-use crate::server::protocol::{DesiredInfo, MoveResponse, NoiseSummary, TargetInfo};
+use crate::server::protocol::{
+    CalibrationInfo, CalibrationRevert, DesiredInfo, MoveResponse, NoiseSummary, TargetInfo,
+};
 use photoservo_hw::halt::HaltLatch;
-use serde_json::Value;
 use std::sync::Arc;
 
 /// The control thread's handle: cheap to clone, one per handler.
@@ -79,12 +80,12 @@ impl Control {
     }
 
     /// Calibrates the bench about the current pose; `apply` makes the fit the runs' belief.
-    pub async fn calibrate(&self, request: CalibrateConfig, apply: bool) -> Result<Value, AskError> {
+    pub async fn calibrate(&self, request: CalibrateConfig, apply: bool) -> Result<CalibrationInfo, AskError> {
         self.device(|reply| DeviceOp::Calibrate { request, apply, reply }).await
     }
 
     /// Back to the configured geometry.
-    pub async fn revert_calibration(&self) -> Result<Value, AskError> {
+    pub async fn revert_calibration(&self) -> Result<CalibrationRevert, AskError> {
         self.device(|reply| DeviceOp::RevertCalibration { reply }).await
     }
 

@@ -49,12 +49,78 @@ pub struct TargetList {
 }
 
 /// `POST /api/runs`: a stored target to servo to (absent: the desired image in memory), and
-/// the servo settings that override the server's defaults.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+/// the servo settings that override the server's defaults, in one flat object; any other field
+/// is refused by name.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, JsonSchema)]
 pub struct RunRequest {
     pub target: Option<String>,
     #[serde(flatten)]
     pub servo: ServoConfig,
+}
+
+/// By hand, because serde's `flatten` cannot refuse unknown fields: `target` is taken out as
+/// the keys go by, and every other key goes on to [`ServoConfig`]'s own strict reading through
+/// the same map (so that an error's path still names the field).
+impl<'de> Deserialize<'de> for RunRequest {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visit;
+        impl<'de> serde::de::Visitor<'de> for Visit {
+            type Value = RunRequest;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("an object of servo settings and target")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<RunRequest, A::Error> {
+                let mut rest = WithoutTarget { map, target: None };
+                let servo = ServoConfig::deserialize(serde::de::value::MapAccessDeserializer::new(&mut rest))?;
+                Ok(RunRequest { target: rest.target, servo })
+            }
+        }
+        d.deserialize_map(Visit)
+    }
+}
+
+/// A map with its `target` entry taken out as it is read.
+struct WithoutTarget<A> {
+    map: A,
+    target: Option<String>,
+}
+
+impl<'de, A: serde::de::MapAccess<'de>> serde::de::MapAccess<'de> for &mut WithoutTarget<A> {
+    type Error = A::Error;
+    fn next_key_seed<K: serde::de::DeserializeSeed<'de>>(&mut self, seed: K) -> Result<Option<K::Value>, A::Error> {
+        use serde::de::IntoDeserializer;
+        loop {
+            match self.map.next_key::<String>()? {
+                Some(k) if k == "target" => {
+                    self.target = self.map.next_value::<Option<TargetName>>()?.map(|t| t.0);
+                }
+                Some(k) => return seed.deserialize(k.into_deserializer()).map(Some),
+                None => return Ok(None),
+            }
+        }
+    }
+    fn next_value_seed<V: serde::de::DeserializeSeed<'de>>(&mut self, seed: V) -> Result<V::Value, A::Error> {
+        self.map.next_value_seed(seed)
+    }
+}
+
+/// A target's name: a string, or an error that says so.
+struct TargetName(String);
+
+impl<'de> Deserialize<'de> for TargetName {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visit;
+        impl serde::de::Visitor<'_> for Visit {
+            type Value = TargetName;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a target's name, a string")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<TargetName, E> {
+                Ok(TargetName(v.to_string()))
+            }
+        }
+        d.deserialize_str(Visit)
+    }
 }
 
 /// One step of a plan: a visit to a stored target, or a move; then an optional dwell.
