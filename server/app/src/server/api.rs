@@ -64,11 +64,9 @@ fn acquisition(
     median_window: Option<usize>,
     gaussian_sigma: Option<f64>,
 ) -> Result<Acquisition, ApiError> {
-    let invalid = |e: crate::config::ConfigError| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message);
-    let frames = ranges::FRAMES.check_int(frames.unwrap_or(st.default_desired_frames), "frames").map_err(invalid)?;
-    let median_window = crate::config::median_window(median_window.unwrap_or(0), "median_window").map_err(invalid)?;
-    let gaussian_sigma =
-        crate::config::gaussian_sigma(gaussian_sigma.unwrap_or(0.0), "gaussian_sigma").map_err(invalid)?;
+    let frames = ranges::FRAMES.check_int(frames.unwrap_or(st.default_desired_frames), "frames")?;
+    let median_window = crate::config::median_window(median_window.unwrap_or(0), "median_window")?;
+    let gaussian_sigma = crate::config::gaussian_sigma(gaussian_sigma.unwrap_or(0.0), "gaussian_sigma")?;
     Ok(Acquisition { frames, median_window, gaussian_sigma })
 }
 
@@ -99,9 +97,7 @@ pub async fn stage_move(State(st): State<AppState>, Body(req): Body<MoveRequest>
                     .check(&photoservo_core::Pose::from_um_deg(one))
                     .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, field, e.to_string()))?;
             }
-            ranges::MOVE[i]
-                .check(v, field)
-                .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))?;
+            ranges::MOVE[i].check(v, field)?;
             a[i] = v;
             given[i] = true;
         }
@@ -161,9 +157,7 @@ fn list_query(
     q: Result<Query<ListQuery>, axum::extract::rejection::QueryRejection>,
 ) -> Result<(u32, Option<i64>), ApiError> {
     let Query(q) = q.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("bad query: {e}")))?;
-    let limit = ranges::LIST_LIMIT
-        .check_int(q.limit.unwrap_or(20), "limit")
-        .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))?;
+    let limit = ranges::LIST_LIMIT.check_int(q.limit.unwrap_or(20), "limit")?;
     if let Some(b) = q.before {
         if b < 1 {
             return Err(ApiError::field(
@@ -198,9 +192,7 @@ pub async fn list_runs(
     let Query(q) = q.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("bad query: {e}")))?;
     let (limit, before) = list_query(Ok(Query(ListQuery { limit: q.limit, before: q.before })))?;
     let time = |v: Option<f64>, name: &str| -> Result<Option<f64>, ApiError> {
-        v.map(|t| ranges::LIST_TIME.check(t, name))
-            .transpose()
-            .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))
+        v.map(|t| ranges::LIST_TIME.check(t, name)).transpose().map_err(ApiError::from)
     };
     let filter = store::RunFilter {
         method: q.method.filter(|m| !m.is_empty()),
@@ -319,9 +311,7 @@ pub async fn live_image(State(st): State<AppState>, Path(name): Path<String>) ->
 }
 
 pub async fn noise_map(State(st): State<AppState>, Body(req): Body<NoiseRequest>) -> Result<Response, ApiError> {
-    let frames = ranges::NOISE_FRAMES
-        .check_int(req.frames.unwrap_or(50), "frames")
-        .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))?;
+    let frames = ranges::NOISE_FRAMES.check_int(req.frames.unwrap_or(50), "frames")?;
     let v = st.control.noise_map(frames).await?;
     Ok(axum::Json(v).into_response())
 }
@@ -330,9 +320,7 @@ pub async fn calibrate(State(st): State<AppState>, Body(req): Body<CalibrateRequ
     let request =
         crate::config::calibration::CalibrateConfig { box_um: req.box_um, box_deg: req.box_deg, frames: req.frames };
     // Judged here too, so that a bad field is named whatever the lab is doing.
-    request
-        .resolve("", std::time::Duration::ZERO)
-        .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))?;
+    request.resolve("", std::time::Duration::ZERO)?;
     let v = st.control.calibrate(request, req.apply.unwrap_or(true)).await?;
     Ok(axum::Json(v).into_response())
 }

@@ -57,6 +57,13 @@ impl From<CommandError> for ApiError {
     }
 }
 
+/// A value out of its range or of the wrong kind: 422 naming the field.
+impl From<crate::config::ConfigError> for ApiError {
+    fn from(e: crate::config::ConfigError) -> Self {
+        ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message)
+    }
+}
+
 /// A command the control thread refused, or never answered: 503 unless it refused it.
 impl From<AskError> for ApiError {
     fn from(e: AskError) -> Self {

@@ -2,7 +2,7 @@
 //! REST handlers, on the same `ask` and `db` as the rest of [`super`].
 
 use super::{ListQuery, acquisition, db, list_query, parse_id_of, png};
-use crate::server::control::targets::TargetCapture;
+use crate::server::control::TargetCapture;
 use crate::server::http::{ApiError, Body};
 use crate::server::protocol::{PlanList, PlanRequest, TargetList, TargetRequest};
 use crate::server::state::AppState;
@@ -73,8 +73,7 @@ pub async fn delete_target(State(st): State<AppState>, Path(name): Path<String>)
 
 /// `POST /api/plans`: judged here (the shape), then by the control thread (what needs the lab).
 pub async fn start_plan(State(st): State<AppState>, Body(req): Body<PlanRequest>) -> Result<Response, ApiError> {
-    let plan = crate::server::control::plan::judge(&req)
-        .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, e.field, e.message))?;
+    let plan = crate::server::control::plan::judge(&req)?;
     let id = st.control.start_plan(plan).await?;
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/api/plans/{id}"))], axum::Json(json!({"id": id})))
         .into_response())

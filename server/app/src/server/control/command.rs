@@ -8,7 +8,6 @@
 //! busy. The others act on what is active (stop a run or a plan, delete a target the plan does
 //! not visit, shut down) and are answered in every state.
 
-use super::targets::TargetCapture;
 use crate::config::PoseUmDeg;
 use crate::config::ServoConfig;
 use crate::config::calibration::CalibrateConfig;
@@ -37,6 +36,13 @@ pub enum CommandError {
     Halted(String),
 }
 
+/// A value out of its range: refused naming the field.
+impl From<crate::config::ConfigError> for CommandError {
+    fn from(e: crate::config::ConfigError) -> Self {
+        CommandError::Invalid { field: e.field, message: e.message }
+    }
+}
+
 /// Where a command's answer goes.
 pub type Reply<T> = oneshot::Sender<Result<T, CommandError>>;
 
@@ -56,6 +62,60 @@ pub struct Acquisition {
     pub frames: u32,
     pub median_window: Option<usize>,
     pub gaussian_sigma: Option<f64>,
+}
+
+/// A checked `POST /api/targets`.
+#[derive(Clone, Debug)]
+pub struct TargetCapture {
+    pub name: String,
+    pub frames: u32,
+    pub median_window: Option<usize>,
+    pub gaussian_sigma: Option<f64>,
+    pub replace: bool,
+}
+
+/// What a step does.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Action {
+    /// Servo to a stored target, after an open-loop move to its pose when `approach`.
+    Visit { target: String, approach: bool, servo: Box<ServoConfig> },
+    /// Move as `POST /api/stage/move` does; `given` says which axes were named.
+    Move { to: PoseUmDeg, relative: bool, given: [bool; 6] },
+    /// Only the dwell.
+    Wait,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Step {
+    pub action: Action,
+    pub dwell_s: f64,
+}
+
+/// A plan whose shape is checked.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plan {
+    pub name: Option<String>,
+    pub steps: Vec<Step>,
+    pub repeat: u32,
+    pub continue_on_failure: bool,
+    pub servo: ServoConfig,
+    /// The request as posted, for the record.
+    pub request: serde_json::Value,
+}
+
+impl Plan {
+    /// The targets the plan visits, each once.
+    pub fn targets(&self) -> Vec<String> {
+        let mut names: Vec<String> = Vec::new();
+        for s in &self.steps {
+            if let Action::Visit { target, .. } = &s.action {
+                if !names.contains(target) {
+                    names.push(target.clone());
+                }
+            }
+        }
+        names
+    }
 }
 
 /// An operation on the devices or the lab's belief; see the module doc.
@@ -79,7 +139,7 @@ pub enum DeviceOp {
         reply: Reply<TargetInfo>,
     },
     StartPlan {
-        plan: Box<super::plan::Plan>,
+        plan: Box<Plan>,
         reply: Reply<i64>,
     },
     NoiseMap {

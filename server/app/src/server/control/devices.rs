@@ -2,7 +2,8 @@
 //! image (the mean of n* frames, eq. 16, then the filters), and the noise map (per-pixel σ over
 //! n frames at rest, the seed's Fig. 6), whose σ feeds the precision bound.
 
-use super::{Acquisition, CommandError, Desired, MoveOrder, Thread, camera_error, pose_edge, stage_error};
+use super::command::{Acquisition, CommandError, MoveOrder};
+use super::thread::{Desired, Thread, camera_error, pose_edge, stage_error};
 use crate::calibrate::Nominal;
 use crate::config::{Method, PoseUmDeg};
 use crate::server::protocol::{
@@ -111,7 +112,7 @@ impl Thread {
     pub(super) fn noise_map(&mut self, frames: u32) -> Result<NoiseSummary, CommandError> {
         // The API checked the range; the buffers below are sized by the camera, not by `frames`.
         if let Err(e) = crate::config::ranges::NOISE_FRAMES.check_int(frames, "frames") {
-            return Err(CommandError::Invalid { field: e.field, message: e.message });
+            return Err(e.into());
         }
         self.p.stage.wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s)).map_err(stage_error)?;
         let (w, h) = self.p.camera.size();
@@ -148,8 +149,7 @@ impl Thread {
     ) -> Result<CalibrationInfo, CommandError> {
         use crate::calibrate::CalibrationError as E;
         let settle = Duration::from_secs_f64(self.p.lab.settle_timeout_s);
-        let plan =
-            request.resolve("", settle).map_err(|e| CommandError::Invalid { field: e.field, message: e.message })?;
+        let plan = request.resolve("", settle).map_err(CommandError::from)?;
         self.p.stage.wait_settled(settle).map_err(stage_error)?;
         let nominal = Nominal::believed(&self.p.lab);
         crate::server::store::check_free_space(&self.p.data_dir, self.p.min_free_bytes)

@@ -4,10 +4,8 @@
 //! the command through the [`mailbox`](super::mailbox) and awaits the typed answer. A handler
 //! never builds a command or a oneshot itself.
 
+use super::command::{Acquisition, Command, DeviceOp, MoveOrder, Plan, Reply, TargetCapture};
 use super::mailbox::{self, AskError, TAKE_WITHIN};
-use super::plan::Plan;
-use super::targets::TargetCapture;
-use super::{Acquisition, Command, DeviceOp, MoveOrder, Reply};
 use crate::config::ServoConfig;
 use crate::config::calibration::CalibrateConfig;
 use crate::server::protocol::{

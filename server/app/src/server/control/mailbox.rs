@@ -14,7 +14,7 @@
 //!   [`TAKE_WITHIN`], or its future dropped with its connection); the thread then skips it
 //!   unread, and the answer says it was not carried out.
 
-use super::{Command, CommandError, Reply};
+use super::command::{Command, CommandError, Reply};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, TryRecvError};

@@ -9,59 +9,16 @@
 //! (of the plan, or of its run) ends the plan after the current run's step, a halt at once, a
 //! failed step ends it unless `on_failure` is "continue"; the stage is left stopped.
 
+use super::command::{Action, ActivePlan, Asked, CommandError, MoveOrder, Plan, Reply, Step, answer_busy};
 use super::run::{RunEnded, RunOrder};
-use super::{ActivePlan, Asked, CommandError, MoveOrder, Reply, Thread, answer_busy, armed, stage_error};
+use super::thread::{Thread, armed, stage_error};
 use crate::config::ranges::{DWELL_S, MOVE, PLAN_REPEAT, PLAN_STEPS, PLAN_TOTAL_STEPS};
-use crate::config::{ConfigError, Method, PoseUmDeg, ServoConfig};
+use crate::config::{ConfigError, Method, PoseUmDeg};
 use crate::server::protocol::{PlanInfo, PlanRequest, PlanState, RunState};
 use crate::server::store::{RunLink, StoreMsg, targets};
 use std::cell::Cell;
 use std::sync::mpsc::RecvTimeoutError;
 use std::time::{Duration, Instant};
-
-/// What a step does.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Action {
-    /// Servo to a stored target, after an open-loop move to its pose when `approach`.
-    Visit { target: String, approach: bool, servo: Box<ServoConfig> },
-    /// Move as `POST /api/stage/move` does; `given` says which axes were named.
-    Move { to: PoseUmDeg, relative: bool, given: [bool; 6] },
-    /// Only the dwell.
-    Wait,
-}
-
-#[derive(Clone, Debug, PartialEq)]
-pub struct Step {
-    pub action: Action,
-    pub dwell_s: f64,
-}
-
-/// A plan whose shape is checked.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Plan {
-    pub name: Option<String>,
-    pub steps: Vec<Step>,
-    pub repeat: u32,
-    pub continue_on_failure: bool,
-    pub servo: ServoConfig,
-    /// The request as posted, for the record.
-    pub request: serde_json::Value,
-}
-
-impl Plan {
-    /// The targets the plan visits, each once.
-    pub fn targets(&self) -> Vec<String> {
-        let mut names: Vec<String> = Vec::new();
-        for s in &self.steps {
-            if let Action::Visit { target, .. } = &s.action {
-                if !names.contains(target) {
-                    names.push(target.clone());
-                }
-            }
-        }
-        names
-    }
-}
 
 fn bad(field: impl Into<String>, message: impl Into<String>) -> ConfigError {
     ConfigError { field: field.into(), message: message.into() }
@@ -170,9 +127,8 @@ impl Thread {
     /// What needs the lab: each target exists, each absolute move lies in the travel, each
     /// visit's settings resolve over the server's defaults (the plan's `servo`, then the step's).
     fn check_plan(&mut self, plan: &Plan) -> Result<(), CommandError> {
-        let invalid = |e: ConfigError| CommandError::Invalid { field: e.field, message: e.message };
         let base = self.p.servo_defaults.overlay(&plan.servo);
-        base.method(Method::Default, "servo.").and_then(|m| base.resolve(m, "servo.")).map_err(invalid)?;
+        base.method(Method::Default, "servo.").and_then(|m| base.resolve(m, "servo."))?;
         let limits = self.p.stage.limits();
         for (i, s) in plan.steps.iter().enumerate() {
             match &s.action {
@@ -182,8 +138,7 @@ impl Thread {
                     merged
                         .method(Method::Default, &prefix)
                         .and_then(|m| merged.resolve(m, &prefix))
-                        .and_then(|st| st.check_bench(&self.p.lab.believed, &prefix))
-                        .map_err(invalid)?;
+                        .and_then(|st| st.check_bench(&self.p.lab.believed, &prefix))?;
                     if self.with_reader(|c| targets::get(c, target))?.is_none() {
                         return Err(CommandError::Invalid {
                             field: format!("steps[{i}].target"),

@@ -7,7 +7,7 @@
 //! and pose while the stage is polled, so `GET /api/state`, the stream's `stage` messages
 //! and `/metrics` follow a calibration's twelve moves as they follow an operator's one.
 
-use super::{Thread, pose_edge};
+use super::thread::{Thread, pose_edge};
 use crate::server::metrics::Metrics;
 use crate::server::protocol::{Controller, Motion, StateResponse};
 use photoservo_core::Pose;

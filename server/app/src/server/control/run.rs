@@ -5,8 +5,9 @@
 //! commands: `stop` ends the run after the current step, a halt (through the guard) at once,
 //! anything else is refused as busy; a run that can no longer be recorded stops.
 
-use super::{ActivePlan, Asked, CommandError, Desired, Reply, Thread, answer_busy, camera_error, panic_text, targets};
-use super::{pose_edge, stage_error};
+use super::command::{ActivePlan, Asked, CommandError, Reply, answer_busy};
+use super::targets;
+use super::thread::{Desired, Thread, camera_error, panic_text, pose_edge, stage_error};
 use crate::config::{Method, ServoConfig, ServoSettings};
 use crate::scenario::median;
 use crate::server::protocol::{BoundUmDeg, RunInfo, RunState};
@@ -76,6 +77,12 @@ impl Prepared {
 }
 
 impl Thread {
+    /// `POST /api/runs`: a run to a stored target, or to the desired image in memory.
+    pub(super) fn start_requested_run(&mut self, request: ServoConfig, target: Option<String>, reply: Reply<i64>) {
+        let link = RunLink { target, ..Default::default() };
+        self.start_run(RunOrder { request, link, target_field: "target".into() }, reply);
+    }
+
     pub(super) fn start_run(&mut self, order: RunOrder, reply: Reply<i64>) {
         match self.prepare_run(&order) {
             Ok(prepared) => {
@@ -137,7 +144,7 @@ impl Thread {
             .method(Method::Default, "")
             .and_then(|m| merged.resolve(m, ""))
             .and_then(|s| s.check_bench(&self.p.lab.believed, "").map(|()| s))
-            .map_err(|e| CommandError::Invalid { field: e.field, message: e.message })?;
+            .map_err(CommandError::from)?;
         let desired: Desired = match &order.link.target {
             Some(name) => self.load_target(name, &order.target_field)?,
             None => match self.desired.as_ref() {

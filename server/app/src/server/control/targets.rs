@@ -1,20 +1,11 @@
 //! Stored targets on the control thread: capture one (the desired image's acquisition, kept
 //! under a name in the run store instead of in memory), delete one, and load one for a run.
 
-use super::{CommandError, Desired, Thread};
+use super::command::{CommandError, InUse, TargetCapture};
+use super::thread::{Desired, Thread};
 use crate::server::protocol::{DesiredInfo, TargetInfo};
 use crate::server::store::{StoreMsg, targets};
 use crate::servo_loop::{Processing, Processor};
-
-/// A checked `POST /api/targets`.
-#[derive(Clone, Debug)]
-pub struct TargetCapture {
-    pub name: String,
-    pub frames: u32,
-    pub median_window: Option<usize>,
-    pub gaussian_sigma: Option<f64>,
-    pub replace: bool,
-}
 
 fn unavailable(e: impl std::fmt::Display) -> CommandError {
     CommandError::Unavailable(e.to_string())
@@ -35,7 +26,7 @@ fn ask_store<T>(
 pub(super) fn delete(
     store: &std::sync::mpsc::Sender<StoreMsg>,
     name: &str,
-    in_use: Option<(i64, &[String])>,
+    in_use: InUse<'_>,
 ) -> Result<(), CommandError> {
     if let Some((plan, names)) = in_use {
         if names.iter().any(|n| n == name) {
@@ -49,6 +40,11 @@ pub(super) fn delete(
 }
 
 impl Thread {
+    /// Deletes a target (`DELETE /api/targets/{name}`) while no plan runs.
+    pub(super) fn delete_target(&self, name: &str) -> Result<(), CommandError> {
+        delete(&self.p.store, name, None)
+    }
+
     pub(super) fn capture_target(&mut self, req: &TargetCapture) -> Result<TargetInfo, CommandError> {
         let exists = self.with_reader(|c| targets::get(c, &req.name))?.is_some();
         if exists && !req.replace {

@@ -2,8 +2,8 @@
 //! paced like the real one, so that the thread is busy for a while), the real store, commands
 //! sent with [`Control`]'s methods as the handlers send them.
 
+use super::command::{Acquisition, CommandError, MoveOrder};
 use super::mailbox::AskError;
-use super::{Acquisition, CommandError, MoveOrder};
 use crate::config::{PoseUmDeg, ServeFile, ServoConfig};
 use crate::server::protocol::{Motion, RunState};
 use crate::server::{Lab, start};
