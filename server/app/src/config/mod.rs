@@ -7,6 +7,8 @@
 //!   README), and integers that may be written as whole floats.
 //! - [`validate`]: value checks, the filters' rules, TOML errors by field.
 //! - [`units`]: [`PoseUmDeg`], a pose at the edge.
+//! - [`choices`]: the named choices of `[servo]` (method, law, matrix, depth, damping,
+//!   gradient) as enums.
 //! - [`calibration`]: the calibration's moves (`[calibrate]`, `POST /api/calibrate`).
 //! - [`lab`]: the simulated lab `[lab]` and its geometry.
 //! - [`servo`]: `[servo]` and the run request, the method presets, the validated settings.
@@ -16,6 +18,7 @@
 //! The order is the layering: each file uses only those listed before it.
 
 pub mod calibration;
+pub mod choices;
 pub mod error;
 pub mod lab;
 pub mod ranges;
@@ -25,11 +28,12 @@ pub mod servo;
 pub mod units;
 pub mod validate;
 
+pub use choices::{DampingName, DepthName, GradientName, LawName, MatrixName, Method};
 pub use error::ConfigError;
 pub use lab::{BelievedConfig, CameraConfig, Lab, LabConfig, SensorConfig, StageConfig};
 pub use ranges::MAX_FRAMES;
 pub use scenario::{SEED_FIG5_TARGET, Scenario, ScenarioFile, SuccessConfig};
 pub use server::{AuthConfig, CameraDevice, HttpConfig, Serve, ServeFile, StageDevice, StreamConfig};
-pub use servo::{Method, ServoConfig, ServoSettings};
+pub use servo::{ServoConfig, ServoSettings};
 pub use units::{Axes, BoundUmDeg, PoseUmDeg};
 pub use validate::{gaussian_sigma, median_window, toml_error};

@@ -2,9 +2,10 @@
 //! targets, and the lab and servo sections; raw ([`ScenarioFile`]) and validated ([`Scenario`]).
 
 use super::calibration::{CalibrateConfig, Plan};
+use super::choices::Method;
 use super::lab::{Lab, LabConfig};
 use super::ranges as r;
-use super::servo::{Method, ServoConfig, ServoSettings};
+use super::servo::{ServoConfig, ServoSettings};
 use super::units::PoseUmDeg;
 use super::validate::{ConfigError, err, int, nonneg, toml_error};
 use photoservo_core::Pose;

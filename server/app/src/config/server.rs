@@ -2,9 +2,10 @@
 //! streaming, which stage and camera to drive, the lab and the run defaults; raw
 //! ([`ServeFile`]) and validated ([`Serve`]).
 
+use super::choices::Method;
 use super::lab::{Lab, LabConfig};
 use super::ranges as r;
-use super::servo::{Method, ServoConfig};
+use super::servo::ServoConfig;
 use super::units::PoseUmDeg;
 use super::validate::{ConfigError, err, real, toml_error};
 use photoservo_core::Pose;

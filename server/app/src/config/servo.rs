@@ -3,6 +3,7 @@
 //! as measured to work and as read literally, ViSP's photometric servo), and the validated
 //! [`ServoSettings`] the core and the loop take.
 
+use super::choices::{DampingName, DepthName, GradientName, LawName, MatrixName, Method};
 use super::ranges::{self as r};
 use super::units::PoseUmDeg;
 use super::validate::{ConfigError, err, gaussian_sigma, int, median_window, real};
@@ -16,11 +17,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ServoConfig {
-    /// "default", "seed", "seed-literal" or "visp": the preset the other fields override (a
-    /// scenario's top-level `method` when absent).
-    pub method: Option<String>,
-    /// "gn" (Gauss-Newton, eq. 3) or "lm" (eq. 15).
-    pub law: Option<String>,
+    /// The preset the other fields override (a scenario's top-level `method` when absent).
+    pub method: Option<Method>,
+    pub law: Option<LawName>,
     pub mu: Option<f64>,
     /// μ from iteration `mu_switch_after` + 1 on (ViSP's schedule: 0.01, then 1e-4).
     pub mu_final: Option<f64>,
@@ -28,8 +27,7 @@ pub struct ServoConfig {
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
     pub mu_switch_after: Option<usize>,
     pub mu_adaptive: Option<bool>,
-    /// "desired", "current" or "mean".
-    pub matrix: Option<String>,
+    pub matrix: Option<MatrixName>,
     pub lambda: Option<f64>,
     /// Frames averaged per current image (n, eq. 16) and for the desired image (n*).
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
@@ -61,13 +59,9 @@ pub struct ServoConfig {
     pub robust: Option<bool>,
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
     pub border_px: Option<usize>,
-    /// "plane" or "constant".
-    pub depth: Option<String>,
-    /// Where eq. 15's μ diag(·) damps: "pose" (stage-pose space, default) or "camera"
-    /// (camera-twist space, as ViSP's photometric servo does).
-    pub damping: Option<String>,
-    /// The image gradient's kernel: "five-point" or "seven-tap" (ViSP's).
-    pub gradient: Option<String>,
+    pub depth: Option<DepthName>,
+    pub damping: Option<DampingName>,
+    pub gradient: Option<GradientName>,
     /// Model the defocus blur in the interaction matrix, with the believed numerical aperture
     /// and focus offset: z is then observed through blur (false).
     pub defocus: Option<bool>,
@@ -128,59 +122,17 @@ impl ServoSettings {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub enum Method {
-    /// photoservo's best: coarse-to-fine Gauss-Newton with the mean (ESM-like) matrix.
-    #[serde(rename = "default")]
-    Default,
-    /// The seed's law as the paper would have run it: eq. 15 with μ diag(·) over the camera
-    /// twist (the reading the README's measurements support), μ = 1e-4, λ = 0.15, matrix at
-    /// the desired image, 3x3 median, full resolution.
-    #[serde(rename = "seed")]
-    Seed,
-    /// The seed's law read literally: μ = 1e-3 damping over stage-pose coordinates, λ = 0.1
-    /// (diverges from the seed-fig5 start; the README says why).
-    #[serde(rename = "seed-literal")]
-    SeedLiteral,
-    /// ViSP's photometric servo (its example `photometricVisualServoing.cpp`, Collewet and
-    /// Marchand 2011): LM with μ = 0.01 then 1e-4 from its 90th iteration, damped over the
-    /// camera twist, desired-image matrix at constant depth, λ·Δt = 1.2, a seven-tap gradient,
-    /// a 10-pixel border, no filtering.
-    #[serde(rename = "visp")]
-    Visp,
-}
-
-/// The names of the methods, as configs and requests spell them.
-pub const METHODS: [&str; 4] = ["default", "seed", "seed-literal", "visp"];
-
 impl Method {
-    pub fn parse(s: &str, field: &str) -> Result<Self, ConfigError> {
-        match s {
-            "default" => Ok(Method::Default),
-            "seed" => Ok(Method::Seed),
-            "seed-literal" => Ok(Method::SeedLiteral),
-            "visp" => Ok(Method::Visp),
-            _ => err(field, format!("unknown method {s:?} (expected one of {})", METHODS.join(", "))),
-        }
-    }
-    pub fn name(&self) -> &'static str {
-        match self {
-            Method::Default => "default",
-            Method::Seed => "seed",
-            Method::SeedLiteral => "seed-literal",
-            Method::Visp => "visp",
-        }
-    }
     /// The preset's values for every field a config may leave out.
     fn preset(self) -> Preset {
         let default = Preset {
-            law: "gn",
+            law: LawName::Gn,
             mu: 1e-4,
             mu_switch: None,
-            matrix: "mean",
-            depth: "plane",
-            damping: "pose",
-            gradient: "five-point",
+            matrix: MatrixName::Mean,
+            depth: DepthName::Plane,
+            damping: DampingName::Pose,
+            gradient: GradientName::FivePoint,
             lambda: 1.0,
             desired_frames_min: 8,
             frames_fine_min: 4,
@@ -193,9 +145,9 @@ impl Method {
             rising_iterations: 5,
         };
         let seed_literal = Preset {
-            law: "lm",
+            law: LawName::Lm,
             mu: 1e-3,
-            matrix: "desired",
+            matrix: MatrixName::Desired,
             lambda: 0.1,
             desired_frames_min: 1,
             frames_fine_min: 1,
@@ -210,15 +162,15 @@ impl Method {
         match self {
             Method::Default => default,
             Method::SeedLiteral => seed_literal,
-            Method::Seed => Preset { mu: 1e-4, damping: "camera", lambda: 0.15, ..seed_literal },
+            Method::Seed => Preset { mu: 1e-4, damping: DampingName::Camera, lambda: 0.15, ..seed_literal },
             Method::Visp => Preset {
                 mu: 0.01,
                 // ViSP's loop increments its counter before testing `iter > iterGN` (90): μ
                 // changes on the 90th iteration, after 89.
                 mu_switch: Some((89, 1e-4)),
-                depth: "constant",
-                damping: "camera",
-                gradient: "seven-tap",
+                depth: DepthName::Constant,
+                damping: DampingName::Camera,
+                gradient: GradientName::SevenTap,
                 lambda: 1.2,
                 median_window: 0,
                 border_px: 10,
@@ -231,14 +183,14 @@ impl Method {
 /// A method's values for the fields a config leaves out.
 #[derive(Clone, Copy)]
 struct Preset {
-    law: &'static str,
+    law: LawName,
     mu: f64,
     /// (iterations with `mu`, μ after them).
     mu_switch: Option<(usize, f64)>,
-    matrix: &'static str,
-    depth: &'static str,
-    damping: &'static str,
-    gradient: &'static str,
+    matrix: MatrixName,
+    depth: DepthName,
+    damping: DampingName,
+    gradient: GradientName,
     lambda: f64,
     /// n* and the frames near the goal are at least these (and at least n).
     desired_frames_min: u32,
@@ -307,17 +259,15 @@ impl ServoConfig {
 
     /// The method: this config's own, else `fallback`.
     pub fn method(&self, fallback: Method, prefix: &str) -> Result<Method, ConfigError> {
-        match &self.method {
-            Some(m) => Method::parse(m, &format!("{prefix}method")),
-            None => Ok(fallback),
-        }
+        let _ = prefix;
+        Ok(self.method.unwrap_or(fallback))
     }
 
     /// Resolves the settings: the method's preset, overridden field by field.
     pub fn resolve(&self, method: Method, prefix: &str) -> Result<ServoSettings, ConfigError> {
         let f = |name: &str| format!("{prefix}{name}");
         let p = method.preset();
-        let law_name = self.law.as_deref().unwrap_or(p.law);
+        let law_name = self.law.unwrap_or(p.law);
         let mu = real(self.mu, p.mu, r::MU, &f("mu"))?;
         let adaptive = self.mu_adaptive.unwrap_or(false);
         let switch = match (self.mu_final, self.mu_switch_after, p.mu_switch) {
@@ -331,45 +281,29 @@ impl ServoConfig {
             }
         };
         let law = match law_name {
-            "gn" => Law::GaussNewton,
-            "lm" => Law::LevenbergMarquardt {
+            LawName::Gn => Law::GaussNewton,
+            LawName::Lm => Law::LevenbergMarquardt {
                 mu,
                 adaptive: adaptive.then_some(AdaptiveMu { min: mu * 1e-3, max: mu * 1e4, factor: 10.0 }),
                 switch,
             },
-            other => {
-                return err(&f("law"), format!("unknown law {other:?} (expected \"gn\" or \"lm\")"));
-            }
         };
-        let matrix = match self.matrix.as_deref().unwrap_or(p.matrix) {
-            "desired" => MatrixAt::Desired,
-            "current" => MatrixAt::Current,
-            "mean" => MatrixAt::Mean,
-            other => {
-                return err(&f("matrix"), format!("unknown matrix {other:?} (expected desired, current or mean)"));
-            }
+        let matrix = match self.matrix.unwrap_or(p.matrix) {
+            MatrixName::Desired => MatrixAt::Desired,
+            MatrixName::Current => MatrixAt::Current,
+            MatrixName::Mean => MatrixAt::Mean,
         };
-        let depth = match self.depth.as_deref().unwrap_or(p.depth) {
-            "plane" => DepthModel::Plane,
-            "constant" => DepthModel::Constant,
-            other => {
-                return err(&f("depth"), format!("unknown depth {other:?} (expected plane or constant)"));
-            }
+        let depth = match self.depth.unwrap_or(p.depth) {
+            DepthName::Plane => DepthModel::Plane,
+            DepthName::Constant => DepthModel::Constant,
         };
-        let damping = match self.damping.as_deref().unwrap_or(p.damping) {
-            "pose" => Damping::Pose,
-            "camera" => Damping::Camera,
-            other => return err(&f("damping"), format!("unknown damping {other:?} (expected \"pose\" or \"camera\")")),
+        let damping = match self.damping.unwrap_or(p.damping) {
+            DampingName::Pose => Damping::Pose,
+            DampingName::Camera => Damping::Camera,
         };
-        let gradient = match self.gradient.as_deref().unwrap_or(p.gradient) {
-            "five-point" => Gradient::FivePoint,
-            "seven-tap" => Gradient::SevenTap,
-            other => {
-                return err(
-                    &f("gradient"),
-                    format!("unknown gradient {other:?} (expected \"five-point\" or \"seven-tap\")"),
-                );
-            }
+        let gradient = match self.gradient.unwrap_or(p.gradient) {
+            GradientName::FivePoint => Gradient::FivePoint,
+            GradientName::SevenTap => Gradient::SevenTap,
         };
         let lambda = real(self.lambda, p.lambda, r::LAMBDA, &f("lambda"))?;
         let frames = r::FRAMES.check_int(self.frames.unwrap_or(1), &f("frames"))?;

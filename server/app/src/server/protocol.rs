@@ -153,7 +153,7 @@ pub struct RunInfo {
     pub id: i64,
     pub state: RunState,
     pub iteration: u64,
-    pub method: String,
+    pub method: crate::config::Method,
     /// The stored target it servos to (none: the desired image in memory).
     #[serde(default)]
     pub target: Option<String>,
@@ -274,6 +274,7 @@ pub struct RunRecord {
     pub ended_at: Option<f64>,
     pub state: RunState,
     pub detail: Option<String>,
+    /// A run's method, or "calibration" for a calibration's record.
     pub method: String,
     /// The run's parameters (servo settings).
     pub params: Value,

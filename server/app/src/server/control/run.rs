@@ -116,7 +116,7 @@ impl Thread {
             id: prepared.id,
             state: RunState::Running,
             iteration: 0,
-            method: method.into(),
+            method: prepared.settings.method,
             target: prepared.link.target.clone(),
             plan_id: prepared.link.plan_id,
         };
@@ -344,7 +344,7 @@ impl Thread {
             id: r.id,
             state: state_name,
             iteration: iterations as u64,
-            method: r.settings.method.name().to_string(),
+            method: r.settings.method,
             target: r.link.target.clone(),
             plan_id: r.link.plan_id,
         };
