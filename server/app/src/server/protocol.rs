@@ -276,8 +276,8 @@ pub struct RunRecord {
     pub detail: Option<String>,
     /// A run's method, or "calibration" for a calibration's record.
     pub method: String,
-    /// The run's parameters (servo settings).
-    pub params: Value,
+    /// The run's settings, or the calibration's moves.
+    pub params: Option<RunParams>,
     pub desired_pose: Option<PoseUmDeg>,
     pub initial_pose: Option<PoseUmDeg>,
     pub precision_bound: Option<BoundUmDeg>,
@@ -303,6 +303,16 @@ pub struct RunRecord {
     /// Whether the run's end agrees with its precision bound (none: too few fine iterations).
     #[serde(default)]
     pub end_check: Option<EndCheckInfo>,
+}
+
+/// A record's settings: a run's servo settings as merged over the server's defaults (every
+/// field present, null where the method's preset applies), or a calibration's moves (method
+/// "calibration"). Read by the record's method; a client tells them apart by their fields.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(untagged)]
+pub enum RunParams {
+    Servo(Box<crate::config::ServoConfig>),
+    Calibration(crate::config::calibration::CalibrateConfig),
 }
 
 /// `GET /api/runs`.

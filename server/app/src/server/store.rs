@@ -83,7 +83,7 @@ pub enum StoreMsg {
     },
     /// A new plan: replies its id (also written into its progress).
     CreatePlan {
-        request: Value,
+        request: Box<super::protocol::PlanRequest>,
         info: PlanInfo,
         reply: Sender<Result<i64, String>>,
     },

@@ -100,7 +100,7 @@ pub struct Plan {
     pub continue_on_failure: bool,
     pub servo: ServoConfig,
     /// The request as posted, for the record.
-    pub request: serde_json::Value,
+    pub request: crate::server::protocol::PlanRequest,
 }
 
 impl Plan {

@@ -101,7 +101,7 @@ pub fn judge(req: &PlanRequest) -> Result<Plan, ConfigError> {
         repeat,
         continue_on_failure,
         servo: req.servo.clone().unwrap_or_default(),
-        request: serde_json::to_value(req).unwrap_or_default(),
+        request: req.clone(),
     })
 }
 
@@ -195,7 +195,7 @@ impl Thread {
             run_id: None,
         };
         let (tx, rx) = std::sync::mpsc::channel();
-        let msg = StoreMsg::CreatePlan { request: plan.request.clone(), info: info.clone(), reply: tx };
+        let msg = StoreMsg::CreatePlan { request: Box::new(plan.request.clone()), info: info.clone(), reply: tx };
         info.id = match self.p.store.send(msg).ok().and_then(|_| rx.recv().ok()) {
             Some(Ok(id)) => id,
             Some(Err(e)) => {

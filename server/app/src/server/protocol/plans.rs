@@ -6,7 +6,6 @@ use super::{MoveRequest, PlanState, RunState};
 use crate::config::{PoseUmDeg, ServoConfig};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 
 /// `POST /api/targets`: capture a desired image at the current pose and keep it under a name.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -186,8 +185,8 @@ pub struct PlanRecord {
     pub id: i64,
     pub created_at: f64,
     pub ended_at: Option<f64>,
-    /// The plan as posted.
-    pub request: Value,
+    /// The plan as posted (as the server read it: every field, null where not given).
+    pub request: Option<PlanRequest>,
     pub progress: PlanInfo,
     /// Its runs in order.
     pub runs: Vec<i64>,

@@ -4,9 +4,10 @@
 
 use super::{StoreError, parse};
 use crate::config::PoseUmDeg;
-use crate::server::protocol::{PlanInfo, PlanRecord, PlanState, PlanSummary, RunState, TargetSummary, Visit};
+use crate::server::protocol::{
+    PlanInfo, PlanRecord, PlanRequest, PlanState, PlanSummary, RunState, TargetSummary, Visit,
+};
 use rusqlite::{Connection, OptionalExtension, params};
-use serde_json::Value;
 
 pub(super) const SCHEMA: &str = "CREATE TABLE IF NOT EXISTS plans (
     id INTEGER PRIMARY KEY,
@@ -28,10 +29,15 @@ pub(super) fn mark_interrupted(c: &Connection, now: f64) -> Result<(), rusqlite:
     Ok(())
 }
 
-pub(super) fn create(c: &Connection, request: &Value, info: &mut PlanInfo, now: f64) -> Result<i64, rusqlite::Error> {
+pub(super) fn create(
+    c: &Connection,
+    request: &PlanRequest,
+    info: &mut PlanInfo,
+    now: f64,
+) -> Result<i64, rusqlite::Error> {
     c.execute(
         "INSERT INTO plans (created_at, state, detail, request, progress) VALUES (?1, ?2, ?3, ?4, '{}')",
-        params![now, info.state, info.detail, request.to_string()],
+        params![now, info.state, info.detail, serde_json::to_string(request).unwrap_or_default()],
     )?;
     info.id = c.last_insert_rowid();
     progress(c, info, now)?;
@@ -57,14 +63,7 @@ fn record(c: &Connection, r: &rusqlite::Row) -> rusqlite::Result<PlanRecord> {
     progress.detail = r.get(4)?;
     let mut st = c.prepare_cached("SELECT id FROM runs WHERE plan_id = ?1 ORDER BY id")?;
     let runs = st.query_map(params![id], |r| r.get(0))?.collect::<Result<_, _>>()?;
-    Ok(PlanRecord {
-        id,
-        created_at: r.get(1)?,
-        ended_at: r.get(2)?,
-        request: parse(r.get(5)?).unwrap_or(Value::Null),
-        progress,
-        runs,
-    })
+    Ok(PlanRecord { id, created_at: r.get(1)?, ended_at: r.get(2)?, request: parse(r.get(5)?), progress, runs })
 }
 
 const COLUMNS: &str = "id, created_at, ended_at, state, detail, request, progress";

@@ -1,19 +1,24 @@
 //! Reading runs back: the records, their telemetry and images, and the telemetry as CSV.
 
 use super::{StoreError, parse};
-use crate::server::protocol::{RunRecord, RunState, ServerMessage};
+use crate::server::protocol::{RunParams, RunRecord, RunState, ServerMessage};
 use rusqlite::{Connection, OptionalExtension, params};
-use serde_json::Value;
 
 fn run_row(r: &rusqlite::Row) -> rusqlite::Result<RunRecord> {
+    let method: String = r.get(5)?;
+    let params: Option<String> = r.get(6)?;
+    let params = match method.as_str() {
+        "calibration" => parse(params).map(RunParams::Calibration),
+        _ => parse(params).map(|s| RunParams::Servo(Box::new(s))),
+    };
     Ok(RunRecord {
         id: r.get(0)?,
         created_at: r.get(1)?,
         ended_at: r.get(2)?,
         state: r.get(3)?,
         detail: r.get(4)?,
-        method: r.get(5)?,
-        params: parse(r.get(6)?).unwrap_or(Value::Null),
+        method,
+        params,
         desired_pose: parse(r.get(7)?),
         initial_pose: parse(r.get(8)?),
         precision_bound: parse(r.get(9)?),
