@@ -156,9 +156,7 @@ proptest! {
             if let Ok(c) = parse_body::<ServoConfig>(b) {
                 // And what the control thread does with it.
                 let merged = ServoConfig::default().overlay(&c);
-                if let Ok(m) = merged.method(Method::Default, "") {
-                    let _ = merged.resolve(m, "");
-                }
+                let _ = merged.resolve(merged.method_or(Method::Default), "");
             }
         }
     }

@@ -1,18 +1,10 @@
 //! The binary: `photoservo serve` as its own process on a socket the test binds (for signals,
-//! kill -9, descriptor limits, real sockets), its memory, and the binary for other commands.
+//! kill -9, descriptor limits, real sockets), and its memory.
 
 use super::root;
 use std::net::SocketAddr;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
-
-/// The binary, for commands run to their end (`scenario`, `calibrate`, ...), from the
-/// repository's root.
-pub fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_photoservo"));
-    c.current_dir(root());
-    c
-}
 
 /// Resident memory of process `pid`, kB (0 if it cannot be read).
 pub fn rss_kb(pid: u32) -> u64 {

@@ -128,7 +128,7 @@ impl ScenarioFile {
 
     pub fn resolve(&self, base: &Path) -> Result<Scenario, ConfigError> {
         let method = Method::parse(self.method.as_deref().unwrap_or("default"), "method")?;
-        let method = self.servo.method(method, "servo.")?;
+        let method = self.servo.method_or(method);
         let initial = self.initial.unwrap_or_default();
         initial.check_finite("initial")?;
         let desired = self.desired.unwrap_or_default();

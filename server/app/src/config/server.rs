@@ -264,9 +264,7 @@ impl ServeFile {
             k => return err("camera.kind", format!("unknown camera {k:?} (sim, replay, v4l or genicam)")),
         }
         // Validate the run defaults now, so that a bad file fails at start-up.
-        self.servo
-            .resolve(self.servo.method(Method::Default, "servo.")?, "servo.")?
-            .check_bench(&lab.believed, "servo.")?;
+        self.servo.resolve(self.servo.method_or(Method::Default), "servo.")?.check_bench(&lab.believed, "servo.")?;
         Ok(Serve {
             listen,
             data_dir: self.data_dir.clone().unwrap_or_else(|| PathBuf::from("data")),

@@ -258,9 +258,8 @@ impl ServoConfig {
     }
 
     /// The method: this config's own, else `fallback`.
-    pub fn method(&self, fallback: Method, prefix: &str) -> Result<Method, ConfigError> {
-        let _ = prefix;
-        Ok(self.method.unwrap_or(fallback))
+    pub fn method_or(&self, fallback: Method) -> Method {
+        self.method.unwrap_or(fallback)
     }
 
     /// Resolves the settings: the method's preset, overridden field by field.

@@ -261,8 +261,7 @@ pub fn start(cfg: &Serve, stage: Box<dyn Stage>, camera: Box<dyn Camera>, static
     // The default run's n*: validated when the config was read.
     let default_desired_frames = cfg
         .servo
-        .method(crate::config::Method::Default, "servo.")
-        .and_then(|m| cfg.servo.resolve(m, "servo."))
+        .resolve(cfg.servo.method_or(crate::config::Method::Default), "servo.")
         .map(|s| s.desired_frames)
         .unwrap_or(1);
     let parts = ControlParts {

@@ -77,20 +77,19 @@ impl Thread {
         let shown = proc.process(&mean).clone();
         // The bound for the server's default run settings, with these filters and frames.
         let defaults = self.p.servo_defaults.clone();
-        let bound =
-            match defaults.resolve(defaults.method(Method::Default, "servo.").unwrap_or(Method::Default), "servo.") {
-                Ok(settings) => {
-                    let mut servo = Servo::new(settings.params, self.p.lab.believed, &shown, pose);
-                    self.sigma().map(|s| {
-                        // As a run will hold it (control/run.rs): its noise known when unfiltered.
-                        if proc.processing.is_identity() && settings.noise_model {
-                            servo.set_desired_noise(s, frames);
-                        }
-                        BoundUmDeg::from_si(&servo.precision_bound(s, settings.frames_fine, frames))
-                    })
-                }
-                Err(_) => None,
-            };
+        let bound = match defaults.resolve(defaults.method_or(Method::Default), "servo.") {
+            Ok(settings) => {
+                let mut servo = Servo::new(settings.params, self.p.lab.believed, &shown, pose);
+                self.sigma().map(|s| {
+                    // As a run will hold it (control/run.rs): its noise known when unfiltered.
+                    if proc.processing.is_identity() && settings.noise_model {
+                        servo.set_desired_noise(s, frames);
+                    }
+                    BoundUmDeg::from_si(&servo.precision_bound(s, settings.frames_fine, frames))
+                })
+            }
+            Err(_) => None,
+        };
         let info = DesiredInfo {
             captured_at: crate::server::store::now(),
             pose: pose_edge(&pose),

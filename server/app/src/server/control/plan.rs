@@ -128,7 +128,7 @@ impl Thread {
     /// visit's settings resolve over the server's defaults (the plan's `servo`, then the step's).
     fn check_plan(&mut self, plan: &Plan) -> Result<(), CommandError> {
         let base = self.p.servo_defaults.overlay(&plan.servo);
-        base.method(Method::Default, "servo.").and_then(|m| base.resolve(m, "servo."))?;
+        base.resolve(base.method_or(Method::Default), "servo.")?;
         let limits = self.p.stage.limits();
         for (i, s) in plan.steps.iter().enumerate() {
             match &s.action {
@@ -136,8 +136,7 @@ impl Thread {
                     let merged = base.overlay(servo);
                     let prefix = format!("steps[{i}].servo.");
                     merged
-                        .method(Method::Default, &prefix)
-                        .and_then(|m| merged.resolve(m, &prefix))
+                        .resolve(merged.method_or(Method::Default), &prefix)
                         .and_then(|st| st.check_bench(&self.p.lab.believed, &prefix))?;
                     if self.with_reader(|c| targets::get(c, target))?.is_none() {
                         return Err(CommandError::Invalid {

@@ -141,8 +141,7 @@ impl Thread {
     pub(super) fn prepare_run(&mut self, order: &RunOrder) -> Result<Prepared, CommandError> {
         let merged = self.p.servo_defaults.overlay(&order.request);
         let settings = merged
-            .method(Method::Default, "")
-            .and_then(|m| merged.resolve(m, ""))
+            .resolve(merged.method_or(Method::Default), "")
             .and_then(|s| s.check_bench(&self.p.lab.believed, "").map(|()| s))
             .map_err(CommandError::from)?;
         let desired: Desired = match &order.link.target {

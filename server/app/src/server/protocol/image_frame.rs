@@ -64,6 +64,7 @@ impl ImageFrame {
 
     /// A frame's header read back (the tests' decoder; the dashboard has its own from the
     /// generated offsets).
+    #[cfg(test)]
     pub fn read(frame: &[u8]) -> Option<(ImageFrame, &[u8])> {
         if frame.len() < HEADER_BYTES || &frame[..4] != MAGIC || frame[5] != FORMAT_PNG {
             return None;

@@ -74,13 +74,6 @@ wire_state! {
     }
 }
 
-impl RunState {
-    /// Whether it has ended.
-    pub fn ended(self) -> bool {
-        self != RunState::Running
-    }
-}
-
 wire_state! {
     /// A plan's state.
     PlanState {

@@ -1,0 +1,115 @@
+//! What the servo is told: its parameters ([`ServoParams`], with the plain law as their
+//! default) and what it believes of the bench ([`Geometry`]).
+
+use crate::camera::CameraModel;
+use crate::control::{self, Law};
+use crate::defocus::BelievedOptics;
+use crate::filters::Gradient;
+use crate::jacobian::EyeToHand;
+use crate::pose::Pose;
+use nalgebra::Isometry3;
+
+/// Where the interaction matrix is evaluated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MatrixAt {
+    Desired,
+    Current,
+    Mean,
+}
+
+/// The depth used in L_I.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DepthModel {
+    /// 1/Z = A x + B y + C from the specimen plane (exact for a planar specimen).
+    Plane,
+    /// A constant Z*, the plane's depth at the principal point.
+    Constant,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ServoParams {
+    pub law: Law,
+    pub matrix: MatrixAt,
+    pub lambda: f64,
+    /// Per-axis step limits, SI.
+    pub max_step: [f64; 6],
+    pub pyramid_levels: usize,
+    pub level_switch_px: f64,
+    pub level_max_iterations: usize,
+    /// Gaussian σ (in the level's pixels) applied to both images at every level but the finest,
+    /// widening the basin of convergence there; 0 for none.
+    pub coarse_blur_sigma: f64,
+    /// Pixels excluded at each border of the full-resolution image.
+    pub border: usize,
+    /// Global first steps (x, y by phase correlation at the 256-pixel level) before the dense
+    /// law, at most this many; 0 for none.
+    pub global_steps: usize,
+    /// Affine photometric model: the error is I − (a I* + b), with gain a and offset b fitted by
+    /// least squares at every iteration, so that a change of illumination is not a motion.
+    pub photometric: bool,
+    /// Robust weights ([`crate::robust`]: Tukey's biweight on the residual, clipped pixels and
+    /// blob edges rejected), so that dust and glints do not bias the pose; current and mean
+    /// matrices only.
+    pub robust: bool,
+    pub depth: DepthModel,
+    /// Where eq. 15 damps (LM only).
+    pub damping: control::Damping,
+    /// The image gradient's kernel (eq. 10's ∇I).
+    pub gradient: Gradient,
+    /// Model the defocus blur in the interaction matrix ([`crate::defocus`]) with the believed
+    /// optics ([`Geometry::optics`]): depth is then seen through blur, z observable under
+    /// parallel projection. No effect for a believed infinite depth of field.
+    pub defocus: bool,
+}
+
+/// The plain law: Gauss-Newton (eq. 3) at full resolution on the mean matrix, gain λ = 1, no
+/// pyramid, global step, photometric model, robust weights or defocus; steps at most 2 mm,
+/// 2 mm, 4 mm and 0.1, 0.1, 0.2 rad; 8 border pixels. The methods' presets (the app's config)
+/// start from their own values; tests and benches start here and name what they change.
+impl Default for ServoParams {
+    fn default() -> Self {
+        ServoParams {
+            law: Law::GaussNewton,
+            matrix: MatrixAt::Mean,
+            lambda: 1.0,
+            max_step: [2e-3, 2e-3, 4e-3, 0.1, 0.1, 0.2],
+            pyramid_levels: 1,
+            level_switch_px: 0.3,
+            level_max_iterations: 6,
+            coarse_blur_sigma: 0.0,
+            border: 8,
+            global_steps: 0,
+            photometric: false,
+            robust: false,
+            depth: DepthModel::Plane,
+            damping: control::Damping::Pose,
+            gradient: Gradient::FivePoint,
+            defocus: false,
+        }
+    }
+}
+
+/// What the servo believes of the bench: camera, eye-to-hand geometry, specimen placement.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Geometry {
+    pub camera: CameraModel,
+    pub eye: EyeToHand,
+    pub plate_from_specimen: Isometry3<f64>,
+    /// The depth of field and focus (used by the defocus term only).
+    pub optics: BelievedOptics,
+}
+
+impl Geometry {
+    pub fn camera_from_specimen(&self, q: &Pose) -> Isometry3<f64> {
+        self.eye.camera_from_plate(q) * self.plate_from_specimen
+    }
+
+    /// The depth of the specimen surface on the optical axis at pose `q`, metres.
+    pub fn surface_depth_on_axis(&self, q: &Pose) -> f64 {
+        let d = self.camera.depth_field(&self.camera_from_specimen(q)).at(0.0, 0.0);
+        match self.camera.projection {
+            crate::camera::Projection::Perspective => 1.0 / d,
+            crate::camera::Projection::Parallel => d,
+        }
+    }
+}
