@@ -6,7 +6,7 @@ mod common;
 use axum::Router;
 use axum::body::Body;
 use axum::http::{Request, StatusCode};
-use photoservo::server::openapi::ROUTES;
+use photoservo::server::openapi::{ROUTES, Reply};
 use serde_json::Value;
 use tower::ServiceExt;
 
@@ -97,11 +97,27 @@ async fn openapi_describes_every_route() {
     let (s, doc) = call(&app, "GET", "/api/openapi.json", None, None).await;
     assert_eq!(s, StatusCode::OK);
     assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
-    for (method, path, _, body, _) in ROUTES {
+    for r in ROUTES {
+        let (method, path, body) = (&r.method, &r.path, &r.body);
         let uri = path.replace("{id}", "1").replace("{name}", "desired.png").replace("{file}", "telemetry.json");
         assert!(doc["paths"][path][method].is_object(), "{method} {path} missing from the document");
         if let Some(b) = body {
             assert!(doc["components"]["schemas"][b].is_object(), "schema {b}");
+        }
+        let success = &doc["paths"][path][method]["responses"][r.ok.to_string()];
+        if let Reply::Json(name) = r.reply {
+            assert!(doc["components"]["schemas"][name].is_object(), "reply schema {name}");
+            assert_eq!(
+                success["content"]["application/json"]["schema"]["$ref"],
+                format!("#/components/schemas/{name}")
+            );
+        }
+        // A link names an operation of the document, and a parameter that operation takes.
+        for (link, l) in success["links"].as_object().into_iter().flatten() {
+            let target = ROUTES.iter().find(|t| t.operation == l["operationId"]).unwrap_or_else(|| panic!("{link}"));
+            for p in l["parameters"].as_object().unwrap().keys() {
+                assert!(target.path.contains(&format!("{{{p}}}")), "link {link}: {} has no {p}", target.path);
+            }
         }
         if *path == "/api/ws" {
             continue; // an upgrade, checked end to end
@@ -112,6 +128,10 @@ async fn openapi_describes_every_route() {
         assert!(!unrouted, "{method} {path} is in the table but not routed");
     }
     assert_eq!(doc["components"]["schemas"]["MoveRequest"]["additionalProperties"], false);
+    let mut ops: Vec<&str> = ROUTES.iter().map(|r| r.operation).collect();
+    ops.sort_unstable();
+    ops.dedup();
+    assert_eq!(ops.len(), ROUTES.len(), "operation ids are unique");
 }
 
 #[tokio::test]

@@ -81,6 +81,10 @@ enum Command {
     /// Print the TypeScript declarations of the wire protocol (web/src/protocol.gen.ts).
     #[command(hide = true)]
     ProtocolTs,
+    /// Print the OpenAPI document of the REST API (for the seed's Table I travel; a server
+    /// serves its configured travel's at /api/openapi.json). clients/python's models are
+    /// generated from it.
+    Openapi,
     /// Serve the lab: devices, servo loop, REST API, WebSocket streams and the dashboard
     /// (the default command).
     Serve {
@@ -182,6 +186,9 @@ fn main() -> ExitCode {
             print!("{}", photoservo::server::protocol::typescript());
             Ok(())
         }
+        Some(Command::Openapi) => serde_json::to_string_pretty(&photoservo::server::openapi::document())
+            .map(|d| println!("{d}"))
+            .map_err(anyhow::Error::from),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -10,7 +10,10 @@
 
 use super::control::{Acquisition, MoveOrder};
 use super::http::{ApiError, Body};
-use super::protocol::{CalibrateRequest, DesiredRequest, Limits, MoveRequest, NoiseRequest, RunList, RunRequest};
+use super::protocol::{
+    CalibrateRequest, Created, DesiredRequest, Halted, Health, Limits, MoveRequest, NoiseRequest, RunList, RunRequest,
+    Stopping,
+};
 use super::state::AppState;
 use super::store;
 use crate::config::PoseUmDeg;
@@ -19,7 +22,6 @@ use axum::extract::{Path, Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
-use serde_json::json;
 use std::time::Duration;
 
 mod plans;
@@ -43,7 +45,7 @@ async fn db<T: Send + 'static>(
 }
 
 pub async fn health() -> Response {
-    axum::Json(json!({"status": "ok", "version": env!("CARGO_PKG_VERSION")})).into_response()
+    axum::Json(Health { status: "ok".into(), version: env!("CARGO_PKG_VERSION").into() }).into_response()
 }
 
 pub async fn state(State(st): State<AppState>, role: Option<axum::Extension<super::auth::Role>>) -> Response {
@@ -115,7 +117,7 @@ pub async fn stage_halt(State(st): State<AppState>) -> Result<Response, ApiError
     match r {
         Ok(Ok(Ok(()))) => {
             eprintln!("photoservo: halted on request (POST /api/stage/halt)");
-            Ok(axum::Json(json!({"halted": true})).into_response())
+            Ok(axum::Json(Halted { halted: true }).into_response())
         }
         Ok(Ok(Err(e))) => Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, format!("stage: {e}"))),
         Ok(Err(e)) => Err(ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("halt task: {e}"))),
@@ -134,7 +136,7 @@ pub async fn start_run(State(st): State<AppState>, Body(req): Body<RunRequest>) 
         }
     }
     let id = st.control.start_run(servo, target).await?;
-    Ok((StatusCode::CREATED, [(header::LOCATION, format!("/api/runs/{id}"))], axum::Json(json!({"id": id})))
+    Ok((StatusCode::CREATED, [(header::LOCATION, format!("/api/runs/{id}"))], axum::Json(Created { id }))
         .into_response())
 }
 
@@ -224,7 +226,7 @@ pub async fn stop_run(State(st): State<AppState>, Path(id): Path<String>) -> Res
         return Err(ApiError::not_found(format!("no run {id}")));
     }
     st.control.stop_run(id).await?;
-    Ok(axum::Json(json!({"id": id, "stopping": true})).into_response())
+    Ok(axum::Json(Stopping { id, stopping: true }).into_response())
 }
 
 pub async fn run_file(

@@ -9,7 +9,6 @@ use axum::extract::{FromRequest, Request};
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use serde::de::DeserializeOwned;
-use serde_json::json;
 
 /// An error response: status and `{error, field?}`.
 #[derive(Debug, Clone, PartialEq)]
@@ -33,11 +32,7 @@ impl ApiError {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        let mut body = json!({"error": self.error});
-        if let Some(f) = self.field {
-            body["field"] = json!(f);
-        }
-        (self.status, axum::Json(body)).into_response()
+        (self.status, axum::Json(super::protocol::ErrorBody { error: self.error, field: self.field })).into_response()
     }
 }
 

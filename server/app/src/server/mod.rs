@@ -186,7 +186,7 @@ fn handler(method: &str, path: &str) -> MethodRouter<AppState> {
 pub fn router(st: AppState) -> Router {
     let api = openapi::ROUTES
         .iter()
-        .fold(Router::new(), |r, (method, path, ..)| r.route(path, handler(method, path)))
+        .fold(Router::new(), |r, route| r.route(route.path, handler(route.method, route.path)))
         .route("/api/{*rest}", axum::routing::any(api::api_not_found))
         .method_not_allowed_fallback(api::method_not_allowed);
     let static_files = tower_http::services::ServeDir::new(&st.static_dir).append_index_html_on_directories(true);

@@ -13,11 +13,13 @@ mod calibration;
 mod end_check;
 pub mod image_frame;
 mod plans;
+mod replies;
 mod states;
 mod typescript;
 pub use calibration::*;
 pub use end_check::*;
 pub use plans::*;
+pub use replies::*;
 pub use states::*;
 pub use typescript::typescript;
 

@@ -4,13 +4,12 @@
 use super::{ListQuery, acquisition, db, list_query, parse_id_of, png};
 use crate::server::control::TargetCapture;
 use crate::server::http::{ApiError, Body};
-use crate::server::protocol::{PlanList, PlanRequest, TargetList, TargetRequest};
+use crate::server::protocol::{Created, Deleted, PlanList, PlanRequest, Stopping, TargetList, TargetRequest};
 use crate::server::state::AppState;
 use crate::server::store;
 use axum::extract::{Path, Query, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use serde_json::json;
 
 /// `POST /api/targets`: a desired image captured at the current pose, kept under its name.
 pub async fn create_target(State(st): State<AppState>, Body(req): Body<TargetRequest>) -> Result<Response, ApiError> {
@@ -68,14 +67,14 @@ pub async fn delete_target(State(st): State<AppState>, Path(name): Path<String>)
     }
     let n = name.clone();
     st.control.delete_target(n).await?;
-    Ok(axum::Json(json!({"deleted": name})).into_response())
+    Ok(axum::Json(Deleted { deleted: name }).into_response())
 }
 
 /// `POST /api/plans`: judged here (the shape), then by the control thread (what needs the lab).
 pub async fn start_plan(State(st): State<AppState>, Body(req): Body<PlanRequest>) -> Result<Response, ApiError> {
     let plan = crate::server::control::plan::judge(&req)?;
     let id = st.control.start_plan(plan).await?;
-    Ok((StatusCode::CREATED, [(header::LOCATION, format!("/api/plans/{id}"))], axum::Json(json!({"id": id})))
+    Ok((StatusCode::CREATED, [(header::LOCATION, format!("/api/plans/{id}"))], axum::Json(Created { id }))
         .into_response())
 }
 
@@ -103,7 +102,7 @@ pub async fn stop_plan(State(st): State<AppState>, Path(id): Path<String>) -> Re
         return Err(ApiError::not_found(format!("no plan {id}")));
     }
     st.control.stop_plan(id).await?;
-    Ok(axum::Json(json!({"id": id, "stopping": true})).into_response())
+    Ok(axum::Json(Stopping { id, stopping: true }).into_response())
 }
 
 /// `GET /api/plans/{id}/summary` (JSON) and `.../summary.csv`.
