@@ -354,15 +354,15 @@ async fn bad_plans_and_targets_get_422_naming_the_field() {
     assert_eq!(plans["plans"].as_array().map(|p| p.len()), Some(0), "{plans}");
 }
 
-/// The README shows the Python example that `tests/python-example` runs, as it is.
+/// The README shows the Python examples that `tests/python-client` runs, as they are.
 #[test]
-fn the_readme_shows_the_python_example_as_it_is_tested() {
+fn the_readme_shows_the_python_examples_as_they_are_tested() {
     let readme = std::fs::read_to_string(common::root().join("README.md")).unwrap();
-    let script = std::fs::read_to_string(common::root().join("tests/python/repeatability.py")).unwrap();
-    assert!(
-        readme.contains(&format!("```python\n{script}```")),
-        "README's copy of tests/python/repeatability.py differs"
-    );
+    for example in ["repeatability.py", "bluesky_repeatability.py"] {
+        let path = format!("clients/python/examples/{example}");
+        let script = std::fs::read_to_string(common::root().join(&path)).unwrap();
+        assert!(readme.contains(&format!("```python\n{script}```")), "README's copy of {path} differs");
+    }
 }
 
 /// `on_failure`: a visit that does not converge (one iteration allowed) stops the plan there,

@@ -1,5 +1,6 @@
 // REST calls with the bearer token; every 4xx/5xx becomes an ApiError carrying the server's
 // {error, field?}.
+import type { ErrorBody } from "./protocol.gen";
 
 export class ApiError extends Error {
   constructor(readonly status: number, message: string, readonly field?: string) {
@@ -38,8 +39,8 @@ export class Api {
       v = null;
     }
     if (!r.ok) {
-      const e = (v ?? {}) as { error?: string; field?: string };
-      throw new ApiError(r.status, e.error ?? `${r.status} ${r.statusText}`, e.field);
+      const e = (v ?? {}) as Partial<ErrorBody>;
+      throw new ApiError(r.status, e.error ?? `${r.status} ${r.statusText}`, e.field ?? undefined);
     }
     return v as T;
   }

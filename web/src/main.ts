@@ -25,7 +25,7 @@ import { History } from "./history";
 import { MoveForm } from "./moveform";
 import { localeDecimal } from "./numbers";
 import { TimeChart, Trajectory, axisSeries, errorWithBound } from "./plots";
-import type { CalibrationInfo, CalibrationRevert, ServerMessage, StateResponse, TelemetryList, TelemetryMsg } from "./protocol.gen";
+import type { CalibrationInfo, CalibrationRevert, Created, ServerMessage, StateResponse, TelemetryList, TelemetryMsg } from "./protocol.gen";
 import { sig } from "./format";
 import { boundArray, poseArray, velocityArray } from "./units";
 
@@ -501,7 +501,7 @@ class Dashboard {
     const fields = this.forms.read("run");
     if (!fields) return;
     const body = { method: el<HTMLSelectElement>("run-method").value, ...fields };
-    const r = await this.forms.act("run", () => this.api.post<{ id: number }>("/api/runs", body), "Run started.");
+    const r = await this.forms.act("run", () => this.api.post<Created>("/api/runs", body), "Run started.");
     if (r) {
       this.forms.say("run", `Run ${r.id} started.`);
       this.liveRun = r.id;

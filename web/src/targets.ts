@@ -7,7 +7,7 @@ import type { Api } from "./api";
 import { el } from "./dom";
 import { type Forms } from "./forms";
 import { positionLine, sig } from "./format";
-import type { PlanInfo, PlanList, PlanRequest, PlanSummary, TargetInfo, TargetList, TargetSummary } from "./protocol.gen";
+import type { Created, PlanInfo, PlanList, PlanRequest, PlanSummary, TargetInfo, TargetList, TargetSummary } from "./protocol.gen";
 import { POSE_FIELDS, poseArray } from "./units";
 
 const NAME = /^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$/;
@@ -164,7 +164,7 @@ export class Targets {
     run.className = "acts";
     run.title = `Servo to ${t.name} from where the stage is`;
     run.setAttribute("aria-label", `Run to ${t.name}`);
-    run.addEventListener("click", () => void this.forms.act("target", () => this.api.post<{ id: number }>("/api/runs", { target: t.name }), `Run to ${t.name} started.`));
+    run.addEventListener("click", () => void this.forms.act("target", () => this.api.post<Created>("/api/runs", { target: t.name }), `Run to ${t.name} started.`));
     const del = document.createElement("button");
     del.type = "button";
     del.textContent = "Delete";
@@ -259,7 +259,7 @@ export class Targets {
       return;
     }
     el("plan-steps").classList.remove("invalid");
-    const r = await this.forms.act("plan", () => this.api.post<{ id: number }>("/api/plans", req), "Plan started.");
+    const r = await this.forms.act("plan", () => this.api.post<Created>("/api/plans", req), "Plan started.");
     if (r) {
       this.forms.say("plan", `Plan ${r.id} started.`);
       if (el("msg-target").classList.contains("error")) this.forms.say("target", "");

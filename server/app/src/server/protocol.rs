@@ -191,18 +191,14 @@ pub struct Busy {
 #[serde(tag = "type", rename_all = "snake_case")]
 #[allow(clippy::large_enum_variant)] // built and serialised at once, never stored in bulk
 pub enum ServerMessage {
-    Hello {
-        version: String,
-        image_rate_hz: f64,
-        image_header: String,
-    },
+    #[schemars(title = "HelloMessage")]
+    Hello { version: String, image_rate_hz: f64, image_header: String },
+    #[schemars(title = "TelemetryMessage")]
     Telemetry(TelemetryMsg),
+    #[schemars(title = "RunMessage")]
     /// Run lifecycle: running, then converged, max_iterations, stopped, failed or diverged.
-    Run {
-        run_id: i64,
-        state: RunState,
-        detail: String,
-    },
+    Run { run_id: i64, state: RunState, detail: String },
+    #[schemars(title = "StageMessage")]
     Stage {
         pose: Option<PoseUmDeg>,
         motion: Option<Motion>,
@@ -213,23 +209,19 @@ pub enum ServerMessage {
         #[serde(default)]
         busy: Option<Busy>,
     },
+    #[schemars(title = "LaggedMessage")]
     /// This client fell behind; `skipped` messages were dropped for it.
-    Lagged {
-        skipped: u64,
-    },
+    Lagged { skipped: u64 },
+    #[schemars(title = "PlanMessage")]
     /// A plan's progress: after each step, and its end.
     Plan(PlanInfo),
+    #[schemars(title = "TargetMessage")]
     /// A target stored (or replaced) or deleted.
-    Target {
-        name: String,
-        deleted: bool,
-    },
-    Error {
-        error: String,
-    },
-    Subscribed {
-        topics: Vec<Topic>,
-    },
+    Target { name: String, deleted: bool },
+    #[schemars(title = "ErrorMessage")]
+    Error { error: String },
+    #[schemars(title = "SubscribedMessage")]
+    Subscribed { topics: Vec<Topic> },
 }
 
 impl ServerMessage {

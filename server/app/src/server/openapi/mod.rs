@@ -33,6 +33,48 @@ fn rewrite_refs(v: &mut Value, magnitudes: bool) {
     }
 }
 
+/// A `oneOf` of string constants (schemars' form of an enum whose variants carry doc comments)
+/// as one `enum`, the variants' descriptions joined into its own: the form client generators
+/// turn into one enum type.
+fn flatten_string_enums(v: &mut Value) {
+    if let Some(Value::Array(branches)) = v.get("oneOf") {
+        let mut words = Vec::new();
+        let mut notes = Vec::new();
+        for b in branches {
+            let values: Vec<Value> = match (b.get("const"), b.get("enum")) {
+                (Some(c), _) => vec![c.clone()],
+                (None, Some(Value::Array(e))) => e.clone(),
+                _ => return recurse(v),
+            };
+            if b.get("type").and_then(Value::as_str) != Some("string") {
+                return recurse(v);
+            }
+            if let (Some(d), [w]) = (b.get("description").and_then(Value::as_str), values.as_slice()) {
+                notes.push(format!("`{}`: {d}", w.as_str().unwrap_or_default()));
+            }
+            words.extend(values);
+        }
+        let o = v.as_object_mut().expect("has oneOf");
+        o.remove("oneOf");
+        o.insert("type".into(), json!("string"));
+        o.insert("enum".into(), Value::Array(words));
+        if !notes.is_empty() {
+            let d = o.get("description").and_then(Value::as_str).unwrap_or_default().to_string();
+            o.insert("description".into(), json!(format!("{d} {}", notes.join(" ")).trim().to_string()));
+        }
+        return;
+    }
+    recurse(v);
+
+    fn recurse(v: &mut Value) {
+        match v {
+            Value::Object(o) => o.values_mut().for_each(flatten_string_enums),
+            Value::Array(a) => a.iter_mut().for_each(flatten_string_enums),
+            _ => {}
+        }
+    }
+}
+
 /// The values a path parameter takes.
 fn path_schema(path: &str, name: &str) -> Value {
     match (path, name) {
@@ -130,6 +172,8 @@ pub fn document_for(limits: &photoservo_hw::TravelLimits) -> Value {
         schemas.entry(k).or_insert(v);
     }
     requests::median_windows(&mut schemas);
+    replies::every_axis_given(&mut schemas);
+    schemas.values_mut().for_each(flatten_string_enums);
     json!({
         "openapi": "3.1.0",
         "info": {"title": "photoservo", "version": env!("CARGO_PKG_VERSION"),

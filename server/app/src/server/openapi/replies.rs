@@ -54,6 +54,17 @@ pub fn schemas(defs: &mut Map<String, Value>) -> Vec<(&'static str, Value)> {
     ]
 }
 
+/// The replies' per-axis values name all six axes (the server writes every field of
+/// `PoseUmDeg` and `BoundUmDeg`, a bound's unobservable axis as null), though a request or a
+/// configuration may give some: required here, so that a client's pose has six numbers.
+pub fn every_axis_given(schemas: &mut Map<String, Value>) {
+    for name in ["PoseUmDeg", "BoundUmDeg"] {
+        if let Some(s) = schemas.get_mut(name) {
+            s["required"] = json!(crate::config::PoseUmDeg::FIELDS);
+        }
+    }
+}
+
 fn json_of(name: &str) -> Value {
     json!({"schema": {"$ref": format!("#/components/schemas/{name}")}})
 }

@@ -3,8 +3,9 @@
 //! and the image frame's constants.
 
 use super::{
-    CalibrationRevert, ClientMessage, DesiredRequest, MoveRequest, MoveResponse, PlanList, PlanRequest, PlanSummary,
-    RunList, RunRequest, ServerMessage, StateResponse, TargetList, TargetRequest, TelemetryList,
+    CalibrationRevert, ClientMessage, Created, DesiredRequest, ErrorBody, MoveRequest, MoveResponse, PlanList,
+    PlanRequest, PlanSummary, RunList, RunRequest, ServerMessage, StateResponse, TargetList, TargetRequest,
+    TelemetryList,
 };
 use schemars::JsonSchema;
 use serde_json::Value;
@@ -30,6 +31,8 @@ fn roots() -> Vec<(&'static str, Value)> {
         ("PlanList", s::<PlanList>()),
         ("PlanSummary", s::<PlanSummary>()),
         ("CalibrationRevert", s::<CalibrationRevert>()),
+        ("Created", s::<Created>()),
+        ("ErrorBody", s::<ErrorBody>()),
     ]
 }
 
