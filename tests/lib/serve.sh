@@ -1,4 +1,4 @@
-# Sourced by the shell stages (tests/schemathesis, tests/formats, tests/python-example): starts the
+# Sourced by the shell stages (tests/schemathesis, tests/formats, tests/python-client): starts the
 # server on a socket bound here and waits until it answers.
 #
 #   serve_lab LOG BIN serve ARGS...
@@ -12,21 +12,8 @@ serve_lab() {
   local portfile
   portfile="$(mktemp)"
   rm -f "$portfile"
-  # Python binds (the shell cannot), writes the port, then becomes the server (exec): `pid` is
-  # the server's own, for signals.
-  python3 - "$portfile" "$@" >"$log" 2>&1 <<'PY' &
-import os, socket, sys
-s = socket.socket()
-s.bind(("127.0.0.1", 0))
-s.listen(1024)
-if s.fileno() != 3:
-    os.dup2(s.fileno(), 3)
-os.set_inheritable(3, True)  # dup2 onto itself would leave close-on-exec set
-with open(sys.argv[1] + ".tmp", "w") as f:
-    f.write(str(s.getsockname()[1]))
-os.rename(sys.argv[1] + ".tmp", sys.argv[1])
-os.execvp(sys.argv[2], sys.argv[2:] + ["--listen-fd", "3"])
-PY
+  # Python binds (the shell cannot), writes the port, then becomes the server (exec).
+  python3 tests/lib/listen.py "$portfile" "$@" >"$log" 2>&1 &
   pid=$!
   local port="" i
   for i in $(seq 600); do

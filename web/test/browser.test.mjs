@@ -1,33 +1,16 @@
-// Browser tests: the real server on port 0, Debian's Chromium driven by playwright-core.
+// Browser tests: the real server on port 0 (./server.mjs), Debian's Chromium driven by playwright-core.
 // An operator captures the desired image, moves the stage, starts a run, watches the plots
 // update until it converges, opens it in the history and downloads its CSV; a token prompt
 // appears when the server needs one. Screenshots go to ../tests/output (not committed).
 import { test, before, after } from "node:test";
 import assert from "node:assert/strict";
-import { spawn } from "node:child_process";
-import { mkdtempSync, mkdirSync, readFileSync, rmSync } from "node:fs";
-import { tmpdir } from "node:os";
-import { join, resolve } from "node:path";
-import { createInterface } from "node:readline";
+import { mkdirSync, readFileSync } from "node:fs";
+import { join } from "node:path";
 import { chromium } from "playwright-core";
+import { root, startServer } from "./server.mjs";
 
-const root = resolve(import.meta.dirname, "../..");
-const bin = process.env.PHOTOSERVO_BIN ?? join(root, "target/debug/photoservo");
 const out = join(root, "tests/output");
 mkdirSync(out, { recursive: true });
-
-async function startServer(env = {}) {
-  const data = mkdtempSync(join(tmpdir(), "photoservo-browser-"));
-  const child = spawn(bin, ["serve", "--config", join(root, "configs/sim.toml"), "--listen", "127.0.0.1:0",
-    "--data-dir", data, "--static-dir", join(root, "static")], { env: { ...process.env, ...env }, stdio: ["ignore", "pipe", "inherit"] });
-  const line = await new Promise((ok, fail) => {
-    const rl = createInterface({ input: child.stdout });
-    rl.once("line", ok);
-    child.once("exit", (c) => fail(new Error(`server exited ${c}`)));
-  });
-  const url = String(line).split(" ").pop();
-  return { child, url, stop: () => { child.kill("SIGTERM"); rmSync(data, { recursive: true, force: true }); } };
-}
 
 let browser;
 before(async () => {

@@ -6,15 +6,11 @@
 // Writes tests/output/screenshots/<width>-<n>-<step>.png (whole pages), and the README's two
 // (what the screen shows during a run, at the phone's and the desk's size) into
 // docs/screenshots/, so that every run of the suite draws them again from the page as it is.
-import { spawn } from "node:child_process";
-import { mkdirSync, mkdtempSync, rmSync } from "node:fs";
-import { tmpdir } from "node:os";
-import { join, resolve } from "node:path";
-import { createInterface } from "node:readline";
+import { mkdirSync } from "node:fs";
+import { join } from "node:path";
 import { chromium } from "playwright-core";
+import { root, startServer } from "./server.mjs";
 
-const root = resolve(import.meta.dirname, "../..");
-const bin = process.env.PHOTOSERVO_BIN ?? join(root, "target/debug/photoservo");
 const out = join(root, "tests/output/screenshots");
 mkdirSync(out, { recursive: true });
 const docs = join(root, "docs/screenshots");
@@ -23,16 +19,8 @@ mkdirSync(docs, { recursive: true });
 const OPERATOR = "screenshots-operator-token-0123";
 const VIEWER = "screenshots-viewer-token-01234";
 
-async function startServer() {
-  const data = mkdtempSync(join(tmpdir(), "photoservo-shots-"));
-  const env = { ...process.env, PHOTOSERVO_TOKEN: OPERATOR, PHOTOSERVO_VIEWER_TOKEN: VIEWER };
-  const child = spawn(bin, ["serve", "--config", join(root, "configs/sim.toml"), "--listen", "127.0.0.1:0",
-    "--data-dir", data, "--static-dir", join(root, "static")], { env, stdio: ["ignore", "pipe", "inherit"] });
-  const line = await new Promise((ok, fail) => {
-    createInterface({ input: child.stdout }).once("line", ok);
-    child.once("exit", (c) => fail(new Error(`server exited ${c}`)));
-  });
-  return { url: String(line).split(" ").pop(), stop: () => { child.kill("SIGTERM"); rmSync(data, { recursive: true, force: true }); } };
+function startLab() {
+  return startServer({ PHOTOSERVO_TOKEN: OPERATOR, PHOTOSERVO_VIEWER_TOKEN: VIEWER });
 }
 
 const browser = await chromium.launch({ executablePath: process.env.CHROMIUM ?? "/usr/bin/chromium", headless: true,
@@ -40,7 +28,7 @@ const browser = await chromium.launch({ executablePath: process.env.CHROMIUM ?? 
 const written = [];
 try {
   for (const width of [390, 1440, 1920]) {
-    const srv = await startServer();
+    const srv = await startLab();
     try {
       const height = width === 390 ? 844 : width === 1440 ? 900 : 1080;
       const ctx = await browser.newContext({ viewport: { width, height }, deviceScaleFactor: width === 390 ? 2 : 1 });
