@@ -365,4 +365,10 @@ async fn the_history_filters_by_method_outcome_and_time() {
     assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
     assert_error(&v, Some("state"));
     assert!(v["error"].as_str().unwrap().contains("max_iterations"), "the message lists the states: {v}");
+    // So is a word that is no record's method; the empty word filters nothing.
+    let (s, v) = call(&app, "GET", "/api/runs?method=vsip", None, None).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_error(&v, Some("method"));
+    assert!(v["error"].as_str().unwrap().contains("calibration"), "the message lists the methods: {v}");
+    assert_eq!(got("method=&state=".into()).await, want(&|_| true));
 }

@@ -64,6 +64,14 @@ def value(signal: Any) -> Any:
     return run_in_loop(signal.get_value())
 
 
+def eventually(check: Any, what: str, timeout: float = 10.0) -> None:
+    """Waits for `check()` to hold: what the stream brings arrives after the reply that caused it."""
+    deadline = time.monotonic() + timeout
+    while not check():
+        assert time.monotonic() < deadline, what
+        time.sleep(0.02)
+
+
 def test_an_axis_moves_on_its_own_and_the_server_agrees(RE: RunEngine, hexapod: Hexapod, client: Client) -> None:
     at_rest(client)
     RE(bps.mv(hexapod.x, 25.0))
@@ -88,10 +96,7 @@ def test_readings_follow_the_stage_stream(hexapod: Hexapod, client: Client) -> N
     """A move made by someone else reaches the device's readback from the WebSocket."""
     at_rest(client)
     client.move(z_um=7.0)
-    deadline = time.monotonic() + 10
-    while abs(value(hexapod.z.readback) - 7.0) > 1e-3:
-        assert time.monotonic() < deadline, "the readback did not follow the stage"
-        time.sleep(0.02)
+    eventually(lambda: abs(value(hexapod.z.readback) - 7.0) <= 1e-3, "the readback did not follow the stage")
 
 
 def test_a_move_outside_the_travel_fails_before_anything_moves(RE: RunEngine, hexapod: Hexapod,
@@ -141,7 +146,7 @@ def test_servo_to_a_stored_target(RE: RunEngine, hexapod: Hexapod, client: Clien
     at_rest(client)
     client.move(x_um=0, y_um=0, z_um=0, rx_deg=0, ry_deg=0, rz_deg=0)
     target = client.targets.create("bluesky-site", replace=True)
-    assert "bluesky-site" in value(hexapod.targets)
+    eventually(lambda: "bluesky-site" in value(hexapod.targets), "the stored target did not reach the device")
     client.move(relative=True, x_um=35, y_um=-20, ry_deg=0.08)
     result = run(RE, servo_to(hexapod, target="bluesky-site"))
     assert result.plan_result == "converged" and result.exit_status == "success"

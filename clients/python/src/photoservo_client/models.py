@@ -559,6 +559,18 @@ class PoseUmDeg(BaseModel):
     z_um: float
 
 
+class RecordMethod(StrEnum):
+    """
+    What a run record is: a run of a servo method, or a calibration.
+    """
+
+    default = "default"
+    seed = "seed"
+    seed_literal = "seed-literal"
+    visp = "visp"
+    calibration = "calibration"
+
+
 class ServoConfig1(BaseModel):
     """
     Servo settings; absent fields take the `method` preset's value.
@@ -1710,9 +1722,9 @@ class RunRecord(BaseModel):
     id: int
     initial_pose: PoseUmDeg | None = None
     iterations: Annotated[int, Field(ge=0)]
-    method: str
+    method: RecordMethod
     """
-    A run's method, or "calibration" for a calibration's record.
+    A run's method, or `calibration` for a calibration's record.
     """
     ms_per_iteration_median: float | None = None
     params: RunParams | None = None

@@ -207,12 +207,13 @@ class Hexapod(StandardReadable):
         await self.disconnect()
         client = AsyncClient(self.base_url, self.token)
         session = _Session(client)
+        # Subscribed first, read second: what changes in between is on the stream, in order.
+        ws = await client.connect_stream(["stage", "runs"])
         state = await client.state()
         self._stage(state.pose, state.moves or 0, state.motion.value if state.motion else "stopped", session)
         for a in self.axes.values():
             await a.setpoint.set(await a.readback.get_value())
-        self._set_targets([t.name for t in await client.targets.list()])
-        ws = await client.connect_stream(["stage", "runs"])
+        self._set_targets(sorted(t.name for t in await client.targets.list()))
         session.task = asyncio.create_task(self._listen(ws, session))
         self._session = session
 

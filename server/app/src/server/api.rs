@@ -178,7 +178,7 @@ fn list_query(
 pub struct RunQuery {
     pub limit: Option<u32>,
     pub before: Option<i64>,
-    /// Only runs of this method ("default", "seed", ..., "calibration").
+    /// Only runs of this method ("default", "seed", ..., "calibration"; empty: any).
     pub method: Option<String>,
     /// Only runs that ended so ("converged", "stopped", ...; "running").
     pub state: Option<String>,
@@ -197,7 +197,12 @@ pub async fn list_runs(
         v.map(|t| ranges::LIST_TIME.check(t, name)).transpose().map_err(ApiError::from)
     };
     let filter = store::RunFilter {
-        method: q.method.filter(|m| !m.is_empty()),
+        method: q
+            .method
+            .filter(|m| !m.is_empty())
+            .map(|m| m.parse::<super::protocol::RecordMethod>())
+            .transpose()
+            .map_err(|e| ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, "method", e))?,
         state: q
             .state
             .filter(|s| !s.is_empty())

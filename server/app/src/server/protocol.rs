@@ -269,8 +269,8 @@ pub struct RunRecord {
     pub ended_at: Option<f64>,
     pub state: RunState,
     pub detail: Option<String>,
-    /// A run's method, or "calibration" for a calibration's record.
-    pub method: String,
+    /// A run's method, or `calibration` for a calibration's record.
+    pub method: RecordMethod,
     /// The run's settings, or the calibration's moves.
     pub params: Option<RunParams>,
     pub desired_pose: Option<PoseUmDeg>,

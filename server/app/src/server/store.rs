@@ -58,7 +58,7 @@ pub enum StoreError {
 /// What the writer records.
 pub enum StoreMsg {
     CreateRun {
-        method: String,
+        method: crate::server::protocol::RecordMethod,
         params: Value,
         desired_pose: Value,
         initial_pose: Value,
@@ -326,8 +326,13 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                 let r = conn
                     .execute(
                         "INSERT INTO runs (created_at, state, detail, method, params, desired_pose, initial_pose)
-                         VALUES (?1, 'running', 'calibrating', 'calibration', ?2, ?3, ?3)",
-                        params![now(), params.to_string(), start_pose.to_string()],
+                         VALUES (?1, 'running', 'calibrating', ?2, ?3, ?4, ?4)",
+                        params![
+                            now(),
+                            crate::server::protocol::RecordMethod::Calibration,
+                            params.to_string(),
+                            start_pose.to_string()
+                        ],
                     )
                     .map(|_| conn.last_insert_rowid())
                     .map_err(|e| format!("the calibration's record cannot be written: {e}"));

@@ -182,7 +182,7 @@ impl Thread {
         let (tx, rx) = std::sync::mpsc::channel();
         let json = |v: Result<Value, serde_json::Error>| v.unwrap_or(Value::Null);
         let msg = StoreMsg::CreateRun {
-            method: settings.method.name().into(),
+            method: settings.method.into(),
             params: json(serde_json::to_value(&merged)),
             desired_pose: json(serde_json::to_value(desired_pose)),
             initial_pose: json(serde_json::to_value(pose_edge(&initial_pose))),

@@ -135,12 +135,15 @@ pub fn document_for(limits: &photoservo_hw::TravelLimits) -> Value {
             ]);
         }
         if *path == "/api/runs" && *method == "get" {
-            // The empty word is no filter, as for `method` (a form's unset field).
+            // The empty word is no filter (a form's unset field).
+            let methods: Vec<&str> = std::iter::once("")
+                .chain(crate::server::protocol::RecordMethod::ALL.iter().map(|s| s.as_str()))
+                .collect();
             let states: Vec<&str> =
                 std::iter::once("").chain(crate::server::protocol::RunState::ALL.iter().map(|s| s.as_str())).collect();
             let time = json!({"type": "number", "minimum": ranges::LIST_TIME.min, "maximum": ranges::LIST_TIME.max});
             for p in [
-                json!({"name": "method", "in": "query", "schema": {"type": "string"}, "description": "only runs of this method"}),
+                json!({"name": "method", "in": "query", "schema": {"type": "string", "enum": methods}, "description": "only runs of this method (empty: any; 422 naming `method` for another word)"}),
                 json!({"name": "state", "in": "query", "schema": {"type": "string", "enum": states}, "description": "only runs in this state (empty: any; 422 naming `state` for another word)"}),
                 json!({"name": "since", "in": "query", "schema": time, "description": "started at or after, Unix seconds"}),
                 json!({"name": "until", "in": "query", "schema": time, "description": "started before, Unix seconds"}),

@@ -1,6 +1,8 @@
 //! The states on the wire, as enums (their JSON: the snake_case names; TypeScript: unions of
 //! those strings): a run's, a plan's, the stage's motion, and the caller's access.
 //!
+//! A record's method: a servo method's name, or `calibration`.
+//!
 //! Run states: running → converged | max_iterations | stalled | diverged | stopped | failed, and
 //! `interrupted` for a run the process did not survive; a calibration's record (method
 //! "calibration") ends calibrated | halted | stopped | failed. Plan states: running → completed |
@@ -71,6 +73,29 @@ wire_state! {
         Calibrated = "calibrated",
         /// A calibration the operator halted.
         Halted = "halted",
+    }
+}
+
+wire_state! {
+    /// What a run record is: a run of a servo method, or a calibration.
+    RecordMethod {
+        Default = "default",
+        Seed = "seed",
+        SeedLiteral = "seed-literal",
+        Visp = "visp",
+        Calibration = "calibration",
+    }
+}
+
+impl From<crate::config::Method> for RecordMethod {
+    fn from(m: crate::config::Method) -> Self {
+        use crate::config::Method as M;
+        match m {
+            M::Default => RecordMethod::Default,
+            M::Seed => RecordMethod::Seed,
+            M::SeedLiteral => RecordMethod::SeedLiteral,
+            M::Visp => RecordMethod::Visp,
+        }
     }
 }
 
@@ -152,6 +177,17 @@ mod tests {
         check(PlanState::ALL);
         check(Motion::ALL);
         check(Access::ALL);
+        check(RecordMethod::ALL);
         assert!("Converged".parse::<RunState>().unwrap_err().contains("max_iterations"));
+    }
+
+    /// A run's record names its method as the method is spelled in configs and requests.
+    #[test]
+    fn a_records_method_is_the_servo_methods_name() {
+        for name in crate::config::choices::METHODS {
+            let m = crate::config::Method::parse(name, "method").unwrap();
+            assert_eq!(RecordMethod::from(m).as_str(), name);
+        }
+        assert_eq!(RecordMethod::ALL.len(), crate::config::choices::METHODS.len() + 1, "the methods and calibration");
     }
 }

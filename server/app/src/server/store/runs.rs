@@ -1,14 +1,14 @@
 //! Reading runs back: the records, their telemetry and images, and the telemetry as CSV.
 
 use super::{StoreError, parse};
-use crate::server::protocol::{RunParams, RunRecord, RunState, ServerMessage};
+use crate::server::protocol::{RecordMethod, RunParams, RunRecord, RunState, ServerMessage};
 use rusqlite::{Connection, OptionalExtension, params};
 
 fn run_row(r: &rusqlite::Row) -> rusqlite::Result<RunRecord> {
-    let method: String = r.get(5)?;
+    let method: RecordMethod = r.get(5)?;
     let params: Option<String> = r.get(6)?;
-    let params = match method.as_str() {
-        "calibration" => parse(params).map(RunParams::Calibration),
+    let params = match method {
+        RecordMethod::Calibration => parse(params).map(RunParams::Calibration),
         _ => parse(params).map(|s| RunParams::Servo(Box::new(s))),
     };
     Ok(RunRecord {
@@ -43,7 +43,7 @@ const RUN_COLUMNS: &str = "id, created_at, ended_at, state, detail, method, para
 /// included, `until` excluded); `None` lets everything through.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RunFilter {
-    pub method: Option<String>,
+    pub method: Option<RecordMethod>,
     pub state: Option<RunState>,
     pub since: Option<f64>,
     pub until: Option<f64>,
