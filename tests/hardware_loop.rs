@@ -3,8 +3,6 @@
 //! it does in the pure simulation. And `photoservo emulate` over TCP and on a pseudo-terminal.
 
 mod common;
-use axum::body::Body;
-use axum::http::Request;
 use photoservo::config::ServeFile;
 use photoservo_hw::emulator::{Emulator, serve_tcp};
 use photoservo_hw::transport::{LineTransport, SerialTransport, TcpTransport};
@@ -12,15 +10,8 @@ use serde_json::Value;
 use std::io::BufRead;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use tower::ServiceExt;
 
-async fn call(app: &axum::Router, method: &str, uri: &str, body: &str) -> (u16, Value) {
-    let req = Request::builder().method(method).uri(uri).body(Body::from(body.to_string())).unwrap();
-    let r = app.clone().oneshot(req).await.unwrap();
-    let s = r.status().as_u16();
-    let b = axum::body::to_bytes(r.into_body(), 1 << 24).await.unwrap();
-    (s, serde_json::from_slice(&b).unwrap_or(Value::Null))
-}
+use common::call;
 
 /// Runs seed-fig5 on a lab built from `extra` config; returns the run record, with the
 /// state's `controller` (what the stage's controller said of itself) under `"controller"`.

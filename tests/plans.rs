@@ -5,7 +5,7 @@
 //! stage stopped in its travel and the plan `stopped`; bad plans get 422 naming the field.
 
 mod common;
-use common::{Server, TempDir, call_raw, http_bytes, json, wait_stopped};
+use common::{Server, TempDir, http_bytes, json, wait_stopped};
 use futures_util::StreamExt;
 use serde_json::{Value, json};
 use std::net::SocketAddr;
@@ -283,9 +283,7 @@ fn router(data: &std::path::Path) -> (axum::Router, photoservo::server::Lab) {
 }
 
 async fn call(app: &axum::Router, method: &str, path: &str, body: Value) -> (u16, Value) {
-    let (s, _, b) =
-        call_raw(app, method, path, body.to_string().into_bytes(), &[("content-type", "application/json")]).await;
-    (s.as_u16(), serde_json::from_slice(&b).unwrap_or(Value::Null))
+    common::call(app, method, path, &body.to_string()).await
 }
 
 #[tokio::test]

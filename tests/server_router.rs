@@ -3,24 +3,13 @@
 //! OpenAPI table matching the routes, one run at a time.
 
 mod common;
-use axum::Router;
 use axum::body::Body;
 use axum::http::{Request, StatusCode};
 use photoservo::server::openapi::{ROUTES, Reply};
 use serde_json::Value;
 use tower::ServiceExt;
 
-async fn call(app: &Router, method: &str, uri: &str, body: Option<&str>, token: Option<&str>) -> (StatusCode, Value) {
-    let mut b = Request::builder().method(method).uri(uri);
-    if let Some(t) = token {
-        b = b.header("authorization", format!("Bearer {t}"));
-    }
-    let req = b.body(Body::from(body.unwrap_or("").to_string())).unwrap();
-    let resp = app.clone().oneshot(req).await.unwrap();
-    let status = resp.status();
-    let bytes = axum::body::to_bytes(resp.into_body(), 1 << 24).await.unwrap();
-    (status, serde_json::from_slice(&bytes).unwrap_or(Value::Null))
-}
+use common::call_as as call;
 
 /// Every 4xx has a JSON body with `error`, and `field` where one field is at fault.
 fn assert_error(v: &Value, field: Option<&str>) {

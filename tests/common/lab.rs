@@ -59,11 +59,33 @@ pub fn assert_json_error(status: axum::http::StatusCode, body: &[u8], context: &
     assert!(v["error"].as_str().is_some_and(|s| !s.is_empty()), "{context}: {status} body {v} has no error text");
 }
 
-/// A JSON POST through the router; returns the status and the body (null if it is not JSON).
+/// A JSON request through the router, with the operator's (or any) bearer `token`; returns the
+/// status and the body (null if it is not JSON).
+pub async fn call_as(
+    app: &axum::Router,
+    method: &str,
+    uri: &str,
+    body: Option<&str>,
+    token: Option<&str>,
+) -> (axum::http::StatusCode, Value) {
+    let auth = token.map(|t| format!("Bearer {t}"));
+    let mut headers = vec![("content-type", "application/json")];
+    if let Some(a) = &auth {
+        headers.push(("authorization", a.as_str()));
+    }
+    let (s, _, b) = call_raw(app, method, uri, body.unwrap_or("").as_bytes().to_vec(), &headers).await;
+    (s, serde_json::from_slice(&b).unwrap_or(Value::Null))
+}
+
+/// A JSON request through the router without a token; the status as a number.
+pub async fn call(app: &axum::Router, method: &str, uri: &str, body: &str) -> (u16, Value) {
+    let (s, v) = call_as(app, method, uri, Some(body), None).await;
+    (s.as_u16(), v)
+}
+
+/// A JSON POST through the router (see [`call`]).
 pub async fn post(app: &axum::Router, path: &str, body: &str) -> (u16, Value) {
-    let (s, _, b) =
-        call_raw(app, "POST", path, body.as_bytes().to_vec(), &[("content-type", "application/json")]).await;
-    (s.as_u16(), serde_json::from_slice(&b).unwrap_or(Value::Null))
+    call(app, "POST", path, body).await
 }
 
 /// A camera whose frames stop when told, like an unplugged USB camera: the simulated camera
