@@ -3,7 +3,9 @@
 - /api/openapi.json by openapi-spec-validator (the OpenAPI 3.1 meta-schema and its references),
   and its request schemas by jsonschema: requests the server refuses are refused by the document
   too (an odd median window, an absolute move past the configured travel, an empty plan step,
-  a calibration box too small to measure);
+  a calibration box too small to measure); and the replies of a lab that has run (state, runs,
+  a record, its telemetry, targets, a plan, its summary) by jsonschema against the schemas the
+  document gives their routes;
 - /metrics by the Prometheus project's Python client: its Prometheus text parser and its strict
   OpenMetrics parser, after a run watched on the WebSocket, so that both histograms hold
   observations.
@@ -99,6 +101,35 @@ with connect(base.replace("http", "ws", 1) + "/api/ws") as ws:
         if m["type"] == "run" and m["run_id"] == run_id and m["state"] != "running":
             print(f"run {run_id} {m['state']} after {telemetry} telemetry messages")
             break
+
+# Every JSON reply of a lab that has run, checked against the schema the document gives its
+# route (read from the document's paths, not named here) by jsonschema, a validator we did not
+# write: the state, the run lists and record, its telemetry, the targets, a plan, its summary.
+call("POST", "/api/targets", {"name": "formats-site", "frames": 2})
+_, plan = call("POST", "/api/plans", {"steps": [{"target": "formats-site"}]})
+plan_id = json.loads(plan)["id"]
+while json.loads(call("GET", f"/api/plans/{plan_id}")[1])["progress"]["state"] == "running":
+    time.sleep(0.1)
+replies = 0
+for path, concrete in [("/api/health", None), ("/api/state", None), ("/api/runs", None), ("/api/runs/{id}", run_id),
+                       ("/api/runs/{id}/{file}", (run_id, "telemetry.json")), ("/api/targets", None),
+                       ("/api/targets/{name}", "formats-site"), ("/api/plans", None), ("/api/plans/{id}", plan_id),
+                       ("/api/plans/{id}/summary", plan_id)]:
+    url = path
+    if isinstance(concrete, tuple):
+        url = path.replace("{id}", str(concrete[0])).replace("{file}", concrete[1])
+    elif concrete is not None:
+        url = path.replace("{id}", str(concrete)).replace("{name}", str(concrete))
+    ok = spec["paths"][path]["get"]["responses"]["200"]
+    ref = ok["content"]["application/json"]["schema"]["$ref"].rsplit("/", 1)[-1]
+    ctype, body = call("GET", url)
+    assert ctype.startswith("application/json"), (url, ctype)
+    errors = list(Draft202012Validator({"$ref": f"urn:photoservo#/components/schemas/{ref}"},
+                                       registry=registry).iter_errors(json.loads(body)))
+    assert not errors, f"GET {url}: the reply is not a {ref}: " + "; ".join(
+        f"{'/'.join(map(str, e.absolute_path))}: {e.message}" for e in errors[:5])
+    replies += 1
+print(f"openapi: {replies} replies valid against their documented schemas")
 
 
 def check(families, fmt):
