@@ -26,9 +26,9 @@ pub mod targets;
 pub use open::{Records, db_path, open_reader, open_writer};
 pub use runs::{RunFilter, TelemetryFormat, get_run, image, list_runs, telemetry, telemetry_csv, write_telemetry};
 
-use super::protocol::{PlanInfo, RunState, ServerMessage, TargetInfo, Topic};
+use super::protocol::{BoundUmDeg, PlanInfo, RunState, ServerMessage, TargetInfo, Topic};
+use crate::config::PoseUmDeg;
 use rusqlite::{Connection, params};
-use serde_json::Value;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::mpsc::{Receiver, Sender};
@@ -59,10 +59,10 @@ pub enum StoreError {
 pub enum StoreMsg {
     CreateRun {
         method: crate::server::protocol::RecordMethod,
-        params: Value,
-        desired_pose: Value,
-        initial_pose: Value,
-        precision_bound: Value,
+        params: Box<crate::config::ServoConfig>,
+        desired_pose: PoseUmDeg,
+        initial_pose: PoseUmDeg,
+        precision_bound: BoundUmDeg,
         desired_png: Vec<u8>,
         initial_png: Vec<u8>,
         link: RunLink,
@@ -93,8 +93,8 @@ pub enum StoreMsg {
     /// state `running` (so that a process killed during it leaves it `interrupted`), its
     /// request as the parameters, the start pose; replies its id.
     BeginCalibration {
-        params: Value,
-        start_pose: Value,
+        params: crate::config::calibration::CalibrateConfig,
+        start_pose: PoseUmDeg,
         reply: Sender<Result<i64, String>>,
     },
     /// A calibration's end: its result (or why it failed), the images at the start pose before
@@ -113,6 +113,12 @@ pub enum StoreMsg {
     EndRun(RunEnd),
     /// Replies once everything before it is committed.
     Flush(Sender<()>),
+}
+
+/// A record's JSON column: the protocol types serialise (a map with non-string keys would not,
+/// and none of these has one).
+fn to_json<T: serde::Serialize>(v: &T) -> String {
+    serde_json::to_string(v).expect("record columns serialise")
 }
 
 /// The last write failure, if the store could not record something since the last run started.
@@ -162,12 +168,12 @@ pub struct RunEnd {
     pub state: RunState,
     pub detail: String,
     pub iterations: usize,
-    pub final_error: Value,
-    pub final_pose: Value,
+    pub final_error: PoseUmDeg,
+    pub final_pose: PoseUmDeg,
     pub ms_per_iteration_median: f64,
     pub final_png: Vec<u8>,
-    /// The run's end against its bound (`EndCheckInfo` as JSON; null when not made).
-    pub end_check: Value,
+    /// The run's end against its bound (none when not made).
+    pub end_check: Option<super::protocol::EndCheckInfo>,
 }
 
 /// Records the end of a run. The record's `iterations` is the number of telemetry rows it holds,
@@ -190,11 +196,11 @@ fn record_end(conn: &Connection, e: &RunEnd) -> Result<(), rusqlite::Error> {
             e.state,
             detail,
             recorded,
-            e.final_error.to_string(),
+            to_json(&e.final_error),
             e.ms_per_iteration_median,
             now(),
-            e.final_pose.to_string(),
-            (!e.end_check.is_null()).then(|| e.end_check.to_string())
+            to_json(&e.final_pose),
+            e.end_check.as_ref().map(to_json)
         ],
     )?;
     tx.execute(
@@ -304,8 +310,8 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                         "INSERT INTO runs (created_at, state, method, params, desired_pose, initial_pose, precision_bound,
                                            target, plan_id, plan_pass, plan_step)
                          VALUES (?1, 'running', ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
-                        params![now(), method, params.to_string(), desired_pose.to_string(), initial_pose.to_string(),
-                                precision_bound.to_string(), link.target, link.plan_id, link.pass, link.step],
+                        params![now(), method, to_json(&params), to_json(&desired_pose), to_json(&initial_pose),
+                                to_json(&precision_bound), link.target, link.plan_id, link.pass, link.step],
                     )?;
                     let id = tx.last_insert_rowid();
                     insert_images(&tx, id, &[("desired", &desired_png), ("initial", &initial_png)])?;
@@ -330,8 +336,8 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                         params![
                             now(),
                             crate::server::protocol::RecordMethod::Calibration,
-                            params.to_string(),
-                            start_pose.to_string()
+                            to_json(&params),
+                            to_json(&start_pose)
                         ],
                     )
                     .map(|_| conn.last_insert_rowid())

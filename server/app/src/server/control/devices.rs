@@ -13,7 +13,6 @@ use crate::server::protocol::{
 use crate::servo_loop::{Processing, Processor};
 use photoservo_core::ImageF32;
 use photoservo_core::servo::Servo;
-use serde_json::Value;
 use std::time::Duration;
 
 impl Thread {
@@ -158,8 +157,8 @@ impl Thread {
         // not begun at all when it cannot be recorded.
         let (tx, rx) = std::sync::mpsc::channel();
         let begin = crate::server::store::StoreMsg::BeginCalibration {
-            params: serde_json::to_value(request).unwrap_or(Value::Null),
-            start_pose: serde_json::to_value(PoseUmDeg::from_array(start.to_um_deg())).unwrap_or(Value::Null),
+            params: request.clone(),
+            start_pose: PoseUmDeg::from_array(start.to_um_deg()),
             reply: tx,
         };
         let id = match self.p.store.send(begin).ok().and_then(|_| rx.recv().ok()) {

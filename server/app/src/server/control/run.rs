@@ -17,7 +17,6 @@ use crate::servo_loop::{self, Control, LoopConfig, Outcome, Processing, Processo
 use photoservo_core::criteria::Monitor;
 use photoservo_core::servo::Servo;
 use photoservo_core::{ImageF32, Pose};
-use serde_json::Value;
 use std::cell::{Cell, RefCell};
 use std::sync::mpsc::Sender;
 use std::time::{Duration, Instant};
@@ -180,13 +179,12 @@ impl Thread {
         let initial_pose = self.p.stage.pose().map_err(stage_error)?;
         let initial_img = proc.acquire(self.p.camera.as_mut(), settings.frames).map_err(camera_error)?.clone();
         let (tx, rx) = std::sync::mpsc::channel();
-        let json = |v: Result<Value, serde_json::Error>| v.unwrap_or(Value::Null);
         let msg = StoreMsg::CreateRun {
             method: settings.method.into(),
-            params: json(serde_json::to_value(&merged)),
-            desired_pose: json(serde_json::to_value(desired_pose)),
-            initial_pose: json(serde_json::to_value(pose_edge(&initial_pose))),
-            precision_bound: json(serde_json::to_value(BoundUmDeg::from_si(&bound_fine))),
+            params: Box::new(merged.clone()),
+            desired_pose,
+            initial_pose: pose_edge(&initial_pose),
+            precision_bound: BoundUmDeg::from_si(&bound_fine),
             desired_png: crate::server::images::encode_f32(&des),
             initial_png: crate::server::images::encode_f32(&initial_img),
             link: order.link.clone(),
@@ -333,11 +331,11 @@ impl Thread {
             state: state_name,
             detail: detail.clone(),
             iterations,
-            final_error: serde_json::to_value(final_error).unwrap_or(Value::Null),
-            final_pose: serde_json::to_value(final_pose).unwrap_or(Value::Null),
+            final_error,
+            final_pose,
             ms_per_iteration_median: median(&mut totals),
             final_png,
-            end_check: end_check.as_ref().map_or(Value::Null, |c| serde_json::to_value(c).unwrap_or(Value::Null)),
+            end_check: end_check.clone(),
         }));
         let last = RunInfo {
             id: r.id,
