@@ -104,7 +104,7 @@ async fn openapi_describes_every_route() {
         // A link names an operation of the document, and a parameter that operation takes.
         for (link, l) in success["links"].as_object().into_iter().flatten() {
             let target = ROUTES.iter().find(|t| t.operation == l["operationId"]).unwrap_or_else(|| panic!("{link}"));
-            for p in l["parameters"].as_object().unwrap().keys() {
+            for p in l["parameters"].as_object().into_iter().flat_map(|ps| ps.keys()) {
                 assert!(target.path.contains(&format!("{{{p}}}")), "link {link}: {} has no {p}", target.path);
             }
         }

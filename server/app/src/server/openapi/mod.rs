@@ -154,8 +154,10 @@ pub fn document_for(limits: &photoservo_hw::TravelLimits) -> Value {
         if let Some(b) = body {
             op["requestBody"] = json!({"required": false, "content": {"application/json": {"schema": {"$ref": format!("#/components/schemas/{b}")}}}});
         }
-        if matches!(*path, "/api/runs" | "/api/plans" | "/api/targets" | "/api/calibrate") && *method == "post" {
-            op["responses"]["507"] = error.clone();
+        for (code, what) in replies::errors(r) {
+            let mut e = error.clone();
+            e["description"] = json!(what);
+            op["responses"][code.to_string()] = e;
         }
         if *path != "/api/health" {
             // With auth.token set; without one (loopback) nothing is asked.

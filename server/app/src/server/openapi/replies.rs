@@ -83,6 +83,67 @@ pub fn content(reply: Reply) -> Option<Value> {
     })
 }
 
+/// The errors a route answers besides the ones every route may (`4XX` with the `Error` body,
+/// 503), each with what it means there; all with the `Error` body.
+pub fn errors(route: &Route) -> Vec<(u16, &'static str)> {
+    let mut e: Vec<(u16, &'static str)> = Vec::new();
+    if route.path != "/api/health" {
+        e.push((401, "no token, or a wrong one (with auth.token set)"));
+    }
+    if route.method != "get" && route.operation != "halt" {
+        e.push((403, "the viewer's token, which may only watch and halt; or a foreign Origin"));
+    }
+    if route.body.is_some() {
+        e.extend([
+            (400, "malformed JSON"),
+            (408, "the body did not arrive within 5 s of its headers (nothing was done)"),
+            (413, "a body over 64 KiB"),
+            (415, "a body that is not JSON"),
+            (422, "a value out of its range or of the wrong type; `field` names it"),
+        ]);
+    }
+    let more: &[(u16, &'static str)] = match route.operation {
+        "capture_desired" | "noise_map" => &[(409, "a run, plan or calibration is active, or a halt ended it")],
+        "move_stage" => &[(409, "a run or plan is active, or a halt came before the move")],
+        "start_run" => &[
+            (409, "a run or plan is active"),
+            (412, "no desired image (POST /api/desired)"),
+            (507, "the records cannot be written (min_free_mb, a full disk)"),
+        ],
+        "calibrate" => &[
+            (409, "a run or plan is active, or a halt ended it"),
+            (412, "the view does not allow it (featureless, the specimen moved, a move not registered)"),
+            (507, "the records cannot be written"),
+        ],
+        "create_target" => &[
+            (409, "the name is taken (send replace), or a run or plan is active"),
+            (507, "the records cannot be written"),
+        ],
+        "start_plan" => &[(409, "a run or plan is active"), (507, "the records cannot be written")],
+        "revert_calibration" => &[(409, "a run or plan is active")],
+        "get_run" | "run_telemetry" | "run_image" | "get_plan" | "plan_summary" | "plan_summary_csv" | "get_target"
+        | "target_image" => &[(404, "no such record, target or file")],
+        "live_image" => &[(404, "no such image, or not available yet")],
+        "stop_run" | "stop_plan" => &[(404, "no such record"), (409, "it is not the active one")],
+        "delete_target" => &[(404, "no such target"), (409, "the active plan visits it")],
+        "list_runs" | "list_plans" => &[
+            (400, "a malformed query"),
+            (422, "a value out of its range, or a word that is no state or method; `field` names it"),
+        ],
+        "halt" => &[(503, "the stage did not acknowledge the halt within 10 s")],
+        _ => &[],
+    };
+    for (code, what) in more {
+        if let Some(i) = e.iter().position(|(c, _)| c == code) {
+            e[i].1 = what;
+        } else {
+            e.push((*code, what));
+        }
+    }
+    e.sort_by_key(|(c, _)| *c);
+    e
+}
+
 /// The links from a route's success: the operations on what it created, with the parameter
 /// taken from the body.
 pub fn links(route: &Route) -> Option<Value> {
@@ -119,8 +180,19 @@ pub fn links(route: &Route) -> Option<Value> {
             {
                 m.insert(name.into(), json!({"operationId": op, "parameters": {"name": "$response.body#/name"}}));
             }
+            // A run, or a plan, to the target just stored.
+            m.insert(
+                "RunToTarget".into(),
+                json!({"operationId": "start_run", "requestBody": {"target": "$response.body#/name"}}),
+            );
+            m.insert(
+                "PlanVisitingTarget".into(),
+                json!({"operationId": "start_plan", "requestBody": {"steps": [{"target": "$response.body#/name"}]}}),
+            );
             Value::Object(m)
         }
+        // A run needs a desired image: the one just captured.
+        "capture_desired" => json!({"RunToDesired": {"operationId": "start_run"}}),
         _ => return None,
     };
     Some(v)
