@@ -9,6 +9,7 @@ the rest from its configuration and judges every value (its 422 names the field)
 from __future__ import annotations
 
 import json
+from urllib.parse import quote
 from dataclasses import dataclass, field
 from typing import Any, Generic, Literal, TypeVar, cast
 
@@ -34,7 +35,7 @@ class Call(Generic[T]):
     reply: type[BaseModel] | None = None
     kind: Kind = "json"
 
-    def decode(self, status: int, content_type: str, content: bytes) -> T:
+    def decode(self, status: int, content: bytes) -> T:
         """The reply of a success, or the server's error raised."""
         if status >= 400:
             raise error_of(status, content)
@@ -196,18 +197,12 @@ def plan_summary_csv(plan_id: int) -> Call[str]:
 def _segment(name: str) -> str:
     """A target's name as one path segment (the server's names need no escaping; others are
     escaped so that the server answers 404 for them, not another route)."""
-    from urllib.parse import quote
-
     return quote(name, safe="")
 
 
-def run_ended(state: m.RunState | str) -> bool:
-    """Whether a run in this state has ended (every state but `running`)."""
-    return str(getattr(state, "value", state)) != "running"
-
-
-def plan_ended(state: m.PlanState | str) -> bool:
-    return str(getattr(state, "value", state)) != "running"
+def ended(state: m.RunState | m.PlanState) -> bool:
+    """Whether a run or a plan in this state has ended (every state but `running`)."""
+    return state.value != "running"
 
 
 def dumps(body: dict[str, Any] | None) -> bytes | None:

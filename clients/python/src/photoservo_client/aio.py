@@ -41,7 +41,7 @@ class AsyncClient:
     async def call(self, c: _api.Call[T]) -> T:
         r = await self._http.request(c.method, c.path, content=_api.dumps(c.body), params=c.params,
                                      headers={"Content-Type": "application/json"} if c.body is not None else None)
-        return c.decode(r.status_code, r.headers.get("content-type", ""), r.content)
+        return c.decode(r.status_code, r.content)
 
     async def connect_stream(self, topics: list[str]) -> ClientConnection:
         """A WebSocket on `/api/ws` subscribed to `topics`, returned once the server has said so."""
@@ -162,7 +162,7 @@ class AsyncRun:
                 pass
             while True:
                 r = await self.client.run(self.id)
-                if _api.run_ended(r.state):
+                if _api.ended(r.state):
                     return r
                 await asyncio.sleep(POLL_S)
 
@@ -239,7 +239,7 @@ class AsyncPlan:
         async def until_ended() -> m.PlanRecord:
             while True:
                 p = await self.record()
-                if _api.plan_ended(p.progress.state):
+                if _api.ended(p.progress.state):
                     return p
                 await asyncio.sleep(0.25)
 

@@ -46,7 +46,7 @@ class Client:
         """Executes one call: its reply, or `PhotoservoError`."""
         r = self._http.request(c.method, c.path, content=_api.dumps(c.body), params=c.params,
                                headers={"Content-Type": "application/json"} if c.body is not None else None)
-        return c.decode(r.status_code, r.headers.get("content-type", ""), r.content)
+        return c.decode(r.status_code, r.content)
 
     # The stage and the lab.
     def health(self) -> m.Health:
@@ -184,7 +184,7 @@ class Run:
         # The record is written after the end is announced: ask until it says so.
         while True:
             r = self.client.run(self.id)
-            if _api.run_ended(r.state):
+            if _api.ended(r.state):
                 return r
             if deadline is not None and time.monotonic() > deadline:
                 raise TimeoutError(f"run {self.id} did not end within {timeout} s")
@@ -275,7 +275,7 @@ class Plan:
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             p = self.record()
-            if _api.plan_ended(p.progress.state):
+            if _api.ended(p.progress.state):
                 return p
             if deadline is not None and time.monotonic() > deadline:
                 raise TimeoutError(f"plan {self.id} did not end within {timeout} s")

@@ -15,7 +15,7 @@ from __future__ import annotations
 import asyncio
 import math
 import weakref
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
@@ -25,7 +25,6 @@ from ophyd_async.core import (
     DEFAULT_TIMEOUT,
     AsyncStatus,
     MovableLogic,
-    SignalR,
     StandardMovable,
     StandardReadable,
     TimeoutCalculator,
@@ -114,16 +113,14 @@ class Servo(StandardReadable):
             self.target, self._set_target = soft_signal_r_and_setter(str, "")
             self.iterations, self._set_iterations = soft_signal_r_and_setter(int, 0)
             self.detail, self._set_detail = soft_signal_r_and_setter(str, "")
-            self.final_error: dict[str, SignalR[float]] = {}
-            self.bound: dict[str, SignalR[float]] = {}
-            self._setters: dict[str, Any] = {}
-            for axis, (wire, units, _) in AXES.items():
-                err, set_err = soft_signal_r_and_setter(float, math.nan, units=units, precision=4)
-                bound, set_bound = soft_signal_r_and_setter(float, math.nan, units=units, precision=4)
+            # final_error_x, ..., bound_rz: the signals by axis, and their setters.
+            self._set_error: dict[str, Callable[[float], None]] = {}
+            self._set_bound: dict[str, Callable[[float], None]] = {}
+            for axis, (_, units, _) in AXES.items():
+                err, self._set_error[axis] = soft_signal_r_and_setter(float, math.nan, units=units, precision=4)
+                bound, self._set_bound[axis] = soft_signal_r_and_setter(float, math.nan, units=units, precision=4)
                 setattr(self, f"final_error_{axis}", err)
                 setattr(self, f"bound_{axis}", bound)
-                self.final_error[axis], self.bound[axis] = err, bound
-                self._setters[f"final_error_{wire}"], self._setters[f"bound_{wire}"] = set_err, set_bound
         super().__init__(name=name)
 
     @AsyncStatus.wrap
@@ -159,10 +156,9 @@ class Servo(StandardReadable):
         self._set_iterations(r.iterations)
         self._set_detail(r.detail or "")
         for axis, (wire, _, _) in AXES.items():
-            err = getattr(r.final_error, wire, None) if r.final_error else None
-            bound = getattr(r.precision_bound, wire, None) if r.precision_bound else None
-            self._setters[f"final_error_{wire}"](math.nan if err is None else float(err))
-            self._setters[f"bound_{wire}"](math.nan if bound is None else float(bound))
+            bound = getattr(r.precision_bound, wire) if r.precision_bound else None
+            self._set_error[axis](float(getattr(r.final_error, wire)) if r.final_error else math.nan)
+            self._set_bound[axis](math.nan if bound is None else float(bound))
 
 
 class Hexapod(StandardReadable):

@@ -33,6 +33,25 @@ fn rewrite_refs(v: &mut Value, magnitudes: bool) {
     }
 }
 
+/// A protocol type's JSON Schema as a component: its `$defs` hoisted into `defs` and every
+/// reference rewritten to resolve from the document's root (see [`rewrite_refs`] for
+/// `magnitudes`).
+fn component<T: schemars::JsonSchema>(defs: &mut Map<String, Value>, magnitudes: bool) -> Value {
+    let mut v = serde_json::to_value(schemars::schema_for!(T)).unwrap_or(Value::Null);
+    if let Some(o) = v.as_object_mut() {
+        o.remove("$schema");
+        if let Some(Value::Object(d)) = o.remove("$defs") {
+            for (k, mut s) in d {
+                rewrite_refs(&mut s, magnitudes);
+                let name = if magnitudes && k == "PoseUmDeg" { requests::AXES_SCHEMA.into() } else { k };
+                defs.insert(name, s);
+            }
+        }
+    }
+    rewrite_refs(&mut v, magnitudes);
+    v
+}
+
 /// A `oneOf` of string constants (schemars' form of an enum whose variants carry doc comments)
 /// as one `enum`, the variants' descriptions joined into its own: the form client generators
 /// turn into one enum type.

@@ -7,21 +7,10 @@ use super::routes::{Reply, Route};
 use crate::server::protocol as p;
 use serde_json::{Map, Value, json};
 
-/// A reply type's schema as a component (its `$defs` hoisted into `defs`, unchanged: a reply's
-/// poses are poses, not the requests' per-axis magnitudes).
+/// A reply type's schema as a component: a reply's poses are poses, not the requests' per-axis
+/// magnitudes.
 fn schema<T: schemars::JsonSchema>(defs: &mut Map<String, Value>) -> Value {
-    let mut v = serde_json::to_value(schemars::schema_for!(T)).unwrap_or(Value::Null);
-    if let Some(o) = v.as_object_mut() {
-        o.remove("$schema");
-        if let Some(Value::Object(d)) = o.remove("$defs") {
-            for (k, mut s) in d {
-                super::rewrite_refs(&mut s, false);
-                defs.entry(k).or_insert(s);
-            }
-        }
-    }
-    super::rewrite_refs(&mut v, false);
-    v
+    super::component::<T>(defs, false)
 }
 
 /// Every reply body's component schema, by the name the route table gives it; and the

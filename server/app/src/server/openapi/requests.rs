@@ -9,21 +9,10 @@ use serde_json::{Map, Value, json};
 /// The per-axis magnitudes schema (`max_step`, `step_threshold`, `allowed_box`).
 pub const AXES_SCHEMA: &str = "AxisMagnitudesUmDeg";
 
-/// A request type's JSON Schema as a component: its `$defs` hoisted into `defs` and every
-/// `#/$defs/X` reference rewritten to resolve from the document's root; each range of
-/// `ranges` stated on its property.
+/// A request type's JSON Schema as a component (its `PoseUmDeg`s are per-axis magnitudes), each
+/// range of `ranges` stated on its property.
 fn schema<T: schemars::JsonSchema>(ranges: &[Range], defs: &mut Map<String, Value>) -> Value {
-    let mut v = serde_json::to_value(schemars::schema_for!(T)).unwrap_or(Value::Null);
-    if let Some(o) = v.as_object_mut() {
-        o.remove("$schema");
-        if let Some(Value::Object(d)) = o.remove("$defs") {
-            for (k, mut s) in d {
-                super::rewrite_refs(&mut s, true);
-                defs.insert(if k == "PoseUmDeg" { AXES_SCHEMA.into() } else { k }, s);
-            }
-        }
-    }
-    super::rewrite_refs(&mut v, true);
+    let mut v = super::component::<T>(defs, true);
     state_ranges(&mut v, ranges);
     v
 }
