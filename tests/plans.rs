@@ -191,12 +191,18 @@ async fn a_three_target_five_pass_plan_records_every_visit_and_its_repeatability
         }
         // Repositioning in the simulated lab is sub-micrometre.
         assert!(t["repeatability_std"]["x_um"].as_f64().unwrap() < 1.0, "{t}");
+        // The bound's parts are the first converged visit's, as its record has them.
+        let first = t["visits"][0]["run_id"].as_i64().unwrap();
+        let r = json(addr, "GET", &format!("/api/runs/{first}"), None).await.1;
+        assert!(t["bound_parts"]["repeatability"]["x_um"].as_f64().is_some(), "{t}");
+        assert_eq!(t["bound_parts"], r["bound_parts"], "{t}");
     }
     let (s, csv) = common::http(addr, "GET", &format!("/api/plans/{id}/summary.csv"), None, None).await;
     assert_eq!((s, csv.lines().count()), (200, 16), "a header and one row per visit:\n{csv}");
-    assert!(
-        csv.lines().next().unwrap().starts_with("target,run_id,pass,step,state,iterations,duration_s,final_error_x_um")
-    );
+    let header = csv.lines().next().unwrap();
+    assert!(header.starts_with("target,run_id,pass,step,state,iterations,duration_s,final_error_x_um"), "{header}");
+    assert!(header.ends_with("bound_repeatability_rz_deg,bound_desired_x_um,bound_desired_y_um,bound_desired_z_um,bound_desired_rx_deg,bound_desired_ry_deg,bound_desired_rz_deg"), "{header}");
+    assert!(csv.lines().skip(1).all(|l| l.split(',').count() == header.split(',').count()), "{csv}");
 }
 
 /// Starts a long plan between two targets on the slow lab; returns its id once a run is going.

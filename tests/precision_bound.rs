@@ -57,3 +57,69 @@ fn one_step_spread_matches_the_bound() {
         assert!((0.7..=1.35).contains(&ratio), "axis {axis}: spread/bound = {ratio:.3}");
     }
 }
+
+/// A stage that lands off where it is sent (40 nm, 4 µrad repeatability, far above what these
+/// quiet images resolve) is in the bound: over 24 random starts every run converges and the
+/// final error, which the simulator draws from its own stage model, spreads as the bound says
+/// (RMS(error / bound) within [0.5, 1.5] on every axis). Against the images' parts alone the
+/// same errors read several bounds, as the bound before the stage's part did: runs dithered to
+/// the iteration limit there.
+#[test]
+fn the_stage_landing_off_is_in_the_bound() {
+    let dir = std::env::temp_dir().join(format!("photoservo-stage-bound-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("stage.toml");
+    std::fs::write(
+        &file,
+        r#"
+        method = "default"
+        trials = 24
+        seed = 5
+        [initial]
+        x_um = 100.0
+        y_um = 100.0
+        z_um = -200.0
+        rx_deg = 0.5
+        ry_deg = -0.5
+        rz_deg = 0.5
+        [lab.sensor]
+        noise_sigma = 0.5
+        [lab.stage]
+        repeatability_nm = 40.0
+        repeatability_urad = 4.0
+    "#,
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_photoservo"))
+        .args(["scenario", file.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["converged_count"], 24, "{}", v["per_trial"]);
+    let axes = ["x_um", "y_um", "z_um", "rx_deg", "ry_deg", "rz_deg"];
+    for a in axes {
+        let rms = v["honesty"]["rms_error_over_bound"][a].as_f64().unwrap();
+        assert!((0.5..=1.5).contains(&rms), "{a}: RMS(error / bound) {rms}");
+    }
+    // The stage's part is its repeatability with the 1 nm / 1 µrad rounding: √(40² + 1/12) nm.
+    let t0 = &v["per_trial"][0]["bound_parts"];
+    assert!((t0["stage"]["x_um"].as_f64().unwrap() - (1600.0f64 + 1.0 / 12.0).sqrt() * 1e-3).abs() < 1e-9);
+    // The images' parts alone would call these ends several bounds off on x and y.
+    for a in ["x_um", "y_um"] {
+        let ratios: Vec<f64> = v["per_trial"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| {
+                let p = &t["bound_parts"];
+                let images =
+                    (p["current"][a].as_f64().unwrap().powi(2) + p["desired"][a].as_f64().unwrap().powi(2)).sqrt();
+                t["final_error"][a].as_f64().unwrap() / images
+            })
+            .collect();
+        let rms = (ratios.iter().map(|r| r * r).sum::<f64>() / ratios.len() as f64).sqrt();
+        assert!(rms > 2.5, "{a}: against the images' parts alone RMS {rms}");
+    }
+}

@@ -304,6 +304,64 @@ async fn a_run_checks_its_end_against_its_bound() {
     }
 }
 
+/// Quadrature of the parts, per axis of a `BoundUmDeg`.
+fn quadrature(parts: &[&Value], axis: &str) -> f64 {
+    parts.iter().map(|p| p[axis].as_f64().unwrap().powi(2)).sum::<f64>().sqrt()
+}
+
+/// A capture says its bound's parts and how many desired frames reach an accuracy: the number it
+/// names, captured, brings the desired image's part within the accuracy and one frame fewer does
+/// not (a round trip through the server's own bound, not a second formula); an accuracy below
+/// the 8-bit floor of the noise's dithering is out of reach (a closed form); without an accuracy
+/// it names the frames that bring that part within the repeatability; an accuracy of 0 is
+/// refused naming the axis. A run's record carries the parts of the bound it was held to, which
+/// add up to that bound in quadrature.
+#[tokio::test]
+async fn a_capture_says_the_frames_an_accuracy_needs_and_a_run_records_its_bound_parts() {
+    let d = common::TempDir::new("router-parts");
+    let (app, _lab) = common::app("fast.toml", "", d.path());
+    let (s, v) = call(&app, "POST", "/api/desired", Some(r#"{"accuracy": {"x_um": 0}}"#), None).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_error(&v, Some("accuracy.x_um"));
+    let (s, v) = call(&app, "POST", "/api/desired", Some(r#"{"frames": 1}"#), None).await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+    let one = v["bound_parts"]["desired"]["x_um"].as_f64().unwrap();
+    let need = &v["frames_needed"];
+    assert_eq!(need["asked"], false, "{v}");
+    assert_eq!(need["accuracy"], v["bound_parts"]["repeatability"], "{v}");
+    // σ = 0.5 grey levels dithers the 8-bit rounding over at most 1 + 4σ² = 2 frames, so the
+    // part cannot fall below √((1/12)/2 / (0.25 + 1/12)) = 0.354 of one frame's: a third is
+    // out of reach, 1/2.1 is not (8 frames; 7 fall 1 % short: margins above the few 10⁻⁴ by
+    // which each new capture's own noise moves the part).
+    let ask = |a: f64| format!(r#"{{"frames": 1, "accuracy": {{"x_um": {a}}}}}"#);
+    let (_, v) = call(&app, "POST", "/api/desired", Some(&ask(one / 3.0)), None).await;
+    assert!(v["frames_needed"]["frames"].is_null(), "{v}");
+    let accuracy = one / 2.1;
+    let (_, v) = call(&app, "POST", "/api/desired", Some(&ask(accuracy)), None).await;
+    assert_eq!(v["frames_needed"]["asked"], true, "{v}");
+    let n = v["frames_needed"]["frames"].as_u64().expect("reachable");
+    assert!(n > 1, "{v}");
+    for (frames, within) in [(n, true), (n - 1, false)] {
+        let (s, v) = call(&app, "POST", "/api/desired", Some(&format!(r#"{{"frames": {frames}}}"#)), None).await;
+        assert_eq!(s, StatusCode::CREATED, "{v}");
+        let part = v["bound_parts"]["desired"]["x_um"].as_f64().unwrap();
+        assert_eq!(part <= accuracy, within, "{frames} frames: part {part} against {accuracy}");
+    }
+    call(&app, "POST", "/api/stage/move", Some(r#"{"x_um": 20}"#), None).await;
+    let (s, v) = call(&app, "POST", "/api/runs", Some("{}"), None).await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+    let (_, run) = call(&app, "GET", &format!("/api/runs/{}", v["id"]), None, None).await;
+    let p = &run["bound_parts"];
+    for axis in ["x_um", "y_um", "z_um", "rx_deg", "ry_deg", "rz_deg"] {
+        let total = quadrature(&[&p["desired"], &p["current"], &p["stage"]], axis);
+        let bound = run["precision_bound"][axis].as_f64().unwrap();
+        assert!((total - bound).abs() <= 1e-9 * bound, "{axis}: parts {total} against bound {bound}");
+        let rep = quadrature(&[&p["current"], &p["stage"]], axis);
+        assert!((rep - p["repeatability"][axis].as_f64().unwrap()).abs() <= 1e-9 * rep, "{axis}");
+    }
+    call(&app, "POST", "/api/halt", None, None).await;
+}
+
 /// `GET /api/runs?method=&state=&since=&until=`: each filter keeps exactly the runs it names
 /// (checked against the unfiltered list), and a bad time or state is refused naming it.
 #[tokio::test]

@@ -4,7 +4,7 @@
 import { ApiError } from "./api";
 import { el } from "./dom";
 import { type FieldError, type FieldSpec, medianRule, readFields } from "./numbers";
-import type { DesiredInfo, StateResponse } from "./protocol.gen";
+import type { BoundPartsUmDeg, DesiredInfo, FramesNeeded, StateResponse } from "./protocol.gen";
 import { magnitudeLine, positionLine } from "./format";
 import { POSE_FIELDS, boundArray, poseArray } from "./units";
 
@@ -85,6 +85,23 @@ export function referenceLine(d: DesiredInfo | null | undefined): string {
 /// A precision bound on one line (significant digits; "—" where an axis is unobservable).
 export function boundLine(b: StateResponse["precision_bound"]): string {
   return magnitudeLine(boundArray(b));
+}
+
+/// The bound's parts in an operator's words: the accuracy (the desired image's own noise, the
+/// same offset on every visit), the repeatability (what differs visit to visit: the current
+/// images and the stage), and how many desired frames reach the accuracy asked or, by default,
+/// the repeatability.
+export function partsLine(p: BoundPartsUmDeg | null | undefined, needed?: FramesNeeded | null): string {
+  if (!p) return "—";
+  let s = `accuracy ${magnitudeLine(boundArray(p.desired))} (the desired image's noise: the same offset on every visit); ` +
+    `repeatability ${magnitudeLine(boundArray(p.repeatability))} per visit (images and stage)`;
+  if (needed) {
+    const goal = needed.asked ? "the accuracy asked" : "an accuracy within the repeatability";
+    s += needed.frames === null || needed.frames === undefined
+      ? `; no number of desired frames up to 1000 reaches ${goal}`
+      : `; ${needed.frames} desired frame${needed.frames === 1 ? "" : "s"} reach ${goal}`;
+  }
+  return s;
 }
 
 /// The forms' messages and requests: one place says what a request did, beside its form.

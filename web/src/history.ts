@@ -5,7 +5,7 @@
 import { showCalibration } from "./calibration";
 import { type Api, ApiError } from "./api";
 import { el } from "./dom";
-import { boundLine, humanize } from "./forms";
+import { boundLine, humanize, partsLine } from "./forms";
 import { magnitudeLine, positionLine } from "./format";
 import type { RunList, RunRecord, TelemetryList, TelemetryMsg } from "./protocol.gen";
 import { poseArray } from "./units";
@@ -181,6 +181,7 @@ export class History {
     const check = run.end_check ? ` — ${run.end_check.detail}` : "";
     el("bound").textContent = run.precision_bound ? `run ${id}'s: ${boundLine(run.precision_bound)}${check}` : "—";
     el("bound").classList.toggle("error", run.end_check?.verdict === "optimistic");
+    el("bound-parts").textContent = partsLine(run.bound_parts);
     el("run-images").hidden = true;
     for (const k of ["desired", "initial", "final"] as const) {
       try {

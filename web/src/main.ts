@@ -15,7 +15,7 @@ import { colorizeError } from "./colormap";
 import { decodeBinary, decodeText, type ImageFrame } from "./decode";
 import { wireHalt } from "./halt";
 import { el, trackHeaderHeight } from "./dom";
-import { AXIS_LABELS, Forms, boundLine, referenceLine, showPose } from "./forms";
+import { AXIS_LABELS, Forms, boundLine, partsLine, referenceLine, showPose } from "./forms";
 import { Compare } from "./compare";
 import { Exporter, figureCaption } from "./export";
 import { Inspector } from "./inspector";
@@ -395,6 +395,7 @@ class Dashboard {
       if (this.history.viewing === null) {
         el("desired-info").textContent = referenceLine(d);
         el("bound").textContent = s.precision_bound ? boundLine(s.precision_bound) : "—";
+        el("bound-parts").textContent = partsLine(d?.bound_parts, d?.frames_needed);
       }
       if (s.access !== "viewer") el("btn-stop").toggleAttribute("disabled", !s.run);
       if (s.run && this.history.viewing === null && (this.liveRun !== s.run.id || this.firstState)) {

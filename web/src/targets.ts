@@ -6,9 +6,9 @@
 import type { Api } from "./api";
 import { el } from "./dom";
 import { type Forms } from "./forms";
-import { positionLine, sig } from "./format";
+import { magnitudeLine, positionLine, sig } from "./format";
 import type { Created, PlanInfo, PlanList, PlanRequest, PlanSummary, TargetInfo, TargetList, TargetSummary } from "./protocol.gen";
-import { POSE_FIELDS, poseArray } from "./units";
+import { POSE_FIELDS, boundArray, poseArray } from "./units";
 
 const NAME = /^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$/;
 
@@ -56,8 +56,23 @@ export function finalErrorStats(t: TargetSummary): { meanT: number; maxT: number
   return { meanT: mean(0), maxT: max(0), meanR: mean(1), maxR: max(1) };
 }
 
+/// The largest ratio over the axes of the visits' σ to the bound's repeatability part (about 1
+/// or less when the bound is honest; a stage that reports where it was sent shows less), or
+/// null without both.
+export function spreadOverBound(t: TargetSummary): number | null {
+  const b = t.bound_parts?.repeatability;
+  const std = t.repeatability_std;
+  if (!b || !std) return null;
+  const r = POSE_FIELDS.map((f) => {
+    const bf = b[f];
+    return bf !== null && bf !== undefined && bf > 0 ? Math.abs(std[f] ?? NaN) / bf : NaN;
+  }).filter(Number.isFinite);
+  return r.length ? Math.max(...r) : null;
+}
+
 /// The summary table: one row per target (visits, converged, median iterations, the mean and
-/// largest final error, then σ per axis), in the page's one number format.
+/// largest final error, σ per axis, σ over the bound's repeatability on its worst axis, and the
+/// offset every visit shares by the bound), in the page's one number format.
 export function summaryRows(s: PlanSummary): string[][] {
   return s.targets.map((t) => {
     const e = finalErrorStats(t);
@@ -68,6 +83,8 @@ export function summaryRows(s: PlanSummary): string[][] {
       t.median_iterations === null || t.median_iterations === undefined ? "—" : String(t.median_iterations),
       ...(e ? [e.meanT, e.maxT, e.meanR, e.maxR].map((v) => sig(v)) : ["—", "—", "—", "—"]),
       ...POSE_FIELDS.map((f) => sig(t.repeatability_std?.[f])),
+      sig(spreadOverBound(t), 2),
+      t.bound_parts ? magnitudeLine(boundArray(t.bound_parts.desired), 2) : "—",
     ];
   });
 }

@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { finalErrorStats, planLine, planRequest, summaryRows } from "../src/targets";
+import { finalErrorStats, planLine, planRequest, spreadOverBound, summaryRows } from "../src/targets";
 import type { PlanInfo, PlanSummary, TargetSummary } from "../src/protocol.gen";
 
 describe("planRequest", () => {
@@ -52,8 +52,18 @@ describe("summaryRows", () => {
     } as unknown as PlanSummary;
     const rows = summaryRows(s);
     // One notation down the column: 3 significant digits, no exponent (it was 4.10e-4 beside 0.1000).
-    expect(rows[0]).toEqual(["a", "0", "5", "9", "—", "—", "—", "—", "0.00567", "0.100", "0", "0.000410", "0", "0.0000300"]);
-    expect(rows[1]).toEqual(["b", "0", "1", "—", "—", "—", "—", "—", "—", "—", "—", "—", "—", "—"]);
+    expect(rows[0]).toEqual(["a", "0", "5", "9", "—", "—", "—", "—", "0.00567", "0.100", "0", "0.000410", "0", "0.0000300", "—", "—"]);
+    expect(rows[1]).toEqual(["b", "0", "1", "—", "—", "—", "—", "—", "—", "—", "—", "—", "—", "—", "—", "—"]);
+  });
+  it("sets the visits' σ against the bound's repeatability on the worst axis, and names the shared offset", () => {
+    const bound = (v: number) => ({ x_um: v, y_um: v, z_um: v, rx_deg: v / 1000, ry_deg: v / 1000, rz_deg: null });
+    const t = { target: "a", visits: [], converged: 5, median_iterations: 9, median_duration_s: 1, repeatability_range: null, mean_final_error: null,
+      repeatability_std: { x_um: 0.01, y_um: 0.03, z_um: 0, rx_deg: 0.00001, ry_deg: 0, rz_deg: 0.5 },
+      bound_parts: { desired: bound(0.005), current: bound(0.01), stage: bound(0.01), repeatability: bound(0.02) } } as unknown as TargetSummary;
+    // y: 0.03 / 0.02 = 1.5 is the worst; θz has no bound and is not judged.
+    expect(spreadOverBound(t)).toBeCloseTo(1.5, 12);
+    const row = summaryRows({ plan: info({}), targets: [t] } as unknown as PlanSummary)[0]!;
+    expect(row.slice(-2)).toEqual(["1.5", "x 5.0 nm, y 5.0 nm, z 5.0 nm, θx 0.0000050°, θy 0.0000050°, θz —"]);
   });
 });
 

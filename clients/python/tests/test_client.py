@@ -93,6 +93,26 @@ def test_targets_round_trip(client: Client) -> None:
     assert e.value.status == 404
 
 
+def test_a_capture_says_its_bound_parts_and_the_frames_an_accuracy_needs(client: Client) -> None:
+    at_rest(client)
+    one = client.targets.create("py-accuracy", replace=True, frames=1)
+    assert one.bound_parts is not None and one.frames_needed is not None
+    part = one.bound_parts.desired.x_um
+    assert part is not None and part > 0
+    asked = client.targets.create("py-accuracy", replace=True, frames=1, accuracy={"x_um": part / 1.5})
+    assert asked.frames_needed is not None and asked.frames_needed.asked
+    n = asked.frames_needed.frames
+    assert n is not None and n > 1
+    enough = client.capture_desired(frames=n)
+    assert enough.bound_parts is not None
+    got = enough.bound_parts.desired.x_um
+    assert got is not None and got <= part / 1.5
+    with pytest.raises(PhotoservoError) as e:
+        client.capture_desired(accuracy={"x_um": -1.0})
+    assert (e.value.status, e.value.field) == (422, "accuracy.x_um")
+    client.targets.delete("py-accuracy")
+
+
 def test_a_plan_runs_and_summarises(client: Client) -> None:
     at_rest(client)
     client.targets.create("py-plan", replace=True)

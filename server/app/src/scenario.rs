@@ -37,7 +37,9 @@ pub struct TrialResult {
     pub iterations: usize,
     /// Stage pose minus desired pose at the end, SI.
     pub final_error: Pose,
+    /// The bound the trial is held to (its final images'), and its parts.
     pub bound: [f64; 6],
+    pub bound_parts: photoservo_core::precision::BoundParts,
     pub image_error_rms: f64,
     pub ms_per_iteration_median: f64,
     pub compute_ms_median: f64,
@@ -101,9 +103,11 @@ pub fn run_trial(
     if processing.is_identity() && sc.servo.noise_model {
         servo.set_desired_noise(bound_sigma(sc), sc.servo.desired_frames);
     }
-    let bound_far = servo.precision_bound(bound_sigma(sc), sc.servo.frames, sc.servo.desired_frames);
+    let model = servo.bound_model(bound_sigma(sc), sc.servo.desired_frames, lab.stage_spread());
+    let bound_far = model.total(sc.servo.frames);
     // The final images average frames_fine frames: their bound is the one the result is held to.
-    let bound = servo.precision_bound(bound_sigma(sc), sc.servo.frames_fine, sc.servo.desired_frames);
+    let parts = model.parts(sc.servo.frames_fine);
+    let bound = parts.total();
     stage.move_to(&initial)?;
     stage.wait_settled(Duration::from_secs_f64(lab.settle_timeout_s))?;
     let mut monitor = Monitor::new(sc.servo.stop, sc.servo.divergence);
@@ -153,14 +157,12 @@ pub fn run_trial(
         && (0..6).all(|i| err[i].abs() <= sc.target[i].max(sc.success_bound_factor * bound_edge[i]));
     // The last fine, full-resolution iterations' corrections (as control/run.rs keeps them).
     // The trial's end against its bound, from the telemetry as the server's loop pushes it.
-    let share = |n: u32| {
-        photoservo_core::precision::current_share(bound_sigma(sc), n, sc.servo.frames_fine, sc.servo.desired_frames)
-    };
     let mut window = photoservo_core::precision::EndWindow::default();
     for i in &telemetry {
-        window.push(i.report.level, i.report.correction.as_slice(), i.report.step.as_slice(), share(i.frames), &bound);
+        let current = model.parts(i.frames).current;
+        window.push(i.report.level, i.report.correction.as_slice(), i.report.step.as_slice(), &current, &bound);
     }
-    let end_check = window.check(&bound);
+    let end_check = window.check(&parts.stage);
     Ok(TrialResult {
         index: trial,
         initial,
@@ -168,6 +170,7 @@ pub fn run_trial(
         outcome,
         final_error,
         bound,
+        bound_parts: parts,
         image_error_rms,
         ms_per_iteration_median: median(&mut total),
         compute_ms_median: median(&mut compute),

@@ -8,6 +8,20 @@
 //! sensor's own noise. The sensor part averages as 1/n; the quantisation part only as far as
 //! the sensor noise dithers it — n identical noiseless frames round identically:
 //! v(n) = σ_s²/n + q²/n_q, n_q = min(n, 1 + 4σ_s²).
+//!
+//! Where the run ends is further off by where the stage lands against where it was sent: its
+//! repeatability, its resolution's rounding and half its backlash, per axis ([`stage_spread`],
+//! σ_st). Twice: a move to q lands at q + ε with ε new at every move, so the last correction,
+//! computed from an image of q_k + ε_k, takes out an ε_k that the next move does not repeat, and
+//! the end is off by ε_{k+1} − ε_k, of variance 2σ_st² (in the stage's reported frame too, where
+//! the desired image's own landing ε_0 takes the place of ε_{k+1}).
+//! The bound a run is held to is the three in quadrature, told apart by how they repeat
+//! ([`BoundParts`]): the desired image's part is the same on every visit to that image (an
+//! offset, the accuracy), the current images' and the stage's parts differ visit to visit (the
+//! repeatability). [`BoundModel`] holds √diag(H⁻¹) once and scales it per part.
+//!
+//! The run's own evidence on its bound is [`EndCheck`], over the [`EndWindow`] of its last
+//! iterations near the goal.
 
 use nalgebra::Matrix6;
 
@@ -52,14 +66,126 @@ pub fn bound(h: &Matrix6<f64>, sigma_eff2: f64) -> [f64; 6] {
     out
 }
 
+/// σ per axis of where a stage lands against where it was sent (SI: metres for x, y, z, radians
+/// for the rotations): repeatability σ_r, the resolution r's rounding (uniform, r²/12) and,
+/// on the translations, half the backlash b lost on a reversal (±b/2, (b/2)²):
+/// σ_stage² = σ_r² + r²/12 (+ b²/4).
+pub fn stage_spread(repeatability_m: f64, repeatability_rad: f64, backlash_m: f64, resolution: &[f64; 6]) -> [f64; 6] {
+    std::array::from_fn(|i| {
+        let (rep, lost) = if i < 3 { (repeatability_m, backlash_m / 2.0) } else { (repeatability_rad, 0.0) };
+        (rep * rep + resolution[i] * resolution[i] / 12.0 + lost * lost).sqrt()
+    })
+}
+
+/// The precision bound per axis (SI) by where its noise comes from; the bound is their sum in
+/// quadrature, [`BoundParts::total`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BoundParts {
+    /// The current images' noise, √v(n) √diag(H⁻¹): new at every iteration and every visit.
+    pub current: [f64; 6],
+    /// The desired image's noise, √v(n*) √diag(H⁻¹): the same at every iteration and on every
+    /// visit to that desired image or stored target, so the visits' spread cannot show it.
+    pub desired: [f64; 6],
+    /// Where the stage lands against where it was sent, √2 [`stage_spread`]: the last move's
+    /// landing and the one before it, which the last correction took out (module doc).
+    pub stage: [f64; 6],
+}
+
+impl BoundParts {
+    /// √(current² + desired² + stage²): how far from the goal a run ends, one σ.
+    pub fn total(&self) -> [f64; 6] {
+        std::array::from_fn(|i| (self.current[i].powi(2) + self.desired[i].powi(2) + self.stage[i].powi(2)).sqrt())
+    }
+    /// √(current² + stage²): what differs visit to visit (the repeatability, one σ).
+    pub fn varying(&self) -> [f64; 6] {
+        std::array::from_fn(|i| (self.current[i].powi(2) + self.stage[i].powi(2)).sqrt())
+    }
+}
+
+/// The bound of one desired image: √diag(H⁻¹) of its H, the per-frame σ, the frames n* it
+/// averages and the stage's [`stage_spread`]; every image part is a scale of the one inverse.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BoundModel {
+    /// √diag(H⁻¹), SI per unit grey level (∞ where H cannot observe the axis).
+    unit: [f64; 6],
+    sigma: f64,
+    desired_frames: u32,
+    stage: [f64; 6],
+}
+
+/// Whether, and with how many desired frames, a desired image's part of the bound reaches an
+/// accuracy ([`BoundModel::desired_frames_for`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum FramesFor {
+    /// This many frames (n*) at least.
+    Frames(u32),
+    /// No number up to the limit reaches it: the quantisation's floor (identical frames round
+    /// identically), or an axis the image cannot observe.
+    Unreachable,
+}
+
+impl BoundModel {
+    /// From H = J_sᵀJ_s (pose units, as [`bound`] takes it).
+    pub fn new(h: &Matrix6<f64>, sigma: f64, desired_frames: u32, stage: [f64; 6]) -> Self {
+        BoundModel { unit: bound(h, 1.0), sigma, desired_frames, stage }
+    }
+    /// A desired image nothing can be estimated from (every axis ∞).
+    pub fn unobservable(sigma: f64, desired_frames: u32, stage: [f64; 6]) -> Self {
+        BoundModel { unit: [f64::INFINITY; 6], sigma, desired_frames, stage }
+    }
+    /// The parts with n-frame current images.
+    pub fn parts(&self, frames: u32) -> BoundParts {
+        let (c, d) = (mean_variance(self.sigma, frames).sqrt(), mean_variance(self.sigma, self.desired_frames).sqrt());
+        BoundParts {
+            current: self.unit.map(|u| u * c),
+            desired: self.unit.map(|u| u * d),
+            stage: self.stage.map(|s| std::f64::consts::SQRT_2 * s),
+        }
+    }
+    /// [`BoundParts::total`] with n-frame current images.
+    pub fn total(&self, frames: u32) -> [f64; 6] {
+        self.parts(frames).total()
+    }
+    /// The fewest desired frames n* ≤ `max` whose part of the bound, √v(n*) √diag(H⁻¹)_i, is
+    /// within `accuracy[i]` on every axis given (SI; None: not asked). v(n) decreases with n,
+    /// so the least n is found by bisection.
+    pub fn desired_frames_for(&self, accuracy: &[Option<f64>; 6], max: u32) -> FramesFor {
+        // The largest v(n*) every asked axis allows.
+        let mut allowed = f64::INFINITY;
+        for (a, u) in accuracy.iter().zip(self.unit) {
+            if let Some(a) = a {
+                if !u.is_finite() || u <= 0.0 {
+                    return FramesFor::Unreachable;
+                }
+                allowed = allowed.min((a / u).powi(2));
+            }
+        }
+        let fits = |n: u32| mean_variance(self.sigma, n) <= allowed;
+        if !fits(max.max(1)) {
+            return FramesFor::Unreachable;
+        }
+        let (mut lo, mut hi) = (1u32, max.max(1));
+        while lo < hi {
+            let mid = lo + (hi - lo) / 2;
+            if fits(mid) { hi = mid } else { lo = mid + 1 }
+        }
+        FramesFor::Frames(lo)
+    }
+}
+
+/// One iteration as the end check sees it: the predicted correction, the commanded step and
+/// the current images' part of the bound ([`BoundParts::current`]), SI per axis.
+pub type EndSample = ([f64; 6], [f64; 6], [f64; 6]);
+
 /// A run's own evidence on its bound. Near the goal each iteration's predicted correction c_k is
-/// the remaining error seen through that iteration's image noise; after the commanded step s_k
-/// the next one should read c_k − s_k, so the innovation d_k = c_{k+1} − c_k + s_k is the
-/// difference of two iterations' noise. The desired image's noise is the same every iteration
-/// and cancels: the innovations show the current images' part of the bound alone, for an
-/// iteration of n frames `share` = √(v(n) / (v(n_fine) + v(n*))) of the fine bound, so that
-/// d_k has variance (share_k² + share_{k+1}²) bound². A spread well above that says the bound
-/// promises more than the images hold.
+/// the remaining error seen through that iteration's image noise n_k; every move lands off where
+/// it was sent by the stage's spread ε (drawn anew each move), so after the commanded step s_k
+/// the next one reads c_k − s_k − (ε_{k+1} − ε_k) and the innovation
+/// d_k = c_{k+1} − c_k + s_k = n_{k+1} − n_k − (ε_{k+1} − ε_k). The desired image's noise is the
+/// same every iteration and cancels: the innovations show the varying parts of the bound alone,
+/// with variance current_k² + current_{k+1}² + stage² per axis ([`BoundParts::stage`] is
+/// already the 2σ_st² of two landings). A spread well above that says
+/// the bound promises more than the images and the stage hold.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EndCheck {
     /// The iterations it was made over.
@@ -78,23 +204,23 @@ pub const OPTIMISTIC_SPREAD: f64 = 2.0;
 pub const NEAR_BOUNDS: f64 = 10.0;
 
 impl EndCheck {
-    /// From the last iterations' (correction, commanded step, share) in order (SI, at least
-    /// three) and the fine bound.
-    pub fn new(last: &[([f64; 6], [f64; 6], f64)], bound: &[f64; 6]) -> Option<EndCheck> {
+    /// From the last iterations in order (at least three) and the bound's stage part
+    /// ([`BoundParts::stage`], SI).
+    pub fn new(last: &[EndSample], stage: &[f64; 6]) -> Option<EndCheck> {
         let n = last.len();
         if n < 3 {
             return None;
         }
         let mut out = [f64::NAN; 6];
         for (i, o) in out.iter_mut().enumerate() {
-            if !(bound[i].is_finite() && bound[i] > 0.0) {
+            if !last.iter().all(|k| k.2[i].is_finite() && k.2[i] > 0.0) {
                 continue;
             }
             let ss: f64 = last
                 .windows(2)
                 .map(|w| {
                     let d = w[1].0[i] - w[0].0[i] + w[0].1[i];
-                    d * d / ((w[0].2 * w[0].2 + w[1].2 * w[1].2) * bound[i] * bound[i])
+                    d * d / (w[0].2[i].powi(2) + w[1].2[i].powi(2) + stage[i].powi(2))
                 })
                 .sum();
             *o = (ss / (n - 1) as f64).sqrt();
@@ -103,8 +229,8 @@ impl EndCheck {
     }
 
     /// Whether an iteration's correction is near enough the goal for the check (within
-    /// [`NEAR_BOUNDS`] fine bounds on every observable axis), where the linear model holds and
-    /// the innovations are noise.
+    /// [`NEAR_BOUNDS`] bounds on every observable axis), where the linear model holds and the
+    /// innovations are noise.
     pub fn near(correction: &[f64], bound: &[f64; 6]) -> bool {
         (0..6).all(|i| !bound[i].is_finite() || correction[i].abs() <= NEAR_BOUNDS * bound[i])
     }
@@ -125,46 +251,41 @@ pub const END_WINDOW: usize = 8;
 /// the server's runs and the scenarios' trials alike.
 #[derive(Clone, Debug)]
 pub struct EndWindow {
-    ring: [([f64; 6], [f64; 6], f64); END_WINDOW],
+    ring: [EndSample; END_WINDOW],
     /// Iterations near the goal in a row, the latest last.
     run: usize,
 }
 
 impl Default for EndWindow {
     fn default() -> Self {
-        EndWindow { ring: [([0.0; 6], [0.0; 6], 0.0); END_WINDOW], run: 0 }
+        EndWindow { ring: [([0.0; 6], [0.0; 6], [0.0; 6]); END_WINDOW], run: 0 }
     }
 }
 
 impl EndWindow {
-    /// One iteration: its level, predicted correction and commanded step (SI) and its images'
-    /// `share` of the fine `bound`. Anything but a full-resolution iteration [`EndCheck::near`]
-    /// the goal starts the window again.
-    pub fn push(&mut self, level: usize, correction: &[f64], step: &[f64], share: f64, bound: &[f64; 6]) {
+    /// One iteration: its level, predicted correction and commanded step, its images' part of
+    /// the bound and the bound it was held to (SI). Anything but a full-resolution iteration
+    /// [`EndCheck::near`] the goal starts the window again.
+    pub fn push(&mut self, level: usize, correction: &[f64], step: &[f64], current: &[f64; 6], bound: &[f64; 6]) {
         if level != 0 || !EndCheck::near(correction, bound) {
             self.run = 0;
             return;
         }
         self.ring[self.run % END_WINDOW] =
-            (std::array::from_fn(|k| correction[k]), std::array::from_fn(|k| step[k]), share);
+            (std::array::from_fn(|k| correction[k]), std::array::from_fn(|k| step[k]), *current);
         self.run += 1;
     }
 
-    /// The check over the window, oldest first; None with fewer than three iterations.
-    pub fn check(&self, bound: &[f64; 6]) -> Option<EndCheck> {
+    /// The check over the window, oldest first, with the bound's stage part; None with fewer
+    /// than three iterations.
+    pub fn check(&self, stage: &[f64; 6]) -> Option<EndCheck> {
         let n = self.run.min(END_WINDOW);
-        let mut ordered = [([0.0; 6], [0.0; 6], 0.0); END_WINDOW];
+        let mut ordered = [([0.0; 6], [0.0; 6], [0.0; 6]); END_WINDOW];
         for (o, k) in ordered.iter_mut().zip(self.run - n..self.run) {
             *o = self.ring[k % END_WINDOW];
         }
-        EndCheck::new(&ordered[..n], bound)
+        EndCheck::new(&ordered[..n], stage)
     }
-}
-
-/// √(v(n) / (v(n_fine) + v(n*))): an n-frame current image's share of the fine bound.
-pub fn current_share(sigma: f64, frames: u32, frames_fine: u32, desired_frames: u32) -> f64 {
-    let total = mean_variance(sigma, frames_fine) + mean_variance(sigma, desired_frames);
-    if total > 0.0 { (mean_variance(sigma, frames) / total).sqrt() } else { 0.0 }
 }
 
 #[cfg(test)]
@@ -183,34 +304,92 @@ mod tests {
         assert!((effective_variance(s, 4, 8) - (4.0 + q2) * (0.25 + 0.125)).abs() < 1e-12);
     }
 
+    /// With no stage spread the model's total is the bound of σ_eff² = v(n) + v(n*) (one
+    /// inverse, scaled); the parts add in quadrature and the varying part leaves the desired
+    /// image's out.
+    #[test]
+    fn the_parts_add_up_to_the_bound() {
+        let h = Matrix6::from_fn(|i, j| if i == j { 4.0 + i as f64 } else { 0.5 });
+        let sigma = 2.0;
+        let m = BoundModel::new(&h, sigma, 4, [0.0; 6]);
+        let direct = bound(&h, effective_variance(sigma, 2, 4));
+        for (a, b) in m.total(2).iter().zip(direct) {
+            assert!((a - b).abs() < 1e-12 * b, "{a} {b}");
+        }
+        let stage = [3.0, 0.0, 1.0, 0.0, 0.0, 2.0];
+        let p = BoundModel::new(&h, sigma, 4, stage).parts(2);
+        for (i, st) in stage.iter().enumerate() {
+            // Two landings: 2σ_st².
+            let s2 = 2.0 * st * st;
+            let t = (p.current[i].powi(2) + p.desired[i].powi(2) + s2).sqrt();
+            assert!((p.total()[i] - t).abs() < 1e-12);
+            assert!((p.varying()[i] - (p.current[i].powi(2) + s2).sqrt()).abs() < 1e-12);
+        }
+        // The stage's spread: repeatability, rounding, half the backlash on translations only.
+        let s = stage_spread(3.0, 4.0, 8.0, &[12f64.sqrt(); 6]);
+        assert!((s[0] - (9.0f64 + 1.0 + 16.0).sqrt()).abs() < 1e-12);
+        assert!((s[3] - (16.0f64 + 1.0).sqrt()).abs() < 1e-12);
+    }
+
+    /// The frames a desired image needs for an accuracy are the least n* whose part is within
+    /// it (checked against a plain scan); the quantisation floor and an unseen axis are out of
+    /// reach.
+    #[test]
+    fn desired_frames_for_an_accuracy_is_the_least_that_reaches_it() {
+        let h = Matrix6::from_diagonal(&nalgebra::Vector6::repeat(1.0));
+        for (sigma, acc) in [(2.0, 0.5), (2.0, 0.31), (0.6, 0.2), (4.0, 1.0)] {
+            let m = BoundModel::new(&h, sigma, 1, [0.0; 6]);
+            let scan = (1..=1000).find(|&n| mean_variance(sigma, n).sqrt() <= acc).unwrap();
+            let mut asked = [None; 6];
+            asked[2] = Some(acc);
+            assert_eq!(m.desired_frames_for(&asked, 1000), FramesFor::Frames(scan), "σ {sigma}, accuracy {acc}");
+            let with = BoundModel::new(&h, sigma, scan, [0.0; 6]).parts(1).desired[2];
+            assert!(with <= acc, "{with} > {acc}");
+        }
+        // Below the quantisation floor of nearly noiseless frames: unreachable.
+        let quiet = BoundModel::new(&h, (0.01f64 + QUANTISATION_VARIANCE).sqrt(), 1, [0.0; 6]);
+        assert_eq!(quiet.desired_frames_for(&[Some(0.1); 6], 1000), FramesFor::Unreachable);
+        let unseen = BoundModel::unobservable(2.0, 1, [0.0; 6]);
+        assert_eq!(unseen.desired_frames_for(&[None, Some(1.0), None, None, None, None], 1000), FramesFor::Unreachable);
+        let any = BoundModel::new(&h, 2.0, 1, [0.0; 6]);
+        assert_eq!(any.desired_frames_for(&[None; 6], 1000), FramesFor::Frames(1), "nothing asked: one frame does");
+    }
+
     /// A servo converging exactly (each correction the last minus its step) reads 0 whatever
-    /// the error left; noise on each correction of the size its share predicts reads 1, three
-    /// times that 3 and optimistic; an infinite bound is not judged.
+    /// the error left; noise on each correction of the size its part predicts reads 1, three
+    /// times that 3 and optimistic; a stage spread of the size of the corrections' own keeps
+    /// an axis honest that would read optimistic without it; an infinite bound is not judged.
     #[test]
     fn the_end_check_compares_the_innovations_with_the_bound() {
-        let bound = [1.0, 1.0, 1.0, 1.0, 1.0, f64::INFINITY];
         let f = 0.5;
+        let mut current = [f; 6];
+        current[5] = f64::INFINITY;
+        let none = [0.0; 6];
         // Converging: c halves each step, the step taken is half of it, no noise.
         let mut clean = Vec::new();
         let mut c = 8.0;
         for _ in 0..6 {
-            clean.push(([c; 6], [c / 2.0; 6], f));
+            clean.push(([c; 6], [c / 2.0; 6], current));
             c /= 2.0;
         }
-        let k = EndCheck::new(&clean, &bound).unwrap();
+        let k = EndCheck::new(&clean, &none).unwrap();
         assert!(k.spread_over_expected[..5].iter().all(|&r| r.abs() < 1e-12), "{k:?}");
         // Noise ±s alternating, no motion: innovations ±2s against √(2 f²): s = f/√2 reads 1.
         let s = f / 2f64.sqrt();
-        let noisy: Vec<([f64; 6], [f64; 6], f64)> =
-            [-s, s, -s, s].iter().map(|&d| ([d, d, d, d, 3.0 * d, d], [0.0; 6], f)).collect();
-        let k = EndCheck::new(&noisy, &bound).unwrap();
+        let noisy: Vec<EndSample> =
+            [-s, s, -s, s].iter().map(|&d| ([d, d, d, d, 3.0 * d, d], [0.0; 6], current)).collect();
+        let k = EndCheck::new(&noisy, &none).unwrap();
         assert!((k.spread_over_expected[0] - 1.0).abs() < 1e-9, "{k:?}");
         assert!((k.spread_over_expected[4] - 3.0).abs() < 1e-9, "{k:?}");
         assert!(k.spread_over_expected[5].is_nan());
         assert_eq!(k.optimistic(), vec![4]);
-        assert!(EndCheck::new(&noisy[..2], &bound).is_none());
-        // An n-frame image's share: with n = n_fine = n*, √½.
-        assert!((current_share(2.0, 4, 4, 4) - 0.5f64.sqrt()).abs() < 1e-12);
+        // θy's innovations of 6s = √(2f² + stage²) with stage² = 16 f²: 1 again.
+        let mut stage = none;
+        stage[4] = 4.0 * f;
+        let k = EndCheck::new(&noisy, &stage).unwrap();
+        assert!((k.spread_over_expected[4] - 1.0).abs() < 1e-9, "{k:?}");
+        assert!(k.optimistic().is_empty());
+        assert!(EndCheck::new(&noisy[..2], &none).is_none());
     }
 
     /// The window keeps the last eight iterations near the goal, oldest first, and starts again
@@ -218,20 +397,21 @@ mod tests {
     #[test]
     fn the_window_checks_the_last_iterations_near_the_goal() {
         let bound = [1.0; 6];
-        let it = |k: usize| ([0.1 * k as f64; 6], [0.05 * (k % 3) as f64; 6], 0.5);
+        let it = |k: usize| ([0.1 * k as f64; 6], [0.05 * (k % 3) as f64; 6], [0.5; 6]);
+        let stage = [0.1; 6];
         let mut w = EndWindow::default();
-        w.push(0, &[50.0; 6], &[0.0; 6], 0.5, &bound);
-        assert!(w.check(&bound).is_none(), "a correction of 50 bounds is not near");
+        w.push(0, &[50.0; 6], &[0.0; 6], &[0.5; 6], &bound);
+        assert!(w.check(&stage).is_none(), "a correction of 50 bounds is not near");
         for k in 0..3 {
             let (c, s, f) = it(k);
-            w.push(1, &c, &s, f, &bound);
+            w.push(1, &c, &s, &f, &bound);
         }
-        assert!(w.check(&bound).is_none(), "a coarse level is not the end");
+        assert!(w.check(&stage).is_none(), "a coarse level is not the end");
         for k in 0..12 {
             let (c, s, f) = it(k);
-            w.push(0, &c, &s, f, &bound);
+            w.push(0, &c, &s, &f, &bound);
         }
         let last: Vec<_> = (4..12).map(it).collect();
-        assert_eq!(w.check(&bound), EndCheck::new(&last, &bound));
+        assert_eq!(w.check(&stage), EndCheck::new(&last, &stage));
     }
 }

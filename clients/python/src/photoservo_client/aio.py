@@ -79,9 +79,10 @@ class AsyncClient:
         return await self.call(_api.halt())
 
     async def capture_desired(self, frames: int | None = None, median_window: int | None = None,
-                              gaussian_sigma: float | None = None) -> m.DesiredInfo:
+                              gaussian_sigma: float | None = None,
+                              accuracy: dict[str, float] | None = None) -> m.DesiredInfo:
         return await self.call(_api.capture_desired(frames=frames, median_window=median_window,
-                                                    gaussian_sigma=gaussian_sigma))
+                                                    gaussian_sigma=gaussian_sigma, accuracy=accuracy))
 
     async def image(self, name: str) -> bytes:
         return await self.call(_api.live_image(name.removesuffix(".png")))
@@ -185,9 +186,10 @@ class AsyncTargets:
         self._c = client
 
     async def create(self, name: str, replace: bool = False, frames: int | None = None,
-                     median_window: int | None = None, gaussian_sigma: float | None = None) -> m.TargetInfo:
+                     median_window: int | None = None, gaussian_sigma: float | None = None,
+                     accuracy: dict[str, float] | None = None) -> m.TargetInfo:
         return await self._c.call(_api.create_target(name, replace, dict(
-            frames=frames, median_window=median_window, gaussian_sigma=gaussian_sigma)))
+            frames=frames, median_window=median_window, gaussian_sigma=gaussian_sigma, accuracy=accuracy)))
 
     async def list(self) -> list[m.TargetInfo]:
         return (await self._c.call(_api.targets())).targets

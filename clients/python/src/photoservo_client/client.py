@@ -80,9 +80,12 @@ class Client:
         return self.call(_api.halt())
 
     def capture_desired(self, frames: int | None = None, median_window: int | None = None,
-                        gaussian_sigma: float | None = None) -> m.DesiredInfo:
+                        gaussian_sigma: float | None = None,
+                        accuracy: dict[str, float] | None = None) -> m.DesiredInfo:
+        """Captures the desired image; `accuracy` (e.g. `{"x_um": 0.005}`) asks how many frames
+        bring its part of the bound within it (the reply's `frames_needed`)."""
         return self.call(_api.capture_desired(frames=frames, median_window=median_window,
-                                              gaussian_sigma=gaussian_sigma))
+                                              gaussian_sigma=gaussian_sigma, accuracy=accuracy))
 
     def image(self, name: str) -> bytes:
         """A live image: `desired`, `current`, `error` or `noise` (PNG)."""
@@ -215,10 +218,12 @@ class Targets:
         self._c = client
 
     def create(self, name: str, replace: bool = False, frames: int | None = None,
-               median_window: int | None = None, gaussian_sigma: float | None = None) -> m.TargetInfo:
-        """Captures a desired image at the current pose and keeps it as `name`."""
+               median_window: int | None = None, gaussian_sigma: float | None = None,
+               accuracy: dict[str, float] | None = None) -> m.TargetInfo:
+        """Captures a desired image at the current pose and keeps it as `name` (`accuracy`: as
+        for `capture_desired`)."""
         return self._c.call(_api.create_target(name, replace, dict(frames=frames, median_window=median_window,
-                                                                   gaussian_sigma=gaussian_sigma)))
+                                                                   gaussian_sigma=gaussian_sigma, accuracy=accuracy)))
 
     def list(self) -> list[m.TargetInfo]:
         return self._c.call(_api.targets()).targets

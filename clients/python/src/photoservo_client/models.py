@@ -212,6 +212,22 @@ class MedianWindow(Enum):
     NoneType_None = None
 
 
+class Accuracy(BaseModel):
+    """
+    The accuracy asked of the desired image's part of the precision bound, per axis (µm, degrees; each > 0, absent axes not asked): the reply's frames_needed says how many frames reach it.
+    """
+
+    model_config = ConfigDict(
+        extra="forbid",
+    )
+    rx_deg: Annotated[float | None, Field(gt=0.0)] = None
+    ry_deg: Annotated[float | None, Field(gt=0.0)] = None
+    rz_deg: Annotated[float | None, Field(gt=0.0)] = None
+    x_um: Annotated[float | None, Field(gt=0.0)] = None
+    y_um: Annotated[float | None, Field(gt=0.0)] = None
+    z_um: Annotated[float | None, Field(gt=0.0)] = None
+
+
 class DesiredRequest(BaseModel):
     """
     `POST /api/desired`.
@@ -220,6 +236,10 @@ class DesiredRequest(BaseModel):
     model_config = ConfigDict(
         extra="forbid",
     )
+    accuracy: Accuracy | None = None
+    """
+    The accuracy asked of the desired image's part of the precision bound, per axis (µm, degrees; each > 0, absent axes not asked): the reply's frames_needed says how many frames reach it.
+    """
     frames: Annotated[int | None, Field(ge=1, le=1000)] = None
     """
     Frames averaged (n*, eq. 16). (1 to 1000)
@@ -251,6 +271,28 @@ class ErrorBody(BaseModel):
 
     error: str
     field: str | None = None
+
+
+class FramesNeeded(BaseModel):
+    """
+    How many desired frames (n*) bring the desired image's part of the bound within an
+    accuracy: the one asked for (`accuracy` of the capture), or by default the run's
+    repeatability (the offset every visit shares no larger than the visits' own spread).
+    """
+
+    accuracy: BoundUmDeg
+    """
+    The accuracy, per axis (null: not asked).
+    """
+    asked: bool
+    """
+    Whether the capture asked for it (false: the repeatability, by default).
+    """
+    frames: Annotated[int | None, Field(ge=0)] = None
+    """
+    The fewest frames that reach it; null when none up to 1000 does (the 8-bit floor of
+    nearly noiseless frames, or an axis the image cannot observe).
+    """
 
 
 class GradientName(StrEnum):
@@ -964,43 +1006,6 @@ class Stopping(BaseModel):
     stopping: bool
 
 
-class TargetInfo(BaseModel):
-    """
-    A stored target: where it was captured, how, and its precision bound.
-    """
-
-    captured_at: float
-    """
-    Unix time, seconds.
-    """
-    frames: Annotated[int, Field(ge=0)]
-    gaussian_sigma: float | None = None
-    height: Annotated[int, Field(ge=0)]
-    image: str
-    """
-    `/api/targets/{name}/image.png`.
-    """
-    median_window: MedianWindow | None = None
-    """
-    Median filter window (0 to 9, odd (3, 5, 7, 9), or 0 or 1 for none)
-    """
-    name: str
-    pose: PoseUmDeg
-    precision_bound: BoundUmDeg | None = None
-    """
-    For the server's default run settings, with the noise known when it was captured.
-    """
-    width: Annotated[int, Field(ge=0)]
-
-
-class TargetList(BaseModel):
-    """
-    `GET /api/targets`, by name.
-    """
-
-    targets: list[TargetInfo]
-
-
 class TargetRequest(BaseModel):
     """
     `POST /api/targets`: capture a desired image at the current pose and keep it under a name.
@@ -1009,6 +1014,10 @@ class TargetRequest(BaseModel):
     model_config = ConfigDict(
         extra="forbid",
     )
+    accuracy: Accuracy | None = None
+    """
+    The accuracy asked of the desired image's part of the precision bound, per axis (µm, degrees; each > 0, absent axes not asked): the reply's frames_needed says how many frames reach it.
+    """
     frames: Annotated[int | None, Field(ge=1, le=1000)] = None
     """
     Frames averaged (n*, eq. 16). (1 to 1000)
@@ -1096,6 +1105,35 @@ class Visit(BaseModel):
     step: Annotated[int, Field(ge=0)]
 
 
+class BoundPartsUmDeg(BaseModel):
+    """
+    The precision bound by where its noise comes from, one σ each; the bound is their sum in
+    quadrature. The desired part repeats: every visit to the same desired image or target is
+    off by the same offset of about that size (an accuracy no number of visits shows). The
+    current and stage parts differ visit to visit: `repeatability` is how far the visits' true
+    poses scatter (one σ). The poses a stage reports scatter by less, √(current² + stage²/2),
+    where it reports where it was sent rather than where it landed.
+    """
+
+    current: BoundUmDeg
+    """
+    The current images' noise at the run's final frames (`frames_fine`): new every visit.
+    """
+    desired: BoundUmDeg
+    """
+    The desired image's own noise (its n* frames): the same on every visit to it.
+    """
+    repeatability: BoundUmDeg
+    """
+    √(current² + stage²): the spread of repeated visits' true poses.
+    """
+    stage: BoundUmDeg
+    """
+    Where the stage lands against where it is sent (repeatability, resolution, backlash):
+    √2 σ, the last move's landing and the one before it, which the last correction took out.
+    """
+
+
 class Busy(BaseModel):
     """
     How far the operation under way is.
@@ -1146,11 +1184,20 @@ class DesiredInfo(BaseModel):
     The desired image: when, where, how.
     """
 
+    bound_parts: BoundPartsUmDeg | None = None
+    """
+    That bound's parts: the desired image's (repeating on every visit), the current images'
+    and the stage's.
+    """
     captured_at: float
     """
     Unix time, seconds.
     """
     frames: Annotated[int, Field(ge=0)]
+    frames_needed: FramesNeeded | None = None
+    """
+    How many desired frames reach the accuracy asked (or the repeatability).
+    """
     gaussian_sigma: float | None = None
     median_window: MedianWindow | None = None
     """
@@ -1508,11 +1555,65 @@ class ServerMessage(
     """
 
 
+class TargetInfo(BaseModel):
+    """
+    A stored target: where it was captured, how, and its precision bound.
+    """
+
+    bound_parts: BoundPartsUmDeg | None = None
+    """
+    That bound's parts: the target's own (repeating on every visit), the current images'
+    and the stage's.
+    """
+    captured_at: float
+    """
+    Unix time, seconds.
+    """
+    frames: Annotated[int, Field(ge=0)]
+    frames_needed: FramesNeeded | None = None
+    """
+    How many frames reach the accuracy asked at capture (or the repeatability).
+    """
+    gaussian_sigma: float | None = None
+    height: Annotated[int, Field(ge=0)]
+    image: str
+    """
+    `/api/targets/{name}/image.png`.
+    """
+    median_window: MedianWindow | None = None
+    """
+    Median filter window (0 to 9, odd (3, 5, 7, 9), or 0 or 1 for none)
+    """
+    name: str
+    pose: PoseUmDeg
+    precision_bound: BoundUmDeg | None = None
+    """
+    For the server's default run settings, with the noise known when it was captured.
+    """
+    width: Annotated[int, Field(ge=0)]
+
+
+class TargetList(BaseModel):
+    """
+    `GET /api/targets`, by name.
+    """
+
+    targets: list[TargetInfo]
+
+
 class TargetSummary(BaseModel):
     """
     One target's visits and the spread of their final poses.
     """
 
+    bound_parts: BoundPartsUmDeg | None = None
+    """
+    The visits' precision bound by its parts (the first converged visit's): `desired` is the
+    target's own offset, shared by every visit and so not in `repeatability_std`;
+    `repeatability` is how far the visits' true poses scatter; the poses a stage reports
+    scatter by less (√(current² + stage²/2)) where it reports where it was sent rather than
+    where it landed.
+    """
     converged: Annotated[int, Field(ge=0)]
     """
     Visits that converged: the repeatability is theirs.
@@ -1706,6 +1807,11 @@ class RunRecord(BaseModel):
     `GET /api/runs/{id}` and the entries of `GET /api/runs`.
     """
 
+    bound_parts: BoundPartsUmDeg | None = None
+    """
+    That bound's parts: the desired image's (the offset every visit to it shares), the
+    current images' and the stage's (what differs visit to visit).
+    """
     created_at: float
     desired_pose: PoseUmDeg | None = None
     detail: str | None = None

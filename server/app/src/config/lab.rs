@@ -209,6 +209,20 @@ pub struct Lab {
 }
 
 impl Lab {
+    /// σ per axis of where the stage lands against where it is sent, SI
+    /// ([`photoservo_core::precision::stage_spread`]): `[lab.stage]`'s repeatability and
+    /// backlash (the simulated stage's truth, or a real stage's stated figures) and the travel's
+    /// resolution. The precision bound counts it.
+    pub fn stage_spread(&self) -> [f64; 6] {
+        let e = &self.stage_errors;
+        photoservo_core::precision::stage_spread(
+            e.repeatability_m,
+            e.repeatability_rad,
+            e.backlash_m,
+            &self.limits.resolution,
+        )
+    }
+
     /// The optics with the focal plane `focus_offset_m` above the specimen surface on the
     /// optical axis when the stage is at `desired` (true geometry).
     pub fn focus_at(&mut self, desired: &Pose) {

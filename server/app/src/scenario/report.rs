@@ -25,6 +25,11 @@ fn trial_json(t: &TrialResult) -> Value {
         "initial": pose_json(t.initial.to_um_deg()),
         "final_error": pose_json(t.final_error.to_um_deg()),
         "precision_bound": pose_json(Pose::from_array(t.bound).to_um_deg()),
+        "bound_parts": {
+            "current": pose_json(Pose::from_array(t.bound_parts.current).to_um_deg()),
+            "desired": pose_json(Pose::from_array(t.bound_parts.desired).to_um_deg()),
+            "stage": pose_json(Pose::from_array(t.bound_parts.stage).to_um_deg()),
+        },
         "image_error_rms": t.image_error_rms,
         "ms_per_iteration_median": t.ms_per_iteration_median,
         "compute_ms_median": t.compute_ms_median,

@@ -11,8 +11,8 @@
 use super::control::{Acquisition, MoveOrder};
 use super::http::{ApiError, Body};
 use super::protocol::{
-    CalibrateRequest, Created, DesiredRequest, Halted, Health, Limits, MoveRequest, NoiseRequest, RunList, RunRequest,
-    Stopping,
+    BoundUmDeg, CalibrateRequest, Created, DesiredRequest, Halted, Health, Limits, MoveRequest, NoiseRequest, RunList,
+    RunRequest, Stopping,
 };
 use super::state::AppState;
 use super::store;
@@ -59,24 +59,41 @@ pub async fn state(State(st): State<AppState>, role: Option<axum::Extension<supe
 }
 
 /// A desired image's acquisition as a request gives it (desired image or target): frames (the
-/// server's n* when absent), median window, Gaussian σ, each checked against its range.
+/// server's n* when absent), median window, Gaussian σ, each checked against its range, and
+/// the accuracy asked (each axis given > 0).
 fn acquisition(
     st: &AppState,
     frames: Option<u32>,
     median_window: Option<usize>,
     gaussian_sigma: Option<f64>,
+    accuracy: Option<BoundUmDeg>,
 ) -> Result<Acquisition, ApiError> {
     let frames = ranges::FRAMES.check_int(frames.unwrap_or(st.default_desired_frames), "frames")?;
     let median_window = crate::config::median_window(median_window.unwrap_or(0), "median_window")?;
     let gaussian_sigma = crate::config::gaussian_sigma(gaussian_sigma.unwrap_or(0.0), "gaussian_sigma")?;
-    Ok(Acquisition { frames, median_window, gaussian_sigma })
+    let asked = accuracy.unwrap_or_default().to_array();
+    let mut si = [None; 6];
+    for (i, a) in asked.iter().enumerate() {
+        if let Some(v) = *a {
+            if !(v.is_finite() && v > 0.0) {
+                let field = format!("accuracy.{}", BoundUmDeg::FIELDS[i]);
+                return Err(ApiError::field(
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    &field,
+                    format!("must be > 0 (got {v})"),
+                ));
+            }
+            si[i] = Some(if i < 3 { v * 1e-6 } else { v.to_radians() });
+        }
+    }
+    Ok(Acquisition { frames, median_window, gaussian_sigma, accuracy: si })
 }
 
 pub async fn capture_desired(
     State(st): State<AppState>,
     Body(req): Body<DesiredRequest>,
 ) -> Result<Response, ApiError> {
-    let a = acquisition(&st, req.frames, req.median_window, req.gaussian_sigma)?;
+    let a = acquisition(&st, req.frames, req.median_window, req.gaussian_sigma, req.accuracy)?;
     let info = st.control.capture_desired(a).await?;
     Ok((StatusCode::CREATED, axum::Json(info)).into_response())
 }

@@ -9,6 +9,7 @@ pub use crate::config::units::{Axes, BoundUmDeg};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+mod bound;
 mod calibration;
 mod end_check;
 pub mod image_frame;
@@ -16,6 +17,7 @@ mod plans;
 mod replies;
 mod states;
 mod typescript;
+pub use bound::*;
 pub use calibration::*;
 pub use end_check::*;
 pub use plans::*;
@@ -33,6 +35,9 @@ pub struct DesiredRequest {
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
     pub median_window: Option<usize>,
     pub gaussian_sigma: Option<f64>,
+    /// The accuracy asked of the desired image's part of the bound, per axis (µm, degrees; each
+    /// > 0, absent axes not asked): the reply's `frames_needed` says how many frames reach it.
+    pub accuracy: Option<BoundUmDeg>,
 }
 
 /// `POST /api/stage/move`: the axes to move (absent or null: not named) and whether the values
@@ -276,6 +281,10 @@ pub struct RunRecord {
     pub desired_pose: Option<PoseUmDeg>,
     pub initial_pose: Option<PoseUmDeg>,
     pub precision_bound: Option<BoundUmDeg>,
+    /// That bound's parts: the desired image's (the offset every visit to it shares), the
+    /// current images' and the stage's (what differs visit to visit).
+    #[serde(default)]
+    pub bound_parts: Option<BoundPartsUmDeg>,
     pub final_error: Option<PoseUmDeg>,
     pub iterations: u64,
     pub ms_per_iteration_median: Option<f64>,
@@ -345,6 +354,13 @@ pub struct DesiredInfo {
     pub gaussian_sigma: Option<f64>,
     /// For the server's default run settings.
     pub precision_bound: Option<BoundUmDeg>,
+    /// That bound's parts: the desired image's (repeating on every visit), the current images'
+    /// and the stage's.
+    #[serde(default)]
+    pub bound_parts: Option<BoundPartsUmDeg>,
+    /// How many desired frames reach the accuracy asked (or the repeatability).
+    #[serde(default)]
+    pub frames_needed: Option<FramesNeeded>,
     /// The stored target this is, when the run in progress servos to one (absent: the desired
     /// image in memory, `POST /api/desired`).
     #[serde(default, skip_serializing_if = "Option::is_none")]

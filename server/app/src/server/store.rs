@@ -63,6 +63,7 @@ pub enum StoreMsg {
         desired_pose: PoseUmDeg,
         initial_pose: PoseUmDeg,
         precision_bound: BoundUmDeg,
+        bound_parts: Option<crate::server::protocol::BoundPartsUmDeg>,
         desired_png: Vec<u8>,
         initial_png: Vec<u8>,
         link: RunLink,
@@ -299,6 +300,7 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                 desired_pose,
                 initial_pose,
                 precision_bound,
+                bound_parts,
                 desired_png,
                 initial_png,
                 link,
@@ -308,10 +310,11 @@ pub fn writer(mut records: Records, rx: Receiver<StoreMsg>, events: broadcast::S
                     let tx = conn.unchecked_transaction()?;
                     tx.execute(
                         "INSERT INTO runs (created_at, state, method, params, desired_pose, initial_pose, precision_bound,
-                                           target, plan_id, plan_pass, plan_step)
-                         VALUES (?1, 'running', ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
+                                           target, plan_id, plan_pass, plan_step, bound_parts)
+                         VALUES (?1, 'running', ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
                         params![now(), method, to_json(&params), to_json(&desired_pose), to_json(&initial_pose),
-                                to_json(&precision_bound), link.target, link.plan_id, link.pass, link.step],
+                                to_json(&precision_bound), link.target, link.plan_id, link.pass, link.step,
+                                bound_parts.as_ref().map(to_json)],
                     )?;
                     let id = tx.last_insert_rowid();
                     insert_images(&tx, id, &[("desired", &desired_png), ("initial", &initial_png)])?;

@@ -286,18 +286,25 @@ impl Servo {
         Some(m.transpose() * h * m)
     }
 
-    /// The precision bound per axis (SI) for per-frame noise σ and n, n* frames averaged
-    /// ([`precision::bound`]), of [`Self::desired_hessian_denoised`] when the desired image's
-    /// noise is known, else of the raw [`Self::desired_hessian`].
-    pub fn precision_bound(&self, sigma: f64, frames: u32, desired_frames: u32) -> [f64; 6] {
-        let v = precision::effective_variance(sigma, frames, desired_frames);
-        match self.noise.desired() {
-            None => precision::bound(&self.desired_hessian(), v),
-            Some(des) => match self.desired_hessian_denoised(des) {
-                Some(h) => precision::bound(&h, v),
-                None => [f64::INFINITY; 6],
-            },
+    /// The bound's model of this desired image ([`precision::BoundModel`]) for per-frame noise
+    /// σ, n* desired frames and a stage landing with `stage` ([`precision::stage_spread`]): of
+    /// [`Self::desired_hessian_denoised`] when the desired image's noise is known, else of the
+    /// raw [`Self::desired_hessian`].
+    pub fn bound_model(&self, sigma: f64, desired_frames: u32, stage: [f64; 6]) -> precision::BoundModel {
+        let h = match self.noise.desired() {
+            None => Some(self.desired_hessian()),
+            Some(des) => self.desired_hessian_denoised(des),
+        };
+        match h {
+            Some(h) => precision::BoundModel::new(&h, sigma, desired_frames, stage),
+            None => precision::BoundModel::unobservable(sigma, desired_frames, stage),
         }
+    }
+
+    /// The images' precision bound per axis (SI) for per-frame noise σ and n, n* frames
+    /// averaged, a perfect stage: [`Self::bound_model`]'s total.
+    pub fn precision_bound(&self, sigma: f64, frames: u32, desired_frames: u32) -> [f64; 6] {
+        self.bound_model(sigma, desired_frames, [0.0; 6]).total(frames)
     }
 
     /// One iteration: `current` is the processed current image, `q` the believed stage pose.

@@ -13,7 +13,7 @@ use axum::response::{IntoResponse, Response};
 
 /// `POST /api/targets`: a desired image captured at the current pose, kept under its name.
 pub async fn create_target(State(st): State<AppState>, Body(req): Body<TargetRequest>) -> Result<Response, ApiError> {
-    let a = acquisition(&st, req.frames, req.median_window, req.gaussian_sigma)?;
+    let a = acquisition(&st, req.frames, req.median_window, req.gaussian_sigma, req.accuracy)?;
     let name = match req.name {
         Some(n) if store::targets::valid_name(&n) => n,
         Some(n) => {
@@ -28,13 +28,7 @@ pub async fn create_target(State(st): State<AppState>, Body(req): Body<TargetReq
         }
         None => return Err(ApiError::field(StatusCode::UNPROCESSABLE_ENTITY, "name", "a target needs a name")),
     };
-    let request = TargetCapture {
-        name,
-        frames: a.frames,
-        median_window: a.median_window,
-        gaussian_sigma: a.gaussian_sigma,
-        replace: req.replace.unwrap_or(false),
-    };
+    let request = TargetCapture { name, acquisition: a, replace: req.replace.unwrap_or(false) };
     let info = st.control.capture_target(request).await?;
     Ok((StatusCode::CREATED, [(header::LOCATION, format!("/api/targets/{}", info.name))], axum::Json(info))
         .into_response())

@@ -62,15 +62,22 @@ pub struct Acquisition {
     pub frames: u32,
     pub median_window: Option<usize>,
     pub gaussian_sigma: Option<f64>,
+    /// The accuracy asked of its part of the bound, per axis, SI (all None: not asked).
+    pub accuracy: [Option<f64>; 6],
+}
+
+impl Acquisition {
+    /// n* frames, unfiltered, no accuracy asked.
+    pub fn frames(frames: u32) -> Self {
+        Acquisition { frames, median_window: None, gaussian_sigma: None, accuracy: [None; 6] }
+    }
 }
 
 /// A checked `POST /api/targets`.
 #[derive(Clone, Debug)]
 pub struct TargetCapture {
     pub name: String,
-    pub frames: u32,
-    pub median_window: Option<usize>,
-    pub gaussian_sigma: Option<f64>,
+    pub acquisition: Acquisition,
     pub replace: bool,
 }
 
@@ -323,15 +330,14 @@ mod tests {
             }};
         }
         let order = MoveOrder { target: PoseUmDeg::from_array([0.0; 6]), relative: true, given: [true; 6] };
-        let acquisition = Acquisition { frames: 1, median_window: None, gaussian_sigma: None };
+        let acquisition = Acquisition::frames(1);
         busy_case!(|reply| DeviceOp::Move { order, reply });
         busy_case!(|reply| DeviceOp::CaptureDesired { acquisition, reply });
         busy_case!(|reply| DeviceOp::StartRun { request: Box::default(), target: None, reply });
         busy_case!(|reply| DeviceOp::NoiseMap { frames: 2, reply });
         busy_case!(|reply| DeviceOp::Calibrate { request: CalibrateConfig::default(), apply: true, reply });
         busy_case!(|reply| DeviceOp::RevertCalibration { reply });
-        let capture =
-            TargetCapture { name: "a".into(), frames: 1, median_window: None, gaussian_sigma: None, replace: false };
+        let capture = TargetCapture { name: "a".into(), acquisition: Acquisition::frames(1), replace: false };
         busy_case!(|reply| DeviceOp::CaptureTarget { request: capture, reply });
         assert!(log.is_empty(), "nothing was deleted");
     }

@@ -7,8 +7,8 @@ use super::thread::{Desired, Thread, camera_error, pose_edge, stage_error};
 use crate::calibrate::Nominal;
 use crate::config::{Method, PoseUmDeg};
 use crate::server::protocol::{
-    BoundUmDeg, Busy, BusyKind, CalibrationInfo, CalibrationResult, CalibrationRevert, DesiredInfo, MoveResponse,
-    NoiseSummary, RunState,
+    BoundPartsUmDeg, BoundUmDeg, Busy, BusyKind, CalibrationInfo, CalibrationResult, CalibrationRevert, DesiredInfo,
+    FramesNeeded, MoveResponse, NoiseSummary, RunState,
 };
 use crate::servo_loop::{Processing, Processor};
 use photoservo_core::ImageF32;
@@ -53,7 +53,7 @@ impl Thread {
 
     /// Captures the desired image and makes it the runs' default.
     pub(super) fn capture(&mut self, a: Acquisition) -> Result<DesiredInfo, CommandError> {
-        let d = self.acquire_desired(a.frames, a.median_window, a.gaussian_sigma)?;
+        let d = self.acquire_desired(&a)?;
         let info = d.info.clone();
         self.p.images.set_desired(&d.shown);
         self.desired = Some(d);
@@ -62,13 +62,11 @@ impl Thread {
     }
 
     /// A desired image at the current pose, the stage at rest: the mean of n* frames (eq. 16),
-    /// filtered, with its precision bound for the server's default run settings.
-    pub(super) fn acquire_desired(
-        &mut self,
-        frames: u32,
-        median_window: Option<usize>,
-        gaussian_sigma: Option<f64>,
-    ) -> Result<Desired, CommandError> {
+    /// filtered, with its precision bound and the bound's parts for the server's default run
+    /// settings, and the frames that reach the accuracy asked (or, by default, the runs'
+    /// repeatability).
+    pub(super) fn acquire_desired(&mut self, a: &Acquisition) -> Result<Desired, CommandError> {
+        let (frames, median_window, gaussian_sigma) = (a.frames, a.median_window, a.gaussian_sigma);
         self.p.stage.wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s)).map_err(stage_error)?;
         let pose = self.p.stage.pose().map_err(stage_error)?;
         let mean = self.grab_mean(frames)?;
@@ -76,26 +74,29 @@ impl Thread {
         let shown = proc.process(&mean).clone();
         // The bound for the server's default run settings, with these filters and frames.
         let defaults = self.p.servo_defaults.clone();
-        let bound = match defaults.resolve(defaults.method_or(Method::Default), "servo.") {
-            Ok(settings) => {
-                let mut servo = Servo::new(settings.params, self.p.lab.believed, &shown, pose);
-                self.sigma().map(|s| {
-                    // As a run will hold it (control/run.rs): its noise known when unfiltered.
-                    if proc.processing.is_identity() && settings.noise_model {
-                        servo.set_desired_noise(s, frames);
-                    }
-                    BoundUmDeg::from_si(&servo.precision_bound(s, settings.frames_fine, frames))
-                })
+        let mut bound = None;
+        if let (Ok(settings), Some(s)) = (defaults.resolve(defaults.method_or(Method::Default), "servo."), self.sigma())
+        {
+            let mut servo = Servo::new(settings.params, self.p.lab.believed, &shown, pose);
+            // As a run will hold it (control/run.rs): its noise known when unfiltered.
+            if proc.processing.is_identity() && settings.noise_model {
+                servo.set_desired_noise(s, frames);
             }
-            Err(_) => None,
-        };
+            let model = servo.bound_model(s, frames, self.p.lab.stage_spread());
+            let parts = model.parts(settings.frames_fine);
+            let asked = a.accuracy.iter().any(Option::is_some);
+            let accuracy = if asked { a.accuracy } else { parts.varying().map(Some) };
+            bound = Some((parts, FramesNeeded::new(&model, &accuracy, asked)));
+        }
         let info = DesiredInfo {
             captured_at: crate::server::store::now(),
             pose: pose_edge(&pose),
             frames,
             median_window,
             gaussian_sigma,
-            precision_bound: bound,
+            precision_bound: bound.map(|(p, _)| BoundUmDeg::from_si(&p.total())),
+            bound_parts: bound.map(|(p, _)| BoundPartsUmDeg::from_parts(&p)),
+            frames_needed: bound.map(|(_, f)| f),
             target: None,
         };
         Ok(Desired { mean, shown, info })

@@ -10,11 +10,12 @@ use super::targets;
 use super::thread::{Desired, Thread, camera_error, panic_text, pose_edge, stage_error};
 use crate::config::{Method, ServoConfig, ServoSettings};
 use crate::scenario::median;
-use crate::server::protocol::{BoundUmDeg, RunInfo, RunState};
+use crate::server::protocol::{BoundPartsUmDeg, BoundUmDeg, RunInfo, RunState};
 use crate::server::store::{RunEnd, RunLink, StoreMsg};
 use crate::server::telemetry::Telemetry;
 use crate::servo_loop::{self, Control, LoopConfig, Outcome, Processing, Processor};
 use photoservo_core::criteria::Monitor;
+use photoservo_core::precision::BoundParts;
 use photoservo_core::servo::Servo;
 use photoservo_core::{ImageF32, Pose};
 use std::cell::{Cell, RefCell};
@@ -53,9 +54,9 @@ pub(super) struct Prepared {
     /// Precision bounds with `frames` and with `frames_fine` per image, SI.
     bound_far: [f64; 6],
     bound_fine: [f64; 6],
-    /// The current images' share of the fine bound with `frames` and with `frames_fine` (see
-    /// `precision::EndCheck`), when σ is known.
-    shares: Option<(f64, f64)>,
+    /// The bound's parts with `frames` and with `frames_fine` per image (their current part is
+    /// what `precision::EndCheck` expects of each iteration), when σ is known.
+    parts: Option<(BoundParts, BoundParts)>,
 }
 
 /// What the loop left behind.
@@ -169,13 +170,13 @@ impl Thread {
         if let Some(s) = sigma.filter(|_| processing.is_identity() && settings.noise_model) {
             servo.set_desired_noise(s, desired_frames);
         }
-        let bound_for =
-            |n: u32| sigma.map(|s| servo.precision_bound(s, n, desired_frames)).unwrap_or([f64::INFINITY; 6]);
+        let model = sigma.map(|s| servo.bound_model(s, desired_frames, self.p.lab.stage_spread()));
+        let parts = model.map(|m| (m.parts(settings.frames), m.parts(settings.frames_fine)));
         // The run is held to the bound of its final, finely averaged images.
-        let (bound_far, bound_fine) = (bound_for(settings.frames), bound_for(settings.frames_fine));
-        let share =
-            |s: f64, n: u32| photoservo_core::precision::current_share(s, n, settings.frames_fine, desired_frames);
-        let shares = sigma.map(|s| (share(s, settings.frames), share(s, settings.frames_fine)));
+        let (bound_far, bound_fine) = match parts {
+            Some((far, fine)) => (far.total(), fine.total()),
+            None => ([f64::INFINITY; 6], [f64::INFINITY; 6]),
+        };
         let initial_pose = self.p.stage.pose().map_err(stage_error)?;
         let initial_img = proc.acquire(self.p.camera.as_mut(), settings.frames).map_err(camera_error)?.clone();
         let (tx, rx) = std::sync::mpsc::channel();
@@ -185,6 +186,7 @@ impl Thread {
             desired_pose,
             initial_pose: pose_edge(&initial_pose),
             precision_bound: BoundUmDeg::from_si(&bound_fine),
+            bound_parts: parts.map(|(_, fine)| BoundPartsUmDeg::from_parts(&fine)),
             desired_png: crate::server::images::encode_f32(&des),
             initial_png: crate::server::images::encode_f32(&initial_img),
             link: order.link.clone(),
@@ -209,7 +211,7 @@ impl Thread {
             initial_pose,
             bound_far,
             bound_fine,
-            shares,
+            parts,
         })
     }
 
@@ -242,11 +244,12 @@ impl Thread {
         );
         let desired = &r.desired;
         let mut end = photoservo_core::precision::EndWindow::default();
-        let (frames_fine, shares, bound_fine) = (r.settings.frames_fine, r.shares.unwrap_or((0.0, 0.0)), r.bound_fine);
+        let (frames_fine, bound_fine) = (r.settings.frames_fine, r.bound_fine);
+        let (far, fine) = r.parts.map(|(f, n)| (f.current, n.current)).unwrap_or(([0.0; 6], [0.0; 6]));
         let mut hook = |it: &servo_loop::Iteration, img: &ImageF32| {
-            let share = if it.frames == frames_fine { shares.1 } else { shares.0 };
+            let current = if it.frames == frames_fine { &fine } else { &far };
             let (c, s) = (&it.report.correction, &it.report.step);
-            end.push(it.report.level, c.as_slice(), s.as_slice(), share, &bound_fine);
+            end.push(it.report.level, c.as_slice(), s.as_slice(), current, &bound_fine);
             // The step took this iteration's wall time (image, computation, motion).
             let dt = (it.total_ms * 1e-3).max(1e-6);
             totals.push(it.total_ms);
@@ -321,8 +324,8 @@ impl Thread {
         let (state_name, detail) = ending.of(&d.outcome);
         self.p.metrics.record_outcome(state_name.as_str());
         let end_check = r
-            .shares
-            .and_then(|_| d.end.check(&r.bound_fine))
+            .parts
+            .and_then(|(_, fine)| d.end.check(&fine.stage))
             .map(|c| crate::server::protocol::EndCheckInfo::from_check(&c));
         let mut totals = d.totals;
         let iterations = totals.len();

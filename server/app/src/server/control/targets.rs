@@ -55,7 +55,7 @@ impl Thread {
         }
         crate::server::store::check_free_space(&self.p.data_dir, self.p.min_free_bytes)
             .map_err(CommandError::Storage)?;
-        let d = self.acquire_desired(req.frames, req.median_window, req.gaussian_sigma)?;
+        let d = self.acquire_desired(&req.acquisition)?;
         let info = TargetInfo {
             name: req.name.clone(),
             captured_at: d.info.captured_at,
@@ -66,6 +66,8 @@ impl Thread {
             width: d.mean.width as u32,
             height: d.mean.height as u32,
             precision_bound: d.info.precision_bound,
+            bound_parts: d.info.bound_parts,
+            frames_needed: d.info.frames_needed,
             image: format!("/api/targets/{}/image.png", req.name),
         };
         let (mean, png) = (targets::mean_bytes(&d.mean), crate::server::images::encode_f32(&d.shown));
@@ -111,6 +113,8 @@ impl Thread {
             median_window: info.median_window,
             gaussian_sigma: info.gaussian_sigma,
             precision_bound: info.precision_bound,
+            bound_parts: info.bound_parts,
+            frames_needed: info.frames_needed,
             target: Some(name.to_string()),
         };
         Ok(Desired { mean, shown, info })

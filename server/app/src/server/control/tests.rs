@@ -90,9 +90,7 @@ fn a_request_queued_before_a_halt_is_refused_when_taken() {
         let before = b.lab.state.state.borrow().pose.unwrap();
         let capture = {
             let ctl = ctl.clone();
-            tokio::spawn(async move {
-                ctl.capture_desired(Acquisition { frames: 10, median_window: None, gaussian_sigma: None }).await
-            })
+            tokio::spawn(async move { ctl.capture_desired(Acquisition::frames(10)).await })
         };
         tokio::time::sleep(Duration::from_millis(300)).await;
         let queued = {
@@ -122,7 +120,7 @@ fn during_a_run_only_its_stop_acts() {
     let b = bench("busy", Duration::from_millis(30));
     let ctl = b.lab.state.control.clone();
     rt().block_on(async {
-        ctl.capture_desired(Acquisition { frames: 2, median_window: None, gaussian_sigma: None }).await.unwrap();
+        ctl.capture_desired(Acquisition::frames(2)).await.unwrap();
         ctl.move_stage(x_um(400.0)).await.unwrap();
         // Never converges: thresholds below the noise, no bound, a long budget.
         let servo: ServoConfig = serde_json::from_str(

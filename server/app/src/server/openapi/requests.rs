@@ -43,6 +43,16 @@ fn run_request(servo: &Value) -> Value {
     v
 }
 
+/// A capture's `accuracy`: any of the six axes, each > 0 (µm, degrees), or null for not asked.
+fn accuracy_schema() -> Value {
+    let axis = json!({"type": ["number", "null"], "exclusiveMinimum": 0});
+    let props: Map<String, Value> =
+        crate::config::PoseUmDeg::FIELDS.iter().map(|f| ((*f).into(), axis.clone())).collect();
+    json!({"type": ["object", "null"], "properties": props, "additionalProperties": false,
+           "description": "The accuracy asked of the desired image's part of the precision bound, per axis (µm, degrees; \
+                           each > 0, absent axes not asked): the reply's frames_needed says how many frames reach it."})
+}
+
 /// The median window's values: odd from 3 to 9, or 0 and 1 for none (a range cannot say odd).
 fn median_window_schema() -> Value {
     let r = ranges::MEDIAN_WINDOW;
@@ -99,7 +109,9 @@ fn plan_step_rules() -> Value {
 /// reach, in `defs`.
 pub fn schemas(limits: &photoservo_hw::TravelLimits, defs: &mut Map<String, Value>) -> Map<String, Value> {
     let mut schemas = Map::new();
-    schemas.insert("DesiredRequest".into(), schema::<p::DesiredRequest>(ranges::DESIRED, defs));
+    let mut desired = schema::<p::DesiredRequest>(ranges::DESIRED, defs);
+    desired["properties"]["accuracy"] = accuracy_schema();
+    schemas.insert("DesiredRequest".into(), desired);
     let moves = schema::<p::MoveRequest>(&ranges::MOVE, defs);
     schemas.insert("MoveRequest".into(), move_request(&moves, limits));
     schemas.insert("NoiseRequest".into(), schema::<p::NoiseRequest>(ranges::NOISE, defs));
@@ -108,6 +120,7 @@ pub fn schemas(limits: &photoservo_hw::TravelLimits, defs: &mut Map<String, Valu
     schemas.insert("RunRequest".into(), run_request(&schemas["ServoConfig"]));
     let mut target = schema::<p::TargetRequest>(ranges::DESIRED, defs);
     target["required"] = json!(["name"]);
+    target["properties"]["accuracy"] = accuracy_schema();
     target["properties"]["name"] = json!({"type": "string", "pattern": crate::server::store::targets::NAME_PATTERN,
         "minLength": 1, "maxLength": crate::server::store::targets::NAME_MAX,
         "description": "1 to 64 letters, digits, '.', '_' or '-', starting with a letter or digit"});

@@ -19,6 +19,9 @@ pub struct TargetRequest {
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
     pub median_window: Option<usize>,
     pub gaussian_sigma: Option<f64>,
+    /// The accuracy asked of the target's part of the bound, per axis (µm, degrees; each > 0):
+    /// the reply's `frames_needed` says how many frames reach it.
+    pub accuracy: Option<super::BoundUmDeg>,
     /// Replace a target of the same name (false: 409 when it exists).
     pub replace: Option<bool>,
 }
@@ -37,6 +40,13 @@ pub struct TargetInfo {
     pub height: u32,
     /// For the server's default run settings, with the noise known when it was captured.
     pub precision_bound: Option<super::BoundUmDeg>,
+    /// That bound's parts: the target's own (repeating on every visit), the current images'
+    /// and the stage's.
+    #[serde(default)]
+    pub bound_parts: Option<super::BoundPartsUmDeg>,
+    /// How many frames reach the accuracy asked at capture (or the repeatability).
+    #[serde(default)]
+    pub frames_needed: Option<super::FramesNeeded>,
     /// `/api/targets/{name}/image.png`.
     pub image: String,
 }
@@ -231,6 +241,13 @@ pub struct TargetSummary {
     pub mean_final_error: Option<PoseUmDeg>,
     pub median_iterations: Option<f64>,
     pub median_duration_s: Option<f64>,
+    /// The visits' precision bound by its parts (the first converged visit's): `desired` is the
+    /// target's own offset, shared by every visit and so not in `repeatability_std`;
+    /// `repeatability` is how far the visits' true poses scatter; the poses a stage reports
+    /// scatter by less (√(current² + stage²/2)) where it reports where it was sent rather than
+    /// where it landed.
+    #[serde(default)]
+    pub bound_parts: Option<super::BoundPartsUmDeg>,
 }
 
 /// `GET /api/plans/{id}/summary`.

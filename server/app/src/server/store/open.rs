@@ -120,7 +120,7 @@ fn migrate(c: &Connection) -> Result<(), StoreError> {
     c.execute_batch(targets::SCHEMA)?;
     c.execute_batch(plans::SCHEMA)?;
     // Records written by earlier versions lack the later columns: calibrations' `result`, then
-    // the final pose and the target and plan a run belongs to.
+    // the final pose and the target and plan a run belongs to, its end check, its bound's parts.
     for (column, kind) in [
         ("result", "TEXT"),
         ("final_pose", "TEXT"),
@@ -129,6 +129,7 @@ fn migrate(c: &Connection) -> Result<(), StoreError> {
         ("plan_pass", "INTEGER"),
         ("plan_step", "INTEGER"),
         ("end_check", "TEXT"),
+        ("bound_parts", "TEXT"),
     ] {
         let has: bool = c.prepare("SELECT 1 FROM pragma_table_info('runs') WHERE name = ?1")?.exists([column])?;
         if !has {

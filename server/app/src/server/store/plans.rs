@@ -105,12 +105,14 @@ fn median(v: &mut [f64]) -> Option<f64> {
 pub fn summary(c: &Connection, id: i64) -> Result<Option<PlanSummary>, StoreError> {
     let Some(plan) = get(c, id)? else { return Ok(None) };
     let mut st = c.prepare(
-        "SELECT id, target, plan_pass, plan_step, state, iterations, ended_at - created_at, final_error, final_pose
+        "SELECT id, target, plan_pass, plan_step, state, iterations, ended_at - created_at, final_error, final_pose,
+                bound_parts
          FROM runs WHERE plan_id = ?1 AND target IS NOT NULL ORDER BY id",
     )?;
     let rows = st.query_map(params![id], |r| {
         Ok((
             r.get::<_, String>(1)?,
+            parse::<crate::server::protocol::BoundPartsUmDeg>(r.get(9)?),
             Visit {
                 run_id: r.get(0)?,
                 pass: r.get::<_, Option<u32>>(2)?.unwrap_or(0),
@@ -125,9 +127,15 @@ pub fn summary(c: &Connection, id: i64) -> Result<Option<PlanSummary>, StoreErro
     })?;
     let mut targets: Vec<TargetSummary> = Vec::new();
     for row in rows {
-        let (name, visit) = row?;
+        let (name, parts, visit) = row?;
+        let converged = visit.state == RunState::Converged;
         match targets.iter_mut().find(|t| t.target == name) {
-            Some(t) => t.visits.push(visit),
+            Some(t) => {
+                if t.bound_parts.is_none() && converged {
+                    t.bound_parts = parts;
+                }
+                t.visits.push(visit)
+            }
             None => targets.push(TargetSummary {
                 target: name,
                 visits: vec![visit],
@@ -137,6 +145,7 @@ pub fn summary(c: &Connection, id: i64) -> Result<Option<PlanSummary>, StoreErro
                 mean_final_error: None,
                 median_iterations: None,
                 median_duration_s: None,
+                bound_parts: parts.filter(|_| converged),
             }),
         }
     }
@@ -163,17 +172,20 @@ pub fn summary(c: &Connection, id: i64) -> Result<Option<PlanSummary>, StoreErro
 }
 
 /// The summary as CSV, one row per visit; each row carries its target's repeatability (so that
-/// a row stands alone in a spreadsheet; empty where fewer than two visits converged).
+/// a row stands alone in a spreadsheet; empty where fewer than two visits converged) and the
+/// bound's repeatability and desired parts.
 pub fn summary_csv(s: &PlanSummary) -> String {
     use std::fmt::Write;
     let axes = PoseUmDeg::FIELDS;
     let cols = |prefix: &str| axes.map(|a| format!("{prefix}{a}")).join(",");
     let mut out = format!(
-        "target,run_id,pass,step,state,iterations,duration_s,{},{},{},{}\n",
+        "target,run_id,pass,step,state,iterations,duration_s,{},{},{},{},{},{}\n",
         cols("final_error_"),
         cols("final_pose_"),
         cols("std_"),
-        cols("range_")
+        cols("range_"),
+        cols("bound_repeatability_"),
+        cols("bound_desired_")
     );
     let six = |out: &mut String, p: Option<PoseUmDeg>| match p {
         Some(p) => p.to_array().into_iter().for_each(|x| super::csv::cell(out, Some(x))),
@@ -187,6 +199,15 @@ pub fn summary_csv(s: &PlanSummary) -> String {
             six(&mut out, v.final_pose);
             six(&mut out, t.repeatability_std);
             six(&mut out, t.repeatability_range);
+            let part = |f: fn(&crate::server::protocol::BoundPartsUmDeg) -> crate::config::BoundUmDeg| {
+                t.bound_parts.as_ref().map(f).map(|b| b.to_array())
+            };
+            for b in [part(|p| p.repeatability), part(|p| p.desired)] {
+                match b {
+                    Some(b) => b.into_iter().for_each(|x| super::csv::cell(&mut out, x)),
+                    None => out.push_str(",,,,,,"),
+                }
+            }
             out.push('\n');
         }
     }

@@ -32,12 +32,13 @@ fn run_row(r: &rusqlite::Row) -> rusqlite::Result<RunRecord> {
         plan_pass: r.get(17)?,
         plan_step: r.get(18)?,
         end_check: parse(r.get(19)?),
+        bound_parts: parse(r.get(20)?),
     })
 }
 
 const RUN_COLUMNS: &str = "id, created_at, ended_at, state, detail, method, params, desired_pose, initial_pose,
     precision_bound, final_error, iterations, ms_per_iteration_median, result, final_pose, target, plan_id,
-    plan_pass, plan_step, end_check";
+    plan_pass, plan_step, end_check, bound_parts";
 
 /// Which runs a listing shows: by method, by outcome, by start time (Unix seconds, `since`
 /// included, `until` excluded); `None` lets everything through.

@@ -129,6 +129,8 @@ mod tests {
             width: 3,
             height: 2,
             precision_bound: None,
+            bound_parts: None,
+            frames_needed: None,
             image: "/api/targets/a/image.png".into(),
         };
         save(&c, &info, &mean_bytes(&img), b"png").unwrap();
