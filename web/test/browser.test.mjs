@@ -554,7 +554,9 @@ test("targets are stored, run to and deleted from the page; a plan over them run
     await page.waitForFunction(() => document.getElementById("plan-summary")?.dataset["plan"] === "1" && document.querySelectorAll("#summary-body tr").length === 2);
     const rows = await page.$$eval("#summary-body tr", (trs) => trs.map((tr) => [...tr.children].map((td) => td.textContent)));
     assert.deepEqual(rows.map((r) => r.slice(0, 3)), [["site-b", "2", "2"], ["site-a", "2", "2"]]);
-    assert.ok(rows.every((r) => r.slice(4).every((v) => v !== "—" && Number.isFinite(Number(v)))), JSON.stringify(rows));
+    // The errors, σ and σ over the bound are numbers; the last cell names the offset every visit shares.
+    assert.ok(rows.every((r) => r.slice(4, -1).every((v) => v !== "—" && Number.isFinite(Number(v)))), JSON.stringify(rows));
+    assert.ok(rows.every((r) => /^x [0-9.]+ nm, y .*, θz [0-9.]+°$/.test(r.at(-1))), JSON.stringify(rows));
     await page.waitForFunction(() => document.querySelector('#plans-body tr[data-plan="1"]')?.textContent?.includes("completed"));
     // A long plan stopped from the page: the plan says stopped, the stage is at rest.
     await page.fill("#plan-repeat", "200");
@@ -643,6 +645,9 @@ test("the history filters by method, outcome and date; two ticked runs are overl
     await page.waitForFunction((id) => document.getElementById("view-title")?.textContent?.startsWith(`Run ${id} `), ids[0]);
     // The run's own evidence on its bound, as the record says it, beside the bound.
     if (runs[0].end_check) assert.ok((await page.textContent("#bound")).includes(runs[0].end_check.detail), await page.textContent("#bound"));
+    // And the bound's parts as its record has them: the accuracy every visit shares, the repeatability.
+    const parts = await page.textContent("#bound-parts");
+    assert.match(parts, /^accuracy x [0-9.]+ nm, .*the same offset on every visit\); repeatability x [0-9.]+ nm, .* per visit/);
     const [svgDl] = await Promise.all([page.waitForEvent("download"), page.click('#plot-err-t .plot-save button[data-panel="err-t"]:has-text("SVG")')]);
     assert.equal(svgDl.suggestedFilename(), `photoservo-run-${ids[0]}-err-t.svg`);
     const svg = readFileSync(await svgDl.path(), "utf8");
