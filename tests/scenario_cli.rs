@@ -350,3 +350,56 @@ fn bad_scenario_files_fail_naming_the_field() {
     assert!(!out.status.success());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Each iteration's time is measured phase by phase, and the phases agree with the physics of
+/// a paced lab (a 30 fps camera, a stage at 5 mm/s and 20°/s): every move's motion phase lasts
+/// at least the commanded step's length over the stage's speed (the step read from the
+/// reported poses of consecutive iterations), every acquisition at least its frames' periods
+/// after the first (the camera paces frame to frame), and the phases add up to no more than the
+/// iteration. Lower bounds only: a loaded machine may take longer, never shorter.
+#[test]
+fn a_paced_runs_timeline_follows_its_camera_and_its_stage() {
+    let dir = std::env::temp_dir().join(format!("photoservo-timeline-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let base = std::fs::read_to_string(root.join("configs/scenarios/seed-fig5.toml")).unwrap();
+    let file = write(
+        &dir,
+        "paced.toml",
+        &(base
+            + "\n[lab.sensor]\nnoise_sigma = 1.0\nfps = 30\nrealtime = true\n[lab.stage]\nspeed_mm_s = 5.0\nangular_speed_deg_s = 20.0\n"),
+    );
+    let csv = dir.join("paced.csv");
+    let out = bin().arg("scenario").arg(&file).arg("--csv").arg(&csv).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"));
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|c| c.parse().unwrap()).collect()).collect();
+    assert!(rows.len() >= 3, "{text}");
+    let frame_ms = 1000.0 / 30.0;
+    for (k, r) in rows.iter().enumerate() {
+        let phases: f64 =
+            ["pose_ms", "acquire_ms", "compute_ms", "command_ms", "motion_ms"].iter().map(|p| r[col(p)]).sum();
+        assert!(phases <= r[col("total_ms")] + 1e-3, "iteration {}: phases {phases} ms over the total", k + 1);
+        if let Some(next) = rows.get(k + 1) {
+            let d = |a: &str| next[col(a)] - r[col(a)];
+            let lin_mm = (d("x_um").powi(2) + d("y_um").powi(2) + d("z_um").powi(2)).sqrt() * 1e-3;
+            let ang = d("rx_deg").abs().max(d("ry_deg").abs()).max(d("rz_deg").abs());
+            let travel_ms = (lin_mm / 5.0).max(ang / 20.0) * 1e3;
+            assert!(
+                r[col("motion_ms")] >= 0.95 * travel_ms,
+                "iteration {}: motion {} ms for a {travel_ms} ms move",
+                k + 1,
+                r[col("motion_ms")]
+            );
+        }
+    }
+    // The first iteration moves the stage about 1.4 mm: a quarter of a second at 5 mm/s.
+    assert!(rows[0][col("motion_ms")] > 200.0, "{text}");
+    // A fine iteration averages frames_fine = 4 frames: three frame periods at least after the first.
+    let fine: Vec<&Vec<f64>> = rows.iter().filter(|r| r[col("level")] == 0.0).collect();
+    assert!(fine.iter().any(|r| r[col("acquire_ms")] >= 3.0 * frame_ms * 0.95), "{text}");
+}

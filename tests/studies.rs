@@ -32,6 +32,7 @@ fn without_timings(text: &str) -> String {
             Value::Object(o) => {
                 o.remove("ms_per_iteration_median");
                 o.remove("compute_ms_median");
+                o.remove("timing_ms_median");
                 o.values_mut().for_each(strip);
             }
             Value::Array(a) => a.iter_mut().for_each(strip),

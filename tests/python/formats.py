@@ -144,6 +144,18 @@ def check(families, fmt):
         assert count > 0, f"{name}: no observation"
         total = next(s.value for s in h.samples if s.name.endswith("_sum"))
         print(f"{fmt}: {name}: {int(count)} observations, {len(buckets)} buckets, mean {1e3 * total / count:.2f} ms")
+    # Each phase of the iterations (servo_loop::Timing) is its own labelled histogram, one
+    # observation per iteration, and the phases' sums add up to no more than the iterations'.
+    phases = by_name["photoservo_iteration_phase_seconds"]
+    assert phases.type == "histogram", phases.type
+    counts = {s.labels["phase"]: s.value for s in phases.samples if s.name.endswith("_count")}
+    sums = {s.labels["phase"]: s.value for s in phases.samples if s.name.endswith("_sum")}
+    assert set(counts) == {"pose", "acquire", "compute", "command", "motion"}, counts
+    its = next(s.value for s in by_name["photoservo_iteration_seconds"].samples if s.name.endswith("_count"))
+    assert all(c == its for c in counts.values()), (counts, its)
+    whole = next(s.value for s in by_name["photoservo_iteration_seconds"].samples if s.name.endswith("_sum"))
+    assert sum(sums.values()) <= whole * (1 + 1e-9) + 1e-6, (sums, whole)
+    print(f"{fmt}: photoservo_iteration_phase_seconds: " + ", ".join(f"{p} {1e3 * sums[p] / its:.2f} ms" for p in counts))
     assert by_name["photoservo_runs"].type == "counter"
 
 

@@ -28,6 +28,7 @@ import { TimeChart, Trajectory, axisSeries, errorWithBound } from "./plots";
 import type { CalibrationInfo, CalibrationRevert, Created, ServerMessage, StateResponse, TelemetryList, TelemetryMsg } from "./protocol.gen";
 import { sig } from "./format";
 import { boundArray, poseArray, velocityArray } from "./units";
+import { TimingStrip } from "./timing";
 
 class Dashboard {
   readonly api = new Api();
@@ -37,6 +38,7 @@ class Dashboard {
   private readonly compare = new Compare(this.api, () => [...this.history.picked]);
   readonly inspector = new Inspector(() => this.state?.noise);
   private readonly moveForm = new MoveForm(this.api, this.forms);
+  private readonly timing = new TimingStrip(document.getElementById("timing-strip") as unknown as SVGSVGElement, el("timing-line"));
   private readonly history = new History(this.api, {
     activeRun: () => this.state?.run?.id,
     showLive: () => this.showLive(),
@@ -310,6 +312,7 @@ class Dashboard {
     this.dirty = false;
     [this.velT, this.velR, this.errT, this.errR, this.img].forEach((c) => c.redraw());
     this.traj.forEach((t) => t.draw());
+    this.timing.draw();
   }
 
   private pushTelemetry(t: TelemetryMsg): void {
@@ -324,12 +327,14 @@ class Dashboard {
     this.errR.push(x, [...e.slice(3), ...b.slice(3)]);
     this.img.push(x, [t.image_error_rms]);
     this.traj.forEach((tr) => tr.push(t.object_camera));
+    this.timing.push(t);
   }
 
   private clearPlots(): void {
     this.plotted = 0;
     [this.velT, this.velR, this.errT, this.errR, this.img].forEach((c) => c.clear());
     this.traj.forEach((t) => t.clear());
+    this.timing.clear();
   }
 
   private setImage(id: string, url: string): void {

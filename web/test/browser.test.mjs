@@ -62,6 +62,11 @@ test("an operator runs the seed-fig5 task from the dashboard and finds it in the
     assert.ok(Number(await page.$eval("#traj-yz", (e) => e.dataset.points)) > 5, "the third projection drawn");
     // Metric axes in the unit the motion reads best in (a 0.5 mm move: micrometres).
     assert.match(await page.getAttribute("#traj-xy", "aria-label"), /^trajectory, y \(µm\) against x \(µm\), \d+ points/);
+    // Where the time went, as the server measured it: a bar per iteration split into its phases
+    // (the paced lab's frames and the stage's 0.5 mm moves take time), the last one named.
+    const phases = await page.$$eval("#timing-strip rect[data-phase]", (rs) => [...new Set(rs.map((r) => r.dataset.phase))]);
+    for (const p of ["acquire", "compute", "motion"]) assert.ok(phases.includes(p), JSON.stringify(phases));
+    assert.match(await page.textContent("#timing-line"), /^iteration \d+: pose [^,]+ ms, acquire [^,]+, compute .* Over the \d+ iterations shown \([^)]+\): pose \d+ %, .*, motion \d+ %$/);
     await page.screenshot({ path: join(out, "dashboard-live-1280x800.png"), fullPage: true });
 
     // The run in the history: open it, see its plots, download its CSV.

@@ -43,6 +43,8 @@ pub struct TrialResult {
     pub image_error_rms: f64,
     pub ms_per_iteration_median: f64,
     pub compute_ms_median: f64,
+    /// Per phase the median over the trial's iterations ([`crate::servo_loop::Timing`]).
+    pub timing_median: crate::servo_loop::Timing,
     pub success: bool,
     pub telemetry: Vec<Iteration>,
     /// The error images I − I* of the iterations asked for (`--at`), by iteration.
@@ -149,8 +151,19 @@ pub fn run_trial(
     } else {
         photoservo_core::servo::roi_rms(final_img, servo.desired(), &servo.roi())
     };
-    let mut total: Vec<f64> = telemetry.iter().map(|i| i.total_ms).collect();
-    let mut compute: Vec<f64> = telemetry.iter().map(|i| i.compute_ms).collect();
+    let mut total: Vec<f64> = telemetry.iter().map(|i| i.timing.total_ms).collect();
+    let mut compute: Vec<f64> = telemetry.iter().map(|i| i.timing.compute_ms).collect();
+    let phase = |f: fn(&crate::servo_loop::Timing) -> f64| {
+        median(&mut telemetry.iter().map(|i| f(&i.timing)).collect::<Vec<_>>())
+    };
+    let timing_median = crate::servo_loop::Timing {
+        pose_ms: phase(|t| t.pose_ms),
+        acquire_ms: phase(|t| t.acquire_ms),
+        compute_ms: phase(|t| t.compute_ms),
+        command_ms: phase(|t| t.command_ms),
+        motion_ms: phase(|t| t.motion_ms),
+        total_ms: phase(|t| t.total_ms),
+    };
     let err = final_error.to_um_deg();
     let bound_edge = Pose::from_array(bound).to_um_deg();
     let success = matches!(outcome, Outcome::Converged(_))
@@ -174,6 +187,7 @@ pub fn run_trial(
         image_error_rms,
         ms_per_iteration_median: median(&mut total),
         compute_ms_median: median(&mut compute),
+        timing_median,
         success,
         telemetry,
         error_images,

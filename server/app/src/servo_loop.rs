@@ -6,6 +6,10 @@
 //! on; the step is added to q, checked against the travel, commanded, and waited for. Every
 //! buffer is allocated before the loop.
 //!
+//! Each iteration's time is measured phase by phase on the monotonic clock ([`Timing`]): the
+//! pose read, the frames' acquisition, the computation, the move's command and the motion until
+//! the stage reports it settled.
+//!
 //! Precision-aware acquisition: n = `frames` while far from the goal, n = `frames_fine` once
 //! the previous step predicted less than [`FINE_MOTION_PX`] of image motion at full
 //! resolution, where the noise, not the distance, limits the accuracy. The precision bound the
@@ -57,13 +61,22 @@ impl Processor {
     }
     /// Grabs `n` frames, averages them and filters the mean; returns the processed image.
     pub fn acquire(&mut self, cam: &mut dyn Camera, n: u32) -> Result<&ImageF32, CameraError> {
+        self.grab(cam, n)?;
+        Ok(self.process_grabbed())
+    }
+    /// Grabs `n` frames and averages them (the acquisition alone, timed apart by the loop).
+    pub fn grab(&mut self, cam: &mut dyn Camera, n: u32) -> Result<(), CameraError> {
         self.avg.clear();
         for _ in 0..n.max(1) {
             cam.grab(&mut self.frame)?;
             self.avg.add(&self.frame);
         }
+        Ok(())
+    }
+    /// Filters the mean of the frames [`Self::grab`] took; returns the processed image.
+    pub fn process_grabbed(&mut self) -> &ImageF32 {
         self.avg.mean_into(&mut self.a);
-        Ok(self.process_in_place())
+        self.process_in_place()
     }
     /// The last processed image.
     pub fn processed(&self) -> &ImageF32 {
@@ -91,6 +104,36 @@ impl Processor {
 /// `frames_fine` frames.
 pub const FINE_MOTION_PX: f64 = 1.0;
 
+/// Where an iteration's time went, milliseconds, measured (never modelled) on the monotonic
+/// clock; the phases follow each other, so they add up to the whole but for the hook's own
+/// time.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Timing {
+    /// Reading the stage's pose.
+    pub pose_ms: f64,
+    /// Grabbing and averaging the frames: exposure, readout and transfer (a paced camera's
+    /// frame periods; the simulator's rendering when unpaced).
+    pub acquire_ms: f64,
+    /// Filtering and the servo step.
+    pub compute_ms: f64,
+    /// Commanding the move (the driver's request and its reply).
+    pub command_ms: f64,
+    /// From the command to the stage reporting it settled: the motion and the settle (0 on
+    /// the iteration that ends the run, which commands nothing).
+    pub motion_ms: f64,
+    /// The whole iteration.
+    pub total_ms: f64,
+}
+
+impl Timing {
+    /// The phases in order, named as the telemetry, the metrics and the dashboard name them.
+    pub const PHASES: [&'static str; 5] = ["pose", "acquire", "compute", "command", "motion"];
+    /// The phases' milliseconds in [`Self::PHASES`]'s order.
+    pub fn phases(&self) -> [f64; 5] {
+        [self.pose_ms, self.acquire_ms, self.compute_ms, self.command_ms, self.motion_ms]
+    }
+}
+
 /// One iteration as recorded and reported.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Iteration {
@@ -106,10 +149,8 @@ pub struct Iteration {
     /// Believed pose minus desired pose.
     pub pose_error: Pose,
     pub report: StepReport,
-    /// Milliseconds spent in processing and the servo step (not waiting for devices).
-    pub compute_ms: f64,
-    /// Milliseconds for the whole iteration, device waits included.
-    pub total_ms: f64,
+    /// Where its time went.
+    pub timing: Timing,
 }
 
 /// How a run ended.
@@ -190,13 +231,22 @@ pub fn run(
     let mut near = false;
     let result: Result<Outcome, LoopError> = (|| loop {
         let t0 = Instant::now();
+        let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
         let q = stage.pose()?;
-        let tc = Instant::now();
+        let t_pose = Instant::now();
         let (frames, bound) = if near { (cfg.frames_fine, &cfg.bound_fine) } else { (cfg.frames, &cfg.bound) };
         servo.set_current_frames(frames);
-        let img = proc.acquire(cam, frames)?;
+        proc.grab(cam, frames)?;
+        let t_acquired = Instant::now();
+        let img = proc.process_grabbed();
         let report = servo.step(img, &q);
-        let compute_ms = tc.elapsed().as_secs_f64() * 1e3;
+        let t_computed = Instant::now();
+        let mut timing = Timing {
+            pose_ms: ms(t0, t_pose),
+            acquire_ms: ms(t_pose, t_acquired),
+            compute_ms: ms(t_acquired, t_computed),
+            ..Timing::default()
+        };
         iteration += 1;
         let pose_error = q.minus(&desired);
         // The stop criteria judge the full correction the image predicts (undamped, before λ
@@ -239,23 +289,28 @@ pub fn run(
             pose: q,
             pose_error,
             report,
-            compute_ms,
-            total_ms: 0.0,
+            timing,
         };
         if let Some(o) = end {
-            it.total_ms = t0.elapsed().as_secs_f64() * 1e3;
+            it.timing.total_ms = ms(t0, Instant::now());
             hook(&it, proc.processed());
             return Ok(o);
         }
         let target = q.plus(&report.step);
+        let t_command = Instant::now();
         stage.move_to(&target)?;
+        let t_commanded = Instant::now();
         // Wait for the stage, but let a halt through at once.
         match poll_settled(stage, cfg.settle_timeout, || (poll() == Control::Stop).then_some(StageError::Halted)) {
             Ok(()) => {}
             Err(StageError::Halted) => return Ok(Outcome::Stopped),
             Err(e) => return Err(e.into()),
         }
-        it.total_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let t_settled = Instant::now();
+        timing.command_ms = ms(t_command, t_commanded);
+        timing.motion_ms = ms(t_commanded, t_settled);
+        timing.total_ms = ms(t0, t_settled);
+        it.timing = timing;
         if hook(&it, proc.processed()) == Control::Stop {
             return Ok(Outcome::Stopped);
         }

@@ -1448,6 +1448,8 @@ class TelemetryMessage(BaseModel):
     One servo iteration.
     """
 
+    acquire_ms: float | None = 0.0
+    command_ms: float | None = 0.0
     compute_ms: float
     cost: float
     """
@@ -1462,6 +1464,7 @@ class TelemetryMessage(BaseModel):
     """
     Pyramid level used (0 = full resolution).
     """
+    motion_ms: float | None = 0.0
     motion_px: float
     """
     Predicted RMS image motion of the step, in that level's pixels.
@@ -1479,6 +1482,14 @@ class TelemetryMessage(BaseModel):
     """
     Believed stage pose minus desired pose.
     """
+    pose_ms: float | None = 0.0
+    """
+    Where the iteration's time went, milliseconds, measured: reading the stage's pose,
+    acquiring the frames (exposure, readout, transfer), filtering and the servo step,
+    commanding the move, and the motion until the stage reported it settled (0 on the
+    iteration that ends the run). Records from before these were measured read 0 for the
+    first and last two, and their `compute_ms` includes the acquisition.
+    """
     precision_bound: BoundUmDeg
     run_id: int
     t_s: float
@@ -1490,6 +1501,9 @@ class TelemetryMessage(BaseModel):
     Unix time at the end of the iteration.
     """
     total_ms: float
+    """
+    The whole iteration.
+    """
     velocity: VelocityUmDeg
     """
     The commanded step over the iteration's duration (joint velocities, as in the seed's Fig. 4a).
@@ -1642,6 +1656,8 @@ class TelemetryMsg(BaseModel):
     One servo iteration.
     """
 
+    acquire_ms: float | None = 0.0
+    command_ms: float | None = 0.0
     compute_ms: float
     cost: float
     """
@@ -1656,6 +1672,7 @@ class TelemetryMsg(BaseModel):
     """
     Pyramid level used (0 = full resolution).
     """
+    motion_ms: float | None = 0.0
     motion_px: float
     """
     Predicted RMS image motion of the step, in that level's pixels.
@@ -1673,6 +1690,14 @@ class TelemetryMsg(BaseModel):
     """
     Believed stage pose minus desired pose.
     """
+    pose_ms: float | None = 0.0
+    """
+    Where the iteration's time went, milliseconds, measured: reading the stage's pose,
+    acquiring the frames (exposure, readout, transfer), filtering and the servo step,
+    commanding the move, and the motion until the stage reported it settled (0 on the
+    iteration that ends the run). Records from before these were measured read 0 for the
+    first and last two, and their `compute_ms` includes the acquisition.
+    """
     precision_bound: BoundUmDeg
     run_id: int
     t_s: float
@@ -1684,6 +1709,9 @@ class TelemetryMsg(BaseModel):
     Unix time at the end of the iteration.
     """
     total_ms: float
+    """
+    The whole iteration.
+    """
     velocity: VelocityUmDeg
     """
     The commanded step over the iteration's duration (joint velocities, as in the seed's Fig. 4a).

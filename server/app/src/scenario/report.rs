@@ -33,6 +33,7 @@ fn trial_json(t: &TrialResult) -> Value {
         "image_error_rms": t.image_error_rms,
         "ms_per_iteration_median": t.ms_per_iteration_median,
         "compute_ms_median": t.compute_ms_median,
+        "timing_ms_median": timing_json(&t.timing_median),
     });
     if let Some(c) = &t.calibration {
         v["calibration"] = c.clone();
@@ -101,8 +102,30 @@ fn study_json(name: &str, method: &str, per_trial: &[Value]) -> Value {
         "image_error_rms": finite(median(&mut col("image_error_rms"))),
         "ms_per_iteration_median": finite(median(&mut col("ms_per_iteration_median"))),
         "compute_ms_median": finite(median(&mut col("compute_ms_median"))),
+        // Per phase, the median over the trials of each trial's median.
+        "timing_ms_median": timing_summary(per_trial),
         "per_trial": per_trial,
     })
+}
+
+/// A trial's median timing per phase, ms, by the phase names of [`crate::servo_loop::Timing`].
+fn timing_json(t: &crate::servo_loop::Timing) -> Value {
+    let mut m = serde_json::Map::new();
+    for (p, v) in crate::servo_loop::Timing::PHASES.iter().zip(t.phases()) {
+        m.insert((*p).into(), finite(v));
+    }
+    m.insert("total".into(), finite(t.total_ms));
+    Value::Object(m)
+}
+
+/// Per phase, the median over the trials of their medians.
+fn timing_summary(per_trial: &[Value]) -> Value {
+    let mut m = serde_json::Map::new();
+    for p in crate::servo_loop::Timing::PHASES.iter().chain(&["total"]) {
+        let mut v: Vec<f64> = per_trial.iter().filter_map(|t| t["timing_ms_median"][*p].as_f64()).collect();
+        m.insert((*p).into(), finite(median(&mut v)));
+    }
+    Value::Object(m)
 }
 
 /// Whether the trials' precision bounds tell the truth: per axis, over the converged trials, the
@@ -237,7 +260,8 @@ impl Report {
         use std::fmt::Write;
         let mut s = String::from(
             "trial,iteration,t_s,level,x_um,y_um,z_um,rx_deg,ry_deg,rz_deg,err_x_um,err_y_um,err_z_um,err_rx_deg,err_ry_deg,err_rz_deg,\
-             vx_um_s,vy_um_s,vz_um_s,vrx_deg_s,vry_deg_s,vrz_deg_s,image_error_rms,mu,motion_px,compute_ms,total_ms\n",
+             vx_um_s,vy_um_s,vz_um_s,vrx_deg_s,vry_deg_s,vrz_deg_s,image_error_rms,mu,motion_px,compute_ms,total_ms,\
+             pose_ms,acquire_ms,command_ms,motion_ms\n",
         );
         for (k, t) in self.trials.iter().enumerate() {
             for it in &t.telemetry {
@@ -248,10 +272,19 @@ impl Report {
                 for x in p.iter().chain(e.iter()).chain(v.iter()) {
                     let _ = write!(s, ",{x:.9}");
                 }
+                let m = &it.timing;
                 let _ = writeln!(
                     s,
-                    ",{:.6},{:e},{:.6},{:.4},{:.4}",
-                    it.report.rms, it.report.mu, it.report.motion_px, it.compute_ms, it.total_ms
+                    ",{:.6},{:e},{:.6},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+                    it.report.rms,
+                    it.report.mu,
+                    it.report.motion_px,
+                    m.compute_ms,
+                    m.total_ms,
+                    m.pose_ms,
+                    m.acquire_ms,
+                    m.command_ms,
+                    m.motion_ms
                 );
             }
         }

@@ -4,8 +4,10 @@
 //! construction. Served as the Prometheus text format 0.0.4, or as OpenMetrics 1.0 to a scraper
 //! that asks for it (`Accept: application/openmetrics-text`, as Prometheus itself does).
 //!
-//! Two histograms: `photoservo_iteration_seconds`, the wall time of each servo iteration (image,
-//! computation, motion), and `photoservo_telemetry_latency_seconds`, from the end of an
+//! Three histograms: `photoservo_iteration_seconds`, the wall time of each servo iteration (image,
+//! computation, motion); `photoservo_iteration_phase_seconds{phase}`, each iteration's phases
+//! (pose, acquire, compute, command, motion: `servo_loop::Timing`, where the time goes); and
+//! `photoservo_telemetry_latency_seconds`, from the end of an
 //! iteration to its telemetry message written to a WebSocket client (through the record store
 //! and the broadcast), one observation per client and message.
 
@@ -26,11 +28,13 @@ pub const PROMETHEUS_TEXT: &str = "text/plain; version=0.0.4; charset=utf-8";
 pub const OPENMETRICS_TEXT: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
 
 type Outcome = [(&'static str, &'static str); 1];
+type Phase = [(&'static str, &'static str); 1];
 
 pub struct Metrics {
     registry: Registry,
     iterations: Counter,
     iteration_seconds: Histogram,
+    phase_seconds: Family<Phase, Histogram>,
     last_period: Gauge<f64, AtomicU64>,
     runs_started: Counter,
     runs: Family<Outcome, Counter>,
@@ -54,6 +58,18 @@ impl Default for Metrics {
             "Wall time of a servo iteration (image, computation, motion)",
             Unit::Seconds,
             iteration_seconds.clone(),
+        );
+        // 10 µs (a pose read, a command) to about 5 s (a long move).
+        let phase_seconds =
+            Family::<Phase, Histogram>::new_with_constructor(|| Histogram::new(exponential_buckets(1e-5, 2.0, 20)));
+        for p in crate::servo_loop::Timing::PHASES {
+            drop(phase_seconds.get_or_create(&[("phase", p)]));
+        }
+        registry.register_with_unit(
+            "iteration_phase",
+            "Wall time of each phase of a servo iteration: pose read, frames acquired, computation, move commanded, motion to settled",
+            Unit::Seconds,
+            phase_seconds.clone(),
         );
         let last_period = Gauge::<f64, AtomicU64>::default();
         registry.register_with_unit(
@@ -101,6 +117,7 @@ impl Default for Metrics {
             stage_moving,
             iterations,
             iteration_seconds,
+            phase_seconds,
             last_period,
             runs_started,
             runs,
@@ -113,12 +130,15 @@ impl Default for Metrics {
 }
 
 impl Metrics {
-    /// One servo iteration of `total_ms` milliseconds.
-    pub fn record_iteration(&self, total_ms: f64) {
-        let s = total_ms * 1e-3;
+    /// One servo iteration and where its time went.
+    pub fn record_iteration(&self, timing: &crate::servo_loop::Timing) {
+        let s = timing.total_ms * 1e-3;
         self.iterations.inc();
         self.iteration_seconds.observe(s);
         self.last_period.set(s);
+        for (p, ms) in crate::servo_loop::Timing::PHASES.iter().zip(timing.phases()) {
+            self.phase_seconds.get_or_create(&[("phase", p)]).observe(ms * 1e-3);
+        }
     }
     pub fn record_run_started(&self) {
         self.runs_started.inc();
@@ -177,7 +197,13 @@ mod tests {
     fn names_and_histogram_sums() {
         let m = Metrics::default();
         for ms in [2.0, 3.0, 5.0] {
-            m.record_iteration(ms);
+            let t = crate::servo_loop::Timing {
+                acquire_ms: ms / 2.0,
+                motion_ms: ms / 4.0,
+                total_ms: ms,
+                ..Default::default()
+            };
+            m.record_iteration(&t);
         }
         m.record_outcome("converged");
         m.record_outcome("no such outcome");
@@ -197,6 +223,10 @@ mod tests {
                 .unwrap();
             assert!((sum - 0.010).abs() < 1e-12, "{sum}");
             assert!(s.contains("photoservo_loop_period_seconds 0.005\n"), "{s}");
+            // Each phase its own histogram: acquire observed 1, 1.5 and 2.5 ms.
+            assert!(s.contains("photoservo_iteration_phase_seconds_count{phase=\"acquire\"} 3\n"), "{s}");
+            assert!(s.contains("photoservo_iteration_phase_seconds_sum{phase=\"acquire\"} 0.005\n"), "{s}");
+            assert!(s.contains("photoservo_iteration_phase_seconds_count{phase=\"pose\"} 3\n"), "{s}");
         }
         assert!(m.render("application/openmetrics-text").1.ends_with("# EOF\n"));
     }

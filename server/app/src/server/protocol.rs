@@ -151,7 +151,21 @@ pub struct TelemetryMsg {
     /// Predicted RMS image motion of the step, in that level's pixels.
     pub motion_px: f64,
     pub precision_bound: BoundUmDeg,
+    /// Where the iteration's time went, milliseconds, measured: reading the stage's pose,
+    /// acquiring the frames (exposure, readout, transfer), filtering and the servo step,
+    /// commanding the move, and the motion until the stage reported it settled (0 on the
+    /// iteration that ends the run). Records from before these were measured read 0 for the
+    /// first and last two, and their `compute_ms` includes the acquisition.
+    #[serde(default)]
+    pub pose_ms: f64,
+    #[serde(default)]
+    pub acquire_ms: f64,
     pub compute_ms: f64,
+    #[serde(default)]
+    pub command_ms: f64,
+    #[serde(default)]
+    pub motion_ms: f64,
+    /// The whole iteration.
     pub total_ms: f64,
 }
 

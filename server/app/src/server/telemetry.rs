@@ -21,8 +21,8 @@ pub struct Telemetry {
     pub level: usize,
     pub motion_px: f64,
     pub bound: [f64; 6],
-    pub compute_ms: f64,
-    pub total_ms: f64,
+    /// Where the iteration's time went.
+    pub timing: servo_loop::Timing,
     /// Unix time at the end of the iteration (for latency measurements downstream).
     pub t_unix: f64,
     /// The specimen's origin in the camera frame, mm (believed geometry).
@@ -53,8 +53,7 @@ impl Telemetry {
             level: it.report.level,
             motion_px: it.report.motion_px,
             bound: *bound,
-            compute_ms: it.compute_ms,
-            total_ms: it.total_ms,
+            timing: it.timing,
             t_unix: unix_now(),
             object_camera: [o.x, o.y, o.z],
             ended: std::time::Instant::now(),
@@ -85,8 +84,12 @@ impl Telemetry {
             level: self.level as u32,
             motion_px: self.motion_px,
             precision_bound: BoundUmDeg::from_si(&self.bound),
-            compute_ms: self.compute_ms,
-            total_ms: self.total_ms,
+            pose_ms: self.timing.pose_ms,
+            acquire_ms: self.timing.acquire_ms,
+            compute_ms: self.timing.compute_ms,
+            command_ms: self.timing.command_ms,
+            motion_ms: self.timing.motion_ms,
+            total_ms: self.timing.total_ms,
         })
     }
 }

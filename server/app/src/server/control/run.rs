@@ -251,9 +251,9 @@ impl Thread {
             let (c, s) = (&it.report.correction, &it.report.step);
             end.push(it.report.level, c.as_slice(), s.as_slice(), current, &bound_fine);
             // The step took this iteration's wall time (image, computation, motion).
-            let dt = (it.total_ms * 1e-3).max(1e-6);
-            totals.push(it.total_ms);
-            metrics.record_iteration(it.total_ms);
+            let dt = (it.timing.total_ms * 1e-3).max(1e-6);
+            totals.push(it.timing.total_ms);
+            metrics.record_iteration(&it.timing);
             let _ = store.send(StoreMsg::Iteration(Telemetry::new(id, it, dt, &it.bound, &believed)));
             state.send_modify(|s| {
                 if let Some(r) = s.run.as_mut() {

@@ -187,7 +187,8 @@ fn csv_header() -> String {
     let axes = ["x_um", "y_um", "z_um", "rx_deg", "ry_deg", "rz_deg"];
     let cols = |prefix: &str, suffix: &str| axes.map(|a| format!("{prefix}{a}{suffix}")).join(",");
     format!(
-        "iteration,t_s,t_unix,{},{},{},{},object_x_mm,object_y_mm,object_z_mm,image_error_rms,cost,mu,level,{}\n",
+        "iteration,t_s,t_unix,{},{},{},{},object_x_mm,object_y_mm,object_z_mm,image_error_rms,cost,mu,level,{},\
+         pose_ms,acquire_ms,compute_ms,command_ms,motion_ms,total_ms\n",
         cols("pose_error_", ""),
         cols("velocity_", "_s"),
         cols("pose_", ""),
@@ -213,5 +214,8 @@ fn csv_row(s: &mut String, t: &crate::server::protocol::TelemetryMsg, desired: O
         Some(d) => d.into_iter().for_each(|x| cell(s, Some(x))),
         None => s.push_str(",,,,,,"),
     }
+    [t.pose_ms, t.acquire_ms, t.compute_ms, t.command_ms, t.motion_ms, t.total_ms]
+        .into_iter()
+        .for_each(|x| cell(s, Some(x)));
     s.push('\n');
 }
