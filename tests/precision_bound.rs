@@ -61,7 +61,8 @@ fn one_step_spread_matches_the_bound() {
 /// A stage that lands off where it is sent (40 nm, 4 µrad repeatability, far above what these
 /// quiet images resolve) is in the bound: over 24 random starts every run converges and the
 /// final error, which the simulator draws from its own stage model, spreads as the bound says
-/// (RMS(error / bound) within [0.5, 1.5] on every axis). Against the images' parts alone the
+/// (RMS(error / bound) within [0.5, 1.5] on every axis; with one landing's σ instead of two,
+/// x and y read 1.2 and 1.45). Against the images' parts alone the
 /// same errors read several bounds, as the bound before the stage's part did: runs dithered to
 /// the iteration limit there.
 #[test]
@@ -103,9 +104,11 @@ fn the_stage_landing_off_is_in_the_bound() {
         let rms = v["honesty"]["rms_error_over_bound"][a].as_f64().unwrap();
         assert!((0.5..=1.5).contains(&rms), "{a}: RMS(error / bound) {rms}");
     }
-    // The stage's part is its repeatability with the 1 nm / 1 µrad rounding: √(40² + 1/12) nm.
+    // The stage's part is two landings of its repeatability with the 1 nm / 1 µrad rounding:
+    // √2 √(40² + 1/12) nm.
     let t0 = &v["per_trial"][0]["bound_parts"];
-    assert!((t0["stage"]["x_um"].as_f64().unwrap() - (1600.0f64 + 1.0 / 12.0).sqrt() * 1e-3).abs() < 1e-9);
+    let two_landings = (2.0 * (1600.0f64 + 1.0 / 12.0)).sqrt() * 1e-3;
+    assert!((t0["stage"]["x_um"].as_f64().unwrap() - two_landings).abs() < 1e-9, "{t0}");
     // The images' parts alone would call these ends several bounds off on x and y.
     for a in ["x_um", "y_um"] {
         let ratios: Vec<f64> = v["per_trial"]

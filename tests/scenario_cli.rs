@@ -269,9 +269,15 @@ fn a_bench_file_is_its_lab_laid_under_the_scenarios() {
     let on_bench = scenario("configs/scenarios/seed-fig4.toml", &["--bench", bench.to_str().unwrap()]);
     let quieter = write(&dir, "quieter.toml", "[lab.sensor]\nnoise_sigma = 2.0\n");
     let quieter = scenario(quieter.to_str().unwrap(), &["--bench", bench.to_str().unwrap()]);
-    let (b3, b2) =
-        (on_bench["precision_bound"]["x_um"].as_f64().unwrap(), quieter["precision_bound"]["x_um"].as_f64().unwrap());
+    // The images' parts of the bound scale with σ (3 on the bench, 2 laid over it); the stage's
+    // part is the bench's stage either way.
+    let images = |v: &Value| {
+        let p = &v["bound_parts"];
+        (p["current"]["x_um"].as_f64().unwrap().powi(2) + p["desired"]["x_um"].as_f64().unwrap().powi(2)).sqrt()
+    };
+    let (b3, b2) = (images(&on_bench), images(&quieter));
     assert!((b2 / b3 - 2.0 / 3.0).abs() < 0.02, "bound ratio {}", b2 / b3);
+    assert_eq!(on_bench["bound_parts"]["stage"], quieter["bound_parts"]["stage"]);
     let bad = write(&dir, "bad-bench.toml", "[lab.optix]\nnumerical_aperture = 0.1\n");
     let with_bad = write(&dir, "uses-bad.toml", "bench = \"bad-bench.toml\"\n");
     fails_naming(&with_bad, "bench: ");

@@ -1,4 +1,5 @@
-"""Store two targets, run a 10-pass plan between them, print the repeatability table.
+"""Store two targets, run a 10-pass plan between them, print the repeatability table (and the
+precision bound's repeatability and shared offset beside it).
 
     python3 repeatability.py [http://127.0.0.1:8080] [operator-token]
 """
@@ -26,3 +27,8 @@ with Client(base, token) as lab:
         std = t.repeatability_std
         print(f"{t.target:8} {len(t.visits):6} {t.converged:4} {t.median_iterations or 0:5.0f}"
               + "".join(f"{getattr(std, a) if std else float('nan'):13.5f}" for a in axes))
+        # What the precision bound says of the same visits: how far they should scatter, and the
+        # offset they all share (the target's own image noise, which no spread shows).
+        if t.bound_parts:
+            for name, part in [("bound", t.bound_parts.repeatability), ("offset", t.bound_parts.desired)]:
+                print(f"{'  ' + name:26}" + "".join(f"{getattr(part, a) or float('nan'):13.5f}" for a in axes))
