@@ -24,6 +24,10 @@ fn the_noise_map_of_a_known_sensor() {
     let want = (9.0f64 + 1.0 / 12.0).sqrt();
     let mean = v["summary"]["mean_sigma"].as_f64().unwrap();
     assert!((mean - want).abs() < 0.05 * want, "mean σ {mean}, sensor {want}: {v}");
+    // The σ the bound takes is the sensor's with the rounding counted once, as for the
+    // simulated sensor's own σ (the frames' variance already holds it).
+    let bound = v["summary"]["sigma_for_bound"].as_f64().unwrap();
+    assert!((bound - want).abs() < 0.05 * want, "σ for the bound {bound}, sensor {want}: {v}");
     let raw = v["error_per_pixel"]["raw_median"].as_f64().unwrap();
     let expect = want * (11.0f64 / 12.0).sqrt();
     assert!((raw - expect).abs() < 0.05 * expect, "raw error {raw}, expected {expect}");

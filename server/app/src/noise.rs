@@ -69,8 +69,20 @@ pub fn summarise(sigma: &[f64], frames: u32) -> Summary {
         mean_sigma: mean_var.sqrt(),
         median_sigma,
         max_sigma: sorted.last().copied().unwrap_or(0.0),
-        sigma_for_bound: (mean_var + 1.0 / 12.0).sqrt(),
+        sigma_for_bound: bound_sigma(mean_var),
     }
+}
+
+/// The per-frame σ the precision bound takes (`photoservo_core::precision`: σ² = σ_s² + q², the
+/// sensor's noise and the 8-bit rounding's q² = 1/12) from the measured mean variance m of
+/// 8-bit frames at rest. Once the noise dithers the rounding (σ_s ≳ 0.3) m already holds q²
+/// (Sheppard: the variance of rounded noise is σ_s² + 1/12), and identical noiseless frames
+/// hold none of it: σ² = m + q² e^(−m/0.05), which follows a Monte Carlo of rounded Gaussian
+/// noise within 0.01 grey level² (the test below). Adding q² whatever m counted the rounding
+/// twice: 12 % too large a σ at σ_s = 0.5.
+pub fn bound_sigma(mean_var: f64) -> f64 {
+    let q2 = photoservo_core::precision::QUANTISATION_VARIANCE;
+    (mean_var + q2 * (-mean_var / 0.05).exp()).sqrt()
 }
 
 /// The map as grey levels: 255 where σ = 0, 0 at the largest σ (darker = noisier).
@@ -145,9 +157,35 @@ mod tests {
         assert!(sigma.iter().all(|s| (s - want).abs() < 1e-9), "{sigma:?}");
         let s = summarise(&sigma, n);
         assert!((s.mean_sigma - want).abs() < 1e-9 && (s.max_sigma - want).abs() < 1e-9);
-        assert!((s.sigma_for_bound - (want * want + 1.0 / 12.0).sqrt()).abs() < 1e-9);
+        assert!((s.sigma_for_bound - bound_sigma(want * want)).abs() < 1e-9);
         let (raw, filtered) = errors_at_rest(&frames, &acc.mean(w, h), 3);
         assert!(raw.iter().chain(&filtered).all(|e| (e - 5.0).abs() < 1e-4), "{raw:?} {filtered:?}");
         assert!(map_levels(&sigma).iter().all(|&v| v == 0), "the largest σ is black");
+    }
+
+    /// Against the construction: 8-bit frames of Gaussian noise σ_s about random fractional
+    /// levels, through the accumulator, give the σ the bound expects, √(σ_s² + 1/12): within 2 %
+    /// once the noise dithers the rounding, within 0.01 grey level² in σ² below it, and 1/12 for
+    /// identical frames.
+    #[test]
+    fn the_noise_maps_sigma_counts_the_rounding_once() {
+        let (w, h, n) = (64, 32, 40u32);
+        for (k, s) in [0.0, 0.1, 0.2, 0.3, 0.5, 1.0, 2.5].into_iter().enumerate() {
+            let mut rng = photoservo_hw::rng::Rng::new(11 + k as u64);
+            let levels: Vec<f64> = (0..w * h).map(|_| 100.0 + rng.uniform()).collect();
+            let mut acc = Accumulator::new(w, h);
+            for _ in 0..n {
+                let data =
+                    levels.iter().map(|l| photoservo_core::image::quantize((l + s * rng.gaussian()) as f32)).collect();
+                acc.add(&ImageU8 { width: w, height: h, data });
+            }
+            let got = summarise(&acc.sigma(), n).sigma_for_bound;
+            let want2 = s * s + 1.0 / 12.0;
+            if s >= 0.3 {
+                assert!((got / want2.sqrt() - 1.0).abs() < 0.02, "σ_s {s}: {got} against {}", want2.sqrt());
+            } else {
+                assert!((got * got - want2).abs() < 0.01, "σ_s {s}: σ² {} against {want2}", got * got);
+            }
+        }
     }
 }
