@@ -37,11 +37,6 @@ pub fn mean_variance(sigma: f64, frames: u32) -> f64 {
     s2 / n + q2 / n.min(1.0 + 4.0 * s2)
 }
 
-/// σ_eff² = v(n) + v(n*).
-pub fn effective_variance(sigma: f64, frames: u32, desired_frames: u32) -> f64 {
-    mean_variance(sigma, frames) + mean_variance(sigma, desired_frames)
-}
-
 /// sqrt(diag(σ_eff² H⁻¹)) in SI units (metres, radians), H = J_sᵀ J_s. An axis that H cannot
 /// observe gets +∞.
 pub fn bound(h: &Matrix6<f64>, sigma_eff2: f64) -> [f64; 6] {
@@ -291,6 +286,12 @@ impl EndWindow {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// σ_eff² = v(n) + v(n*), the module doc's closed form: the reference [`BoundModel`]'s
+    /// parts are checked against.
+    fn effective_variance(sigma: f64, frames: u32, desired_frames: u32) -> f64 {
+        mean_variance(sigma, frames) + mean_variance(sigma, desired_frames)
+    }
 
     /// Averaging reduces sensor noise as 1/n; noiseless 8-bit frames gain nothing from it;
     /// strongly dithered quantisation averages like noise.

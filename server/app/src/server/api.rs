@@ -72,7 +72,6 @@ fn acquisition(
     let median_window = crate::config::median_window(median_window.unwrap_or(0), "median_window")?;
     let gaussian_sigma = crate::config::gaussian_sigma(gaussian_sigma.unwrap_or(0.0), "gaussian_sigma")?;
     let asked = accuracy.unwrap_or_default().to_array();
-    let mut si = [None; 6];
     for (i, a) in asked.iter().enumerate() {
         if let Some(v) = *a {
             if !(v.is_finite() && v > 0.0) {
@@ -83,10 +82,12 @@ fn acquisition(
                     format!("must be > 0 (got {v})"),
                 ));
             }
-            si[i] = Some(if i < 3 { v * 1e-6 } else { v.to_radians() });
         }
     }
-    Ok(Acquisition { frames, median_window, gaussian_sigma, accuracy: si })
+    // The edge's units to SI by the one conversion (axes not asked stay None).
+    let si = photoservo_core::Pose::from_um_deg(asked.map(|a| a.unwrap_or(0.0))).to_array();
+    let accuracy = std::array::from_fn(|i| asked[i].map(|_| si[i]));
+    Ok(Acquisition { frames, median_window, gaussian_sigma, accuracy })
 }
 
 pub async fn capture_desired(

@@ -34,7 +34,9 @@ pub struct Metrics {
     registry: Registry,
     iterations: Counter,
     iteration_seconds: Histogram,
-    phase_seconds: Family<Phase, Histogram>,
+    /// One histogram per phase of `Timing::PHASES`, in its order (resolved once: an
+    /// observation takes no label lookup).
+    phase_seconds: [Histogram; 5],
     last_period: Gauge<f64, AtomicU64>,
     runs_started: Counter,
     runs: Family<Outcome, Counter>,
@@ -62,9 +64,10 @@ impl Default for Metrics {
         // 10 µs (a pose read, a command) to about 5 s (a long move).
         let phase_seconds =
             Family::<Phase, Histogram>::new_with_constructor(|| Histogram::new(exponential_buckets(1e-5, 2.0, 20)));
-        for p in crate::servo_loop::Timing::PHASES {
-            drop(phase_seconds.get_or_create(&[("phase", p)]));
-        }
+        // Created for every phase up front (so that all five show before the first run); a
+        // histogram's clone shares its counts.
+        let phase_histograms =
+            crate::servo_loop::Timing::PHASES.map(|p| phase_seconds.get_or_create(&[("phase", p)]).clone());
         registry.register_with_unit(
             "iteration_phase",
             "Wall time of each phase of a servo iteration: pose read, frames acquired, computation, move commanded, motion to settled",
@@ -117,7 +120,7 @@ impl Default for Metrics {
             stage_moving,
             iterations,
             iteration_seconds,
-            phase_seconds,
+            phase_seconds: phase_histograms,
             last_period,
             runs_started,
             runs,
@@ -136,8 +139,8 @@ impl Metrics {
         self.iterations.inc();
         self.iteration_seconds.observe(s);
         self.last_period.set(s);
-        for (p, ms) in crate::servo_loop::Timing::PHASES.iter().zip(timing.phases()) {
-            self.phase_seconds.get_or_create(&[("phase", p)]).observe(ms * 1e-3);
+        for (h, ms) in self.phase_seconds.iter().zip(timing.phases()) {
+            h.observe(ms * 1e-3);
         }
     }
     pub fn record_run_started(&self) {

@@ -51,9 +51,6 @@ pub(super) struct Prepared {
     reference: crate::server::protocol::DesiredInfo,
     q_star: Pose,
     initial_pose: Pose,
-    /// Precision bounds with `frames` and with `frames_fine` per image, SI.
-    bound_far: [f64; 6],
-    bound_fine: [f64; 6],
     /// The bound's parts with `frames` and with `frames_fine` per image (their current part is
     /// what `precision::EndCheck` expects of each iteration), when σ is known.
     parts: Option<(BoundParts, BoundParts)>,
@@ -73,6 +70,15 @@ struct Driven {
 impl Prepared {
     pub(super) fn id(&self) -> i64 {
         self.id
+    }
+}
+
+/// The precision bounds with `frames` and with `frames_fine` per image (SI): the parts' totals,
+/// infinite on every axis when σ is unknown.
+fn bounds(parts: &Option<(BoundParts, BoundParts)>) -> ([f64; 6], [f64; 6]) {
+    match parts {
+        Some((far, fine)) => (far.total(), fine.total()),
+        None => ([f64::INFINITY; 6], [f64::INFINITY; 6]),
     }
 }
 
@@ -173,10 +179,6 @@ impl Thread {
         let model = sigma.map(|s| servo.bound_model(s, desired_frames, self.p.lab.stage_spread()));
         let parts = model.map(|m| (m.parts(settings.frames), m.parts(settings.frames_fine)));
         // The run is held to the bound of its final, finely averaged images.
-        let (bound_far, bound_fine) = match parts {
-            Some((far, fine)) => (far.total(), fine.total()),
-            None => ([f64::INFINITY; 6], [f64::INFINITY; 6]),
-        };
         let initial_pose = self.p.stage.pose().map_err(stage_error)?;
         let initial_img = proc.acquire(self.p.camera.as_mut(), settings.frames).map_err(camera_error)?.clone();
         let (tx, rx) = std::sync::mpsc::channel();
@@ -185,7 +187,7 @@ impl Thread {
             params: Box::new(merged.clone()),
             desired_pose,
             initial_pose: pose_edge(&initial_pose),
-            precision_bound: BoundUmDeg::from_si(&bound_fine),
+            precision_bound: BoundUmDeg::from_si(&bounds(&parts).1),
             bound_parts: parts.map(|(_, fine)| BoundPartsUmDeg::from_parts(&fine)),
             desired_png: crate::server::images::encode_f32(&des),
             initial_png: crate::server::images::encode_f32(&initial_img),
@@ -199,31 +201,19 @@ impl Thread {
         };
         let link = order.link.clone();
         let reference = desired.info.clone();
-        Ok(Prepared {
-            id,
-            link,
-            settings,
-            proc,
-            servo,
-            desired: des,
-            reference,
-            q_star,
-            initial_pose,
-            bound_far,
-            bound_fine,
-            parts,
-        })
+        Ok(Prepared { id, link, settings, proc, servo, desired: des, reference, q_star, initial_pose, parts })
     }
 
     /// The servo loop, with every iteration recorded, published and offered to the encoder.
     fn drive(&mut self, r: &mut Prepared) -> Driven {
         let id = r.id;
         let mut monitor = Monitor::new(r.settings.stop, r.settings.divergence);
+        let (bound_far, bound_fine) = bounds(&r.parts);
         let cfg = LoopConfig {
             frames: r.settings.frames,
-            bound: r.bound_far,
+            bound: bound_far,
             frames_fine: r.settings.frames_fine,
-            bound_fine: r.bound_fine,
+            bound_fine,
             settle_timeout: Duration::from_secs_f64(self.p.lab.settle_timeout_s),
         };
         // Bounded: max_iterations is validated against its range (at most 100 000, 800 kB here).
@@ -244,7 +234,7 @@ impl Thread {
         );
         let desired = &r.desired;
         let mut end = photoservo_core::precision::EndWindow::default();
-        let (frames_fine, bound_fine) = (r.settings.frames_fine, r.bound_fine);
+        let frames_fine = r.settings.frames_fine;
         let (far, fine) = r.parts.map(|(f, n)| (f.current, n.current)).unwrap_or(([0.0; 6], [0.0; 6]));
         let mut hook = |it: &servo_loop::Iteration, img: &ImageF32| {
             let current = if it.frames == frames_fine { &fine } else { &far };
