@@ -41,9 +41,8 @@ pub struct TrialResult {
     pub bound: [f64; 6],
     pub bound_parts: photoservo_core::precision::BoundParts,
     pub image_error_rms: f64,
-    pub ms_per_iteration_median: f64,
-    pub compute_ms_median: f64,
-    /// Per phase the median over the trial's iterations ([`crate::servo_loop::Timing`]).
+    /// Per phase the median over the trial's iterations ([`crate::servo_loop::Timing`]): the
+    /// report's `ms_per_iteration_median` is its total, `compute_ms_median` its compute.
     pub timing_median: crate::servo_loop::Timing,
     pub success: bool,
     pub telemetry: Vec<Iteration>,
@@ -151,8 +150,6 @@ pub fn run_trial(
     } else {
         photoservo_core::servo::roi_rms(final_img, servo.desired(), &servo.roi())
     };
-    let mut total: Vec<f64> = telemetry.iter().map(|i| i.timing.total_ms).collect();
-    let mut compute: Vec<f64> = telemetry.iter().map(|i| i.timing.compute_ms).collect();
     let phase = |f: fn(&crate::servo_loop::Timing) -> f64| {
         median(&mut telemetry.iter().map(|i| f(&i.timing)).collect::<Vec<_>>())
     };
@@ -185,8 +182,6 @@ pub fn run_trial(
         bound,
         bound_parts: parts,
         image_error_rms,
-        ms_per_iteration_median: median(&mut total),
-        compute_ms_median: median(&mut compute),
         timing_median,
         success,
         telemetry,

@@ -31,8 +31,8 @@ fn trial_json(t: &TrialResult) -> Value {
             "stage": pose_json(Pose::from_array(t.bound_parts.stage).to_um_deg()),
         },
         "image_error_rms": t.image_error_rms,
-        "ms_per_iteration_median": t.ms_per_iteration_median,
-        "compute_ms_median": t.compute_ms_median,
+        "ms_per_iteration_median": t.timing_median.total_ms,
+        "compute_ms_median": t.timing_median.compute_ms,
         "timing_ms_median": timing_json(&t.timing_median),
     });
     if let Some(c) = &t.calibration {
@@ -250,7 +250,7 @@ impl Report {
         let _ = writeln!(
             s,
             "image error RMS per pixel {:.3}; ms per iteration (median) {:.2}, of which compute {:.2}",
-            t.image_error_rms, t.ms_per_iteration_median, t.compute_ms_median
+            t.image_error_rms, t.timing_median.total_ms, t.timing_median.compute_ms
         );
         s
     }
