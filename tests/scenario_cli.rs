@@ -362,7 +362,9 @@ fn bad_scenario_files_fail_naming_the_field() {
 /// at least the commanded step's length over the stage's speed (the step read from the
 /// reported poses of consecutive iterations), every acquisition at least its frames' periods
 /// after the first (the camera paces frame to frame), and the phases add up to no more than the
-/// iteration. Lower bounds only: a loaded machine may take longer, never shorter.
+/// iteration. Within them: every acquisition lasts at least an exposure and a readout (10 and
+/// 15 ms), its parts (the wait, the exposures, the readout) add up to it, and the settle is
+/// part of the motion. Lower bounds only: a loaded machine may take longer, never shorter.
 #[test]
 fn a_paced_runs_timeline_follows_its_camera_and_its_stage() {
     let dir = std::env::temp_dir().join(format!("photoservo-timeline-{}", std::process::id()));
@@ -373,7 +375,7 @@ fn a_paced_runs_timeline_follows_its_camera_and_its_stage() {
         &dir,
         "paced.toml",
         &(base
-            + "\n[lab.sensor]\nnoise_sigma = 1.0\nfps = 30\nrealtime = true\n[lab.stage]\nspeed_mm_s = 5.0\nangular_speed_deg_s = 20.0\n"),
+            + "\n[lab.sensor]\nnoise_sigma = 1.0\nfps = 30\nrealtime = true\n[lab.stage]\nspeed_mm_s = 5.0\nangular_speed_deg_s = 20.0\nsettle_tau_ms = 2\n"),
     );
     let csv = dir.join("paced.csv");
     let out = bin().arg("scenario").arg(&file).arg("--csv").arg(&csv).output().unwrap();
@@ -390,6 +392,15 @@ fn a_paced_runs_timeline_follows_its_camera_and_its_stage() {
         let phases: f64 =
             ["pose_ms", "acquire_ms", "compute_ms", "command_ms", "motion_ms"].iter().map(|p| r[col(p)]).sum();
         assert!(phases <= r[col("total_ms")] + 1e-3, "iteration {}: phases {phases} ms over the total", k + 1);
+        let parts: f64 = ["wait_ms", "exposure_ms", "readout_ms"].iter().map(|p| r[col(p)]).sum();
+        assert!(
+            (parts - r[col("acquire_ms")]).abs() < 0.01,
+            "iteration {}: parts {parts} ms of the acquisition",
+            k + 1
+        );
+        assert!(r[col("exposure_ms")] >= 10.0 * 0.99 && r[col("readout_ms")] >= 15.0 * 0.99, "iteration {}", k + 1);
+        assert!(r[col("settle_ms")] <= r[col("motion_ms")], "iteration {}: the settle within the motion", k + 1);
+        assert_eq!(r[col("stale_frames")], 0.0, "a triggered camera exposes after each settle");
         if let Some(next) = rows.get(k + 1) {
             let d = |a: &str| next[col(a)] - r[col(a)];
             let lin_mm = (d("x_um").powi(2) + d("y_um").powi(2) + d("z_um").powi(2)).sqrt() * 1e-3;
@@ -405,7 +416,19 @@ fn a_paced_runs_timeline_follows_its_camera_and_its_stage() {
     }
     // The first iteration moves the stage about 1.4 mm: a quarter of a second at 5 mm/s.
     assert!(rows[0][col("motion_ms")] > 200.0, "{text}");
+    // Its settle: 2 ms × ln(0.02 × 1 mm / 1 nm) ≈ 20 ms (its largest axis, z), less a poll.
+    assert!(rows[0][col("settle_ms")] >= 17.0, "{text}");
     // A fine iteration averages frames_fine = 4 frames: three frame periods at least after the first.
     let fine: Vec<&Vec<f64>> = rows.iter().filter(|r| r[col("level")] == 0.0).collect();
     assert!(fine.iter().any(|r| r[col("acquire_ms")] >= 3.0 * frame_ms * 0.95), "{text}");
+    // The end: the last fine correction commanded (it moved), then the confirming images of
+    // one frame each (under two frame periods), the stage holding (no motion).
+    let last_fine = rows.iter().rposition(|r| r[col("acquire_ms")] >= 3.0 * frame_ms * 0.95).unwrap();
+    assert!(rows[last_fine][col("motion_ms")] > 0.0, "the last fine correction is commanded: {text}");
+    let confirming = &rows[last_fine + 1..];
+    assert!(!confirming.is_empty(), "{text}");
+    for r in confirming {
+        assert_eq!(r[col("motion_ms")], 0.0, "a confirmation moves nothing: {text}");
+        assert!(r[col("acquire_ms")] < 2.0 * frame_ms, "a confirmation takes one frame: {text}");
+    }
 }

@@ -33,6 +33,8 @@ fn without_timings(text: &str) -> String {
                 o.remove("ms_per_iteration_median");
                 o.remove("compute_ms_median");
                 o.remove("timing_ms_median");
+                o.remove("time_to_position_s");
+                o.remove("time_to_position_s_median");
                 o.values_mut().for_each(strip);
             }
             Value::Array(a) => a.iter_mut().for_each(strip),

@@ -1,8 +1,10 @@
 // Where an iteration's time goes: the timing strip under the plots. One horizontal bar per
 // iteration (the latest at the bottom), split into the phases the server measures (the stage's
 // pose read, the frames' acquisition, the computation, the move's command, the motion until the
-// stage settled), all bars on one millisecond scale; a line names the last iteration's phases and
-// the whole run's share of each. The layout is a pure function (tested); the drawing writes SVG.
+// stage settled), all bars on one millisecond scale; a line names the last iteration's phases
+// (with, where the devices tell them, the acquisition's wait, exposure and readout, the motion's
+// settle, and the stale frames refused) and the whole run's share of each. The layout is a pure
+// function (tested); the drawing writes SVG.
 
 import { sig } from "./format";
 import type { TelemetryMsg } from "./protocol.gen";
@@ -19,7 +21,20 @@ export function phaseMs(t: TelemetryMsg): number[] {
   return [t.pose_ms ?? 0, t.acquire_ms ?? 0, t.compute_ms, t.command_ms ?? 0, t.motion_ms ?? 0];
 }
 
-export type Row = { iteration: number; ms: number[] };
+/// The parts within phases (servo_loop::Timing::PARTS): wait, exposure, readout (of acquire),
+/// settle (of motion), ms; and the frames refused as stale.
+export function partsOf(t: TelemetryMsg): { wait: number; exposure: number; readout: number; settle: number; stale: number } {
+  return {
+    wait: t.wait_ms ?? 0,
+    exposure: t.exposure_ms ?? 0,
+    readout: t.readout_ms ?? 0,
+    settle: t.settle_ms ?? 0,
+    stale: t.stale_frames ?? 0,
+  };
+}
+
+export type Parts = ReturnType<typeof partsOf>;
+export type Row = { iteration: number; ms: number[]; parts?: Parts };
 export type Segment = { phase: number; x: number; w: number };
 export type Bar = { iteration: number; y: number; segments: Segment[] };
 
@@ -51,9 +66,20 @@ export function timingLine(rows: readonly Row[]): string {
   if (!last) return "—";
   const total = PHASES.map((_, p) => rows.reduce((a, r) => a + (r.ms[p] ?? 0), 0));
   const all = total.reduce((a, b) => a + b, 0);
-  const phases = PHASES.map((name, p) => `${name} ${duration(last.ms[p] ?? 0)}`).join(", ");
+  const detail = (p: number): string => {
+    const q = last.parts;
+    if (!q) return "";
+    if (p === 1 && q.exposure > 0) {
+      return ` (wait ${duration(q.wait)}, exposure ${duration(q.exposure)}, readout ${duration(q.readout)})`;
+    }
+    if (p === 4 && q.settle > 0) return ` (settle ${duration(q.settle)})`;
+    return "";
+  };
+  const phases = PHASES.map((name, p) => `${name} ${duration(last.ms[p] ?? 0)}${detail(p)}`).join(", ");
+  const stale = rows.reduce((a, r) => a + (r.parts?.stale ?? 0), 0);
+  const refused = stale > 0 ? ` Stale frames refused: ${stale}.` : "";
   const share = all > 0 ? PHASES.map((name, p) => `${name} ${Math.round((100 * total[p]!) / all)} %`).join(", ") : "";
-  return `iteration ${last.iteration}: ${phases}. Over the ${rows.length} iterations shown (${duration(all)}): ${share}`;
+  return `iteration ${last.iteration}: ${phases}. Over the ${rows.length} iterations shown (${duration(all)}): ${share}${refused ? "." + refused : ""}`;
 }
 
 const SVG = "http://www.w3.org/2000/svg";
@@ -64,7 +90,7 @@ export class TimingStrip {
   constructor(private readonly svg: SVGSVGElement, private readonly line: HTMLElement) {}
 
   push(t: TelemetryMsg): void {
-    this.rows.push({ iteration: t.iteration, ms: phaseMs(t) });
+    this.rows.push({ iteration: t.iteration, ms: phaseMs(t), parts: partsOf(t) });
     if (this.rows.length > STRIP_ROWS) this.rows.shift();
   }
 

@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { duration, layout, phaseMs, timingLine } from "../src/timing";
+import { duration, layout, partsOf, phaseMs, timingLine } from "../src/timing";
 import type { TelemetryMsg } from "../src/protocol.gen";
 
 describe("layout", () => {
@@ -19,6 +19,16 @@ describe("timingLine", () => {
       "Over the 2 iterations shown (1.14 s): pose 0 %, acquire 20 %, compute 5 %, command 0 %, motion 75 %");
     expect(timingLine([])).toBe("—");
     expect(duration(1159)).toBe("1.16 s");
+  });
+  it("names the acquisition's and the motion's parts where the devices tell them, and the stale frames refused", () => {
+    const parts = partsOf({ wait_ms: 0.5, exposure_ms: 110, readout_ms: 16, settle_ms: 19, stale_frames: 2 } as unknown as TelemetryMsg);
+    const line = timingLine([{ iteration: 1, ms: [0, 126.5, 2, 0, 20], parts }]);
+    expect(line).toBe("iteration 1: pose 0 ms, acquire 127 ms (wait 0.50 ms, exposure 110 ms, readout 16 ms), compute 2.0 ms, " +
+      "command 0 ms, motion 20 ms (settle 19 ms). Over the 1 iterations shown (149 ms): pose 0 %, acquire 85 %, compute 1 %, " +
+      "command 0 %, motion 13 %. Stale frames refused: 2.");
+    // A camera that does not say when it exposed: no parts named.
+    const none = partsOf({ readout_ms: 30 } as unknown as TelemetryMsg);
+    expect(timingLine([{ iteration: 1, ms: [0, 30, 1, 0, 0], parts: none }])).not.toContain("exposure");
   });
   it("reads a record from before the phases were measured as zeros beside its compute time", () => {
     expect(phaseMs({ compute_ms: 5, total_ms: 9 } as unknown as TelemetryMsg)).toEqual([0, 0, 5, 0, 0]);

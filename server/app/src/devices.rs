@@ -83,7 +83,8 @@ pub fn build(cfg: &Serve, texture: Option<Arc<Texture>>) -> anyhow::Result<(Box<
             }
             _ => {
                 let s = SimStage::new(cfg.lab.limits, cfg.lab.speed, cfg.initial)
-                    .with_errors(cfg.lab.stage_errors, cfg.lab.sensor_seed);
+                    .with_errors(cfg.lab.stage_errors, cfg.lab.sensor_seed)
+                    .with_settle(std::time::Duration::from_secs_f64(cfg.lab.settle_tau_s));
                 let h = s.handle();
                 (Box::new(s), Some(Box::new(h)))
             }
@@ -126,7 +127,7 @@ fn v4l_camera(_cfg: &Serve) -> anyhow::Result<Box<dyn Camera>> {
 
 #[cfg(feature = "genicam")]
 fn genicam_camera(cfg: &Serve) -> anyhow::Result<Box<dyn Camera>> {
-    use photoservo_hw::genicam_camera::{GenicamCamera, GenicamSettings};
+    use photoservo_hw::genicam_camera::{GenicamCamera, GenicamSettings, GenicamTrigger};
     let c = &cfg.camera;
     let cam = GenicamCamera::open(GenicamSettings {
         device: c.device.clone(),
@@ -134,6 +135,10 @@ fn genicam_camera(cfg: &Serve) -> anyhow::Result<Box<dyn Camera>> {
         gain_db: c.gain_db,
         roi: c.roi,
         binning: c.binning,
+        trigger: match c.trigger.as_deref() {
+            Some("software") => GenicamTrigger::Software,
+            _ => GenicamTrigger::FreeRunning,
+        },
         timeout: std::time::Duration::from_millis(c.timeout_ms.unwrap_or(2000)),
     })
     .map_err(|e| anyhow::anyhow!("camera: {e}"))?;

@@ -35,6 +35,9 @@ enum Command {
         /// How long `ref` takes, ms (the controller answers it only when done).
         #[arg(long, value_name = "MS", default_value_t = 200)]
         reference_ms: u64,
+        /// After each move's travel, how long the closed loop settles (`mst?` says moving), ms.
+        #[arg(long, value_name = "MS", default_value_t = 20)]
+        settle_ms: u64,
     },
     /// The noise map of the seed's Fig. 6, headless: n frames at rest from the configured
     /// camera, the per-pixel σ as a PNG (darker = noisier), and each frame's image error per
@@ -174,8 +177,8 @@ fn main() -> ExitCode {
             serve(config, listen, static_dir, data_dir)
         }
         None => serve(None, Listen::Address(None), None, None),
-        Some(Command::Emulate { tcp, pty, speed_mm_s, unreferenced, reference_ms }) => {
-            emulate(tcp, pty, speed_mm_s, unreferenced, reference_ms)
+        Some(Command::Emulate { tcp, pty, speed_mm_s, unreferenced, reference_ms, settle_ms }) => {
+            emulate(tcp, pty, speed_mm_s, unreferenced, reference_ms, settle_ms)
         }
         Some(Command::NoiseMap { config, frames, out, median, json }) => noise_map(config, frames, &out, median, json),
         Some(Command::Calibrate { config, json, write, box_um, box_deg, frames }) => {
@@ -296,6 +299,7 @@ fn emulate(
     speed_mm_s: f64,
     unreferenced: bool,
     reference_ms: u64,
+    settle_ms: u64,
 ) -> anyhow::Result<()> {
     use photoservo_hw::emulator::Emulator;
     use std::sync::{Arc, Mutex};
@@ -304,7 +308,8 @@ fn emulate(
     }
     let ref_time = std::time::Duration::from_millis(reference_ms);
     let emu = Emulator::new(photoservo_hw::TravelLimits::table1(), speed_mm_s * 1e-3, !unreferenced)
-        .with_durations(ref_time, ref_time / 2);
+        .with_durations(ref_time, ref_time / 2)
+        .with_settle(std::time::Duration::from_millis(settle_ms));
     let emu = Arc::new(Mutex::new(emu));
     if pty {
         let path = photoservo_hw::emulator::serve_pty(emu)?;

@@ -44,6 +44,11 @@ pub struct TrialResult {
     /// Per phase the median over the trial's iterations ([`crate::servo_loop::Timing`]): the
     /// report's `ms_per_iteration_median` is its total, `compute_ms_median` its compute.
     pub timing_median: crate::servo_loop::Timing,
+    /// Time to position: from the loop's start to its end, seconds (the frames, the
+    /// computations and the moves, on the paced lab's clock).
+    pub seconds: f64,
+    /// Frames refused as stale over the trial.
+    pub stale_frames: u32,
     pub success: bool,
     pub telemetry: Vec<Iteration>,
     /// The error images I − I* of the iterations asked for (`--at`), by iteration.
@@ -117,10 +122,12 @@ pub fn run_trial(
         bound: bound_far,
         frames_fine: sc.servo.frames_fine,
         bound_fine: bound,
+        consecutive: sc.servo.stop.consecutive,
         settle_timeout: Duration::from_secs_f64(lab.settle_timeout_s),
     };
     let mut telemetry = Vec::with_capacity(sc.servo.stop.max_iterations);
     let mut error_images = Vec::new();
+    let started = std::time::Instant::now();
     let outcome = servo_loop::run(
         &mut stage,
         &mut cam,
@@ -139,6 +146,7 @@ pub fn run_trial(
         },
         &mut || Control::Continue,
     );
+    let seconds = started.elapsed().as_secs_f64();
     let final_pose = stage.pose()?;
     let final_error = final_pose.minus(&sc.desired);
     // Image error of the final pose, as the loop would see it.
@@ -160,6 +168,11 @@ pub fn run_trial(
         command_ms: phase(|t| t.command_ms),
         motion_ms: phase(|t| t.motion_ms),
         total_ms: phase(|t| t.total_ms),
+        wait_ms: phase(|t| t.wait_ms),
+        exposure_ms: phase(|t| t.exposure_ms),
+        readout_ms: phase(|t| t.readout_ms),
+        settle_ms: phase(|t| t.settle_ms),
+        stale_frames: 0,
     };
     let err = final_error.to_um_deg();
     let bound_edge = Pose::from_array(bound).to_um_deg();
@@ -183,6 +196,8 @@ pub fn run_trial(
         bound_parts: parts,
         image_error_rms,
         timing_median,
+        seconds,
+        stale_frames: telemetry.iter().map(|i| i.timing.stale_frames).sum(),
         success,
         telemetry,
         error_images,

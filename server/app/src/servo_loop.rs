@@ -8,18 +8,34 @@
 //!
 //! Each iteration's time is measured phase by phase on the monotonic clock ([`Timing`]): the
 //! pose read, the frames' acquisition, the computation, the move's command and the motion until
-//! the stage reports it settled.
+//! the stage reports it settled; within them, for devices that tell, the wait for a fresh
+//! exposure, the exposure, the readout, and the stage's settle.
 //!
-//! Precision-aware acquisition: n = `frames` while far from the goal, n = `frames_fine` once
-//! the previous step predicted less than [`FINE_MOTION_PX`] of image motion at full
-//! resolution, where the noise, not the distance, limits the accuracy. The precision bound the
-//! stop criterion uses is the one for the n of each iteration.
+//! No stale frame: once the stage has settled (and at the start, once it is at rest), the camera
+//! is told to drop what was exposed before ([`Camera::discard_before`]), and any frame it still
+//! delivers whose exposure began before that instant ([`Camera::last_exposure`]) is refused and
+//! grabbed again; a camera that keeps delivering stale frames fails the run.
+//!
+//! Frames by need: n = `frames` while far from the goal; n = `frames_fine` once the previous
+//! step predicted less than [`FINE_MOTION_PX`] of image motion at full resolution and a
+//! correction within [`NEED_BOUNDS`] bounds of `frames` frames on every axis, where the noise,
+//! not the distance, limits the accuracy. The precision bound the stop criterion uses is the one
+//! for the n of each iteration.
+//!
+//! The end, when `frames_fine` > `frames`: a fine correction within [`FINAL_BOUNDS`] bounds is
+//! the last. It is commanded (computed from the averaged frames, it leaves the pose off by its
+//! own noise, the bound), and images of `frames` frames then confirm it (as many as the stop
+//! rule's `consecutive` less the streak of small corrections up to it, the fine one counted, one
+//! at least), each
+//! correction within [`CONFIRM_BOUNDS`] σ of what the fine one left and their own noise, while the
+//! stage holds. A confirmation outside is an ordinary iteration again. The monitor still judges
+//! divergence, the iteration limit, the image cost and the stage's resolution.
 
 use photoservo_core::criteria::{Monitor, Observation, StopReason, Verdict};
 use photoservo_core::filters::{Scratch, gaussian, median};
 use photoservo_core::servo::{Servo, StepReport};
 use photoservo_core::{FrameAverager, ImageF32, ImageU8, Pose};
-use photoservo_hw::stage::poll_settled;
+use photoservo_hw::stage::{MotionState, poll_settled, poll_while};
 use photoservo_hw::{Camera, CameraError, Stage, StageError};
 use std::time::{Duration, Instant};
 
@@ -61,17 +77,35 @@ impl Processor {
     }
     /// Grabs `n` frames, averages them and filters the mean; returns the processed image.
     pub fn acquire(&mut self, cam: &mut dyn Camera, n: u32) -> Result<&ImageF32, CameraError> {
-        self.grab(cam, n)?;
+        self.grab(cam, n, None)?;
         Ok(self.process_grabbed())
     }
     /// Grabs `n` frames and averages them (the acquisition alone, timed apart by the loop).
-    pub fn grab(&mut self, cam: &mut dyn Camera, n: u32) -> Result<(), CameraError> {
+    /// With `fresh_after`, frames exposed (in part) before it are refused ([`grab_fresh`]).
+    pub fn grab(&mut self, cam: &mut dyn Camera, n: u32, fresh_after: Option<Instant>) -> Result<Grabbed, CameraError> {
         self.avg.clear();
+        let mut g = Grabbed::default();
         for _ in 0..n.max(1) {
-            cam.grab(&mut self.frame)?;
+            let exposure = grab_fresh(cam, &mut self.frame, fresh_after, &mut g.stale)?;
+            if let Some(e) = exposure {
+                g.first.get_or_insert(e.start);
+                g.last = Some(e.end);
+            }
             self.avg.add(&self.frame);
         }
-        Ok(())
+        Ok(g)
+    }
+    /// Once the stage is at rest (`settled`: the instant it was seen settled), drops what the
+    /// camera exposed before, then grabs and filters `n` fresh frames (captures, calibration).
+    pub fn acquire_after(
+        &mut self,
+        cam: &mut dyn Camera,
+        n: u32,
+        settled: Instant,
+    ) -> Result<(&ImageF32, Grabbed), CameraError> {
+        cam.discard_before(settled)?;
+        let g = self.grab(cam, n, Some(settled))?;
+        Ok((self.process_grabbed(), g))
     }
     /// Filters the mean of the frames [`Self::grab`] took; returns the processed image.
     pub fn process_grabbed(&mut self) -> &ImageF32 {
@@ -100,9 +134,90 @@ impl Processor {
     }
 }
 
+/// Stale frames refused in a row before the run fails.
+pub const MAX_STALE: u32 = 64;
+
+/// Grabs one frame into `frame`, refusing (and counting in `stale`) any the camera says was
+/// exposed before `fresh_after`, up to [`MAX_STALE`] in a row; returns the used frame's
+/// exposure when the camera says it.
+pub fn grab_fresh(
+    cam: &mut dyn Camera,
+    frame: &mut ImageU8,
+    fresh_after: Option<Instant>,
+    stale: &mut u32,
+) -> Result<Option<photoservo_hw::Exposure>, CameraError> {
+    let mut in_a_row = 0u32;
+    loop {
+        cam.grab(frame)?;
+        let exposure = cam.last_exposure();
+        match (fresh_after, exposure) {
+            (Some(t), Some(e)) if e.start < t => {
+                *stale += 1;
+                in_a_row += 1;
+                if in_a_row >= MAX_STALE {
+                    return Err(CameraError::Other(format!(
+                        "{in_a_row} frames in a row were exposed before the stage settled: the camera delivers stale frames"
+                    )));
+                }
+            }
+            _ => return Ok(exposure),
+        }
+    }
+}
+
+/// What an acquisition saw: stale frames refused, and when the used frames' exposures began
+/// and ended (for cameras that say).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Grabbed {
+    pub stale: u32,
+    pub first: Option<Instant>,
+    pub last: Option<Instant>,
+}
+
+impl Grabbed {
+    /// The acquisition from `called` to `done` split into the wait for the first used
+    /// exposure, the exposures (first start to last end) and the readout after, ms; all
+    /// readout when the camera does not say.
+    fn split(&self, called: Instant, done: Instant) -> (f64, f64, f64) {
+        let clamp = |t: Instant| t.clamp(called, done);
+        let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
+        match (self.first, self.last) {
+            (Some(f), Some(l)) => {
+                let (f, l) = (clamp(f), clamp(l).max(clamp(f)));
+                (ms(called, f), ms(f, l), ms(l, done))
+            }
+            _ => (0.0, 0.0, ms(called, done)),
+        }
+    }
+}
+
 /// Predicted image motion (pixels, full resolution) under which the loop averages
 /// `frames_fine` frames.
 pub const FINE_MOTION_PX: f64 = 1.0;
+
+/// Bounds of `frames` frames within which a correction is made from `frames_fine` frames: further
+/// away one frame's noise is small beside what is left to correct.
+pub const NEED_BOUNDS: f64 = 3.0;
+
+/// Bounds of `frames_fine` frames within which a fine correction is the last: commanded, then
+/// confirmed. Within them the linear model holds, and the pose after it is off by the
+/// correction's own noise, the bound.
+pub const FINAL_BOUNDS: f64 = 4.0;
+
+/// σ within which a confirming image's correction must be on every axis: σ² = bound_fine² +
+/// bound² (what the fine correction left, and the confirming frames' noise).
+pub const CONFIRM_BOUNDS: f64 = 3.0;
+
+/// How the next image is taken.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Next {
+    /// `frames` frames, far from the goal.
+    Coarse,
+    /// `frames_fine` frames, where the noise limits the accuracy.
+    Fine,
+    /// `frames` frames confirming the pose a small fine correction reached.
+    Confirm,
+}
 
 /// Where an iteration's time went, milliseconds, measured (never modelled) on the monotonic
 /// clock; the phases follow each other, so they add up to the whole but for the hook's own
@@ -123,6 +238,19 @@ pub struct Timing {
     pub motion_ms: f64,
     /// The whole iteration.
     pub total_ms: f64,
+    /// Of `acquire_ms`: waiting for the first used frame's exposure to begin (a trigger's
+    /// period, a free-running sensor's next frame, refused stale frames).
+    pub wait_ms: f64,
+    /// Of `acquire_ms`: from the first used frame's exposure start to the last one's end.
+    pub exposure_ms: f64,
+    /// Of `acquire_ms`: from the last exposure's end to the frame in hand (readout, transfer);
+    /// the whole acquisition for a camera that does not say when it exposed.
+    pub readout_ms: f64,
+    /// Of `motion_ms`: from the stage reaching its target to it reporting settled (for stages
+    /// that tell the two apart; else 0 and the settle is in the motion).
+    pub settle_ms: f64,
+    /// Frames refused because their exposure began before the stage settled.
+    pub stale_frames: u32,
 }
 
 impl Timing {
@@ -131,6 +259,12 @@ impl Timing {
     /// The phases' milliseconds in [`Self::PHASES`]'s order.
     pub fn phases(&self) -> [f64; 5] {
         [self.pose_ms, self.acquire_ms, self.compute_ms, self.command_ms, self.motion_ms]
+    }
+    /// The parts within phases, named as the telemetry and the metrics name them.
+    pub const PARTS: [&'static str; 4] = ["wait", "exposure", "readout", "settle"];
+    /// The parts' milliseconds in [`Self::PARTS`]'s order.
+    pub fn parts(&self) -> [f64; 4] {
+        [self.wait_ms, self.exposure_ms, self.readout_ms, self.settle_ms]
     }
 }
 
@@ -207,6 +341,10 @@ pub struct LoopConfig {
     /// Frames near the goal, and the bound with them.
     pub frames_fine: u32,
     pub bound_fine: [f64; 6],
+    /// The stop rule's `consecutive`: when `frames_fine` > `frames`, the confirming images after
+    /// the last fine correction make up what the monitor's streak of small corrections up to it
+    /// lacks, one at least.
+    pub consecutive: usize,
     pub settle_timeout: Duration,
 }
 
@@ -228,16 +366,39 @@ pub fn run(
     let start = Instant::now();
     let desired = *servo.desired_pose();
     let mut iteration = 0usize;
-    let mut near = false;
+    let mut next = Next::Coarse;
+    let confirming = cfg.frames_fine > cfg.frames;
+    let (mut confirmed, mut needed) = (0usize, 1usize);
+    // A confirming image's correction: the fine correction's noise left in the pose and the
+    // confirming frames' own, independent.
+    let confirm_sigma: [f64; 6] = std::array::from_fn(|i| cfg.bound_fine[i].hypot(cfg.bound[i]));
+    // Frames from before this instant are stale: the stage at rest at the start, then each
+    // settle.
+    let mut fresh_after = None;
     let result: Result<Outcome, LoopError> = (|| loop {
+        if fresh_after.is_none() {
+            match poll_settled(stage, cfg.settle_timeout, || (poll() == Control::Stop).then_some(StageError::Halted)) {
+                Ok(()) => {}
+                Err(StageError::Halted) => return Ok(Outcome::Stopped),
+                Err(e) => return Err(e.into()),
+            }
+            let t = Instant::now();
+            cam.discard_before(t)?;
+            fresh_after = Some(t);
+        }
         let t0 = Instant::now();
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
         let q = stage.pose()?;
         let t_pose = Instant::now();
-        let (frames, bound) = if near { (cfg.frames_fine, &cfg.bound_fine) } else { (cfg.frames, &cfg.bound) };
+        let this = next;
+        let (frames, bound) = match this {
+            Next::Fine => (cfg.frames_fine, &cfg.bound_fine),
+            Next::Coarse | Next::Confirm => (cfg.frames, &cfg.bound),
+        };
         servo.set_current_frames(frames);
-        proc.grab(cam, frames)?;
+        let grabbed = proc.grab(cam, frames, fresh_after)?;
         let t_acquired = Instant::now();
+        let (wait_ms, exposure_ms, readout_ms) = grabbed.split(t_pose, t_acquired);
         let img = proc.process_grabbed();
         let report = servo.step(img, &q);
         let t_computed = Instant::now();
@@ -245,6 +406,10 @@ pub fn run(
             pose_ms: ms(t0, t_pose),
             acquire_ms: ms(t_pose, t_acquired),
             compute_ms: ms(t_acquired, t_computed),
+            wait_ms,
+            exposure_ms,
+            readout_ms,
+            stale_frames: grabbed.stale,
             ..Timing::default()
         };
         iteration += 1;
@@ -263,8 +428,42 @@ pub fn run(
             commanded: &report.step,
             resolution: Some(&resolution),
         });
-        near = report.level == 0 && report.motion_px < FINE_MOTION_PX;
+        // Within k bounds on every axis, or the step threshold where that is larger (an axis the
+        // image does not observe, its bound infinite, has the threshold alone), as the monitor
+        // judges a small step.
+        let floor = monitor.stop.step_threshold;
+        let within = |k: f64, b: &[f64; 6]| {
+            (0..6).all(|i| correction[i].abs() <= floor[i].max(if b[i].is_finite() { k * b[i] } else { 0.0 }))
+        };
+        // Whether noise is what is left: judged on the axes the image observes.
+        let noise_left = (0..6).all(|i| !cfg.bound[i].is_finite() || correction[i].abs() <= NEED_BOUNDS * cfg.bound[i]);
+        let near = report.level == 0 && report.motion_px < FINE_MOTION_PX && noise_left;
+        // What this iteration does next: command its step or hold, and how the next image is
+        // taken (see the module doc).
+        let ordinary = (true, if near { Next::Fine } else { Next::Coarse });
+        let (command, then) = match this {
+            Next::Fine if confirming && report.level == 0 && within(FINAL_BOUNDS, &cfg.bound_fine) => {
+                confirmed = 0;
+                needed = cfg.consecutive.saturating_sub(monitor.small_streak().max(1)).max(1);
+                (true, Next::Confirm)
+            }
+            Next::Confirm if within(CONFIRM_BOUNDS, &confirm_sigma) => {
+                confirmed += 1;
+                (false, Next::Confirm)
+            }
+            _ => ordinary,
+        };
+        next = then;
+        let confirmed_end = this == Next::Confirm && !command && confirmed >= needed;
         let end = match &verdict {
+            // Confirmed: the fine correction commanded, then the confirming frames within it.
+            _ if confirmed_end => Some(Outcome::Converged(format!(
+                "the last fine correction ({} frames) was commanded, and {confirmed} confirming image(s) of {} frame(s) \
+                 found the pose within {CONFIRM_BOUNDS} σ of it",
+                cfg.frames_fine, cfg.frames
+            ))),
+            // Confirming, the small-step rule gives way to the confirmation.
+            Verdict::Converged(StopReason::SmallStep) | Verdict::Continue if confirming => None,
             Verdict::Continue => None,
             Verdict::Converged(StopReason::SmallStep) => Some(Outcome::Converged(
                 "the predicted correction stayed below the step thresholds (or the precision bound)".into(),
@@ -296,19 +495,39 @@ pub fn run(
             hook(&it, proc.processed());
             return Ok(o);
         }
+        if !command {
+            // Confirming: the stage holds; frames from now on are as fresh as the last settle.
+            it.timing.total_ms = ms(t0, Instant::now());
+            if hook(&it, proc.processed()) == Control::Stop {
+                return Ok(Outcome::Stopped);
+            }
+            continue;
+        }
         let target = q.plus(&report.step);
         let t_command = Instant::now();
         stage.move_to(&target)?;
         let t_commanded = Instant::now();
-        // Wait for the stage, but let a halt through at once.
-        match poll_settled(stage, cfg.settle_timeout, || (poll() == Control::Stop).then_some(StageError::Halted)) {
-            Ok(()) => {}
+        // Wait for the stage to arrive, then to settle, but let a halt through at once.
+        let arrived =
+            |m: MotionState| matches!(m, MotionState::Moving | MotionState::Calibrating | MotionState::Referencing);
+        let waited =
+            poll_while(stage, cfg.settle_timeout, || (poll() == Control::Stop).then_some(StageError::Halted), arrived)
+                .map(|()| Instant::now())
+                .and_then(|t| {
+                    poll_settled(stage, cfg.settle_timeout, || (poll() == Control::Stop).then_some(StageError::Halted))
+                        .map(|()| t)
+                });
+        let t_arrived = match waited {
+            Ok(t) => t,
             Err(StageError::Halted) => return Ok(Outcome::Stopped),
             Err(e) => return Err(e.into()),
-        }
+        };
         let t_settled = Instant::now();
+        cam.discard_before(t_settled)?;
+        fresh_after = Some(t_settled);
         timing.command_ms = ms(t_command, t_commanded);
         timing.motion_ms = ms(t_commanded, t_settled);
+        timing.settle_ms = ms(t_arrived, t_settled);
         timing.total_ms = ms(t0, t_settled);
         it.timing = timing;
         if hook(&it, proc.processed()) == Control::Stop {
@@ -339,4 +558,59 @@ fn correction_text(c: &nalgebra::Vector6<f64>) -> String {
         c[4].to_degrees(),
         c[5].to_degrees()
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use photoservo_hw::Exposure;
+
+    /// A camera whose frames were all exposed at `at`.
+    struct Stamped {
+        at: Instant,
+        grabs: u32,
+    }
+    impl Camera for Stamped {
+        fn size(&self) -> (usize, usize) {
+            (4, 4)
+        }
+        fn grab(&mut self, _out: &mut ImageU8) -> Result<(), CameraError> {
+            self.grabs += 1;
+            Ok(())
+        }
+        fn last_exposure(&self) -> Option<Exposure> {
+            Some(Exposure { start: self.at, end: self.at })
+        }
+    }
+
+    /// A camera that only ever delivers frames from before the settle fails the grab after
+    /// MAX_STALE refusals (a run on it fails, naming why), instead of waiting for ever or using
+    /// one; a frame from after the settle is used at once.
+    #[test]
+    fn stale_frames_are_refused_and_a_camera_of_nothing_else_fails() {
+        let settled = Instant::now();
+        let mut frame = ImageU8::new(4, 4);
+        let mut old = Stamped { at: settled - Duration::from_millis(1), grabs: 0 };
+        let mut stale = 0;
+        let e = grab_fresh(&mut old, &mut frame, Some(settled), &mut stale).unwrap_err();
+        assert!(e.to_string().contains("stale frames"), "{e}");
+        assert_eq!((old.grabs, stale), (MAX_STALE, MAX_STALE));
+        let mut fresh = Stamped { at: settled, grabs: 0 };
+        assert!(grab_fresh(&mut fresh, &mut frame, Some(settled), &mut stale).unwrap().is_some());
+        assert_eq!(fresh.grabs, 1);
+    }
+
+    /// An acquisition's parts add up to it, and a camera that does not say when it exposed has
+    /// all of it as readout.
+    #[test]
+    fn an_acquisition_splits_into_wait_exposure_and_readout() {
+        let t0 = Instant::now();
+        let ms = |m: u64| t0 + Duration::from_millis(m);
+        let g = Grabbed { stale: 0, first: Some(ms(3)), last: Some(ms(13)) };
+        let (w, e, r) = g.split(t0, ms(30));
+        assert!((w - 3.0).abs() < 1e-9 && (e - 10.0).abs() < 1e-9 && (r - 17.0).abs() < 1e-9, "{w} {e} {r}");
+        let (w, e, r) = Grabbed::default().split(t0, ms(30));
+        assert_eq!((w, e), (0.0, 0.0));
+        assert!((r - 30.0).abs() < 1e-9);
+    }
 }

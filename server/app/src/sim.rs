@@ -26,7 +26,9 @@ pub fn texture(lab: &Lab) -> Result<Texture, TextureError> {
 
 /// The simulated stage (at `initial`) and a camera that watches it.
 pub fn devices(lab: &Lab, texture: Arc<Texture>, initial: Pose, camera_seed: u64) -> (SimStage, SimCamera) {
-    let stage = SimStage::new(lab.limits, lab.speed, initial).with_errors(lab.stage_errors, camera_seed);
+    let stage = SimStage::new(lab.limits, lab.speed, initial)
+        .with_errors(lab.stage_errors, camera_seed)
+        .with_settle(std::time::Duration::from_secs_f64(lab.settle_tau_s));
     let scene = Arc::new(SimScene {
         truth: lab.truth,
         texture: (*texture).clone(),

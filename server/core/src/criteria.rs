@@ -159,6 +159,11 @@ impl Monitor {
         self.iterations
     }
 
+    /// How many observations in a row, up to the last, were small (see the module doc).
+    pub fn small_streak(&self) -> usize {
+        self.small
+    }
+
     pub fn observe(&mut self, o: &Observation) -> Verdict {
         self.iterations += 1;
         let err = o.pose_error.to_array();

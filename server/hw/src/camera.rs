@@ -1,7 +1,14 @@
 //! The camera trait and its errors.
 
 use photoservo_core::ImageU8;
-use std::time::Duration;
+use std::time::{Duration, Instant};
+
+/// When a frame's sensor integrated light, on this host's monotonic clock.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Exposure {
+    pub start: Instant,
+    pub end: Instant,
+}
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CameraError {
@@ -28,6 +35,19 @@ pub trait Camera: Send {
     fn timestamp_ns(&self) -> Option<u64> {
         None
     }
+    /// When the last frame was exposed, for cameras that know it on this host's clock (a
+    /// triggered or simulated camera); None otherwise.
+    fn last_exposure(&self) -> Option<Exposure> {
+        None
+    }
+    /// From now on, deliver no frame whose exposure began before `t` (the moment the stage
+    /// settled): drop the frames queued since, and any exposed in part before it. A camera that
+    /// exposes only when a grab asks (a software trigger, a simulated one unpaced) has nothing
+    /// to drop.
+    fn discard_before(&mut self, t: Instant) -> Result<(), CameraError> {
+        let _ = t;
+        Ok(())
+    }
 }
 
 impl<C: Camera + ?Sized> Camera for Box<C> {
@@ -39,6 +59,12 @@ impl<C: Camera + ?Sized> Camera for Box<C> {
     }
     fn timestamp_ns(&self) -> Option<u64> {
         (**self).timestamp_ns()
+    }
+    fn last_exposure(&self) -> Option<Exposure> {
+        (**self).last_exposure()
+    }
+    fn discard_before(&mut self, t: Instant) -> Result<(), CameraError> {
+        (**self).discard_before(t)
     }
 }
 

@@ -1,7 +1,9 @@
 //! An emulator of the SmarPod controller's ASCII protocol, written from the public records of
 //! the real one (the EPICS drivers `klauer/smarpod` and `NSLS2/SmarPod`, the C library's
 //! `SmarPod.h`), not from our driver: the seed's Table I travel, a finite speed (`mst?` reports
-//! 2 for distance / speed seconds), and the records' replies:
+//! 2, moving, for distance / speed seconds and then for the closed loop's settle, until the
+//! position is reached: a driver that waits for `mst?` to leave 2 waits for both), and the
+//! records' replies:
 //! - line ends: LF until `%set lineend-format 0` sets CR LF (what the real controller uses
 //!   before that is not on record; a driver must take both); `%set number-format 0` → `!0`;
 //! - `%info version` → `Versions:` and three indented lines; `%info status` → ten lines
@@ -45,6 +47,8 @@ pub struct Emulator {
     muted_until: Option<Instant>,
     referencing: Duration,
     calibrating: Duration,
+    /// After a move's travel, how long `mst?` still says moving (the closed loop settling).
+    settle: Duration,
     /// CR LF after `%set lineend-format 0`; LF before.
     crlf: bool,
     /// Bytes in and out, as `%info status` reports them.
@@ -87,6 +91,7 @@ impl Emulator {
             muted_until: None,
             referencing: Duration::from_millis(200),
             calibrating: Duration::from_millis(100),
+            settle: Duration::ZERO,
             crlf: false,
             bytes_in: 0,
             bytes_out: 0,
@@ -99,6 +104,18 @@ impl Emulator {
         self.referencing = referencing;
         self.calibrating = calibrating;
         self
+    }
+
+    /// The closed loop's settle after each move's travel (none unless set).
+    pub fn with_settle(mut self, settle: Duration) -> Self {
+        self.settle = settle;
+        self
+    }
+
+    /// Whether a move's travel or its settle is under way at `now`.
+    fn moving(&self, now: Instant) -> bool {
+        let m = &self.motion;
+        m.at(now).1 || (!m.duration.is_zero() && now < m.start + m.duration + self.settle)
     }
 
     /// The line end of the replies now.
@@ -278,7 +295,7 @@ impl Emulator {
             ("mst?", []) => match state {
                 Some(s) => s.to_string(),
                 None => {
-                    if self.now_pose().1 {
+                    if self.moving(Instant::now()) {
                         "2".into()
                     } else {
                         "0".into()

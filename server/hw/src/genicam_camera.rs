@@ -11,16 +11,37 @@
 //!   buffer goes back to the stream. Its camera timestamp is kept ([`Camera::timestamp_ns`]).
 //!   Incomplete buffers (missing packets, …) are given back and waited past, within the same
 //!   timeout; none complete in time is [`CameraError::Timeout`].
+//! - When it was exposed ([`Camera::last_exposure`]) and no stale frame
+//!   ([`Camera::discard_before`]):
+//!   - `trigger = Software` (GenICam's `TriggerMode On`, `TriggerSource Software`): a grab
+//!     first gives back any buffer already queued, then sends `TriggerSoftware` and takes the
+//!     frame it starts. The exposure begins after the trigger, so no frame predates its grab;
+//!     it is reported as from the trigger to the trigger plus the exposure time.
+//!   - free-running (the camera's own acquisition): a buffer's host arrival time (Aravis's
+//!     system timestamp, the wall clock) less the exposure time and a frame period bounds its
+//!     exposure's start from below; after `discard_before(t)`, buffers whose bound is before t
+//!     are given back and waited past (within the timeout). A buffer without a system
+//!     timestamp says nothing, and is used.
 //! - A device that is gone (unplugged, powered off): its grab fails with
 //!   [`CameraError::Disconnected`], the device is dropped, and the next grab opens it again; a
 //!   camera back on the bus is back without a restart, as long as its frame size is the same.
 
-use crate::camera::{Camera, CameraError};
+use crate::camera::{Camera, CameraError, Exposure};
 use crate::pixel::{PixelFormat, to_grey};
 use aravis::prelude::*;
 use aravis::{AcquisitionMode, Auto, Buffer, BufferStatus, Stream};
 use photoservo_core::ImageU8;
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
+
+/// How the camera's exposures start.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum GenicamTrigger {
+    /// The camera's own continuous acquisition.
+    #[default]
+    FreeRunning,
+    /// Each grab triggers its exposure (`TriggerSoftware`).
+    Software,
+}
 
 /// What the configuration sets (absent: the camera's own).
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -32,6 +53,7 @@ pub struct GenicamSettings {
     /// x, y, width, height in sensor pixels.
     pub roi: Option<[u32; 4]>,
     pub binning: Option<u32>,
+    pub trigger: GenicamTrigger,
     /// A grab with no complete frame in this time fails.
     pub timeout: Duration,
 }
@@ -39,6 +61,9 @@ pub struct GenicamSettings {
 struct Live {
     camera: aravis::Camera,
     stream: Stream,
+    /// The exposure time and the frame period the camera reports (zero when it does not).
+    exposure: Duration,
+    period: Duration,
 }
 
 pub struct GenicamCamera {
@@ -48,6 +73,8 @@ pub struct GenicamCamera {
     height: usize,
     format: PixelFormat,
     timestamp_ns: Option<u64>,
+    last: Option<Exposure>,
+    not_before: Option<Instant>,
     /// Vendor and model, as the camera says.
     pub name: String,
 }
@@ -99,6 +126,12 @@ fn open(s: &GenicamSettings) -> Result<(Live, usize, usize, PixelFormat, String)
     })?;
     let (_, _, w, h) = camera.region().map_err(|e| cfg("region", e))?;
     camera.set_acquisition_mode(AcquisitionMode::Continuous).map_err(|e| cfg("acquisition mode", e))?;
+    if s.trigger == GenicamTrigger::Software {
+        camera.set_trigger("Software").map_err(|e| cfg("software trigger", e))?;
+    }
+    let seconds = |v: f64| if v.is_finite() && v > 0.0 { Duration::from_secs_f64(v) } else { Duration::ZERO };
+    let exposure = seconds(camera.exposure_time().unwrap_or(0.0) * 1e-6);
+    let period = seconds(1.0 / camera.frame_rate().unwrap_or(0.0));
     let payload = camera.payload().map_err(|e| cfg("payload", e))? as usize;
     let stream = camera.create_stream().map_err(|e| gone("stream", e))?;
     for _ in 0..4 {
@@ -110,13 +143,23 @@ fn open(s: &GenicamSettings) -> Result<(Live, usize, usize, PixelFormat, String)
         camera.vendor_name().map(|s| s.to_string()).unwrap_or_default(),
         camera.model_name().map(|s| s.to_string()).unwrap_or_default()
     );
-    Ok((Live { camera, stream }, w.max(0) as usize, h.max(0) as usize, format, name))
+    Ok((Live { camera, stream, exposure, period }, w.max(0) as usize, h.max(0) as usize, format, name))
 }
 
 impl GenicamCamera {
     pub fn open(settings: GenicamSettings) -> Result<Self, CameraError> {
         let (live, width, height, format, name) = open(&settings)?;
-        Ok(GenicamCamera { settings, live: Some(live), width, height, format, timestamp_ns: None, name })
+        Ok(GenicamCamera {
+            settings,
+            live: Some(live),
+            width,
+            height,
+            format,
+            timestamp_ns: None,
+            last: None,
+            not_before: None,
+            name,
+        })
     }
 
     /// What the camera reports now: exposure (µs), gain (dB) and region (x, y, width, height).
@@ -167,8 +210,19 @@ impl Camera for GenicamCamera {
         let timeout = self.settings.timeout;
         let deadline = Instant::now() + timeout;
         let (w, h, format) = (self.width, self.height, self.format);
+        let (trigger, not_before) = (self.settings.trigger, self.not_before);
         let r = (|| {
             let live = self.live()?;
+            let mut triggered = None;
+            if trigger == GenicamTrigger::Software {
+                // Whatever is queued was exposed before this grab.
+                while let Some(b) = live.stream.try_pop_buffer() {
+                    live.stream.push_buffer(b);
+                }
+                let t = Instant::now();
+                live.camera.software_trigger().map_err(|e| gone("software trigger", e))?;
+                triggered = Some(Exposure { start: t, end: t + live.exposure });
+            }
             loop {
                 let left = deadline.saturating_duration_since(Instant::now());
                 let Some(buf) = live.stream.timeout_pop_buffer(left.as_micros().max(1) as u64) else {
@@ -177,6 +231,17 @@ impl Camera for GenicamCamera {
                     return Err(CameraError::Timeout(timeout));
                 };
                 if buf.status() != BufferStatus::Success {
+                    live.stream.push_buffer(buf);
+                    if Instant::now() >= deadline {
+                        return Err(CameraError::Timeout(timeout));
+                    }
+                    continue;
+                }
+                let exposure = triggered.or_else(|| arrival(buf.system_timestamp(), live.exposure + live.period));
+                if let (Some(n), Some(e), None) = (not_before, exposure, triggered)
+                    && e.start < n
+                {
+                    // Exposed (perhaps in part) before the stage settled.
                     live.stream.push_buffer(buf);
                     if Instant::now() >= deadline {
                         return Err(CameraError::Timeout(timeout));
@@ -199,12 +264,13 @@ impl Camera for GenicamCamera {
                 };
                 let ts = buf.timestamp();
                 live.stream.push_buffer(buf);
-                return converted.map(|_| ts);
+                return converted.map(|_| (ts, exposure));
             }
         })();
         match r {
-            Ok(ts) => {
+            Ok((ts, exposure)) => {
                 self.timestamp_ns = Some(ts);
+                self.last = exposure;
                 Ok(())
             }
             Err(e @ CameraError::Disconnected(_)) => {
@@ -218,6 +284,31 @@ impl Camera for GenicamCamera {
     fn timestamp_ns(&self) -> Option<u64> {
         self.timestamp_ns
     }
+
+    fn last_exposure(&self) -> Option<Exposure> {
+        self.last
+    }
+
+    fn discard_before(&mut self, t: Instant) -> Result<(), CameraError> {
+        self.not_before = Some(t);
+        Ok(())
+    }
+}
+
+/// A free-running buffer's exposure on this host's clock, from its arrival (Aravis's system
+/// timestamp, ns of the wall clock): it ended by the arrival and began no sooner than `before`
+/// earlier (the exposure and a frame period). None without a system timestamp.
+fn arrival(system_ns: u64, before: Duration) -> Option<Exposure> {
+    if system_ns == 0 {
+        return None;
+    }
+    let (wall, now) = (SystemTime::now(), Instant::now());
+    let at = SystemTime::UNIX_EPOCH + Duration::from_nanos(system_ns);
+    let end = match wall.duration_since(at) {
+        Ok(ago) => now.checked_sub(ago)?,
+        Err(ahead) => now + ahead.duration(),
+    };
+    Some(Exposure { start: end.checked_sub(before)?, end })
 }
 
 impl Drop for GenicamCamera {

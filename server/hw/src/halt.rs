@@ -152,6 +152,12 @@ impl<C: Camera> Camera for Guarded<C> {
     fn timestamp_ns(&self) -> Option<u64> {
         self.inner.timestamp_ns()
     }
+    fn last_exposure(&self) -> Option<crate::camera::Exposure> {
+        self.inner.last_exposure()
+    }
+    fn discard_before(&mut self, t: std::time::Instant) -> Result<(), CameraError> {
+        self.inner.discard_before(t)
+    }
 }
 
 #[cfg(test)]

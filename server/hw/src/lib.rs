@@ -6,9 +6,12 @@
 //! - [`camera`]: the [`Camera`] trait and its errors.
 //! - [`sim_stage`]: the simulated hexapod: Table I travel and resolution, finite speed, refusal
 //!   of poses outside the travel, a handle that tells the simulated camera where the plate is.
+//! - [`frame_clock`]: when a paced camera exposes and delivers frames (exposure, readout, a
+//!   software trigger or a free-running sensor's buffer queue).
 //! - [`sim_camera`]: the simulated microscope: the exact render of the specimen plane
 //!   ([`photoservo_core::render`]), optional blur, lighting drift, Gaussian noise, 8-bit
-//!   quantisation, a frame rate.
+//!   quantisation, frames exposed on [`frame_clock`]'s schedule against the plate's true path
+//!   (smeared when it moves).
 //! - [`optics`]: the simulated microscope's optics beyond the servo's model: defocus per pixel
 //!   depth (thin lens), radial distortion, vignetting.
 //! - [`relief`]: a specimen that is not a plane (random relief, a wedge) and its ray-traced
@@ -32,6 +35,7 @@
 
 pub mod camera;
 pub mod emulator;
+pub mod frame_clock;
 #[cfg(feature = "genicam")]
 pub mod genicam_camera;
 pub mod halt;
@@ -51,7 +55,7 @@ pub mod transport;
 #[cfg(feature = "v4l")]
 pub mod v4l_camera;
 
-pub use camera::{Camera, CameraError};
+pub use camera::{Camera, CameraError, Exposure};
 pub use sim_camera::{Drift, SensorModel, SimCamera, SimScene};
 pub use sim_stage::{SimStage, SimStageHandle, StageErrors, StageSpeed};
 pub use stage::{ControllerInfo, MotionState, Stage, StageError, StatusLine, TravelLimits};

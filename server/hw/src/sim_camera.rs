@@ -9,10 +9,16 @@
 //! 4. additive Gaussian noise of standard deviation `noise_sigma` per pixel and frame;
 //! 5. 8-bit quantisation (round, clamp to 0..=255).
 //!
-//! With `realtime`, grabs are paced at the frame rate like a real camera; otherwise they
-//! return as soon as the frame is computed (headless scenarios).
+//! With `realtime`, frames are exposed and delivered on a real camera's schedule
+//! ([`crate::frame_clock`]: exposure, readout, a software trigger or a free-running sensor
+//! with its buffer queue): a grab returns when its frame would be in hand, and the frame shows
+//! the plate where it truly was during its exposure, from the stage's kept path. A frame exposed
+//! while the plate moves is the mean of [`SMEAR_SAMPLES`] renders across the exposure: smeared,
+//! or a mix of the poses, as a real one is. Otherwise (headless scenarios) a grab renders the
+//! plate where it is and returns as soon as the frame is computed.
 
-use crate::camera::{Camera, CameraError};
+use crate::camera::{Camera, CameraError, Exposure};
+use crate::frame_clock::{FrameClock, FrameTiming, Planned};
 use crate::optics::{Optics, OpticsPipeline};
 use crate::relief::Relief;
 use crate::rng::Rng;
@@ -21,7 +27,7 @@ use photoservo_core::render::{Texture, render};
 use photoservo_core::servo::Geometry;
 use photoservo_core::{ImageF32, ImageU8, Pose};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 /// Global lighting drift (see the module doc).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -38,7 +44,12 @@ pub struct SensorModel {
     pub drift: Option<Drift>,
     pub fps: f64,
     pub realtime: bool,
+    /// Exposure, readout and trigger, when `realtime`.
+    pub timing: FrameTiming,
 }
+
+/// Renders averaged across an exposure during which the plate moves.
+pub const SMEAR_SAMPLES: usize = 8;
 
 /// What the simulated microscope looks at: the true geometry and the specimen.
 #[derive(Clone, Debug)]
@@ -56,11 +67,19 @@ pub struct SimScene {
 /// controller (for closed loops through a driver and an emulator).
 pub trait PoseSource: Send {
     fn true_pose(&mut self) -> Result<Pose, CameraError>;
+    /// Where the plate was at `t`; a source that keeps no path says where it is now.
+    fn true_pose_at(&mut self, t: Instant) -> Result<Pose, CameraError> {
+        let _ = t;
+        self.true_pose()
+    }
 }
 
 impl PoseSource for crate::sim_stage::SimStageHandle {
     fn true_pose(&mut self) -> Result<Pose, CameraError> {
         Ok(crate::sim_stage::SimStageHandle::true_pose(self))
+    }
+    fn true_pose_at(&mut self, t: Instant) -> Result<Pose, CameraError> {
+        Ok(crate::sim_stage::SimStageHandle::true_pose_at(self, t))
     }
 }
 
@@ -84,8 +103,11 @@ pub struct SimCamera {
     optics: Option<(OpticsPipeline, ImageF32)>,
     /// The per-pixel depth of a relief render (the render target's size).
     depth: ImageF32,
+    /// The smeared frame's sum of renders.
+    sum: ImageF32,
     frame: u64,
-    next_due: Option<Instant>,
+    clock: FrameClock,
+    last: Option<Exposure>,
 }
 
 impl SimCamera {
@@ -113,8 +135,10 @@ impl SimCamera {
             tmp: ImageF32::new(w, h),
             noise: vec![0.0; w * h],
             scratch: Scratch::default(),
+            sum: ImageF32::new(w, h),
             frame: 0,
-            next_due: None,
+            clock: FrameClock::new(sensor.timing, sensor.fps),
+            last: None,
         }
     }
     pub fn with_effect(mut self, effect: Box<dyn FrameEffect>) -> Self {
@@ -157,6 +181,36 @@ impl SimCamera {
     }
 }
 
+impl SimCamera {
+    /// Renders into `self.img` the plate as it was during `planned`'s exposure: one render
+    /// when it stood still, else the mean of [`SMEAR_SAMPLES`] renders at evenly spaced
+    /// instants across it.
+    fn expose(&mut self, planned: &Planned) -> Result<(), CameraError> {
+        let Exposure { start, end } = planned.exposure;
+        let span = end.saturating_duration_since(start);
+        let mut poses = [Pose::ZERO; SMEAR_SAMPLES];
+        for (j, q) in poses.iter_mut().enumerate() {
+            *q = self.source.true_pose_at(start + span.mul_f64((j as f64 + 0.5) / SMEAR_SAMPLES as f64))?;
+        }
+        let mut img = std::mem::replace(&mut self.img, ImageF32::new(0, 0));
+        if poses.iter().all(|q| *q == poses[0]) {
+            self.render_clean(&poses[0], &mut img);
+        } else {
+            let mut sum = std::mem::replace(&mut self.sum, ImageF32::new(0, 0));
+            sum.data.fill(0.0);
+            for q in &poses {
+                self.render_clean(q, &mut img);
+                sum.data.iter_mut().zip(&img.data).for_each(|(s, &p)| *s += p);
+            }
+            let k = 1.0 / SMEAR_SAMPLES as f32;
+            img.data.iter_mut().zip(&sum.data).for_each(|(p, &s)| *p = s * k);
+            self.sum = sum;
+        }
+        self.img = img;
+        Ok(())
+    }
+}
+
 impl Camera for SimCamera {
     fn size(&self) -> (usize, usize) {
         (self.img.width, self.img.height)
@@ -165,18 +219,21 @@ impl Camera for SimCamera {
     fn grab(&mut self, out: &mut ImageU8) -> Result<(), CameraError> {
         crate::camera::check_size(self.img.width, self.img.height, out)?;
         if self.sensor.realtime && self.sensor.fps > 0.0 {
-            let period = Duration::from_secs_f64(1.0 / self.sensor.fps);
+            let planned = self.clock.next(Instant::now());
             let now = Instant::now();
-            let due = self.next_due.unwrap_or(now);
-            if due > now {
-                std::thread::sleep(due - now);
+            if planned.delivered > now {
+                std::thread::sleep(planned.delivered - now);
             }
-            self.next_due = Some(due.max(now) + period);
+            self.expose(&planned)?;
+            self.last = Some(planned.exposure);
+        } else {
+            let now = Instant::now();
+            let q = self.source.true_pose()?;
+            let mut img = std::mem::replace(&mut self.img, ImageF32::new(0, 0));
+            self.render_clean(&q, &mut img);
+            self.img = img;
+            self.last = Some(Exposure { start: now, end: now });
         }
-        let q = self.source.true_pose()?;
-        let mut img = std::mem::replace(&mut self.img, ImageF32::new(0, 0));
-        self.render_clean(&q, &mut img);
-        self.img = img;
         if self.sensor.blur_sigma_px > 0.0 {
             gaussian(&self.img, self.sensor.blur_sigma_px, &mut self.tmp, &mut self.scratch);
             std::mem::swap(&mut self.img, &mut self.tmp);
@@ -199,6 +256,15 @@ impl Camera for SimCamera {
             self.img.to_u8_into(out);
         }
         self.frame += 1;
+        Ok(())
+    }
+
+    fn last_exposure(&self) -> Option<Exposure> {
+        self.last
+    }
+
+    fn discard_before(&mut self, t: Instant) -> Result<(), CameraError> {
+        self.clock.discard_before(t);
         Ok(())
     }
 }

@@ -5,6 +5,18 @@
 //! max(|Δtranslation| / linear speed, |Δangle| / angular speed); a speed of 0 makes moves
 //! instantaneous (headless scenarios). Poses are held at the stage's resolution.
 //!
+//! Settle ([`SimStage::with_settle`], none by default): a closed-loop controller does not stop
+//! dead at its target; its loop rings down. After the motion the plate is off the target by
+//! Δ · 0.02 e^(−t/τ) sin(t/τ), t the time since the motion ended, Δ the move and τ the loop's
+//! time constant, until the envelope 0.02 |Δᵢ| e^(−t/τ) is under the stage's resolution on
+//! every axis: a settle of τ ln(max 0.02 |Δᵢ| / rᵢ), about 10 τ for a millimetre, under τ for
+//! 100 nm. Meanwhile [`Stage::motion`] says [`MotionState::Settling`] and the reported pose is the
+//! target. A frame exposed then sees the ring-down, as a real one would.
+//!
+//! The plate's true path is kept for the last [`HISTORY`] moves, so that a camera can render
+//! the plate where it was during an exposure that began before the latest move
+//! ([`SimStageHandle::true_pose_at`]).
+//!
 //! Where a move really lands ([`StageErrors`], off by default) is not where the controller says:
 //! the reported pose is the commanded target (a closed-loop controller reports its own sensors,
 //! which read the target once it has settled), the plate's true pose, which the simulated camera
@@ -14,6 +26,7 @@
 
 use crate::stage::{Halt, LinearMove, MotionState, Stage, StageError, TravelLimits};
 use photoservo_core::Pose;
+use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -53,20 +66,93 @@ pub struct SimStageHandle {
 
 impl SimStageHandle {
     pub fn true_pose(&self) -> Pose {
-        self.motion.lock().expect("sim stage lock").truth.at(Instant::now()).0
+        self.true_pose_at(Instant::now())
+    }
+    /// Where the plate truly was (or is) at `t`, along its kept path; before the oldest kept
+    /// move, where that move began.
+    pub fn true_pose_at(&self, t: Instant) -> Pose {
+        self.motion.lock().expect("sim stage lock").truth_at(t)
     }
 }
 
-/// The reported motion and the true one (equal without [`StageErrors`]).
+/// How many of the plate's last true moves are kept.
+pub const HISTORY: usize = 64;
+
+/// The ring-down's overshoot, a fraction of the move.
+const OVERSHOOT: f64 = 0.02;
+
+/// One true move and its ring-down (time constant `tau`, over after `settle`).
 #[derive(Clone, Copy, Debug)]
+struct TrueMove {
+    path: LinearMove,
+    tau: f64,
+    settle: Duration,
+}
+
+impl TrueMove {
+    fn hold(q: Pose) -> Self {
+        TrueMove { path: LinearMove::hold(q), tau: 0.0, settle: Duration::ZERO }
+    }
+    /// The plate at `t` (at or after the move's start): along the path, then ringing down.
+    fn at(&self, t: Instant) -> Pose {
+        let (q, moving) = self.path.at(t);
+        let since_end = t.saturating_duration_since(self.path.start + self.path.duration);
+        if moving || self.settle.is_zero() || since_end >= self.settle {
+            return q;
+        }
+        let u = since_end.as_secs_f64() / self.tau;
+        let a = OVERSHOOT * (-u).exp() * u.sin();
+        q.plus(&(self.path.to.minus(&self.path.from).to_vector() * a))
+    }
+}
+
+/// How long a move of `delta` rings down with time constant `tau` s before the envelope
+/// 0.02 |Δᵢ| e^(−t/τ) is under `resolution` on every axis.
+pub fn settle_time(delta: &Pose, tau: f64, resolution: &[f64; 6]) -> Duration {
+    let worst = delta
+        .to_array()
+        .iter()
+        .zip(resolution)
+        .map(|(d, r)| if *r > 0.0 { OVERSHOOT * d.abs() / r } else { 0.0 })
+        .fold(0.0f64, f64::max);
+    if tau <= 0.0 || worst <= 1.0 { Duration::ZERO } else { Duration::from_secs_f64(tau * worst.ln()) }
+}
+
+/// The reported motion and the true one (equal without [`StageErrors`] and settle), with the
+/// true path's last moves.
+#[derive(Clone, Debug)]
 struct Motions {
     reported: LinearMove,
-    truth: LinearMove,
+    settle: Duration,
+    truth: VecDeque<TrueMove>,
 }
 
 impl Motions {
     fn hold(q: Pose) -> Self {
-        Motions { reported: LinearMove::hold(q), truth: LinearMove::hold(q) }
+        Motions { reported: LinearMove::hold(q), settle: Duration::ZERO, truth: VecDeque::from([TrueMove::hold(q)]) }
+    }
+    fn truth_at(&self, t: Instant) -> Pose {
+        match self.truth.iter().rev().find(|m| m.path.start <= t) {
+            Some(m) => m.at(t),
+            None => self.truth.front().expect("the path is never empty").path.from,
+        }
+    }
+    fn push(&mut self, m: TrueMove) {
+        if self.truth.len() == HISTORY {
+            self.truth.pop_front();
+        }
+        self.truth.push_back(m);
+    }
+    /// Moving, settling or stopped at `now`.
+    fn state(&self, now: Instant) -> MotionState {
+        let r = &self.reported;
+        if r.at(now).1 {
+            MotionState::Moving
+        } else if now < r.start + r.duration + self.settle {
+            MotionState::Settling
+        } else {
+            MotionState::Stopped
+        }
     }
 }
 
@@ -81,8 +167,10 @@ impl Halt for SimHalt {
         let mut m = self.motion.lock().unwrap_or_else(|p| p.into_inner());
         let now = Instant::now();
         let here = self.limits.quantize(&m.reported.at(now).0);
-        let truth = m.truth.at(now).0;
-        *m = Motions { reported: LinearMove::hold(here), truth: LinearMove::hold(truth) };
+        let truth = m.truth_at(now);
+        m.reported = LinearMove::hold(here);
+        m.settle = Duration::ZERO;
+        m.push(TrueMove::hold(truth));
         Ok(())
     }
 }
@@ -97,6 +185,8 @@ pub struct SimStage {
     rng: crate::rng::Rng,
     /// The true pose's trail behind the commanded one, per translation axis (backlash).
     lag: [f64; 3],
+    /// The closed loop's ring-down time constant, s (0: none).
+    tau: f64,
 }
 
 impl SimStage {
@@ -109,7 +199,14 @@ impl SimStage {
             errors: StageErrors::default(),
             rng: crate::rng::Rng::new(0),
             lag: [0.0; 3],
+            tau: 0.0,
         }
+    }
+    /// The same stage ringing down with time constant `tau` after every move (see the module
+    /// doc).
+    pub fn with_settle(mut self, tau: Duration) -> Self {
+        self.tau = tau.as_secs_f64();
+        self
     }
     /// The same stage landing with `errors` (seeded).
     pub fn with_errors(mut self, errors: StageErrors, seed: u64) -> Self {
@@ -166,19 +263,25 @@ impl Stage for SimStage {
         let now = Instant::now();
         let (from, true_from) = {
             let m = self.motion.lock().expect("sim stage lock");
-            (m.reported.at(now).0, m.truth.at(now).0)
+            (m.reported.at(now).0, m.truth_at(now))
         };
         let true_to = self.landing(&from, &to);
         let duration = self.duration(&from, &to);
-        *self.motion.lock().expect("sim stage lock") = Motions {
-            reported: LinearMove { from, to, start: now, duration },
-            truth: LinearMove { from: true_from, to: true_to, start: now, duration },
+        // An instantaneous move (headless) does not ring either.
+        let settle = if duration.is_zero() {
+            Duration::ZERO
+        } else {
+            settle_time(&true_to.minus(&true_from), self.tau, &self.limits.resolution)
         };
+        let mut m = self.motion.lock().expect("sim stage lock");
+        m.reported = LinearMove { from, to, start: now, duration };
+        m.settle = settle;
+        let path = LinearMove { from: true_from, to: true_to, start: now, duration };
+        m.push(TrueMove { path, tau: self.tau, settle });
         Ok(())
     }
     fn motion(&mut self) -> Result<MotionState, StageError> {
-        let moving = self.motion.lock().expect("sim stage lock").reported.at(Instant::now()).1;
-        Ok(if moving { MotionState::Moving } else { MotionState::Stopped })
+        Ok(self.motion.lock().expect("sim stage lock").state(Instant::now()))
     }
     fn stop(&mut self) -> Result<(), StageError> {
         SimHalt { motion: self.motion.clone(), limits: self.limits }.halt()
@@ -190,25 +293,34 @@ impl Stage for SimStage {
     fn controller(&mut self) -> Result<Option<crate::stage::ControllerInfo>, StageError> {
         use crate::stage::{ControllerInfo, StatusLine};
         let line = |name: &str, value: String| StatusLine { name: name.into(), value };
-        let moving = self.motion.lock().expect("sim stage lock").reported.at(Instant::now()).1;
+        let state = self.motion.lock().expect("sim stage lock").state(Instant::now());
         Ok(Some(ControllerInfo {
             version: vec![format!("photoservo simulated hexapod {}", env!("CARGO_PKG_VERSION"))],
             status: vec![
                 line("Status", "ready".into()),
                 line("Model", "the seed's Table I: SmarPod 70.42-S-HV travel, 1 nm and 1 µrad resolution".into()),
-                line("Motion", if moving { "moving" } else { "stopped" }.into()),
+                line(
+                    "Motion",
+                    match state {
+                        MotionState::Moving => "moving",
+                        MotionState::Settling => "settling",
+                        _ => "stopped",
+                    }
+                    .into(),
+                ),
             ],
         }))
     }
     fn wait_settled(&mut self, timeout: Duration) -> Result<(), StageError> {
         let start = Instant::now();
         loop {
-            let (left, moving) = {
-                let m = self.motion.lock().expect("sim stage lock").reported;
+            let (left, busy) = {
+                let m = self.motion.lock().expect("sim stage lock");
                 let now = Instant::now();
-                (m.duration.saturating_sub(now.saturating_duration_since(m.start)), m.at(now).1)
+                let r = &m.reported;
+                ((r.duration + m.settle).saturating_sub(now.saturating_duration_since(r.start)), m.state(now))
             };
-            if !moving {
+            if busy == MotionState::Stopped {
                 return Ok(());
             }
             if start.elapsed() >= timeout {
@@ -323,5 +435,53 @@ mod tests {
         assert!((step(&mut s, 20e-6) - 10e-6).abs() < 1e-15, "the same direction loses nothing");
         assert!((step(&mut s, 10e-6) - (-10e-6 + 200e-9)).abs() < 1e-15, "a reversal loses the backlash");
         assert!((step(&mut s, 20e-6) - (10e-6 - 200e-9)).abs() < 1e-15, "and so does the next one");
+    }
+
+    /// The ring-down follows its closed form: at t after the travel the plate is off the
+    /// target by Δ · 0.02 e^(−t/τ) sin(t/τ); the stage says settling until τ ln(0.02 |Δ| / r)
+    /// (here 1 mm over 1 nm: 19.8 ms for τ = 2 ms), then stopped, at the target; a move under
+    /// 50 resolution steps does not ring long enough to be told.
+    #[test]
+    fn a_move_rings_down_then_settles() {
+        let tau = Duration::from_millis(2);
+        let speed = StageSpeed { linear_m_s: 0.02, angular_rad_s: 1.0 };
+        let mut s = SimStage::new(TravelLimits::table1(), speed, Pose::ZERO).with_settle(tau);
+        let h = s.handle();
+        let target = Pose { x: 1e-3, ..Pose::ZERO };
+        let t0 = Instant::now();
+        s.move_to(&target).unwrap();
+        let start = s.motion.lock().unwrap().reported.start;
+        let end = start + Duration::from_millis(50);
+        for ms in [1.0f64, 2.0, 5.0, 12.0] {
+            let t = end + Duration::from_secs_f64(ms * 1e-3);
+            let u = ms / 2.0;
+            let want = 1e-3 * (1.0 + 0.02 * (-u).exp() * u.sin());
+            assert!((h.true_pose_at(t).x - want).abs() < 1e-12, "{ms} ms: {} vs {want}", h.true_pose_at(t).x);
+        }
+        let settle = settle_time(&target, 2e-3, &TravelLimits::table1().resolution);
+        assert!((settle.as_secs_f64() - 2e-3 * (0.02f64 * 1e-3 / 1e-9).ln()).abs() < 1e-9, "{settle:?}");
+        assert_eq!(h.true_pose_at(end + settle + Duration::from_micros(1)), target);
+        std::thread::sleep((end + Duration::from_millis(2)).saturating_duration_since(Instant::now()));
+        assert_eq!(s.motion().unwrap(), MotionState::Settling);
+        s.wait_settled(Duration::from_secs(1)).unwrap();
+        assert!(t0.elapsed() >= Duration::from_millis(50) + settle, "settled after {:?}", t0.elapsed());
+        assert_eq!(s.motion().unwrap(), MotionState::Stopped);
+        assert_eq!(h.true_pose(), target);
+        assert_eq!(settle_time(&Pose { x: 49e-9, ..Pose::ZERO }, 2e-3, &[1e-9; 6]), Duration::ZERO);
+    }
+
+    /// The true path is kept: where the plate was before a later move is still known.
+    #[test]
+    fn the_true_path_is_kept_across_moves() {
+        let speed = StageSpeed { linear_m_s: 0.01, angular_rad_s: 1.0 };
+        let mut s = SimStage::new(TravelLimits::table1(), speed, Pose::ZERO);
+        let h = s.handle();
+        s.move_to(&Pose { x: 100e-6, ..Pose::ZERO }).unwrap(); // 10 ms
+        let first = s.motion.lock().unwrap().reported.start;
+        s.wait_settled(Duration::from_secs(1)).unwrap();
+        s.move_to(&Pose { x: -100e-6, ..Pose::ZERO }).unwrap();
+        let mid = h.true_pose_at(first + Duration::from_millis(5)).x;
+        assert!((mid - 50e-6).abs() < 1e-9, "half way along the first move: {mid}");
+        assert_eq!(h.true_pose_at(first - Duration::from_millis(1)), Pose::ZERO, "before it: where it began");
     }
 }

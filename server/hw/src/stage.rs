@@ -11,6 +11,9 @@ pub enum MotionState {
     Stopped,
     Holding,
     Moving,
+    /// At the target, its control loop still ringing down (the simulated stage tells it apart;
+    /// a SmarPod reports it as moving).
+    Settling,
     Calibrating,
     Referencing,
     Standby,
@@ -178,16 +181,28 @@ pub trait Stage: Send {
 pub fn poll_settled<S: Stage + ?Sized>(
     stage: &mut S,
     timeout: Duration,
+    interrupt: impl FnMut() -> Option<StageError>,
+) -> Result<(), StageError> {
+    poll_while(stage, timeout, interrupt, |m| {
+        matches!(m, MotionState::Moving | MotionState::Settling | MotionState::Calibrating | MotionState::Referencing)
+    })
+}
+
+/// Polls (every millisecond) while `busy` says the stage's motion state is busy, at most
+/// `timeout`; `interrupt` is asked first on every poll and ends the wait with its error.
+pub fn poll_while<S: Stage + ?Sized>(
+    stage: &mut S,
+    timeout: Duration,
     mut interrupt: impl FnMut() -> Option<StageError>,
+    busy: impl Fn(MotionState) -> bool,
 ) -> Result<(), StageError> {
     let start = Instant::now();
     loop {
         if let Some(e) = interrupt() {
             return Err(e);
         }
-        match stage.motion()? {
-            MotionState::Moving | MotionState::Calibrating | MotionState::Referencing => {}
-            _ => return Ok(()),
+        if !busy(stage.motion()?) {
+            return Ok(());
         }
         if start.elapsed() > timeout {
             return Err(StageError::Timeout(timeout));

@@ -9,11 +9,11 @@
 #![cfg(feature = "genicam")]
 
 use photoservo_core::ImageU8;
-use photoservo_hw::genicam_camera::{GenicamCamera, GenicamSettings};
+use photoservo_hw::genicam_camera::{GenicamCamera, GenicamSettings, GenicamTrigger};
 use photoservo_hw::pixel::PixelFormat;
 use photoservo_hw::{Camera, CameraError};
 use std::sync::Mutex;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// The fake interface is process-wide: one test at a time uses it.
 static FAKE: Mutex<()> = Mutex::new(());
@@ -25,8 +25,60 @@ fn settings() -> GenicamSettings {
         gain_db: Some(2.0),
         roi: Some([64, 32, 256, 192]),
         binning: None,
+        trigger: GenicamTrigger::FreeRunning,
         timeout: Duration::from_secs(2),
     }
+}
+
+/// Free-running, the fake camera's buffers queue while nobody grabs: after a pause the next
+/// buffer arrived before the grab (by Aravis's own system timestamp, on the wall clock), a
+/// stale frame. Told an instant, the camera waits past every buffer that may have been exposed
+/// before it.
+#[test]
+fn the_fake_cameras_queued_frames_are_stale_until_discarded() {
+    let _one = FAKE.lock().unwrap_or_else(|p| p.into_inner());
+    let mut cam = GenicamCamera::open(settings()).unwrap();
+    let mut img = ImageU8::new(256, 192);
+    cam.grab(&mut img).unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let before = Instant::now();
+    cam.grab(&mut img).unwrap();
+    let e = cam.last_exposure().expect("Aravis stamps each buffer's arrival");
+    assert!(e.end < before, "a queued buffer arrived before the grab: stale");
+    assert!(before.duration_since(e.end) < Duration::from_secs(2), "on this host's clock: {:?}", before - e.end);
+    std::thread::sleep(Duration::from_millis(300));
+    let settled = Instant::now();
+    cam.discard_before(settled).unwrap();
+    cam.grab(&mut img).unwrap();
+    let e = cam.last_exposure().unwrap();
+    assert!(
+        e.start >= settled,
+        "exposed after the instant: {:?} before it",
+        settled.saturating_duration_since(e.start)
+    );
+}
+
+/// With a software trigger, each grab starts its own exposure: the frame's exposure begins at
+/// the grab, however long the camera sat idle, and frame after frame comes in turn.
+#[test]
+fn the_fake_camera_exposes_on_a_software_trigger() {
+    let _one = FAKE.lock().unwrap_or_else(|p| p.into_inner());
+    let s = GenicamSettings { trigger: GenicamTrigger::Software, ..settings() };
+    let mut cam = GenicamCamera::open(s).unwrap();
+    let mut img = ImageU8::new(256, 192);
+    let mut stamps = Vec::new();
+    for k in 0..10 {
+        if k == 5 {
+            std::thread::sleep(Duration::from_millis(300));
+        }
+        let before = Instant::now();
+        cam.grab(&mut img).unwrap();
+        let e = cam.last_exposure().unwrap();
+        assert!(e.start >= before, "frame {k}: exposed after its grab");
+        assert_eq!(e.end - e.start, Duration::from_millis(5), "the exposure time read back");
+        stamps.push(cam.timestamp_ns().unwrap());
+    }
+    assert!(stamps.windows(2).all(|w| w[1] > w[0]), "one new frame per trigger: {stamps:?}");
 }
 
 #[test]

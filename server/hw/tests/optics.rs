@@ -13,8 +13,14 @@ use photoservo_hw::sim_camera::SimScene;
 use photoservo_hw::{SensorModel, SimCamera, SimStage, StageSpeed, TravelLimits};
 use std::sync::Arc;
 
-const CLEAN: SensorModel =
-    SensorModel { noise_sigma: 0.0, blur_sigma_px: 0.0, drift: None, fps: 30.0, realtime: false };
+const CLEAN: SensorModel = SensorModel {
+    noise_sigma: 0.0,
+    blur_sigma_px: 0.0,
+    drift: None,
+    fps: 30.0,
+    realtime: false,
+    timing: photoservo_hw::frame_clock::FrameTiming::DEFAULT,
+};
 
 fn texture(w: usize, h: usize, texel: f64, f: impl Fn(usize, usize) -> f32) -> Texture {
     let data = (0..w * h).map(|k| f(k % w, k / w)).collect();

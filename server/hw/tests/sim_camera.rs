@@ -1,10 +1,12 @@
 //! The simulated sensor does what its model says: noise of the configured σ (measured
-//! frame-to-frame at rest), lighting drift as a gain, 8-bit quantisation, frame pacing.
+//! frame-to-frame at rest), lighting drift as a gain, 8-bit quantisation, frame pacing, and
+//! the exposure against the stage's motion (smeared frames, a free-running queue's stale ones).
 
 use photoservo_core::{ImageU8, Pose};
+use photoservo_hw::frame_clock::{FrameTiming, Trigger};
 use photoservo_hw::sim_camera::SimScene;
 use photoservo_hw::texture::procedural;
-use photoservo_hw::{Camera, Drift, SensorModel, SimCamera, SimStage, StageSpeed, TravelLimits};
+use photoservo_hw::{Camera, Drift, SensorModel, SimCamera, SimStage, Stage, StageSpeed, TravelLimits};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -23,8 +25,14 @@ fn camera(sensor: SensorModel) -> SimCamera {
     SimCamera::new(scene(), sensor, Box::new(stage.handle()), 9)
 }
 
-const CLEAN: SensorModel =
-    SensorModel { noise_sigma: 0.0, blur_sigma_px: 0.0, drift: None, fps: 30.0, realtime: false };
+const CLEAN: SensorModel = SensorModel {
+    noise_sigma: 0.0,
+    blur_sigma_px: 0.0,
+    drift: None,
+    fps: 30.0,
+    realtime: false,
+    timing: photoservo_hw::frame_clock::FrameTiming::DEFAULT,
+};
 
 #[test]
 fn noise_has_the_configured_sigma() {
@@ -87,4 +95,88 @@ fn wrong_buffer_size_is_a_typed_error() {
     let mut cam = camera(CLEAN);
     let mut f = ImageU8::new(64, 64);
     assert!(matches!(cam.grab(&mut f), Err(photoservo_hw::CameraError::Size { .. })));
+}
+
+/// Mean absolute difference of a frame from a clean render, grey levels.
+fn off(frame: &ImageU8, clean: &photoservo_core::ImageF32) -> f64 {
+    frame.data.iter().zip(&clean.data).map(|(&q, &c)| (q as f64 - c as f64).abs()).sum::<f64>()
+        / clean.data.len() as f64
+}
+
+fn paced(trigger: Trigger, fps: f64, exposure_ms: u64, readout_ms: u64, speed: StageSpeed) -> (SimStage, SimCamera) {
+    let stage = SimStage::new(TravelLimits::table1(), speed, Pose::ZERO);
+    let timing = FrameTiming {
+        exposure: Duration::from_millis(exposure_ms),
+        readout: Duration::from_millis(readout_ms),
+        trigger,
+    };
+    let sensor = SensorModel { fps, realtime: true, timing, ..CLEAN };
+    let cam = SimCamera::new(scene(), sensor, Box::new(stage.handle()), 9);
+    (stage, cam)
+}
+
+/// A frame exposed while the plate moves is the mean of the plate along its path, not a still
+/// of either end: against the mean of 64 clean renders along the straight line the stage
+/// travels (its documented motion), it is within 1.5 grey levels; from either end's still it
+/// is several times further. The next frame, once the stage has settled, is the target's still.
+#[test]
+fn a_frame_exposed_during_a_move_is_smeared_along_the_path() {
+    let speed = StageSpeed { linear_m_s: 0.01, angular_rad_s: 1.0 };
+    // 100 µm at 10 mm/s: 10 ms, the exposure's length.
+    let (mut stage, mut cam) = paced(Trigger::Software, 50.0, 10, 1, speed);
+    let (a, b) = (Pose::ZERO, Pose { x: 100e-6, ..Pose::ZERO });
+    let mut f = ImageU8::new(128, 128);
+    stage.move_to(&b).unwrap();
+    cam.grab(&mut f).unwrap();
+    let mut clean = photoservo_core::ImageF32::new(128, 128);
+    let mut path = photoservo_core::ImageF32::new(128, 128);
+    for j in 0..64 {
+        let q = Pose { x: b.x * (j as f64 + 0.5) / 64.0, ..Pose::ZERO };
+        cam.render_clean(&q, &mut clean);
+        path.data.iter_mut().zip(&clean.data).for_each(|(p, &c)| *p += c / 64.0);
+    }
+    let along = off(&f, &path);
+    cam.render_clean(&a, &mut clean);
+    let from_a = off(&f, &clean);
+    cam.render_clean(&b, &mut clean);
+    let from_b = off(&f, &clean);
+    assert!(along < 1.5, "the smeared frame is {along:.2} grey levels off the path's mean");
+    assert!(from_a > 3.0 * along && from_b > 3.0 * along, "path {along:.2}, start {from_a:.2}, target {from_b:.2}");
+    stage.wait_settled(Duration::from_secs(1)).unwrap();
+    cam.discard_before(Instant::now()).unwrap();
+    cam.grab(&mut f).unwrap();
+    assert!(off(&f, &clean) < 0.3, "after the settle: the target's still");
+}
+
+/// A free-running camera's queue, read after a move, hands out a frame exposed before the move
+/// ended (stale: the start's still, nowhere near the target's); told the settle's instant, it
+/// hands out one exposed after it, the target's still.
+#[test]
+fn a_free_running_camera_delivers_stale_frames_unless_told_the_settle() {
+    let speed = StageSpeed { linear_m_s: 0.01, angular_rad_s: 1.0 };
+    let b = Pose { x: 200e-6, ..Pose::ZERO };
+    for told in [false, true] {
+        let (mut stage, mut cam) = paced(Trigger::FreeRunning { buffers: 4 }, 100.0, 5, 2, speed);
+        let mut f = ImageU8::new(128, 128);
+        cam.grab(&mut f).unwrap();
+        stage.move_to(&b).unwrap();
+        stage.wait_settled(Duration::from_secs(1)).unwrap();
+        let settled = Instant::now();
+        std::thread::sleep(Duration::from_millis(40));
+        if told {
+            cam.discard_before(settled).unwrap();
+        }
+        cam.grab(&mut f).unwrap();
+        let e = cam.last_exposure().unwrap();
+        let mut clean = photoservo_core::ImageF32::new(128, 128);
+        cam.render_clean(&b, &mut clean);
+        let from_b = off(&f, &clean);
+        if told {
+            assert!(e.start >= settled, "exposed after the settle");
+            assert!(from_b < 0.3, "the target's still ({from_b:.2} off)");
+        } else {
+            assert!(e.start < settled, "the queue's oldest frame predates the settle");
+            assert!(from_b > 3.0, "a stale frame is not the target's still ({from_b:.2} off)");
+        }
+    }
 }

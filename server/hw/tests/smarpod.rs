@@ -339,3 +339,26 @@ fn the_emulator_answers_as_the_records_show() {
     assert_eq!(ask("mov 7m 0 0 0 0 0", 1), "!551\r\n");
     assert_eq!(ask("%unit?", 1), "0\r\n");
 }
+
+/// The driver waits for the controller's closed loop: `mst?` says moving (2) through the
+/// travel and the settle after it, and the driver's wait ends only once it has said stopped,
+/// never before travel + settle.
+#[test]
+fn the_driver_waits_through_the_controllers_settle() {
+    let l = TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = l.local_addr().unwrap().to_string();
+    let settle = Duration::from_millis(80);
+    let emu = Emulator::new(TravelLimits::table1(), 0.01, true).with_settle(settle);
+    let emu = Arc::new(Mutex::new(emu));
+    std::thread::spawn(move || serve_tcp(l, emu));
+    let mut d = driver(&addr);
+    d.start().unwrap();
+    // 100 µm at 10 mm/s: 10 ms of travel, then 80 ms of settle.
+    let t = Instant::now();
+    d.move_to(&Pose { x: 100e-6, ..Pose::ZERO }).unwrap();
+    std::thread::sleep(Duration::from_millis(40));
+    assert_eq!(d.motion().unwrap(), MotionState::Moving, "at the target, still settling: moving");
+    d.wait_settled(Duration::from_secs(2)).unwrap();
+    assert!(t.elapsed() >= Duration::from_millis(10) + settle, "settled after {:?}", t.elapsed());
+    assert_eq!(d.motion().unwrap(), MotionState::Stopped);
+}

@@ -362,7 +362,7 @@ class Method(StrEnum):
 
 class Motion(StrEnum):
     """
-    The stage's motion, as its controller reports it.
+    The stage's motion, as its controller reports it. `settling`: At the target, the stage's control loop still ringing down: not settled yet.
     """
 
     stopped = "stopped"
@@ -371,6 +371,7 @@ class Motion(StrEnum):
     calibrating = "calibrating"
     referencing = "referencing"
     standby = "standby"
+    settling = "settling"
 
 
 class MoveRequest1(BaseModel):
@@ -1455,6 +1456,7 @@ class TelemetryMessage(BaseModel):
     """
     Squared image error per pixel.
     """
+    exposure_ms: float | None = 0.0
     image_error_rms: float
     """
     Image error RMS per pixel, grey levels.
@@ -1491,7 +1493,17 @@ class TelemetryMessage(BaseModel):
     first and last two, and their `compute_ms` includes the acquisition.
     """
     precision_bound: BoundUmDeg
+    readout_ms: float | None = 0.0
     run_id: int
+    settle_ms: float | None = 0.0
+    """
+    Of `motion_ms`: the stage's settle after it reached the target (0 for a stage that does
+    not tell the two apart).
+    """
+    stale_frames: Annotated[int | None, Field(ge=0)] = 0
+    """
+    Frames refused because their exposure began before the stage settled.
+    """
     t_s: float
     """
     Seconds since the run started.
@@ -1507,6 +1519,12 @@ class TelemetryMessage(BaseModel):
     velocity: VelocityUmDeg
     """
     The commanded step over the iteration's duration (joint velocities, as in the seed's Fig. 4a).
+    """
+    wait_ms: float | None = 0.0
+    """
+    Of `acquire_ms`, for a camera that says when it exposed (else 0, and `readout_ms` holds
+    the whole acquisition): the wait for the first used frame's exposure to begin, the
+    exposures (first start to last end), and the readout and transfer after.
     """
     type: Literal["telemetry"]
 
@@ -1663,6 +1681,7 @@ class TelemetryMsg(BaseModel):
     """
     Squared image error per pixel.
     """
+    exposure_ms: float | None = 0.0
     image_error_rms: float
     """
     Image error RMS per pixel, grey levels.
@@ -1699,7 +1718,17 @@ class TelemetryMsg(BaseModel):
     first and last two, and their `compute_ms` includes the acquisition.
     """
     precision_bound: BoundUmDeg
+    readout_ms: float | None = 0.0
     run_id: int
+    settle_ms: float | None = 0.0
+    """
+    Of `motion_ms`: the stage's settle after it reached the target (0 for a stage that does
+    not tell the two apart).
+    """
+    stale_frames: Annotated[int | None, Field(ge=0)] = 0
+    """
+    Frames refused because their exposure began before the stage settled.
+    """
     t_s: float
     """
     Seconds since the run started.
@@ -1715,6 +1744,12 @@ class TelemetryMsg(BaseModel):
     velocity: VelocityUmDeg
     """
     The commanded step over the iteration's duration (joint velocities, as in the seed's Fig. 4a).
+    """
+    wait_ms: float | None = 0.0
+    """
+    Of `acquire_ms`, for a camera that says when it exposed (else 0, and `readout_ms` holds
+    the whole acquisition): the wait for the first used frame's exposure to begin, the
+    exposures (first start to last end), and the readout and transfer after.
     """
 
 

@@ -216,7 +216,8 @@ pub fn calibrate(
             stage.move_to(q)?;
             stage.wait_settled(plan.settle)?;
             let reported = stage.pose()?;
-            images.push((name.clone(), reported, proc.acquire(camera, plan.frames)?.clone()));
+            let (img, _) = proc.acquire_after(camera, plan.frames, std::time::Instant::now())?;
+            images.push((name.clone(), reported, img.clone()));
         }
         if step(planned.len(), planned.len()) {
             return Err(CalibrationError::Halted);
@@ -227,7 +228,7 @@ pub fn calibrate(
     let back = stage.move_to(&q0).and_then(|()| stage.wait_settled(plan.settle));
     result?;
     back?;
-    let last = proc.acquire(camera, plan.frames)?.clone();
+    let last = proc.acquire_after(camera, plan.frames, std::time::Instant::now())?.0.clone();
     let drift = registration(&first, &last, "return")?;
     let hd = drift.pixel_h(w, h);
     let drift_px = grid(w, h)

@@ -10,7 +10,9 @@ use photoservo_core::servo::Geometry;
 use photoservo_core::{CameraModel, EyeToHand, Intrinsics, PivotMode, Pose, Projection};
 use photoservo_hw::optics::Optics;
 use photoservo_hw::relief::Relief;
-use photoservo_hw::{Drift, SensorModel, StageErrors, StageSpeed, TravelLimits};
+use photoservo_hw::{SensorModel, StageErrors, StageSpeed, TravelLimits};
+
+pub use super::sensor::SensorConfig;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -70,26 +72,6 @@ impl CameraConfig {
 
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct SensorConfig {
-    /// Gaussian noise per pixel and frame, grey levels (seed: 2).
-    pub noise_sigma: Option<f64>,
-    pub blur_sigma_px: Option<f64>,
-    /// Lighting drift: relative gain amplitude (0.3 = ±30%), offset amplitude in grey levels,
-    /// period in seconds of camera time.
-    pub drift_gain: Option<f64>,
-    pub drift_offset: Option<f64>,
-    pub drift_period_s: Option<f64>,
-    pub fps: Option<f64>,
-    /// Scenarios: the fraction of pixels covered by dust and glints in the current images (not
-    /// the desired one), 0 to 0.5 (0).
-    pub dust_fraction: Option<f64>,
-    /// Pace frames at `fps` like a real camera (the server), or not (headless scenarios).
-    pub realtime: Option<bool>,
-    pub seed: Option<u64>,
-}
-
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
 pub struct StageConfig {
     /// Linear speed, mm/s (0: instantaneous moves).
     pub speed_mm_s: Option<f64>,
@@ -101,6 +83,10 @@ pub struct StageConfig {
     /// "relative" (default, the SmarPod's) or "fixed".
     pub pivot_mode: Option<String>,
     pub settle_timeout_s: Option<f64>,
+    /// The simulated stage's closed-loop time constant, ms (0: none): after each move it rings
+    /// down, 2 % of the move decaying as e^(−t/τ), and reports settled once that is under its
+    /// resolution: about 10 τ after a millimetre, under τ after 100 nm.
+    pub settle_tau_ms: Option<f64>,
     /// σ of where a translation really lands, per axis and move (0).
     pub repeatability_nm: Option<f64>,
     /// σ of where a rotation really lands (0).
@@ -196,6 +182,8 @@ pub struct Lab {
     pub dust_fraction: f64,
     pub limits: TravelLimits,
     pub speed: StageSpeed,
+    /// The simulated stage's ring-down time constant, seconds.
+    pub settle_tau_s: f64,
     pub settle_timeout_s: f64,
     /// The optics, focused for the pose given to [`Lab::focus_at`] (q = 0 until then).
     pub optics: Optics,
@@ -429,24 +417,6 @@ impl LabConfig {
         if believed.camera.width != truth.camera.width || believed.camera.height != truth.camera.height {
             return err("lab.believed.camera.width", "the believed image size must equal the camera's");
         }
-        let s = &self.sensor;
-        let noise_sigma = nonneg(s.noise_sigma.unwrap_or(0.0), "lab.sensor.noise_sigma")?;
-        let blur = nonneg(s.blur_sigma_px.unwrap_or(0.0), "lab.sensor.blur_sigma_px")?;
-        if blur > 10.0 {
-            return err("lab.sensor.blur_sigma_px", "must be at most 10 pixels");
-        }
-        let gain = nonneg(s.drift_gain.unwrap_or(0.0), "lab.sensor.drift_gain")?;
-        let offset = nonneg(s.drift_offset.unwrap_or(0.0), "lab.sensor.drift_offset")?;
-        let drift = if gain > 0.0 || offset > 0.0 {
-            Some(Drift {
-                gain_amplitude: gain,
-                offset_amplitude: offset,
-                period_s: real(s.drift_period_s, 10.0, r::DRIFT_PERIOD_S, "lab.sensor.drift_period_s")?,
-            })
-        } else {
-            None
-        };
-        let fps = real(s.fps, 30.0, r::FPS, "lab.sensor.fps")?;
         let speed = StageSpeed {
             linear_m_s: nonneg(st.speed_mm_s.unwrap_or(0.0), "lab.stage.speed_mm_s")? * 1e-3,
             angular_rad_s: nonneg(st.angular_speed_deg_s.unwrap_or(0.0), "lab.stage.angular_speed_deg_s")?.to_radians(),
@@ -461,17 +431,12 @@ impl LabConfig {
             truth,
             believed,
             believed_camera: bcam,
-            sensor: SensorModel { noise_sigma, blur_sigma_px: blur, drift, fps, realtime: s.realtime.unwrap_or(false) },
-            sensor_seed: s.seed.unwrap_or(1),
-            dust_fraction: {
-                let d = nonneg(s.dust_fraction.unwrap_or(0.0), "lab.sensor.dust_fraction")?;
-                if d > 0.5 {
-                    return err("lab.sensor.dust_fraction", "must be at most 0.5");
-                }
-                d
-            },
+            sensor: self.sensor.model()?,
+            sensor_seed: self.sensor.seed.unwrap_or(1),
+            dust_fraction: self.sensor.dust_fraction()?,
             limits: TravelLimits::table1(),
             speed,
+            settle_tau_s: real(st.settle_tau_ms, 0.0, r::SETTLE_TAU_MS, "lab.stage.settle_tau_ms")? * 1e-3,
             settle_timeout_s: real(st.settle_timeout_s, 10.0, r::SETTLE_TIMEOUT_S, "lab.stage.settle_timeout_s")?,
             optics: Optics {
                 numerical_aperture: real(

@@ -10,6 +10,8 @@
 //! - [`choices`]: the named choices of `[servo]` (method, law, matrix, depth, damping,
 //!   gradient) as enums.
 //! - [`calibration`]: the calibration's moves (`[calibrate]`, `POST /api/calibrate`).
+//! - [`sensor`]: the simulated camera's sensor `[lab.sensor]`: noise, drift, frame rate,
+//!   exposure, readout and trigger.
 //! - [`lab`]: the simulated lab `[lab]` and its geometry.
 //! - [`servo`]: `[servo]` and the run request, the method presets, the validated settings.
 //! - [`scenario`]: scenario files.
@@ -23,6 +25,7 @@ pub mod error;
 pub mod lab;
 pub mod ranges;
 pub mod scenario;
+pub mod sensor;
 pub mod server;
 pub mod servo;
 pub mod units;

@@ -209,6 +209,10 @@ pub const BINNING: Range = Range::int("binning", 1, 16);
 /// A region of interest's width and height, sensor pixels.
 pub const ROI_SIZE: Range = Range::int("roi", 32, 16384);
 pub const FPS: Range = Range::real("fps", 0.1, 1000.0);
+pub const EXPOSURE_MS: Range = Range::above("exposure_ms", 0.0, 10_000.0);
+pub const READOUT_MS: Range = Range::real("readout_ms", 0.0, 10_000.0);
+pub const BUFFERS: Range = Range::int("buffers", 1, 64);
+pub const SETTLE_TAU_MS: Range = Range::real("settle_tau_ms", 0.0, 1000.0);
 pub const DRIFT_PERIOD_S: Range = Range::above("drift_period_s", 0.0, 1e6);
 pub const IMAGE_RATE_HZ: Range = Range::above("image_rate_hz", 0.0, 60.0);
 pub const MIN_FREE_MB: Range = Range::int("min_free_mb", 0, 1_000_000);

@@ -102,6 +102,9 @@ pub struct CameraDevice {
     pub roi: Option<[u32; 4]>,
     /// genicam: the camera's binning, horizontal and vertical alike (none when absent).
     pub binning: Option<u32>,
+    /// genicam: "software" (each grab triggers its exposure: no frame predates it) or
+    /// "free_running" (default: the camera's own acquisition; frames judged by their arrival).
+    pub trigger: Option<String>,
 }
 
 /// The server's configuration file (`photoservo serve --config FILE`).
@@ -226,6 +229,11 @@ impl ServeFile {
         }
         if let Some(b) = self.camera.binning {
             r::BINNING.check_int(u64::from(b), "camera.binning")?;
+        }
+        if let Some(t) = self.camera.trigger.as_deref()
+            && !matches!(t, "software" | "free_running")
+        {
+            return err("camera.trigger", format!("unknown trigger {t:?} (software or free_running)"));
         }
         if let Some([_, _, w, h]) = self.camera.roi {
             r::ROI_SIZE.check_int(u64::from(w), "camera.roi")?;

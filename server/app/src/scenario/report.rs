@@ -34,6 +34,8 @@ fn trial_json(t: &TrialResult) -> Value {
         "ms_per_iteration_median": t.timing_median.total_ms,
         "compute_ms_median": t.timing_median.compute_ms,
         "timing_ms_median": timing_json(&t.timing_median),
+        "time_to_position_s": t.seconds,
+        "stale_frames": t.stale_frames,
     });
     if let Some(c) = &t.calibration {
         v["calibration"] = c.clone();
@@ -102,6 +104,7 @@ fn study_json(name: &str, method: &str, per_trial: &[Value]) -> Value {
         "image_error_rms": finite(median(&mut col("image_error_rms"))),
         "ms_per_iteration_median": finite(median(&mut col("ms_per_iteration_median"))),
         "compute_ms_median": finite(median(&mut col("compute_ms_median"))),
+        "time_to_position_s_median": finite(median(&mut col("time_to_position_s"))),
         // Per phase, the median over the trials of each trial's median.
         "timing_ms_median": timing_summary(per_trial),
         "per_trial": per_trial,
@@ -111,7 +114,8 @@ fn study_json(name: &str, method: &str, per_trial: &[Value]) -> Value {
 /// A trial's median timing per phase, ms, by the phase names of [`crate::servo_loop::Timing`].
 fn timing_json(t: &crate::servo_loop::Timing) -> Value {
     let mut m = serde_json::Map::new();
-    for (p, v) in crate::servo_loop::Timing::PHASES.iter().zip(t.phases()) {
+    use crate::servo_loop::Timing;
+    for (p, v) in Timing::PHASES.iter().zip(t.phases()).chain(Timing::PARTS.iter().zip(t.parts())) {
         m.insert((*p).into(), finite(v));
     }
     m.insert("total".into(), finite(t.total_ms));
@@ -121,7 +125,8 @@ fn timing_json(t: &crate::servo_loop::Timing) -> Value {
 /// Per phase, the median over the trials of their medians.
 fn timing_summary(per_trial: &[Value]) -> Value {
     let mut m = serde_json::Map::new();
-    for p in crate::servo_loop::Timing::PHASES.iter().chain(&["total"]) {
+    use crate::servo_loop::Timing;
+    for p in Timing::PHASES.iter().chain(&Timing::PARTS).chain(&["total"]) {
         let mut v: Vec<f64> = per_trial.iter().filter_map(|t| t["timing_ms_median"][*p].as_f64()).collect();
         m.insert((*p).into(), finite(median(&mut v)));
     }
@@ -261,7 +266,7 @@ impl Report {
         let mut s = String::from(
             "trial,iteration,t_s,level,x_um,y_um,z_um,rx_deg,ry_deg,rz_deg,err_x_um,err_y_um,err_z_um,err_rx_deg,err_ry_deg,err_rz_deg,\
              vx_um_s,vy_um_s,vz_um_s,vrx_deg_s,vry_deg_s,vrz_deg_s,image_error_rms,mu,motion_px,compute_ms,total_ms,\
-             pose_ms,acquire_ms,command_ms,motion_ms\n",
+             pose_ms,acquire_ms,command_ms,motion_ms,wait_ms,exposure_ms,readout_ms,settle_ms,stale_frames\n",
         );
         for (k, t) in self.trials.iter().enumerate() {
             for it in &t.telemetry {
@@ -275,7 +280,7 @@ impl Report {
                 let m = &it.timing;
                 let _ = writeln!(
                     s,
-                    ",{:.6},{:e},{:.6},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+                    ",{:.6},{:e},{:.6},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{}",
                     it.report.rms,
                     it.report.mu,
                     it.report.motion_px,
@@ -284,7 +289,12 @@ impl Report {
                     m.pose_ms,
                     m.acquire_ms,
                     m.command_ms,
-                    m.motion_ms
+                    m.motion_ms,
+                    m.wait_ms,
+                    m.exposure_ms,
+                    m.readout_ms,
+                    m.settle_ms,
+                    m.stale_frames
                 );
             }
         }

@@ -37,6 +37,9 @@ pub struct Metrics {
     /// One histogram per phase of `Timing::PHASES`, in its order (resolved once: an
     /// observation takes no label lookup).
     phase_seconds: [Histogram; 5],
+    /// One histogram per part of `Timing::PARTS` (within the phases), in its order.
+    part_seconds: [Histogram; 4],
+    stale_frames: Counter,
     last_period: Gauge<f64, AtomicU64>,
     runs_started: Counter,
     runs: Family<Outcome, Counter>,
@@ -73,6 +76,22 @@ impl Default for Metrics {
             "Wall time of each phase of a servo iteration: pose read, frames acquired, computation, move commanded, motion to settled",
             Unit::Seconds,
             phase_seconds.clone(),
+        );
+        let part_seconds =
+            Family::<Phase, Histogram>::new_with_constructor(|| Histogram::new(exponential_buckets(1e-5, 2.0, 20)));
+        let part_histograms =
+            crate::servo_loop::Timing::PARTS.map(|p| part_seconds.get_or_create(&[("part", p)]).clone());
+        registry.register_with_unit(
+            "iteration_part",
+            "Wall time of the parts within an iteration's phases, for devices that tell them: the wait for a fresh exposure, the exposures and the readout (of acquire), the stage's settle (of motion)",
+            Unit::Seconds,
+            part_seconds.clone(),
+        );
+        let stale_frames = Counter::default();
+        registry.register(
+            "stale_frames",
+            "Frames refused because their exposure began before the stage settled",
+            stale_frames.clone(),
         );
         let last_period = Gauge::<f64, AtomicU64>::default();
         registry.register_with_unit(
@@ -121,6 +140,8 @@ impl Default for Metrics {
             iterations,
             iteration_seconds,
             phase_seconds: phase_histograms,
+            part_seconds: part_histograms,
+            stale_frames,
             last_period,
             runs_started,
             runs,
@@ -142,6 +163,10 @@ impl Metrics {
         for (h, ms) in self.phase_seconds.iter().zip(timing.phases()) {
             h.observe(ms * 1e-3);
         }
+        for (h, ms) in self.part_seconds.iter().zip(timing.parts()) {
+            h.observe(ms * 1e-3);
+        }
+        self.stale_frames.inc_by(u64::from(timing.stale_frames));
     }
     pub fn record_run_started(&self) {
         self.runs_started.inc();

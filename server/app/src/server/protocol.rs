@@ -167,6 +167,22 @@ pub struct TelemetryMsg {
     pub motion_ms: f64,
     /// The whole iteration.
     pub total_ms: f64,
+    /// Of `acquire_ms`, for a camera that says when it exposed (else 0, and `readout_ms` holds
+    /// the whole acquisition): the wait for the first used frame's exposure to begin, the
+    /// exposures (first start to last end), and the readout and transfer after.
+    #[serde(default)]
+    pub wait_ms: f64,
+    #[serde(default)]
+    pub exposure_ms: f64,
+    #[serde(default)]
+    pub readout_ms: f64,
+    /// Of `motion_ms`: the stage's settle after it reached the target (0 for a stage that does
+    /// not tell the two apart).
+    #[serde(default)]
+    pub settle_ms: f64,
+    /// Frames refused because their exposure began before the stage settled.
+    #[serde(default)]
+    pub stale_frames: u32,
 }
 
 /// The active or last run, as the state reports it.

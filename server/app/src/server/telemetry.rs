@@ -90,6 +90,11 @@ impl Telemetry {
             command_ms: self.timing.command_ms,
             motion_ms: self.timing.motion_ms,
             total_ms: self.timing.total_ms,
+            wait_ms: self.timing.wait_ms,
+            exposure_ms: self.timing.exposure_ms,
+            readout_ms: self.timing.readout_ms,
+            settle_ms: self.timing.settle_ms,
+            stale_frames: self.timing.stale_frames,
         })
     }
 }

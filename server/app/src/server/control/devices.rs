@@ -39,11 +39,18 @@ impl Thread {
         Ok(MoveResponse { target: goal, number })
     }
 
+    /// The mean of `frames` frames exposed after the stage settled (it waits for a move under
+    /// way to end, then drops what the camera exposed before).
     pub(super) fn grab_mean(&mut self, frames: u32) -> Result<ImageF32, CommandError> {
         let (w, h) = self.p.camera.size();
         let mut avg = photoservo_core::FrameAverager::new(w, h);
+        self.p.stage.wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s)).map_err(stage_error)?;
+        let settled = std::time::Instant::now();
+        self.p.camera.discard_before(settled).map_err(camera_error)?;
+        let mut stale = 0;
         for _ in 0..frames {
-            self.p.camera.grab(&mut self.frame).map_err(camera_error)?;
+            crate::servo_loop::grab_fresh(self.p.camera.as_mut(), &mut self.frame, Some(settled), &mut stale)
+                .map_err(camera_error)?;
             avg.add(&self.frame);
         }
         let mut mean = ImageF32::new(w, h);
@@ -114,6 +121,8 @@ impl Thread {
             return Err(e.into());
         }
         self.p.stage.wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s)).map_err(stage_error)?;
+        // Frames exposed while the stage still moved are no measure of its noise at rest.
+        self.p.camera.discard_before(std::time::Instant::now()).map_err(camera_error)?;
         let (w, h) = self.p.camera.size();
         let state = &self.p.state;
         let progress = |done| busy(state, Some(Busy { kind: BusyKind::NoiseMap, id: None, done, total: frames }));

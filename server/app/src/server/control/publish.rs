@@ -43,7 +43,7 @@ impl<S: Stage> Watched<S> {
         }
         let pose = self.inner.pose().ok().map(|q| pose_edge(&q));
         self.last_pose = Some(Instant::now());
-        self.metrics.stage_moving(motion == MotionState::Moving);
+        self.metrics.stage_moving(matches!(motion, MotionState::Moving | MotionState::Settling));
         self.state.send_if_modified(|s| {
             let changed = s.motion != Some(name) || (pose.is_some() && s.pose != pose);
             s.motion = Some(name);

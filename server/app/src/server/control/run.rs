@@ -214,6 +214,7 @@ impl Thread {
             bound: bound_far,
             frames_fine: r.settings.frames_fine,
             bound_fine,
+            consecutive: r.settings.stop.consecutive,
             settle_timeout: Duration::from_secs_f64(self.p.lab.settle_timeout_s),
         };
         // Bounded: max_iterations is validated against its range (at most 100 000, 800 kB here).

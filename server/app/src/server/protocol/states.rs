@@ -123,6 +123,8 @@ wire_state! {
         Stopped = "stopped",
         Holding = "holding",
         Moving = "moving",
+        /// At the target, the stage's control loop still ringing down: not settled yet.
+        Settling = "settling",
         Calibrating = "calibrating",
         Referencing = "referencing",
         Standby = "standby",
@@ -135,6 +137,7 @@ impl From<MotionState> for Motion {
             MotionState::Stopped => Motion::Stopped,
             MotionState::Holding => Motion::Holding,
             MotionState::Moving => Motion::Moving,
+            MotionState::Settling => Motion::Settling,
             MotionState::Calibrating => Motion::Calibrating,
             MotionState::Referencing => Motion::Referencing,
             MotionState::Standby => Motion::Standby,

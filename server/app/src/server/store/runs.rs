@@ -188,7 +188,7 @@ fn csv_header() -> String {
     let cols = |prefix: &str, suffix: &str| axes.map(|a| format!("{prefix}{a}{suffix}")).join(",");
     format!(
         "iteration,t_s,t_unix,{},{},{},{},object_x_mm,object_y_mm,object_z_mm,image_error_rms,cost,mu,level,{},\
-         pose_ms,acquire_ms,compute_ms,command_ms,motion_ms,total_ms\n",
+         pose_ms,acquire_ms,compute_ms,command_ms,motion_ms,total_ms,wait_ms,exposure_ms,readout_ms,settle_ms,stale_frames\n",
         cols("pose_error_", ""),
         cols("velocity_", "_s"),
         cols("pose_", ""),
@@ -216,6 +216,9 @@ fn csv_row(s: &mut String, t: &crate::server::protocol::TelemetryMsg, desired: O
     }
     [t.pose_ms, t.acquire_ms, t.compute_ms, t.command_ms, t.motion_ms, t.total_ms]
         .into_iter()
+        .chain([t.wait_ms, t.exposure_ms, t.readout_ms, t.settle_ms])
         .for_each(|x| cell(s, Some(x)));
+    s.push(',');
+    s.push_str(&t.stale_frames.to_string());
     s.push('\n');
 }
