@@ -66,7 +66,8 @@ test("an operator runs the seed-fig5 task from the dashboard and finds it in the
     // (the paced lab's frames and the stage's 0.5 mm moves take time), the last one named.
     const phases = await page.$$eval("#timing-strip rect[data-phase]", (rs) => [...new Set(rs.map((r) => r.dataset.phase))]);
     for (const p of ["acquire", "compute", "motion"]) assert.ok(phases.includes(p), JSON.stringify(phases));
-    assert.match(await page.textContent("#timing-line"), /^iteration \d+: pose [^,]+ ms, acquire [^,]+, compute .* Over the \d+ iterations shown \([^)]+\): pose \d+ %, .*, motion \d+ %$/);
+    // The paced camera says when it exposed: the acquisition's parts are named.
+    assert.match(await page.textContent("#timing-line"), /^iteration \d+: pose [^,]+ ms, acquire [^,(]+ \(wait [^,]+, exposure [^,]+, readout [^)]+\), compute .* Over the \d+ iterations shown \([^)]+\): pose \d+ %, .*, motion \d+ %(\. Stale frames refused: \d+\.)?$/);
     await page.screenshot({ path: join(out, "dashboard-live-1280x800.png"), fullPage: true });
 
     // The run in the history: open it, see its plots, download its CSV.

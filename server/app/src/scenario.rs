@@ -49,6 +49,10 @@ pub struct TrialResult {
     pub seconds: f64,
     /// Frames refused as stale over the trial.
     pub stale_frames: u32,
+    /// What the lab's stage and camera allow for this trial, seconds, when both are paced: the
+    /// stage's travel from the start to the goal at its speed (one straight move), and two
+    /// frames (one to see, one to confirm). None headless.
+    pub limit_seconds: Option<f64>,
     pub success: bool,
     pub telemetry: Vec<Iteration>,
     /// The error images I − I* of the iterations asked for (`--at`), by iteration.
@@ -198,12 +202,24 @@ pub fn run_trial(
         timing_median,
         seconds,
         stale_frames: telemetry.iter().map(|i| i.timing.stale_frames).sum(),
+        limit_seconds: limit_seconds(lab, &initial, &sc.desired),
         success,
         telemetry,
         error_images,
         calibration,
         end_check,
     })
+}
+
+/// The time the paced lab's stage and camera allow from `from` to `to` (see
+/// [`TrialResult::limit_seconds`]): max(|Δtranslation| / v, max |Δangle| / ω) + 2 / fps.
+pub fn limit_seconds(lab: &crate::config::Lab, from: &Pose, to: &Pose) -> Option<f64> {
+    let (v, w) = (lab.speed.linear_m_s, lab.speed.angular_rad_s);
+    if !lab.sensor.realtime || v <= 0.0 || w <= 0.0 {
+        return None;
+    }
+    let d = to.minus(from);
+    Some((d.translation().norm() / v).max(d.angles().abs().max() / w) + 2.0 / lab.sensor.fps)
 }
 
 /// The initial pose of trial k: the file's pose for a single trial, else a uniform draw within
@@ -403,5 +419,22 @@ mod tests {
             "{l}"
         );
         assert!(progress_line(200, 200, 200, 80.0).contains("[########################] 200/200"));
+    }
+
+    /// The limit from the seed's Fig. 5 start in the paced lab is the 0.31 s: the
+    /// translation's 1224.7 µm at 5 mm/s (0.2449 s; the 2° at 20°/s take less) and two frames
+    /// at 30 fps; headless there is none.
+    #[test]
+    fn the_paced_limit_is_the_travel_at_speed_and_two_frames() {
+        let lab = |text: &str| {
+            let file = crate::config::ScenarioFile::parse(text).unwrap();
+            file.resolve(std::path::Path::new(env!("CARGO_MANIFEST_DIR"))).unwrap().lab
+        };
+        let paced = "[lab.sensor]\nfps = 30\nrealtime = true\n[lab.stage]\nspeed_mm_s = 5\nangular_speed_deg_s = 20\n";
+        let start = Pose::from_um_deg([500.0, 500.0, -1000.0, 2.0, -2.0, -2.0]);
+        let want = (500f64.powi(2) * 2.0 + 1000f64.powi(2)).sqrt() * 1e-6 / 5e-3 + 2.0 / 30.0;
+        let got = limit_seconds(&lab(paced), &start, &Pose::ZERO).unwrap();
+        assert!((got - want).abs() < 1e-12 && (got - 0.3116).abs() < 1e-3, "{got} vs {want}");
+        assert_eq!(limit_seconds(&lab(""), &start, &Pose::ZERO), None);
     }
 }

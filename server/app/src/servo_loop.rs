@@ -22,14 +22,15 @@
 //! not the distance, limits the accuracy. The precision bound the stop criterion uses is the one
 //! for the n of each iteration.
 //!
-//! The end, when `frames_fine` > `frames`: a fine correction within [`FINAL_BOUNDS`] bounds is
-//! the last. It is commanded (computed from the averaged frames, it leaves the pose off by its
-//! own noise, the bound), and images of `frames` frames then confirm it (as many as the stop
-//! rule's `consecutive` less the streak of small corrections up to it, the fine one counted, one
-//! at least), each
-//! correction within [`CONFIRM_BOUNDS`] σ of what the fine one left and their own noise, while the
-//! stage holds. A confirmation outside is an ordinary iteration again. The monitor still judges
-//! divergence, the iteration limit, the image cost and the stage's resolution.
+//! The end, when `frames_fine` > `frames`: a fine correction within [`FINAL_OVER_SMALL`] ×
+//! `bound_factor` bounds (4 at the default) is the last. It is commanded (computed from the
+//! averaged frames, it leaves the pose off by its own noise, the bound), and images of `frames`
+//! frames then confirm it while the stage holds: as many as the stop rule's `consecutive` less
+//! the streak of small corrections up to it (the fine one counted, one at least), each
+//! correction within [`CONFIRM_OVER_SMALL`] × `bound_factor` σ (3 at the default) of what the
+//! fine one left and their own noise. A confirmation outside is an ordinary iteration again.
+//! The monitor still judges divergence, the iteration limit, the image cost and the stage's
+//! resolution.
 
 use photoservo_core::criteria::{Monitor, Observation, StopReason, Verdict};
 use photoservo_core::filters::{Scratch, gaussian, median};
@@ -199,14 +200,17 @@ pub const FINE_MOTION_PX: f64 = 1.0;
 /// away one frame's noise is small beside what is left to correct.
 pub const NEED_BOUNDS: f64 = 3.0;
 
-/// Bounds of `frames_fine` frames within which a fine correction is the last: commanded, then
-/// confirmed. Within them the linear model holds, and the pose after it is off by the
-/// correction's own noise, the bound.
-pub const FINAL_BOUNDS: f64 = 4.0;
+/// Bounds of `frames_fine` frames within which a fine correction is the last (commanded, then
+/// confirmed), as a multiple of the stop rule's `bound_factor`: 4 bounds at its default 2.
+/// Within them the linear model holds, and the pose after it is off by the correction's own
+/// noise, the bound.
+pub const FINAL_OVER_SMALL: f64 = 2.0;
 
-/// σ within which a confirming image's correction must be on every axis: σ² = bound_fine² +
-/// bound² (what the fine correction left, and the confirming frames' noise).
-pub const CONFIRM_BOUNDS: f64 = 3.0;
+/// σ within which a confirming image's correction must be on every axis, σ² = bound_fine² +
+/// bound² (what the fine correction left, and the confirming frames' noise), as a multiple of
+/// `bound_factor`: 3 σ at its default 2. With `bound_factor` 0 both rules keep the step
+/// thresholds alone, as the small-step rule does.
+pub const CONFIRM_OVER_SMALL: f64 = 1.5;
 
 /// How the next image is taken.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -431,7 +435,7 @@ pub fn run(
         // Within k bounds on every axis, or the step threshold where that is larger (an axis the
         // image does not observe, its bound infinite, has the threshold alone), as the monitor
         // judges a small step.
-        let floor = monitor.stop.step_threshold;
+        let (floor, factor) = (monitor.stop.step_threshold, monitor.stop.bound_factor);
         let within = |k: f64, b: &[f64; 6]| {
             (0..6).all(|i| correction[i].abs() <= floor[i].max(if b[i].is_finite() { k * b[i] } else { 0.0 }))
         };
@@ -442,12 +446,12 @@ pub fn run(
         // taken (see the module doc).
         let ordinary = (true, if near { Next::Fine } else { Next::Coarse });
         let (command, then) = match this {
-            Next::Fine if confirming && report.level == 0 && within(FINAL_BOUNDS, &cfg.bound_fine) => {
+            Next::Fine if confirming && report.level == 0 && within(FINAL_OVER_SMALL * factor, &cfg.bound_fine) => {
                 confirmed = 0;
                 needed = cfg.consecutive.saturating_sub(monitor.small_streak().max(1)).max(1);
                 (true, Next::Confirm)
             }
-            Next::Confirm if within(CONFIRM_BOUNDS, &confirm_sigma) => {
+            Next::Confirm if within(CONFIRM_OVER_SMALL * factor, &confirm_sigma) => {
                 confirmed += 1;
                 (false, Next::Confirm)
             }
@@ -459,8 +463,10 @@ pub fn run(
             // Confirmed: the fine correction commanded, then the confirming frames within it.
             _ if confirmed_end => Some(Outcome::Converged(format!(
                 "the last fine correction ({} frames) was commanded, and {confirmed} confirming image(s) of {} frame(s) \
-                 found the pose within {CONFIRM_BOUNDS} σ of it",
-                cfg.frames_fine, cfg.frames
+                 found the pose within {} σ of it",
+                cfg.frames_fine,
+                cfg.frames,
+                CONFIRM_OVER_SMALL * monitor.stop.bound_factor
             ))),
             // Confirming, the small-step rule gives way to the confirmation.
             Verdict::Converged(StopReason::SmallStep) | Verdict::Continue if confirming => None,

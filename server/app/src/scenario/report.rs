@@ -35,6 +35,8 @@ fn trial_json(t: &TrialResult) -> Value {
         "compute_ms_median": t.timing_median.compute_ms,
         "timing_ms_median": timing_json(&t.timing_median),
         "time_to_position_s": t.seconds,
+        "limit_s": t.limit_seconds,
+        "time_over_limit": t.limit_seconds.map(|l| t.seconds / l),
         "stale_frames": t.stale_frames,
     });
     if let Some(c) = &t.calibration {
@@ -105,6 +107,7 @@ fn study_json(name: &str, method: &str, per_trial: &[Value]) -> Value {
         "ms_per_iteration_median": finite(median(&mut col("ms_per_iteration_median"))),
         "compute_ms_median": finite(median(&mut col("compute_ms_median"))),
         "time_to_position_s_median": finite(median(&mut col("time_to_position_s"))),
+        "time_over_limit_median": finite(median(&mut col("time_over_limit").into_iter().filter(|v| v.is_finite()).collect::<Vec<_>>())),
         // Per phase, the median over the trials of each trial's median.
         "timing_ms_median": timing_summary(per_trial),
         "per_trial": per_trial,
