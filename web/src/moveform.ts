@@ -19,9 +19,10 @@ import { POSE_FIELDS, poseArray } from "./units";
 export const AT_TARGET_UM = 0.01;
 export const AT_TARGET_DEG = 1e-4;
 
-/// Whether move `n` has ended, from one state: commanded (or a later one) and not moving.
+/// Whether move `n` has ended, from one state: commanded (or a later one), neither moving nor
+/// settling (at the target, its control loop still ringing down).
 export function moveEnded(n: number, moves: number, motion: string): boolean {
-  return moves >= n && motion !== "moving";
+  return moves >= n && motion !== "moving" && motion !== "settling";
 }
 
 /// What to say when a move ends: at the target, or how far from it (translation in µm and

@@ -5,6 +5,7 @@ describe("a move's end, read from one state", () => {
   it("has not ended before the server has commanded it, or while the stage moves", () => {
     expect(moveEnded(3, 2, "stopped")).toBe(false); // the state is from before move 3
     expect(moveEnded(3, 3, "moving")).toBe(false);
+    expect(moveEnded(3, 3, "settling")).toBe(false); // at the target, still ringing down
   });
   it("has ended once its number is reached and the stage is not moving, even if `moving` was never seen", () => {
     expect(moveEnded(3, 3, "stopped")).toBe(true);

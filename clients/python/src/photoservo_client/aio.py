@@ -69,7 +69,7 @@ class AsyncClient:
         deadline = time.monotonic() + timeout
         while True:
             s = await self.state()
-            if (s.moves or 0) >= number and (s.motion is None or s.motion.value != "moving"):
+            if (s.moves or 0) >= number and (s.motion is None or s.motion.value not in ("moving", "settling")):
                 return s
             if time.monotonic() > deadline:
                 raise TimeoutError(f"move {number} did not end within {timeout} s")

@@ -66,11 +66,11 @@ class Client:
 
     def wait_move(self, number: int, timeout: float = 120.0) -> m.StateResponse:
         """Waits until move `number` has ended (the state's `moves` has reached it and the stage
-        is not moving)."""
+        is neither moving nor settling)."""
         deadline = time.monotonic() + timeout
         while True:
             s = self.state()
-            if (s.moves or 0) >= number and (s.motion is None or s.motion.value != "moving"):
+            if (s.moves or 0) >= number and (s.motion is None or s.motion.value not in ("moving", "settling")):
                 return s
             if time.monotonic() > deadline:
                 raise TimeoutError(f"move {number} did not end within {timeout} s")

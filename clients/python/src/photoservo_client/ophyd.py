@@ -6,8 +6,9 @@ child (see `photoservo_client.plans.servo_to`).
 Readings come from the server's WebSocket (the `stage` topic), not from polling. A move is one
 `POST /api/stage/move`: the server's refusal (outside the travel, busy with a run) fails the
 move's status before anything moves. A move is done when the server says it has ended
-(`moves` has reached its number and the stage is not moving), and succeeds when every moved
-axis is within `atol` of its target: 1 nm for translations, 1 µrad for rotations.
+(`moves` has reached its number and the stage is neither moving nor settling), and succeeds
+when every moved axis is within `atol` of its target: 1 nm for translations, 1 µrad for
+rotations.
 """
 
 from __future__ import annotations
@@ -247,7 +248,7 @@ class Hexapod(StandardReadable):
         self._in_flight += 1
         try:
             async with s.changed:
-                await s.changed.wait_for(lambda: s.moves >= reply.move and s.motion != "moving")
+                await s.changed.wait_for(lambda: s.moves >= reply.move and s.motion not in ("moving", "settling"))
         finally:
             self._in_flight -= 1
         off = []
