@@ -48,6 +48,19 @@ pub struct SensorModel {
     pub timing: FrameTiming,
 }
 
+impl SensorModel {
+    /// A noiseless, unblurred sensor without drift, at 30 fps and unpaced: the exact render
+    /// quantised (what the truth-model tests compare against).
+    pub const CLEAN: SensorModel = SensorModel {
+        noise_sigma: 0.0,
+        blur_sigma_px: 0.0,
+        drift: None,
+        fps: 30.0,
+        realtime: false,
+        timing: FrameTiming::DEFAULT,
+    };
+}
+
 /// Renders averaged across an exposure during which the plate moves.
 pub const SMEAR_SAMPLES: usize = 8;
 

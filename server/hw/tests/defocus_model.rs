@@ -15,14 +15,7 @@ use photoservo_hw::sim_camera::SimScene;
 use photoservo_hw::{SensorModel, SimCamera, SimStage, StageSpeed, TravelLimits};
 use std::sync::Arc;
 
-const CLEAN: SensorModel = SensorModel {
-    noise_sigma: 0.0,
-    blur_sigma_px: 0.0,
-    drift: None,
-    fps: 30.0,
-    realtime: false,
-    timing: photoservo_hw::frame_clock::FrameTiming::DEFAULT,
-};
+const CLEAN: SensorModel = SensorModel::CLEAN;
 const NA: f64 = 0.05;
 
 /// A parallel camera of 2 µm object pixels looking straight down (the seed's bench otherwise).

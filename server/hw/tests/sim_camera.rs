@@ -25,14 +25,7 @@ fn camera(sensor: SensorModel) -> SimCamera {
     SimCamera::new(scene(), sensor, Box::new(stage.handle()), 9)
 }
 
-const CLEAN: SensorModel = SensorModel {
-    noise_sigma: 0.0,
-    blur_sigma_px: 0.0,
-    drift: None,
-    fps: 30.0,
-    realtime: false,
-    timing: photoservo_hw::frame_clock::FrameTiming::DEFAULT,
-};
+const CLEAN: SensorModel = SensorModel::CLEAN;
 
 #[test]
 fn noise_has_the_configured_sigma() {
