@@ -128,6 +128,11 @@ export class Inspector {
     const des = img("img-desired");
     const base = kind === "noise" ? img("img-noise") : kind === "desired" ? des : cur;
     const [w, h] = [base.naturalWidth, base.naturalHeight];
+    if ((w === 0 || h === 0) && base.getAttribute("src") && !base.complete) {
+      // The stream swapped the image and the new one is still decoding: open it once it is in.
+      base.addEventListener("load", () => this.open(kind), { once: true });
+      return;
+    }
     if (w === 0 || h === 0) {
       el("insp-readout").textContent = "this image is not available yet";
     } else {
