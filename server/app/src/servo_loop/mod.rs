@@ -16,10 +16,9 @@
 //! delivers whose exposure began before that instant ([`Camera::last_exposure`]) is refused and
 //! grabbed again; a camera that keeps delivering stale frames fails the run.
 //!
-//! Frames by need: n = `frames` while far from the goal; n = `frames_fine` once the previous
-//! step predicted less than [`FINE_MOTION_PX`] of image motion at full resolution and a
-//! correction within [`NEED_BOUNDS`] bounds of `frames` frames on every axis, where the noise,
-//! not the distance, limits the accuracy. The precision bound the stop criterion uses is the one
+//! Frames by need: n = `frames` while far from the goal; n = `frames_fine` once, at full
+//! resolution, the previous step predicted less than [`FINE_MOTION_PX`] of image motion or the
+//! monitor found its correction small, where the noise, not the distance, limits the accuracy. The precision bound the stop criterion uses is the one
 //! for the n of each iteration.
 //!
 //! The end, when `frames_fine` > `frames`: a fine correction within [`FINAL_OVER_SMALL`] ×
@@ -28,7 +27,9 @@
 //! frames then confirm it while the stage holds: as many as the stop rule's `consecutive` less
 //! the streak of small corrections up to it (the fine one counted, one at least), each
 //! correction within [`CONFIRM_OVER_SMALL`] × `bound_factor` σ (3 at the default) of what the
-//! fine one left and their own noise. A confirmation outside is an ordinary iteration again.
+//! fine one left and their own noise. A confirmation outside is an ordinary iteration again;
+//! after [`CONFIRM_REFUSALS`] of them in a run, one frame is not trusted and the confirming
+//! images average `frames_fine` frames (σ √2 × the fine bound).
 //! The monitor still judges divergence, the iteration limit, the image cost and the stage's
 //! resolution.
 //!
@@ -52,10 +53,6 @@ use std::time::{Duration, Instant};
 /// `frames_fine` frames.
 pub const FINE_MOTION_PX: f64 = 1.0;
 
-/// Bounds of `frames` frames within which a correction is made from `frames_fine` frames: further
-/// away one frame's noise is small beside what is left to correct.
-pub const NEED_BOUNDS: f64 = 3.0;
-
 /// Bounds of `frames_fine` frames within which a fine correction is the last (commanded, then
 /// confirmed), as a multiple of the stop rule's `bound_factor`: 4 bounds at its default 2.
 /// Within them the linear model holds, and the pose after it is off by the correction's own
@@ -67,6 +64,9 @@ pub const FINAL_OVER_SMALL: f64 = 2.0;
 /// `bound_factor`: 3 σ at its default 2. With `bound_factor` 0 both rules keep the step
 /// thresholds alone, as the small-step rule does.
 pub const CONFIRM_OVER_SMALL: f64 = 1.5;
+
+/// Confirmations refused in a run after which the confirming images average `frames_fine` frames.
+pub const CONFIRM_REFUSALS: usize = 2;
 
 /// How the next image is taken.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -183,6 +183,10 @@ pub fn run(
     // A confirming image's correction: the fine correction's noise left in the pose and the
     // confirming frames' own, independent.
     let confirm_sigma: [f64; 6] = std::array::from_fn(|i| cfg.bound_fine[i].hypot(cfg.bound[i]));
+    // After two confirmations refused, one frame's image is not to be trusted here (its noise is
+    // more than its bound says): confirm with the fine frames from then on.
+    let fine_sigma: [f64; 6] = std::array::from_fn(|i| cfg.bound_fine[i] * std::f64::consts::SQRT_2);
+    let mut refused = 0usize;
     // Frames from before this instant are stale: the stage at rest at the start, then each
     // settle.
     let mut fresh_after = None;
@@ -202,7 +206,9 @@ pub fn run(
         let q = stage.pose()?;
         let t_pose = Instant::now();
         let this = next;
+        let slow_confirm = refused >= CONFIRM_REFUSALS;
         let (frames, bound) = match this {
+            Next::Confirm if slow_confirm => (cfg.frames_fine, &cfg.bound_fine),
             Next::Fine => (cfg.frames_fine, &cfg.bound_fine),
             Next::Coarse | Next::Confirm => (cfg.frames, &cfg.bound),
         };
@@ -246,9 +252,9 @@ pub fn run(
         let within = |k: f64, b: &[f64; 6]| {
             (0..6).all(|i| correction[i].abs() <= floor[i].max(if b[i].is_finite() { k * b[i] } else { 0.0 }))
         };
-        // Whether noise is what is left: judged on the axes the image observes.
-        let noise_left = (0..6).all(|i| !cfg.bound[i].is_finite() || correction[i].abs() <= NEED_BOUNDS * cfg.bound[i]);
-        let near = report.level == 0 && report.motion_px < FINE_MOTION_PX && noise_left;
+        // Near: the step barely moved the image, or the monitor already finds it small.
+        let small = monitor.small_streak() > 0;
+        let near = report.level == 0 && (report.motion_px < FINE_MOTION_PX || small);
         // What this iteration does next: command its step or hold, and how the next image is
         // taken (see the module doc).
         let ordinary = (true, if near { Next::Fine } else { Next::Coarse });
@@ -258,9 +264,15 @@ pub fn run(
                 needed = cfg.consecutive.saturating_sub(monitor.small_streak().max(1)).max(1);
                 (true, Next::Confirm)
             }
-            Next::Confirm if within(CONFIRM_OVER_SMALL * factor, &confirm_sigma) => {
+            Next::Confirm
+                if within(CONFIRM_OVER_SMALL * factor, if slow_confirm { &fine_sigma } else { &confirm_sigma }) =>
+            {
                 confirmed += 1;
                 (false, Next::Confirm)
+            }
+            Next::Confirm => {
+                refused += 1;
+                ordinary
             }
             _ => ordinary,
         };
@@ -272,7 +284,7 @@ pub fn run(
                 "the last fine correction ({} frames) was commanded, and {confirmed} confirming image(s) of {} frame(s) \
                  found the pose within {} σ of it",
                 cfg.frames_fine,
-                cfg.frames,
+                frames,
                 CONFIRM_OVER_SMALL * monitor.stop.bound_factor
             ))),
             // Confirming, the small-step rule gives way to the confirmation.
