@@ -109,7 +109,7 @@ fn a_run_on_a_camera_that_keeps_stale_frames_uses_none_of_them() {
         &mut |it, img| {
             truth.render_clean(&it.pose, &mut clean);
             worst = worst.max(mad(img, &clean));
-            stale += it.timing.stale_frames;
+            stale += it.stale_frames;
             iterations += 1;
             Control::Continue
         },

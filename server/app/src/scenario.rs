@@ -176,7 +176,6 @@ pub fn run_trial(
         exposure_ms: phase(|t| t.exposure_ms),
         readout_ms: phase(|t| t.readout_ms),
         settle_ms: phase(|t| t.settle_ms),
-        stale_frames: 0,
     };
     let err = final_error.to_um_deg();
     let bound_edge = Pose::from_array(bound).to_um_deg();
@@ -201,7 +200,7 @@ pub fn run_trial(
         image_error_rms,
         timing_median,
         seconds,
-        stale_frames: telemetry.iter().map(|i| i.timing.stale_frames).sum(),
+        stale_frames: telemetry.iter().map(|i| i.stale_frames).sum(),
         limit_seconds: limit_seconds(lab, &initial, &sc.desired),
         success,
         telemetry,
@@ -214,12 +213,10 @@ pub fn run_trial(
 /// The time the paced lab's stage and camera allow from `from` to `to` (see
 /// [`TrialResult::limit_seconds`]): max(|Δtranslation| / v, max |Δangle| / ω) + 2 / fps.
 pub fn limit_seconds(lab: &crate::config::Lab, from: &Pose, to: &Pose) -> Option<f64> {
-    let (v, w) = (lab.speed.linear_m_s, lab.speed.angular_rad_s);
-    if !lab.sensor.realtime || v <= 0.0 || w <= 0.0 {
+    if !lab.sensor.realtime || lab.speed.linear_m_s <= 0.0 || lab.speed.angular_rad_s <= 0.0 {
         return None;
     }
-    let d = to.minus(from);
-    Some((d.translation().norm() / v).max(d.angles().abs().max() / w) + 2.0 / lab.sensor.fps)
+    Some(lab.speed.travel_s(from, to) + 2.0 / lab.sensor.fps)
 }
 
 /// The initial pose of trial k: the file's pose for a single trial, else a uniform draw within

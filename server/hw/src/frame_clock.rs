@@ -56,6 +56,11 @@ pub struct Planned {
     pub delivered: Instant,
 }
 
+/// Free-running: when frame k's exposure starts.
+fn exposure_start(epoch: Instant, period: Duration, k: u64) -> Instant {
+    epoch + period.mul_f64(k as f64)
+}
+
 /// The schedule (see the module doc).
 #[derive(Clone, Debug)]
 pub struct FrameClock {
@@ -89,7 +94,7 @@ impl FrameClock {
     }
 
     fn frame(&self, epoch: Instant, k: u64) -> Planned {
-        let start = epoch + self.period.mul_f64(k as f64);
+        let start = exposure_start(epoch, self.period, k);
         let end = start + self.timing.exposure;
         Planned { exposure: Exposure { start, end }, delivered: end + self.timing.readout }
     }
@@ -145,9 +150,8 @@ impl FrameClock {
     pub fn discard_before(&mut self, t: Instant) {
         self.not_before = Some(self.not_before.map_or(t, |n| n.max(t)));
         if let Some(epoch) = self.epoch {
-            let keep: VecDeque<u64> =
-                self.queue.iter().copied().filter(|&k| self.frame(epoch, k).exposure.start >= t).collect();
-            self.queue = keep;
+            let period = self.period;
+            self.queue.retain(|&k| exposure_start(epoch, period, k) >= t);
         }
     }
 }

@@ -201,21 +201,24 @@ impl SimCamera {
     fn expose(&mut self, planned: &Planned) -> Result<(), CameraError> {
         let Exposure { start, end } = planned.exposure;
         let span = end.saturating_duration_since(start);
+        // An instant's exposure (unpaced) takes one sample.
+        let n = if span.is_zero() { 1 } else { SMEAR_SAMPLES };
         let mut poses = [Pose::ZERO; SMEAR_SAMPLES];
-        for (j, q) in poses.iter_mut().enumerate() {
-            *q = self.source.true_pose_at(start + span.mul_f64((j as f64 + 0.5) / SMEAR_SAMPLES as f64))?;
+        for (j, q) in poses[..n].iter_mut().enumerate() {
+            *q = self.source.true_pose_at(start + span.mul_f64((j as f64 + 0.5) / n as f64))?;
         }
+        let poses = &poses[..n];
         let mut img = std::mem::replace(&mut self.img, ImageF32::new(0, 0));
         if poses.iter().all(|q| *q == poses[0]) {
             self.render_clean(&poses[0], &mut img);
         } else {
             let mut sum = std::mem::replace(&mut self.sum, ImageF32::new(0, 0));
             sum.data.fill(0.0);
-            for q in &poses {
+            for q in poses {
                 self.render_clean(q, &mut img);
                 sum.data.iter_mut().zip(&img.data).for_each(|(s, &p)| *s += p);
             }
-            let k = 1.0 / SMEAR_SAMPLES as f32;
+            let k = 1.0 / n as f32;
             img.data.iter_mut().zip(&sum.data).for_each(|(p, &s)| *p = s * k);
             self.sum = sum;
         }
@@ -240,12 +243,11 @@ impl Camera for SimCamera {
             self.expose(&planned)?;
             self.last = Some(planned.exposure);
         } else {
+            // Unpaced: an instant's exposure, now.
             let now = Instant::now();
-            let q = self.source.true_pose()?;
-            let mut img = std::mem::replace(&mut self.img, ImageF32::new(0, 0));
-            self.render_clean(&q, &mut img);
-            self.img = img;
-            self.last = Some(Exposure { start: now, end: now });
+            let exposure = Exposure { start: now, end: now };
+            self.expose(&Planned { exposure, delivered: now })?;
+            self.last = Some(exposure);
         }
         if self.sensor.blur_sigma_px > 0.0 {
             gaussian(&self.img, self.sensor.blur_sigma_px, &mut self.tmp, &mut self.scratch);

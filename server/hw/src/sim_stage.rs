@@ -39,6 +39,20 @@ pub struct StageSpeed {
 
 impl StageSpeed {
     pub const INSTANT: StageSpeed = StageSpeed { linear_m_s: 0.0, angular_rad_s: 0.0 };
+
+    /// How long a straight move from `from` to `to` takes, seconds: max(|Δtranslation| / linear
+    /// speed, max |Δangle| / angular speed), a speed of 0 counting nothing.
+    pub fn travel_s(&self, from: &Pose, to: &Pose) -> f64 {
+        let d = to.minus(from);
+        let mut s = 0.0f64;
+        if self.linear_m_s > 0.0 {
+            s = s.max(d.translation().norm() / self.linear_m_s);
+        }
+        if self.angular_rad_s > 0.0 {
+            s = s.max(d.angles().abs().max() / self.angular_rad_s);
+        }
+        s
+    }
 }
 
 /// What the simulated stage gets wrong (see the module doc); zero by default.
@@ -234,19 +248,6 @@ impl SimStage {
     pub fn handle(&self) -> SimStageHandle {
         SimStageHandle { motion: self.motion.clone() }
     }
-    fn duration(&self, from: &Pose, to: &Pose) -> Duration {
-        let d = to.minus(from);
-        let lin = d.translation().norm();
-        let ang = d.angles().abs().max();
-        let mut s = 0.0f64;
-        if self.speed.linear_m_s > 0.0 {
-            s = s.max(lin / self.speed.linear_m_s);
-        }
-        if self.speed.angular_rad_s > 0.0 {
-            s = s.max(ang / self.speed.angular_rad_s);
-        }
-        Duration::from_secs_f64(s)
-    }
 }
 
 impl Stage for SimStage {
@@ -266,7 +267,7 @@ impl Stage for SimStage {
             (m.reported.at(now).0, m.truth_at(now))
         };
         let true_to = self.landing(&from, &to);
-        let duration = self.duration(&from, &to);
+        let duration = Duration::from_secs_f64(self.speed.travel_s(&from, &to));
         // An instantaneous move (headless) does not ring either.
         let settle = if duration.is_zero() {
             Duration::ZERO

@@ -19,6 +19,17 @@ pub enum MotionState {
     Standby,
 }
 
+impl MotionState {
+    /// On the way to a target (or referencing, calibrating): a settle not counted.
+    pub fn travelling(self) -> bool {
+        matches!(self, MotionState::Moving | MotionState::Calibrating | MotionState::Referencing)
+    }
+    /// Not at rest yet: travelling, or at the target and ringing down.
+    pub fn unsettled(self) -> bool {
+        self.travelling() || self == MotionState::Settling
+    }
+}
+
 /// A value in an error: four decimals, in exponent form when that would print more than a line
 /// (1e308 µm).
 fn edge(v: f64) -> String {
@@ -183,9 +194,7 @@ pub fn poll_settled<S: Stage + ?Sized>(
     timeout: Duration,
     interrupt: impl FnMut() -> Option<StageError>,
 ) -> Result<(), StageError> {
-    poll_while(stage, timeout, interrupt, |m| {
-        matches!(m, MotionState::Moving | MotionState::Settling | MotionState::Calibrating | MotionState::Referencing)
-    })
+    poll_while(stage, timeout, interrupt, MotionState::unsettled)
 }
 
 /// Polls (every millisecond) while `busy` says the stage's motion state is busy, at most

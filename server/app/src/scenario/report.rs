@@ -297,7 +297,7 @@ impl Report {
                     m.exposure_ms,
                     m.readout_ms,
                     m.settle_ms,
-                    m.stale_frames
+                    it.stale_frames
                 );
             }
         }

@@ -155,7 +155,7 @@ impl Default for Metrics {
 
 impl Metrics {
     /// One servo iteration and where its time went.
-    pub fn record_iteration(&self, timing: &crate::servo_loop::Timing) {
+    pub fn record_iteration(&self, timing: &crate::servo_loop::Timing, stale_frames: u32) {
         let s = timing.total_ms * 1e-3;
         self.iterations.inc();
         self.iteration_seconds.observe(s);
@@ -166,7 +166,7 @@ impl Metrics {
         for (h, ms) in self.part_seconds.iter().zip(timing.parts()) {
             h.observe(ms * 1e-3);
         }
-        self.stale_frames.inc_by(u64::from(timing.stale_frames));
+        self.stale_frames.inc_by(u64::from(stale_frames));
     }
     pub fn record_run_started(&self) {
         self.runs_started.inc();
@@ -231,7 +231,7 @@ mod tests {
                 total_ms: ms,
                 ..Default::default()
             };
-            m.record_iteration(&t);
+            m.record_iteration(&t, 0);
         }
         m.record_outcome("converged");
         m.record_outcome("no such outcome");

@@ -23,6 +23,8 @@ pub struct Telemetry {
     pub bound: [f64; 6],
     /// Where the iteration's time went.
     pub timing: servo_loop::Timing,
+    /// Frames refused as stale for this iteration's image.
+    pub stale_frames: u32,
     /// Unix time at the end of the iteration (for latency measurements downstream).
     pub t_unix: f64,
     /// The specimen's origin in the camera frame, mm (believed geometry).
@@ -54,6 +56,7 @@ impl Telemetry {
             motion_px: it.report.motion_px,
             bound: *bound,
             timing: it.timing,
+            stale_frames: it.stale_frames,
             t_unix: unix_now(),
             object_camera: [o.x, o.y, o.z],
             ended: std::time::Instant::now(),
@@ -94,7 +97,7 @@ impl Telemetry {
             exposure_ms: self.timing.exposure_ms,
             readout_ms: self.timing.readout_ms,
             settle_ms: self.timing.settle_ms,
-            stale_frames: self.timing.stale_frames,
+            stale_frames: self.stale_frames,
         })
     }
 }

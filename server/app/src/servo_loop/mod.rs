@@ -18,8 +18,8 @@
 //!
 //! Frames by need: n = `frames` while far from the goal; n = `frames_fine` once, at full
 //! resolution, the previous step predicted less than [`FINE_MOTION_PX`] of image motion or the
-//! monitor found its correction small, where the noise, not the distance, limits the accuracy. The precision bound the stop criterion uses is the one
-//! for the n of each iteration.
+//! monitor found its correction small, where the noise, not the distance, limits the accuracy.
+//! The precision bound the stop criterion uses is the one for the n of each iteration.
 //!
 //! The end, when `frames_fine` > `frames`: a fine correction within [`FINAL_OVER_SMALL`] ×
 //! `bound_factor` bounds (4 at the default) is the last. It is commanded (computed from the
@@ -45,7 +45,7 @@ pub use timing::Timing;
 use photoservo_core::criteria::{Monitor, Observation, StopReason, Verdict};
 use photoservo_core::servo::{Servo, StepReport};
 use photoservo_core::{ImageF32, Pose};
-use photoservo_hw::stage::{MotionState, poll_settled, poll_while};
+use photoservo_hw::stage::{MotionState, poll_while};
 use photoservo_hw::{Camera, CameraError, Stage, StageError};
 use std::time::{Duration, Instant};
 
@@ -96,6 +96,8 @@ pub struct Iteration {
     pub report: StepReport,
     /// Where its time went.
     pub timing: Timing,
+    /// Frames refused because their exposure began before the stage settled.
+    pub stale_frames: u32,
 }
 
 /// How a run ended.
@@ -192,7 +194,7 @@ pub fn run(
     let mut fresh_after = None;
     let result: Result<Outcome, LoopError> = (|| loop {
         if fresh_after.is_none() {
-            match poll_settled(stage, cfg.settle_timeout, || (poll() == Control::Stop).then_some(StageError::Halted)) {
+            match wait(stage, cfg.settle_timeout, poll, MotionState::unsettled) {
                 Ok(()) => {}
                 Err(StageError::Halted) => return Ok(Outcome::Stopped),
                 Err(e) => return Err(e.into()),
@@ -226,7 +228,6 @@ pub fn run(
             wait_ms,
             exposure_ms,
             readout_ms,
-            stale_frames: grabbed.stale,
             ..Timing::default()
         };
         iteration += 1;
@@ -314,6 +315,7 @@ pub fn run(
             pose_error,
             report,
             timing,
+            stale_frames: grabbed.stale,
         };
         if let Some(o) = end {
             it.timing.total_ms = ms(t0, Instant::now());
@@ -333,15 +335,9 @@ pub fn run(
         stage.move_to(&target)?;
         let t_commanded = Instant::now();
         // Wait for the stage to arrive, then to settle, but let a halt through at once.
-        let arrived =
-            |m: MotionState| matches!(m, MotionState::Moving | MotionState::Calibrating | MotionState::Referencing);
-        let waited =
-            poll_while(stage, cfg.settle_timeout, || (poll() == Control::Stop).then_some(StageError::Halted), arrived)
-                .map(|()| Instant::now())
-                .and_then(|t| {
-                    poll_settled(stage, cfg.settle_timeout, || (poll() == Control::Stop).then_some(StageError::Halted))
-                        .map(|()| t)
-                });
+        let waited = wait(stage, cfg.settle_timeout, poll, MotionState::travelling)
+            .map(|()| Instant::now())
+            .and_then(|t| wait(stage, cfg.settle_timeout, poll, MotionState::unsettled).map(|()| t));
         let t_arrived = match waited {
             Ok(t) => t,
             Err(StageError::Halted) => return Ok(Outcome::Stopped),
@@ -370,6 +366,17 @@ pub fn run(
             Outcome::Failed(e.to_string())
         }
     }
+}
+
+/// Polls the stage while `busy` says so, at most `timeout`; the caller's `poll` asking to stop
+/// ends the wait at once with [`StageError::Halted`].
+fn wait(
+    stage: &mut dyn Stage,
+    timeout: Duration,
+    poll: &mut dyn FnMut() -> Control,
+    busy: fn(MotionState) -> bool,
+) -> Result<(), StageError> {
+    poll_while(stage, timeout, || (poll() == Control::Stop).then_some(StageError::Halted), busy)
 }
 
 /// A correction at the edge: x, y, z in µm and the rotations in degrees.

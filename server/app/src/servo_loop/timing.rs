@@ -30,8 +30,6 @@ pub struct Timing {
     /// Of `motion_ms`: from the stage reaching its target to it reporting settled (for stages
     /// that tell the two apart; else 0 and the settle is in the motion).
     pub settle_ms: f64,
-    /// Frames refused because their exposure began before the stage settled.
-    pub stale_frames: u32,
 }
 
 impl Timing {

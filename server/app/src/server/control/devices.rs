@@ -39,13 +39,11 @@ impl Thread {
         Ok(MoveResponse { target: goal, number })
     }
 
-    /// The mean of `frames` frames exposed after the stage settled (it waits for a move under
-    /// way to end, then drops what the camera exposed before).
-    pub(super) fn grab_mean(&mut self, frames: u32) -> Result<ImageF32, CommandError> {
+    /// The mean of `frames` frames exposed after `settled`, when the caller saw the stage at
+    /// rest (what the camera exposed before is dropped, and any it still delivers refused).
+    pub(super) fn grab_mean(&mut self, frames: u32, settled: std::time::Instant) -> Result<ImageF32, CommandError> {
         let (w, h) = self.p.camera.size();
         let mut avg = photoservo_core::FrameAverager::new(w, h);
-        self.p.stage.wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s)).map_err(stage_error)?;
-        let settled = std::time::Instant::now();
         self.p.camera.discard_before(settled).map_err(camera_error)?;
         let mut stale = 0;
         for _ in 0..frames {
@@ -75,8 +73,9 @@ impl Thread {
     pub(super) fn acquire_desired(&mut self, a: &Acquisition) -> Result<Desired, CommandError> {
         let (frames, median_window, gaussian_sigma) = (a.frames, a.median_window, a.gaussian_sigma);
         self.p.stage.wait_settled(Duration::from_secs_f64(self.p.lab.settle_timeout_s)).map_err(stage_error)?;
+        let settled = std::time::Instant::now();
         let pose = self.p.stage.pose().map_err(stage_error)?;
-        let mean = self.grab_mean(frames)?;
+        let mean = self.grab_mean(frames, settled)?;
         let mut proc = Processor::new(mean.width, mean.height, Processing { median_window, gaussian_sigma });
         let shown = proc.process(&mean).clone();
         // The bound for the server's default run settings, with these filters and frames.

@@ -244,7 +244,7 @@ impl Thread {
             // The step took this iteration's wall time (image, computation, motion).
             let dt = (it.timing.total_ms * 1e-3).max(1e-6);
             totals.push(it.timing.total_ms);
-            metrics.record_iteration(&it.timing);
+            metrics.record_iteration(&it.timing, it.stale_frames);
             let _ = store.send(StoreMsg::Iteration(Telemetry::new(id, it, dt, &it.bound, &believed)));
             state.send_modify(|s| {
                 if let Some(r) = s.run.as_mut() {
