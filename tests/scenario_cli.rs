@@ -129,6 +129,35 @@ fn the_visp_method_converges_from_the_seed_starts() {
     }
 }
 
+/// The compressed features (DCT, PCA: ViSP's mappings) under Gauss-Newton from the seed's
+/// Fig. 4 start: each converges, ends within twice its own precision bound on every axis, and
+/// that bound is wider than the luminance's (k coefficients keep part of the image's
+/// information) by the ratio its own matrix gives, never narrower. The PCA run learns its
+/// basis from 60 images the simulated lab takes around the desired pose.
+#[test]
+fn the_mapped_features_converge_within_their_own_bound() {
+    let dir = std::env::temp_dir().join(format!("photoservo-mapped-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let luminance = scenario("configs/scenarios/seed-fig4.toml", &[]);
+    for (method, extra) in [("visp-dct", ""), ("visp-pca", "pca_images = 60\n")] {
+        let file = write(
+            &dir,
+            &format!("{method}.toml"),
+            &format!("method = \"{method}\"\n[initial]\nrx_deg = 2.0\n[servo]\nlaw = \"gn\"\nlambda = 1.0\n{extra}"),
+        );
+        let v = scenario(file.to_str().unwrap(), &[]);
+        assert_eq!(v["converged"], true, "{method}: {v}");
+        for k in AXES {
+            let e = v["final_error"][k].as_f64().unwrap().abs();
+            let b = v["precision_bound"][k].as_f64().unwrap();
+            assert!(e <= 2.0 * b, "{method} {k}: |error| {e} above twice its bound {b}");
+            let lb = luminance["precision_bound"][k].as_f64().unwrap();
+            assert!(b > lb, "{method} {k}: bound {b} not wider than the luminance's {lb}");
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// `--plot` draws one SVG document with the four panels' captions and the axis legends, and a
 /// PNG of the stated size (decoded by `image`);
 /// `--frames DIR --at` writes one colour-mapped error image per iteration asked for, of the
@@ -333,6 +362,12 @@ fn bad_scenario_files_fail_naming_the_field() {
     fails_naming(&write(&dir, "texture.toml", "[lab]\ntexture = \"no-such.png\"\n"), "lab.texture");
     fails_naming(&write(&dir, "type.toml", "[initial]\nx_um = \"far\"\n"), "x_um");
     fails_naming(&write(&dir, "method.toml", "method = \"magic\"\n"), "method");
+    fails_naming(&write(&dir, "feature.toml", "[servo]\nfeature = \"wavelet\"\n"), "feature");
+    fails_naming(&write(&dir, "fsize.toml", "[servo]\nfeature = \"dct\"\nfeature_size = 0\n"), "servo.feature_size");
+    fails_naming(
+        &write(&dir, "pca.toml", "method = \"visp-pca\"\n[servo]\nfeature_size = 32\npca_images = 20\n"),
+        "servo.feature_size",
+    );
     fails_naming(&write(&dir, "na.toml", "[lab.optics]\nnumerical_aperture = 1.2\n"), "lab.optics.numerical_aperture");
     fails_naming(&write(&dir, "k1.toml", "[lab.optics]\ndistortion_k1 = -40\n"), "lab.optics.distortion_k1");
     fails_naming(&write(&dir, "rep.toml", "[lab.stage]\nrepeatability_nm = -1\n"), "lab.stage.repeatability_nm");

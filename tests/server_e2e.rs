@@ -230,3 +230,47 @@ async fn moves_are_numbered_in_the_reply_the_state_and_the_stream() {
     let (_, st) = json(addr, "GET", "/api/state", None).await;
     assert_eq!(st["moves"], 2, "{st}");
 }
+
+/// A pca run over REST: the stage visits its training poses around the desired one, comes
+/// back to where the run was started from, and the run then converges there; its record
+/// names its method. (The first iteration's pose error is the start's: the training moves
+/// are not the run's.)
+#[tokio::test]
+async fn a_pca_run_learns_its_basis_then_starts_where_the_stage_was() {
+    let d = TempDir::new("e2e-pca");
+    let srv = Server::start(&config("configs/sim.toml"), d.path(), &[]);
+    let addr = srv.addr;
+    let mut w = ws(addr).await;
+    let (s, v) = json(addr, "POST", "/api/desired", Some("{\"frames\": 2}")).await;
+    assert_eq!(s, 201, "{v}");
+    let start = r#"{"x_um": 20, "y_um": 0, "z_um": 0, "rx_deg": 0.5, "ry_deg": 0, "rz_deg": 0}"#;
+    let (s, v) = json(addr, "POST", "/api/stage/move", Some(start)).await;
+    assert_eq!(s, 200, "{v}");
+    wait_stopped(addr).await;
+    let body = r#"{"method": "visp-pca", "law": "gn", "lambda": 1.0, "pca_images": 40,
+        "pca_spread": {"x_um": 40, "y_um": 40, "z_um": 40, "rx_deg": 1, "ry_deg": 1, "rz_deg": 1}}"#;
+    let (s, v) = json(addr, "POST", "/api/runs", Some(body)).await;
+    assert_eq!(s, 201, "{v}");
+    let id = v["id"].as_i64().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let mut first = None;
+    let state = loop {
+        let m = next(&mut w, deadline).await.expect("the run's messages");
+        if m["type"] == "telemetry" && m["run_id"] == id && first.is_none() {
+            first = Some(m.clone());
+        } else if m["type"] == "run" && m["run_id"] == id && m["state"] != "running" {
+            break m["state"].as_str().unwrap().to_string();
+        }
+    };
+    assert_eq!(state, "converged");
+    let first = first.expect("telemetry");
+    // The first iteration reports the pose the image was taken at: the start, within a landing.
+    let rx = first["pose_error"]["rx_deg"].as_f64().unwrap();
+    let x = first["pose_error"]["x_um"].as_f64().unwrap();
+    assert!((rx - 0.5).abs() < 1e-3 && (x - 20.0).abs() < 0.1, "first iteration from {first}");
+    let (_, run) = json(addr, "GET", &format!("/api/runs/{id}"), None).await;
+    assert_eq!(run["method"], "visp-pca", "{run}");
+    for (k, b) in [("x_um", 1.0), ("rx_deg", 0.05)] {
+        assert!(run["final_error"][k].as_f64().unwrap().abs() < b, "{k}: {run}");
+    }
+}

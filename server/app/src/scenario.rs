@@ -15,7 +15,6 @@ use crate::config::{Method, Scenario};
 use crate::servo_loop::{self, Control, Iteration, LoopConfig, Outcome, Processing, Processor};
 use crate::sim;
 use photoservo_core::criteria::Monitor;
-use photoservo_core::servo::Servo;
 use photoservo_core::{ImageF32, Pose};
 use photoservo_hw::rng::Rng;
 use photoservo_hw::{Camera, Stage};
@@ -109,7 +108,20 @@ pub fn run_trial(
     if lab.dust_fraction > 0.0 {
         cam.set_effect(Some(Box::new(photoservo_hw::sim_camera::Dust::new(w, h, lab.dust_fraction, seed))));
     }
-    let mut servo = Servo::new(sc.servo.params, believed, &desired_img, q_star);
+    let settle = Duration::from_secs_f64(lab.settle_timeout_s);
+    let mut servo = crate::learn::build_servo(
+        &sc.servo,
+        believed,
+        &desired_img,
+        q_star,
+        &mut stage,
+        &mut cam,
+        &mut proc,
+        seed,
+        settle,
+        &mut || false,
+    )?
+    .expect("a trial is never halted");
     if processing.is_identity() && sc.servo.noise_model {
         servo.set_desired_noise(bound_sigma(sc), sc.servo.desired_frames);
     }

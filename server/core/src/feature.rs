@@ -383,6 +383,45 @@ fn accumulate_rows(
     out
 }
 
+/// The interaction matrix over `roi` as six planes, column `c` of L_I (eq. 13, plus the defocus
+/// term when `didz` is given) at `planes[c n..(c + 1) n]`, n = `roi.count()`, pixels in row
+/// order: what a linear map of the image ([`crate::mapping`]) projects, and the desired-image
+/// law stores. Writes into the caller's buffer, 6 n long.
+pub fn fill_planes(
+    cam: &CameraModel,
+    depth: &DepthField,
+    roi: &Roi,
+    gx: &ImageF32,
+    gy: &ImageF32,
+    didz: Option<&ImageF32>,
+    planes: &mut [f32],
+) {
+    let k = &cam.intrinsics;
+    let n = roi.count();
+    assert_eq!(planes.len(), 6 * n, "six planes over the ROI");
+    let mut idx = 0;
+    for v in roi.y0..roi.y1 {
+        let y = (v as f64 - k.v0) / k.py;
+        for u in roi.x0..roi.x1 {
+            let x = (u as f64 - k.u0) / k.px;
+            let p = v * gx.width + u;
+            let row = interaction_row(
+                cam.projection,
+                k.px * gx.data[p] as f64,
+                k.py * gy.data[p] as f64,
+                x,
+                y,
+                depth.at(x, y),
+            );
+            let extra = didz.map_or([0.0; 6], |d| defocus_row(cam.projection, x, y, depth.at(x, y), d.data[p] as f64));
+            for (c, val) in row.iter().enumerate() {
+                planes[c * n + idx] = (*val + extra[c]) as f32;
+            }
+            idx += 1;
+        }
+    }
+}
+
 /// The interaction rows of the desired image, stored once (six planes over the ROI) so that
 /// the desired-image law needs only g_L = Σ L*ᵀ e per iteration.
 #[derive(Clone, Debug)]
@@ -404,34 +443,16 @@ impl DesiredRows {
         gy: &ImageF32,
         didz: Option<&ImageF32>,
     ) -> Self {
-        let k = &cam.intrinsics;
-        let n = roi.count();
-        let mut planes = vec![0f32; 6 * n];
-        let mut idx = 0;
-        for v in roi.y0..roi.y1 {
-            let y = (v as f64 - k.v0) / k.py;
-            for u in roi.x0..roi.x1 {
-                let x = (u as f64 - k.u0) / k.px;
-                let p = v * gx.width + u;
-                let row = interaction_row(
-                    cam.projection,
-                    k.px * gx.data[p] as f64,
-                    k.py * gy.data[p] as f64,
-                    x,
-                    y,
-                    depth.at(x, y),
-                );
-                let extra =
-                    didz.map_or([0.0; 6], |d| defocus_row(cam.projection, x, y, depth.at(x, y), d.data[p] as f64));
-                for (c, val) in row.iter().enumerate() {
-                    planes[c * n + idx] = (*val + extra[c]) as f32;
-                }
-                idx += 1;
-            }
-        }
+        let mut planes = vec![0f32; 6 * roi.count()];
+        fill_planes(cam, depth, roi, gx, gy, didz, &mut planes);
         let mut normal = NormalEquations::default();
         accumulate_defocused(cam, depth, roi, gx, gy, didz, gx, gx, None, &mut normal);
         DesiredRows { roi: *roi, planes, normal }
+    }
+
+    /// The six planes of L* ([`fill_planes`]'s layout).
+    pub fn planes(&self) -> &[f32] {
+        &self.planes
     }
 
     /// g_L = Σ L*ᵀ (cur - des) and Σ (cur - des)² over the stored ROI.

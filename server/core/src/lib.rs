@@ -17,6 +17,8 @@
 //!   the defocus term of the interaction row, and how its sign is known.
 //! - [`feature`]: the photometric feature's interaction matrix L_I (eq. 10-14) and its normal
 //!   equations, accumulated without forming the N x 6 matrix.
+//! - [`mapping`]: compressed photometric features, s = Φ (I − μ) with L_s = Φ L_I: the DCT's
+//!   lowest frequencies and a PCA basis learned around the desired pose (ViSP's mappings).
 //! - [`control`]: Gauss-Newton (eq. 3) and Levenberg-Marquardt-like (eq. 15) steps, saturation.
 //! - [`criteria`]: stop criteria and divergence detection.
 //! - [`precision`]: the per-axis precision bound sqrt(diag(σ_eff² (J_sᵀJ_s)⁻¹)).
@@ -59,6 +61,7 @@ pub mod fourier_mellin;
 pub mod global;
 pub mod image;
 pub mod jacobian;
+pub mod mapping;
 pub mod mean_matrix;
 pub mod par;
 pub mod photometric;

@@ -273,6 +273,16 @@ class ErrorBody(BaseModel):
     field: str | None = None
 
 
+class FeatureName(StrEnum):
+    """
+    What the law drives to zero ([`photoservo_core::mapping`]). `luminance`: The pixels' intensities (eq. 8). `dct`: The lowest `feature_size` DCT coefficients in zigzag order. `pca`: `feature_size` principal components of `pca_images` images around the desired pose.
+    """
+
+    luminance = "luminance"
+    dct = "dct"
+    pca = "pca"
+
+
 class FramesNeeded(BaseModel):
     """
     How many desired frames (n*) bring the desired image's part of the bound within an
@@ -351,13 +361,20 @@ class Method(StrEnum):
     (diverges from the seed-fig5 start; the README says why). `visp`: ViSP's photometric servo (its example `photometricVisualServoing.cpp`, Collewet and
     Marchand 2011): LM with μ = 0.01 then 1e-4 from its 90th iteration, damped over the
     camera twist, desired-image matrix at constant depth, λ·Δt = 1.2, a seven-tap gradient,
-    a 10-pixel border, no filtering.
+    a 10-pixel border, no filtering. `visp-dct`: ViSP's compressed photometric servo on DCT coefficients (its example
+    `photometricMappingVisualServoing.cpp -m dct`, lagadic/visp PR #1359): the first 32
+    coefficients in zigzag order, the matrix at the current image at constant depth, LM
+    with μ = 0.01 then 1e-4 from its 50th iteration damped over the camera twist,
+    λ·Δt = 5 × 0.04 = 0.2, at most 400 iterations, a 10-pixel border, no filtering. `visp-pca`: The same law on 32 principal components learned from images around the desired pose
+    (`-m pca`): `pca_images` of them within `pca_spread`.
     """
 
     default = "default"
     seed = "seed"
     seed_literal = "seed-literal"
     visp = "visp"
+    visp_dct = "visp-dct"
+    visp_pca = "visp-pca"
 
 
 class Motion(StrEnum):
@@ -611,6 +628,8 @@ class RecordMethod(StrEnum):
     seed = "seed"
     seed_literal = "seed-literal"
     visp = "visp"
+    visp_dct = "visp-dct"
+    visp_pca = "visp-pca"
     calibration = "calibration"
 
 
@@ -653,6 +672,14 @@ class ServoConfig1(BaseModel):
     desired_frames: Annotated[int | None, Field(ge=1, le=1000)] = None
     """
     desired_frames (1 to 1000)
+    """
+    feature: FeatureName | None = None
+    """
+    The feature the law drives to zero: luminance, dct or pca.
+    """
+    feature_size: Annotated[int | None, Field(ge=1, le=1024)] = None
+    """
+    Coefficients of a dct or pca feature (32). (1 to 1024, coefficients; for pca fewer than pca_images)
     """
     frames: Annotated[int | None, Field(ge=1, le=1000)] = None
     """
@@ -723,6 +750,16 @@ class ServoConfig1(BaseModel):
     """
     Per-frame noise σ assumed by the precision bound (default: the simulated sensor's σ with
     8-bit quantisation, sqrt(σ² + 1/12)). (0 to 255, grey levels)
+    """
+    pca_images: Annotated[int | None, Field(ge=2, le=2000)] = None
+    """
+    Images a pca feature learns its basis from, taken around the desired pose (200). (2 to 2000)
+    """
+    pca_spread: AxisMagnitudesUmDeg | None = None
+    """
+    The box around the desired pose those images are drawn from, uniformly (default: an
+    eighth of the field of view in x, y and z, 2° about x and y, 10° about z: ViSP's
+    example's spread scaled to the field of view).
     """
     period_s: Annotated[float | None, Field(gt=0.0, le=60.0)] = None
     """
@@ -893,6 +930,14 @@ class ServoConfig(BaseModel):
     """
     desired_frames (1 to 1000)
     """
+    feature: FeatureName | None = None
+    """
+    The feature the law drives to zero: luminance, dct or pca.
+    """
+    feature_size: Annotated[int | None, Field(ge=1, le=1024)] = None
+    """
+    Coefficients of a dct or pca feature (32). (1 to 1024, coefficients; for pca fewer than pca_images)
+    """
     frames: Annotated[int | None, Field(ge=1, le=1000)] = None
     """
     Frames averaged per current image (n, eq. 16) and for the desired image (n*). (1 to 1000)
@@ -962,6 +1007,16 @@ class ServoConfig(BaseModel):
     """
     Per-frame noise σ assumed by the precision bound (default: the simulated sensor's σ with
     8-bit quantisation, sqrt(σ² + 1/12)). (0 to 255, grey levels)
+    """
+    pca_images: Annotated[int | None, Field(ge=2, le=2000)] = None
+    """
+    Images a pca feature learns its basis from, taken around the desired pose (200). (2 to 2000)
+    """
+    pca_spread: AxisMagnitudesUmDeg | None = None
+    """
+    The box around the desired pose those images are drawn from, uniformly (default: an
+    eighth of the field of view in x, y and z, 2° about x and y, 10° about z: ViSP's
+    example's spread scaled to the field of view).
     """
     period_s: Annotated[float | None, Field(gt=0.0, le=60.0)] = None
     """

@@ -28,10 +28,21 @@ pub enum Method {
     /// a 10-pixel border, no filtering.
     #[serde(rename = "visp")]
     Visp,
+    /// ViSP's compressed photometric servo on DCT coefficients (its example
+    /// `photometricMappingVisualServoing.cpp -m dct`, lagadic/visp PR #1359): the first 32
+    /// coefficients in zigzag order, the matrix at the current image at constant depth, LM
+    /// with μ = 0.01 then 1e-4 from its 50th iteration damped over the camera twist,
+    /// λ·Δt = 5 × 0.04 = 0.2, at most 400 iterations, a 10-pixel border, no filtering.
+    #[serde(rename = "visp-dct")]
+    VispDct,
+    /// The same law on 32 principal components learned from images around the desired pose
+    /// (`-m pca`): `pca_images` of them within `pca_spread`.
+    #[serde(rename = "visp-pca")]
+    VispPca,
 }
 
 /// The names of the methods, as configs and requests spell them.
-pub const METHODS: [&str; 4] = ["default", "seed", "seed-literal", "visp"];
+pub const METHODS: [&str; 6] = ["default", "seed", "seed-literal", "visp", "visp-dct", "visp-pca"];
 
 impl Method {
     /// A method from its name (the command line's `--method`), or an error naming `field`.
@@ -41,6 +52,8 @@ impl Method {
             "seed" => Ok(Method::Seed),
             "seed-literal" => Ok(Method::SeedLiteral),
             "visp" => Ok(Method::Visp),
+            "visp-dct" => Ok(Method::VispDct),
+            "visp-pca" => Ok(Method::VispPca),
             _ => err(field, format!("unknown method {s:?} (expected one of {})", METHODS.join(", "))),
         }
     }
@@ -50,8 +63,22 @@ impl Method {
             Method::Seed => "seed",
             Method::SeedLiteral => "seed-literal",
             Method::Visp => "visp",
+            Method::VispDct => "visp-dct",
+            Method::VispPca => "visp-pca",
         }
     }
+}
+
+/// What the law drives to zero ([`photoservo_core::mapping`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum FeatureName {
+    /// The pixels' intensities (eq. 8).
+    Luminance,
+    /// The lowest `feature_size` DCT coefficients in zigzag order.
+    Dct,
+    /// `feature_size` principal components of `pca_images` images around the desired pose.
+    Pca,
 }
 
 /// The control law.

@@ -122,6 +122,9 @@ pub const LEVEL_MAX_ITERATIONS: Range = Range::int("level_max_iterations", 1, 10
 pub const GLOBAL_STEPS: Range = Range::int("global_steps", 0, 10);
 pub const BORDER_PX: Range = Range::int("border_px", 0, 64);
 /// 100 000 iterations: hours of a run, 100 000 telemetry rows.
+pub const FEATURE_SIZE: Range =
+    Range::int("feature_size", 1, 1024).with_rule("coefficients; for pca fewer than pca_images");
+pub const PCA_IMAGES: Range = Range::int("pca_images", 2, 2000);
 pub const MAX_ITERATIONS: Range = Range::int("max_iterations", 1, 100_000);
 pub const CONSECUTIVE: Range = Range::int("consecutive", 1, 100);
 pub const RISING_ITERATIONS: Range = Range::int("rising_iterations", 0, 10_000).with_rule("0 for no such test");
@@ -170,6 +173,8 @@ pub const SERVO: &[Range] = &[
     LEVEL_MAX_ITERATIONS,
     GLOBAL_STEPS,
     BORDER_PX,
+    FEATURE_SIZE,
+    PCA_IMAGES,
     MAX_ITERATIONS,
     CONSECUTIVE,
     RISING_ITERATIONS,

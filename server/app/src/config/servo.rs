@@ -3,14 +3,14 @@
 //! as measured to work and as read literally, ViSP's photometric servo), and the validated
 //! [`ServoSettings`] the core and the loop take.
 
-use super::choices::{DampingName, DepthName, GradientName, LawName, MatrixName, Method};
+use super::choices::{DampingName, DepthName, FeatureName, GradientName, LawName, MatrixName, Method};
 use super::ranges::{self as r};
 use super::units::PoseUmDeg;
 use super::validate::{ConfigError, err, gaussian_sigma, int, median_window, real};
 use photoservo_core::control::{AdaptiveMu, Damping, Law, MuSwitch};
 use photoservo_core::criteria::{DivergenceCriteria, StopCriteria};
 use photoservo_core::filters::Gradient;
-use photoservo_core::servo::{DepthModel, MatrixAt, ServoParams};
+use photoservo_core::servo::{DepthModel, Feature, MatrixAt, ServoParams};
 use serde::{Deserialize, Serialize};
 
 /// Servo settings; absent fields take the `method` preset's value.
@@ -19,6 +19,18 @@ use serde::{Deserialize, Serialize};
 pub struct ServoConfig {
     /// The preset the other fields override (a scenario's top-level `method` when absent).
     pub method: Option<Method>,
+    /// The feature the law drives to zero: luminance, dct or pca.
+    pub feature: Option<FeatureName>,
+    /// Coefficients of a dct or pca feature (32).
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub feature_size: Option<usize>,
+    /// Images a pca feature learns its basis from, taken around the desired pose (200).
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub pca_images: Option<usize>,
+    /// The box around the desired pose those images are drawn from, uniformly (default: an
+    /// eighth of the field of view in x, y and z, 2° about x and y, 10° about z: ViSP's
+    /// example's spread scaled to the field of view).
+    pub pca_spread: Option<PoseUmDeg>,
     pub law: Option<LawName>,
     pub mu: Option<f64>,
     /// μ from iteration `mu_switch_after` + 1 on (ViSP's schedule: 0.01, then 1e-4).
@@ -93,6 +105,9 @@ pub struct ServoConfig {
 #[derive(Clone, Debug, PartialEq)]
 pub struct ServoSettings {
     pub method: Method,
+    /// A pca feature's training: its images and their spread (SI; None: the field of view's
+    /// default, [`ServoConfig::pca_spread`]).
+    pub pca: Option<PcaTraining>,
     pub params: ServoParams,
     pub stop: StopCriteria,
     pub divergence: DivergenceCriteria,
@@ -105,6 +120,13 @@ pub struct ServoSettings {
     /// See [`ServoConfig::noise_model`].
     pub noise_model: bool,
     pub period_s: f64,
+}
+
+/// How a pca feature's basis is learned.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PcaTraining {
+    pub images: usize,
+    pub spread: Option<[f64; 6]>,
 }
 
 impl ServoSettings {
@@ -143,6 +165,7 @@ impl Method {
             border_px: 8,
             max_iterations: 200,
             rising_iterations: 5,
+            feature: FeatureName::Luminance,
         };
         let seed_literal = Preset {
             law: LawName::Lm,
@@ -176,6 +199,21 @@ impl Method {
                 border_px: 10,
                 ..seed_literal
             },
+            Method::VispDct | Method::VispPca => Preset {
+                feature: if self == Method::VispDct { FeatureName::Dct } else { FeatureName::Pca },
+                mu: 0.01,
+                // `iter > iterGN` with iterGN = 400 / 8 and the counter one ahead (see visp).
+                mu_switch: Some((49, 1e-4)),
+                matrix: MatrixName::Current,
+                depth: DepthName::Constant,
+                damping: DampingName::Camera,
+                gradient: GradientName::SevenTap,
+                lambda: 0.2,
+                median_window: 0,
+                border_px: 10,
+                max_iterations: 400,
+                ..seed_literal
+            },
         }
     }
 }
@@ -203,6 +241,7 @@ struct Preset {
     border_px: usize,
     max_iterations: usize,
     rising_iterations: usize,
+    feature: FeatureName,
 }
 
 impl ServoConfig {
@@ -219,6 +258,10 @@ impl ServoConfig {
         }
         overlay!(
             method,
+            feature,
+            feature_size,
+            pca_images,
+            pca_spread,
             law,
             mu,
             mu_final,
@@ -327,13 +370,41 @@ impl ServoConfig {
             Some(c) => Some(r::COST_THRESHOLD.check(c, &f("cost_threshold"))?),
             None => None,
         };
+        let feature_size = int(self.feature_size, 32, r::FEATURE_SIZE, &f("feature_size"))?;
+        let pca_images = int(self.pca_images, 200, r::PCA_IMAGES, &f("pca_images"))?;
+        let feature = match self.feature.unwrap_or(p.feature) {
+            FeatureName::Luminance => Feature::Luminance,
+            FeatureName::Dct => Feature::Dct { size: feature_size },
+            FeatureName::Pca => {
+                if feature_size >= pca_images {
+                    return err(
+                        &f("feature_size"),
+                        format!(
+                            "a pca feature of {feature_size} components needs more training images than that \
+                             (pca_images is {pca_images})"
+                        ),
+                    );
+                }
+                Feature::Pca { size: feature_size }
+            }
+        };
+        let pca_spread = match self.pca_spread {
+            Some(s) => {
+                s.check_magnitudes(&f("pca_spread"))?;
+                Some(s.to_si())
+            }
+            None => None,
+        };
         let noise_sigma = match self.noise_sigma {
             Some(s) => Some(r::NOISE_SIGMA.check(s, &f("noise_sigma"))?),
             None => None,
         };
         Ok(ServoSettings {
             method,
+            pca: matches!(feature, Feature::Pca { .. })
+                .then_some(PcaTraining { images: pca_images, spread: pca_spread }),
             params: ServoParams {
+                feature,
                 law,
                 matrix,
                 lambda,

@@ -27,15 +27,16 @@ mod global_step;
 mod noise;
 mod settings;
 
-pub use settings::{DepthModel, Geometry, MatrixAt, ServoParams};
+pub use settings::{DepthModel, Feature, Geometry, MatrixAt, ServoParams};
 
 use crate::camera::{CameraModel, DepthField};
 use crate::control::{self, Law};
 use crate::defocus::{Defocus, didz_into};
-use crate::feature::{DesiredRows, NormalEquations, accumulate_defocused};
+use crate::feature::{DesiredRows, NormalEquations, accumulate_defocused, fill_planes};
 use crate::filters::{Gradient, Roi, Scratch, downsample2, gaussian, gradient_with};
 use crate::fourier_mellin::FourierMellin;
 use crate::image::ImageF32;
+use crate::mapping::{Dct, Mapped, Mapping};
 use crate::pose::Pose;
 use crate::precision;
 use crate::robust::RobustWeights;
@@ -107,12 +108,48 @@ pub struct Servo {
     last_cost: Option<f64>,
     /// The image noise at full resolution: see [`Servo::set_desired_noise`].
     noise: noise::NoiseModel,
+    /// The mapped feature's work, when the feature is not the luminance ([`crate::mapping`]).
+    mapped: Option<Box<Mapped>>,
 }
 
 impl Servo {
     /// Prepares a servo towards `desired` (already processed: averaged and filtered as the
-    /// current images will be), captured at `desired_pose` (believed).
+    /// current images will be), captured at `desired_pose` (believed). A DCT feature is built
+    /// here; a PCA one needs its learned basis: [`Self::new_mapped`].
     pub fn new(params: ServoParams, geometry: Geometry, desired: &ImageF32, desired_pose: Pose) -> Self {
+        let roi = Roi::inset(desired.width, desired.height, params.border.max(params.gradient.reach() + 1));
+        let mapping = match params.feature {
+            Feature::Luminance => None,
+            Feature::Dct { size } => Some(Mapping::Dct(Dct::new(roi.y1 - roi.y0, roi.x1 - roi.x0, size))),
+            Feature::Pca { .. } => panic!("a PCA feature needs its learned basis: Servo::new_mapped"),
+        };
+        Self::build(params, geometry, desired, desired_pose, mapping)
+    }
+
+    /// [`Self::new`] with the mapping given (a PCA basis learned over [`Self::roi`]'s pixels).
+    pub fn new_mapped(
+        params: ServoParams,
+        geometry: Geometry,
+        desired: &ImageF32,
+        desired_pose: Pose,
+        mapping: Mapping,
+    ) -> Self {
+        Self::build(params, geometry, desired, desired_pose, Some(mapping))
+    }
+
+    /// The region of an image of `width` × `height` the servo with `params` uses (a PCA
+    /// basis is learned over it).
+    pub fn roi_for(params: &ServoParams, width: usize, height: usize) -> Roi {
+        Roi::inset(width, height, params.border.max(params.gradient.reach() + 1))
+    }
+
+    fn build(
+        params: ServoParams,
+        geometry: Geometry,
+        desired: &ImageF32,
+        desired_pose: Pose,
+        mapping: Option<Mapping>,
+    ) -> Self {
         assert!(
             desired.width == geometry.camera.width && desired.height == geometry.camera.height,
             "desired image size differs from the camera's"
@@ -126,7 +163,9 @@ impl Servo {
         let mut levels: Vec<Level> = Vec::new();
         let mut scratch = Scratch::default();
         let mut cam = geometry.camera;
-        let nlev = params.pyramid_levels.max(1);
+        // A mapped feature is defined on the full image only.
+        let nlev = if mapping.is_some() { 1 } else { params.pyramid_levels.max(1) };
+        let mut mapped = None;
         for l in 0..nlev {
             if l > 0 {
                 if cam.width / 2 < 16 || cam.height / 2 < 16 {
@@ -158,11 +197,15 @@ impl Servo {
                 didz_into(def, &cam, &desired_depth, &roi, &des, &mut didz);
             }
             let didz_des = (defocus.is_some() && l == 0).then_some(&didz);
-            let rows = if params.matrix == MatrixAt::Desired {
+            let rows = if params.matrix == MatrixAt::Desired || mapping.is_some() {
                 Some(DesiredRows::new(&cam, &desired_depth, &roi, &dgx, &dgy, didz_des))
             } else {
                 None
             };
+            if let (Some(m), Some(r)) = (mapping.clone(), rows.as_ref()) {
+                assert_eq!(roi, Self::roi_for(&params, w, h), "the mapping's region is the servo's");
+                mapped = Some(Box::new(Mapped::new(m, roi, r.planes())));
+            }
             let mut desired_normal = NormalEquations::default();
             accumulate_defocused(
                 &cam,
@@ -221,6 +264,7 @@ impl Servo {
             mu,
             last_cost: None,
             noise,
+            mapped,
         }
     }
 
@@ -267,10 +311,17 @@ impl Servo {
         self.defocus.as_ref()
     }
 
-    /// J_sᵀJ_s at the desired image and pose, full resolution (pose units).
+    /// J_sᵀJ_s at the desired image and pose, full resolution (pose units): of the pixels, or
+    /// L_s*ᵀL_s* for a mapped feature.
     pub fn desired_hessian(&self) -> Matrix6<f64> {
         let m = self.geometry.eye.camera_twist_from_pose_rate(&self.desired_pose);
-        m.transpose() * self.levels[0].desired_normal.h * m
+        let h = self.mapped.as_ref().map_or(self.levels[0].desired_normal.h, |mp| mp.desired_h());
+        m.transpose() * h * m
+    }
+
+    /// The mapped feature's work, when the feature is not the luminance.
+    pub fn mapped(&self) -> Option<&Mapped> {
+        self.mapped.as_deref()
     }
 
     /// J_sᵀJ_s at the desired image as the noise-free image would give it: the desired image's
@@ -280,7 +331,12 @@ impl Servo {
     /// promised more than the image holds (2.5 bounds on a micrograph at σ = 2.5). That term is
     /// taken out; where the rest is not positive definite the noise hides the signal and the
     /// bound is infinite on every axis.
+    /// A mapped feature's matrix is taken as it is: its k smooth coefficients average the
+    /// gradient's noise over the whole image.
     pub fn desired_hessian_denoised(&self, variance: f64) -> Option<Matrix6<f64>> {
+        if self.mapped.is_some() {
+            return Some(self.desired_hessian());
+        }
         let h = self.noise.denoised(&self.levels[0].desired_normal.h, self.params.gradient, variance, &[1.0])?;
         let m = self.geometry.eye.camera_twist_from_pose_rate(&self.desired_pose);
         Some(m.transpose() * h * m)
@@ -373,6 +429,44 @@ impl Servo {
             None
         };
         let des: &ImageF32 = if photometric { &lev.des_adj } else { &lev.des };
+        if let Some(mapped) = self.mapped.as_deref_mut() {
+            if photometric && fused {
+                affine_into(&lev.des, gain, offset, &mut lev.des_adj);
+            }
+            let des: &ImageF32 = if photometric { &lev.des_adj } else { &lev.des };
+            // L_I where the matrix is taken, as planes for Φ, and the pixels' H_L and Σ|∇I|²
+            // for the predicted image motion.
+            let (ne, pixel) = match self.params.matrix {
+                MatrixAt::Desired => {
+                    let rows = lev.rows.as_ref().expect("desired rows exist for a mapped feature");
+                    let pixel = NormalEquations { h: rows.normal.h * (gain * gain), ..rows.normal };
+                    (mapped.normal_equations(cur, des, Some(gain)), pixel)
+                }
+                at => {
+                    let (src, depth) = if at == MatrixAt::Mean {
+                        crate::photometric::mean_into(cur, des, &mut lev.work);
+                        (&lev.work, self.desired_depth)
+                    } else {
+                        (cur, depth_now)
+                    };
+                    gradient_with(self.params.gradient, src, &mut lev.gx, &mut lev.gy);
+                    if let Some(def) = &defocus {
+                        didz_into(def, &lev.cam, &depth, &lev.roi, src, &mut lev.didz);
+                    }
+                    let didz = defocus.is_some().then_some(&lev.didz);
+                    fill_planes(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, didz, mapped.planes_mut());
+                    let mut pixel = NormalEquations::default();
+                    accumulate_defocused(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, didz, cur, des, w, &mut pixel);
+                    (mapped.normal_equations(cur, des, None), pixel)
+                }
+            };
+            let rms = if photometric {
+                roi_rms_affine(current, &lev.des, &lev.roi, gain, offset)
+            } else {
+                roi_rms(current, &lev.des, &lev.roi)
+            };
+            return self.solve(ne, Some(pixel), rms, q);
+        }
         let mut ne = NormalEquations::default();
         match self.params.matrix {
             MatrixAt::Desired => {
@@ -429,6 +523,13 @@ impl Servo {
                 }
             }
         }
+        self.solve(ne, None, rms, q)
+    }
+
+    /// The law on normal equations `ne` (camera-twist space): the step, its correction and
+    /// predicted image motion, the level schedule. `pixel`: the pixels' own H_L and Σ|∇I|²
+    /// for the motion when `ne` is a mapped feature's.
+    fn solve(&mut self, ne: NormalEquations, pixel: Option<NormalEquations>, rms: f64, q: &Pose) -> StepReport {
         let m = self.geometry.eye.camera_twist_from_pose_rate(q);
         let mt = m.transpose();
         let h = mt * ne.h * m;
@@ -451,8 +552,9 @@ impl Servo {
         };
         let correction = control::step(&h, &jte, 0.0, 1.0);
         let scale = control::saturate(&mut step, &self.params.max_step);
-        let motion2 = (step.transpose() * h * step)[(0, 0)];
-        let motion_px = (2.0 * motion2.max(0.0) / ne.grad2.max(1e-30)).sqrt();
+        let (h_px, grad2) = pixel.map_or((h, ne.grad2), |p| (mt * p.h * m, p.grad2));
+        let motion2 = (step.transpose() * h_px * step)[(0, 0)];
+        let motion_px = (2.0 * motion2.max(0.0) / grad2.max(1e-30)).sqrt();
 
         let level = self.active;
         self.level_iterations += 1;

@@ -26,8 +26,23 @@ pub enum DepthModel {
     Constant,
 }
 
+/// What the law drives to zero ([`crate::mapping`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Feature {
+    /// The pixels' intensities, e = I − I* (eq. 8): the seed's feature.
+    Luminance,
+    /// The first `size` DCT coefficients in zigzag order ([`crate::mapping::dct`]).
+    Dct { size: usize },
+    /// `size` principal components learned from images around the desired pose
+    /// ([`crate::mapping::pca`]); the basis is given to [`super::Servo::new_mapped`].
+    Pca { size: usize },
+}
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ServoParams {
+    /// The feature; a mapped one (DCT, PCA) works at full resolution only: the pyramid is one
+    /// level, and a global step, when asked, still goes first.
+    pub feature: Feature,
     pub law: Law,
     pub matrix: MatrixAt,
     pub lambda: f64,
@@ -62,13 +77,14 @@ pub struct ServoParams {
     pub defocus: bool,
 }
 
-/// The plain law: Gauss-Newton (eq. 3) at full resolution on the mean matrix, gain λ = 1, no
+/// The plain law: the luminance feature, Gauss-Newton (eq. 3) at full resolution on the mean matrix, gain λ = 1, no
 /// pyramid, global step, photometric model, robust weights or defocus; steps at most 2 mm,
 /// 2 mm, 4 mm and 0.1, 0.1, 0.2 rad; 8 border pixels. The methods' presets (the app's config)
 /// start from their own values; tests and benches start here and name what they change.
 impl Default for ServoParams {
     fn default() -> Self {
         ServoParams {
+            feature: Feature::Luminance,
             law: Law::GaussNewton,
             matrix: MatrixAt::Mean,
             lambda: 1.0,

@@ -81,7 +81,9 @@ impl Thread {
         // The bound for the server's default run settings, with these filters and frames.
         let defaults = self.p.servo_defaults.clone();
         let mut bound = None;
+        // A pca default's bound needs its basis, learned at the run: none said here.
         if let (Ok(settings), Some(s)) = (defaults.resolve(defaults.method_or(Method::Default), "servo."), self.sigma())
+            && settings.pca.is_none()
         {
             let mut servo = Servo::new(settings.params, self.p.lab.believed, &shown, pose);
             // As a run will hold it (control/run.rs): its noise known when unfiltered.

@@ -142,6 +142,48 @@ impl Thread {
         self.p.metrics.record_run_started();
     }
 
+    /// The run's servo: a pca feature first learns its basis around the desired pose (the stage
+    /// visits its training poses, then returns where the run starts); a halt meanwhile ends
+    /// the command as halted.
+    fn build_servo(
+        &mut self,
+        settings: &ServoSettings,
+        des: &ImageF32,
+        q_star: Pose,
+        proc: &mut Processor,
+    ) -> Result<Servo, CommandError> {
+        let p = &mut self.p;
+        let settle = Duration::from_secs_f64(p.lab.settle_timeout_s);
+        let start = settings.pca.is_some().then(|| p.stage.pose()).transpose().map_err(stage_error)?;
+        let seed = p.lab.sensor_seed;
+        let halt = &p.halt;
+        let built = crate::learn::build_servo(
+            settings,
+            p.lab.believed,
+            des,
+            q_star,
+            p.stage.as_mut(),
+            p.camera.as_mut(),
+            proc,
+            seed,
+            settle,
+            &mut || halt.halted(),
+        )
+        .map_err(|e| match e {
+            crate::learn::LearnError::Stage(e) => stage_error(e),
+            crate::learn::LearnError::Camera(e) => camera_error(e),
+            e @ crate::learn::LearnError::Pca(_) => CommandError::Unavailable(e.to_string()),
+        })?;
+        let Some(servo) = built else {
+            return Err(CommandError::Halted("halted by the operator while the pca basis was learned".into()));
+        };
+        if let Some(start) = start {
+            p.stage.move_to(&start).map_err(stage_error)?;
+            p.stage.wait_settled(settle).map_err(stage_error)?;
+        }
+        Ok(servo)
+    }
+
     /// The request judged first (a bad field is named whatever the lab's state), then the
     /// preconditions, the run's images and bounds, and its record.
     pub(super) fn prepare_run(&mut self, order: &RunOrder) -> Result<Prepared, CommandError> {
@@ -170,7 +212,7 @@ impl Thread {
         let mut proc = Processor::new(w, h, processing);
         let des = proc.process(&desired.mean).clone();
         let q_star = desired.info.pose.to_pose();
-        let mut servo = Servo::new(settings.params, self.p.lab.believed, &des, q_star);
+        let mut servo = self.build_servo(&settings, &des, q_star, &mut proc)?;
         let (desired_frames, desired_pose) = (desired.info.frames, desired.info.pose);
         let sigma = self.sigma();
         if let Some(s) = sigma.filter(|_| processing.is_identity() && settings.noise_model) {

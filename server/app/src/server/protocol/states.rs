@@ -83,6 +83,8 @@ wire_state! {
         Seed = "seed",
         SeedLiteral = "seed-literal",
         Visp = "visp",
+        VispDct = "visp-dct",
+        VispPca = "visp-pca",
         Calibration = "calibration",
     }
 }
@@ -95,6 +97,8 @@ impl From<crate::config::Method> for RecordMethod {
             M::Seed => RecordMethod::Seed,
             M::SeedLiteral => RecordMethod::SeedLiteral,
             M::Visp => RecordMethod::Visp,
+            M::VispDct => RecordMethod::VispDct,
+            M::VispPca => RecordMethod::VispPca,
         }
     }
 }

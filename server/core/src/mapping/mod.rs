@@ -1,0 +1,177 @@
+//! Compressed photometric features: a linear map of the image over the ROI to k coefficients,
+//! s = Φ (I − μ), with Φ a k × N matrix of orthonormal rows (ViSP's `vpLuminanceMapping`,
+//! lagadic/visp PR #1359). Its interaction matrix is L_s = Φ L_I, L_I the N × 6 stack of
+//! eq. 14 (`vpLuminanceDCT::interaction`, `vpLuminancePCA::interaction`), and the law is the
+//! seed's eq. 3 / 15 on e = s − s* in place of e = I − I*.
+//!
+//! What lives where: the DCT's lowest frequencies in zigzag order ([`dct`]); a basis learned
+//! from images around the desired pose ([`pca`]); here the choice between them ([`Mapping`])
+//! and the per-iteration work ([`Mapped`]): L_I as six planes ([`crate::feature::fill_planes`]),
+//! each projected by Φ, the normal equations L_sᵀL_s, L_sᵀe written into buffers allocated once.
+//!
+//! Since Φ's rows are orthonormal, white pixel noise of variance σ² is white in s with the
+//! same σ², so the precision bound is σ √diag((J_sᵀJ_s)⁻¹) with J_s = −L_s M: the pixel
+//! formula with L_s for L_I ([`crate::precision`]). It is larger than the luminance bound:
+//! the k coefficients keep only part of the image's information.
+
+pub mod dct;
+pub mod pca;
+
+use crate::feature::NormalEquations;
+use crate::filters::Roi;
+use crate::image::ImageF32;
+use nalgebra::{Matrix6, Vector6};
+
+pub use dct::Dct;
+pub use pca::{Pca, PcaError};
+
+/// A linear map of the ROI's pixels.
+#[derive(Clone, Debug)]
+pub enum Mapping {
+    Dct(Dct),
+    Pca(Pca),
+}
+
+impl Mapping {
+    /// k, the feature's length.
+    pub fn size(&self) -> usize {
+        match self {
+            Mapping::Dct(d) => d.size(),
+            Mapping::Pca(p) => p.size(),
+        }
+    }
+
+    /// s = Φ (I − μ) of a full image over `roi`.
+    pub fn project_image(&mut self, img: &ImageF32, roi: &Roi, out: &mut [f64]) {
+        let w = img.width;
+        let row = |i: usize| &img.data[(roi.y0 + i) * w + roi.x0..(roi.y0 + i) * w + roi.x1];
+        self.project(roi, row, true, out);
+    }
+
+    /// Φ p of a plane over the ROI (its pixels in row order, as [`crate::feature::fill_planes`]
+    /// writes them): linear, no mean taken off.
+    pub fn project_plane(&mut self, plane: &[f32], roi: &Roi, out: &mut [f64]) {
+        let cols = roi.x1 - roi.x0;
+        self.project(roi, |i| &plane[i * cols..(i + 1) * cols], false, out);
+    }
+
+    fn project<'a>(&mut self, roi: &Roi, row: impl Fn(usize) -> &'a [f32], centred: bool, out: &mut [f64]) {
+        match self {
+            Mapping::Dct(d) => d.project(row, out),
+            Mapping::Pca(p) => p.project(roi.y1 - roi.y0, roi.x1 - roi.x0, row, centred, out),
+        }
+    }
+}
+
+/// The mapped feature's work: its buffers, allocated once, and L_s* at the desired image.
+#[derive(Clone, Debug)]
+pub struct Mapped {
+    mapping: Mapping,
+    roi: Roi,
+    /// L_I's six planes at the image the matrix is taken at.
+    planes: Vec<f32>,
+    s_cur: Vec<f64>,
+    s_des: Vec<f64>,
+    /// One column of L_s.
+    column: Vec<f64>,
+    /// L_s, k rows of 6.
+    ls: Vec<[f64; 6]>,
+    /// L_s* (the matrix at the desired image), k rows of 6.
+    ls_desired: Vec<[f64; 6]>,
+}
+
+impl Mapped {
+    /// The work for `mapping` over `roi`, with L_s* from the desired image's planes
+    /// (`desired_planes`, [`crate::feature::fill_planes`]'s layout).
+    pub fn new(mut mapping: Mapping, roi: Roi, desired_planes: &[f32]) -> Self {
+        let k = mapping.size();
+        let n = roi.count();
+        let mut ls_desired = vec![[0.0; 6]; k];
+        let mut column = vec![0.0; k];
+        project_planes(&mut mapping, &roi, desired_planes, &mut column, &mut ls_desired);
+        Mapped {
+            mapping,
+            roi,
+            planes: vec![0.0; 6 * n],
+            s_cur: vec![0.0; k],
+            s_des: vec![0.0; k],
+            column,
+            ls: vec![[0.0; 6]; k],
+            ls_desired,
+        }
+    }
+
+    pub fn mapping(&self) -> &Mapping {
+        &self.mapping
+    }
+
+    /// The planes buffer to fill with L_I where the matrix is taken (current or mean image).
+    pub fn planes_mut(&mut self) -> &mut [f32] {
+        &mut self.planes
+    }
+
+    /// L_s* = Φ L_I*, k rows of 6 (camera-twist space).
+    pub fn desired_interaction(&self) -> &[[f64; 6]] {
+        &self.ls_desired
+    }
+
+    /// H_s* = L_s*ᵀ L_s* (camera-twist space): the precision bound's matrix.
+    pub fn desired_h(&self) -> Matrix6<f64> {
+        normal_of(&self.ls_desired)
+    }
+
+    /// The current feature s = Φ (I − μ) of the last [`Self::normal_equations`] call.
+    pub fn current(&self) -> &[f64] {
+        &self.s_cur
+    }
+
+    /// The normal equations on e = s(cur) − s(des): H = L_sᵀL_s, g = L_sᵀe, cost |e|², n = k;
+    /// L_s from the planes filled through [`Self::planes_mut`], or L_s* times `gain` when
+    /// `at_desired` (the desired image's matrix, scaled as the photometric model scales it).
+    pub fn normal_equations(&mut self, cur: &ImageF32, des: &ImageF32, at_desired: Option<f64>) -> NormalEquations {
+        let roi = self.roi;
+        self.mapping.project_image(cur, &roi, &mut self.s_cur);
+        self.mapping.project_image(des, &roi, &mut self.s_des);
+        match at_desired {
+            Some(gain) => {
+                for (dst, src) in self.ls.iter_mut().zip(&self.ls_desired) {
+                    *dst = src.map(|v| v * gain);
+                }
+            }
+            None => project_planes(&mut self.mapping, &roi, &self.planes, &mut self.column, &mut self.ls),
+        }
+        let mut g = Vector6::zeros();
+        let mut cost = 0.0;
+        for ((row, &c), &d) in self.ls.iter().zip(&self.s_cur).zip(&self.s_des) {
+            let e = c - d;
+            cost += e * e;
+            for (gi, &l) in g.iter_mut().zip(row) {
+                *gi += l * e;
+            }
+        }
+        NormalEquations { h: normal_of(&self.ls), g, cost, grad2: 0.0, n: self.ls.len() }
+    }
+}
+
+/// L_s's six columns, Φ times each plane.
+fn project_planes(mapping: &mut Mapping, roi: &Roi, planes: &[f32], column: &mut [f64], ls: &mut [[f64; 6]]) {
+    let n = roi.count();
+    for c in 0..6 {
+        mapping.project_plane(&planes[c * n..(c + 1) * n], roi, column);
+        for (row, &v) in ls.iter_mut().zip(column.iter()) {
+            row[c] = v;
+        }
+    }
+}
+
+fn normal_of(ls: &[[f64; 6]]) -> Matrix6<f64> {
+    let mut h = Matrix6::zeros();
+    for row in ls {
+        for r in 0..6 {
+            for c in 0..6 {
+                h[(r, c)] += row[r] * row[c];
+            }
+        }
+    }
+    h
+}

@@ -1,0 +1,127 @@
+//! The compressed photometric features (DCT, PCA; `photoservo_core::mapping`) against truth
+//! they do not share: their interaction matrix L_s = Φ L_I against finite differences of the
+//! feature over images the renderer draws at poses either side (ds/dq = −L_s M, eq. 4), and
+//! the servo on each feature converging on rendered images to the pose the desired image was
+//! drawn at.
+
+mod common;
+use photoservo_core::feature::fill_planes;
+use photoservo_core::filters::{Gradient, gradient_with};
+use photoservo_core::mapping::{Dct, Mapped, Mapping, Pca};
+use photoservo_core::render::{Texture, render};
+use photoservo_core::servo::{DepthModel, Feature, Geometry, MatrixAt, Servo, ServoParams};
+use photoservo_core::{ImageF32, PivotMode, Pose, Projection};
+
+const SIZE: usize = 128;
+
+fn bench() -> (Geometry, Texture) {
+    (common::geometry(Projection::Perspective, SIZE, PivotMode::Relative), common::smooth_texture(5))
+}
+
+fn image(g: &Geometry, tex: &Texture, q: &Pose) -> ImageF32 {
+    let mut im = ImageF32::new(SIZE, SIZE);
+    render(&g.camera, &g.camera_from_specimen(q), tex, 60.0, &mut im);
+    im
+}
+
+/// Each column of −L_s M (the mapped feature's Jacobian in pose space, L_s from the image's
+/// gradient at q0) against the central difference of s over rendered images at q0 ± h e_i,
+/// for the DCT's 32 coefficients and a PCA basis of 12.
+#[test]
+fn the_mapped_interaction_matrix_matches_finite_differences() {
+    let (g, tex) = bench();
+    let params = ServoParams { border: 10, depth: DepthModel::Plane, ..ServoParams::default() };
+    let roi = Servo::roi_for(&params, SIZE, SIZE);
+    let q0 = Pose { x: 3e-6, y: -2e-6, rz: 0.1f64.to_radians(), ..Pose::ZERO };
+    let i0 = image(&g, &tex, &q0);
+    let (mut gx, mut gy) = (ImageF32::new(SIZE, SIZE), ImageF32::new(SIZE, SIZE));
+    gradient_with(Gradient::FivePoint, &i0, &mut gx, &mut gy);
+    let depth = g.camera.depth_field(&g.camera_from_specimen(&q0));
+    let mut planes = vec![0f32; 6 * roi.count()];
+    fill_planes(&g.camera, &depth, &roi, &gx, &gy, None, &mut planes);
+    let region = |im: &ImageF32| -> Vec<f32> {
+        (roi.y0..roi.y1).flat_map(|v| im.data[v * SIZE + roi.x0..v * SIZE + roi.x1].to_vec()).collect()
+    };
+    let mut rng = common::Lcg(8);
+    let training: Vec<Vec<f32>> = (0..30).map(|_| region(&image(&g, &tex, &rng.pose(20e-6, 0.004, 0.01)))).collect();
+    let mappings = [
+        ("dct", Mapping::Dct(Dct::new(roi.y1 - roi.y0, roi.x1 - roi.x0, 32))),
+        ("pca", Mapping::Pca(Pca::learn(&training, 12).unwrap())),
+    ];
+    let m = g.eye.camera_twist_from_pose_rate(&q0);
+    let steps = [1e-6, 1e-6, 4e-6, 2e-4, 2e-4, 2e-4];
+    for (name, mapping) in mappings {
+        let mapped = Mapped::new(mapping.clone(), roi, &planes);
+        let ls = mapped.desired_interaction();
+        let mut mapping = mapping;
+        let k = mapping.size();
+        let (mut sp, mut sm) = (vec![0.0; k], vec![0.0; k]);
+        for (axis, &h) in steps.iter().enumerate() {
+            let mut dq = [0.0; 6];
+            dq[axis] = h;
+            let qp = Pose::from_array(std::array::from_fn(|i| q0.to_array()[i] + dq[i]));
+            let qm = Pose::from_array(std::array::from_fn(|i| q0.to_array()[i] - dq[i]));
+            mapping.project_image(&image(&g, &tex, &qp), &roi, &mut sp);
+            mapping.project_image(&image(&g, &tex, &qm), &roi, &mut sm);
+            let fd: Vec<f64> = sp.iter().zip(&sm).map(|(a, b)| (a - b) / (2.0 * h)).collect();
+            let an: Vec<f64> = ls.iter().map(|row| -(0..6).map(|c| row[c] * m[(c, axis)]).sum::<f64>()).collect();
+            let err = fd.iter().zip(&an).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+            let norm = an.iter().map(|a| a * a).sum::<f64>().sqrt();
+            assert!(err < 0.05 * norm, "{name} axis {axis}: |fd − analytic| = {err:e}, |analytic| = {norm:e}");
+        }
+    }
+}
+
+fn converge(params: ServoParams, mapping: Option<Mapping>, g: &Geometry, tex: &Texture, start: Pose) -> (Pose, usize) {
+    let des = image(g, tex, &Pose::ZERO);
+    let mut servo = match mapping {
+        Some(m) => Servo::new_mapped(params, *g, &des, Pose::ZERO, m),
+        None => Servo::new(params, *g, &des, Pose::ZERO),
+    };
+    let mut q = start;
+    for it in 0..60 {
+        let r = servo.step(&image(g, tex, &q), &q);
+        q = Pose::from_array(std::array::from_fn(|i| q.to_array()[i] + r.step[i]));
+        let e = q.to_array();
+        if e[..3].iter().all(|v| v.abs() < 2e-9) && e[3..].iter().all(|v| v.abs() < 2e-6) {
+            return (q, it + 1);
+        }
+    }
+    (q, 60)
+}
+
+/// Gauss-Newton on each mapped feature, the matrix at the current image (ViSP's choice),
+/// from 15 µm, 0.2° off: both reach the desired pose within 2 nm and 2 µrad, as the
+/// luminance does, on noise-free images.
+#[test]
+fn the_servo_converges_on_each_mapped_feature() {
+    let (g, tex) = bench();
+    let start = Pose {
+        x: 15e-6,
+        y: -10e-6,
+        z: 20e-6,
+        rx: 0.2f64.to_radians(),
+        ry: -0.1f64.to_radians(),
+        rz: 0.3f64.to_radians(),
+    };
+    let base = ServoParams { border: 10, matrix: MatrixAt::Current, ..ServoParams::default() };
+    let roi = Servo::roi_for(&base, SIZE, SIZE);
+    let region = |im: &ImageF32| -> Vec<f32> {
+        (roi.y0..roi.y1).flat_map(|v| im.data[v * SIZE + roi.x0..v * SIZE + roi.x1].to_vec()).collect()
+    };
+    let mut rng = common::Lcg(3);
+    let training: Vec<Vec<f32>> = (0..60).map(|_| region(&image(&g, &tex, &rng.pose(20e-6, 0.004, 0.008)))).collect();
+    let cases = [
+        ("luminance", ServoParams { feature: Feature::Luminance, ..base }, None),
+        ("dct", ServoParams { feature: Feature::Dct { size: 32 }, ..base }, None),
+        (
+            "pca",
+            ServoParams { feature: Feature::Pca { size: 24 }, ..base },
+            Some(Mapping::Pca(Pca::learn(&training, 24).unwrap())),
+        ),
+    ];
+    for (name, params, mapping) in cases {
+        let (q, its) = converge(params, mapping, &g, &tex, start);
+        assert!(its < 60, "{name}: not converged in 60 iterations, at {q:?}");
+    }
+}
