@@ -7,7 +7,7 @@
 mod common;
 use photoservo_core::feature::fill_planes;
 use photoservo_core::filters::{Gradient, gradient_with};
-use photoservo_core::mapping::{Dct, Mapped, Mapping, Pca};
+use photoservo_core::mapping::{Dct, Mapped, Mapping, Moments, Pca};
 use photoservo_core::render::{Texture, render};
 use photoservo_core::servo::{DepthModel, Feature, Geometry, MatrixAt, Servo, ServoParams};
 use photoservo_core::{ImageF32, PivotMode, Pose, Projection};
@@ -26,7 +26,7 @@ fn image(g: &Geometry, tex: &Texture, q: &Pose) -> ImageF32 {
 
 /// Each column of −L_s M (the mapped feature's Jacobian in pose space, L_s from the image's
 /// gradient at q0) against the central difference of s over rendered images at q0 ± h e_i,
-/// for the DCT's 32 coefficients and a PCA basis of 12.
+/// for the DCT's 32 coefficients, a PCA basis of 12 and the six weighted raw moments.
 #[test]
 fn the_mapped_interaction_matrix_matches_finite_differences() {
     let (g, tex) = bench();
@@ -47,11 +47,12 @@ fn the_mapped_interaction_matrix_matches_finite_differences() {
     let mappings = [
         ("dct", Mapping::Dct(Dct::new(roi.y1 - roi.y0, roi.x1 - roi.x0, 32))),
         ("pca", Mapping::Pca(Pca::learn(&training, 12).unwrap())),
+        ("moments", Mapping::Moments(Moments::new(&g.camera, &roi, g.surface_depth_on_axis(&Pose::ZERO)))),
     ];
     let m = g.eye.camera_twist_from_pose_rate(&q0);
     let steps = [1e-6, 1e-6, 4e-6, 2e-4, 2e-4, 2e-4];
     for (name, mapping) in mappings {
-        let mapped = Mapped::new(mapping.clone(), roi, &planes);
+        let mapped = Mapped::new(mapping.clone(), roi, &i0, &planes);
         let ls = mapped.desired_interaction();
         let mut mapping = mapping;
         let k = mapping.size();
@@ -124,4 +125,29 @@ fn the_servo_converges_on_each_mapped_feature() {
         let (q, its) = converge(params, mapping, &g, &tex, start);
         assert!(its < 60, "{name}: not converged in 60 iterations, at {q:?}");
     }
+}
+
+/// The moments' set from an offset in x, y, z and θz only: the servo reaches the desired pose
+/// on those four axes (within 20 nm and 20 µrad: the weighted centroid of a textured image
+/// moves little with the texture), never moves θx and θy, and its bound says it does not
+/// observe them (+∞) while bounding the other four.
+#[test]
+fn the_moments_set_servos_x_y_z_and_rz_and_holds_the_tilts() {
+    let (g, tex) = bench();
+    let start = Pose { x: 8e-6, y: -6e-6, z: 30e-6, rz: 0.3f64.to_radians(), ..Pose::ZERO };
+    let params =
+        ServoParams { border: 10, matrix: MatrixAt::Current, feature: Feature::Moments, ..ServoParams::default() };
+    let des = image(&g, &tex, &Pose::ZERO);
+    let mut servo = Servo::new(params, g, &des, Pose::ZERO);
+    let mut q = start;
+    for _ in 0..80 {
+        let r = servo.step(&image(&g, &tex, &q), &q);
+        assert_eq!((r.step[3], r.step[4]), (0.0, 0.0), "held axes moved");
+        q = Pose::from_array(std::array::from_fn(|i| q.to_array()[i] + r.step[i]));
+    }
+    let e = q.to_array();
+    assert!(e[..3].iter().all(|v| v.abs() < 20e-9) && e[5].abs() < 20e-6, "moments ended at {q:?}");
+    let b = servo.precision_bound(1.0, 1, 1);
+    assert!(b[3].is_infinite() && b[4].is_infinite(), "tilts bounded: {b:?}");
+    assert!([b[0], b[1], b[2], b[5]].iter().all(|v| v.is_finite()), "observed axes unbounded: {b:?}");
 }

@@ -275,12 +275,13 @@ class ErrorBody(BaseModel):
 
 class FeatureName(StrEnum):
     """
-    What the law drives to zero ([`photoservo_core::mapping`]). `luminance`: The pixels' intensities (eq. 8). `dct`: The lowest `feature_size` DCT coefficients in zigzag order. `pca`: `feature_size` principal components of `pca_images` images around the desired pose.
+    What the law drives to zero ([`photoservo_core::mapping`]). `luminance`: The pixels' intensities (eq. 8). `dct`: The lowest `feature_size` DCT coefficients in zigzag order. `pca`: `feature_size` principal components of `pca_images` images around the desired pose. `moments`: Photometric moments' decoupled set for x, y, z, θz (θx, θy held).
     """
 
     luminance = "luminance"
     dct = "dct"
     pca = "pca"
+    moments = "moments"
 
 
 class FramesNeeded(BaseModel):
@@ -675,7 +676,7 @@ class ServoConfig1(BaseModel):
     """
     feature: FeatureName | None = None
     """
-    The feature the law drives to zero: luminance, dct or pca.
+    The feature the law drives to zero: luminance, dct, pca or moments.
     """
     feature_size: Annotated[int | None, Field(ge=1, le=1024)] = None
     """
@@ -932,7 +933,7 @@ class ServoConfig(BaseModel):
     """
     feature: FeatureName | None = None
     """
-    The feature the law drives to zero: luminance, dct or pca.
+    The feature the law drives to zero: luminance, dct, pca or moments.
     """
     feature_size: Annotated[int | None, Field(ge=1, le=1024)] = None
     """

@@ -79,6 +79,8 @@ pub enum FeatureName {
     Dct,
     /// `feature_size` principal components of `pca_images` images around the desired pose.
     Pca,
+    /// Photometric moments' decoupled set for x, y, z, θz (θx, θy held).
+    Moments,
 }
 
 /// The control law.

@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 pub struct ServoConfig {
     /// The preset the other fields override (a scenario's top-level `method` when absent).
     pub method: Option<Method>,
-    /// The feature the law drives to zero: luminance, dct or pca.
+    /// The feature the law drives to zero: luminance, dct, pca or moments.
     pub feature: Option<FeatureName>,
     /// Coefficients of a dct or pca feature (32).
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
@@ -387,6 +387,7 @@ impl ServoConfig {
                 }
                 Feature::Pca { size: feature_size }
             }
+            FeatureName::Moments => Feature::Moments,
         };
         let pca_spread = match self.pca_spread {
             Some(s) => {

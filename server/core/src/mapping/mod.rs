@@ -5,7 +5,8 @@
 //! seed's eq. 3 / 15 on e = s − s* in place of e = I − I*.
 //!
 //! What lives where: the DCT's lowest frequencies in zigzag order ([`dct`]); a basis learned
-//! from images around the desired pose ([`pca`]); here the choice between them ([`Mapping`])
+//! from images around the desired pose ([`pca`]); photometric moments, whose features are a
+//! nonlinear function of six linear ones and whose set holds θx and θy ([`moments`]); here the choice between them ([`Mapping`])
 //! and the per-iteration work ([`Mapped`]): L_I as six planes ([`crate::feature::fill_planes`]),
 //! each projected by Φ, the normal equations L_sᵀL_s, L_sᵀe written into buffers allocated once.
 //!
@@ -15,14 +16,16 @@
 //! the k coefficients keep only part of the image's information.
 
 pub mod dct;
+pub mod moments;
 pub mod pca;
 
 use crate::feature::NormalEquations;
 use crate::filters::Roi;
 use crate::image::ImageF32;
-use nalgebra::{Matrix6, Vector6};
+use nalgebra::{Matrix4, Matrix6, Vector6};
 
 pub use dct::Dct;
+pub use moments::Moments;
 pub use pca::{Pca, PcaError};
 
 /// A linear map of the ROI's pixels.
@@ -30,6 +33,8 @@ pub use pca::{Pca, PcaError};
 pub enum Mapping {
     Dct(Dct),
     Pca(Pca),
+    /// The six raw weighted moments; the features are a function of them ([`moments`]).
+    Moments(Moments),
 }
 
 impl Mapping {
@@ -38,6 +43,15 @@ impl Mapping {
         match self {
             Mapping::Dct(d) => d.size(),
             Mapping::Pca(p) => p.size(),
+            Mapping::Moments(_) => moments::ORDERS.len(),
+        }
+    }
+
+    /// The pose axes the feature does not observe and the servo holds (θx, θy for moments).
+    pub fn held(&self) -> [bool; 6] {
+        match self {
+            Mapping::Moments(_) => [false, false, false, true, true, false],
+            _ => [false; 6],
         }
     }
 
@@ -59,6 +73,7 @@ impl Mapping {
         match self {
             Mapping::Dct(d) => d.project(row, out),
             Mapping::Pca(p) => p.project(roi.y1 - roi.y0, roi.x1 - roi.x0, row, centred, out),
+            Mapping::Moments(m) => m.project(roi.y1 - roi.y0, roi.x1 - roi.x0, row, out),
         }
     }
 }
@@ -76,28 +91,45 @@ pub struct Mapped {
     column: Vec<f64>,
     /// L_s, k rows of 6.
     ls: Vec<[f64; 6]>,
-    /// L_s* (the matrix at the desired image), k rows of 6.
+    /// L_s* (the matrix at the desired image), k rows of 6 (the raw moments' for moments).
     ls_desired: Vec<[f64; 6]>,
+    /// H_s* = L_s*ᵀ L_s* of the features the law uses (whitened, for moments).
+    desired_h: Matrix6<f64>,
+    /// For moments: the whitening of the features at the desired moments.
+    whitening: Option<Matrix4<f64>>,
 }
 
 impl Mapped {
-    /// The work for `mapping` over `roi`, with L_s* from the desired image's planes
-    /// (`desired_planes`, [`crate::feature::fill_planes`]'s layout).
-    pub fn new(mut mapping: Mapping, roi: Roi, desired_planes: &[f32]) -> Self {
+    /// The work for `mapping` over `roi`, with L_s* from the desired image `desired` and its
+    /// planes (`desired_planes`, [`crate::feature::fill_planes`]'s layout).
+    pub fn new(mut mapping: Mapping, roi: Roi, desired: &ImageF32, desired_planes: &[f32]) -> Self {
         let k = mapping.size();
         let n = roi.count();
         let mut ls_desired = vec![[0.0; 6]; k];
         let mut column = vec![0.0; k];
         project_planes(&mut mapping, &roi, desired_planes, &mut column, &mut ls_desired);
+        let mut s_des = vec![0.0; k];
+        mapping.project_image(desired, &roi, &mut s_des);
+        let (desired_h, whitening) = match &mapping {
+            Mapping::Moments(mo) => {
+                let w = mo.whitening(&s_des);
+                let (_, d) = mo.features(&s_des, s_des[0]);
+                let l = w * d * raw_matrix(&ls_desired);
+                (l.transpose() * l, Some(w))
+            }
+            _ => (normal_of(&ls_desired), None),
+        };
         Mapped {
             mapping,
             roi,
             planes: vec![0.0; 6 * n],
             s_cur: vec![0.0; k],
-            s_des: vec![0.0; k],
+            s_des,
             column,
             ls: vec![[0.0; 6]; k],
             ls_desired,
+            desired_h,
+            whitening,
         }
     }
 
@@ -115,9 +147,10 @@ impl Mapped {
         &self.ls_desired
     }
 
-    /// H_s* = L_s*ᵀ L_s* (camera-twist space): the precision bound's matrix.
+    /// H_s* = L_s*ᵀ L_s* (camera-twist space) of the features the law uses: the precision
+    /// bound's matrix.
     pub fn desired_h(&self) -> Matrix6<f64> {
-        normal_of(&self.ls_desired)
+        self.desired_h
     }
 
     /// The current feature s = Φ (I − μ) of the last [`Self::normal_equations`] call.
@@ -139,6 +172,25 @@ impl Mapped {
                 }
             }
             None => project_planes(&mut self.mapping, &roi, &self.planes, &mut self.column, &mut self.ls),
+        }
+        if let (Mapping::Moments(mo), Some(w)) = (&self.mapping, self.whitening) {
+            // s = f(m): e = W (f(m) − f(m*)), L = W ∂f/∂m L_m, ∂f/∂m where the matrix is taken.
+            let a_star = self.s_des[0];
+            let (f_cur, d_cur) = mo.features(&self.s_cur, a_star);
+            let (f_des, d_des) = mo.features(&self.s_des, a_star);
+            let d = if at_desired.is_some() { d_des } else { d_cur };
+            let mut e = nalgebra::Vector4::from_fn(|i, _| f_cur[i] - f_des[i]);
+            // α is defined modulo π.
+            e[3] = (e[3] + std::f64::consts::FRAC_PI_2).rem_euclid(std::f64::consts::PI) - std::f64::consts::FRAC_PI_2;
+            let e = w * e;
+            let l = w * d * raw_matrix(&self.ls);
+            return NormalEquations {
+                h: l.transpose() * l,
+                g: l.transpose() * e,
+                cost: e.norm_squared(),
+                grad2: 0.0,
+                n: 4,
+            };
         }
         let mut g = Vector6::zeros();
         let mut cost = 0.0;
@@ -162,6 +214,11 @@ fn project_planes(mapping: &mut Mapping, roi: &Roi, planes: &[f32], column: &mut
             row[c] = v;
         }
     }
+}
+
+/// The six raw moments' L_m as a matrix.
+fn raw_matrix(ls: &[[f64; 6]]) -> Matrix6<f64> {
+    Matrix6::from_fn(|r, c| ls[r][c])
 }
 
 fn normal_of(ls: &[[f64; 6]]) -> Matrix6<f64> {

@@ -36,7 +36,7 @@ use crate::feature::{DesiredRows, NormalEquations, accumulate_defocused, fill_pl
 use crate::filters::{Gradient, Roi, Scratch, downsample2, gaussian, gradient_with};
 use crate::fourier_mellin::FourierMellin;
 use crate::image::ImageF32;
-use crate::mapping::{Dct, Mapped, Mapping};
+use crate::mapping::{Dct, Mapped, Mapping, Moments};
 use crate::pose::Pose;
 use crate::precision;
 use crate::robust::RobustWeights;
@@ -122,6 +122,13 @@ impl Servo {
             Feature::Luminance => None,
             Feature::Dct { size } => Some(Mapping::Dct(Dct::new(roi.y1 - roi.y0, roi.x1 - roi.x0, size))),
             Feature::Pca { .. } => panic!("a PCA feature needs its learned basis: Servo::new_mapped"),
+            Feature::Moments => {
+                let z_star = match geometry.camera.projection {
+                    crate::camera::Projection::Perspective => geometry.surface_depth_on_axis(&desired_pose),
+                    crate::camera::Projection::Parallel => 1.0,
+                };
+                Some(Mapping::Moments(Moments::new(&geometry.camera, &roi, z_star)))
+            }
         };
         Self::build(params, geometry, desired, desired_pose, mapping)
     }
@@ -204,7 +211,7 @@ impl Servo {
             };
             if let (Some(m), Some(r)) = (mapping.clone(), rows.as_ref()) {
                 assert_eq!(roi, Self::roi_for(&params, w, h), "the mapping's region is the servo's");
-                mapped = Some(Box::new(Mapped::new(m, roi, r.planes())));
+                mapped = Some(Box::new(Mapped::new(m, roi, &des, r.planes())));
             }
             let mut desired_normal = NormalEquations::default();
             accumulate_defocused(
@@ -316,7 +323,12 @@ impl Servo {
     pub fn desired_hessian(&self) -> Matrix6<f64> {
         let m = self.geometry.eye.camera_twist_from_pose_rate(&self.desired_pose);
         let h = self.mapped.as_ref().map_or(self.levels[0].desired_normal.h, |mp| mp.desired_h());
-        m.transpose() * h * m
+        hold(m.transpose() * h * m, None, &self.held()).0
+    }
+
+    /// The pose axes held (not moved, not observed): θx, θy for photometric moments.
+    pub fn held(&self) -> [bool; 6] {
+        self.mapped.as_ref().map_or([false; 6], |mp| mp.mapping().held())
     }
 
     /// The mapped feature's work, when the feature is not the luminance.
@@ -351,10 +363,11 @@ impl Servo {
             None => Some(self.desired_hessian()),
             Some(des) => self.desired_hessian_denoised(des),
         };
-        match h {
+        let model = match h {
             Some(h) => precision::BoundModel::new(&h, sigma, desired_frames, stage),
             None => precision::BoundModel::unobservable(sigma, desired_frames, stage),
-        }
+        };
+        model.holding(&self.held())
     }
 
     /// The images' precision bound per axis (SI) for per-frame noise σ and n, n* frames
@@ -430,6 +443,10 @@ impl Servo {
         };
         let des: &ImageF32 = if photometric { &lev.des_adj } else { &lev.des };
         if let Some(mapped) = self.mapped.as_deref_mut() {
+            // Moments are compared as they are: the affine fit's per-image errors in the offset
+            // and gain shift the weighted centroid and area directly (measured: RMS 3.2 bounds
+            // in y with the fit, 0.5 without).
+            let photometric = photometric && self.params.feature != Feature::Moments;
             if photometric && fused {
                 affine_into(&lev.des, gain, offset, &mut lev.des_adj);
             }
@@ -532,8 +549,9 @@ impl Servo {
     fn solve(&mut self, ne: NormalEquations, pixel: Option<NormalEquations>, rms: f64, q: &Pose) -> StepReport {
         let m = self.geometry.eye.camera_twist_from_pose_rate(q);
         let mt = m.transpose();
-        let h = mt * ne.h * m;
-        let jte = -(mt * ne.g);
+        let held = self.held();
+        let (h, jte) = hold(mt * ne.h * m, Some(-(mt * ne.g)), &held);
+        let jte = jte.expect("given");
         let cost = ne.cost / ne.n.max(1) as f64;
 
         if let Law::LevenbergMarquardt { adaptive: Some(a), .. } = self.params.law {
@@ -546,11 +564,18 @@ impl Servo {
             Law::GaussNewton => 0.0,
             Law::LevenbergMarquardt { .. } => self.mu,
         };
+        // Held axes are solved in pose space (their rows are the identity there).
         let mut step = match self.params.damping {
-            control::Damping::Pose => control::step(&h, &jte, mu, self.params.lambda),
-            control::Damping::Camera => control::step_camera_damped(&ne.h, &m, &jte, mu, self.params.lambda),
+            control::Damping::Camera if !held.contains(&true) => {
+                control::step_camera_damped(&ne.h, &m, &jte, mu, self.params.lambda)
+            }
+            _ => control::step(&h, &jte, mu, self.params.lambda),
         };
-        let correction = control::step(&h, &jte, 0.0, 1.0);
+        let mut correction = control::step(&h, &jte, 0.0, 1.0);
+        for (i, _) in held.iter().enumerate().filter(|(_, h)| **h) {
+            step[i] = 0.0;
+            correction[i] = 0.0;
+        }
         let scale = control::saturate(&mut step, &self.params.max_step);
         let (h_px, grad2) = pixel.map_or((h, ne.grad2), |p| (mt * p.h * m, p.grad2));
         let motion2 = (step.transpose() * h_px * step)[(0, 0)];
@@ -567,6 +592,24 @@ impl Servo {
         }
         StepReport { step, correction, rms, motion_px, level, mu, saturated: scale < 1.0 }
     }
+}
+
+/// H and J_sᵀe with the held axes taken out: their rows and columns zero, H's diagonal 1 and
+/// J_sᵀe 0 there, so the step leaves them where they are.
+fn hold(mut h: Matrix6<f64>, mut jte: Option<Vector6<f64>>, held: &[bool; 6]) -> (Matrix6<f64>, Option<Vector6<f64>>) {
+    for (i, &on) in held.iter().enumerate() {
+        if on {
+            for j in 0..6 {
+                h[(i, j)] = 0.0;
+                h[(j, i)] = 0.0;
+            }
+            h[(i, i)] = 1.0;
+            if let Some(g) = jte.as_mut() {
+                g[i] = 0.0;
+            }
+        }
+    }
+    (h, jte)
 }
 
 pub(crate) fn depth_field(geometry: &Geometry, params: &ServoParams, q: &Pose) -> DepthField {

@@ -36,6 +36,9 @@ pub enum Feature {
     /// `size` principal components learned from images around the desired pose
     /// ([`crate::mapping::pca`]); the basis is given to [`super::Servo::new_mapped`].
     Pca { size: usize },
+    /// Photometric moments' decoupled set (x_n, y_n, a_n, α: x, y, z, θz;
+    /// [`crate::mapping::moments`]); θx and θy are held.
+    Moments,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
