@@ -394,6 +394,8 @@ fn bad_scenario_files_fail_naming_the_field() {
         &write(&dir, "pca.toml", "method = \"visp-pca\"\n[servo]\nfeature_size = 32\npca_images = 20\n"),
         "servo.feature_size",
     );
+    // 2000 training images of the default camera's region would need about 3.7 GiB.
+    fails_naming(&write(&dir, "pcamem.toml", "method = \"visp-pca\"\n[servo]\npca_images = 2000\n"), "pca_images");
     fails_naming(&write(&dir, "na.toml", "[lab.optics]\nnumerical_aperture = 1.2\n"), "lab.optics.numerical_aperture");
     fails_naming(&write(&dir, "k1.toml", "[lab.optics]\ndistortion_k1 = -40\n"), "lab.optics.distortion_k1");
     fails_naming(&write(&dir, "rep.toml", "[lab.stage]\nrepeatability_nm = -1\n"), "lab.stage.repeatability_nm");

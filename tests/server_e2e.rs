@@ -231,9 +231,10 @@ async fn moves_are_numbered_in_the_reply_the_state_and_the_stream() {
     assert_eq!(st["moves"], 2, "{st}");
 }
 
-/// A pca run over REST: the stage visits its training poses around the desired one, comes
-/// back to where the run was started from, and the run then converges there; its record
-/// names its method. (The first iteration's pose error is the start's: the training moves
+/// A pca run over REST: one whose training would take too long is refused naming
+/// `pca_images`; the stage visits its training poses around the desired one, comes back to
+/// where the run was started from, and the run then converges there; its record names its
+/// method. (The first iteration's pose error is the start's: the training moves
 /// are not the run's.)
 #[tokio::test]
 async fn a_pca_run_learns_its_basis_then_starts_where_the_stage_was() {
@@ -247,6 +248,10 @@ async fn a_pca_run_learns_its_basis_then_starts_where_the_stage_was() {
     let (s, v) = json(addr, "POST", "/api/stage/move", Some(start)).await;
     assert_eq!(s, 200, "{v}");
     wait_stopped(addr).await;
+    // The default training (200 images within an eighth of the field, 10° about z) would take
+    // over a minute on this paced lab: refused naming the field, before the stage moves.
+    let (s, v) = json(addr, "POST", "/api/runs", Some(r#"{"method": "visp-pca"}"#)).await;
+    assert_eq!((s, v["field"].as_str()), (422, Some("pca_images")), "{v}");
     let body = r#"{"method": "visp-pca", "law": "gn", "lambda": 1.0, "pca_images": 40,
         "pca_spread": {"x_um": 40, "y_um": 40, "z_um": 40, "rx_deg": 1, "ry_deg": 1, "rz_deg": 1}}"#;
     let (s, v) = json(addr, "POST", "/api/runs", Some(body)).await;

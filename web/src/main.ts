@@ -506,7 +506,8 @@ class Dashboard {
   private async startRun(): Promise<void> {
     const fields = this.forms.read("run");
     if (!fields) return;
-    const body = { method: el<HTMLSelectElement>("run-method").value, ...fields };
+    const feature = el<HTMLSelectElement>("run-feature").value;
+    const body = { method: el<HTMLSelectElement>("run-method").value, ...(feature ? { feature } : {}), ...fields };
     const r = await this.forms.act("run", () => this.api.post<Created>("/api/runs", body), "Run started.");
     if (r) {
       this.forms.say("run", `Run ${r.id} started.`);

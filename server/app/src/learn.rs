@@ -28,6 +28,24 @@ pub enum LearnError {
     Camera(#[from] CameraError),
     #[error("pca: {0}")]
     Pca(#[from] PcaError),
+    /// The training images would not fit the memory budget ([`MAX_TRAINING_BYTES`]).
+    #[error(
+        "pca_images: {images} images of {pixels} pixels need {mib} MiB to learn from (the images and their centred \
+         copy); at most {max_mib} MiB: fewer pca_images, or a smaller border-to-border region"
+    )]
+    TooLarge { images: usize, pixels: usize, mib: usize, max_mib: usize },
+}
+
+/// The memory a training may take: its images and their centred copy, f32.
+pub const MAX_TRAINING_BYTES: usize = 1 << 30;
+
+/// Refuses a training whose images would not fit [`MAX_TRAINING_BYTES`].
+pub fn check_training(images: usize, pixels: usize) -> Result<(), LearnError> {
+    let bytes = images.saturating_mul(pixels).saturating_mul(2 * std::mem::size_of::<f32>());
+    if bytes > MAX_TRAINING_BYTES {
+        return Err(LearnError::TooLarge { images, pixels, mib: bytes >> 20, max_mib: MAX_TRAINING_BYTES >> 20 });
+    }
+    Ok(())
 }
 
 /// What to learn from.
@@ -109,6 +127,23 @@ pub fn build_servo(
         settle_timeout,
     };
     let roi = Servo::roi_for(&params, desired.width, desired.height);
+    check_training(training.images, roi.count())?;
     Ok(learn_pca(stage, cam, proc, roi, &training, halted)?
         .map(|basis| Servo::new_mapped(params, believed, desired, q_star, Mapping::Pca(basis))))
+}
+
+/// What training of `images` poses within `spread` of `around` costs on `lab`, seconds: per
+/// image the travel of a typical step between two uniform draws (2/3 of the spread on each
+/// axis, [`StageSpeed::travel_s`](photoservo_hw::StageSpeed::travel_s)), its settle (τ ln of
+/// the move over the resolution, at most the settle timeout) and a frame period; 0 where the
+/// lab takes no time (not paced); and the learning's arithmetic, the M × M Gram matrix over N
+/// pixels (M² N / 2 multiply-adds) and its eigenvectors (about 4 M³), at 10⁹ a second.
+pub fn training_seconds(lab: &crate::config::Lab, images: usize, pixels: usize, spread: &[f64; 6]) -> f64 {
+    let step = Pose::from_array(spread.map(|s| 2.0 * s / 3.0));
+    let travel = lab.speed.travel_s(&Pose::ZERO, &step);
+    let settle = (lab.settle_tau_s * (1e3f64).ln()).min(lab.settle_timeout_s);
+    let frame = if lab.sensor.realtime && lab.sensor.fps > 0.0 { 1.0 / lab.sensor.fps } else { 0.0 };
+    let m = images as f64;
+    let arithmetic = (m * m * pixels as f64 / 2.0 + 4.0 * m * m * m) / 1e9;
+    m * (travel + settle + frame) + arithmetic
 }

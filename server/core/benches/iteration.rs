@@ -1,7 +1,8 @@
 //! Cost of one servo iteration at 512 x 512, by stage, single-threaded:
 //! render, 3x3 median, gradient, normal equations (interaction matrix + accumulation),
 //! the 6x6 pose-space products, the solve, and whole steps with the matrix at the desired image
-//! and at the mean. Run: `cargo bench -p photoservo-core --bench iteration`.
+//! and at the mean; one iteration on each feature (luminance, DCT, PCA, moments). Run:
+//! `cargo bench -p photoservo-core --bench iteration` (`-- feature` for the features alone).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Matrix6, Vector6};
@@ -157,6 +158,58 @@ fn bench_sizes(c: &mut Criterion) {
     c.bench_function("Fourier-Mellin global step 512x512", |b| b.iter(|| servo.step(black_box(&cur), &q)));
 }
 
+/// One iteration on each feature at 512², no render (the camera gives the image), the matrix at
+/// the current image (ViSP's choice for its mappings): luminance, DCT (32), PCA (32 components
+/// learned from 100 renders around the desired pose), photometric moments.
+fn bench_features(c: &mut Criterion) {
+    use photoservo_core::mapping::{Mapping, Pca};
+    use photoservo_core::servo::Feature;
+    let g = geometry();
+    let tex = texture();
+    let cam = g.camera;
+    let render_at = |q: &Pose| {
+        let mut im = ImageF32::new(512, 512);
+        render(&cam, &g.camera_from_specimen(q), &tex, 60.0, &mut im);
+        im
+    };
+    let des = render_at(&Pose::ZERO);
+    let q = Pose { x: 2e-6, y: -1e-6, rz: 0.0002, ..Pose::ZERO };
+    let cur = render_at(&q);
+    let base = ServoParams { law: Law::GaussNewton, lambda: 1.0, ..params(MatrixAt::Current) };
+    let roi = Servo::roi_for(&base, 512, 512);
+    let training: Vec<Vec<f32>> = (0..100)
+        .map(|i| {
+            let t = i as f64 / 100.0 * std::f64::consts::TAU;
+            let im =
+                render_at(&Pose { x: 30e-6 * t.cos(), y: 30e-6 * t.sin(), rz: 0.01 * (3.0 * t).sin(), ..Pose::ZERO });
+            (roi.y0..roi.y1).flat_map(|v| im.data[v * 512 + roi.x0..v * 512 + roi.x1].to_vec()).collect()
+        })
+        .collect();
+    let pca = Mapping::Pca(Pca::learn(&training, 32).expect("a basis"));
+    let cases: [(&str, Feature, Option<Mapping>); 4] = [
+        ("luminance", Feature::Luminance, None),
+        ("dct 32", Feature::Dct { size: 32 }, None),
+        ("pca 32", Feature::Pca { size: 32 }, Some(pca)),
+        ("moments", Feature::Moments, None),
+    ];
+    for (name, feature, mapping) in cases {
+        let params = ServoParams { feature, ..base };
+        let mut servo = match mapping {
+            Some(m) => Servo::new_mapped(params, g, &des, Pose::ZERO, m),
+            None => Servo::new(params, g, &des, Pose::ZERO),
+        };
+        c.bench_function(&format!("feature {name}, current matrix, 512x512"), |b| {
+            b.iter(|| servo.step(black_box(&cur), &q))
+        });
+    }
+}
+
+criterion_group! {
+    name = features;
+    config = Criterion::default().sample_size(20).warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(3));
+    targets = bench_features
+}
+
 criterion_group! {
     name = sizes;
     config = Criterion::default().sample_size(20).warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(3));
@@ -168,4 +221,4 @@ criterion_group! {
     config = Criterion::default().sample_size(30).warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(2));
     targets = bench, bench_default
 }
-criterion_main!(benches, sizes);
+criterion_main!(benches, sizes, features);

@@ -216,6 +216,22 @@ fn project_planes(mapping: &mut Mapping, roi: &Roi, planes: &[f32], column: &mut
     }
 }
 
+/// Σ a_i b_i in eight f32 lanes (the form the compiler vectorises), added up in f64.
+pub(crate) fn dot(a: &[f32], b: &[f32]) -> f64 {
+    const L: usize = 8;
+    let n = a.len().min(b.len());
+    let mut acc = [0f32; L];
+    let (ca, cb) = (a[..n].chunks_exact(L), b[..n].chunks_exact(L));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..L {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let tail: f64 = ra.iter().zip(rb).map(|(&x, &y)| x as f64 * y as f64).sum();
+    acc.iter().map(|&v| v as f64).sum::<f64>() + tail
+}
+
 /// The six raw moments' L_m as a matrix.
 fn raw_matrix(ls: &[[f64; 6]]) -> Matrix6<f64> {
     Matrix6::from_fn(|r, c| ls[r][c])

@@ -79,7 +79,7 @@ impl Moments {
             let r = row(i);
             for (c, o) in out.iter_mut().enumerate() {
                 let b = &self.basis[c * self.n + i * cols..c * self.n + (i + 1) * cols];
-                *o += b.iter().zip(r).map(|(&b, &p)| b as f64 * p as f64).sum::<f64>();
+                *o += super::dot(b, r);
             }
         }
     }

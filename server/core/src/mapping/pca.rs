@@ -132,7 +132,7 @@ impl Pca {
             let r = row(i);
             for (c, o) in out.iter_mut().enumerate() {
                 let b = &self.basis[c * self.n + i * cols..c * self.n + (i + 1) * cols];
-                *o += b.iter().zip(r).map(|(&b, &p)| b * p).sum::<f32>() as f64;
+                *o += super::dot(b, r);
             }
         }
         if centred {
