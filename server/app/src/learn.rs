@@ -147,3 +147,58 @@ pub fn training_seconds(lab: &crate::config::Lab, images: usize, pixels: usize, 
     let arithmetic = (m * m * pixels as f64 / 2.0 + 4.0 * m * m * m) / 1e9;
     m * (travel + settle + frame) + arithmetic
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lab(text: &str) -> crate::config::Lab {
+        let file = crate::config::ScenarioFile::parse(text).unwrap();
+        file.resolve(std::path::Path::new(env!("CARGO_MANIFEST_DIR"))).unwrap().lab
+    }
+
+    /// The default spread is an eighth of the field in x, y, z (512 pixels at 20 µm and 50 mm
+    /// over 2500 px of focal length at 50 mm: a field of 10.24 mm, by hand) and 2°, 2°, 10°.
+    #[test]
+    fn the_default_spread_is_an_eighth_of_the_field() {
+        let l = lab("");
+        let s = default_spread(&l.believed, &Pose::ZERO);
+        let field = 512.0 * l.believed.surface_depth_on_axis(&Pose::ZERO) / l.believed.camera.intrinsics.px;
+        assert!((field - 10.24e-3).abs() < 0.2e-3, "field {field}");
+        for (got, want) in s.iter().zip([
+            field / 8.0,
+            field / 8.0,
+            field / 8.0,
+            2f64.to_radians(),
+            2f64.to_radians(),
+            10f64.to_radians(),
+        ]) {
+            assert!((got - want).abs() < 1e-12, "{s:?}");
+        }
+    }
+
+    /// The training's cost by hand on a paced lab: per image the larger of 2/3 of the spread's
+    /// translation at 5 mm/s and of its largest angle at 20°/s, a settle of τ ln 1000 and a
+    /// frame at 30 fps; plus the Gram matrix and its eigenvectors; headless only arithmetic.
+    #[test]
+    fn the_training_time_is_moves_settles_frames_and_arithmetic() {
+        let paced = lab(
+            "[lab.sensor]\nfps = 30\nrealtime = true\n[lab.stage]\nspeed_mm_s = 5\nangular_speed_deg_s = 20\nsettle_tau_ms = 2\n",
+        );
+        let spread = [300e-6, 300e-6, 300e-6, 1f64.to_radians(), 1f64.to_radians(), 6f64.to_radians()];
+        let travel = f64::max((3.0f64).sqrt() * 200e-6 / 5e-3, 4.0 / 20.0);
+        let per_image = travel + 2e-3 * 1000f64.ln() + 1.0 / 30.0;
+        let arithmetic = (100.0 * 100.0 * 1000.0 / 2.0 + 4.0 * 1e6) / 1e9;
+        let got = training_seconds(&paced, 100, 1000, &spread);
+        assert!((got - (100.0 * per_image + arithmetic)).abs() < 1e-9, "{got}");
+        let headless = lab("[lab.stage]\nspeed_mm_s = 0\nangular_speed_deg_s = 0\nsettle_tau_ms = 0\n");
+        assert!((training_seconds(&headless, 100, 1000, &spread) - arithmetic).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_training_past_the_memory_budget_is_refused() {
+        assert!(check_training(200, 246_016).is_ok());
+        let e = check_training(2000, 246_016).unwrap_err();
+        assert!(e.to_string().starts_with("pca_images: 2000 images"), "{e}");
+    }
+}

@@ -97,6 +97,8 @@ pub struct Mapped {
     desired_h: Matrix6<f64>,
     /// For moments: the whitening of the features at the desired moments.
     whitening: Option<Matrix4<f64>>,
+    /// A PCA feature's eight projections of one pass (sized once, on first use).
+    fused: Vec<f64>,
 }
 
 impl Mapped {
@@ -130,6 +132,7 @@ impl Mapped {
             ls_desired,
             desired_h,
             whitening,
+            fused: Vec::with_capacity(8 * k),
         }
     }
 
@@ -162,6 +165,38 @@ impl Mapped {
     /// L_s from the planes filled through [`Self::planes_mut`], or L_s* times `gain` when
     /// `at_desired` (the desired image's matrix, scaled as the photometric model scales it).
     pub fn normal_equations(&mut self, cur: &ImageF32, des: &ImageF32, at_desired: Option<f64>) -> NormalEquations {
+        if matches!(self.mapping, Mapping::Pca(_)) && at_desired.is_none() {
+            self.project_pca_fused(cur, des);
+        } else {
+            self.project_each(cur, des, at_desired);
+        }
+        self.solve_features(at_desired)
+    }
+
+    /// A PCA feature's eight projections (current, desired, L_I's six planes) in one pass.
+    fn project_pca_fused(&mut self, cur: &ImageF32, des: &ImageF32) {
+        let Mapping::Pca(p) = &self.mapping else { unreachable!("a pca mapping") };
+        let roi = self.roi;
+        let (rows, cols, n, k) = (roi.y1 - roi.y0, roi.x1 - roi.x0, roi.count(), p.size());
+        fn image<'a>(im: &'a ImageF32, roi: &Roi) -> pca::Source<'a> {
+            pca::Source { data: &im.data, stride: im.width, x0: roi.x0, y0: roi.y0, centred: true }
+        }
+        let planes = &self.planes;
+        let plane =
+            |c: usize| pca::Source { data: &planes[c * n..(c + 1) * n], stride: cols, x0: 0, y0: 0, centred: false };
+        let sources = [image(cur, &roi), image(des, &roi), plane(0), plane(1), plane(2), plane(3), plane(4), plane(5)];
+        self.fused.resize(8 * k, 0.0);
+        p.project_all(rows, cols, &sources, &mut self.fused);
+        self.s_cur.copy_from_slice(&self.fused[..k]);
+        self.s_des.copy_from_slice(&self.fused[k..2 * k]);
+        for (r, row) in self.ls.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v = self.fused[(2 + c) * k + r];
+            }
+        }
+    }
+
+    fn project_each(&mut self, cur: &ImageF32, des: &ImageF32, at_desired: Option<f64>) {
         let roi = self.roi;
         self.mapping.project_image(cur, &roi, &mut self.s_cur);
         self.mapping.project_image(des, &roi, &mut self.s_des);
@@ -173,6 +208,10 @@ impl Mapped {
             }
             None => project_planes(&mut self.mapping, &roi, &self.planes, &mut self.column, &mut self.ls),
         }
+    }
+
+    /// The normal equations from the projections [`Self::normal_equations`] made.
+    fn solve_features(&self, at_desired: Option<f64>) -> NormalEquations {
         if let (Mapping::Moments(mo), Some(w)) = (&self.mapping, self.whitening) {
             // s = f(m): e = W (f(m) − f(m*)), L = W ∂f/∂m L_m, ∂f/∂m where the matrix is taken.
             let a_star = self.s_des[0];

@@ -143,6 +143,45 @@ impl Pca {
     }
 }
 
+/// One input of [`Pca::project_all`]: a region `rows` × `cols` of `data` starting at
+/// (`x0`, `y0`) with row stride `stride`, centred (an image) or not (a plane of L_I).
+#[derive(Clone, Copy)]
+pub struct Source<'a> {
+    pub data: &'a [f32],
+    pub stride: usize,
+    pub x0: usize,
+    pub y0: usize,
+    pub centred: bool,
+}
+
+impl Pca {
+    /// Φ of every source in one pass over the basis, into `out` (k values per source, in the
+    /// sources' order): the basis (k N floats, tens of MB) is read once per iteration, not once
+    /// per source, which is what bounds the projection's time.
+    pub fn project_all(&self, rows: usize, cols: usize, sources: &[Source], out: &mut [f64]) {
+        let k = self.size();
+        assert_eq!(rows * cols, self.n, "the region the basis was learned on");
+        assert_eq!(out.len(), k * sources.len(), "k outputs per source");
+        out.iter_mut().for_each(|o| *o = 0.0);
+        for i in 0..rows {
+            for c in 0..k {
+                let b = &self.basis[c * self.n + i * cols..c * self.n + (i + 1) * cols];
+                for (si, src) in sources.iter().enumerate() {
+                    let start = (src.y0 + i) * src.stride + src.x0;
+                    out[si * k + c] += super::dot(b, &src.data[start..start + cols]);
+                }
+            }
+        }
+        for (si, src) in sources.iter().enumerate() {
+            if src.centred {
+                for (o, bm) in out[si * k..(si + 1) * k].iter_mut().zip(&self.basis_mean) {
+                    *o -= bm;
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -180,6 +219,25 @@ mod tests {
         pca.project(8, 8, |i| &images[5][i * 8..(i + 1) * 8], true, &mut s);
         assert!((s[0].abs() - coeffs[5].0.abs()).abs() < 1e-3, "s {s:?} vs {:?}", coeffs[5]);
         assert!((s[1].abs() - coeffs[5].1.abs()).abs() < 1e-3, "s {s:?} vs {:?}", coeffs[5]);
+    }
+
+    /// One pass over the basis for several sources gives what each projection alone gives.
+    #[test]
+    fn projecting_all_at_once_is_projecting_each() {
+        let images: Vec<Vec<f32>> =
+            (0..12).map(|m| (0..48).map(|p| ((p * (m + 3) * 7919) % 101) as f32).collect()).collect();
+        let pca = Pca::learn(&images, 5).unwrap();
+        let (a, b) = (&images[2], &images[7]);
+        let mut all = vec![0.0; 10];
+        let sa = Source { data: a, stride: 8, x0: 0, y0: 0, centred: true };
+        let sb = Source { data: b, stride: 8, x0: 0, y0: 0, centred: false };
+        pca.project_all(6, 8, &[sa, sb], &mut all);
+        let (mut pa, mut pb) = (vec![0.0; 5], vec![0.0; 5]);
+        pca.project(6, 8, |i| &a[i * 8..(i + 1) * 8], true, &mut pa);
+        pca.project(6, 8, |i| &b[i * 8..(i + 1) * 8], false, &mut pb);
+        for (x, y) in all.iter().zip(pa.iter().chain(&pb)) {
+            assert!((x - y).abs() < 1e-6 * y.abs().max(1.0), "{all:?} vs {pa:?} {pb:?}");
+        }
     }
 
     #[test]
