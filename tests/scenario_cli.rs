@@ -394,6 +394,15 @@ fn bad_scenario_files_fail_naming_the_field() {
         &write(&dir, "pca.toml", "method = \"visp-pca\"\n[servo]\nfeature_size = 32\npca_images = 20\n"),
         "servo.feature_size",
     );
+    // 1024 DCT coefficients of a 16 x 16 region (a 32-pixel camera less 8 each side).
+    fails_naming(
+        &write(
+            &dir,
+            "dctsize.toml",
+            "[lab.camera]\nwidth = 32\nheight = 32\n[servo]\nfeature = \"dct\"\nfeature_size = 1024\nborder_px = 8\n",
+        ),
+        "feature_size",
+    );
     // 2000 training images of the default camera's region would need about 3.7 GiB.
     fails_naming(&write(&dir, "pcamem.toml", "method = \"visp-pca\"\n[servo]\npca_images = 2000\n"), "pca_images");
     fails_naming(&write(&dir, "na.toml", "[lab.optics]\nnumerical_aperture = 1.2\n"), "lab.optics.numerical_aperture");

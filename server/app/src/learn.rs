@@ -34,7 +34,41 @@ pub enum LearnError {
          copy); at most {max_mib} MiB: fewer pca_images, or a smaller border-to-border region"
     )]
     TooLarge { images: usize, pixels: usize, mib: usize, max_mib: usize },
+    /// The feature does not fit the image's region ([`check_feature`]).
+    #[error("{field}: {message}")]
+    Region { field: &'static str, message: String },
 }
+
+/// Whether a mapped feature fits the servo's region of a `width` × `height` image: the DCT
+/// needs as many pixels as coefficients, every mapped feature some pixels (a border of half
+/// the image leaves none). The luminance is not judged here.
+pub fn check_feature(
+    params: &photoservo_core::servo::ServoParams,
+    width: usize,
+    height: usize,
+) -> Result<(), LearnError> {
+    let pixels = Servo::roi_for(params, width, height).count();
+    let (field, need) = match params.feature {
+        Feature::Luminance => return Ok(()),
+        Feature::Dct { size } if pixels > 0 => ("feature_size", size),
+        Feature::Moments if pixels > 0 => ("border_px", ORDERS_NEEDED),
+        _ => ("border_px", 1),
+    };
+    if pixels < need {
+        return Err(LearnError::Region {
+            field,
+            message: format!(
+                "the servo's region of this {width} x {height} image holds {pixels} pixels (border_px {} each side): \
+                 the {:?} feature needs at least {need}",
+                params.border, params.feature
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// Pixels the moments need at least (their six raw moments).
+const ORDERS_NEEDED: usize = photoservo_core::mapping::moments::ORDERS.len();
 
 /// The memory a training may take: its images and their centred copy, f32.
 pub const MAX_TRAINING_BYTES: usize = 1 << 30;
@@ -115,6 +149,7 @@ pub fn build_servo(
     halted: &mut dyn FnMut() -> bool,
 ) -> Result<Option<Servo>, LearnError> {
     let params = settings.params;
+    check_feature(&params, desired.width, desired.height)?;
     let (Some(pca), Feature::Pca { size }) = (settings.pca, params.feature) else {
         return Ok(Some(Servo::new(params, believed, desired, q_star)));
     };

@@ -86,7 +86,9 @@ impl Moments {
 
     /// s = (x_n, y_n, a_n, α) of moments `m` against the desired area `a_star`, and ∂s/∂m.
     pub fn features(&self, m: &[f64], a_star: f64) -> ([f64; 4], FeatureJacobian) {
-        let [m00, m10, m01, m20, m11, m02] = [m[0], m[1], m[2], m[3], m[4], m[5]];
+        // A black image has no centroid: m00 kept positive so that nothing is NaN (its
+        // features then carry no information and its bound says so).
+        let [m00, m10, m01, m20, m11, m02] = [m[0].max(1e-300), m[1], m[2], m[3], m[4], m[5]];
         let (xg, yg) = (m10 / m00, m01 / m00);
         let an = self.z_star * (a_star / m00).sqrt();
         let d_an = [-an / (2.0 * m00), 0.0, 0.0, 0.0, 0.0, 0.0];

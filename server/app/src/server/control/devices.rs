@@ -84,6 +84,7 @@ impl Thread {
         // A pca default's bound needs its basis, learned at the run: none said here.
         if let (Ok(settings), Some(s)) = (defaults.resolve(defaults.method_or(Method::Default), "servo."), self.sigma())
             && settings.pca.is_none()
+            && crate::learn::check_feature(&settings.params, shown.width, shown.height).is_ok()
         {
             let mut servo = Servo::new(settings.params, self.p.lab.believed, &shown, pose);
             // As a run will hold it (control/run.rs): its noise known when unfiltered.

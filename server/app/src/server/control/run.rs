@@ -201,9 +201,15 @@ impl Thread {
         .map_err(|e| match e {
             crate::learn::LearnError::Stage(e) => stage_error(e),
             crate::learn::LearnError::Camera(e) => camera_error(e),
-            e @ crate::learn::LearnError::Pca(_) => CommandError::Unavailable(e.to_string()),
+            // Images too alike to span the components: the spread is too narrow for them.
+            crate::learn::LearnError::Pca(e) => {
+                CommandError::Invalid { field: "pca_spread".into(), message: e.to_string() }
+            }
             e @ crate::learn::LearnError::TooLarge { .. } => {
                 CommandError::Invalid { field: "pca_images".into(), message: e.to_string() }
+            }
+            crate::learn::LearnError::Region { field, message } => {
+                CommandError::Invalid { field: field.into(), message }
             }
         })?;
         if shutdown.get() {
