@@ -1,0 +1,44 @@
+#!/usr/bin/env python3
+"""The features benchmark's table (README, "Other photometric features") from its CSVs.
+
+    tests/studies/features/table.py DIR    (DIR: tests/output/features or features-real)
+
+One row per axis and displacement, one column per method and one for the moments: success
+rate and median iterations; "held" where the moments do not move the axis.
+"""
+import csv
+import os
+import sys
+
+AXES = [("x_um", "x, µm"), ("z_um", "z, µm"), ("rx_deg", "θx, °"), ("rz_deg", "θz, °")]
+METHODS = ["default", "seed", "visp", "visp-dct", "visp-pca"]
+
+
+def cell(row):
+    return f"{round(float(row['success_rate']) * 100)} %, {float(row['iterations_median']):g}"
+
+
+def main(d):
+    head = "| axis | d | " + " | ".join(f"`{m}`" for m in METHODS) + ' | `default`, `feature = "moments"` |'
+    print(head)
+    print("|" + "---|" * (3 + len(METHODS)))
+    for axis, label in AXES:
+        rows = list(csv.DictReader(open(f"{d}/{axis}.csv")))
+        path = f"{d}/{axis}-moments.csv"
+        moments = list(csv.DictReader(open(path))) if os.path.exists(path) else []
+        values = []
+        for r in rows:
+            if r[f"initial.{axis}"] not in values:
+                values.append(r[f"initial.{axis}"])
+        for v in values:
+            cells = []
+            for m in METHODS:
+                hit = [r for r in rows if r["method"] == m and r[f"initial.{axis}"] == v]
+                cells.append(cell(hit[0]) if hit else "—")
+            hit = [r for r in moments if r[f"initial.{axis}"] == v]
+            cells.append(cell(hit[0]) if hit else "held")
+            print(f"| {label} | {v} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
