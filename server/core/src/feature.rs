@@ -399,25 +399,49 @@ pub fn fill_planes(
     let k = &cam.intrinsics;
     let n = roi.count();
     assert_eq!(planes.len(), 6 * n, "six planes over the ROI");
-    let mut idx = 0;
-    for v in roi.y0..roi.y1 {
+    let cols = roi.x1 - roi.x0;
+    let perspective = cam.projection == Projection::Perspective;
+    let (p0, rest) = planes.split_at_mut(n);
+    let (p1, rest) = rest.split_at_mut(n);
+    let (p2, rest) = rest.split_at_mut(n);
+    let (p3, rest) = rest.split_at_mut(n);
+    let (p4, p5) = rest.split_at_mut(n);
+    // Row by row, the projection chosen once; the same f64 arithmetic as `interaction_row`
+    // and `defocus_row`, pixel for pixel (the desired-image law's results do not move).
+    for (row, v) in (roi.y0..roi.y1).enumerate() {
         let y = (v as f64 - k.v0) / k.py;
-        for u in roi.x0..roi.x1 {
-            let x = (u as f64 - k.u0) / k.px;
-            let p = v * gx.width + u;
-            let row = interaction_row(
-                cam.projection,
-                k.px * gx.data[p] as f64,
-                k.py * gy.data[p] as f64,
-                x,
-                y,
-                depth.at(x, y),
-            );
-            let extra = didz.map_or([0.0; 6], |d| defocus_row(cam.projection, x, y, depth.at(x, y), d.data[p] as f64));
-            for (c, val) in row.iter().enumerate() {
-                planes[c * n + idx] = (*val + extra[c]) as f32;
+        let off = v * gx.width + roi.x0;
+        let (g_x, g_y) = (&gx.data[off..off + cols], &gy.data[off..off + cols]);
+        let dz = didz.map(|d| &d.data[off..off + cols]);
+        let at = row * cols;
+        for i in 0..cols {
+            let x = ((roi.x0 + i) as f64 - k.u0) / k.px;
+            let d = depth.at(x, y);
+            let (ix, iy) = (k.px * g_x[i] as f64, k.py * g_y[i] as f64);
+            let mut l = if perspective {
+                [
+                    ix * d,
+                    iy * d,
+                    -(x * ix + y * iy) * d,
+                    -x * y * ix - (1.0 + y * y) * iy,
+                    (1.0 + x * x) * ix + x * y * iy,
+                    x * iy - y * ix,
+                ]
+            } else {
+                [ix, iy, 0.0, -d * iy, d * ix, x * iy - y * ix]
+            };
+            if let Some(dz) = dz {
+                let extra = defocus_row(cam.projection, x, y, d, dz[i] as f64);
+                for (a, e) in l.iter_mut().zip(extra) {
+                    *a += e;
+                }
             }
-            idx += 1;
+            p0[at + i] = l[0] as f32;
+            p1[at + i] = l[1] as f32;
+            p2[at + i] = l[2] as f32;
+            p3[at + i] = l[3] as f32;
+            p4[at + i] = l[4] as f32;
+            p5[at + i] = l[5] as f32;
         }
     }
 }
