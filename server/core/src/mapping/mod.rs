@@ -156,11 +156,6 @@ impl Mapped {
         self.desired_h
     }
 
-    /// The current feature s = Φ (I − μ) of the last [`Self::normal_equations`] call.
-    pub fn current(&self) -> &[f64] {
-        &self.s_cur
-    }
-
     /// The normal equations on e = s(cur) − s(des): H = L_sᵀL_s, g = L_sᵀe, cost |e|², n = k;
     /// L_s from the planes filled through [`Self::planes_mut`], or L_s* times `gain` when
     /// `at_desired` (the desired image's matrix, scaled as the photometric model scales it).

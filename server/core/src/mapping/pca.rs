@@ -100,11 +100,6 @@ impl Pca {
         self.explained.len()
     }
 
-    /// Pixels per image.
-    pub fn pixels(&self) -> usize {
-        self.n
-    }
-
     /// Each component's share of the training images' variance, λ_i / Σ λ.
     pub fn explained_variance(&self) -> &[f64] {
         &self.explained

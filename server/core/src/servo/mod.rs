@@ -117,7 +117,7 @@ impl Servo {
     /// current images will be), captured at `desired_pose` (believed). A DCT feature is built
     /// here; a PCA one needs its learned basis: [`Self::new_mapped`].
     pub fn new(params: ServoParams, geometry: Geometry, desired: &ImageF32, desired_pose: Pose) -> Self {
-        let roi = Roi::inset(desired.width, desired.height, params.border.max(params.gradient.reach() + 1));
+        let roi = Self::roi_for(&params, desired.width, desired.height);
         let mapping = match params.feature {
             Feature::Luminance => None,
             Feature::Dct { size } => Some(Mapping::Dct(Dct::new(roi.y1 - roi.y0, roi.x1 - roi.x0, size))),
@@ -331,11 +331,6 @@ impl Servo {
         self.mapped.as_ref().map_or([false; 6], |mp| mp.mapping().held())
     }
 
-    /// The mapped feature's work, when the feature is not the luminance.
-    pub fn mapped(&self) -> Option<&Mapped> {
-        self.mapped.as_deref()
-    }
-
     /// J_sᵀJ_s at the desired image as the noise-free image would give it: the desired image's
     /// gradient carries its own noise (variance `gain` v(n*) per component, `gain` the kernel's
     /// [`Gradient::noise_gain`]), which adds v_g Σ (p_x² L_xᵀL_x + p_y² L_yᵀL_y) to H in
@@ -409,7 +404,10 @@ impl Servo {
 
         let depth_now = depth_field(&self.geometry, &self.params, q);
         let active = self.active;
-        let photometric = self.params.photometric;
+        // Moments are compared as they are: the affine fit's per-image errors in the offset and
+        // gain shift the weighted centroid and area directly (measured: RMS 3.2 bounds in y
+        // with the fit, 0.5 without).
+        let photometric = self.params.photometric && self.params.feature != Feature::Moments;
         let lev = &mut self.levels[active];
         let cur: &ImageF32 = if active == 0 { current } else { &lev.cur };
         // The photometric model: fit I ≈ a I* + b, then compare with that.
@@ -427,7 +425,9 @@ impl Servo {
         }
         // The mean matrix writes nothing (crate::mean_matrix); the others take a I* + b written.
         let defocus = self.defocus.filter(|_| active == 0);
+        // (A mapped feature needs the gradient written, for L_I's planes.)
         let fused = self.params.matrix == MatrixAt::Mean
+            && self.mapped.is_none()
             && defocus.is_none()
             && self.params.gradient == Gradient::FivePoint
             && crate::mean_matrix::fits(&lev.roi, cur.width, cur.height);
@@ -442,48 +442,6 @@ impl Servo {
             None
         };
         let des: &ImageF32 = if photometric { &lev.des_adj } else { &lev.des };
-        if let Some(mapped) = self.mapped.as_deref_mut() {
-            // Moments are compared as they are: the affine fit's per-image errors in the offset
-            // and gain shift the weighted centroid and area directly (measured: RMS 3.2 bounds
-            // in y with the fit, 0.5 without).
-            let photometric = photometric && self.params.feature != Feature::Moments;
-            if photometric && fused {
-                affine_into(&lev.des, gain, offset, &mut lev.des_adj);
-            }
-            let des: &ImageF32 = if photometric { &lev.des_adj } else { &lev.des };
-            // L_I where the matrix is taken, as planes for Φ, and the pixels' H_L and Σ|∇I|²
-            // for the predicted image motion.
-            let (ne, pixel) = match self.params.matrix {
-                MatrixAt::Desired => {
-                    let rows = lev.rows.as_ref().expect("desired rows exist for a mapped feature");
-                    let pixel = NormalEquations { h: rows.normal.h * (gain * gain), ..rows.normal };
-                    (mapped.normal_equations(cur, des, Some(gain)), pixel)
-                }
-                at => {
-                    let (src, depth) = if at == MatrixAt::Mean {
-                        crate::photometric::mean_into(cur, des, &mut lev.work);
-                        (&lev.work, self.desired_depth)
-                    } else {
-                        (cur, depth_now)
-                    };
-                    gradient_with(self.params.gradient, src, &mut lev.gx, &mut lev.gy);
-                    if let Some(def) = &defocus {
-                        didz_into(def, &lev.cam, &depth, &lev.roi, src, &mut lev.didz);
-                    }
-                    let didz = defocus.is_some().then_some(&lev.didz);
-                    fill_planes(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, didz, mapped.planes_mut());
-                    let mut pixel = NormalEquations::default();
-                    accumulate_defocused(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, didz, cur, des, w, &mut pixel);
-                    (mapped.normal_equations(cur, des, None), pixel)
-                }
-            };
-            let rms = if photometric {
-                roi_rms_affine(current, &lev.des, &lev.roi, gain, offset)
-            } else {
-                roi_rms(current, &lev.des, &lev.roi)
-            };
-            return self.solve(ne, Some(pixel), rms, q);
-        }
         let mut ne = NormalEquations::default();
         match self.params.matrix {
             MatrixAt::Desired => {
@@ -516,6 +474,23 @@ impl Servo {
                 let didz = defocus.is_some().then_some(&lev.didz);
                 accumulate_defocused(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, didz, cur, des, w, &mut ne);
             }
+        }
+        // A mapped feature: L_I's planes where the matrix was taken (the gradient just written,
+        // or L* stored), projected; the pixels' H_L and Σ|∇I|² above give the image motion.
+        if let Some(mapped) = self.mapped.as_deref_mut() {
+            let at_desired = (self.params.matrix == MatrixAt::Desired).then_some(gain);
+            if at_desired.is_none() {
+                let depth = if self.params.matrix == MatrixAt::Mean { self.desired_depth } else { depth_now };
+                let didz = defocus.is_some().then_some(&lev.didz);
+                fill_planes(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, didz, mapped.planes_mut());
+            }
+            let feature = mapped.normal_equations(cur, des, at_desired);
+            let rms = if photometric {
+                roi_rms_affine(current, &lev.des, &lev.roi, gain, offset)
+            } else {
+                roi_rms(current, &lev.des, &lev.roi)
+            };
+            return self.solve(feature, Some(ne), rms, q);
         }
         // At coarse levels the full-resolution error, compensated the same way.
         let rms_full = rms_full.map(|r| {

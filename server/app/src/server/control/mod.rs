@@ -27,6 +27,7 @@
 //! - [`thread`]: the thread, what it owns, its command loop and its one dispatch; the modules
 //!   below carry the commands out, each an `impl Thread` block:
 //! - [`devices`]: device operations on request (move, capture the desired image, noise map);
+//! - [`training`]: a run's servo, a pca feature's basis learned in the lab first;
 //! - [`run`]: the run state machine, from the request to the recorded end;
 //! - [`publish`]: what the thread publishes while idle (the stage's pose and motion, the live
 //!   view);
@@ -47,6 +48,7 @@ pub mod targets;
 #[cfg(test)]
 mod tests;
 mod thread;
+mod training;
 
 pub use command::{Acquisition, Action, Command, CommandError, DeviceOp, MoveOrder, Plan, Reply, Step, TargetCapture};
 pub use handle::Control;
