@@ -1,22 +1,10 @@
 //! `photoservo scenario` end to end: the seed's experiments converge in simulation, the noisy
 //! one ends within 3x the precision bound, and bad scenario files fail naming their field.
 
+mod common;
+use common::cli::{AXES, bin, fails_naming, scenario, write};
 use serde_json::Value;
-use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_photoservo"))
-}
-
-fn scenario(path: &str, extra: &[&str]) -> Value {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let out = bin().arg("scenario").arg(root.join(path)).arg("--json").args(extra).output().expect("run photoservo");
-    assert!(out.status.success(), "scenario {path} failed: {}", String::from_utf8_lossy(&out.stderr));
-    serde_json::from_slice(&out.stdout).expect("one JSON object")
-}
-
-const AXES: [&str; 6] = ["x_um", "y_um", "z_um", "rx_deg", "ry_deg", "rz_deg"];
+use std::path::Path;
 
 #[test]
 fn seed_fig4_converges_within_the_seed_fig5_targets() {
@@ -127,61 +115,6 @@ fn the_visp_method_converges_from_the_seed_starts() {
             assert!(e <= t, "{file} {k}: |error| {e} above the seed's {t}");
         }
     }
-}
-
-/// The compressed features (DCT, PCA: ViSP's mappings) under Gauss-Newton from the seed's
-/// Fig. 4 start: each converges, ends within twice its own precision bound on every axis, and
-/// that bound is wider than the luminance's (k coefficients keep part of the image's
-/// information) by the ratio its own matrix gives, never narrower. The PCA run learns its
-/// basis from 60 images the simulated lab takes around the desired pose.
-#[test]
-fn the_mapped_features_converge_within_their_own_bound() {
-    let dir = std::env::temp_dir().join(format!("photoservo-mapped-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let luminance = scenario("configs/scenarios/seed-fig4.toml", &[]);
-    for (method, extra) in [("visp-dct", ""), ("visp-pca", "pca_images = 60\n")] {
-        let file = write(
-            &dir,
-            &format!("{method}.toml"),
-            &format!("method = \"{method}\"\n[initial]\nrx_deg = 2.0\n[servo]\nlaw = \"gn\"\nlambda = 1.0\n{extra}"),
-        );
-        let v = scenario(file.to_str().unwrap(), &[]);
-        assert_eq!(v["converged"], true, "{method}: {v}");
-        for k in AXES {
-            let e = v["final_error"][k].as_f64().unwrap().abs();
-            let b = v["precision_bound"][k].as_f64().unwrap();
-            assert!(e <= 2.0 * b, "{method} {k}: |error| {e} above twice its bound {b}");
-            let lb = luminance["precision_bound"][k].as_f64().unwrap();
-            assert!(b > lb, "{method} {k}: bound {b} not wider than the luminance's {lb}");
-        }
-    }
-    std::fs::remove_dir_all(&dir).ok();
-}
-
-/// Photometric moments (`servo.feature = "moments"`, the default law) from an offset in x, y,
-/// z and θz: the run converges, θx and θy stay where they started (held: the set does not see
-/// them) and their bound is null (unobserved), the other four end within twice theirs.
-#[test]
-fn the_moments_feature_servos_four_axes_and_says_the_tilts_are_unobserved() {
-    let dir = std::env::temp_dir().join(format!("photoservo-moments-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = write(
-        &dir,
-        "moments.toml",
-        "[initial]\nx_um = 100.0\ny_um = -50.0\nz_um = 200.0\nrz_deg = 2.0\n[servo]\nfeature = \"moments\"\n",
-    );
-    let v = scenario(file.to_str().unwrap(), &[]);
-    assert_eq!(v["converged"], true, "{v}");
-    for k in ["rx_deg", "ry_deg"] {
-        assert!(v["precision_bound"][k].is_null(), "{k} bounded: {v}");
-        assert_eq!(v["final_error"][k].as_f64().unwrap(), 0.0, "{k} moved: {v}");
-    }
-    for k in ["x_um", "y_um", "z_um", "rz_deg"] {
-        let e = v["final_error"][k].as_f64().unwrap().abs();
-        let b = v["precision_bound"][k].as_f64().unwrap();
-        assert!(e <= 2.0 * b, "{k}: |error| {e} above twice its bound {b}");
-    }
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// `--plot` draws one SVG document with the four panels' captions and the axis legends, and a
@@ -362,19 +295,6 @@ fn texture_from_a_png_file() {
     );
     assert_eq!(v["converged"], true, "{v}");
     std::fs::remove_dir_all(&dir).ok();
-}
-
-fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    p
-}
-
-fn fails_naming(file: &Path, needle: &str) {
-    let out = bin().arg("scenario").arg(file).output().unwrap();
-    assert!(!out.status.success(), "{} should fail", file.display());
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains(needle), "message {err:?} does not name {needle:?}");
 }
 
 #[test]

@@ -3,9 +3,11 @@
 //! - [`fs`]: the repository's root, temporary directories, a real tmpfs to fill;
 //! - [`lab`]: the lab in-process (its router called directly, a stalling camera);
 //! - [`server`]: the binary as its own process, on a socket the test binds and hands over;
-//! - [`http`]: requests over real sockets (reqwest, raw bytes), the WebSocket type.
+//! - [`http`]: requests over real sockets (reqwest, raw bytes), the WebSocket type;
+//! - [`cli`]: the binary's `scenario` command, its JSON, a file that must fail naming a field.
 #![allow(dead_code, unused_imports)]
 
+pub mod cli;
 pub mod fs;
 pub mod http;
 pub mod lab;

@@ -47,7 +47,25 @@ pub fn check_feature(
     width: usize,
     height: usize,
 ) -> Result<(), LearnError> {
-    let pixels = Servo::roi_for(params, width, height).count();
+    let roi = Servo::roi_for(params, width, height);
+    let pixels = roi.count();
+    if let Feature::Pgm { lambda_px, .. } = params.feature {
+        // A mixture's first window fits the region (a wider one sums the region's edge alone).
+        let lambda = lambda_px.unwrap_or_else(|| photoservo_core::mapping::pgm::default_lambda(width));
+        let window = 2 * photoservo_core::mapping::pgm::window_half(lambda) + 1;
+        let side = (roi.x1 - roi.x0).min(roi.y1 - roi.y0);
+        if side < window {
+            return Err(LearnError::Region {
+                field: "pgm_lambda_px",
+                message: format!(
+                    "a first extension of {lambda} px sums a window of {window} pixels; the servo's region of this \
+                     {width} x {height} image is {side} pixels across (border_px {} each side)",
+                    params.border
+                ),
+            });
+        }
+        return Ok(());
+    }
     let (field, need) = match params.feature {
         Feature::Luminance => return Ok(()),
         Feature::Dct { size } if pixels > 0 => ("feature_size", size),

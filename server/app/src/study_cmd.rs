@@ -56,7 +56,7 @@ pub struct Overrides {
     /// Number of trials.
     #[arg(long, value_name = "K")]
     trials: Option<usize>,
-    /// Override the file's method: "default", "seed", "seed-literal", "visp", "visp-dct" or "visp-pca".
+    /// Override the file's method: "default", "seed", "seed-literal", "visp", "visp-dct", "visp-pca" or "pgm".
     #[arg(long, value_name = "METHOD")]
     method: Option<String>,
     /// Turn the file's disturbances off (lighting drift, dust): the clean reference on the

@@ -186,11 +186,15 @@ fn bench_features(c: &mut Criterion) {
         })
         .collect();
     let pca = Mapping::Pca(Pca::learn(&training, 32).expect("a basis"));
-    let cases: [(&str, Feature, Option<Mapping>); 4] = [
+    // A mixture at one extension (a schedule of one level): its first, 24 px, and its last, 1 px.
+    let pgm = |lambda: f64| Feature::Pgm { lambda_px: Some(lambda), lambda_min_px: lambda, levels: 1, switch_after: 0 };
+    let cases: [(&str, Feature, Option<Mapping>); 6] = [
         ("luminance", Feature::Luminance, None),
         ("dct 32", Feature::Dct { size: 32 }, None),
         ("pca 32", Feature::Pca { size: 32 }, Some(pca)),
         ("moments", Feature::Moments, None),
+        ("pgm 24 px", pgm(24.0), None),
+        ("pgm 1 px", pgm(1.0), None),
     ];
     for (name, feature, mapping) in cases {
         let params = ServoParams { feature, ..base };

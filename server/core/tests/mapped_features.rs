@@ -1,4 +1,5 @@
-//! The compressed photometric features (DCT, PCA; `photoservo_core::mapping`) against truth
+//! The compressed photometric features (DCT, PCA, moments, Gaussian mixtures;
+//! `photoservo_core::mapping`) against truth
 //! they do not share: their interaction matrix L_s = Φ L_I against finite differences of the
 //! feature over images the renderer draws at poses either side (ds/dq = −L_s M, eq. 4), and
 //! the servo on each feature converging on rendered images to the pose the desired image was
@@ -7,7 +8,7 @@
 mod common;
 use photoservo_core::feature::fill_planes;
 use photoservo_core::filters::{Gradient, gradient_with};
-use photoservo_core::mapping::{Dct, Mapped, Mapping, Moments, Pca};
+use photoservo_core::mapping::{Dct, Mapped, Mapping, Moments, Pca, Pgm};
 use photoservo_core::render::{Texture, render};
 use photoservo_core::servo::{DepthModel, Feature, Geometry, MatrixAt, Servo, ServoParams};
 use photoservo_core::{ImageF32, PivotMode, Pose, Projection};
@@ -26,7 +27,8 @@ fn image(g: &Geometry, tex: &Texture, q: &Pose) -> ImageF32 {
 
 /// Each column of −L_s M (the mapped feature's Jacobian in pose space, L_s from the image's
 /// gradient at q0) against the central difference of s over rendered images at q0 ± h e_i,
-/// for the DCT's 32 coefficients, a PCA basis of 12 and the six weighted raw moments.
+/// for the DCT's 32 coefficients, a PCA basis of 12, the six weighted raw moments and
+/// Gaussian mixtures of extension 2.5 px (dense samples) and 9 px (every 4 pixels).
 #[test]
 fn the_mapped_interaction_matrix_matches_finite_differences() {
     let (g, tex) = bench();
@@ -48,6 +50,8 @@ fn the_mapped_interaction_matrix_matches_finite_differences() {
         ("dct", Mapping::Dct(Dct::new(roi.y1 - roi.y0, roi.x1 - roi.x0, 32))),
         ("pca", Mapping::Pca(Pca::learn(&training, 12).unwrap())),
         ("moments", Mapping::Moments(Moments::new(&g.camera, &roi, g.surface_depth_on_axis(&Pose::ZERO)))),
+        ("pgm 2.5", Mapping::Pgm(Pgm::new(roi.y1 - roi.y0, roi.x1 - roi.x0, vec![2.5]))),
+        ("pgm 9", Mapping::Pgm(Pgm::new(roi.y1 - roi.y0, roi.x1 - roi.x0, vec![9.0]))),
     ];
     let m = g.eye.camera_twist_from_pose_rate(&q0);
     let steps = [1e-6, 1e-6, 4e-6, 2e-4, 2e-4, 2e-4];
@@ -120,6 +124,14 @@ fn the_servo_converges_on_each_mapped_feature() {
             ServoParams { feature: Feature::Pca { size: 24 }, ..base },
             Some(Mapping::Pca(Pca::learn(&training, 24).unwrap())),
         ),
+        (
+            "pgm",
+            ServoParams {
+                feature: Feature::Pgm { lambda_px: Some(6.0), lambda_min_px: 1.0, levels: 9, switch_after: 0 },
+                ..base
+            },
+            None,
+        ),
     ];
     for (name, params, mapping) in cases {
         let (q, its) = converge(params, mapping, &g, &tex, start);
@@ -150,4 +162,63 @@ fn the_moments_set_servos_x_y_z_and_rz_and_holds_the_tilts() {
     let b = servo.precision_bound(1.0, 1, 1);
     assert!(b[3].is_infinite() && b[4].is_infinite(), "tilts bounded: {b:?}");
     assert!([b[0], b[1], b[2], b[5]].iter().all(|v| v.is_finite()), "observed axes unbounded: {b:?}");
+}
+
+/// A mixture's precision bound against a Monte Carlo of its own estimate: 300 current images
+/// at the desired pose with white noise σ = 2 (the desired image noise-free), each one's
+/// Gauss-Newton correction; their spread per axis is the sandwich bound
+/// σ √diag((A (L_sᵀΦΦᵀL_s)⁻¹ A)⁻¹) within 15 % (measured: 0.96-1.00 of it). The white-noise
+/// formula with each sample's own variance σ² Σg² (right for uncorrelated samples; an
+/// orthonormal Φ's σ √diag(A⁻¹)) would promise less than half of it: the neighbouring samples
+/// share their pixels' noise.
+#[test]
+fn the_mixture_bound_is_the_spread_of_its_estimate() {
+    let (g, tex) = bench();
+    let feature = Feature::Pgm { lambda_px: Some(2.5), lambda_min_px: 2.5, levels: 1, switch_after: 0 };
+    let params =
+        ServoParams { border: 10, matrix: MatrixAt::Desired, photometric: false, feature, ..ServoParams::default() };
+    let des = image(&g, &tex, &Pose::ZERO);
+    let mut servo = Servo::new(params, g, &des, Pose::ZERO);
+    let sigma = 2.0;
+    let bound = servo.precision_bound(sigma, 1, u32::MAX);
+    // The white-noise formula on the same matrix: A alone.
+    let roi = servo.roi();
+    let (mut gx, mut gy) = (ImageF32::new(SIZE, SIZE), ImageF32::new(SIZE, SIZE));
+    gradient_with(params.gradient, &des, &mut gx, &mut gy);
+    let depth = g.camera.depth_field(&g.camera_from_specimen(&Pose::ZERO));
+    let mut planes = vec![0f32; 6 * roi.count()];
+    fill_planes(&g.camera, &depth, &roi, &gx, &gy, None, &mut planes);
+    let mapped = Mapped::new(Mapping::Pgm(Pgm::new(roi.y1 - roi.y0, roi.x1 - roi.x0, vec![2.5])), roi, &des, &planes);
+    let m = g.eye.camera_twist_from_pose_rate(&Pose::ZERO);
+    let mut a = nalgebra::Matrix6::<f64>::zeros();
+    for row in mapped.desired_interaction() {
+        let r = nalgebra::Vector6::from_row_slice(row);
+        a += r * r.transpose();
+    }
+    let white = (m.transpose() * a * m).try_inverse().unwrap();
+    // Each sample's own noise, σ √(Σ g²) over its window (½-px rounding as the authors'), its
+    // neighbours' correlation left out.
+    let g2: f64 = (-8..=8).map(|d: i32| (-(d * d) as f64 / (2.0 * 2.5 * 2.5)).exp().powi(2)).sum();
+
+    let mut rng = common::Lcg(21);
+    let trials = 300;
+    let mut sum2 = [0.0; 6];
+    for _ in 0..trials {
+        let mut cur = des.clone();
+        for v in cur.data.iter_mut() {
+            // Box-Muller.
+            let (u1, u2) = (rng.next().max(1e-12), rng.next());
+            *v += (sigma * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32;
+        }
+        let r = servo.step(&cur, &Pose::ZERO);
+        for (s2, c) in sum2.iter_mut().zip(r.correction.iter()) {
+            *s2 += c * c;
+        }
+    }
+    for axis in 0..6 {
+        let spread = (sum2[axis] / trials as f64).sqrt();
+        let naive = sigma * g2 * white[(axis, axis)].sqrt();
+        assert!((spread / bound[axis] - 1.0).abs() < 0.15, "axis {axis}: spread {spread:e}, bound {:e}", bound[axis]);
+        assert!(naive < 0.5 * spread, "axis {axis}: the white-noise formula {naive:e} against spread {spread:e}");
+    }
 }

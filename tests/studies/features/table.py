@@ -3,15 +3,22 @@
 
     tests/studies/features/table.py DIR    (DIR: tests/output/features or features-real)
 
-One row per axis and displacement, one column per method and one for the moments: success
-rate and median iterations; "held" where the moments do not move the axis.
+One row per axis and displacement, one column per method and one for each feature under the
+default law (moments, pgm): success rate and median iterations; "held" where the moments do not
+move the axis.
 """
 import csv
 import os
 import sys
 
 AXES = [("x_um", "x, µm"), ("z_um", "z, µm"), ("rx_deg", "θx, °"), ("rz_deg", "θz, °")]
-METHODS = ["default", "seed", "visp", "visp-dct", "visp-pca"]
+METHODS = ["default", "seed", "visp", "visp-dct", "visp-pca", "pgm"]
+# (file suffix, column): the default law on moments and on mixtures, the mixtures' law on pixels.
+VARIANTS = [
+    ("moments", '`default`, `feature = "moments"`'),
+    ("pgm", '`default`, `feature = "pgm"`'),
+    ("pgm-pixels", '`pgm`, `feature = "luminance"`'),
+]
 
 
 def cell(row):
@@ -19,13 +26,16 @@ def cell(row):
 
 
 def main(d):
-    head = "| axis | d | " + " | ".join(f"`{m}`" for m in METHODS) + ' | `default`, `feature = "moments"` |'
+    head = "| axis | d | " + " | ".join(f"`{m}`" for m in METHODS)
+    head += "".join(f" | {label}" for _, label in VARIANTS) + " |"
     print(head)
-    print("|" + "---|" * (3 + len(METHODS)))
+    print("|" + "---|" * (2 + len(METHODS) + len(VARIANTS)))
     for axis, label in AXES:
         rows = list(csv.DictReader(open(f"{d}/{axis}.csv")))
-        path = f"{d}/{axis}-moments.csv"
-        moments = list(csv.DictReader(open(path))) if os.path.exists(path) else []
+        by_feature = {}
+        for f, _ in VARIANTS:
+            path = f"{d}/{axis}-{f}.csv"
+            by_feature[f] = list(csv.DictReader(open(path))) if os.path.exists(path) else []
         values = []
         for r in rows:
             if r[f"initial.{axis}"] not in values:
@@ -35,8 +45,9 @@ def main(d):
             for m in METHODS:
                 hit = [r for r in rows if r["method"] == m and r[f"initial.{axis}"] == v]
                 cells.append(cell(hit[0]) if hit else "—")
-            hit = [r for r in moments if r[f"initial.{axis}"] == v]
-            cells.append(cell(hit[0]) if hit else "held")
+            for f, _ in VARIANTS:
+                hit = [r for r in by_feature[f] if r[f"initial.{axis}"] == v]
+                cells.append(cell(hit[0]) if hit else "held")
             print(f"| {label} | {v} | " + " | ".join(cells) + " |")
 
 

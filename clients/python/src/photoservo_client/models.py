@@ -275,13 +275,14 @@ class ErrorBody(BaseModel):
 
 class FeatureName(StrEnum):
     """
-    What the law drives to zero ([`photoservo_core::mapping`]). `luminance`: The pixels' intensities (eq. 8). `dct`: The lowest `feature_size` DCT coefficients in zigzag order. `pca`: `feature_size` principal components of `pca_images` images around the desired pose. `moments`: Photometric moments' decoupled set for x, y, z, θz (θx, θy held).
+    What the law drives to zero ([`photoservo_core::mapping`]). `luminance`: The pixels' intensities (eq. 8). `dct`: The lowest `feature_size` DCT coefficients in zigzag order. `pca`: `feature_size` principal components of `pca_images` images around the desired pose. `moments`: Photometric moments' decoupled set for x, y, z, θz (θx, θy held). `pgm`: Photometric Gaussian mixtures at a schedule of extensions, `pgm_lambda_px` down.
     """
 
     luminance = "luminance"
     dct = "dct"
     pca = "pca"
     moments = "moments"
+    pgm = "pgm"
 
 
 class FramesNeeded(BaseModel):
@@ -367,7 +368,11 @@ class Method(StrEnum):
     coefficients in zigzag order, the matrix at the current image at constant depth, LM
     with μ = 0.01 then 1e-4 from its 50th iteration damped over the camera twist,
     λ·Δt = 5 × 0.04 = 0.2, at most 400 iterations, a 10-pixel border, no filtering. `visp-pca`: The same law on 32 principal components learned from images around the desired pose
-    (`-m pca`): `pca_images` of them within `pca_spread`.
+    (`-m pca`): `pca_images` of them within `pca_spread`. `pgm`: Photometric Gaussian mixtures with the authors' law (Crombez et al., T-RO 2019;
+    `PGMPerspVS_levels.cpp`): Gauss-Newton at the current image at constant depth, gain
+    0.1, the extension halved from `pgm_lambda_px` to 1 px, moved on once 60 iterations have
+    run and the residual changes by at most 0.1 × 5·10⁻⁴ of itself; at most 1000
+    iterations, a 10-pixel border, no filtering.
     """
 
     default = "default"
@@ -376,6 +381,7 @@ class Method(StrEnum):
     visp = "visp"
     visp_dct = "visp-dct"
     visp_pca = "visp-pca"
+    pgm = "pgm"
 
 
 class Motion(StrEnum):
@@ -631,6 +637,7 @@ class RecordMethod(StrEnum):
     visp = "visp"
     visp_dct = "visp-dct"
     visp_pca = "visp-pca"
+    pgm = "pgm"
     calibration = "calibration"
 
 
@@ -676,7 +683,7 @@ class ServoConfig1(BaseModel):
     """
     feature: FeatureName | None = None
     """
-    The feature the law drives to zero: luminance, dct, pca or moments.
+    The feature the law drives to zero: luminance, dct, pca, moments or pgm.
     """
     feature_size: Annotated[int | None, Field(ge=1, le=1024)] = None
     """
@@ -765,6 +772,24 @@ class ServoConfig1(BaseModel):
     period_s: Annotated[float | None, Field(gt=0.0, le=60.0)] = None
     """
     Nominal control period Δt, seconds: velocities are steps / Δt. (greater than 0 and at most 60)
+    """
+    pgm_lambda_min_px: Annotated[float | None, Field(ge=0.3, le=256.0)] = None
+    """
+    Its last extension, pixels (1, the authors' code's minimum). (0.3 to 256, pixels, at most pgm_lambda_px)
+    """
+    pgm_lambda_px: Annotated[float | None, Field(ge=0.3, le=256.0)] = None
+    """
+    A pgm feature's first extension λ_g, pixels (default: 3/64 of the image's width, the
+    authors' example's 5 pixels on a 640-pixel camera reduced six times; 24 on 512). (0.3 to 256, pixels)
+    """
+    pgm_levels: Annotated[int | None, Field(ge=1, le=16)] = None
+    """
+    Its extensions at most: λ_g, λ_g/2, … then the minimum (all that the halving allows). (1 to 16)
+    """
+    pgm_switch_after: Annotated[int | None, Field(ge=0, le=100000)] = None
+    """
+    Iterations of a run before the authors' rule may move a pgm feature to its next
+    extension (60 for the pgm method, 0 otherwise). (0 to 100000)
     """
     photometric: bool | None = None
     """
@@ -933,7 +958,7 @@ class ServoConfig(BaseModel):
     """
     feature: FeatureName | None = None
     """
-    The feature the law drives to zero: luminance, dct, pca or moments.
+    The feature the law drives to zero: luminance, dct, pca, moments or pgm.
     """
     feature_size: Annotated[int | None, Field(ge=1, le=1024)] = None
     """
@@ -1022,6 +1047,24 @@ class ServoConfig(BaseModel):
     period_s: Annotated[float | None, Field(gt=0.0, le=60.0)] = None
     """
     Nominal control period Δt, seconds: velocities are steps / Δt. (greater than 0 and at most 60)
+    """
+    pgm_lambda_min_px: Annotated[float | None, Field(ge=0.3, le=256.0)] = None
+    """
+    Its last extension, pixels (1, the authors' code's minimum). (0.3 to 256, pixels, at most pgm_lambda_px)
+    """
+    pgm_lambda_px: Annotated[float | None, Field(ge=0.3, le=256.0)] = None
+    """
+    A pgm feature's first extension λ_g, pixels (default: 3/64 of the image's width, the
+    authors' example's 5 pixels on a 640-pixel camera reduced six times; 24 on 512). (0.3 to 256, pixels)
+    """
+    pgm_levels: Annotated[int | None, Field(ge=1, le=16)] = None
+    """
+    Its extensions at most: λ_g, λ_g/2, … then the minimum (all that the halving allows). (1 to 16)
+    """
+    pgm_switch_after: Annotated[int | None, Field(ge=0, le=100000)] = None
+    """
+    Iterations of a run before the authors' rule may move a pgm feature to its next
+    extension (60 for the pgm method, 0 otherwise). (0 to 100000)
     """
     photometric: bool | None = None
     """

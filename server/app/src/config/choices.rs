@@ -39,10 +39,17 @@ pub enum Method {
     /// (`-m pca`): `pca_images` of them within `pca_spread`.
     #[serde(rename = "visp-pca")]
     VispPca,
+    /// Photometric Gaussian mixtures with the authors' law (Crombez et al., T-RO 2019;
+    /// `PGMPerspVS_levels.cpp`): Gauss-Newton at the current image at constant depth, gain
+    /// 0.1, the extension halved from `pgm_lambda_px` to 1 px, moved on once 60 iterations have
+    /// run and the residual changes by at most 0.1 × 5·10⁻⁴ of itself; at most 1000
+    /// iterations, a 10-pixel border, no filtering.
+    #[serde(rename = "pgm")]
+    Pgm,
 }
 
 /// The names of the methods, as configs and requests spell them.
-pub const METHODS: [&str; 6] = ["default", "seed", "seed-literal", "visp", "visp-dct", "visp-pca"];
+pub const METHODS: [&str; 7] = ["default", "seed", "seed-literal", "visp", "visp-dct", "visp-pca", "pgm"];
 
 impl Method {
     /// A method from its name (the command line's `--method`), or an error naming `field`.
@@ -54,6 +61,7 @@ impl Method {
             "visp" => Ok(Method::Visp),
             "visp-dct" => Ok(Method::VispDct),
             "visp-pca" => Ok(Method::VispPca),
+            "pgm" => Ok(Method::Pgm),
             _ => err(field, format!("unknown method {s:?} (expected one of {})", METHODS.join(", "))),
         }
     }
@@ -65,6 +73,7 @@ impl Method {
             Method::Visp => "visp",
             Method::VispDct => "visp-dct",
             Method::VispPca => "visp-pca",
+            Method::Pgm => "pgm",
         }
     }
 }
@@ -81,6 +90,8 @@ pub enum FeatureName {
     Pca,
     /// Photometric moments' decoupled set for x, y, z, θz (θx, θy held).
     Moments,
+    /// Photometric Gaussian mixtures at a schedule of extensions, `pgm_lambda_px` down.
+    Pgm,
 }
 
 /// The control law.

@@ -125,6 +125,11 @@ pub const BORDER_PX: Range = Range::int("border_px", 0, 64);
 pub const FEATURE_SIZE: Range =
     Range::int("feature_size", 1, 1024).with_rule("coefficients; for pca fewer than pca_images");
 pub const PCA_IMAGES: Range = Range::int("pca_images", 2, 2000);
+pub const PGM_LAMBDA_PX: Range = Range::real("pgm_lambda_px", 0.3, 256.0).with_rule("pixels");
+pub const PGM_LAMBDA_MIN_PX: Range =
+    Range::real("pgm_lambda_min_px", 0.3, 256.0).with_rule("pixels, at most pgm_lambda_px");
+pub const PGM_LEVELS: Range = Range::int("pgm_levels", 1, 16);
+pub const PGM_SWITCH_AFTER: Range = Range::int("pgm_switch_after", 0, 100_000);
 pub const MAX_ITERATIONS: Range = Range::int("max_iterations", 1, 100_000);
 pub const CONSECUTIVE: Range = Range::int("consecutive", 1, 100);
 pub const RISING_ITERATIONS: Range = Range::int("rising_iterations", 0, 10_000).with_rule("0 for no such test");
@@ -175,6 +180,10 @@ pub const SERVO: &[Range] = &[
     BORDER_PX,
     FEATURE_SIZE,
     PCA_IMAGES,
+    PGM_LAMBDA_PX,
+    PGM_LAMBDA_MIN_PX,
+    PGM_LEVELS,
+    PGM_SWITCH_AFTER,
     MAX_ITERATIONS,
     CONSECUTIVE,
     RISING_ITERATIONS,

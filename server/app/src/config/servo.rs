@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 pub struct ServoConfig {
     /// The preset the other fields override (a scenario's top-level `method` when absent).
     pub method: Option<Method>,
-    /// The feature the law drives to zero: luminance, dct, pca or moments.
+    /// The feature the law drives to zero: luminance, dct, pca, moments or pgm.
     pub feature: Option<FeatureName>,
     /// Coefficients of a dct or pca feature (32).
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
@@ -31,6 +31,18 @@ pub struct ServoConfig {
     /// eighth of the field of view in x, y and z, 2° about x and y, 10° about z: ViSP's
     /// example's spread scaled to the field of view).
     pub pca_spread: Option<PoseUmDeg>,
+    /// A pgm feature's first extension λ_g, pixels (default: 3/64 of the image's width, the
+    /// authors' example's 5 pixels on a 640-pixel camera reduced six times; 24 on 512).
+    pub pgm_lambda_px: Option<f64>,
+    /// Its last extension, pixels (1, the authors' code's minimum).
+    pub pgm_lambda_min_px: Option<f64>,
+    /// Its extensions at most: λ_g, λ_g/2, … then the minimum (all that the halving allows).
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub pgm_levels: Option<usize>,
+    /// Iterations of a run before the authors' rule may move a pgm feature to its next
+    /// extension (60 for the pgm method, 0 otherwise).
+    #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    pub pgm_switch_after: Option<usize>,
     pub law: Option<LawName>,
     pub mu: Option<f64>,
     /// μ from iteration `mu_switch_after` + 1 on (ViSP's schedule: 0.01, then 1e-4).
@@ -166,6 +178,9 @@ impl Method {
             max_iterations: 200,
             rising_iterations: 5,
             feature: FeatureName::Luminance,
+            level_switch_px: 0.3,
+            level_max_iterations: 6,
+            pgm_switch_after: 0,
         };
         let seed_literal = Preset {
             law: LawName::Lm,
@@ -214,6 +229,22 @@ impl Method {
                 max_iterations: 400,
                 ..seed_literal
             },
+            Method::Pgm => Preset {
+                feature: FeatureName::Pgm,
+                law: LawName::Gn,
+                matrix: MatrixName::Current,
+                depth: DepthName::Constant,
+                lambda: 0.1,
+                median_window: 0,
+                border_px: 10,
+                max_iterations: 1000,
+                // The authors' rule alone moves the extension on; 300 iterations at one is ours,
+                // for noisy images whose residual never settles within their threshold.
+                level_switch_px: 0.0,
+                level_max_iterations: 300,
+                pgm_switch_after: 60,
+                ..seed_literal
+            },
         }
     }
 }
@@ -242,6 +273,9 @@ struct Preset {
     max_iterations: usize,
     rising_iterations: usize,
     feature: FeatureName,
+    level_switch_px: f64,
+    level_max_iterations: usize,
+    pgm_switch_after: usize,
 }
 
 impl ServoConfig {
@@ -262,6 +296,10 @@ impl ServoConfig {
             feature_size,
             pca_images,
             pca_spread,
+            pgm_lambda_px,
+            pgm_lambda_min_px,
+            pgm_levels,
+            pgm_switch_after,
             law,
             mu,
             mu_final,
@@ -372,6 +410,14 @@ impl ServoConfig {
         };
         let feature_size = int(self.feature_size, 32, r::FEATURE_SIZE, &f("feature_size"))?;
         let pca_images = int(self.pca_images, 200, r::PCA_IMAGES, &f("pca_images"))?;
+        let pgm_lambda_px = match self.pgm_lambda_px {
+            Some(l) => Some(r::PGM_LAMBDA_PX.check(l, &f("pgm_lambda_px"))?),
+            None => None,
+        };
+        let pgm_lambda_min_px = real(self.pgm_lambda_min_px, 1.0, r::PGM_LAMBDA_MIN_PX, &f("pgm_lambda_min_px"))?;
+        let pgm_levels = int(self.pgm_levels, 16, r::PGM_LEVELS, &f("pgm_levels"))?;
+        let pgm_switch_after =
+            int(self.pgm_switch_after, p.pgm_switch_after, r::PGM_SWITCH_AFTER, &f("pgm_switch_after"))?;
         let feature = match self.feature.unwrap_or(p.feature) {
             FeatureName::Luminance => Feature::Luminance,
             FeatureName::Dct => Feature::Dct { size: feature_size },
@@ -388,6 +434,22 @@ impl ServoConfig {
                 Feature::Pca { size: feature_size }
             }
             FeatureName::Moments => Feature::Moments,
+            FeatureName::Pgm => {
+                if let Some(l) = pgm_lambda_px.filter(|&l| l < pgm_lambda_min_px) {
+                    return err(
+                        &f("pgm_lambda_min_px"),
+                        format!(
+                            "the last extension {pgm_lambda_min_px} px is larger than the first, pgm_lambda_px {l}"
+                        ),
+                    );
+                }
+                Feature::Pgm {
+                    lambda_px: pgm_lambda_px,
+                    lambda_min_px: pgm_lambda_min_px,
+                    levels: pgm_levels,
+                    switch_after: pgm_switch_after,
+                }
+            }
         };
         let pca_spread = match self.pca_spread {
             Some(s) => {
@@ -411,10 +473,15 @@ impl ServoConfig {
                 lambda,
                 max_step: max_step.to_si(),
                 pyramid_levels,
-                level_switch_px: real(self.level_switch_px, 0.3, r::LEVEL_SWITCH_PX, &f("level_switch_px"))?,
+                level_switch_px: real(
+                    self.level_switch_px,
+                    p.level_switch_px,
+                    r::LEVEL_SWITCH_PX,
+                    &f("level_switch_px"),
+                )?,
                 level_max_iterations: int(
                     self.level_max_iterations,
-                    6,
+                    p.level_max_iterations,
                     r::LEVEL_MAX_ITERATIONS,
                     &f("level_max_iterations"),
                 )?,

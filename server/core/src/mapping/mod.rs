@@ -6,7 +6,9 @@
 //!
 //! What lives where: the DCT's lowest frequencies in zigzag order ([`dct`]); a basis learned
 //! from images around the desired pose ([`pca`]); photometric moments, whose features are a
-//! nonlinear function of six linear ones and whose set holds θx and θy ([`moments`]); here the choice between them ([`Mapping`])
+//! nonlinear function of six linear ones and whose set holds θx and θy ([`moments`]); photometric
+//! Gaussian mixtures, the image smoothed at a schedule of extensions ([`pgm`]); here the choice
+//! between them ([`Mapping`])
 //! and the per-iteration work ([`Mapped`]): L_I as six planes ([`crate::feature::fill_planes`]),
 //! each projected by Φ, the normal equations L_sᵀL_s, L_sᵀe written into buffers allocated once.
 //!
@@ -18,6 +20,7 @@
 pub mod dct;
 pub mod moments;
 pub mod pca;
+pub mod pgm;
 
 use crate::feature::NormalEquations;
 use crate::filters::Roi;
@@ -27,6 +30,7 @@ use nalgebra::{Matrix4, Matrix6, Vector6};
 pub use dct::Dct;
 pub use moments::Moments;
 pub use pca::{Pca, PcaError};
+pub use pgm::Pgm;
 
 /// A linear map of the ROI's pixels.
 #[derive(Clone, Debug)]
@@ -35,6 +39,8 @@ pub enum Mapping {
     Pca(Pca),
     /// The six raw weighted moments; the features are a function of them ([`moments`]).
     Moments(Moments),
+    /// Photometric Gaussian mixtures at a schedule of extensions ([`pgm`]).
+    Pgm(Pgm),
 }
 
 impl Mapping {
@@ -44,6 +50,15 @@ impl Mapping {
             Mapping::Dct(d) => d.size(),
             Mapping::Pca(p) => p.size(),
             Mapping::Moments(_) => moments::ORDERS.len(),
+            Mapping::Pgm(g) => g.size(),
+        }
+    }
+
+    /// The largest k of any level (a mixture's finest extension; k for the others).
+    pub fn max_size(&self) -> usize {
+        match self {
+            Mapping::Pgm(g) => g.max_size(),
+            _ => self.size(),
         }
     }
 
@@ -74,6 +89,7 @@ impl Mapping {
             Mapping::Dct(d) => d.project(row, out),
             Mapping::Pca(p) => p.project(roi.y1 - roi.y0, roi.x1 - roi.x0, row, centred, out),
             Mapping::Moments(m) => m.project(roi.y1 - roi.y0, roi.x1 - roi.x0, row, out),
+            Mapping::Pgm(g) => g.project(row, out),
         }
     }
 }
@@ -99,6 +115,36 @@ pub struct Mapped {
     whitening: Option<Matrix4<f64>>,
     /// A PCA feature's eight projections of one pass (sized once, on first use).
     fused: Vec<f64>,
+    /// A mixture's iterations at its extension, and its last cost there.
+    level_iterations: usize,
+    last_cost: Option<f64>,
+}
+
+/// When a mixture moves to its next extension ([`Mapped::advance_schedule`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ScheduleRule {
+    pub switch_after: usize,
+    /// The law's gain λ, which scales the authors' threshold.
+    pub lambda: f64,
+    pub level_switch_px: f64,
+    pub level_max_iterations: usize,
+}
+
+/// The information A (L_sᵀ ΦΦᵀ L_s)⁻¹ A, A = L_sᵀL_s, whose inverse is the sandwich covariance
+/// per unit pixel variance of the least-squares estimate on s = Φ I ([`pgm`]).
+fn sandwich_information(g: &Pgm, ls: &[[f64; 6]]) -> Matrix6<f64> {
+    let a = normal_of(ls);
+    let back: Vec<Vec<f64>> = (0..6)
+        .map(|c| {
+            let col: Vec<f64> = ls.iter().map(|r| r[c]).collect();
+            g.adjoint(&col)
+        })
+        .collect();
+    let b = Matrix6::from_fn(|r, c| back[r].iter().zip(&back[c]).map(|(x, y)| x * y).sum());
+    match b.try_inverse() {
+        Some(bi) => a * bi * a,
+        None => Matrix6::zeros(),
+    }
 }
 
 impl Mapped {
@@ -107,10 +153,33 @@ impl Mapped {
     pub fn new(mut mapping: Mapping, roi: Roi, desired: &ImageF32, desired_planes: &[f32]) -> Self {
         let k = mapping.size();
         let n = roi.count();
-        let mut ls_desired = vec![[0.0; 6]; k];
-        let mut column = vec![0.0; k];
+        // Sized for the largest level (a mixture's finest), resized within that capacity.
+        let cap = mapping.max_size();
+        let sized = |len: usize| {
+            let mut v = Vec::with_capacity(cap);
+            v.resize(len, 0.0);
+            v
+        };
+        let mut ls_desired = Vec::with_capacity(cap);
+        ls_desired.resize(k, [0.0; 6]);
+        let mut column = sized(k);
+        let mut s_des = sized(k);
+        let mut pgm_h = None;
+        if let Mapping::Pgm(g) = &mut mapping {
+            // The bound is the finest extension's, where the run ends.
+            let start = g.level();
+            g.set_level(g.schedule().len() - 1);
+            let kf = g.size();
+            column.resize(kf, 0.0);
+            ls_desired.resize(kf, [0.0; 6]);
+            project_planes(&mut mapping, &roi, desired_planes, &mut column, &mut ls_desired);
+            let Mapping::Pgm(g) = &mut mapping else { unreachable!("a mixture") };
+            pgm_h = Some(sandwich_information(g, &ls_desired));
+            g.set_level(start);
+            column.resize(k, 0.0);
+            ls_desired.resize(k, [0.0; 6]);
+        }
         project_planes(&mut mapping, &roi, desired_planes, &mut column, &mut ls_desired);
-        let mut s_des = vec![0.0; k];
         mapping.project_image(desired, &roi, &mut s_des);
         let (desired_h, whitening) = match &mapping {
             Mapping::Moments(mo) => {
@@ -119,21 +188,78 @@ impl Mapped {
                 let l = w * d * raw_matrix(&ls_desired);
                 (l.transpose() * l, Some(w))
             }
+            Mapping::Pgm(_) => (pgm_h.expect("computed above"), None),
             _ => (normal_of(&ls_desired), None),
         };
+        let mut ls = Vec::with_capacity(cap);
+        ls.resize(k, [0.0; 6]);
         Mapped {
-            mapping,
             roi,
             planes: vec![0.0; 6 * n],
-            s_cur: vec![0.0; k],
+            s_cur: sized(k),
             s_des,
             column,
-            ls: vec![[0.0; 6]; k],
+            ls,
             ls_desired,
             desired_h,
             whitening,
-            fused: Vec::with_capacity(8 * k),
+            fused: Vec::with_capacity(if matches!(mapping, Mapping::Pca(_)) { 8 * k } else { 0 }),
+            level_iterations: 0,
+            last_cost: None,
+            mapping,
         }
+    }
+
+    /// A mixture's levels still coarser than its last (0 at the finest extension, where the
+    /// bound holds; None for the other features): the loop treats it as a pyramid level.
+    pub fn coarser_levels(&self) -> Option<usize> {
+        match &self.mapping {
+            Mapping::Pgm(g) => Some(g.schedule().len() - 1 - g.level()),
+            _ => None,
+        }
+    }
+
+    /// A mixture's schedule after an iteration whose cost (|e|²) was `cost` and predicted image
+    /// motion `motion_px` (full-resolution pixels), `iterations` into the run: the next
+    /// extension when (the authors' rule, `PGMPerspVS_levels.cpp`) the run has had
+    /// `switch_after` iterations and the cost changed by at most λ·5·10⁻⁴ of the last one;
+    /// or (as the pyramid's) the step moves the image less than `level_switch_px` × λ_g or the
+    /// level has had `level_max_iterations`. `desired_planes` give the new L_s*. True when it
+    /// moved on.
+    pub fn advance_schedule(
+        &mut self,
+        cost: f64,
+        motion_px: f64,
+        iterations: usize,
+        rule: &ScheduleRule,
+        desired_planes: &[f32],
+    ) -> bool {
+        let Mapping::Pgm(g) = &self.mapping else { return false };
+        if g.level() + 1 >= g.schedule().len() {
+            return false;
+        }
+        self.level_iterations += 1;
+        let settled = self
+            .last_cost
+            .is_some_and(|last| iterations >= rule.switch_after && (cost - last).abs() <= rule.lambda * 5e-4 * last);
+        self.last_cost = Some(cost);
+        let smooth = motion_px < rule.level_switch_px * g.lambda();
+        if !(settled || smooth || self.level_iterations >= rule.level_max_iterations) {
+            return false;
+        }
+        let Mapping::Pgm(g) = &mut self.mapping else { unreachable!("a mixture") };
+        g.set_level(g.level() + 1);
+        let k = g.size();
+        self.level_iterations = 0;
+        // The cost at one extension is not comparable with another's.
+        self.last_cost = None;
+        self.s_cur.resize(k, 0.0);
+        self.s_des.resize(k, 0.0);
+        self.column.resize(k, 0.0);
+        self.ls.resize(k, [0.0; 6]);
+        self.ls_desired.resize(k, [0.0; 6]);
+        project_planes(&mut self.mapping, &self.roi, desired_planes, &mut self.column, &mut self.ls_desired);
+        true
     }
 
     pub fn mapping(&self) -> &Mapping {

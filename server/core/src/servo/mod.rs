@@ -36,7 +36,7 @@ use crate::feature::{DesiredRows, NormalEquations, accumulate_defocused, fill_pl
 use crate::filters::{Gradient, Roi, Scratch, downsample2, gaussian, gradient_with};
 use crate::fourier_mellin::FourierMellin;
 use crate::image::ImageF32;
-use crate::mapping::{Dct, Mapped, Mapping, Moments};
+use crate::mapping::{Dct, Mapped, Mapping, Moments, Pgm, ScheduleRule, pgm};
 use crate::pose::Pose;
 use crate::precision;
 use crate::robust::RobustWeights;
@@ -128,6 +128,11 @@ impl Servo {
                     crate::camera::Projection::Parallel => 1.0,
                 };
                 Some(Mapping::Moments(Moments::new(&geometry.camera, &roi, z_star)))
+            }
+            Feature::Pgm { lambda_px, lambda_min_px, levels, .. } => {
+                let lambda = lambda_px.unwrap_or_else(|| pgm::default_lambda(desired.width));
+                let schedule = pgm::schedule(lambda, lambda_min_px.min(lambda), levels);
+                Some(Mapping::Pgm(Pgm::new(roi.y1 - roi.y0, roi.x1 - roi.x0, schedule)))
             }
         };
         Self::build(params, geometry, desired, desired_pose, mapping)
@@ -490,7 +495,10 @@ impl Servo {
             } else {
                 roi_rms(current, &lev.des, &lev.roi)
             };
-            return self.solve(feature, Some(ne), rms, q);
+            let cost = feature.cost;
+            let mut report = self.solve(feature, Some(ne), rms, q);
+            self.advance_mixture(&mut report, cost);
+            return report;
         }
         // At coarse levels the full-resolution error, compensated the same way.
         let rms_full = rms_full.map(|r| {
@@ -566,6 +574,27 @@ impl Servo {
             self.last_cost = None;
         }
         StepReport { step, correction, rms, motion_px, level, mu, saturated: scale < 1.0 }
+    }
+}
+
+impl Servo {
+    /// A mixture's schedule after an iteration of cost |e|² `cost`: the report names the
+    /// extensions left as its level (0 at the last, where the loop may end a run), then the
+    /// schedule moves on when its rule says so ([`Mapped::advance_schedule`]).
+    fn advance_mixture(&mut self, report: &mut StepReport, cost: f64) {
+        let Feature::Pgm { switch_after, .. } = self.params.feature else { return };
+        let Some(mapped) = self.mapped.as_deref_mut() else { return };
+        report.level = mapped.coarser_levels().unwrap_or(0);
+        let rule = ScheduleRule {
+            switch_after,
+            lambda: self.params.lambda,
+            level_switch_px: self.params.level_switch_px,
+            level_max_iterations: self.params.level_max_iterations,
+        };
+        let planes = self.levels[0].rows.as_ref().expect("a mapped feature keeps L_I*'s planes").planes();
+        if mapped.advance_schedule(cost, report.motion_px, self.iterations, &rule, planes) {
+            self.last_cost = None;
+        }
     }
 }
 

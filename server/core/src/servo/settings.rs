@@ -27,7 +27,7 @@ pub enum DepthModel {
 }
 
 /// What the law drives to zero ([`crate::mapping`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Feature {
     /// The pixels' intensities, e = I − I* (eq. 8): the seed's feature.
     Luminance,
@@ -39,6 +39,12 @@ pub enum Feature {
     /// Photometric moments' decoupled set (x_n, y_n, a_n, α: x, y, z, θz;
     /// [`crate::mapping::moments`]); θx and θy are held.
     Moments,
+    /// Photometric Gaussian mixtures ([`crate::mapping::pgm`]) from extension `lambda_px`
+    /// (None: [`crate::mapping::pgm::default_lambda`] of the image's width) to
+    /// `lambda_min_px` in at most `levels` steps of the authors' schedule, each moved on from
+    /// by [`crate::mapping::Mapped::advance_schedule`] (`switch_after`: the run's iterations
+    /// before the authors' residual rule applies).
+    Pgm { lambda_px: Option<f64>, lambda_min_px: f64, levels: usize, switch_after: usize },
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -85,6 +85,7 @@ wire_state! {
         Visp = "visp",
         VispDct = "visp-dct",
         VispPca = "visp-pca",
+        Pgm = "pgm",
         Calibration = "calibration",
     }
 }
@@ -99,6 +100,7 @@ impl From<crate::config::Method> for RecordMethod {
             M::Visp => RecordMethod::Visp,
             M::VispDct => RecordMethod::VispDct,
             M::VispPca => RecordMethod::VispPca,
+            M::Pgm => RecordMethod::Pgm,
         }
     }
 }
