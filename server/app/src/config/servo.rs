@@ -77,6 +77,10 @@ pub struct ServoConfig {
     /// Global first steps (x, y from phase correlation) before the dense law (2 / 0).
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
     pub global_steps: Option<usize>,
+    /// Carry each global step on the current image before the stage moves: the servo on it
+    /// warped by the specimen plane's homography, on all six axes, so that the tilts travel in
+    /// the same move as the translation (true).
+    pub global_refine: Option<bool>,
     /// Fit gain and offset of the illumination at each iteration (true / false).
     pub photometric: Option<bool>,
     /// Robust weights against dust and glints (true / false).
@@ -317,6 +321,7 @@ impl ServoConfig {
             level_max_iterations,
             coarse_blur_sigma,
             global_steps,
+            global_refine,
             photometric,
             robust,
             border_px,
@@ -488,6 +493,7 @@ impl ServoConfig {
                 coarse_blur_sigma: real(self.coarse_blur_sigma, 2.0, r::COARSE_BLUR_SIGMA, &f("coarse_blur_sigma"))?,
                 border: int(self.border_px, p.border_px, r::BORDER_PX, &f("border_px"))?,
                 global_steps: int(self.global_steps, p.global_steps, r::GLOBAL_STEPS, &f("global_steps"))?,
+                global_refine: self.global_refine.unwrap_or(true),
                 photometric: self.photometric.unwrap_or(!p.filters_off),
                 robust: self.robust.unwrap_or(!p.filters_off),
                 depth,

@@ -1,5 +1,6 @@
 //! The servo's global step (step 1 of [`super`]): Fourier-Mellin registration at a coarse
-//! level turned into a stage x, y, z, θz step.
+//! level turned into a stage x, y, z, θz step, then carried on all six axes on the current
+//! image alone ([`super::virtual_step`]).
 
 use super::{Servo, StepReport, depth_field};
 use crate::control;
@@ -97,7 +98,16 @@ impl Servo {
                 }
             }
         }
-        let correction = control::solve_psd(&h, &b);
+        let similarity = control::solve_psd(&h, &b);
+        let refined = self.refine_global(current, q, &similarity);
+        // Refined on all six axes, the step leaves a fraction of the global level's pixel: no
+        // further global step, and the dense law starts at that level, not the coarsest.
+        if refined.is_some() {
+            self.global_left = 0;
+            self.active = self.active.min(g);
+            self.level_iterations = 0;
+        }
+        let correction = refined.unwrap_or(similarity);
         let mut step = correction;
         let scale = control::saturate(&mut step, &self.params.max_step);
         let rms = roi_rms(current, &self.levels[0].des, &self.levels[0].roi);

@@ -19,13 +19,15 @@
 //!    sqrt(2 ΔqᵀHΔq / Σ|∇I|²), and moves one level finer when it falls below
 //!    `level_switch_px` or the level has had `level_max_iterations` iterations.
 //!
-//! The global step lives in [`global_step`] (a child module: it reads the servo's levels); the
+//! The global step lives in [`global_step`] (a child module: it reads the servo's levels), and
+//! its refinement on the current image alone in [`virtual_step`]; the
 //! noise's own biases, taken out of the bound, the step and the photometric gain, in [`noise`];
 //! the parameters and the believed geometry in [`settings`].
 
 mod global_step;
 mod noise;
 mod settings;
+mod virtual_step;
 
 pub use settings::{DepthModel, Feature, Geometry, MatrixAt, ServoParams};
 
@@ -110,6 +112,9 @@ pub struct Servo {
     noise: noise::NoiseModel,
     /// The mapped feature's work, when the feature is not the luminance ([`crate::mapping`]).
     mapped: Option<Box<Mapped>>,
+    /// The refinement's images at the global step's level, when the global steps are refined
+    /// ([`virtual_step`]).
+    virtual_work: Option<Box<virtual_step::VirtualWork>>,
 }
 
 impl Servo {
@@ -260,6 +265,10 @@ impl Servo {
             let g = levels.iter().position(|l| l.cam.width <= 256).unwrap_or(levels.len() - 1);
             (Box::new(FourierMellin::new(&levels[g].des_raw)), g)
         });
+        let virtual_work = global.as_ref().filter(|_| params.global_refine && mapped.is_none()).map(|(_, g)| {
+            let cam = &levels[*g].cam;
+            Box::new(virtual_step::VirtualWork::new(cam.width, cam.height, *g))
+        });
         Servo {
             params,
             geometry,
@@ -277,6 +286,7 @@ impl Servo {
             last_cost: None,
             noise,
             mapped,
+            virtual_work,
         }
     }
 

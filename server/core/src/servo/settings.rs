@@ -68,6 +68,9 @@ pub struct ServoParams {
     /// Global first steps (x, y by phase correlation at the 256-pixel level) before the dense
     /// law, at most this many; 0 for none.
     pub global_steps: usize,
+    /// Carry each global step on the current image alone: the servo on it warped by the
+    /// plane's homography, all six axes, before the stage moves ([`super::virtual_step`]).
+    pub global_refine: bool,
     /// Affine photometric model: the error is I − (a I* + b), with gain a and offset b fitted by
     /// least squares at every iteration, so that a change of illumination is not a motion.
     pub photometric: bool,
@@ -104,6 +107,7 @@ impl Default for ServoParams {
             coarse_blur_sigma: 0.0,
             border: 8,
             global_steps: 0,
+            global_refine: false,
             photometric: false,
             robust: false,
             depth: DepthModel::Plane,

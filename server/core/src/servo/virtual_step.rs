@@ -1,0 +1,147 @@
+//! The global step carried as far as the current image can take it (issue 32): before the
+//! stage moves, the servo runs on the current image alone.
+//!
+//! The specimen is a plane, so the image the camera would see at a pose q_c is the current
+//! image (taken at q) seen through the plane's homography: I_c(p) = I(H_q H_{q_c}⁻¹ p), with
+//! H_q = K [r₁ r₂ t] of camera_from_specimen(q) ([`crate::camera::CameraModel::image_from_plane`]).
+//! Gauss-Newton on e(q_c) = I_c − I*, with the interaction matrix of the mean image
+//! (I_c + I*)/2 at the desired depth (the dense law's own ESM-like choice: the tilts barely
+//! move the image, and the desired image's matrix alone converged on them slowly), then moves q_c from where the global similarity put it to where the warped image best
+//! matches the desired one, on all six axes: the tilts, which the similarity cannot see, travel
+//! in the same move as the translation. Pixels the warp takes out of the current view are
+//! given the desired image's value (no error). The refinement is kept only when it lowers the
+//! warped image's error well below the similarity's, and the real iterations after it correct
+//! what the model misses (defocus, relief, vignetting fixed in the image, lens distortion).
+//! Perspective projection only.
+
+use super::Servo;
+use crate::control;
+use crate::feature::{NormalEquations, accumulate_defocused};
+use crate::filters::{Roi, gradient_with};
+use crate::image::ImageF32;
+use crate::photometric::{affine_fit_bounded, affine_into, mean_into};
+use crate::pose::Pose;
+use nalgebra::{Matrix3, Vector6};
+
+/// Virtual iterations at most.
+const MAX_ITERATIONS: usize = 20;
+/// A virtual step moving the level's image less than this, pixels, ends the refinement.
+const DONE_PX: f64 = 0.005;
+/// The refinement is kept when its error's square is below this share of the similarity's.
+const KEEP_BELOW: f64 = 0.8;
+/// Nor when it would tilt the stage by more than this, radians (2.5°): a tilt and a translation
+/// move the image almost alike, and far from the goal the warped image's best fit can lie far
+/// along that valley (measured: from 3-6° of tilt the refined steps sent 12 of 40 domain-3x
+/// runs beyond 8°).
+const MAX_TILT: f64 = 2.5 * std::f64::consts::PI / 180.0;
+
+/// The refinement's images at the global step's level, allocated once, and that level.
+pub(super) struct VirtualWork {
+    pub level: usize,
+    warped: ImageF32,
+    mean: ImageF32,
+}
+
+impl VirtualWork {
+    pub fn new(width: usize, height: usize, level: usize) -> Self {
+        VirtualWork { level, warped: ImageF32::new(width, height), mean: ImageF32::new(width, height) }
+    }
+}
+
+impl Servo {
+    /// The global step `start` (pose space, from the believed pose `q`) refined on the current
+    /// image ([module doc](self)); None when the refinement does not lower the error enough.
+    /// `current` is the full-resolution image (the level's own when the level is 0).
+    pub(super) fn refine_global(&mut self, current: &ImageF32, q: &Pose, start: &Vector6<f64>) -> Option<Vector6<f64>> {
+        // Under parallel projection a tilt's first-order image is a translation, which the
+        // similarity has undone: the first image cannot tell the tilts (measured: the
+        // refinement moved them 0.16° and the run then dithered to its iteration limit).
+        if self.geometry.camera.projection != crate::camera::Projection::Perspective {
+            return None;
+        }
+        let mut vw = self.virtual_work.take()?;
+        let refined = self.refine_with(&mut vw, current, q, start);
+        self.virtual_work = Some(vw);
+        refined
+    }
+
+    fn refine_with(
+        &mut self,
+        vw: &mut VirtualWork,
+        current: &ImageF32,
+        q: &Pose,
+        start: &Vector6<f64>,
+    ) -> Option<Vector6<f64>> {
+        let g = vw.level;
+        let photometric = self.params.photometric;
+        let depth = self.desired_depth;
+        let lev = &mut self.levels[g];
+        let img: &ImageF32 = if g == 0 { current } else { &lev.cur };
+        let cam = lev.cam;
+        let h_cur = cam.image_from_plane(&self.geometry.camera_from_specimen(q));
+        let mut qc = q.plus(start);
+        let (mut first, mut best) = (None, (f64::INFINITY, qc));
+        for _ in 0..MAX_ITERATIONS {
+            let h_c = cam.image_from_plane(&self.geometry.camera_from_specimen(&qc));
+            let Some(inv) = h_c.try_inverse() else { break };
+            warp(img, &lev.des, &(h_cur * inv), &lev.roi, &mut vw.warped);
+            let (gain, offset) =
+                if photometric { affine_fit_bounded(&vw.warped, &lev.des, &lev.roi, None, 0.0) } else { (1.0, 0.0) };
+            let des = if photometric {
+                affine_into(&lev.des, gain, offset, &mut lev.des_adj);
+                &lev.des_adj
+            } else {
+                &lev.des
+            };
+            mean_into(&vw.warped, des, &mut vw.mean);
+            gradient_with(self.params.gradient, &vw.mean, &mut lev.gx, &mut lev.gy);
+            let mut ne = NormalEquations::default();
+            accumulate_defocused(&cam, &depth, &lev.roi, &lev.gx, &lev.gy, None, &vw.warped, des, None, &mut ne);
+            first.get_or_insert(ne.cost);
+            if ne.cost < best.0 {
+                best = (ne.cost, qc);
+            }
+            let m = self.geometry.eye.camera_twist_from_pose_rate(&qc);
+            let h = m.transpose() * ne.h * m;
+            let delta = control::step(&h, &(-(m.transpose() * ne.g)), 0.0, 1.0);
+            if !delta.iter().all(|v| v.is_finite()) {
+                break;
+            }
+            qc = qc.plus(&delta);
+            let motion2 = (delta.transpose() * h * delta)[(0, 0)];
+            if (2.0 * motion2.max(0.0) / ne.grad2.max(1e-30)).sqrt() < DONE_PX {
+                break;
+            }
+        }
+        let first = first?;
+        let step = best.1.minus(q).to_vector();
+        let tilt = (step[3] - start[3]).abs().max((step[4] - start[4]).abs());
+        (best.0 < KEEP_BELOW * first && tilt <= MAX_TILT).then_some(step)
+    }
+}
+
+/// `out` over `roi`: the image `img` at H p (bilinear), or `fill`'s pixel where H p falls
+/// outside `img`.
+fn warp(img: &ImageF32, fill: &ImageF32, h: &Matrix3<f64>, roi: &Roi, out: &mut ImageF32) {
+    let (w, hgt) = (img.width, img.height);
+    let (maxu, maxv) = ((w - 1) as f64, (hgt - 1) as f64);
+    for v in roi.y0..roi.y1 {
+        let vf = v as f64;
+        for u in roi.x0..roi.x1 {
+            let uf = u as f64;
+            let d = h[(2, 0)] * uf + h[(2, 1)] * vf + h[(2, 2)];
+            let x = (h[(0, 0)] * uf + h[(0, 1)] * vf + h[(0, 2)]) / d;
+            let y = (h[(1, 0)] * uf + h[(1, 1)] * vf + h[(1, 2)]) / d;
+            out.data[v * w + u] = if d > 0.0 && x >= 0.0 && y >= 0.0 && x < maxu && y < maxv {
+                let (i, j) = (x as usize, y as usize);
+                let (fx, fy) = ((x - i as f64) as f32, (y - j as f64) as f32);
+                let p = j * w + i;
+                let (a, b, c, e) = (img.data[p], img.data[p + 1], img.data[p + w], img.data[p + w + 1]);
+                let top = a + fx * (b - a);
+                top + fy * (c + fx * (e - c) - top)
+            } else {
+                fill.data[v * w + u]
+            };
+        }
+    }
+}
