@@ -76,5 +76,22 @@ fn servo_iterations_do_not_allocate() {
         }
         let after = ALLOCS.load(Ordering::Relaxed);
         assert_eq!(after - before, 0, "{matrix:?} defocus {defocus}: {} allocations in 12 iterations", after - before);
+        // A global step carried on the first image (servo::virtual_step) allocates nothing
+        // either: a second servo, built (its buffers allocated) before the count, takes its
+        // first, refined, global step within it.
+        let refine = ServoParams { global_refine: true, ..params };
+        let mut fresh = Servo::new(refine, g, &des, q0);
+        median(&cur, 3, &mut a, &mut scratch);
+        gaussian(&a, 1.0, &mut b, &mut scratch);
+        let before = ALLOCS.load(Ordering::Relaxed);
+        let r = fresh.step(&b, &q);
+        let after = ALLOCS.load(Ordering::Relaxed);
+        assert!(r.step.iter().all(|v| v.is_finite()));
+        assert_eq!(
+            after - before,
+            0,
+            "{matrix:?} defocus {defocus}: {} allocations in a refined global step",
+            after - before
+        );
     }
 }

@@ -702,6 +702,12 @@ class ServoConfig1(BaseModel):
     """
     Gaussian filter σ, pixels (0 = off). (0 to 10, pixels, 0 for none)
     """
+    global_refine: bool | None = None
+    """
+    Carry each global step on the current image before the stage moves: the servo on it
+    warped by the specimen plane's homography, on all six axes, so that the tilts travel in
+    the same move as the translation (true).
+    """
     global_steps: Annotated[int | None, Field(ge=0, le=10)] = None
     """
     Global first steps (x, y from phase correlation) before the dense law (2 / 0). (0 to 10)
@@ -976,6 +982,12 @@ class ServoConfig(BaseModel):
     gaussian_sigma: Annotated[float | None, Field(ge=0.0, le=10.0)] = None
     """
     Gaussian filter σ, pixels (0 = off). (0 to 10, pixels, 0 for none)
+    """
+    global_refine: bool | None = None
+    """
+    Carry each global step on the current image before the stage moves: the servo on it
+    warped by the specimen plane's homography, on all six axes, so that the tilts travel in
+    the same move as the translation (true).
     """
     global_steps: Annotated[int | None, Field(ge=0, le=10)] = None
     """

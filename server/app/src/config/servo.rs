@@ -242,10 +242,12 @@ impl Method {
                 median_window: 0,
                 border_px: 10,
                 max_iterations: 1000,
-                // The authors' rule alone moves the extension on; 300 iterations at one is ours,
-                // for noisy images whose residual never settles within their threshold.
+                // The authors' rule alone moves the extension on; 100 iterations at one is ours,
+                // for noisy images whose residual never settles within their threshold (measured:
+                // on the real bench file it never fired, and with 300 a run of six extensions
+                // ended at the 1000-iteration limit still coarse).
                 level_switch_px: 0.0,
-                level_max_iterations: 300,
+                level_max_iterations: 100,
                 pgm_switch_after: 60,
                 ..seed_literal
             },

@@ -100,16 +100,18 @@ impl Servo {
         }
         let similarity = control::solve_psd(&h, &b);
         let refined = self.refine_global(current, q, &similarity);
-        // Refined on all six axes, the step leaves a fraction of the global level's pixel: no
-        // further global step, and the dense law starts at that level, not the coarsest.
-        if refined.is_some() {
+        let correction = refined.unwrap_or(similarity);
+        let mut step = correction;
+        let scale = control::saturate(&mut step, &self.params.max_step);
+        // Refined on all six axes and made (nearly) whole, the step leaves a fraction of the
+        // global level's pixel: no further global step, and the dense law starts at that level,
+        // not the coarsest. A step cut by more than 5 % leaves the rest to the next global step
+        // (measured: from 1.76 mm in x, a dense law started 764 µm short diverged).
+        if refined.is_some() && scale > 0.95 {
             self.global_left = 0;
             self.active = self.active.min(g);
             self.level_iterations = 0;
         }
-        let correction = refined.unwrap_or(similarity);
-        let mut step = correction;
-        let scale = control::saturate(&mut step, &self.params.max_step);
         let rms = roi_rms(current, &self.levels[0].des, &self.levels[0].roi);
         Some(StepReport { step, correction, rms, motion_px, level: self.active, mu: self.mu, saturated: scale < 1.0 })
     }
