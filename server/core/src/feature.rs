@@ -25,7 +25,8 @@ use crate::filters::Roi;
 use crate::image::ImageF32;
 use nalgebra::{Matrix6, Vector6};
 
-/// One interaction row (eq. 13), in f64, for reference and tests.
+/// One interaction row (eq. 13), in f64.
+#[inline]
 pub fn interaction_row(projection: Projection, ix: f64, iy: f64, x: f64, y: f64, depth: f64) -> [f64; 6] {
     match projection {
         Projection::Perspective => {
@@ -400,14 +401,13 @@ pub fn fill_planes(
     let n = roi.count();
     assert_eq!(planes.len(), 6 * n, "six planes over the ROI");
     let cols = roi.x1 - roi.x0;
-    let perspective = cam.projection == Projection::Perspective;
     let (p0, rest) = planes.split_at_mut(n);
     let (p1, rest) = rest.split_at_mut(n);
     let (p2, rest) = rest.split_at_mut(n);
     let (p3, rest) = rest.split_at_mut(n);
     let (p4, p5) = rest.split_at_mut(n);
-    // Row by row, the projection chosen once; the same f64 arithmetic as `interaction_row`
-    // and `defocus_row`, pixel for pixel (the desired-image law's results do not move).
+    // Row by row, each pixel's row by `interaction_row` and `defocus_row` (inlined: the
+    // projection's match is the same for every pixel).
     for (row, v) in (roi.y0..roi.y1).enumerate() {
         let y = (v as f64 - k.v0) / k.py;
         let off = v * gx.width + roi.x0;
@@ -418,18 +418,7 @@ pub fn fill_planes(
             let x = ((roi.x0 + i) as f64 - k.u0) / k.px;
             let d = depth.at(x, y);
             let (ix, iy) = (k.px * g_x[i] as f64, k.py * g_y[i] as f64);
-            let mut l = if perspective {
-                [
-                    ix * d,
-                    iy * d,
-                    -(x * ix + y * iy) * d,
-                    -x * y * ix - (1.0 + y * y) * iy,
-                    (1.0 + x * x) * ix + x * y * iy,
-                    x * iy - y * ix,
-                ]
-            } else {
-                [ix, iy, 0.0, -d * iy, d * ix, x * iy - y * ix]
-            };
+            let mut l = interaction_row(cam.projection, ix, iy, x, y, d);
             if let Some(dz) = dz {
                 let extra = defocus_row(cam.projection, x, y, d, dz[i] as f64);
                 for (a, e) in l.iter_mut().zip(extra) {

@@ -17,7 +17,7 @@
 //! All buffers are allocated at construction.
 
 use crate::global::{C, Fft2, PhaseCorrelator};
-use crate::image::ImageF32;
+use crate::image::{ImageF32, bilinear};
 
 /// The similarity from the reference to the current image, and how sure each part is.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -194,18 +194,6 @@ impl FourierMellin {
 /// The centre (u, v) of a w x h image, pixel centres at integers.
 pub fn centre(w: usize, h: usize) -> (f64, f64) {
     ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0)
-}
-
-/// Bilinear sample of a row-major w x h buffer at (x, y), clamped at the borders.
-fn bilinear(data: &[f32], w: usize, h: usize, x: f64, y: f64) -> f32 {
-    let x = x.clamp(0.0, (w - 1) as f64);
-    let y = y.clamp(0.0, (h - 1) as f64);
-    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
-    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-    let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
-    let top = data[y0 * w + x0] * (1.0 - fx) + data[y0 * w + x1] * fx;
-    let bottom = data[y1 * w + x0] * (1.0 - fx) + data[y1 * w + x1] * fx;
-    top * (1.0 - fy) + bottom * fy
 }
 
 #[cfg(test)]

@@ -97,6 +97,18 @@ impl FrameAverager {
 
 /// Rounds to the nearest 8-bit level (halves up), clamping to 0..=255; NaN gives 0.
 #[inline]
+/// Bilinear sample of a row-major w x h buffer at (x, y), clamped at the borders.
+pub fn bilinear(data: &[f32], w: usize, h: usize, x: f64, y: f64) -> f32 {
+    let x = x.clamp(0.0, (w - 1) as f64);
+    let y = y.clamp(0.0, (h - 1) as f64);
+    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+    let top = data[y0 * w + x0] * (1.0 - fx) + data[y0 * w + x1] * fx;
+    let bottom = data[y1 * w + x0] * (1.0 - fx) + data[y1 * w + x1] * fx;
+    top * (1.0 - fy) + bottom * fy
+}
+
 pub fn quantize(v: f32) -> u8 {
     // `as` saturates, so the clamp is free; adding 0.5 then truncating rounds non-negatives.
     (v + 0.5).max(0.0) as u8

@@ -63,6 +63,9 @@ pub fn schedule(lambda: f64, lambda_min: f64, levels: usize) -> Vec<f64> {
 #[derive(Clone, Debug)]
 struct Axis {
     samples: usize,
+    /// The first sample's pixel and the samples' spacing.
+    start: usize,
+    stride: usize,
     /// The first pixel each sample sums.
     first: Vec<usize>,
     /// Where each sample's weights begin in `weights` (samples + 1 entries).
@@ -90,7 +93,7 @@ impl Axis {
             }));
             offsets.push(weights.len());
         }
-        Axis { samples, first, offsets, weights }
+        Axis { samples, start, stride, first, offsets, weights }
     }
 
     fn sample(&self, j: usize) -> (usize, &[f64]) {
@@ -200,16 +203,8 @@ impl Pgm {
     /// The sample points of the current extension, (row, column) in the region.
     pub fn sample_points(&self) -> Vec<(f64, f64)> {
         let (ky, kx) = &self.axes[self.level];
-        let centre = |a: &Axis, j: usize, n: usize, l: f64| {
-            let stride = ((l / 2.0).floor() as usize).max(1);
-            let start = (n - 1 - (a.samples - 1) * stride) / 2;
-            (start + j * stride) as f64
-        };
-        let l = self.lambda();
-        (0..ky.samples)
-            .flat_map(|jy| (0..kx.samples).map(move |jx| (jy, jx)))
-            .map(|(jy, jx)| (centre(ky, jy, self.h, l), centre(kx, jx, self.w, l)))
-            .collect()
+        let at = |a: &Axis, j: usize| (a.start + j * a.stride) as f64;
+        (0..ky.samples).flat_map(|jy| (0..kx.samples).map(move |jx| (at(ky, jy), at(kx, jx)))).collect()
     }
 }
 

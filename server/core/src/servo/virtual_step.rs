@@ -18,7 +18,7 @@ use super::Servo;
 use crate::control;
 use crate::feature::{NormalEquations, accumulate_defocused};
 use crate::filters::{Roi, gradient_with};
-use crate::image::ImageF32;
+use crate::image::{ImageF32, bilinear};
 use crate::photometric::{affine_fit_bounded, affine_into, mean_into};
 use crate::pose::Pose;
 use nalgebra::{Matrix3, Vector6};
@@ -132,13 +132,8 @@ fn warp(img: &ImageF32, fill: &ImageF32, h: &Matrix3<f64>, roi: &Roi, out: &mut 
             let d = h[(2, 0)] * uf + h[(2, 1)] * vf + h[(2, 2)];
             let x = (h[(0, 0)] * uf + h[(0, 1)] * vf + h[(0, 2)]) / d;
             let y = (h[(1, 0)] * uf + h[(1, 1)] * vf + h[(1, 2)]) / d;
-            out.data[v * w + u] = if d > 0.0 && x >= 0.0 && y >= 0.0 && x < maxu && y < maxv {
-                let (i, j) = (x as usize, y as usize);
-                let (fx, fy) = ((x - i as f64) as f32, (y - j as f64) as f32);
-                let p = j * w + i;
-                let (a, b, c, e) = (img.data[p], img.data[p + 1], img.data[p + w], img.data[p + w + 1]);
-                let top = a + fx * (b - a);
-                top + fy * (c + fx * (e - c) - top)
+            out.data[v * w + u] = if d > 0.0 && x >= 0.0 && y >= 0.0 && x <= maxu && y <= maxv {
+                bilinear(&img.data, w, hgt, x, y)
             } else {
                 fill.data[v * w + u]
             };
