@@ -54,12 +54,15 @@ test("an operator runs the seed-fig5 task from the dashboard and finds it in the
     await page.waitForFunction(() => document.getElementById("msg-move")?.textContent === "At the target.");
 
     await page.click("#btn-start");
-    await page.waitForFunction(() => Number(document.getElementById("plot-err-t")?.dataset.points ?? 0) > 3, null, { timeout: 30_000 });
+    await page.waitForFunction(() => Number(document.getElementById("plot-err-t")?.dataset.points ?? 0) >= 1, null, { timeout: 30_000 });
     await page.waitForFunction(() => document.getElementById("run-status")?.dataset.state === "converged", null, { timeout: 90_000 });
-    const points = await page.$eval("#plot-err-t", (e) => Number(e.dataset.points));
-    assert.ok(points > 5, `pose-error plot has ${points} points`);
-    assert.ok(Number(await page.$eval("#traj-xy", (e) => e.dataset.points)) > 5, "trajectory drawn");
-    assert.ok(Number(await page.$eval("#traj-yz", (e) => e.dataset.points)) > 5, "the third projection drawn");
+    // One point per iteration of the run's record (GET /api/runs/1), however few the law needs.
+    const rec = await fetch(`${srv.url}/api/runs/1`).then((r) => r.json());
+    assert.ok(rec.iterations >= 2, `the run moved the stage: ${rec.iterations} iterations`);
+    await page.waitForFunction((n) => Number(document.getElementById("plot-err-t")?.dataset.points) === n, rec.iterations, { timeout: 10_000 });
+    const points = rec.iterations;
+    assert.ok(Number(await page.$eval("#traj-xy", (e) => e.dataset.points)) >= points, "trajectory drawn");
+    assert.ok(Number(await page.$eval("#traj-yz", (e) => e.dataset.points)) >= points, "the third projection drawn");
     // Metric axes in the unit the motion reads best in (a 0.5 mm move: micrometres).
     assert.match(await page.getAttribute("#traj-xy", "aria-label"), /^trajectory, y \(µm\) against x \(µm\), \d+ points/);
     // Where the time went, as the server measured it: a bar per iteration split into its phases
@@ -75,7 +78,7 @@ test("an operator runs the seed-fig5 task from the dashboard and finds it in the
     await page.waitForSelector("#history-body tr");
     await page.click("#history-body tr:first-child");
     await page.waitForFunction(() => document.getElementById("view-title")?.textContent?.startsWith("Run 1"));
-    await page.waitForFunction(() => Number(document.getElementById("plot-err-t")?.dataset.points ?? 0) > 5);
+    await page.waitForFunction((n) => Number(document.getElementById("plot-err-t")?.dataset.points ?? 0) === n, points);
     // The history view says it is the run's: captions, the row marked, the view scrolled to it.
     assert.equal(await page.textContent("#cap-current"), "initial (run 1)");
     assert.ok(!(await page.isVisible("#img-error")), "the live error image is not shown beside a past run");
@@ -412,10 +415,13 @@ test("plots, keyboard and layout: axes before a run, whole iterations, the log t
     await page.click("#btn-start");
     await page.waitForFunction(() => document.getElementById("run-status")?.dataset.state === "converged", null, { timeout: 60_000 });
     await page.check("#log-scale");
-    await page.waitForFunction(() => {
+    const logRun = await page.$eval("#run-status", (e) => e.dataset.run);
+    const logRec = await fetch(`${srv.url}/api/runs/${logRun}`).then((r) => r.json());
+    assert.ok(logRec.iterations >= 2, `the run moved the stage: ${logRec.iterations} iterations`);
+    await page.waitForFunction((n) => {
       const e = document.getElementById("plot-err-t");
-      return Number(e?.dataset.points) > 3 && e?.dataset.drawable === e?.dataset.points;
-    });
+      return Number(e?.dataset.points) === n && e?.dataset.drawable === e?.dataset.points;
+    }, logRec.iterations);
     const ticks = (await page.$eval("#plot-err-t", (e) => e.dataset.xTicks)).split(",").filter(Boolean);
     assert.ok(ticks.length > 1 && ticks.every((t) => /^\d+$/.test(t)), `iteration ticks ${ticks}`);
     // One number format per line.
