@@ -357,6 +357,7 @@ fn bad_scenario_files_fail_naming_the_field() {
 /// iteration. Within them: every acquisition lasts at least an exposure and a readout (10 and
 /// 15 ms), its parts (the wait, the exposures, the readout) add up to it, and the settle is
 /// part of the motion. Lower bounds only: a loaded machine may take longer, never shorter.
+/// Frames by need: one one-frame image confirms the end.
 #[test]
 fn a_paced_runs_timeline_follows_its_camera_and_its_stage() {
     let dir = std::env::temp_dir().join(format!("photoservo-timeline-{}", std::process::id()));
@@ -418,7 +419,9 @@ fn a_paced_runs_timeline_follows_its_camera_and_its_stage() {
     let last_fine = rows.iter().rposition(|r| r[col("acquire_ms")] >= 3.0 * frame_ms * 0.95).unwrap();
     assert!(rows[last_fine][col("motion_ms")] > 0.0, "the last fine correction is commanded: {text}");
     let confirming = &rows[last_fine + 1..];
-    assert!(!confirming.is_empty(), "{text}");
+    // The stop rule's 3 in a row: the fine correction is the evidence of its 4 frames, so one
+    // one-frame image confirms it (the "confirm the end with one frame").
+    assert_eq!(confirming.len(), 1, "one confirming image: {text}");
     for r in confirming {
         assert_eq!(r[col("motion_ms")], 0.0, "a confirmation moves nothing: {text}");
         assert!(r[col("acquire_ms")] < 2.0 * frame_ms, "a confirmation takes one frame: {text}");

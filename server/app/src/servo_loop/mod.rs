@@ -25,7 +25,8 @@
 //! `bound_factor` bounds (4 at the default) is the last. It is commanded (computed from the
 //! averaged frames, it leaves the pose off by its own noise, the bound), and images of `frames`
 //! frames then confirm it while the stage holds: as many as the stop rule's `consecutive` less
-//! the streak of small corrections up to it (the fine one counted, one at least), each
+//! the streak of small corrections before it and the fine one counted as `frames_fine` /
+//! `frames` of them (the evidence of that many frames), one at least: one at the defaults; each
 //! correction within [`CONFIRM_OVER_SMALL`] × `bound_factor` σ (3 at the default) of what the
 //! fine one left and their own noise. A confirmation outside is an ordinary iteration again;
 //! after [`CONFIRM_REFUSALS`] of them in a run, one frame is not trusted and the confirming
@@ -155,8 +156,8 @@ pub struct LoopConfig {
     pub frames_fine: u32,
     pub bound_fine: [f64; 6],
     /// The stop rule's `consecutive`: when `frames_fine` > `frames`, the confirming images after
-    /// the last fine correction make up what the monitor's streak of small corrections up to it
-    /// lacks, one at least.
+    /// the last fine correction make up what the monitor's streak of small corrections and the
+    /// fine one (worth `frames_fine` / `frames`) lack, one at least.
     pub consecutive: usize,
     pub settle_timeout: Duration,
 }
@@ -262,7 +263,7 @@ pub fn run(
         let (command, then) = match this {
             Next::Fine if confirming && report.level == 0 && within(FINAL_OVER_SMALL * factor, &cfg.bound_fine) => {
                 confirmed = 0;
-                needed = cfg.consecutive.saturating_sub(monitor.small_streak().max(1)).max(1);
+                needed = confirmations_needed(cfg, monitor.small_streak());
                 (true, Next::Confirm)
             }
             Next::Confirm
@@ -380,6 +381,17 @@ fn wait(
 }
 
 /// A correction at the edge: x, y, z in µm and the rotations in degrees.
+/// The confirming images a commanded fine correction needs: the stop rule's `consecutive`
+/// small corrections, less those in the monitor's `streak` before the fine one, less the fine
+/// one counted as `frames_fine / frames` of them (its image is the evidence of that many
+/// frames, its noise that many times smaller in variance); one at least. At the defaults
+/// (3 in a row, 4 frames against 1) a single one-frame image confirms the end.
+fn confirmations_needed(cfg: &LoopConfig, streak: usize) -> usize {
+    let before = streak.saturating_sub(1);
+    let fine = (cfg.frames_fine / cfg.frames.max(1)).max(1) as usize;
+    cfg.consecutive.saturating_sub(before + fine).max(1)
+}
+
 fn correction_text(c: &nalgebra::Vector6<f64>) -> String {
     format!(
         "{:.4}, {:.4}, {:.4} µm, {:.6}, {:.6}, {:.6}°",

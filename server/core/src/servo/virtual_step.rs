@@ -9,7 +9,7 @@
 //! move the image, and the desired image's matrix alone converged on them slowly), then moves q_c from where the global similarity put it to where the warped image best
 //! matches the desired one, on all six axes: the tilts, which the similarity cannot see, travel
 //! in the same move as the translation. Pixels the warp takes out of the current view are
-//! given the desired image's value (no error). The refinement is kept only when it lowers the
+//! given the desired image's value (no error) and no weight. The refinement is kept only when it lowers the
 //! warped image's error well below the similarity's, and the real iterations after it correct
 //! what the model misses (defocus, relief, vignetting fixed in the image, lens distortion).
 //! Perspective projection only.
@@ -35,16 +35,31 @@ const KEEP_BELOW: f64 = 0.8;
 /// runs beyond 8°).
 const MAX_TILT: f64 = 2.5 * std::f64::consts::PI / 180.0;
 
+/// How far inside the current image's border a warped pixel counts as seen, pixels: the reach
+/// of the 5-point gradient, and half a pixel for the interpolation.
+const SEEN_MARGIN: f64 = 2.5;
+
 /// The refinement's images at the global step's level, allocated once, and that level.
 pub(super) struct VirtualWork {
     pub level: usize,
     warped: ImageF32,
+    /// 1 where the warp found the pixel in the current image, [`SEEN_MARGIN`] pixels inside its
+    /// border; 0 where it gave the desired image's value or near that: those pixels carry no
+    /// error but would add their gradient to the normal matrix, shortening every virtual step
+    /// (measured from the Fig. 5 start: an error ratio of 0.8 per virtual iteration, 0.65
+    /// without them).
+    seen: ImageF32,
     mean: ImageF32,
 }
 
 impl VirtualWork {
     pub fn new(width: usize, height: usize, level: usize) -> Self {
-        VirtualWork { level, warped: ImageF32::new(width, height), mean: ImageF32::new(width, height) }
+        VirtualWork {
+            level,
+            warped: ImageF32::new(width, height),
+            seen: ImageF32::new(width, height),
+            mean: ImageF32::new(width, height),
+        }
     }
 }
 
@@ -84,9 +99,10 @@ impl Servo {
         for _ in 0..MAX_ITERATIONS {
             let h_c = cam.image_from_plane(&self.geometry.camera_from_specimen(&qc));
             let Some(inv) = h_c.try_inverse() else { break };
-            warp(img, &lev.des, &(h_cur * inv), &lev.roi, &mut vw.warped);
+            warp(img, &lev.des, &(h_cur * inv), &lev.roi, &mut vw.warped, &mut vw.seen);
+            let seen = Some(&vw.seen);
             let (gain, offset) =
-                if photometric { affine_fit_bounded(&vw.warped, &lev.des, &lev.roi, None, 0.0) } else { (1.0, 0.0) };
+                if photometric { affine_fit_bounded(&vw.warped, &lev.des, &lev.roi, seen, 0.0) } else { (1.0, 0.0) };
             let des = if photometric {
                 affine_into(&lev.des, gain, offset, &mut lev.des_adj);
                 &lev.des_adj
@@ -96,7 +112,7 @@ impl Servo {
             mean_into(&vw.warped, des, &mut vw.mean);
             gradient_with(self.params.gradient, &vw.mean, &mut lev.gx, &mut lev.gy);
             let mut ne = NormalEquations::default();
-            accumulate_defocused(&cam, &depth, &lev.roi, &lev.gx, &lev.gy, None, &vw.warped, des, None, &mut ne);
+            accumulate_defocused(&cam, &depth, &lev.roi, &lev.gx, &lev.gy, None, &vw.warped, des, seen, &mut ne);
             first.get_or_insert(ne.cost);
             if ne.cost < best.0 {
                 best = (ne.cost, qc);
@@ -121,10 +137,13 @@ impl Servo {
 }
 
 /// `out` over `roi`: the image `img` at H p (bilinear), or `fill`'s pixel where H p falls
-/// outside `img`.
-fn warp(img: &ImageF32, fill: &ImageF32, h: &Matrix3<f64>, roi: &Roi, out: &mut ImageF32) {
+/// outside `img`; `seen` 1 where H p falls [`SEEN_MARGIN`] pixels or more inside `img`'s
+/// border (its gradient then has no filled neighbour), else 0.
+fn warp(img: &ImageF32, fill: &ImageF32, h: &Matrix3<f64>, roi: &Roi, out: &mut ImageF32, seen: &mut ImageF32) {
     let (w, hgt) = (img.width, img.height);
     let (maxu, maxv) = ((w - 1) as f64, (hgt - 1) as f64);
+    let m = SEEN_MARGIN;
+    let inner = |x: f64, y: f64| x >= m && y >= m && x <= maxu - m && y <= maxv - m;
     for v in roi.y0..roi.y1 {
         let vf = v as f64;
         for u in roi.x0..roi.x1 {
@@ -132,6 +151,7 @@ fn warp(img: &ImageF32, fill: &ImageF32, h: &Matrix3<f64>, roi: &Roi, out: &mut 
             let d = h[(2, 0)] * uf + h[(2, 1)] * vf + h[(2, 2)];
             let x = (h[(0, 0)] * uf + h[(0, 1)] * vf + h[(0, 2)]) / d;
             let y = (h[(1, 0)] * uf + h[(1, 1)] * vf + h[(1, 2)]) / d;
+            seen.data[v * w + u] = if d > 0.0 && inner(x, y) { 1.0 } else { 0.0 };
             out.data[v * w + u] = if d > 0.0 && x >= 0.0 && y >= 0.0 && x <= maxu && y <= maxv {
                 bilinear(&img.data, w, hgt, x, y)
             } else {
