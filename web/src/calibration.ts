@@ -11,8 +11,8 @@ type Key = keyof CameraGeometry | "specimen_thickness_mm";
 
 /// One line per fitted quantity: value ± standard uncertainty (two significant digits) with its
 /// unit, what it replaced ("was ..."; the geometry the servo believed before), the working
-/// distance marked unobservable under parallel projection; then the residual, each warning,
-/// and whether the runs use the fit.
+/// distance marked unobservable under parallel projection; then the residual, the flat field
+/// when one was measured, each warning, and whether the runs use the fit.
 export function calibrationRows(c: Shown | null | undefined): [string, string][] {
   if (!c) return [];
   const u = c.uncertainty;
@@ -43,6 +43,10 @@ export function calibrationRows(c: Shown | null | undefined): [string, string][]
     rows.push([label, `${value.toFixed(digits)}${unit}${pm}${words}${before}`]);
   }
   if (typeof c.residual_px === "number") rows.push(["Residual", `${sig(c.residual_px, 2)} px`]);
+  const f = c.flat_field;
+  if (f) {
+    rows.push(["Flat field", `the darkest corner ${(100 * f.corner_falloff).toFixed(1)} % below the centre (${f.equations} pixel pairs, ${f.step_px.toFixed(0)} px grid)`]);
+  }
   for (const w of c.warnings) rows.push(["Warning", w]);
   rows.push(["Runs use it", c.applied ? "yes" : c.reverted ? "no (reverted to the configured geometry)" : "no (not applied)"]);
   return rows;

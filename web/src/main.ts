@@ -487,11 +487,13 @@ class Dashboard {
 
   /// Calibrates around the current pose; the button waits while the stage makes its moves.
   private async calibrate(): Promise<void> {
-    const body = this.forms.read("calibrate");
-    if (!body) return;
+    const read = this.forms.read("calibrate");
+    if (!read) return;
+    const flat = el<HTMLInputElement>("cal-flat").checked;
+    const body: Record<string, number | boolean> = flat ? { ...read, flat_field: true } : read;
     const button = el<HTMLButtonElement>("btn-calibrate");
     button.disabled = true;
-    this.forms.say("calibrate", "Calibrating: the stage moves each axis both ways…");
+    this.forms.say("calibrate", `Calibrating: the stage moves each axis both ways${flat ? ", then over a 3 × 3 grid for the flat field" : ""}…`);
     const r = await this.forms.act("calibrate", () => this.api.post<CalibrationInfo>("/api/calibrate", body), "Calibrated: the next runs use this geometry.");
     button.disabled = document.body.classList.contains("read-only");
     if (r) showCalibration(r);

@@ -53,6 +53,12 @@ describe("calibrationRows", () => {
     expect(rows.find((r) => r[0] === "Rotation about the axis")?.[1]).toBe("1.000°");
   });
 
+  it("says the flat field's falloff when one was measured, and nothing of it otherwise", () => {
+    const rows = calibrationRows(shown({ flat_field: { corner_falloff: 0.2503, equations: 822258, rms_residual: 0.017, step_px: 42.67 } }));
+    expect(rows).toContainEqual(["Flat field", "the darkest corner 25.0 % below the centre (822258 pixel pairs, 43 px grid)"]);
+    expect(calibrationRows(shown({})).some((r) => r[0] === "Flat field")).toBe(false);
+  });
+
   it("has nothing to say without a calibration", () => {
     expect(calibrationRows(null)).toEqual([]);
     expect(calibrationRows(undefined)).toEqual([]);

@@ -6,6 +6,7 @@
 //! - [`devices`]: the stage and camera a server config names (simulated, SmarPod, replay, V4L2).
 //! - [`servo_loop`]: acquire → process → step → check → move → settle, over any devices.
 //! - [`calibrate`]: the bench's geometry from known moves and the specimen's own image motion.
+//! - [`flat`]: the optics' flat field (vignetting) from a grid of stage moves over the specimen.
 //! - [`learn`]: a pca feature's basis from images the lab takes around the desired pose.
 //! - [`noise`]: the noise map of the seed's Fig. 6 (server and command line alike).
 //! - [`scenario`]: `photoservo scenario`, trials, the result table, JSON and CSV.
@@ -14,7 +15,7 @@
 //! - [`server`]: `photoservo serve`: control thread, REST, WebSocket, run records.
 //!
 //! Layering, bottom to top: `config` (which knows only the core and hw crates), `noise` →
-//! `servo_loop` → `calibrate`, `learn` → `sim`, `devices`, `scenario` → `study`, `figures`, `server` (itself layered, see its doc) → the binary. No
+//! `servo_loop` → `calibrate`, `flat`, `learn` → `sim`, `devices`, `scenario` → `study`, `figures`, `server` (itself layered, see its doc) → the binary. No
 //! module imports one above it, and none imports, directly or through others, a module that
 //! imports it.
 
@@ -22,6 +23,7 @@ pub mod calibrate;
 pub mod config;
 pub mod devices;
 pub mod figures;
+pub mod flat;
 pub mod learn;
 pub mod noise;
 pub mod scenario;

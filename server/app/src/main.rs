@@ -182,7 +182,7 @@ fn main() -> ExitCode {
         }
         Some(Command::NoiseMap { config, frames, out, median, json }) => noise_map(config, frames, &out, median, json),
         Some(Command::Calibrate { config, json, write, box_um, box_deg, frames }) => {
-            let c = photoservo::config::calibration::CalibrateConfig { box_um, box_deg, frames };
+            let c = photoservo::config::calibration::CalibrateConfig { box_um, box_deg, frames, ..Default::default() };
             calibrate(config, json, write, &c)
         }
         Some(Command::ProtocolTs) => {

@@ -58,6 +58,8 @@ pub struct TrialResult {
     pub error_images: Vec<(usize, ImageF32)>,
     /// The calibration run before the servo, when asked for (its JSON).
     pub calibration: Option<Value>,
+    /// The flat field measured before the servo, when asked for.
+    pub flat_field: Option<crate::flat::FlatFieldReport>,
     /// The trial's end against its bound, as the server checks a run's.
     pub end_check: Option<photoservo_core::precision::EndCheck>,
 }
@@ -102,6 +104,13 @@ pub fn run_trial(
             .map_err(|e| anyhow::anyhow!("calibration: {e}"))?;
         believed = c.geometry;
         calibration = Some(c.json());
+    }
+    // Then the optics' flat field there, when asked: the servo then takes the shading out.
+    let mut flat_field = None;
+    if let Some(plan) = sc.flat_field.as_ref().or(sc.calibrate.as_ref().and_then(|c| c.flat_field.as_ref())) {
+        let (fit, report) = crate::flat::measure(&mut stage, &mut cam, &believed, plan, &mut |_, _| false)?;
+        believed.optics.flat_field = Some(fit.field);
+        flat_field = Some(report);
     }
     let desired_img: ImageF32 = proc.acquire(&mut cam, sc.servo.desired_frames)?.clone();
     let q_star = stage.pose()?;
@@ -218,6 +227,7 @@ pub fn run_trial(
         telemetry,
         error_images,
         calibration,
+        flat_field,
         end_check,
     })
 }

@@ -39,16 +39,19 @@ use crate::image::ImageF32;
 
 /// What the servo believes of the optics: the numerical aperture (0: infinite depth of field,
 /// no defocus) and where the focal plane was when the desired image was taken, `focus_offset_m`
-/// above the specimen surface on the optical axis (towards the camera; negative below it).
+/// above the specimen surface on the optical axis (towards the camera; negative below it);
+/// and the vignetting measured as a flat field, when it was ([`crate::flat_field`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BelievedOptics {
     pub numerical_aperture: f64,
     pub focus_offset_m: f64,
+    pub flat_field: Option<crate::flat_field::FlatField>,
 }
 
 impl BelievedOptics {
     /// A pinhole: infinite depth of field.
-    pub const PINHOLE: BelievedOptics = BelievedOptics { numerical_aperture: 0.0, focus_offset_m: 0.0 };
+    pub const PINHOLE: BelievedOptics =
+        BelievedOptics { numerical_aperture: 0.0, focus_offset_m: 0.0, flat_field: None };
 }
 
 impl Default for BelievedOptics {
@@ -154,7 +157,7 @@ mod tests {
     /// k is ½ dσ²/dZ: central differences of σ² on both sides of focus, both projections.
     #[test]
     fn k_is_half_the_derivative_of_the_blur_variance() {
-        let optics = BelievedOptics { numerical_aperture: 0.05, focus_offset_m: 50e-6 };
+        let optics = BelievedOptics { numerical_aperture: 0.05, focus_offset_m: 50e-6, flat_field: None };
         for (c, z0) in [(cam(Projection::Parallel, 5e5), 0.01), (cam(Projection::Perspective, 2500.0), 0.05)] {
             let d = Defocus::new(&optics, z0).unwrap();
             assert!((d.focal_z - (z0 - 50e-6)).abs() < 1e-15, "the focal plane is above the surface");

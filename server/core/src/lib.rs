@@ -11,6 +11,8 @@
 //!   specimen plane per pixel, and the plane-to-image homography.
 //! - [`image`]: image buffers and the mean of n frames (eq. 16).
 //! - [`filters`]: w x w median (eq. 17), Gaussian, the image gradient, 2x downsampling.
+//! - [`flat_field`]: the optics' vignetting F as a smooth surface, measured from shifted images
+//!   of the specimen itself, and the gradient of what moves, ∇I − I ∇ln F.
 //! - [`jacobian`]: the eye-to-hand Jacobian of eq. 4 (`camera_from_stage`, pivot, pose rates
 //!   to plate twist) and velocity-screw transforms `V(a_from_b)`.
 //! - [`defocus`]: the image's change with depth through its blur (a finite depth of field),
@@ -57,6 +59,7 @@ pub mod criteria;
 pub mod defocus;
 pub mod feature;
 pub mod filters;
+pub mod flat_field;
 pub mod fourier_mellin;
 pub mod global;
 pub mod image;

@@ -46,7 +46,11 @@ fn servo_iterations_do_not_allocate() {
         [MatrixAt::Desired, MatrixAt::Current, MatrixAt::Mean].into_iter().flat_map(|m| [(m, false), (m, true)]);
     for (matrix, defocus) in cases {
         let mut g = g;
-        g.optics = photoservo_core::defocus::BelievedOptics { numerical_aperture: 0.05, focus_offset_m: 50e-6 };
+        g.optics = photoservo_core::defocus::BelievedOptics {
+            numerical_aperture: 0.05,
+            focus_offset_m: 50e-6,
+            flat_field: None,
+        };
         let params = ServoParams {
             law: Law::LevenbergMarquardt { mu: 1e-3, adaptive: None, switch: None },
             matrix,

@@ -24,7 +24,7 @@ fn parallel_geometry(focus_offset_m: f64) -> Geometry {
     g.camera.projection = Projection::Parallel;
     g.camera.intrinsics.px = 5e5;
     g.camera.intrinsics.py = 5e5;
-    g.optics = BelievedOptics { numerical_aperture: NA, focus_offset_m };
+    g.optics = BelievedOptics { numerical_aperture: NA, focus_offset_m, flat_field: None };
     g
 }
 

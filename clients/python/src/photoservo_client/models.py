@@ -106,6 +106,15 @@ class CalibrateConfig(BaseModel):
     """
     Half-width of the translation moves about the current pose, µm (50).
     """
+    flat_field: bool | None = None
+    """
+    Then measure the optics' flat field (vignetting) over a 3 × 3 grid of moves, with the
+    fitted geometry ([`crate::flat`]; false).
+    """
+    flat_step_px: float | None = None
+    """
+    The flat field's grid step, image pixels (1/12 of the image width).
+    """
     frames: Annotated[int | None, Field(ge=0)] = None
     """
     Frames averaged per image (8).
@@ -132,6 +141,16 @@ class CalibrateRequest(BaseModel):
     box_um: Annotated[float | None, Field(ge=1.0, le=1000.0)] = None
     """
     Half-width of the translation moves about the current pose, µm (50). (1 to 1000)
+    """
+    flat_field: bool | None = None
+    """
+    Then measure the optics' flat field (vignetting) over a 3 × 3 grid of moves, applied
+    with the geometry: the servo then takes the shading's gradient out of its interaction
+    matrix (false).
+    """
+    flat_step_px: Annotated[float | None, Field(ge=2.0, le=200.0)] = None
+    """
+    The flat field's grid step, image pixels (1/12 of the image width). (2 to 200)
     """
     frames: Annotated[int | None, Field(ge=1, le=64)] = None
     """
@@ -283,6 +302,29 @@ class FeatureName(StrEnum):
     pca = "pca"
     moments = "moments"
     pgm = "pgm"
+
+
+class FlatFieldReport(BaseModel):
+    """
+    What a measured flat field says of itself, at the edge (records, scenario JSON).
+    """
+
+    corner_falloff: float
+    """
+    1 − the darkest corner's transmission over the centre's.
+    """
+    equations: Annotated[int, Field(ge=0)]
+    """
+    Pixel pairs the fit used.
+    """
+    rms_residual: float
+    """
+    RMS of the weighted log differences' residual (noise and mis-registration).
+    """
+    step_px: float
+    """
+    The grid step, image pixels.
+    """
 
 
 class FramesNeeded(BaseModel):
@@ -1879,6 +1921,11 @@ class CalibrationInfo(BaseModel):
     it was kept).
     """
     camera: CameraGeometry
+    flat_field: FlatFieldReport | None = None
+    """
+    The optics' flat field measured after the fit, when asked (`flat_field`); applied with
+    the geometry.
+    """
     moves: list[MoveReport]
     record: int | None = None
     """
@@ -1916,6 +1963,11 @@ class CalibrationResult(BaseModel):
     it was kept).
     """
     camera: CameraGeometry
+    flat_field: FlatFieldReport | None = None
+    """
+    The optics' flat field measured after the fit, when asked (`flat_field`); applied with
+    the geometry.
+    """
     moves: list[MoveReport]
     residual_px: float
     """

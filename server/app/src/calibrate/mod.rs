@@ -93,6 +93,9 @@ pub enum CalibrationError {
     Mirrored,
     #[error("the fit failed: {0}")]
     Fit(String),
+    /// The flat field measured after the fit ([`crate::flat`]), when asked.
+    #[error("{0}")]
+    Flat(crate::flat::FlatError),
 }
 
 /// The result, in the config's fields and units.

@@ -413,6 +413,8 @@ impl LabConfig {
                 "lab.believed.numerical_aperture",
             )?,
             focus_offset_m: real(b.focus_offset_um, focus, r::FOCUS_OFFSET_UM, "lab.believed.focus_offset_um")? * 1e-6,
+            // Measured, never configured (the scenario's and the server's flat-field step).
+            flat_field: None,
         };
         if believed.camera.width != truth.camera.width || believed.camera.height != truth.camera.height {
             return err("lab.believed.camera.width", "the believed image size must equal the camera's");

@@ -202,7 +202,7 @@ pub const DESIRED: &[Range] = &[FRAMES, MEDIAN_WINDOW, GAUSSIAN_SIGMA];
 /// The noise-map request's ranges.
 pub const NOISE: &[Range] = &[NOISE_FRAMES];
 /// The calibration request's ranges.
-pub const CALIBRATE: &[Range] = &[CAL_BOX_UM, CAL_BOX_DEG, CAL_FRAMES];
+pub const CALIBRATE: &[Range] = &[CAL_BOX_UM, CAL_BOX_DEG, CAL_FRAMES, FLAT_STEP_PX];
 
 /// Plans (`POST /api/plans`): passes, steps per pass, the visits in all (a night of one-second
 /// runs), and a step's dwell.
@@ -242,6 +242,10 @@ pub const CAL_BOX_UM: Range = Range::real("box_um", 1.0, 1000.0);
 pub const CAL_BOX_DEG: Range = Range::real("box_deg", 0.01, 5.0);
 /// Frames per calibration image: 13 images are taken, so fewer than a capture may.
 pub const CAL_FRAMES: Range = Range::int("frames", 1, 64);
+/// The flat field's grid step, image pixels: under 2 the log differences are within the
+/// noise; above 200 the grid's images hardly overlap.
+/// (`flat_step_px` of a calibration request; `step_px` of a scenario's `[flat_field]`.)
+pub const FLAT_STEP_PX: Range = Range::real("flat_step_px", 2.0, 200.0);
 /// Radial distortion coefficients (normalised coordinates; at a microscope's narrow field,
 /// r ≈ 0.1 at the corners, k1 = 1 is 2 % there).
 pub const DISTORTION_K: Range = Range::real("distortion_k", -10.0, 10.0);

@@ -1,7 +1,7 @@
 //! Scenario files (`photoservo scenario FILE`): the initial and desired poses, trials, success
 //! targets, and the lab and servo sections; raw ([`ScenarioFile`]) and validated ([`Scenario`]).
 
-use super::calibration::{CalibrateConfig, Plan};
+use super::calibration::{CalibrateConfig, FlatFieldConfig, FlatPlan, Plan};
 use super::choices::Method;
 use super::lab::{Lab, LabConfig};
 use super::ranges as r;
@@ -40,6 +40,9 @@ pub struct ScenarioFile {
     /// Calibrate the bench ([`crate::calibrate`]) at the desired pose before the run, and
     /// servo with the calibrated belief instead of `[lab.believed]`.
     pub calibrate: Option<CalibrateConfig>,
+    /// Measure the optics' flat field ([`crate::flat`]) at the desired pose before the run (after
+    /// the calibration, when there is one), and servo with it.
+    pub flat_field: Option<FlatFieldConfig>,
     pub lab: LabConfig,
     pub servo: ServoConfig,
 }
@@ -67,6 +70,8 @@ pub struct Scenario {
     pub servo: ServoSettings,
     /// Calibrate first, when set.
     pub calibrate: Option<Plan>,
+    /// Then measure the flat field, when set.
+    pub flat_field: Option<FlatPlan>,
 }
 
 /// The seed-fig5 accuracy targets of issue 2: a tenth of the seed's simulated accuracy,
@@ -158,6 +163,10 @@ impl ScenarioFile {
             success_bound_factor: nonneg(self.success.bound_factor.unwrap_or(0.0), "success.bound_factor")?,
             calibrate: match &self.calibrate {
                 Some(c) => Some(c.resolve("calibrate.", std::time::Duration::from_secs_f64(lab.settle_timeout_s))?),
+                None => None,
+            },
+            flat_field: match &self.flat_field {
+                Some(c) => Some(c.resolve("flat_field.", std::time::Duration::from_secs_f64(lab.settle_timeout_s))?),
                 None => None,
             },
             servo: {

@@ -42,6 +42,9 @@ fn trial_json(t: &TrialResult) -> Value {
     if let Some(c) = &t.calibration {
         v["calibration"] = c.clone();
     }
+    if let Some(f) = &t.flat_field {
+        v["flat_field"] = serde_json::json!(f);
+    }
     if let Some(c) = &t.end_check {
         let spread: serde_json::Map<String, Value> = ["x", "y", "z", "rx", "ry", "rz"]
             .iter()

@@ -342,8 +342,13 @@ pub async fn noise_map(State(st): State<AppState>, Body(req): Body<NoiseRequest>
 }
 
 pub async fn calibrate(State(st): State<AppState>, Body(req): Body<CalibrateRequest>) -> Result<Response, ApiError> {
-    let request =
-        crate::config::calibration::CalibrateConfig { box_um: req.box_um, box_deg: req.box_deg, frames: req.frames };
+    let request = crate::config::calibration::CalibrateConfig {
+        box_um: req.box_um,
+        box_deg: req.box_deg,
+        frames: req.frames,
+        flat_field: req.flat_field,
+        flat_step_px: req.flat_step_px,
+    };
     // Judged here too, so that a bad field is named whatever the lab is doing.
     request.resolve("", std::time::Duration::ZERO)?;
     let v = st.control.calibrate(request, req.apply.unwrap_or(true)).await?;

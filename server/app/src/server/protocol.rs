@@ -101,6 +101,12 @@ pub struct CalibrateRequest {
     /// Frames averaged per image (8).
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
     pub frames: Option<u32>,
+    /// Then measure the optics' flat field (vignetting) over a 3 × 3 grid of moves, applied
+    /// with the geometry: the servo then takes the shading's gradient out of its interaction
+    /// matrix (false).
+    pub flat_field: Option<bool>,
+    /// The flat field's grid step, image pixels (1/12 of the image width).
+    pub flat_step_px: Option<f64>,
     /// Use the fit as the servo's belief for the next runs (true).
     pub apply: Option<bool>,
 }

@@ -36,6 +36,7 @@ use crate::control::{self, Law};
 use crate::defocus::{Defocus, didz_into};
 use crate::feature::{DesiredRows, NormalEquations, accumulate_defocused, fill_planes};
 use crate::filters::{Gradient, Roi, Scratch, downsample2, gaussian, gradient_with};
+use crate::flat_field::FlatField;
 use crate::fourier_mellin::FourierMellin;
 use crate::image::ImageF32;
 use crate::mapping::{Dct, Mapped, Mapping, Moments, Pgm, ScheduleRule, pgm};
@@ -87,6 +88,18 @@ struct Level {
     didz: ImageF32,
     desired_normal: NormalEquations,
     rows: Option<DesiredRows>,
+    /// ∇ln F at this level, when the believed optics have a flat field: every gradient the
+    /// matrix takes is then that of what moves, ∇I − I ∇ln F ([`crate::flat_field`]).
+    flat: Option<(ImageF32, ImageF32)>,
+}
+
+impl Level {
+    /// The gradient `gx`, `gy` just taken of `img` made that of what moves (a flat field).
+    fn unshade(flat: &Option<(ImageF32, ImageF32)>, img: &ImageF32, roi: &Roi, gx: &mut ImageF32, gy: &mut ImageF32) {
+        if let Some((fx, fy)) = flat {
+            FlatField::correct_gradient(img, fx, fy, roi, gx, gy);
+        }
+    }
 }
 
 /// The servo engine (see the module doc).
@@ -206,6 +219,16 @@ impl Servo {
             let mut dgy = ImageF32::new(w, h);
             gradient_with(params.gradient, &des, &mut dgx, &mut dgy);
             let roi = Roi::inset(w, h, (params.border >> l).max(params.gradient.reach() + 1));
+            let flat = geometry.optics.flat_field.map(|f| {
+                assert!(
+                    f.width == desired.width && f.height == desired.height,
+                    "the flat field was measured at another image size"
+                );
+                let (mut fx, mut fy) = (ImageF32::new(w, h), ImageF32::new(w, h));
+                f.planes_into(l, &mut fx, &mut fy);
+                (fx, fy)
+            });
+            Level::unshade(&flat, &des, &roi, &mut dgx, &mut dgy);
             // The defocus term at full resolution only: blur is a fine-scale signal, weak where
             // the coarse levels' own blur dominates, and it misleads until the image is aligned.
             let mut didz = ImageF32::new(0, 0);
@@ -253,6 +276,7 @@ impl Servo {
                 didz,
                 desired_normal,
                 rows,
+                flat,
             });
         }
         let mu = match params.law {
@@ -445,6 +469,7 @@ impl Servo {
             && self.mapped.is_none()
             && defocus.is_none()
             && self.params.gradient == Gradient::FivePoint
+            && lev.flat.is_none()
             && crate::mean_matrix::fits(&lev.roi, cur.width, cur.height);
         if photometric && !fused {
             affine_into(&lev.des, gain, offset, &mut lev.des_adj);
@@ -467,6 +492,7 @@ impl Servo {
             }
             MatrixAt::Current => {
                 gradient_with(self.params.gradient, cur, &mut lev.gx, &mut lev.gy);
+                Level::unshade(&lev.flat, cur, &lev.roi, &mut lev.gx, &mut lev.gy);
                 if let Some(def) = &defocus {
                     didz_into(def, &lev.cam, &depth_now, &lev.roi, cur, &mut lev.didz);
                 }
@@ -482,6 +508,7 @@ impl Servo {
             MatrixAt::Mean => {
                 crate::photometric::mean_into(cur, des, &mut lev.work);
                 gradient_with(self.params.gradient, &lev.work, &mut lev.gx, &mut lev.gy);
+                Level::unshade(&lev.flat, &lev.work, &lev.roi, &mut lev.gx, &mut lev.gy);
                 let depth = self.desired_depth;
                 if let Some(def) = &defocus {
                     didz_into(def, &lev.cam, &depth, &lev.roi, &lev.work, &mut lev.didz);

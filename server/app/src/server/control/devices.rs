@@ -188,6 +188,24 @@ impl Thread {
         };
         let result =
             crate::calibrate::calibrate(self.p.stage.as_mut(), self.p.camera.as_mut(), &nominal, &plan, &mut step);
+        // Then the optics' flat field, with the fitted geometry, when asked: applied with it.
+        let mut flat_field = None;
+        let result = match (result, &plan.flat_field) {
+            (Ok(mut c), Some(fp)) => {
+                match crate::flat::measure(self.p.stage.as_mut(), self.p.camera.as_mut(), &c.geometry, fp, &mut step) {
+                    Ok((fit, report)) => {
+                        c.geometry.optics.flat_field = Some(fit.field);
+                        flat_field = Some(report);
+                        Ok(c)
+                    }
+                    Err(crate::flat::FlatError::Halted) => Err(E::Halted),
+                    Err(crate::flat::FlatError::Stage(e)) => Err(E::Stage(e)),
+                    Err(crate::flat::FlatError::Camera(e)) => Err(E::Camera(e)),
+                    Err(e) => Err(E::Flat(e)),
+                }
+            }
+            (r, _) => r,
+        };
         busy(state, None);
         // A halt ends the calibration at its next device call, which may be a move or a settle
         // (the stage's error) or a grab (the camera's) as well as its own check.
@@ -206,6 +224,7 @@ impl Thread {
                     // What the fit replaces (or would have), field by field.
                     before: Some(nominal.geometry()),
                     toml: Some(c.toml("POST /api/calibrate")),
+                    flat_field,
                 };
                 let images = vec![
                     ("initial", crate::server::images::encode_f32(&c.start_image)),
@@ -237,6 +256,9 @@ impl Thread {
             Err(E::Camera(e)) => return Err(camera_error(e)),
             Err(e @ E::Travel(..)) => {
                 return Err(CommandError::Invalid { field: "box_um".into(), message: e.to_string() });
+            }
+            Err(e @ E::Flat(crate::flat::FlatError::Travel(..))) => {
+                return Err(CommandError::Invalid { field: "flat_step_px".into(), message: e.to_string() });
             }
             Err(e) => return Err(CommandError::Precondition(e.to_string())),
         };

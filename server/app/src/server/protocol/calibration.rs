@@ -20,6 +20,10 @@ pub struct CalibrationResult {
     /// The fit as a `[lab.believed]` TOML fragment, for a config's `calibration = "FILE"`.
     #[serde(default)]
     pub toml: Option<String>,
+    /// The optics' flat field measured after the fit, when asked (`flat_field`); applied with
+    /// the geometry.
+    #[serde(default)]
+    pub flat_field: Option<crate::flat::FlatFieldReport>,
 }
 
 /// The reply to `POST /api/calibrate`, and the state's `calibration`.
