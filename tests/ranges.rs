@@ -160,6 +160,7 @@ fn the_readme_states_every_range() {
         r::CAL_BOX_UM,
         r::CAL_BOX_DEG,
         r::CAL_FRAMES,
+        r::FLAT_STEP_PX,
         r::PLAN_REPEAT,
         r::PLAN_STEPS,
         r::DWELL_S,

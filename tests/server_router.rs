@@ -219,7 +219,11 @@ async fn calibrate_answers_the_fit_and_the_state_shows_it() {
     assert_eq!(rec["state"], "calibrated", "{rec}");
     assert_eq!(rec["result"]["camera"], v["camera"], "{rec}");
     // Its settings read back as the calibration's moves, not as servo settings.
-    assert_eq!(rec["params"], serde_json::json!({"box_um": null, "box_deg": null, "frames": 2}), "{rec}");
+    assert_eq!(
+        rec["params"],
+        serde_json::json!({"box_um": null, "box_deg": null, "frames": 2, "flat_field": null, "flat_step_px": null}),
+        "{rec}"
+    );
     for img in ["initial.png", "final.png"] {
         let req = Request::builder().uri(format!("/api/runs/{id}/images/{img}")).body(Body::empty()).unwrap();
         let resp = app.clone().oneshot(req).await.unwrap();

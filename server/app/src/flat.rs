@@ -6,10 +6,11 @@
 //!    pixels apart (1/12 of the image width by default), the stage translation for that image
 //!    motion read off the believed geometry at q0; every pose is checked against the travel
 //!    before the stage moves.
-//!    The centre comes first: the others are registered to it.
+//!    The centre comes first: the others are aligned to it.
 //! 2. **Acquire**: the averaged image (`frames` frames, exposed after the stage settled) at each
 //!    grid pose; the stage goes back to q0 whatever happens (halt, error).
-//! 3. **Measure**: each image registered to the first (no model of the bench), and the log
+//! 3. **Measure**: each image aligned to the first from where the believed geometry puts the
+//!    move's image motion (a translation refined, within half a grid step), and the log
 //!    differences of the pixels that see the same specimen point fitted by ln F's polynomial
 //!    ([`photoservo_core::flat_field::measure`]).
 //!
@@ -77,7 +78,7 @@ fn pixels_per_metre(believed: &Geometry, q0: &Pose, axis: usize) -> f64 {
 }
 
 /// The grid's poses about `q0`, named by their offsets in steps ("x-1 y+1"), the centre first:
-/// every image is registered to the first, and the centre is at most a diagonal step from each.
+/// every image is aligned to the first, and the centre is at most a diagonal step from each.
 pub fn grid(believed: &Geometry, q0: &Pose, step_px: f64) -> Result<Vec<(String, Pose)>, FlatError> {
     let mut step = [0.0; 2];
     for (axis, name) in [(0, "x"), (1, "y")] {
@@ -139,10 +140,13 @@ pub fn measure(
     back?;
     let refs: Vec<&ImageF32> = images.iter().collect();
     let roi = Roi::inset(w, h, 8);
-    // Where the believed geometry puts each image's motion: the registrations start there.
-    let near: Vec<Option<(f64, f64)>> =
-        planned.iter().map(|(_, q)| Some(image_motion(believed, &planned[0].1, q))).collect();
-    let fit = flat_field::measure(&refs, &near, &roi, (w / 170).max(1))?;
+    // Where the believed geometry puts each image's motion: the alignments start there, and
+    // may move it by half a grid step at most.
+    let cam = &believed.camera;
+    let from_plane = |q: &Pose| cam.image_from_plane(&believed.camera_from_specimen(q));
+    let first = from_plane(&planned[0].1).try_inverse().ok_or(FlatError::NoMotion(0.0, "x"))?;
+    let guess: Vec<nalgebra::Matrix3<f64>> = planned.iter().map(|(_, q)| from_plane(q) * first).collect();
+    let fit = flat_field::measure(&refs, &guess, 0.5 * step_px, &roi, (w / 170).max(1))?;
     let report = FlatFieldReport {
         corner_falloff: fit.field.corner_falloff(),
         equations: fit.equations,

@@ -25,10 +25,9 @@
 //! itself drops out); dark and clipped pixels are skipped. The motions must span both image
 //! axes (a shift along x alone leaves any F(y) unseen). The correspondence of image i to the
 //! first may be any homography (the stage's moves seen through perspective); [`measure`]
-//! registers the images to find them, with no model of the bench.
+//! aligns the images near where a model of the bench puts them.
 
 use crate::filters::Roi;
-use crate::global::PhaseCorrelator;
 use crate::image::{ImageF32, bilinear};
 use nalgebra::{Matrix3, SMatrix, SVector};
 
@@ -72,7 +71,9 @@ pub enum FlatFieldError {
     TooFewImages(usize),
     #[error("the images and their correspondences differ in number or size, or one is singular")]
     Mismatch,
-    #[error("image {image} could not be registered to the first (too little texture in common)")]
+    #[error(
+        "image {image} could not be aligned to the first near where the stage's move should have put it (too little texture in common, or a believed geometry far off: calibrate first)"
+    )]
     Unregistered { image: usize },
     #[error(
         "the images do not constrain the flat field ({equations} usable pixel pairs): the shifts must span both image axes and overlap"
@@ -185,25 +186,27 @@ impl FlatField {
     }
 }
 
-/// Registration rounds of [`measure`]: each registers the images with the last estimate of F
-/// divided out (a shading the images share pulls a registration towards no motion), then fits F
-/// again.
+/// Rounds of [`measure`]: the first fits F on the guesses, each next one aligns the images with
+/// the last estimate of F divided out (a shading the images share pulls an alignment towards no
+/// motion), then fits F again.
 pub const ROUNDS: usize = 3;
 
-/// The flat field from `images` of the specimen seen from different stage poses: each image
-/// registered to the first (a plane's homography with the light's gain and offset,
-/// [`crate::register`], from the translation `near[i]`, pixels, or phase correlation's where
-/// None), then [`estimate`]; [`ROUNDS`] times, each registering the images with the last
-/// estimate divided out. `near` is where the caller expects the image to have moved (a
-/// bench's model: the registration only has to start within a few coarse pixels of it);
-/// phase correlation is drawn towards no motion by the very shading being measured.
+/// The flat field from `images` of the specimen seen from stage poses whose image motion from
+/// the first is `guess[i]` (a homography in pixels: the bench's model of a known stage move).
+/// F is fitted on the guesses first ([`estimate`]); then, [`ROUNDS`] − 1 times, each image with
+/// that F divided out is aligned to the first from its guess by a translation and the light's
+/// gain and offset ([`align`]: what a model's error leaves is mostly a shift, and so few
+/// parameters hold on a noisy, low-contrast view where a full homography wanders), and F fitted
+/// again. An alignment that moves a guess by more than `max_shift_px`, or does not settle, is
+/// refused.
 pub fn measure(
     images: &[&ImageF32],
-    near: &[Option<(f64, f64)>],
+    guess: &[Matrix3<f64>],
+    max_shift_px: f64,
     roi: &Roi,
     stride: usize,
 ) -> Result<FlatFieldFit, FlatFieldError> {
-    if near.len() != images.len() {
+    if guess.len() != images.len() {
         return Err(FlatFieldError::Mismatch);
     }
     let Some(first) = images.first() else { return Err(FlatFieldError::TooFewImages(0)) };
@@ -211,19 +214,25 @@ pub fn measure(
     let mut field = FlatField::flat(w, h);
     let mut fit = None;
     let border = roi.x0.min(roi.y0).max(4);
-    let levels = (1..6).take_while(|l| (w.min(h) >> l) >= 32).count() + 1;
-    for _ in 0..ROUNDS {
+    for round in 0..ROUNDS {
+        // The first fit takes the guesses as they are: aligned before the shading is known, the
+        // images align their shared shading as much as their texture (measured on a
+        // low-contrast retina: pulled 35 of a guess's 60 pixels towards no motion).
+        if round == 0 {
+            let f = estimate(images, guess, roi, stride)?;
+            field = f.field;
+            fit = Some(f);
+            continue;
+        }
         let unshaded: Vec<ImageF32> = images.iter().map(|img| field.divide(img)).collect();
         let mut from_first = vec![Matrix3::identity(); images.len()];
-        let mut pc = PhaseCorrelator::new(&unshaded[0]);
         for (k, img) in unshaded.iter().enumerate().skip(1) {
-            let start = near[k].unwrap_or_else(|| {
-                let (du, dv, _) = pc.shift(img);
-                (du, dv)
-            });
-            let r = crate::register::register_from(&unshaded[0], img, border, levels, start)
-                .ok_or(FlatFieldError::Unregistered { image: k })?;
-            from_first[k] = r.pixel_h(w, h);
+            let t = align(&unshaded[0], img, &guess[k], border);
+            let t = t.ok_or(FlatFieldError::Unregistered { image: k })?;
+            if t.0.hypot(t.1) > max_shift_px {
+                return Err(FlatFieldError::Unregistered { image: k });
+            }
+            from_first[k] = Matrix3::new_translation(&nalgebra::Vector2::new(t.0, t.1)) * guess[k];
         }
         let f = estimate(images, &from_first, roi, stride)?;
         field = f.field;
@@ -231,6 +240,96 @@ pub fn measure(
     }
     fit.ok_or(FlatFieldError::TooFewImages(images.len()))
 }
+
+/// The translation t (pixels) with b(T(t) H p) ≈ g a(p) + o over `a` less `border`, from t = 0,
+/// by Gauss-Newton on (t, g, o), coarse to fine over 2 × 2 box levels down to 64 pixels, at most
+/// [`ALIGN_ITERATIONS`] a level, each level until a step moves under [`ALIGN_DONE_PX`] of its
+/// pixels. None when the last full-resolution step still moved more than [`ALIGN_SETTLED_PX`]
+/// or too few pixels overlap.
+pub fn align(a: &ImageF32, b: &ImageF32, h: &Matrix3<f64>, border: usize) -> Option<(f64, f64)> {
+    let mut pyr: Vec<(ImageF32, ImageF32, ImageF32, ImageF32)> = Vec::new();
+    let (mut la, mut lb) = (a.clone(), b.clone());
+    loop {
+        let (mut bx, mut by) = (ImageF32::new(lb.width, lb.height), ImageF32::new(lb.width, lb.height));
+        crate::filters::gradient(&lb, &mut bx, &mut by);
+        let (w2, h2) = (la.width / 2, la.height / 2);
+        let next = (w2 >= 64 && h2 >= 64).then(|| {
+            let (mut da, mut db) = (ImageF32::new(w2, h2), ImageF32::new(w2, h2));
+            crate::filters::downsample2(&la, &mut da);
+            crate::filters::downsample2(&lb, &mut db);
+            (da, db)
+        });
+        pyr.push((la, lb, bx, by));
+        match next {
+            Some((da, db)) => (la, lb) = (da, db),
+            None => break,
+        }
+    }
+    let mut t = (0.0f64, 0.0f64);
+    let mut moved = f64::INFINITY;
+    for (l, (la, lb, bx, by)) in pyr.iter().enumerate().rev() {
+        let k = (1u64 << l) as f64;
+        // Level pixel u_l = (u + ½)/k − ½.
+        let s = Matrix3::new(1.0 / k, 0.0, 0.5 / k - 0.5, 0.0, 1.0 / k, 0.5 / k - 0.5, 0.0, 0.0, 1.0);
+        let s_inv = s.try_inverse()?;
+        let (g_w, g_h) = (la.width, la.height);
+        let bd = (border >> l).max(3);
+        let (mut g, mut o) = (1.0, 0.0);
+        for _ in 0..ALIGN_ITERATIONS {
+            let hl = s * Matrix3::new_translation(&nalgebra::Vector2::new(t.0, t.1)) * h * s_inv;
+            let mut jtj = nalgebra::Matrix4::<f64>::zeros();
+            let mut jte = nalgebra::Vector4::<f64>::zeros();
+            let mut n = 0usize;
+            for v in bd..g_h - bd {
+                for u in bd..g_w - bd {
+                    let (x, y) = (u as f64, v as f64);
+                    let d = hl[(2, 0)] * x + hl[(2, 1)] * y + hl[(2, 2)];
+                    let qx = (hl[(0, 0)] * x + hl[(0, 1)] * y + hl[(0, 2)]) / d;
+                    let qy = (hl[(1, 0)] * x + hl[(1, 1)] * y + hl[(1, 2)]) / d;
+                    if d <= 0.0 || qx < 2.0 || qy < 2.0 || qx > (lb.width - 3) as f64 || qy > (lb.height - 3) as f64 {
+                        continue;
+                    }
+                    let av = la.data[v * g_w + u] as f64;
+                    let r = bilinear(&lb.data, lb.width, lb.height, qx, qy) as f64 - g * av - o;
+                    let jac = nalgebra::Vector4::new(
+                        bilinear(&bx.data, lb.width, lb.height, qx, qy) as f64,
+                        bilinear(&by.data, lb.width, lb.height, qx, qy) as f64,
+                        -av,
+                        -1.0,
+                    );
+                    jtj += jac * jac.transpose();
+                    jte += jac * r;
+                    n += 1;
+                }
+            }
+            if n < 200 {
+                return None;
+            }
+            let delta = -jtj.cholesky()?.solve(&jte);
+            if !delta.iter().all(|x| x.is_finite()) {
+                return None;
+            }
+            // The step in level pixels, t in full-resolution ones.
+            t = (t.0 + delta[0] * k, t.1 + delta[1] * k);
+            g += delta[2];
+            o += delta[3];
+            moved = delta[0].hypot(delta[1]);
+            if moved < ALIGN_DONE_PX {
+                break;
+            }
+        }
+    }
+    (moved < ALIGN_SETTLED_PX).then_some(t)
+}
+
+/// Gauss-Newton iterations of [`align`] a level at most.
+const ALIGN_ITERATIONS: usize = 30;
+/// A level's alignment is done when a step moves less than this, its pixels (interpolation and
+/// noise make the last steps wander by about that much).
+const ALIGN_DONE_PX: f64 = 0.01;
+/// Settled enough when the last full-resolution step moved less than this, pixels (on a noisy,
+/// low-contrast view the last steps shrink slowly: measured 0.018 px after 20 at a level).
+const ALIGN_SETTLED_PX: f64 = 0.05;
 
 /// The flat field from `images` of the specimen whose pixel p in the first is pixel
 /// `from_first[i]` p (a homography, pixels) in image i ([module doc](self)), over pixels of

@@ -125,20 +125,7 @@ fn normal_equations(l: &Level, p: &V10) -> (M10, V10, f64, usize) {
 /// `levels` pyramid levels (coarse levels handle motions of several pixels). None when no
 /// pixel overlaps or the normal equations are singular.
 pub fn register(a: &ImageF32, b: &ImageF32, border: usize, levels: usize) -> Option<Registration> {
-    register_from(a, b, border, levels, (0.0, 0.0))
-}
-
-/// [`register`] from H a translation by `start_px` (pixels: b(p + start) ≈ a(p)), for motions
-/// larger than the coarsest level's few pixels (a phase correlation's estimate, say).
-pub fn register_from(
-    a: &ImageF32,
-    b: &ImageF32,
-    border: usize,
-    levels: usize,
-    start_px: (f64, f64),
-) -> Option<Registration> {
     assert!(a.same_size(b), "registration: image sizes differ");
-    let (_, _, scale) = normaliser(a.width, a.height);
     let mut pyr: Vec<Level> = Vec::new();
     for l in 0..levels.max(1) {
         let (la, lb) = if l == 0 {
@@ -159,7 +146,7 @@ pub fn register_from(
         gradient(&lb, &mut bx, &mut by);
         pyr.push(Level { a: la, b: lb, bx, by, border: (border >> l).max(3) });
     }
-    let mut p = V10::from([1.0, 0.0, start_px.0 / scale, 0.0, 1.0, start_px.1 / scale, 0.0, 0.0, 1.0, 0.0]);
+    let mut p = V10::from([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
     let mut last = (M10::zeros(), 0.0, 0usize);
     for (l, level) in pyr.iter().enumerate().rev() {
         for _ in 0..30 {

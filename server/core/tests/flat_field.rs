@@ -43,17 +43,29 @@ fn vignetted(g: &Geometry, q: &Pose, tex: &photoservo_core::render::Texture, noi
     img
 }
 
-/// Nine images on a 3 × 3 grid of stage moves, 0.4 mm apart (20 pixels).
-fn grid(g: &Geometry, tex: &photoservo_core::render::Texture, step_m: f64) -> Vec<ImageF32> {
+/// Nine images on a 3 × 3 grid of stage moves, 0.4 mm apart (20 pixels), and the image motion
+/// from the first to each as a bench's model would predict it: the geometry's homography, then
+/// shifted by up to 3 pixels (a model's error, which the alignment takes out).
+fn grid(g: &Geometry, tex: &photoservo_core::render::Texture, step_m: f64) -> (Vec<ImageF32>, Vec<Matrix3<f64>>) {
     let mut noise = common::Lcg(17);
-    let mut out = Vec::new();
+    let (mut out, mut from_plane) = (Vec::new(), Vec::new());
     for j in -1..=1 {
         for i in -1..=1 {
             let q = Pose { x: i as f64 * step_m, y: j as f64 * step_m, ..Pose::ZERO };
             out.push(vignetted(g, &q, tex, &mut noise));
+            from_plane.push(g.camera.image_from_plane(&g.camera_from_specimen(&q)));
         }
     }
-    out
+    let first = from_plane[0].try_inverse().unwrap();
+    let guess = from_plane
+        .iter()
+        .enumerate()
+        .map(|(k, h)| {
+            let off = if k == 0 { (0.0, 0.0) } else { (3.0 * (k as f64).sin(), 3.0 * (k as f64).cos()) };
+            Matrix3::new_translation(&nalgebra::Vector2::new(off.0, off.1)) * h * first
+        })
+        .collect();
+    (out, guess)
 }
 
 /// ∇ln F within 6 % (RMS over the field) of the truth's, and the corner falloff within 0.02.
@@ -61,11 +73,10 @@ fn grid(g: &Geometry, tex: &photoservo_core::render::Texture, step_m: f64) -> Ve
 fn the_measured_flat_field_is_the_vignetting_the_images_were_made_with() {
     let g = common::geometry(Projection::Perspective, SIZE, PivotMode::Relative);
     let tex = common::smooth_texture(7);
-    let imgs = grid(&g, &tex, 0.4e-3);
+    let (imgs, guess) = grid(&g, &tex, 0.4e-3);
     let refs: Vec<&ImageF32> = imgs.iter().collect();
     let roi = Roi::inset(SIZE, SIZE, 4);
-    // Registered from phase correlation's translations (no model of the bench).
-    let fit = measure(&refs, &[None; 9], &roi, 2).expect("nine images on a grid constrain it");
+    let fit = measure(&refs, &guess, 10.0, &roi, 2).expect("nine images on a grid constrain it");
     let f = fit.field;
     let (mut err, mut norm) = (0.0, 0.0);
     for v in (8..SIZE - 8).step_by(8) {
@@ -119,9 +130,9 @@ fn shifts_along_one_axis_are_refused() {
 fn the_flat_field_takes_the_shading_out_of_the_step() {
     let g = common::geometry(Projection::Perspective, SIZE, PivotMode::Relative);
     let tex = common::smooth_texture(7);
-    let imgs = grid(&g, &tex, 0.4e-3);
+    let (imgs, guess) = grid(&g, &tex, 0.4e-3);
     let refs: Vec<&ImageF32> = imgs.iter().collect();
-    let field = measure(&refs, &[None; 9], &Roi::inset(SIZE, SIZE, 4), 2).unwrap().field;
+    let field = measure(&refs, &guess, 10.0, &Roi::inset(SIZE, SIZE, 4), 2).unwrap().field;
     let q = Pose { x: 15e-6, y: -10e-6, z: 30e-6, rz: 0.2f64.to_radians(), ..Pose::ZERO };
     let shade = |img: &mut ImageF32| {
         for v in 0..SIZE {

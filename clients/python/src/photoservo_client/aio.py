@@ -91,8 +91,10 @@ class AsyncClient:
         return await self.call(_api.noise_map(frames))
 
     async def calibrate(self, box_um: float | None = None, box_deg: float | None = None,
-                        frames: int | None = None, apply: bool | None = None) -> m.CalibrationInfo:
-        return await self.call(_api.calibrate(box_um=box_um, box_deg=box_deg, frames=frames, apply=apply))
+                        frames: int | None = None, apply: bool | None = None,
+                        flat_field: bool | None = None, flat_step_px: float | None = None) -> m.CalibrationInfo:
+        return await self.call(_api.calibrate(box_um=box_um, box_deg=box_deg, frames=frames, apply=apply,
+                                             flat_field=flat_field, flat_step_px=flat_step_px))
 
     async def revert_calibration(self) -> m.CalibrationRevert:
         return await self.call(_api.revert_calibration())
