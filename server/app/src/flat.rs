@@ -18,7 +18,6 @@
 //! (`BelievedOptics::flat_field`).
 
 use crate::config::calibration::FlatPlan;
-use crate::servo_loop::{Processing, Processor};
 use photoservo_core::filters::Roi;
 use photoservo_core::flat_field::{self, FlatFieldError, FlatFieldFit};
 use photoservo_core::servo::Geometry;
@@ -120,25 +119,10 @@ pub fn measure(
     for (name, q) in &planned {
         limits.check(q).map_err(|e| FlatError::Travel(name.clone(), e))?;
     }
-    let mut proc = Processor::new(w, h, Processing { median_window: None, gaussian_sigma: None });
-    let mut images: Vec<ImageF32> = Vec::with_capacity(planned.len());
-    let result = (|| {
-        for (k, (_, q)) in planned.iter().enumerate() {
-            if step(k, planned.len()) {
-                return Err(FlatError::Halted);
-            }
-            stage.move_to(q)?;
-            stage.wait_settled(plan.settle)?;
-            let (img, _) = proc.acquire_after(camera, plan.frames, std::time::Instant::now())?;
-            images.push(img.clone());
-        }
-        Ok(())
-    })();
-    // Back to the start whatever happened, then judge.
-    let back = stage.move_to(&q0).and_then(|()| stage.wait_settled(plan.settle));
-    result?;
-    back?;
-    let refs: Vec<&ImageF32> = images.iter().collect();
+    let poses: Vec<Pose> = planned.iter().map(|(_, q)| *q).collect();
+    let images =
+        crate::servo_loop::tour::visit(stage, camera, &poses, plan.frames, plan.settle, step, || FlatError::Halted)?;
+    let refs: Vec<&ImageF32> = images.iter().map(|(_, img)| img).collect();
     let roi = Roi::inset(w, h, 8);
     // Where the believed geometry puts each image's motion: the alignments start there, and
     // may move it by half a grid step at most.

@@ -210,27 +210,12 @@ pub fn calibrate(
     if g < 1.0 {
         return Err(CalibrationError::Featureless(format!("the image gradient is {g:.2} grey levels per pixel (RMS)")));
     }
-    let mut images = Vec::with_capacity(planned.len());
-    let result = (|| {
-        for (k, (name, q)) in planned.iter().enumerate() {
-            if step(k, planned.len()) {
-                return Err(CalibrationError::Halted);
-            }
-            stage.move_to(q)?;
-            stage.wait_settled(plan.settle)?;
-            let reported = stage.pose()?;
-            let (img, _) = proc.acquire_after(camera, plan.frames, std::time::Instant::now())?;
-            images.push((name.clone(), reported, img.clone()));
-        }
-        if step(planned.len(), planned.len()) {
-            return Err(CalibrationError::Halted);
-        }
-        Ok(())
-    })();
-    // Back to the start whatever happened, then judge.
-    let back = stage.move_to(&q0).and_then(|()| stage.wait_settled(plan.settle));
-    result?;
-    back?;
+    let poses: Vec<Pose> = planned.iter().map(|(_, q)| *q).collect();
+    let visited = crate::servo_loop::tour::visit(stage, camera, &poses, plan.frames, plan.settle, step, || {
+        CalibrationError::Halted
+    })?;
+    let images: Vec<(String, Pose, photoservo_core::ImageF32)> =
+        planned.iter().zip(visited).map(|((name, _), (q, img))| (name.clone(), q, img)).collect();
     let last = proc.acquire_after(camera, plan.frames, std::time::Instant::now())?.0.clone();
     let drift = registration(&first, &last, "return")?;
     let hd = drift.pixel_h(w, h);

@@ -35,10 +35,12 @@
 //! resolution.
 //!
 //! The acquisition (frames grabbed, stale ones refused, averaged and filtered) lives in
-//! [`acquire`]; the iteration's timeline in [`timing`].
+//! [`acquire`]; the iteration's timeline in [`timing`]; a tour of poses for the measurements
+//! that move the stage themselves (calibration, flat field) in [`tour`].
 
 mod acquire;
 mod timing;
+pub mod tour;
 
 pub use acquire::{Grabbed, MAX_STALE, Processing, Processor, grab_fresh};
 pub use timing::Timing;
