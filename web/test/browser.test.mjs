@@ -457,7 +457,7 @@ test("plots, keyboard and layout: axes before a run, whole iterations, the log t
   }
 });
 
-test("the calibration button fits the camera's geometry from the specimen and shows it; a bad box is refused before sending", { timeout: 120_000 }, async () => {
+test("the calibration button fits the camera's geometry from the specimen and shows it, with the flat field when ticked; a bad box is refused before sending", { timeout: 120_000 }, async () => {
   const srv = await startServer();
   try {
     const page = await (await browser.newContext({ viewport: { width: 1280, height: 900 } })).newPage();
@@ -483,6 +483,15 @@ test("the calibration button fits the camera's geometry from the specimen and sh
     // A reload shows it again (the state keeps the last calibration).
     await page.reload();
     await page.waitForFunction(() => document.getElementById("cal-result")?.textContent?.includes("Rotation about the axis"));
+    assert.doesNotMatch(await page.textContent("#cal-result"), /Flat field/);
+    // With the flat-field box ticked the same calibration measures the optics' vignetting too:
+    // the simulated lab has none, and the panel says how little it found.
+    await page.fill("#cal-frames", "2");
+    await page.check("#cal-flat");
+    await page.click("#btn-calibrate");
+    await page.waitForFunction(() => document.getElementById("msg-calibrate")?.textContent?.startsWith("Calibrated"), null, { timeout: 90_000 });
+    const flat = /Flat fieldthe darkest corner ([\d.]+) % below the centre/.exec(await page.textContent("#cal-result"));
+    assert.ok(flat && Number(flat[1]) < 2, `flat field row: ${flat?.[0]}`);
     assert.deepEqual(errors, []);
   } finally {
     srv.stop();
