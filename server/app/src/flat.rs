@@ -60,11 +60,16 @@ pub struct FlatFieldReport {
 fn image_motion(believed: &Geometry, q0: &Pose, q: &Pose) -> (f64, f64) {
     let cam = &believed.camera;
     let (cu, cv) = ((cam.width as f64 - 1.0) / 2.0, (cam.height as f64 - 1.0) / 2.0);
-    let h0 = cam.image_from_plane(&believed.camera_from_specimen(q0));
-    let h1 = cam.image_from_plane(&believed.camera_from_specimen(q));
-    let Some(inv) = h0.try_inverse() else { return (0.0, 0.0) };
-    let p = h1 * (inv * nalgebra::Vector3::new(cu, cv, 1.0));
+    let Some(m) = move_homography(believed, q0, q) else { return (0.0, 0.0) };
+    let p = m * nalgebra::Vector3::new(cu, cv, 1.0);
     (p[0] / p[2] - cu, p[1] / p[2] - cv)
+}
+
+/// The believed geometry's image motion of the stage move from `q0` to `q`: pixels of the image
+/// at `q0` to pixels of the image at `q` (the specimen plane's homographies).
+fn move_homography(believed: &Geometry, q0: &Pose, q: &Pose) -> Option<nalgebra::Matrix3<f64>> {
+    let from_plane = |q: &Pose| believed.camera.image_from_plane(&believed.camera_from_specimen(q));
+    Some(from_plane(q) * from_plane(q0).try_inverse()?)
 }
 
 /// The image motion, pixels per metre, of a stage translation along `axis` (0: x, 1: y) at
@@ -91,12 +96,10 @@ pub fn grid(believed: &Geometry, q0: &Pose, step_px: f64) -> Result<Vec<(String,
     let offsets = std::iter::once((0, 0))
         .chain((-1i32..=1).flat_map(|j| (-1i32..=1).map(move |i| (i, j))).filter(|&o| o != (0, 0)));
     for (i, j) in offsets {
-        {
-            let mut a = q0.to_array();
-            a[0] += i as f64 * step[0];
-            a[1] += j as f64 * step[1];
-            out.push((format!("x{i:+} y{j:+}"), Pose::from_array(a)));
-        }
+        let mut a = q0.to_array();
+        a[0] += i as f64 * step[0];
+        a[1] += j as f64 * step[1];
+        out.push((format!("x{i:+} y{j:+}"), Pose::from_array(a)));
     }
     Ok(out)
 }
@@ -126,10 +129,11 @@ pub fn measure(
     let roi = Roi::inset(w, h, 8);
     // Where the believed geometry puts each image's motion: the alignments start there, and
     // may move it by half a grid step at most.
-    let cam = &believed.camera;
-    let from_plane = |q: &Pose| cam.image_from_plane(&believed.camera_from_specimen(q));
-    let first = from_plane(&planned[0].1).try_inverse().ok_or(FlatError::NoMotion(0.0, "x"))?;
-    let guess: Vec<nalgebra::Matrix3<f64>> = planned.iter().map(|(_, q)| from_plane(q) * first).collect();
+    // (The grid exists, so the centre's homography is invertible.)
+    let guess: Vec<nalgebra::Matrix3<f64>> = planned
+        .iter()
+        .map(|(_, q)| move_homography(believed, &planned[0].1, q).ok_or(FlatError::NoMotion(0.0, "x")))
+        .collect::<Result<_, _>>()?;
     let fit = flat_field::measure(&refs, &guess, 0.5 * step_px, &roi, (w / 170).max(1))?;
     let report = FlatFieldReport {
         corner_falloff: fit.field.corner_falloff(),

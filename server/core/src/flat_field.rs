@@ -394,14 +394,13 @@ pub fn estimate(
         }
     }
     // Unconstrained when the normal matrix is singular at the scale of its own largest term.
-    let scale = a.diagonal().max();
-    let Some(c) = (scale > 0.0).then(|| a.cholesky()).flatten().map(|ch| ch.solve(&b)) else {
-        return Err(FlatFieldError::Unconstrained { equations: n });
-    };
     let eig = a.symmetric_eigenvalues();
-    if eig.min() <= 1e-12 * eig.max() {
-        return Err(FlatFieldError::Unconstrained { equations: n });
+    let unconstrained = FlatFieldError::Unconstrained { equations: n };
+    let top = eig.max();
+    if !top.is_finite() || top <= 0.0 || eig.min() <= 1e-12 * top {
+        return Err(unconstrained);
     }
+    let c = a.cholesky().ok_or(unconstrained)?.solve(&b);
     let ss = (wrr - 2.0 * c.dot(&b) + (c.transpose() * a * c)[(0, 0)]).max(0.0);
     let mut coefficients = [0.0; TERMS];
     coefficients.copy_from_slice(c.as_slice());

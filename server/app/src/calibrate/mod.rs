@@ -98,6 +98,20 @@ pub enum CalibrationError {
     Flat(crate::flat::FlatError),
 }
 
+/// The flat field's errors as the calibration's: its halts and device errors as the
+/// calibration's own (handled alike), the rest as `Flat`.
+impl From<crate::flat::FlatError> for CalibrationError {
+    fn from(e: crate::flat::FlatError) -> Self {
+        use crate::flat::FlatError as F;
+        match e {
+            F::Halted => CalibrationError::Halted,
+            F::Stage(e) => CalibrationError::Stage(e),
+            F::Camera(e) => CalibrationError::Camera(e),
+            e => CalibrationError::Flat(e),
+        }
+    }
+}
+
 /// The result, in the config's fields and units.
 #[derive(Clone, Debug)]
 pub struct Calibration {

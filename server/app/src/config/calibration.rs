@@ -58,10 +58,7 @@ impl CalibrateConfig {
     pub fn resolve(&self, prefix: &str, settle: Duration) -> Result<Plan, ConfigError> {
         let f = |n: &str| format!("{prefix}{n}");
         let frames = r::CAL_FRAMES.check_int(self.frames.unwrap_or(8), &f("frames"))?;
-        let step_px = match self.flat_step_px {
-            Some(s) => Some(r::FLAT_STEP_PX.check(s, &f("flat_step_px"))?),
-            None => None,
-        };
+        let step_px = self.flat_step_px.map(|s| r::FLAT_STEP_PX.check(s, &f("flat_step_px"))).transpose()?;
         Ok(Plan {
             box_m: real(self.box_um, 50.0, r::CAL_BOX_UM, &f("box_um"))? * 1e-6,
             box_rad: real(self.box_deg, 0.3, r::CAL_BOX_DEG, &f("box_deg"))?.to_radians(),
@@ -101,10 +98,7 @@ impl FlatFieldConfig {
     pub fn resolve(&self, prefix: &str, settle: Duration) -> Result<FlatPlan, ConfigError> {
         let f = |n: &str| format!("{prefix}{n}");
         Ok(FlatPlan {
-            step_px: match self.step_px {
-                Some(s) => Some(r::FLAT_STEP_PX.check(s, &f("step_px"))?),
-                None => None,
-            },
+            step_px: self.step_px.map(|s| r::FLAT_STEP_PX.check(s, &f("step_px"))).transpose()?,
             frames: r::CAL_FRAMES.check_int(self.frames.unwrap_or(8), &f("frames"))?,
             settle,
         })

@@ -382,7 +382,6 @@ fn wait(
     poll_while(stage, timeout, || (poll() == Control::Stop).then_some(StageError::Halted), busy)
 }
 
-/// A correction at the edge: x, y, z in µm and the rotations in degrees.
 /// The confirming images a commanded fine correction needs: the stop rule's `consecutive`
 /// small corrections, less those in the monitor's `streak` before the fine one, less the fine
 /// one counted as `frames_fine / frames` of them (its image is the evidence of that many
@@ -394,6 +393,7 @@ fn confirmations_needed(cfg: &LoopConfig, streak: usize) -> usize {
     cfg.consecutive.saturating_sub(before + fine).max(1)
 }
 
+/// A correction at the edge: x, y, z in µm and the rotations in degrees.
 fn correction_text(c: &nalgebra::Vector6<f64>) -> String {
     format!(
         "{:.4}, {:.4}, {:.4} µm, {:.6}, {:.6}, {:.6}°",

@@ -192,17 +192,13 @@ impl Thread {
         let mut flat_field = None;
         let result = match (result, &plan.flat_field) {
             (Ok(mut c), Some(fp)) => {
-                match crate::flat::measure(self.p.stage.as_mut(), self.p.camera.as_mut(), &c.geometry, fp, &mut step) {
-                    Ok((fit, report)) => {
+                crate::flat::measure(self.p.stage.as_mut(), self.p.camera.as_mut(), &c.geometry, fp, &mut step)
+                    .map(|(fit, report)| {
                         c.geometry.optics.flat_field = Some(fit.field);
                         flat_field = Some(report);
-                        Ok(c)
-                    }
-                    Err(crate::flat::FlatError::Halted) => Err(E::Halted),
-                    Err(crate::flat::FlatError::Stage(e)) => Err(E::Stage(e)),
-                    Err(crate::flat::FlatError::Camera(e)) => Err(E::Camera(e)),
-                    Err(e) => Err(E::Flat(e)),
-                }
+                        c
+                    })
+                    .map_err(E::from)
             }
             (r, _) => r,
         };
