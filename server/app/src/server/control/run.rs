@@ -331,6 +331,14 @@ impl Thread {
             final_png,
             end_check: end_check.clone(),
         }));
+        // The state says the run ended once its record does: a client reading the record on
+        // that word finds it ended, not still running (measured: a clean clone's halt test read
+        // "running" there). A full disk does not hold this up: the store then keeps the end to
+        // retry and answers the flush at once; a stopped store is waited for 2 s at most.
+        let (tx, rx) = std::sync::mpsc::channel();
+        if self.p.store.send(StoreMsg::Flush(tx)).is_ok() {
+            let _ = rx.recv_timeout(std::time::Duration::from_secs(2));
+        }
         let last = RunInfo {
             id: r.id,
             state: state_name,
