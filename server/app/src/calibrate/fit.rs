@@ -4,7 +4,7 @@
 
 use super::{CalibrationError, Nominal};
 use crate::config::lab::{CameraConfig, geometry};
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3};
 use photoservo_core::Pose;
 use photoservo_core::servo::Geometry;
 
@@ -35,9 +35,30 @@ pub(super) fn model_motion(g: &Geometry, q0: &Pose, q: &Pose) -> Option<Matrix3<
     Some(h * h0.try_inverse()?)
 }
 
+/// The point (u, v) through the homography `h`, in pixels.
 pub(super) fn map(h: &Matrix3<f64>, u: f64, v: f64) -> (f64, f64) {
-    let p = h * Vector3::new(u, v, 1.0);
-    (p.x / p.z, p.y / p.z)
+    Homography::new(h).map(u, v)
+}
+
+/// A homography's entries, row-major, for mapping every grid point of a move: (u, v) ↦
+/// ((h₀u + h₁v + h₂) / w, (h₃u + h₄v + h₅) / w), w = h₆u + h₇v + h₈.
+struct Homography([f64; 9]);
+
+impl Homography {
+    fn new(h: &Matrix3<f64>) -> Self {
+        Self(std::array::from_fn(|k| h[(k / 3, k % 3)]))
+    }
+
+    fn map(&self, u: f64, v: f64) -> (f64, f64) {
+        let h = &self.0;
+        let w = h[6] * u + h[7] * v + h[8];
+        ((h[0] * u + h[1] * v + h[2]) / w, (h[3] * u + h[4] * v + h[5]) / w)
+    }
+}
+
+/// Σ a_i b_i.
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// The measured motions and the grid they are compared on.
@@ -56,9 +77,9 @@ impl Data {
             if !keep(k) {
                 continue;
             }
-            let m = model_motion(&g, &self.q0, q)?;
+            let (measured, model) = (Homography::new(h), Homography::new(&model_motion(&g, &self.q0, q)?));
             for &(u, v) in &self.grid {
-                let (a, b) = (map(h, u, v), map(&m, u, v));
+                let (a, b) = (measured.map(u, v), model.map(u, v));
                 r.push(a.0 - b.0);
                 r.push(a.1 - b.1);
             }
@@ -78,12 +99,13 @@ pub(super) fn solve(
     let steps = [1e-3, 1e-3, 1e-4, 1e-2, 0.1, 0.1, 1e-3, 1e-2];
     let idx: Vec<usize> = (0..8).filter(|&i| free[i]).collect();
     let mut t = start;
-    let mut r = DVector::from_vec(data.residuals(n, &t, keep)?);
-    let mut cost = r.norm_squared();
+    let mut r = data.residuals(n, &t, keep)?;
+    let mut cost = dot(&r, &r);
     let mut lambda = 1e-3;
     for _ in 0..200 {
-        let mut j = DMatrix::zeros(r.len(), idx.len());
-        for (c, &i) in idx.iter().enumerate() {
+        // The Jacobian's columns, one per free parameter.
+        let mut j: Vec<Vec<f64>> = Vec::with_capacity(idx.len());
+        for &i in &idx {
             let (mut tp, mut tm) = (t, t);
             tp[i] += steps[i];
             tm[i] -= steps[i];
@@ -92,16 +114,14 @@ pub(super) fn solve(
             let (rp, rm) = (data.residuals(n, &tp, keep), data.residuals(n, &tm, keep));
             let (hi, lo, h) = match (rp, rm) {
                 (Some(p), Some(m)) => (p, m, 2.0 * steps[i]),
-                (Some(p), None) => (p, r.as_slice().to_vec(), steps[i]),
-                (None, Some(m)) => (r.as_slice().to_vec(), m, steps[i]),
+                (Some(p), None) => (p, r.clone(), steps[i]),
+                (None, Some(m)) => (r.clone(), m, steps[i]),
                 (None, None) => return None,
             };
-            for row in 0..r.len() {
-                j[(row, c)] = (hi[row] - lo[row]) / h;
-            }
+            j.push(hi.iter().zip(&lo).map(|(a, b)| (a - b) / h).collect());
         }
-        let jtj = j.transpose() * &j;
-        let jtr = j.transpose() * &r;
+        let jtj = DMatrix::from_fn(idx.len(), idx.len(), |a, b| dot(&j[a], &j[b]));
+        let jtr = DVector::from_fn(idx.len(), |a, _| dot(&j[a], &r));
         // Marquardt's scaling, floored relative to the largest curvature so that a direction
         // the data do not see (a column near zero) is damped instead of left free.
         let floor = 1e-9 * (0..idx.len()).map(|d| jtj[(d, d)]).fold(0.0, f64::max).max(1e-300);
@@ -120,8 +140,7 @@ pub(super) fn solve(
                 tn[i] += delta[c];
             }
             if let Some(rn) = data.residuals(n, &tn, keep) {
-                let rn = DVector::from_vec(rn);
-                let cn = rn.norm_squared();
+                let cn = dot(&rn, &rn);
                 if cn < cost {
                     let small = idx.iter().enumerate().all(|(c, &i)| delta[c].abs() < 1e-3 * steps[i]);
                     (t, r, cost) = (tn, rn, cn);

@@ -13,7 +13,9 @@
 //! - [`sensor`]: the simulated camera's sensor `[lab.sensor]`: noise, drift, frame rate,
 //!   exposure, readout and trigger.
 //! - [`lab`]: the simulated lab `[lab]` and its geometry.
-//! - [`servo`]: `[servo]` and the run request, the method presets, the validated settings.
+//! - [`presets`]: each method's values for the servo fields a config leaves out.
+//! - [`servo`]: `[servo]` and the run request overlaid on its method's preset, the validated
+//!   settings.
 //! - [`scenario`]: scenario files.
 //! - [`server`]: the server's file.
 //!
@@ -23,6 +25,7 @@ pub mod calibration;
 pub mod choices;
 pub mod error;
 pub mod lab;
+mod presets;
 pub mod ranges;
 pub mod scenario;
 pub mod sensor;

@@ -19,30 +19,33 @@
 //!    sqrt(2 ΔqᵀHΔq / Σ|∇I|²), and moves one level finer when it falls below
 //!    `level_switch_px` or the level has had `level_max_iterations` iterations.
 //!
-//! The global step lives in [`global_step`] (a child module: it reads the servo's levels), and
-//! its refinement on the current image alone in [`virtual_step`]; the
-//! noise's own biases, taken out of the bound, the step and the photometric gain, in [`noise`];
-//! the parameters and the believed geometry in [`settings`].
+//! The pyramid's levels and how they are built live in [`levels`]; the global step in
+//! [`global_step`] (a child module: it reads the servo's levels), and its refinement on the
+//! current image alone in [`virtual_step`]; the noise's own biases, taken out of the bound, the
+//! step and the photometric gain, in [`noise`]; what the desired image promises (its J_sᵀJ_s and
+//! the precision bound's model) in [`bound`]; the parameters and the believed geometry in
+//! [`settings`].
 
+mod bound;
 mod global_step;
+mod levels;
 mod noise;
 mod settings;
 mod virtual_step;
 
 pub use settings::{DepthModel, Feature, Geometry, MatrixAt, ServoParams};
 
-use crate::camera::{CameraModel, DepthField};
+use levels::Level;
+
+use crate::camera::DepthField;
 use crate::control::{self, Law};
 use crate::defocus::{Defocus, didz_into};
-use crate::feature::{DesiredRows, NormalEquations, accumulate_defocused, fill_planes};
+use crate::feature::{NormalEquations, accumulate_defocused, fill_planes};
 use crate::filters::{Gradient, Roi, Scratch, downsample2, gaussian, gradient_with};
-use crate::flat_field::FlatField;
 use crate::fourier_mellin::FourierMellin;
 use crate::image::ImageF32;
 use crate::mapping::{Dct, Mapped, Mapping, Moments, Pgm, ScheduleRule, pgm};
 use crate::pose::Pose;
-use crate::precision;
-use crate::robust::RobustWeights;
 use nalgebra::{Matrix6, Vector6};
 
 /// The result of one iteration.
@@ -63,43 +66,6 @@ pub struct StepReport {
     pub mu: f64,
     /// Whether saturation shortened the step.
     pub saturated: bool,
-}
-
-struct Level {
-    cam: CameraModel,
-    roi: Roi,
-    /// The desired image at this level, before the level's blur (the pyramid chain).
-    des_raw: ImageF32,
-    /// The desired image as the servo uses it at this level (blurred at coarse levels).
-    des: ImageF32,
-    /// The current image at this level, before the blur (the pyramid chain).
-    cur_raw: ImageF32,
-    /// The current image as used (blurred at coarse levels).
-    cur: ImageF32,
-    /// a I* + b, when the photometric model is on.
-    des_adj: ImageF32,
-    /// The robust weights, when on.
-    weights: RobustWeights,
-    blur: Option<f64>,
-    work: ImageF32,
-    gx: ImageF32,
-    gy: ImageF32,
-    /// ∂I/∂Z of the image the matrix is taken at, when the defocus term is on.
-    didz: ImageF32,
-    desired_normal: NormalEquations,
-    rows: Option<DesiredRows>,
-    /// ∇ln F at this level, when the believed optics have a flat field: every gradient the
-    /// matrix takes is then that of what moves, ∇I − I ∇ln F ([`crate::flat_field`]).
-    flat: Option<(ImageF32, ImageF32)>,
-}
-
-impl Level {
-    /// The gradient `gx`, `gy` just taken of `img` made that of what moves (a flat field).
-    fn unshade(flat: &Option<(ImageF32, ImageF32)>, img: &ImageF32, roi: &Roi, gx: &mut ImageF32, gy: &mut ImageF32) {
-        if let Some((fx, fy)) = flat {
-            FlatField::correct_gradient(img, fx, fy, roi, gx, gy);
-        }
-    }
 }
 
 /// The servo engine (see the module doc).
@@ -190,95 +156,9 @@ impl Servo {
         } else {
             None
         };
-        let mut levels: Vec<Level> = Vec::new();
         let mut scratch = Scratch::default();
-        let mut cam = geometry.camera;
-        // A mapped feature is defined on the full image only.
-        let nlev = if mapping.is_some() { 1 } else { params.pyramid_levels.max(1) };
-        let mut mapped = None;
-        for l in 0..nlev {
-            if l > 0 {
-                if cam.width / 2 < 16 || cam.height / 2 < 16 {
-                    break;
-                }
-                cam = cam.downsampled();
-            }
-            let (w, h) = (cam.width, cam.height);
-            let mut des_raw = ImageF32::new(w, h);
-            if l == 0 {
-                des_raw.data.copy_from_slice(&desired.data);
-            } else {
-                downsample2(&levels[l - 1].des_raw, &mut des_raw);
-            }
-            let blur = (l > 0 && params.coarse_blur_sigma > 0.0).then_some(params.coarse_blur_sigma);
-            let mut des = des_raw.clone();
-            if let Some(sigma) = blur {
-                gaussian(&des_raw, sigma, &mut des, &mut scratch);
-            }
-            let mut dgx = ImageF32::new(w, h);
-            let mut dgy = ImageF32::new(w, h);
-            gradient_with(params.gradient, &des, &mut dgx, &mut dgy);
-            let roi = Roi::inset(w, h, (params.border >> l).max(params.gradient.reach() + 1));
-            let flat = geometry.optics.flat_field.map(|f| {
-                assert!(
-                    f.width == desired.width && f.height == desired.height,
-                    "the flat field was measured at another image size"
-                );
-                let (mut fx, mut fy) = (ImageF32::new(w, h), ImageF32::new(w, h));
-                f.planes_into(l, &mut fx, &mut fy);
-                (fx, fy)
-            });
-            Level::unshade(&flat, &des, &roi, &mut dgx, &mut dgy);
-            // The defocus term at full resolution only: blur is a fine-scale signal, weak where
-            // the coarse levels' own blur dominates, and it misleads until the image is aligned.
-            let mut didz = ImageF32::new(0, 0);
-            if let Some(def) = defocus.as_ref().filter(|_| l == 0) {
-                didz = ImageF32::new(w, h);
-                didz_into(def, &cam, &desired_depth, &roi, &des, &mut didz);
-            }
-            let didz_des = (defocus.is_some() && l == 0).then_some(&didz);
-            let rows = if params.matrix == MatrixAt::Desired || mapping.is_some() {
-                Some(DesiredRows::new(&cam, &desired_depth, &roi, &dgx, &dgy, didz_des))
-            } else {
-                None
-            };
-            if let (Some(m), Some(r)) = (mapping.clone(), rows.as_ref()) {
-                assert_eq!(roi, Self::roi_for(&params, w, h), "the mapping's region is the servo's");
-                mapped = Some(Box::new(Mapped::new(m, roi, &des, r.planes())));
-            }
-            let mut desired_normal = NormalEquations::default();
-            accumulate_defocused(
-                &cam,
-                &desired_depth,
-                &roi,
-                &dgx,
-                &dgy,
-                didz_des,
-                &des,
-                &des,
-                None,
-                &mut desired_normal,
-            );
-            levels.push(Level {
-                cam,
-                roi,
-                des_raw,
-                des,
-                // Level 0 works on the caller's image directly.
-                cur_raw: if l == 0 { ImageF32::new(0, 0) } else { ImageF32::new(w, h) },
-                cur: if l == 0 { ImageF32::new(0, 0) } else { ImageF32::new(w, h) },
-                des_adj: if params.photometric { ImageF32::new(w, h) } else { ImageF32::new(0, 0) },
-                weights: if params.robust { RobustWeights::new(w, h, &roi) } else { RobustWeights::none() },
-                blur,
-                work: ImageF32::new(w, h),
-                gx: ImageF32::new(w, h),
-                gy: ImageF32::new(w, h),
-                didz,
-                desired_normal,
-                rows,
-                flat,
-            });
-        }
+        let (levels, mapped) =
+            levels::build(&params, &geometry, desired, &desired_depth, defocus.as_ref(), mapping, &mut scratch);
         let mu = match params.law {
             Law::GaussNewton => 0.0,
             Law::LevenbergMarquardt { mu, .. } => mu,
@@ -355,59 +235,6 @@ impl Servo {
     /// The defocus model in use, if any.
     pub fn defocus(&self) -> Option<&Defocus> {
         self.defocus.as_ref()
-    }
-
-    /// J_sᵀJ_s at the desired image and pose, full resolution (pose units): of the pixels, or
-    /// L_s*ᵀL_s* for a mapped feature.
-    pub fn desired_hessian(&self) -> Matrix6<f64> {
-        let m = self.geometry.eye.camera_twist_from_pose_rate(&self.desired_pose);
-        let h = self.mapped.as_ref().map_or(self.levels[0].desired_normal.h, |mp| mp.desired_h());
-        hold(m.transpose() * h * m, None, &self.held()).0
-    }
-
-    /// The pose axes held (not moved, not observed): θx, θy for photometric moments.
-    pub fn held(&self) -> [bool; 6] {
-        self.mapped.as_ref().map_or([false; 6], |mp| mp.mapping().held())
-    }
-
-    /// J_sᵀJ_s at the desired image as the noise-free image would give it: the desired image's
-    /// gradient carries its own noise (variance `gain` v(n*) per component, `gain` the kernel's
-    /// [`Gradient::noise_gain`]), which adds v_g Σ (p_x² L_xᵀL_x + p_y² L_yᵀL_y) to H in
-    /// expectation, and most on a noisy low-contrast specimen: the bound from the raw H
-    /// promised more than the image holds (2.5 bounds on a micrograph at σ = 2.5). That term is
-    /// taken out; where the rest is not positive definite the noise hides the signal and the
-    /// bound is infinite on every axis.
-    /// A mapped feature's matrix is taken as it is: its k smooth coefficients average the
-    /// gradient's noise over the whole image.
-    pub fn desired_hessian_denoised(&self, variance: f64) -> Option<Matrix6<f64>> {
-        if self.mapped.is_some() {
-            return Some(self.desired_hessian());
-        }
-        let h = self.noise.denoised(&self.levels[0].desired_normal.h, self.params.gradient, variance, &[1.0])?;
-        let m = self.geometry.eye.camera_twist_from_pose_rate(&self.desired_pose);
-        Some(m.transpose() * h * m)
-    }
-
-    /// The bound's model of this desired image ([`precision::BoundModel`]) for per-frame noise
-    /// σ, n* desired frames and a stage landing with `stage` ([`precision::stage_spread`]): of
-    /// [`Self::desired_hessian_denoised`] when the desired image's noise is known, else of the
-    /// raw [`Self::desired_hessian`].
-    pub fn bound_model(&self, sigma: f64, desired_frames: u32, stage: [f64; 6]) -> precision::BoundModel {
-        let h = match self.noise.desired() {
-            None => Some(self.desired_hessian()),
-            Some(des) => self.desired_hessian_denoised(des),
-        };
-        let model = match h {
-            Some(h) => precision::BoundModel::new(&h, sigma, desired_frames, stage),
-            None => precision::BoundModel::unobservable(sigma, desired_frames, stage),
-        };
-        model.holding(&self.held())
-    }
-
-    /// The images' precision bound per axis (SI) for per-frame noise σ and n, n* frames
-    /// averaged, a perfect stage: [`Self::bound_model`]'s total.
-    pub fn precision_bound(&self, sigma: f64, frames: u32, desired_frames: u32) -> [f64; 6] {
-        self.bound_model(sigma, desired_frames, [0.0; 6]).total(frames)
     }
 
     /// One iteration: `current` is the processed current image, `q` the believed stage pose.

@@ -111,7 +111,7 @@ impl Servo {
             };
             mean_into(&vw.warped, des, &mut vw.mean);
             gradient_with(self.params.gradient, &vw.mean, &mut lev.gx, &mut lev.gy);
-            super::Level::unshade(&lev.flat, &vw.mean, &lev.roi, &mut lev.gx, &mut lev.gy);
+            super::levels::Level::unshade(&lev.flat, &vw.mean, &lev.roi, &mut lev.gx, &mut lev.gy);
             let mut ne = NormalEquations::default();
             accumulate_defocused(&cam, &depth, &lev.roi, &lev.gx, &lev.gy, None, &vw.warped, des, seen, &mut ne);
             first.get_or_insert(ne.cost);
