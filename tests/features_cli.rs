@@ -34,27 +34,24 @@ fn the_mapped_features_converge_within_their_own_bound() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// Photometric moments (`servo.feature = "moments"`, the default law) from an offset in x, y,
-/// z and θz: the run converges, θx and θy stay where they started (held: the set does not see
-/// them) and their bound is null (unobserved), the other four end within twice theirs.
+/// Photometric moments (`servo.feature = "moments"`, the default law) from an offset on all
+/// six axes: the run converges, every axis is bounded (the tilts too, from the third-order
+/// invariants) and each ends within twice its bound.
 #[test]
-fn the_moments_feature_servos_four_axes_and_says_the_tilts_are_unobserved() {
+fn the_moments_feature_servos_all_six_axes_within_its_bound() {
     let dir = std::env::temp_dir().join(format!("photoservo-moments-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let file = write(
         &dir,
         "moments.toml",
-        "[initial]\nx_um = 100.0\ny_um = -50.0\nz_um = 200.0\nrz_deg = 2.0\n[servo]\nfeature = \"moments\"\n",
+        "[initial]\nx_um = 100.0\ny_um = -50.0\nz_um = 200.0\nrx_deg = 0.5\nry_deg = -0.3\nrz_deg = 2.0\n\
+         [servo]\nfeature = \"moments\"\n",
     );
     let v = scenario(file.to_str().unwrap(), &[]);
     assert_eq!(v["converged"], true, "{v}");
-    for k in ["rx_deg", "ry_deg"] {
-        assert!(v["precision_bound"][k].is_null(), "{k} bounded: {v}");
-        assert_eq!(v["final_error"][k].as_f64().unwrap(), 0.0, "{k} moved: {v}");
-    }
-    for k in ["x_um", "y_um", "z_um", "rz_deg"] {
+    for k in ["x_um", "y_um", "z_um", "rx_deg", "ry_deg", "rz_deg"] {
         let e = v["final_error"][k].as_f64().unwrap().abs();
-        let b = v["precision_bound"][k].as_f64().unwrap();
+        let b = v["precision_bound"][k].as_f64().unwrap_or_else(|| panic!("{k} unbounded: {v}"));
         assert!(e <= 2.0 * b, "{k}: |error| {e} above twice its bound {b}");
     }
     std::fs::remove_dir_all(&dir).ok();

@@ -85,7 +85,7 @@ pub fn check_feature(
     Ok(())
 }
 
-/// Pixels the moments need at least (their six raw moments).
+/// Pixels the moments need at least (their ten raw moments).
 const ORDERS_NEEDED: usize = photoservo_core::mapping::moments::ORDERS.len();
 
 /// The memory a training may take: its images and their centred copy, f32.

@@ -128,16 +128,6 @@ impl BoundModel {
     pub fn unobservable(sigma: f64, desired_frames: u32, stage: [f64; 6]) -> Self {
         BoundModel { unit: [f64::INFINITY; 6], sigma, desired_frames, stage }
     }
-    /// The same with the `held` axes unbounded (+∞): a feature that does not observe them
-    /// says nothing of where they end ([`crate::mapping::moments`]).
-    pub fn holding(mut self, held: &[bool; 6]) -> Self {
-        for (u, &h) in self.unit.iter_mut().zip(held) {
-            if h {
-                *u = f64::INFINITY;
-            }
-        }
-        self
-    }
     /// The parts with n-frame current images.
     pub fn parts(&self, frames: u32) -> BoundParts {
         let (c, d) = (mean_variance(self.sigma, frames).sqrt(), mean_variance(self.sigma, self.desired_frames).sqrt());

@@ -27,7 +27,7 @@ fn image(g: &Geometry, tex: &Texture, q: &Pose) -> ImageF32 {
 
 /// Each column of −L_s M (the mapped feature's Jacobian in pose space, L_s from the image's
 /// gradient at q0) against the central difference of s over rendered images at q0 ± h e_i,
-/// for the DCT's 32 coefficients, a PCA basis of 12, the six weighted raw moments and
+/// for the DCT's 32 coefficients, a PCA basis of 12, the ten weighted raw moments and
 /// Gaussian mixtures of extension 2.5 px (dense samples) and 9 px (every 4 pixels).
 #[test]
 fn the_mapped_interaction_matrix_matches_finite_differences() {
@@ -139,14 +139,23 @@ fn the_servo_converges_on_each_mapped_feature() {
     }
 }
 
-/// The moments' set from an offset in x, y, z and θz only: the servo reaches the desired pose
-/// on those four axes (within 20 nm and 20 µrad: the weighted centroid of a textured image
-/// moves little with the texture), never moves θx and θy, and its bound says it does not
-/// observe them (+∞) while bounding the other four.
+/// The moments' set from an offset on all six axes: the servo reaches the desired pose the
+/// images were drawn at, from 3.5 and 2.6 mrad of tilt (within 20 nm and 20 µrad: the weighted
+/// centroid of a textured image moves little with the texture, and only the third-order
+/// invariants see the tilts; measured: 3-11 nm, 6-10 µrad on the tilts, 0.15 µrad on θz), and
+/// bounds every axis.
 #[test]
-fn the_moments_set_servos_x_y_z_and_rz_and_holds_the_tilts() {
+fn the_moments_set_servos_all_six_axes() {
+    const TILT_TOL: f64 = 20e-6;
     let (g, tex) = bench();
-    let start = Pose { x: 8e-6, y: -6e-6, z: 30e-6, rz: 0.3f64.to_radians(), ..Pose::ZERO };
+    let start = Pose {
+        x: 8e-6,
+        y: -6e-6,
+        z: 30e-6,
+        rx: 0.2f64.to_radians(),
+        ry: -0.15f64.to_radians(),
+        rz: 0.3f64.to_radians(),
+    };
     let params =
         ServoParams { border: 10, matrix: MatrixAt::Current, feature: Feature::Moments, ..ServoParams::default() };
     let des = image(&g, &tex, &Pose::ZERO);
@@ -154,14 +163,13 @@ fn the_moments_set_servos_x_y_z_and_rz_and_holds_the_tilts() {
     let mut q = start;
     for _ in 0..80 {
         let r = servo.step(&image(&g, &tex, &q), &q);
-        assert_eq!((r.step[3], r.step[4]), (0.0, 0.0), "held axes moved");
         q = Pose::from_array(std::array::from_fn(|i| q.to_array()[i] + r.step[i]));
     }
     let e = q.to_array();
     assert!(e[..3].iter().all(|v| v.abs() < 20e-9) && e[5].abs() < 20e-6, "moments ended at {q:?}");
+    assert!(e[3].abs() < TILT_TOL && e[4].abs() < TILT_TOL, "moments ended at {q:?}");
     let b = servo.precision_bound(1.0, 1, 1);
-    assert!(b[3].is_infinite() && b[4].is_infinite(), "tilts bounded: {b:?}");
-    assert!([b[0], b[1], b[2], b[5]].iter().all(|v| v.is_finite()), "observed axes unbounded: {b:?}");
+    assert!(b.iter().all(|v| v.is_finite()), "an axis unbounded: {b:?}");
 }
 
 /// A mixture's precision bound against a Monte Carlo of its own estimate: 300 current images

@@ -294,7 +294,7 @@ class ErrorBody(BaseModel):
 
 class FeatureName(StrEnum):
     """
-    What the law drives to zero ([`photoservo_core::mapping`]). `luminance`: The pixels' intensities (eq. 8). `dct`: The lowest `feature_size` DCT coefficients in zigzag order. `pca`: `feature_size` principal components of `pca_images` images around the desired pose. `moments`: Photometric moments' decoupled set for x, y, z, θz (θx, θy held). `pgm`: Photometric Gaussian mixtures at a schedule of extensions, `pgm_lambda_px` down.
+    What the law drives to zero ([`photoservo_core::mapping`]). `luminance`: The pixels' intensities (eq. 8). `dct`: The lowest `feature_size` DCT coefficients in zigzag order. `pca`: `feature_size` principal components of `pca_images` images around the desired pose. `moments`: Photometric moments' decoupled set: x, y, z and θz from the centroid, area and orientation, θx and θy from the third-order tilt invariants. `pgm`: Photometric Gaussian mixtures at a schedule of extensions, `pgm_lambda_px` down.
     """
 
     luminance = "luminance"

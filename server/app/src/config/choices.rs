@@ -88,7 +88,7 @@ pub enum FeatureName {
     Dct,
     /// `feature_size` principal components of `pca_images` images around the desired pose.
     Pca,
-    /// Photometric moments' decoupled set for x, y, z, θz (θx, θy held).
+    /// Photometric moments' decoupled set: x, y, z and θz from the centroid, area and orientation, θx and θy from the third-order tilt invariants.
     Moments,
     /// Photometric Gaussian mixtures at a schedule of extensions, `pgm_lambda_px` down.
     Pgm,

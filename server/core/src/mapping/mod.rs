@@ -6,7 +6,7 @@
 //!
 //! What lives where: the DCT's lowest frequencies in zigzag order ([`dct`]); a basis learned
 //! from images around the desired pose ([`pca`]); photometric moments, whose features are a
-//! nonlinear function of six linear ones and whose set holds θx and θy ([`moments`]); photometric
+//! nonlinear function of ten linear ones ([`moments`]); photometric
 //! Gaussian mixtures, the image smoothed at a schedule of extensions ([`pgm`]); here the choice
 //! between them ([`Mapping`])
 //! and the per-iteration work ([`Mapped`]): L_I as six planes ([`crate::feature::fill_planes`]),
@@ -25,7 +25,7 @@ pub mod pgm;
 use crate::feature::NormalEquations;
 use crate::filters::Roi;
 use crate::image::ImageF32;
-use nalgebra::{Matrix4, Matrix6, Vector6};
+use nalgebra::{Matrix6, SMatrix, Vector6};
 
 pub use dct::Dct;
 pub use moments::Moments;
@@ -37,7 +37,7 @@ pub use pgm::Pgm;
 pub enum Mapping {
     Dct(Dct),
     Pca(Pca),
-    /// The six raw weighted moments; the features are a function of them ([`moments`]).
+    /// The ten raw weighted moments; the features are a function of them ([`moments`]).
     Moments(Moments),
     /// Photometric Gaussian mixtures at a schedule of extensions ([`pgm`]).
     Pgm(Pgm),
@@ -59,14 +59,6 @@ impl Mapping {
         match self {
             Mapping::Pgm(g) => g.max_size(),
             _ => self.size(),
-        }
-    }
-
-    /// The pose axes the feature does not observe and the servo holds (θx, θy for moments).
-    pub fn held(&self) -> [bool; 6] {
-        match self {
-            Mapping::Moments(_) => [false, false, false, true, true, false],
-            _ => [false; 6],
         }
     }
 
@@ -112,7 +104,7 @@ pub struct Mapped {
     /// H_s* = L_s*ᵀ L_s* of the features the law uses (whitened, for moments).
     desired_h: Matrix6<f64>,
     /// For moments: the whitening of the features at the desired moments.
-    whitening: Option<Matrix4<f64>>,
+    whitening: Option<Matrix6<f64>>,
     /// A PCA feature's eight projections of one pass (sized once, on first use).
     fused: Vec<f64>,
     /// A mixture's iterations at its extension, and its last cost there.
@@ -339,7 +331,7 @@ impl Mapped {
             let (f_cur, d_cur) = mo.features(&self.s_cur, a_star);
             let (f_des, d_des) = mo.features(&self.s_des, a_star);
             let d = if at_desired.is_some() { d_des } else { d_cur };
-            let mut e = nalgebra::Vector4::from_fn(|i, _| f_cur[i] - f_des[i]);
+            let mut e = Vector6::from_fn(|i, _| f_cur[i] - f_des[i]);
             // α is defined modulo π.
             e[3] = (e[3] + std::f64::consts::FRAC_PI_2).rem_euclid(std::f64::consts::PI) - std::f64::consts::FRAC_PI_2;
             let e = w * e;
@@ -349,7 +341,7 @@ impl Mapped {
                 g: l.transpose() * e,
                 cost: e.norm_squared(),
                 grad2: 0.0,
-                n: 4,
+                n: 6,
             };
         }
         let mut g = Vector6::zeros();
@@ -392,9 +384,9 @@ pub(crate) fn dot(a: &[f32], b: &[f32]) -> f64 {
     acc.iter().map(|&v| v as f64).sum::<f64>() + tail
 }
 
-/// The six raw moments' L_m as a matrix.
-fn raw_matrix(ls: &[[f64; 6]]) -> Matrix6<f64> {
-    Matrix6::from_fn(|r, c| ls[r][c])
+/// The raw moments' L_m as a matrix.
+fn raw_matrix(ls: &[[f64; 6]]) -> SMatrix<f64, { moments::ORDERS.len() }, 6> {
+    SMatrix::from_fn(|r, c| ls[r][c])
 }
 
 fn normal_of(ls: &[[f64; 6]]) -> Matrix6<f64> {

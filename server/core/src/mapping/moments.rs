@@ -1,21 +1,30 @@
 //! Photometric moments (Bakthavatchalam, Tahri, Chaumette, "A direct dense visual servoing
 //! approach using photometric moments", T-RO 2018; the features of Tahri and Chaumette, T-RO
-//! 2005): the decoupled set for x, y, z and θz.
+//! 2005): the decoupled set for all six axes.
 //!
 //! The moments are m_pq = Σ w(x, y) x^p y^q I(x, y) over the region, (x, y) the pixel's
-//! normalised coordinates, for p + q ≤ 2, with a radial weight that falls to e^−5 at the
+//! normalised coordinates, for p + q ≤ 3, with a radial weight that falls to e^−5 at the
 //! region's inscribed circle, w = exp(−5 ρ⁴) (ρ the distance from the region's centre over
 //! half its smaller side), of the paper's form, so that texture entering and leaving at the
 //! border changes them little. Their interaction matrix is L_m = Φ L_I, the rows of Φ the
 //! weighted monomials: the windowed sum's own derivative (the paper's closed form by Green's
 //! theorem drops the border terms; this keeps them). From them, with a = m00, x_g = m10/a,
-//! y_g = m01/a, μ20 = m20 − a x_g², μ02 = m02 − a y_g², μ11 = m11 − a x_g y_g:
+//! y_g = m01/a and the centred moments μ_pq about (x_g, y_g):
 //!
-//! s = (x_n, y_n, a_n, α), a_n = Z* √(a*/a), x_n = a_n x_g, y_n = a_n y_g,
+//! s = (x_n, y_n, a_n, α, s_x, s_y), a_n = Z* √(a*/a), x_n = a_n x_g, y_n = a_n y_g,
 //! α = ½ atan2(2μ11, μ20 − μ02),
 //!
-//! and L_s = (∂s/∂m) L_m. The set does not observe θx and θy (the paper's two further
-//! features, from third- and fifth-order invariants, are not built): the servo holds them.
+//! and for θx and θy the two invariants to translation, rotation about the optical axis and
+//! scale that Tahri and Chaumette (T-RO 2005, §V) build from the second and third orders, in
+//! their normalised form (ViSP's `vpMomentCInvariant`, `calcSxSyNormalized`): with
+//! n_pq = μ_pq / (μ20 + μ02) for p + q = 2 and n_pq = μ_pq √a / (μ20 + μ02)^{3/2} for
+//! p + q = 3, c₁ = n20 − n02, s₁ = 2 n11, c₂ = n03 − 3 n21, s₂ = n30 − 3 n12,
+//! c₃ = c₁² − s₁², s₃ = 2 s₁ c₁,
+//!
+//! s_x = (c₂ c₃ + s₂ s₃) / (c₁² + s₁²), s_y = (s₂ c₃ − c₂ s₃) / (c₁² + s₁²).
+//!
+//! L_s = (∂s/∂m) L_m, ∂s/∂m carried exactly through every operation by forward-mode
+//! derivatives over the ten moments ([`Dual`]).
 //!
 //! White pixel noise σ² gives cov(m) = σ² Φ Φᵀ and cov(s) = σ² D C Dᵀ (D = ∂s/∂m at the
 //! desired moments, C = Φ Φᵀ); the servo whitens e and L_s by that covariance's Cholesky
@@ -23,25 +32,96 @@
 
 use crate::camera::CameraModel;
 use crate::filters::Roi;
-use nalgebra::{Matrix4, Matrix6, SMatrix};
+use nalgebra::{Matrix6, SMatrix};
 
-/// Raw moments m00, m10, m01, m20, m11, m02, in that order.
-pub const ORDERS: [(u32, u32); 6] = [(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2)];
+/// Raw moments m00, m10, m01, m20, m11, m02, m30, m21, m12, m03, in that order.
+pub const ORDERS: [(u32, u32); 10] = [(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2), (3, 0), (2, 1), (1, 2), (0, 3)];
+
+/// The number of raw moments.
+const K: usize = ORDERS.len();
 
 /// The weighted monomial basis over a region ([module doc](self)).
 #[derive(Clone, Debug)]
 pub struct Moments {
     n: usize,
-    /// Φ, 6 × N row-major.
+    /// Φ, K × N row-major.
     basis: Vec<f32>,
     /// C = Φ Φᵀ.
-    gram: Box<Matrix6<f64>>,
+    gram: Box<SMatrix<f64, K, K>>,
     /// Z*, the desired depth on the optical axis (1 under parallel projection).
     z_star: f64,
 }
 
-/// ∂s/∂m, 4 × 6.
-pub type FeatureJacobian = SMatrix<f64, 4, 6>;
+/// ∂s/∂m, 6 × 10.
+pub type FeatureJacobian = SMatrix<f64, 6, K>;
+
+/// A value and its derivatives with respect to the ten raw moments (forward mode).
+#[derive(Clone, Copy, Debug)]
+struct Dual {
+    v: f64,
+    d: [f64; K],
+}
+
+impl Dual {
+    fn constant(v: f64) -> Self {
+        Dual { v, d: [0.0; K] }
+    }
+    fn moment(m: &[f64], j: usize) -> Self {
+        let mut d = [0.0; K];
+        d[j] = 1.0;
+        Dual { v: m[j], d }
+    }
+    /// f(self) with f' = `slope` at self.
+    fn chain(self, v: f64, slope: f64) -> Self {
+        Dual { v, d: self.d.map(|x| slope * x) }
+    }
+    fn sqrt(self) -> Self {
+        let r = self.v.sqrt();
+        self.chain(r, 0.5 / r)
+    }
+}
+
+impl std::ops::Add for Dual {
+    type Output = Dual;
+    fn add(self, o: Dual) -> Dual {
+        Dual { v: self.v + o.v, d: std::array::from_fn(|j| self.d[j] + o.d[j]) }
+    }
+}
+impl std::ops::Sub for Dual {
+    type Output = Dual;
+    fn sub(self, o: Dual) -> Dual {
+        Dual { v: self.v - o.v, d: std::array::from_fn(|j| self.d[j] - o.d[j]) }
+    }
+}
+impl std::ops::Mul for Dual {
+    type Output = Dual;
+    /// The product rule.
+    #[allow(clippy::suspicious_arithmetic_impl)]
+    fn mul(self, o: Dual) -> Dual {
+        Dual { v: self.v * o.v, d: std::array::from_fn(|j| self.d[j] * o.v + self.v * o.d[j]) }
+    }
+}
+impl std::ops::Mul<Dual> for f64 {
+    type Output = Dual;
+    fn mul(self, o: Dual) -> Dual {
+        o.chain(self * o.v, self)
+    }
+}
+impl std::ops::Div for Dual {
+    type Output = Dual;
+    /// The quotient rule.
+    #[allow(clippy::suspicious_arithmetic_impl)]
+    fn div(self, o: Dual) -> Dual {
+        let q = self.v / o.v;
+        Dual { v: q, d: std::array::from_fn(|j| (self.d[j] - q * o.d[j]) / o.v) }
+    }
+}
+
+/// ½ atan2(a, b) with its derivatives.
+fn half_angle(a: Dual, b: Dual) -> Dual {
+    let r2 = (a.v * a.v + b.v * b.v).max(1e-300);
+    Dual { v: 0.5 * a.v.atan2(b.v), d: std::array::from_fn(|j| 0.5 * (b.v * a.d[j] - a.v * b.d[j]) / r2) }
+}
 
 impl Moments {
     /// The basis of `cam`'s region `roi`, with Z* = `z_star`.
@@ -51,7 +131,7 @@ impl Moments {
         let n = rows * cols;
         let (cu, cv) = ((roi.x0 + roi.x1 - 1) as f64 / 2.0, (roi.y0 + roi.y1 - 1) as f64 / 2.0);
         let half = (rows.min(cols) as f64) / 2.0;
-        let mut basis = vec![0f32; 6 * n];
+        let mut basis = vec![0f32; K * n];
         let mut idx = 0;
         for v in roi.y0..roi.y1 {
             let y = (v as f64 - k.v0) / k.py;
@@ -65,13 +145,13 @@ impl Moments {
                 idx += 1;
             }
         }
-        let gram = Matrix6::from_fn(|a, b| {
+        let gram = SMatrix::<f64, K, K>::from_fn(|a, b| {
             basis[a * n..(a + 1) * n].iter().zip(&basis[b * n..(b + 1) * n]).map(|(&x, &y)| x as f64 * y as f64).sum()
         });
         Moments { n, basis, gram: Box::new(gram), z_star }
     }
 
-    /// Φ p over the region whose row `i` `row(i)` gives (`cols` wide), into `out` (6 long).
+    /// Φ p over the region whose row `i` `row(i)` gives (`cols` wide), into `out` (10 long).
     pub fn project<'a>(&self, rows: usize, cols: usize, row: impl Fn(usize) -> &'a [f32], out: &mut [f64]) {
         assert_eq!(rows * cols, self.n, "the region the basis was built on");
         out.iter_mut().for_each(|o| *o = 0.0);
@@ -84,51 +164,55 @@ impl Moments {
         }
     }
 
-    /// s = (x_n, y_n, a_n, α) of moments `m` against the desired area `a_star`, and ∂s/∂m.
-    pub fn features(&self, m: &[f64], a_star: f64) -> ([f64; 4], FeatureJacobian) {
+    /// s = (x_n, y_n, a_n, α, s_x, s_y) of moments `m` against the desired area `a_star`, and
+    /// ∂s/∂m.
+    pub fn features(&self, m: &[f64], a_star: f64) -> ([f64; 6], FeatureJacobian) {
+        let mm: [Dual; K] = std::array::from_fn(|j| Dual::moment(m, j));
         // A black image has no centroid: m00 kept positive so that nothing is NaN (its
         // features then carry no information and its bound says so).
-        let [m00, m10, m01, m20, m11, m02] = [m[0].max(1e-300), m[1], m[2], m[3], m[4], m[5]];
+        let m00 = if m[0] > 1e-300 { mm[0] } else { Dual::constant(1e-300) };
+        let [_, m10, m01, m20, m11, m02, m30, m21, m12, m03] = mm;
         let (xg, yg) = (m10 / m00, m01 / m00);
-        let an = self.z_star * (a_star / m00).sqrt();
-        let d_an = [-an / (2.0 * m00), 0.0, 0.0, 0.0, 0.0, 0.0];
-        let d_xg = [-xg / m00, 1.0 / m00, 0.0, 0.0, 0.0, 0.0];
-        let d_yg = [-yg / m00, 0.0, 1.0 / m00, 0.0, 0.0, 0.0];
-        let mu20 = m20 - m10 * m10 / m00;
-        let mu02 = m02 - m01 * m01 / m00;
-        let mu11 = m11 - m10 * m01 / m00;
-        let d_mu20 = [(m10 / m00).powi(2), -2.0 * m10 / m00, 0.0, 1.0, 0.0, 0.0];
-        let d_mu02 = [(m01 / m00).powi(2), 0.0, -2.0 * m01 / m00, 0.0, 0.0, 1.0];
-        let d_mu11 = [m10 * m01 / (m00 * m00), -m01 / m00, -m10 / m00, 0.0, 1.0, 0.0];
-        let (a, b) = (2.0 * mu11, mu20 - mu02);
-        let alpha = 0.5 * a.atan2(b);
-        let r2 = (a * a + b * b).max(1e-300);
-        let mut d = FeatureJacobian::zeros();
-        for j in 0..6 {
-            d[(0, j)] = xg * d_an[j] + an * d_xg[j];
-            d[(1, j)] = yg * d_an[j] + an * d_yg[j];
-            d[(2, j)] = d_an[j];
-            d[(3, j)] = 0.5 * (b * 2.0 * d_mu11[j] - a * (d_mu20[j] - d_mu02[j])) / r2;
-        }
-        ([an * xg, an * yg, an, alpha], d)
+        let an = self.z_star * (Dual::constant(a_star) / m00).sqrt();
+        // Centred moments about the centroid, from the raw ones.
+        let mu20 = m20 - m00 * xg * xg;
+        let mu02 = m02 - m00 * yg * yg;
+        let mu11 = m11 - m00 * xg * yg;
+        let mu30 = m30 - 3.0 * xg * m20 + 2.0 * m00 * xg * xg * xg;
+        let mu03 = m03 - 3.0 * yg * m02 + 2.0 * m00 * yg * yg * yg;
+        let mu21 = m21 - 2.0 * xg * m11 - yg * m20 + 2.0 * m00 * xg * xg * yg;
+        let mu12 = m12 - 2.0 * yg * m11 - xg * m02 + 2.0 * m00 * xg * yg * yg;
+        let alpha = half_angle(2.0 * mu11, mu20 - mu02);
+        // The tilt invariants, normalised (module doc).
+        let spread = mu20 + mu02;
+        let third = m00.sqrt() / (spread * spread.sqrt());
+        let (c1, s1) = ((mu20 - mu02) / spread, 2.0 * mu11 / spread);
+        let (c2, s2) = ((mu03 - 3.0 * mu21) * third, (mu30 - 3.0 * mu12) * third);
+        let (c3, s3) = (c1 * c1 - s1 * s1, 2.0 * s1 * c1);
+        let anisotropy = c1 * c1 + s1 * s1;
+        let sx = (c2 * c3 + s2 * s3) / anisotropy;
+        let sy = (s2 * c3 - c2 * s3) / anisotropy;
+        let s = [an * xg, an * yg, an, alpha, sx, sy];
+        (s.map(|f| f.v), FeatureJacobian::from_fn(|i, j| s[i].d[j]))
     }
 
     /// The whitening W = L⁻¹ of cov(s)/σ² = D C Dᵀ = L Lᵀ at the desired moments, so that
-    /// W e has unit covariance per σ². Where the set is degenerate there (α is undefined on an
-    /// image with no second-order anisotropy) a ridge of 1e-9 of the covariance's trace keeps
-    /// the factor finite, and the bound on the axis shows how little is seen.
-    pub fn whitening(&self, desired: &[f64]) -> Matrix4<f64> {
+    /// W e has unit covariance per σ². Where the set is degenerate there (α and the tilt
+    /// invariants are undefined on an image with no second-order anisotropy) a ridge of 1e-9
+    /// of the covariance's trace keeps the factor finite, and the bound on the axis shows how
+    /// little is seen.
+    pub fn whitening(&self, desired: &[f64]) -> Matrix6<f64> {
         let (_, d) = self.features(desired, desired[0]);
-        let mut cov: Matrix4<f64> = d * *self.gram * d.transpose();
+        let mut cov: Matrix6<f64> = d * *self.gram * d.transpose();
         let ridge = 1e-9 * cov.trace().max(1e-300);
-        for i in 0..4 {
+        for i in 0..6 {
             cov[(i, i)] += ridge;
         }
         let l = cov
             .cholesky()
             .map(|c| c.l())
-            .unwrap_or_else(|| Matrix4::from_diagonal(&cov.diagonal().map(|v| v.max(ridge).sqrt())));
-        l.try_inverse().unwrap_or_else(Matrix4::identity)
+            .unwrap_or_else(|| Matrix6::from_diagonal(&cov.diagonal().map(|v| v.max(ridge).sqrt())));
+        l.try_inverse().unwrap_or_else(Matrix6::identity)
     }
 }
 
@@ -136,29 +220,74 @@ impl Moments {
 mod tests {
     use super::*;
 
-    /// ∂s/∂m against central differences of s over the moments (relative step 1e-6).
-    #[test]
-    fn the_feature_jacobian_matches_finite_differences() {
+    fn basis() -> Moments {
         let cam = crate::camera::CameraModel {
             projection: crate::camera::Projection::Perspective,
             intrinsics: crate::camera::Intrinsics { px: 800.0, py: 800.0, u0: 31.5, v0: 31.5 },
             width: 64,
             height: 64,
         };
-        let mo = Moments::new(&cam, &Roi::inset(64, 64, 4), 0.5);
-        let m = [1000.0, 3.0, -2.0, 0.9, 0.05, 0.7];
-        let (_, d) = mo.features(&m, 1100.0);
-        for j in 0..6 {
-            let h = 1e-6 * m[j].abs().max(1e-3);
+        Moments::new(&cam, &Roi::inset(64, 64, 4), 0.5)
+    }
+
+    /// The raw moments of weighted points (x, y, I).
+    fn raw(points: &[(f64, f64, f64)]) -> [f64; K] {
+        ORDERS.map(|(p, q)| points.iter().map(|&(x, y, i)| i * x.powi(p as i32) * y.powi(q as i32)).sum())
+    }
+
+    /// ∂s/∂m against central differences of s over the moments (relative step 1e-6).
+    #[test]
+    fn the_feature_jacobian_matches_finite_differences() {
+        let mo = basis();
+        let pts: Vec<(f64, f64, f64)> = (0..40)
+            .map(|k| ((k as f64 * 0.37).sin() * 0.02, (k as f64 * 0.71).cos() * 0.015, 1.0 + (k % 7) as f64))
+            .collect();
+        let m = raw(&pts);
+        let (_, d) = mo.features(&m, 1.1 * m[0]);
+        for j in 0..K {
+            let h = 1e-6 * m[j].abs().max(1e-9);
             let (mut p, mut q) = (m, m);
             p[j] += h;
             q[j] -= h;
-            let (sp, _) = mo.features(&p, 1100.0);
-            let (sq, _) = mo.features(&q, 1100.0);
-            for i in 0..4 {
+            let (sp, _) = mo.features(&p, 1.1 * m[0]);
+            let (sq, _) = mo.features(&q, 1.1 * m[0]);
+            for i in 0..6 {
                 let fd = (sp[i] - sq[i]) / (2.0 * h);
-                assert!((fd - d[(i, j)]).abs() <= 1e-6 * fd.abs().max(1e-6), "∂s{i}/∂m{j}: {fd} vs {}", d[(i, j)]);
+                let scale = fd.abs().max(d[(i, j)].abs()).max(1e-6);
+                assert!((fd - d[(i, j)]).abs() <= 1e-5 * scale, "∂s{i}/∂m{j}: {fd} vs {}", d[(i, j)]);
             }
         }
+    }
+
+    /// The tilt invariants' closed-form behaviour under the image's similarities, on weighted
+    /// points: a translation and a scale change neither s_x nor s_y; a rotation by φ about the
+    /// optical axis turns α by φ and the pair s_y + i s_x by φ (it is conj(Σ(x+iy)³I)·z₁²/|z₁|²,
+    /// normalised, with z₁ = Σ(x+iy)²I), its length unchanged.
+    #[test]
+    fn the_tilt_invariants_ignore_translation_and_scale_and_turn_with_the_rotation() {
+        let mo = basis();
+        let pts: Vec<(f64, f64, f64)> = (0..60)
+            .map(|k| ((k as f64 * 0.53).sin() * 0.03 + 0.004, (k as f64 * 0.29).cos() * 0.01, 1.0 + (k % 5) as f64))
+            .collect();
+        let feats = |f: &dyn Fn(f64, f64) -> (f64, f64)| {
+            let moved: Vec<_> = pts.iter().map(|&(x, y, i)| (f(x, y).0, f(x, y).1, i)).collect();
+            let m = raw(&moved);
+            mo.features(&m, m[0]).0
+        };
+        let s0 = feats(&|x, y| (x, y));
+        let shifted = feats(&|x, y| (x + 0.007, y - 0.004));
+        let scaled = feats(&|x, y| (1.3 * x, 1.3 * y));
+        for s in [shifted, scaled] {
+            for i in 4..6 {
+                assert!((s[i] - s0[i]).abs() <= 1e-9 * s0[i].abs().max(1e-12), "s{i}: {} vs {}", s[i], s0[i]);
+            }
+        }
+        let phi = 0.4f64;
+        let r = feats(&|x, y| (phi.cos() * x - phi.sin() * y, phi.sin() * x + phi.cos() * y));
+        let wrap = |a: f64, period: f64| (a + period / 2.0).rem_euclid(period) - period / 2.0;
+        assert!(wrap(r[3] - s0[3] - phi, std::f64::consts::PI).abs() < 1e-9, "α turned by {}", r[3] - s0[3]);
+        let (a0, ar) = (s0[4].atan2(s0[5]), r[4].atan2(r[5]));
+        assert!(wrap(ar - a0 - phi, std::f64::consts::TAU).abs() < 1e-9, "(s_y, s_x) turned by {}", ar - a0);
+        assert!((s0[4].hypot(s0[5]) - r[4].hypot(r[5])).abs() < 1e-9 * s0[4].hypot(s0[5]), "its length changed");
     }
 }

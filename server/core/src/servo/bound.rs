@@ -1,7 +1,7 @@
 //! What the servo's desired image promises: its J_sᵀJ_s, with and without the gradient's own
 //! noise, and the precision bound's model built from it ([`precision::BoundModel`]).
 
-use super::{Servo, hold};
+use super::Servo;
 use crate::precision;
 use nalgebra::Matrix6;
 
@@ -11,12 +11,7 @@ impl Servo {
     pub fn desired_hessian(&self) -> Matrix6<f64> {
         let m = self.geometry.eye.camera_twist_from_pose_rate(&self.desired_pose);
         let h = self.mapped.as_ref().map_or(self.levels[0].desired_normal.h, |mp| mp.desired_h());
-        hold(m.transpose() * h * m, None, &self.held()).0
-    }
-
-    /// The pose axes held (not moved, not observed): θx, θy for photometric moments.
-    pub fn held(&self) -> [bool; 6] {
-        self.mapped.as_ref().map_or([false; 6], |mp| mp.mapping().held())
+        m.transpose() * h * m
     }
 
     /// J_sᵀJ_s at the desired image as the noise-free image would give it: the desired image's
@@ -46,11 +41,10 @@ impl Servo {
             None => Some(self.desired_hessian()),
             Some(des) => self.desired_hessian_denoised(des),
         };
-        let model = match h {
+        match h {
             Some(h) => precision::BoundModel::new(&h, sigma, desired_frames, stage),
             None => precision::BoundModel::unobservable(sigma, desired_frames, stage),
-        };
-        model.holding(&self.held())
+        }
     }
 
     /// The images' precision bound per axis (SI) for per-frame noise σ and n, n* frames

@@ -46,7 +46,7 @@ use crate::fourier_mellin::FourierMellin;
 use crate::image::ImageF32;
 use crate::mapping::{Dct, Mapped, Mapping, Moments, Pgm, ScheduleRule, pgm};
 use crate::pose::Pose;
-use nalgebra::{Matrix6, Vector6};
+use nalgebra::Vector6;
 
 /// The result of one iteration.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -396,9 +396,7 @@ impl Servo {
     fn solve(&mut self, ne: NormalEquations, pixel: Option<NormalEquations>, rms: f64, q: &Pose) -> StepReport {
         let m = self.geometry.eye.camera_twist_from_pose_rate(q);
         let mt = m.transpose();
-        let held = self.held();
-        let (h, jte) = hold(mt * ne.h * m, Some(-(mt * ne.g)), &held);
-        let jte = jte.expect("given");
+        let (h, jte) = (mt * ne.h * m, -(mt * ne.g));
         let cost = ne.cost / ne.n.max(1) as f64;
 
         if let Law::LevenbergMarquardt { adaptive: Some(a), .. } = self.params.law {
@@ -411,18 +409,11 @@ impl Servo {
             Law::GaussNewton => 0.0,
             Law::LevenbergMarquardt { .. } => self.mu,
         };
-        // Held axes are solved in pose space (their rows are the identity there).
         let mut step = match self.params.damping {
-            control::Damping::Camera if !held.contains(&true) => {
-                control::step_camera_damped(&ne.h, &m, &jte, mu, self.params.lambda)
-            }
-            _ => control::step(&h, &jte, mu, self.params.lambda),
+            control::Damping::Camera => control::step_camera_damped(&ne.h, &m, &jte, mu, self.params.lambda),
+            control::Damping::Pose => control::step(&h, &jte, mu, self.params.lambda),
         };
-        let mut correction = control::step(&h, &jte, 0.0, 1.0);
-        for (i, _) in held.iter().enumerate().filter(|(_, h)| **h) {
-            step[i] = 0.0;
-            correction[i] = 0.0;
-        }
+        let correction = control::step(&h, &jte, 0.0, 1.0);
         let scale = control::saturate(&mut step, &self.params.max_step);
         let (h_px, grad2) = pixel.map_or((h, ne.grad2), |p| (mt * p.h * m, p.grad2));
         let motion2 = (step.transpose() * h_px * step)[(0, 0)];
@@ -460,24 +451,6 @@ impl Servo {
             self.last_cost = None;
         }
     }
-}
-
-/// H and J_sᵀe with the held axes taken out: their rows and columns zero, H's diagonal 1 and
-/// J_sᵀe 0 there, so the step leaves them where they are.
-fn hold(mut h: Matrix6<f64>, mut jte: Option<Vector6<f64>>, held: &[bool; 6]) -> (Matrix6<f64>, Option<Vector6<f64>>) {
-    for (i, &on) in held.iter().enumerate() {
-        if on {
-            for j in 0..6 {
-                h[(i, j)] = 0.0;
-                h[(j, i)] = 0.0;
-            }
-            h[(i, i)] = 1.0;
-            if let Some(g) = jte.as_mut() {
-                g[i] = 0.0;
-            }
-        }
-    }
-    (h, jte)
 }
 
 pub(crate) fn depth_field(geometry: &Geometry, params: &ServoParams, q: &Pose) -> DepthField {

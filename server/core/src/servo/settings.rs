@@ -36,8 +36,8 @@ pub enum Feature {
     /// `size` principal components learned from images around the desired pose
     /// ([`crate::mapping::pca`]); the basis is given to [`super::Servo::new_mapped`].
     Pca { size: usize },
-    /// Photometric moments' decoupled set (x_n, y_n, a_n, α: x, y, z, θz;
-    /// [`crate::mapping::moments`]); θx and θy are held.
+    /// Photometric moments' decoupled set (x_n, y_n, a_n, α, s_x, s_y: x, y, z, θz, θx, θy;
+    /// [`crate::mapping::moments`]).
     Moments,
     /// Photometric Gaussian mixtures ([`crate::mapping::pgm`]) from extension `lambda_px`
     /// (None: [`crate::mapping::pgm::default_lambda`] of the image's width) to
