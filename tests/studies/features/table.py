@@ -4,8 +4,7 @@
     tests/studies/features/table.py DIR    (DIR: tests/output/features or features-real)
 
 One row per axis and displacement, one column per method and one for each feature under the
-default law (moments, pgm): success rate and median iterations; "held" where the moments do not
-move the axis.
+default law (moments, pgm): success rate and median iterations; "—" where a cell was not swept.
 """
 import csv
 import os
@@ -47,7 +46,7 @@ def main(d):
                 cells.append(cell(hit[0]) if hit else "—")
             for f, _ in VARIANTS:
                 hit = [r for r in by_feature[f] if r[f"initial.{axis}"] == v]
-                cells.append(cell(hit[0]) if hit else "held")
+                cells.append(cell(hit[0]) if hit else "—")
             print(f"| {label} | {v} | " + " | ".join(cells) + " |")
 
 
