@@ -77,22 +77,38 @@ fn the_mapped_interaction_matrix_matches_finite_differences() {
     }
 }
 
-fn converge(params: ServoParams, mapping: Option<Mapping>, g: &Geometry, tex: &Texture, start: Pose) -> (Pose, usize) {
+/// 15 µm, 20 µm and 0.1-0.3° off on every axis.
+const START: Pose = Pose { x: 15e-6, y: -10e-6, z: 20e-6, rx: 0.2 * DEG, ry: -0.1 * DEG, rz: 0.3 * DEG };
+const DEG: f64 = std::f64::consts::PI / 180.0;
+
+/// The servo from `start` on noise-free images until every axis is within `tol` (metres,
+/// radians) of the desired pose, at most 60 iterations: the pose reached, the iterations, and
+/// the servo's precision bound there (σ 1, one frame).
+fn converge(
+    params: ServoParams,
+    mapping: Option<Mapping>,
+    g: &Geometry,
+    tex: &Texture,
+    start: Pose,
+    tol: (f64, f64),
+) -> (Pose, usize, [f64; 6]) {
     let des = image(g, tex, &Pose::ZERO);
     let mut servo = match mapping {
         Some(m) => Servo::new_mapped(params, *g, &des, Pose::ZERO, m),
         None => Servo::new(params, *g, &des, Pose::ZERO),
     };
     let mut q = start;
+    let mut its = 60;
     for it in 0..60 {
         let r = servo.step(&image(g, tex, &q), &q);
         q = Pose::from_array(std::array::from_fn(|i| q.to_array()[i] + r.step[i]));
         let e = q.to_array();
-        if e[..3].iter().all(|v| v.abs() < 2e-9) && e[3..].iter().all(|v| v.abs() < 2e-6) {
-            return (q, it + 1);
+        if e[..3].iter().all(|v| v.abs() < tol.0) && e[3..].iter().all(|v| v.abs() < tol.1) {
+            its = it + 1;
+            break;
         }
     }
-    (q, 60)
+    (q, its, servo.precision_bound(1.0, 1, 1))
 }
 
 /// Gauss-Newton on each mapped feature, the matrix at the current image (ViSP's choice),
@@ -101,14 +117,6 @@ fn converge(params: ServoParams, mapping: Option<Mapping>, g: &Geometry, tex: &T
 #[test]
 fn the_servo_converges_on_each_mapped_feature() {
     let (g, tex) = bench();
-    let start = Pose {
-        x: 15e-6,
-        y: -10e-6,
-        z: 20e-6,
-        rx: 0.2f64.to_radians(),
-        ry: -0.1f64.to_radians(),
-        rz: 0.3f64.to_radians(),
-    };
     let base = ServoParams { border: 10, matrix: MatrixAt::Current, ..ServoParams::default() };
     let roi = Servo::roi_for(&base, SIZE, SIZE);
     let region = |im: &ImageF32| -> Vec<f32> {
@@ -134,41 +142,23 @@ fn the_servo_converges_on_each_mapped_feature() {
         ),
     ];
     for (name, params, mapping) in cases {
-        let (q, its) = converge(params, mapping, &g, &tex, start);
+        let (q, its, _) = converge(params, mapping, &g, &tex, START, (2e-9, 2e-6));
         assert!(its < 60, "{name}: not converged in 60 iterations, at {q:?}");
     }
 }
 
-/// The moments' set from an offset on all six axes: the servo reaches the desired pose the
-/// images were drawn at, from 3.5 and 2.6 mrad of tilt (within 20 nm and 20 µrad: the weighted
-/// centroid of a textured image moves little with the texture, and only the third-order
-/// invariants see the tilts; measured: 3-11 nm, 6-10 µrad on the tilts, 0.15 µrad on θz), and
-/// bounds every axis.
+/// The moments' set from [`START`]: the servo reaches the desired pose the images were drawn
+/// at within 20 nm and 20 µrad on every axis (the weighted centroid of a textured image moves
+/// little with the texture, and only the third-order invariants see the tilts; measured after
+/// 60 iterations: 2.5-16 nm, 9 µrad about x and y from 3.5 and 1.7 mrad), and bounds every
+/// axis.
 #[test]
 fn the_moments_set_servos_all_six_axes() {
-    const TILT_TOL: f64 = 20e-6;
     let (g, tex) = bench();
-    let start = Pose {
-        x: 8e-6,
-        y: -6e-6,
-        z: 30e-6,
-        rx: 0.2f64.to_radians(),
-        ry: -0.15f64.to_radians(),
-        rz: 0.3f64.to_radians(),
-    };
     let params =
         ServoParams { border: 10, matrix: MatrixAt::Current, feature: Feature::Moments, ..ServoParams::default() };
-    let des = image(&g, &tex, &Pose::ZERO);
-    let mut servo = Servo::new(params, g, &des, Pose::ZERO);
-    let mut q = start;
-    for _ in 0..80 {
-        let r = servo.step(&image(&g, &tex, &q), &q);
-        q = Pose::from_array(std::array::from_fn(|i| q.to_array()[i] + r.step[i]));
-    }
-    let e = q.to_array();
-    assert!(e[..3].iter().all(|v| v.abs() < 20e-9) && e[5].abs() < 20e-6, "moments ended at {q:?}");
-    assert!(e[3].abs() < TILT_TOL && e[4].abs() < TILT_TOL, "moments ended at {q:?}");
-    let b = servo.precision_bound(1.0, 1, 1);
+    let (q, its, b) = converge(params, None, &g, &tex, START, (20e-9, 20e-6));
+    assert!(its < 60, "moments: not converged in 60 iterations, at {q:?}");
     assert!(b.iter().all(|v| v.is_finite()), "an axis unbounded: {b:?}");
 }
 
