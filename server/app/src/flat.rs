@@ -61,8 +61,8 @@ fn image_motion(believed: &Geometry, q0: &Pose, q: &Pose) -> (f64, f64) {
     let cam = &believed.camera;
     let (cu, cv) = ((cam.width as f64 - 1.0) / 2.0, (cam.height as f64 - 1.0) / 2.0);
     let Some(m) = move_homography(believed, q0, q) else { return (0.0, 0.0) };
-    let p = m * nalgebra::Vector3::new(cu, cv, 1.0);
-    (p[0] / p[2] - cu, p[1] / p[2] - cv)
+    let (u, v) = photoservo_core::register::apply(&m, cu, cv);
+    (u - cu, v - cv)
 }
 
 /// The believed geometry's image motion of the stage move from `q0` to `q`: pixels of the image

@@ -6,6 +6,7 @@ use super::{CalibrationError, Nominal};
 use crate::config::lab::{CameraConfig, geometry};
 use nalgebra::{DMatrix, DVector, Matrix3};
 use photoservo_core::Pose;
+use photoservo_core::register::apply;
 use photoservo_core::servo::Geometry;
 
 pub(super) fn camera_with(nominal: &CameraConfig, t: &[f64; 8]) -> CameraConfig {
@@ -35,27 +36,6 @@ pub(super) fn model_motion(g: &Geometry, q0: &Pose, q: &Pose) -> Option<Matrix3<
     Some(h * h0.try_inverse()?)
 }
 
-/// The point (u, v) through the homography `h`, in pixels.
-pub(super) fn map(h: &Matrix3<f64>, u: f64, v: f64) -> (f64, f64) {
-    Homography::new(h).map(u, v)
-}
-
-/// A homography's entries, row-major, for mapping every grid point of a move: (u, v) ↦
-/// ((h₀u + h₁v + h₂) / w, (h₃u + h₄v + h₅) / w), w = h₆u + h₇v + h₈.
-struct Homography([f64; 9]);
-
-impl Homography {
-    fn new(h: &Matrix3<f64>) -> Self {
-        Self(std::array::from_fn(|k| h[(k / 3, k % 3)]))
-    }
-
-    fn map(&self, u: f64, v: f64) -> (f64, f64) {
-        let h = &self.0;
-        let w = h[6] * u + h[7] * v + h[8];
-        ((h[0] * u + h[1] * v + h[2]) / w, (h[3] * u + h[4] * v + h[5]) / w)
-    }
-}
-
 /// Σ a_i b_i.
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
@@ -77,9 +57,9 @@ impl Data {
             if !keep(k) {
                 continue;
             }
-            let (measured, model) = (Homography::new(h), Homography::new(&model_motion(&g, &self.q0, q)?));
+            let m = model_motion(&g, &self.q0, q)?;
             for &(u, v) in &self.grid {
-                let (a, b) = (measured.map(u, v), model.map(u, v));
+                let (a, b) = (apply(h, u, v), apply(&m, u, v));
                 r.push(a.0 - b.0);
                 r.push(a.1 - b.1);
             }
@@ -178,7 +158,7 @@ pub(super) fn initial_guess(data: &Data, n: &Nominal, names: &[String]) -> Resul
         let f = |k: usize| {
             let (q, h) = &data.moves[k];
             let h = if model { model_motion(&g0, &data.q0, q).unwrap_or(*h) } else { *h };
-            let (u, v) = map(&h, cu, cv);
+            let (u, v) = apply(&h, cu, cv);
             (u - cu, v - cv)
         };
         let (a, b) = (f(pp), f(pm));

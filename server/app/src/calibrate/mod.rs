@@ -29,7 +29,7 @@ mod fit;
 mod report;
 pub use report::{CalibrationReport, CameraGeometry, GeometryReport, MoveReport, StageGeometry, Uncertainty};
 
-use fit::{Data, camera_with, canonical, canonical_near, initial_guess, map, model_geometry};
+use fit::{Data, camera_with, canonical, canonical_near, initial_guess, model_geometry};
 
 pub use crate::config::calibration::Plan;
 use crate::config::lab::CameraConfig;
@@ -236,7 +236,7 @@ pub fn calibrate(
     let drift_px = grid(w, h)
         .iter()
         .map(|&(u, v)| {
-            let (a, b) = map(&hd, u, v);
+            let (a, b) = register::apply(&hd, u, v);
             (a - u).hypot(b - v)
         })
         .fold(0.0f64, f64::max);
@@ -293,7 +293,7 @@ pub fn calibrate(
         .enumerate()
         .map(|(k, (name, (q, hk)))| {
             let (cu, cv) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
-            let (u, v) = map(hk, cu, cv);
+            let (u, v) = register::apply(hk, cu, cv);
             let rk = &r[k * per..(k + 1) * per];
             MoveRecord {
                 name: name.clone(),
