@@ -85,8 +85,8 @@ pub fn check_feature(
     Ok(())
 }
 
-/// Pixels the moments need at least (their ten raw moments).
-const ORDERS_NEEDED: usize = photoservo_core::mapping::moments::ORDERS.len();
+/// Pixels the moments need at least (their eleven linear measurements).
+const ORDERS_NEEDED: usize = photoservo_core::mapping::moments::LINEAR;
 
 /// The memory a training may take: its images and their centred copy, f32.
 pub const MAX_TRAINING_BYTES: usize = 1 << 30;

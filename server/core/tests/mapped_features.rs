@@ -27,8 +27,9 @@ fn image(g: &Geometry, tex: &Texture, q: &Pose) -> ImageF32 {
 
 /// Each column of −L_s M (the mapped feature's Jacobian in pose space, L_s from the image's
 /// gradient at q0) against the central difference of s over rendered images at q0 ± h e_i,
-/// for the DCT's 32 coefficients, a PCA basis of 12, the ten weighted raw moments and
-/// Gaussian mixtures of extension 2.5 px (dense samples) and 9 px (every 4 pixels).
+/// for the DCT's 32 coefficients, a PCA basis of 12, the ten weighted raw moments with the
+/// region's brightness, and Gaussian mixtures of extension 2.5 px (dense samples) and 9 px
+/// (every 4 pixels).
 #[test]
 fn the_mapped_interaction_matrix_matches_finite_differences() {
     let (g, tex) = bench();

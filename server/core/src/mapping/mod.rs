@@ -6,7 +6,7 @@
 //!
 //! What lives where: the DCT's lowest frequencies in zigzag order ([`dct`]); a basis learned
 //! from images around the desired pose ([`pca`]); photometric moments, whose features are a
-//! nonlinear function of ten linear ones ([`moments`]); photometric
+//! nonlinear function of eleven linear ones ([`moments`]); photometric
 //! Gaussian mixtures, the image smoothed at a schedule of extensions ([`pgm`]); here the choice
 //! between them ([`Mapping`])
 //! and the per-iteration work ([`Mapped`]): L_I as six planes ([`crate::feature::fill_planes`]),
@@ -37,7 +37,8 @@ pub use pgm::Pgm;
 pub enum Mapping {
     Dct(Dct),
     Pca(Pca),
-    /// The ten raw weighted moments; the features are a function of them ([`moments`]).
+    /// The ten raw weighted moments and the region's brightness; the features are a function of
+    /// them ([`moments`]).
     Moments(Moments),
     /// Photometric Gaussian mixtures at a schedule of extensions ([`pgm`]).
     Pgm(Pgm),
@@ -49,7 +50,7 @@ impl Mapping {
         match self {
             Mapping::Dct(d) => d.size(),
             Mapping::Pca(p) => p.size(),
-            Mapping::Moments(_) => moments::ORDERS.len(),
+            Mapping::Moments(_) => moments::LINEAR,
             Mapping::Pgm(g) => g.size(),
         }
     }
@@ -99,7 +100,7 @@ pub struct Mapped {
     column: Vec<f64>,
     /// L_s, k rows of 6.
     ls: Vec<[f64; 6]>,
-    /// L_s* (the matrix at the desired image), k rows of 6 (the raw moments' for moments).
+    /// L_s* (the matrix at the desired image), k rows of 6 (the linear measurements' for moments).
     ls_desired: Vec<[f64; 6]>,
     /// H_s* = L_s*ᵀ L_s* of the features the law uses (whitened, for moments).
     desired_h: Matrix6<f64>,
@@ -176,7 +177,7 @@ impl Mapped {
         let (desired_h, whitening) = match &mapping {
             Mapping::Moments(mo) => {
                 let w = mo.whitening(&s_des);
-                let (_, d) = mo.features(&s_des, s_des[0]);
+                let (_, d) = mo.features(&s_des, Moments::area(&s_des));
                 let l = w * d * raw_matrix(&ls_desired);
                 (l.transpose() * l, Some(w))
             }
@@ -327,7 +328,7 @@ impl Mapped {
     fn solve_features(&self, at_desired: Option<f64>) -> NormalEquations {
         if let (Mapping::Moments(mo), Some(w)) = (&self.mapping, self.whitening) {
             // s = f(m): e = W (f(m) − f(m*)), L = W ∂f/∂m L_m, ∂f/∂m where the matrix is taken.
-            let a_star = self.s_des[0];
+            let a_star = Moments::area(&self.s_des);
             let (f_cur, d_cur) = mo.features(&self.s_cur, a_star);
             let (f_des, d_des) = mo.features(&self.s_des, a_star);
             let d = if at_desired.is_some() { d_des } else { d_cur };
@@ -384,8 +385,8 @@ pub(crate) fn dot(a: &[f32], b: &[f32]) -> f64 {
     acc.iter().map(|&v| v as f64).sum::<f64>() + tail
 }
 
-/// The raw moments' L_m as a matrix.
-fn raw_matrix(ls: &[[f64; 6]]) -> SMatrix<f64, { moments::ORDERS.len() }, 6> {
+/// The moments' linear measurements' L_m as a matrix.
+fn raw_matrix(ls: &[[f64; 6]]) -> SMatrix<f64, { moments::LINEAR }, 6> {
     SMatrix::from_fn(|r, c| ls[r][c])
 }
 

@@ -6,10 +6,11 @@
 //! normalised coordinates, for p + q ≤ 3, with a radial weight that falls to e^−5 at the
 //! region's inscribed circle, w = exp(−5 ρ⁴) (ρ the distance from the region's centre over
 //! half its smaller side), of the paper's form, so that texture entering and leaving at the
-//! border changes them little. Their interaction matrix is L_m = Φ L_I, the rows of Φ the
-//! weighted monomials: the windowed sum's own derivative (the paper's closed form by Green's
-//! theorem drops the border terms; this keeps them). From them, with a = m00, x_g = m10/a,
-//! y_g = m01/a and the centred moments μ_pq about (x_g, y_g):
+//! border changes them little. Beside them the region's brightness under the wider weight √w,
+//! b = Σ √w I(x, y). Their interaction matrix is L_m = Φ L_I, the rows of Φ the weighted
+//! monomials and √w: the windowed sum's own derivative (the paper's closed form by Green's
+//! theorem drops the border terms; this keeps them). From them, with x_g = m10/m00,
+//! y_g = m01/m00, the centred moments μ_pq about (x_g, y_g) and the area a = m00 / b:
 //!
 //! s = (x_n, y_n, a_n, α, s_x, s_y), a_n = Z* √(a*/a), x_n = a_n x_g, y_n = a_n y_g,
 //! α = ½ atan2(2μ11, μ20 − μ02),
@@ -17,14 +18,27 @@
 //! and for θx and θy the two invariants to translation, rotation about the optical axis and
 //! scale that Tahri and Chaumette (T-RO 2005, §V) build from the second and third orders, in
 //! their normalised form (ViSP's `vpMomentCInvariant`, `calcSxSyNormalized`): with
-//! n_pq = μ_pq / (μ20 + μ02) for p + q = 2 and n_pq = μ_pq √a / (μ20 + μ02)^{3/2} for
+//! n_pq = μ_pq / (μ20 + μ02) for p + q = 2 and n_pq = μ_pq √m00 / (μ20 + μ02)^{3/2} for
 //! p + q = 3, c₁ = n20 − n02, s₁ = 2 n11, c₂ = n03 − 3 n21, s₂ = n30 − 3 n12,
 //! c₃ = c₁² − s₁², s₃ = 2 s₁ c₁,
 //!
 //! s_x = (c₂ c₃ + s₂ s₃) / (c₁² + s₁²), s_y = (s₂ c₃ − c₂ s₃) / (c₁² + s₁²).
 //!
+//! The paper's area is m00 alone, which a change of light moves as much as a change of depth:
+//! a gain of 1 % on the light reads as 0.5 % of Z*. Over b it is the share of the light under
+//! √w that falls under w, which a gain leaves alone and a depth still changes (the texture flows
+//! outwards under the two weights differently). Every other feature is a ratio of moments of
+//! equal degree in I, so the whole set is invariant to a gain on the light (a test shows it);
+//! an offset on the light still moves it. Why √w, measured: an unweighted b reads most of a
+//! shading that stays in the image (vignetting), whose gradient L_I takes for texture, near the
+//! region's edge (on the real bench file, from 500 µm in z, the worst axis's RMS of error over
+//! bound 2.4 in 8 trials against 2.0 in 24 with √w); a narrower one (w², w³) leaves the set
+//! another solution near the desired pose (noise-free, from 0.2° about x the servo settles
+//! 0.5-0.9° away), which √w and wider do not; √w gives the smallest bound of those that
+//! converge (the simulated lab: x 0.99 µm, where Σ I gave 3.4 and m00 alone 3.2).
+//!
 //! L_s = (∂s/∂m) L_m, ∂s/∂m carried exactly through every operation by forward-mode
-//! derivatives over the ten moments ([`Dual`]).
+//! derivatives over the eleven linear measurements ([`Dual`]).
 //!
 //! White pixel noise σ² gives cov(m) = σ² Φ Φᵀ and cov(s) = σ² D C Dᵀ (D = ∂s/∂m at the
 //! desired moments, C = Φ Φᵀ); the servo whitens e and L_s by that covariance's Cholesky
@@ -37,14 +51,19 @@ use nalgebra::{Matrix6, SMatrix};
 /// Raw moments m00, m10, m01, m20, m11, m02, m30, m21, m12, m03, in that order.
 pub const ORDERS: [(u32, u32); 10] = [(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2), (3, 0), (2, 1), (1, 2), (0, 3)];
 
-/// The number of raw moments.
-const K: usize = ORDERS.len();
+/// The number of linear measurements: the raw moments, then the region's brightness b.
+pub const LINEAR: usize = ORDERS.len() + 1;
 
-/// The weighted monomial basis over a region ([module doc](self)).
+const K: usize = LINEAR;
+
+/// Where b is among the linear measurements.
+const BRIGHTNESS: usize = ORDERS.len();
+
+/// The weighted monomial basis over a region and the brightness's weight ([module doc](self)).
 #[derive(Clone, Debug)]
 pub struct Moments {
     n: usize,
-    /// Φ, K × N row-major.
+    /// Φ, [`LINEAR`] × N row-major: the weighted monomials, then √w.
     basis: Vec<f32>,
     /// C = Φ Φᵀ.
     gram: Box<SMatrix<f64, K, K>>,
@@ -52,10 +71,10 @@ pub struct Moments {
     z_star: f64,
 }
 
-/// ∂s/∂m, 6 × 10.
+/// ∂s/∂m, 6 × 11.
 pub type FeatureJacobian = SMatrix<f64, 6, K>;
 
-/// A value and its derivatives with respect to the ten raw moments (forward mode).
+/// A value and its derivatives with respect to the eleven linear measurements (forward mode).
 #[derive(Clone, Copy, Debug)]
 struct Dual {
     v: f64,
@@ -142,6 +161,7 @@ impl Moments {
                 for (r, &(p, q)) in ORDERS.iter().enumerate() {
                     basis[r * n + idx] = (w * x.powi(p as i32) * y.powi(q as i32)) as f32;
                 }
+                basis[BRIGHTNESS * n + idx] = w.sqrt() as f32;
                 idx += 1;
             }
         }
@@ -151,7 +171,8 @@ impl Moments {
         Moments { n, basis, gram: Box::new(gram), z_star }
     }
 
-    /// Φ p over the region whose row `i` `row(i)` gives (`cols` wide), into `out` (10 long).
+    /// Φ p over the region whose row `i` `row(i)` gives (`cols` wide), into `out` ([`LINEAR`]
+    /// long).
     pub fn project<'a>(&self, rows: usize, cols: usize, row: impl Fn(usize) -> &'a [f32], out: &mut [f64]) {
         assert_eq!(rows * cols, self.n, "the region the basis was built on");
         out.iter_mut().for_each(|o| *o = 0.0);
@@ -164,16 +185,22 @@ impl Moments {
         }
     }
 
-    /// s = (x_n, y_n, a_n, α, s_x, s_y) of moments `m` against the desired area `a_star`, and
-    /// ∂s/∂m.
+    /// The area a = m00 / b of linear measurements `m` ([module doc](self)).
+    pub fn area(m: &[f64]) -> f64 {
+        m[0].max(1e-300) / m[BRIGHTNESS].max(1e-300)
+    }
+
+    /// s = (x_n, y_n, a_n, α, s_x, s_y) of linear measurements `m` against the desired area
+    /// `a_star` ([`Self::area`]), and ∂s/∂m.
     pub fn features(&self, m: &[f64], a_star: f64) -> ([f64; 6], FeatureJacobian) {
         let mm: [Dual; K] = std::array::from_fn(|j| Dual::moment(m, j));
-        // A black image has no centroid: m00 kept positive so that nothing is NaN (its
+        // A black image has no centroid: m00 and b kept positive so that nothing is NaN (its
         // features then carry no information and its bound says so).
-        let m00 = if m[0] > 1e-300 { mm[0] } else { Dual::constant(1e-300) };
-        let [_, m10, m01, m20, m11, m02, m30, m21, m12, m03] = mm;
+        let positive = |j: usize| if m[j] > 1e-300 { mm[j] } else { Dual::constant(1e-300) };
+        let (m00, b) = (positive(0), positive(BRIGHTNESS));
+        let [_, m10, m01, m20, m11, m02, m30, m21, m12, m03, _] = mm;
         let (xg, yg) = (m10 / m00, m01 / m00);
-        let an = self.z_star * (Dual::constant(a_star) / m00).sqrt();
+        let an = self.z_star * (Dual::constant(a_star) * b / m00).sqrt();
         // Centred moments about the centroid, from the raw ones.
         let mu20 = m20 - m00 * xg * xg;
         let mu02 = m02 - m00 * yg * yg;
@@ -202,7 +229,7 @@ impl Moments {
     /// of the covariance's trace keeps the factor finite, and the bound on the axis shows how
     /// little is seen.
     pub fn whitening(&self, desired: &[f64]) -> Matrix6<f64> {
-        let (_, d) = self.features(desired, desired[0]);
+        let (_, d) = self.features(desired, Self::area(desired));
         let mut cov: Matrix6<f64> = d * *self.gram * d.transpose();
         let ridge = 1e-9 * cov.trace().max(1e-300);
         for i in 0..6 {
@@ -230,9 +257,36 @@ mod tests {
         Moments::new(&cam, &Roi::inset(64, 64, 4), 0.5)
     }
 
-    /// The raw moments of weighted points (x, y, I).
+    /// The linear measurements of points (x, y, I) whose weight is in I: the raw moments, then
+    /// b (w = 1, so Σ I).
     fn raw(points: &[(f64, f64, f64)]) -> [f64; K] {
-        ORDERS.map(|(p, q)| points.iter().map(|&(x, y, i)| i * x.powi(p as i32) * y.powi(q as i32)).sum())
+        let mut m = [0.0; K];
+        for (o, &(p, q)) in m.iter_mut().zip(&ORDERS) {
+            *o = points.iter().map(|&(x, y, i)| i * x.powi(p as i32) * y.powi(q as i32)).sum();
+        }
+        m[BRIGHTNESS] = points.iter().map(|&(_, _, i)| i).sum();
+        m
+    }
+
+    /// A gain on the light multiplies every linear measurement by it; no feature moves (the
+    /// paper's area m00 alone would move a_n by 1/√gain).
+    #[test]
+    fn a_gain_on_the_light_moves_no_feature() {
+        let mo = basis();
+        let pts: Vec<(f64, f64, f64)> = (0..50)
+            .map(|k| ((k as f64 * 0.41).sin() * 0.02, (k as f64 * 0.23).cos() * 0.02, 1.0 + (k % 6) as f64))
+            .collect();
+        let m = raw(&pts);
+        let a_star = 0.9 * Moments::area(&m);
+        let (s0, _) = mo.features(&m, a_star);
+        let (s1, _) = mo.features(&m.map(|v| 1.07 * v), a_star);
+        for i in 0..6 {
+            assert!((s1[i] - s0[i]).abs() <= 1e-12 * s0[i].abs().max(1e-9), "s{i}: {} vs {}", s1[i], s0[i]);
+        }
+        // Not by construction of the test: the brightness is what makes the area invariant.
+        let mut only_m00 = m.map(|v| 1.07 * v);
+        only_m00[BRIGHTNESS] = m[BRIGHTNESS];
+        assert!((mo.features(&only_m00, a_star).0[2] / s0[2] - 1.07f64.powf(-0.5)).abs() < 1e-12);
     }
 
     /// ∂s/∂m against central differences of s over the moments (relative step 1e-6).
@@ -243,14 +297,14 @@ mod tests {
             .map(|k| ((k as f64 * 0.37).sin() * 0.02, (k as f64 * 0.71).cos() * 0.015, 1.0 + (k % 7) as f64))
             .collect();
         let m = raw(&pts);
-        let (_, d) = mo.features(&m, 1.1 * m[0]);
+        let (_, d) = mo.features(&m, 1.1 * Moments::area(&m));
         for j in 0..K {
             let h = 1e-6 * m[j].abs().max(1e-9);
             let (mut p, mut q) = (m, m);
             p[j] += h;
             q[j] -= h;
-            let (sp, _) = mo.features(&p, 1.1 * m[0]);
-            let (sq, _) = mo.features(&q, 1.1 * m[0]);
+            let (sp, _) = mo.features(&p, 1.1 * Moments::area(&m));
+            let (sq, _) = mo.features(&q, 1.1 * Moments::area(&m));
             for i in 0..6 {
                 let fd = (sp[i] - sq[i]) / (2.0 * h);
                 let scale = fd.abs().max(d[(i, j)].abs()).max(1e-6);
@@ -272,7 +326,7 @@ mod tests {
         let feats = |f: &dyn Fn(f64, f64) -> (f64, f64)| {
             let moved: Vec<_> = pts.iter().map(|&(x, y, i)| (f(x, y).0, f(x, y).1, i)).collect();
             let m = raw(&moved);
-            mo.features(&m, m[0]).0
+            mo.features(&m, Moments::area(&m)).0
         };
         let s0 = feats(&|x, y| (x, y));
         let shifted = feats(&|x, y| (x + 0.007, y - 0.004));
