@@ -37,6 +37,16 @@ pub fn mean_variance(sigma: f64, frames: u32) -> f64 {
     s2 / n + q2 / n.min(1.0 + 4.0 * s2)
 }
 
+/// The part of v(n) that another frame of the same scene does not share: v(n) less the
+/// quantisation floor q²/(1 + 4 s²) that no averaging removes (s² = σ² − q²). Two images of the
+/// plate at the same pose carry that floor alike (too little noise to dither the rounding, they
+/// round alike), so it is no error of one against the other.
+pub fn independent_variance(sigma: f64, frames: u32) -> f64 {
+    let q2 = QUANTISATION_VARIANCE.min(sigma * sigma);
+    let s2 = sigma * sigma - q2;
+    (mean_variance(sigma, frames) - q2 / (1.0 + 4.0 * s2)).max(0.0)
+}
+
 /// sqrt(diag(σ_eff² H⁻¹)) in SI units (metres, radians), H = J_sᵀ J_s. An axis that H cannot
 /// observe gets +∞.
 pub fn bound(h: &Matrix6<f64>, sigma_eff2: f64) -> [f64; 6] {
@@ -303,6 +313,19 @@ mod tests {
         assert!((mean_variance(s, 8) - (4.0 + q2) / 8.0).abs() < 1e-12);
         assert!((mean_variance(q2.sqrt(), 8) - q2).abs() < 1e-12);
         assert!((effective_variance(s, 4, 8) - (4.0 + q2) * (0.25 + 0.125)).abs() < 1e-12);
+    }
+
+    /// The independent part: none for noiseless frames (they round alike), all of v(n) once
+    /// the sensor noise dithers the rounding, and the sensor's σ_s²/n alone for many frames.
+    #[test]
+    fn the_independent_variance_leaves_out_the_rounding_two_frames_share() {
+        let q2 = QUANTISATION_VARIANCE;
+        assert_eq!(independent_variance(q2.sqrt(), 1), 0.0);
+        assert_eq!(independent_variance(0.1, 8), 0.0);
+        let s = (9.0 + q2).sqrt();
+        assert!((independent_variance(s, 1) - mean_variance(s, 1)).abs() < 2e-3 * mean_variance(s, 1));
+        let s = (0.25 + q2).sqrt();
+        assert!((independent_variance(s, 10_000) - 0.25 / 10_000.0).abs() < 1e-12);
     }
 
     /// With no stage spread the model's total is the bound of σ_eff² = v(n) + v(n*) (one

@@ -1,13 +1,16 @@
 //! The image noise's own biases, each checked against the noise-free truth by Monte Carlo:
 //! - the desired image's noise attenuates the photometric gain fitted on it (errors in
 //!   variables) unless its variance is given, and then the gain is the true one;
+//! - the rounding to 8 bits that two frames of one scene share does not attenuate it, and
+//!   counting it as noise biased the gain (the honesty study's retina at low contrast ended
+//!   2.7 bounds off in z for it);
 //! - the noise of the desired image's gradient adds v_g Σ (p_x² L_xᵀL_x + p_y² L_yᵀL_y) to
 //!   J_sᵀJ_s in expectation, and `desired_hessian_denoised` takes exactly that out: its mean
 //!   over noisy desired images is the noise-free image's H, where the raw H is inflated.
 
 mod common;
 use photoservo_core::filters::Roi;
-use photoservo_core::precision::mean_variance;
+use photoservo_core::precision::{independent_variance, mean_variance};
 use photoservo_core::render::render;
 use photoservo_core::servo::{Servo, ServoParams, affine_fit};
 use photoservo_core::{ImageF32, PivotMode, Pose, Projection};
@@ -88,5 +91,54 @@ fn the_denoised_hessian_is_the_noise_free_images_on_average() {
         eprintln!("axis {i}: raw {:.3}, denoised {:.3} of the noise-free H", r / c, d / c);
         assert!(r > 1.1 * c, "axis {i}: the raw H is inflated by the noise ({r} vs {c})");
         assert!((d / c - 1.0).abs() < 0.03, "axis {i}: denoised {d} against noise-free {c}");
+    }
+}
+
+/// `frames` camera frames of `clean` with noise σ, each rounded to 8 bits as the sensor does,
+/// averaged.
+fn frames(clean: &ImageF32, sigma: f64, frames: u32, rng: &mut common::Lcg) -> ImageF32 {
+    let mut mean = ImageF32::new(clean.width, clean.height);
+    for _ in 0..frames {
+        let f = add_noise(clean, sigma, rng);
+        for (m, v) in mean.data.iter_mut().zip(&f.data) {
+            *m += v.round().clamp(0.0, 255.0) / frames as f32;
+        }
+    }
+    mean
+}
+
+/// The gain of one camera frame fitted on an 8-frame desired image of the same low-contrast
+/// scene (true gain 1), both rounded to 8 bits, mean of 16 pairs: corrected by the desired
+/// image's independent variance it is 1 within four standard errors at every sensor noise,
+/// from 0.1 (the rounding barely dithered: both frames round alike) to 2 (dithered: the desired
+/// image's noise attenuates the raw gain by var/(var + v), which the correction takes out).
+/// Corrected by its whole variance v(8), rounding included, the gain at 0.1 is biased by
+/// about v/var: what the photometric model then read as a change of contrast and the servo
+/// as a change of depth.
+#[test]
+fn the_rounding_two_frames_share_does_not_attenuate_the_gain() {
+    let (_, clean) = view(0.15);
+    let roi = Roi::inset(128, 128, 4);
+    let mut rng = common::Lcg(7);
+    let pairs = 16;
+    for sensor in [0.1, 0.5, 2.0] {
+        // σ as the model takes it: the sensor's noise and the rounding's q² = 1/12.
+        let sigma = (sensor * sensor + 1.0 / 12.0f64).sqrt();
+        let (mut sum, mut sum2, mut whole) = (0.0, 0.0, 0.0);
+        for _ in 0..pairs {
+            let des = frames(&clean, sensor, 8, &mut rng);
+            let cur = frames(&clean, sensor, 1, &mut rng);
+            let a = affine_fit(&cur, &des, &roi, None, independent_variance(sigma, 8)).0;
+            sum += a;
+            sum2 += a * a;
+            whole += affine_fit(&cur, &des, &roi, None, mean_variance(sigma, 8)).0 / pairs as f64;
+        }
+        let mean = sum / pairs as f64;
+        let se = ((sum2 / pairs as f64 - mean * mean).max(0.0) / (pairs - 1) as f64).sqrt();
+        eprintln!("sensor σ {sensor}: gain {mean:.5} ± {se:.5}; with the whole variance {whole:.5}");
+        assert!((mean - 1.0).abs() < 4.0 * se + 1e-4, "sensor σ {sensor}: gain {mean} ± {se}");
+        if sensor == 0.1 {
+            assert!(whole - 1.0 > 10.0 * (se + 1e-4), "the whole variance's bias: {whole}");
+        }
     }
 }

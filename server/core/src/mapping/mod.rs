@@ -343,6 +343,7 @@ impl Mapped {
                 cost: e.norm_squared(),
                 grad2: 0.0,
                 n: 6,
+                light: Default::default(),
             };
         }
         let mut g = Vector6::zeros();
@@ -354,7 +355,7 @@ impl Mapped {
                 *gi += l * e;
             }
         }
-        NormalEquations { h: normal_of(&self.ls), g, cost, grad2: 0.0, n: self.ls.len() }
+        NormalEquations { h: normal_of(&self.ls), g, cost, grad2: 0.0, n: self.ls.len(), light: Default::default() }
     }
 }
 

@@ -281,7 +281,7 @@ impl Servo {
         // does not change by more than a factor of two, so the gain is kept within [0.5, 2].
         let robust = self.params.robust;
         // The desired image's own noise (at full resolution; a coarse level averages it away).
-        let des_noise = if active == 0 { self.noise.desired().unwrap_or(0.0) } else { 0.0 };
+        let des_noise = if active == 0 { self.noise.desired_independent() } else { 0.0 };
         let (mut gain, mut offset) =
             if photometric { affine_fit_bounded(cur, &lev.des, &lev.roi, None, des_noise) } else { (1.0, 0.0) };
         // With robust weights, refit the light on the pixels they keep (dust would bias it).
@@ -343,6 +343,15 @@ impl Servo {
                 let didz = defocus.is_some().then_some(&lev.didz);
                 accumulate_defocused(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, didz, cur, des, w, &mut ne);
             }
+        }
+        // The light's gain and offset were fitted on this image: the pose's normal matrix is the
+        // joint one's Schur complement (feature::Light). The desired-image law's matrix is the
+        // desired one scaled by the gain, and so is the light's share of it.
+        if photometric && self.mapped.is_none() {
+            ne.h = match self.params.matrix {
+                MatrixAt::Desired => ne.h - lev.desired_normal.light.spent() * (gain * gain),
+                _ => ne.h_light_fitted(),
+            };
         }
         // A mapped feature: L_I's planes where the matrix was taken (the gradient just written,
         // or L* stored), projected; the pixels' H_L and Σ|∇I|² above give the image motion.

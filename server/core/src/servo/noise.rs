@@ -21,6 +21,8 @@ pub(super) struct NoiseModel {
     sigma: Option<f64>,
     /// The desired image's noise variance per pixel (grey levels²), when known.
     desired: Option<f64>,
+    /// Its part that a current image does not share ([`precision::independent_variance`]).
+    desired_independent: f64,
     /// The current image's, for the frames it averages.
     current: f64,
 }
@@ -37,12 +39,13 @@ impl NoiseModel {
             accumulate_defocused(cam, depth, roi, gx, gy, None, &zero, &zero, None, &mut n);
             geometry += n.h;
         }
-        NoiseModel { geometry, sigma: None, desired: None, current: 0.0 }
+        NoiseModel { geometry, sigma: None, desired: None, desired_independent: 0.0, current: 0.0 }
     }
 
     pub(super) fn set_desired(&mut self, sigma: f64, desired_frames: u32) {
         self.sigma = Some(sigma);
         self.desired = Some(precision::mean_variance(sigma, desired_frames));
+        self.desired_independent = precision::independent_variance(sigma, desired_frames);
         self.current = precision::mean_variance(sigma, 1);
     }
 
@@ -55,6 +58,12 @@ impl NoiseModel {
     /// The desired image's noise variance, when known.
     pub(super) fn desired(&self) -> Option<f64> {
         self.desired
+    }
+
+    /// The desired image's noise variance that a current image does not share (0 while
+    /// unknown): what attenuates the photometric gain ([`crate::photometric::affine_fit`]).
+    pub(super) fn desired_independent(&self) -> f64 {
+        self.desired_independent
     }
 
     /// `h` − f v_g G with v_g for an image of noise `variance`, for the largest f of
