@@ -209,6 +209,10 @@ fn parallel_projection_converges_on_what_it_observes() {
     assert_eq!(v["converged"], true, "{v}");
     assert_eq!(v["success"], true, "{v}");
     assert!(v["precision_bound"]["z_um"].is_null(), "{v}");
+    // What it observes keeps its bound (a zero row of J_sᵀJ_s once left no bound on any axis).
+    for k in ["x_um", "rz_deg"] {
+        assert!(v["precision_bound"][k].as_f64().is_some_and(|b| b > 0.0), "{k} is observed: {v}");
+    }
     assert!(v["final_error"]["z_um"].as_f64().unwrap().abs() < 50.0, "{v}");
 }
 

@@ -88,7 +88,6 @@ fn rows_mean(
             let mut xs = [0f32; LANES];
             let mut dz = [0f32; LANES];
             let mut err = [0f32; LANES];
-            let (mut ld, mut l1) = ([0f32; LANES], [0f32; LANES]);
             for l in 0..LANES {
                 // Lanes past the ROI's end weigh nothing (zero gradient and error).
                 let m = if i + l < n { cw[l] } else { 0.0 };
@@ -99,11 +98,10 @@ fn rows_mean(
                 gx[l] = 0.5 * (gxc + g * gxd) * m;
                 gy[l] = 0.5 * (gyc + g * gyd) * m;
                 err[l] = (c0[l] - (g * d0[l] + o)) * m;
-                (ld[l], l1[l]) = (d0[l] * m, m);
                 xs[l] = x0 + (i + l) as f32 * dx;
                 dz[l] = da * xs[l] + dc;
             }
-            acc.add(perspective, p, &gx, &gy, &xs, y as f32, &dz, &err, None, (&ld, &l1));
+            acc.add(perspective, p, &gx, &gy, &xs, y as f32, &dz, &err, None);
             i += LANES;
         }
         out.add_row(&acc);

@@ -27,9 +27,9 @@ fn image(g: &Geometry, tex: &Texture, q: &Pose) -> ImageF32 {
 
 /// Each column of −L_s M (the mapped feature's Jacobian in pose space, L_s from the image's
 /// gradient at q0) against the central difference of s over rendered images at q0 ± h e_i,
-/// for the DCT's 32 coefficients, a PCA basis of 12, the ten weighted raw moments with the
-/// region's brightness, and Gaussian mixtures of extension 2.5 px (dense samples) and 9 px
-/// (every 4 pixels).
+/// for the DCT's 32 coefficients, 32 Tchebichef moments, a PCA basis of 12, the ten weighted
+/// raw moments with the region's brightness, and Gaussian mixtures of extension 2.5 px (dense
+/// samples) and 9 px (every 4 pixels).
 #[test]
 fn the_mapped_interaction_matrix_matches_finite_differences() {
     let (g, tex) = bench();
@@ -49,6 +49,7 @@ fn the_mapped_interaction_matrix_matches_finite_differences() {
     let training: Vec<Vec<f32>> = (0..30).map(|_| region(&image(&g, &tex, &rng.pose(20e-6, 0.004, 0.01)))).collect();
     let mappings = [
         ("dct", Mapping::Dct(Dct::new(roi.y1 - roi.y0, roi.x1 - roi.x0, 32))),
+        ("tchebichef", Mapping::Dct(Dct::tchebichef(roi.y1 - roi.y0, roi.x1 - roi.x0, 32))),
         ("pca", Mapping::Pca(Pca::learn(&training, 12).unwrap())),
         ("moments", Mapping::Moments(Moments::new(&g.camera, &roi, g.surface_depth_on_axis(&Pose::ZERO)))),
         ("pgm 2.5", Mapping::Pgm(Pgm::new(roi.y1 - roi.y0, roi.x1 - roi.x0, vec![2.5]))),
@@ -113,8 +114,8 @@ fn converge(
 }
 
 /// Gauss-Newton on each mapped feature, the matrix at the current image (ViSP's choice),
-/// from 15 µm, 0.2° off: both reach the desired pose within 2 nm and 2 µrad, as the
-/// luminance does, on noise-free images.
+/// from 15 µm, 0.2° off: each (DCT, Tchebichef, PCA, mixtures) reaches the desired pose within
+/// 2 nm and 2 µrad, as the luminance does, on noise-free images.
 #[test]
 fn the_servo_converges_on_each_mapped_feature() {
     let (g, tex) = bench();
@@ -128,6 +129,7 @@ fn the_servo_converges_on_each_mapped_feature() {
     let cases = [
         ("luminance", ServoParams { feature: Feature::Luminance, ..base }, None),
         ("dct", ServoParams { feature: Feature::Dct { size: 32 }, ..base }, None),
+        ("tchebichef", ServoParams { feature: Feature::Tchebichef { size: 32 }, ..base }, None),
         (
             "pca",
             ServoParams { feature: Feature::Pca { size: 24 }, ..base },

@@ -1,8 +1,7 @@
 //! The parallel image operations against their plain counterparts: the fused mean-matrix
-//! normal equations (`mean_matrix`), the light's share included, equal `accumulate_weighted` on
-//! the materialised adjusted, mean and gradient images; and every parallel result is
-//! bit-identical whether its bands run on the pool or on one thread (what a one-core machine
-//! computes).
+//! normal equations (`mean_matrix`) equal `accumulate_weighted` on the materialised adjusted,
+//! mean and gradient images; and every parallel result is bit-identical whether its bands run
+//! on the pool or on one thread (what a one-core machine computes).
 
 mod common;
 use nalgebra::Isometry3;
@@ -29,13 +28,6 @@ fn close(a: &NormalEquations, b: &NormalEquations) {
         assert!(rel(*x, *y, gs), "g: {x} vs {y}");
     }
     assert!(rel(a.cost, b.cost, a.cost) && rel(a.grad2, b.grad2, a.grad2), "cost, grad2");
-    // The light's share: its regressors differ (I* against a I* + b) but span the same plane,
-    // so the information it takes is the same.
-    let (sa, sb) = (a.light.spent(), b.light.spent());
-    let ss = sa.abs().max();
-    for (x, y) in sa.iter().zip(sb.iter()) {
-        assert!(rel(*x, *y, ss), "the light's share: {x} vs {y} (scale {ss})");
-    }
     assert_eq!(a.n, b.n);
 }
 

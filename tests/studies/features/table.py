@@ -4,7 +4,7 @@
     tests/studies/features/table.py DIR    (DIR: tests/output/features or features-real)
 
 One row per axis and displacement, one column per method and one for each feature under the
-default law (moments, pgm): success rate and median iterations; "—" where a cell was not swept.
+default law (moments, pgm, tchebichef): success rate and median iterations; "—" where a cell was not swept.
 """
 import csv
 import os
@@ -12,10 +12,12 @@ import sys
 
 AXES = [("x_um", "x, µm"), ("z_um", "z, µm"), ("rx_deg", "θx, °"), ("rz_deg", "θz, °")]
 METHODS = ["default", "seed", "visp", "visp-dct", "visp-pca", "pgm"]
-# (file suffix, column): the default law on moments and on mixtures, the mixtures' law on pixels.
+# (file suffix, column): the default law on moments, on mixtures and on Tchebichef moments, the
+# mixtures' law on pixels.
 VARIANTS = [
     ("moments", '`default`, `feature = "moments"`'),
     ("pgm", '`default`, `feature = "pgm"`'),
+    ("tchebichef", '`default`, `feature = "tchebichef"`'),
     ("pgm-pixels", '`pgm`, `feature = "luminance"`'),
 ]
 

@@ -294,11 +294,12 @@ class ErrorBody(BaseModel):
 
 class FeatureName(StrEnum):
     """
-    What the law drives to zero ([`photoservo_core::mapping`]). `luminance`: The pixels' intensities (eq. 8). `dct`: The lowest `feature_size` DCT coefficients in zigzag order. `pca`: `feature_size` principal components of `pca_images` images around the desired pose. `moments`: Photometric moments' decoupled set: x, y, z and θz from the centroid, area and orientation, θx and θy from the third-order tilt invariants. `pgm`: Photometric Gaussian mixtures at a schedule of extensions, `pgm_lambda_px` down.
+    What the law drives to zero ([`photoservo_core::mapping`]). `luminance`: The pixels' intensities (eq. 8). `dct`: The lowest `feature_size` DCT coefficients in zigzag order. `tchebichef`: The lowest `feature_size` Tchebichef moments (discrete orthogonal polynomials) in zigzag order. `pca`: `feature_size` principal components of `pca_images` images around the desired pose. `moments`: Photometric moments' decoupled set: x, y, z and θz from the centroid, area and orientation, θx and θy from the third-order tilt invariants. `pgm`: Photometric Gaussian mixtures at a schedule of extensions, `pgm_lambda_px` down.
     """
 
     luminance = "luminance"
     dct = "dct"
+    tchebichef = "tchebichef"
     pca = "pca"
     moments = "moments"
     pgm = "pgm"
@@ -729,7 +730,7 @@ class ServoConfig1(BaseModel):
     """
     feature_size: Annotated[int | None, Field(ge=1, le=1024)] = None
     """
-    Coefficients of a dct or pca feature (32). (1 to 1024, coefficients; for pca fewer than pca_images)
+    Coefficients of a dct, tchebichef or pca feature (32). (1 to 1024, coefficients; for pca fewer than pca_images)
     """
     frames: Annotated[int | None, Field(ge=1, le=1000)] = None
     """
@@ -1010,7 +1011,7 @@ class ServoConfig(BaseModel):
     """
     feature_size: Annotated[int | None, Field(ge=1, le=1024)] = None
     """
-    Coefficients of a dct or pca feature (32). (1 to 1024, coefficients; for pca fewer than pca_images)
+    Coefficients of a dct, tchebichef or pca feature (32). (1 to 1024, coefficients; for pca fewer than pca_images)
     """
     frames: Annotated[int | None, Field(ge=1, le=1000)] = None
     """

@@ -86,6 +86,8 @@ pub enum FeatureName {
     Luminance,
     /// The lowest `feature_size` DCT coefficients in zigzag order.
     Dct,
+    /// The lowest `feature_size` Tchebichef moments (discrete orthogonal polynomials) in zigzag order.
+    Tchebichef,
     /// `feature_size` principal components of `pca_images` images around the desired pose.
     Pca,
     /// Photometric moments' decoupled set: x, y, z and θz from the centroid, area and orientation, θx and θy from the third-order tilt invariants.

@@ -20,7 +20,7 @@ pub struct ServoConfig {
     pub method: Option<Method>,
     /// The feature the law drives to zero: luminance, dct, pca, moments or pgm.
     pub feature: Option<FeatureName>,
-    /// Coefficients of a dct or pca feature (32).
+    /// Coefficients of a dct, tchebichef or pca feature (32).
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
     pub feature_size: Option<usize>,
     /// Images a pca feature learns its basis from, taken around the desired pose (200).
@@ -303,6 +303,7 @@ impl ServoConfig {
         let feature = match self.feature.unwrap_or(p.feature) {
             FeatureName::Luminance => Feature::Luminance,
             FeatureName::Dct => Feature::Dct { size: feature_size },
+            FeatureName::Tchebichef => Feature::Tchebichef { size: feature_size },
             FeatureName::Pca => {
                 if feature_size >= pca_images {
                     return err(

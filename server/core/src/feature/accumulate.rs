@@ -7,11 +7,11 @@
 // Lane loops index several arrays in step: that form is what the compiler vectorises.
 #![allow(clippy::needless_range_loop)]
 
-use super::{Light, NormalEquations};
+use super::NormalEquations;
 use crate::camera::{CameraModel, DepthField, Projection};
 use crate::filters::Roi;
 use crate::image::ImageF32;
-use nalgebra::{Matrix2, Matrix6, SMatrix, Vector6};
+use nalgebra::{Matrix6, Vector6};
 
 pub(crate) const LANES: usize = 8;
 
@@ -70,32 +70,20 @@ fn add_defocus8(
     }
 }
 
-/// Lane accumulators of one row: the 21 upper-triangle entries of H_L, g_L, Σe², Σ|∇I|², and
-/// the light's sums ([`super::Light`]): Σ L_I I*, Σ L_I (interleaved per column), Σ I*², Σ I*,
-/// Σ 1, every one weighted.
+/// Lane accumulators of one row: the 21 upper-triangle entries of H_L, g_L, Σe², Σ|∇I|².
 pub(crate) struct RowAcc {
     h: [[f32; LANES]; 21],
     g: [[f32; LANES]; 6],
     cost: [f32; LANES],
     grad2: [f32; LANES],
-    light_l: [[f32; LANES]; 12],
-    light_c: [[f32; LANES]; 3],
 }
 
 impl RowAcc {
     pub(crate) fn new() -> Self {
-        RowAcc {
-            h: [[0.0; LANES]; 21],
-            g: [[0.0; LANES]; 6],
-            cost: [0.0; LANES],
-            grad2: [0.0; LANES],
-            light_l: [[0.0; LANES]; 12],
-            light_c: [[0.0; LANES]; 3],
-        }
+        RowAcc { h: [[0.0; LANES]; 21], g: [[0.0; LANES]; 6], cost: [0.0; LANES], grad2: [0.0; LANES] }
     }
 
-    /// Adds eight pixels: gradients in grey levels per pixel, x normalised, depth term, error,
-    /// and the light's regressors `light` = (√w I*, √w), zero past the row's end.
+    /// Adds eight pixels: gradients in grey levels per pixel, x normalised, depth term, error.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     pub(crate) fn add(
@@ -109,7 +97,6 @@ impl RowAcc {
         dz: &[f32; LANES],
         e: &[f32; LANES],
         defocus: Option<&[f32; LANES]>,
-        (des, one): (&[f32; LANES], &[f32; LANES]),
     ) {
         let mut ix = [0f32; LANES];
         let mut iy = [0f32; LANES];
@@ -133,14 +120,7 @@ impl RowAcc {
             }
             for l in 0..LANES {
                 self.g[r][l] += rows[r][l] * e[l];
-                self.light_l[2 * r][l] += rows[r][l] * des[l];
-                self.light_l[2 * r + 1][l] += rows[r][l] * one[l];
             }
-        }
-        for l in 0..LANES {
-            self.light_c[0][l] += des[l] * des[l];
-            self.light_c[1][l] += des[l] * one[l];
-            self.light_c[2][l] += one[l] * one[l];
         }
     }
 }
@@ -233,8 +213,6 @@ pub(crate) struct Partial {
     pub(crate) g: [f64; 6],
     pub(crate) cost: f64,
     pub(crate) grad2: f64,
-    pub(crate) light_l: [f64; 12],
-    pub(crate) light_c: [f64; 3],
 }
 
 impl Partial {
@@ -248,12 +226,6 @@ impl Partial {
         }
         self.cost += acc.cost.iter().map(|&v| v as f64).sum::<f64>();
         self.grad2 += acc.grad2.iter().map(|&v| v as f64).sum::<f64>();
-        for (t, a) in self.light_l.iter_mut().zip(&acc.light_l) {
-            *t += a.iter().map(|&v| v as f64).sum::<f64>();
-        }
-        for (t, a) in self.light_c.iter_mut().zip(&acc.light_c) {
-            *t += a.iter().map(|&v| v as f64).sum::<f64>();
-        }
     }
 }
 
@@ -269,12 +241,6 @@ pub(crate) fn combine(parts: &[Partial], n: usize) -> NormalEquations {
         }
         t.cost += p.cost;
         t.grad2 += p.grad2;
-        for (a, b) in t.light_l.iter_mut().zip(&p.light_l) {
-            *a += b;
-        }
-        for (a, b) in t.light_c.iter_mut().zip(&p.light_c) {
-            *a += b;
-        }
     }
     let mut hm = Matrix6::zeros();
     let mut m = 0;
@@ -285,11 +251,7 @@ pub(crate) fn combine(parts: &[Partial], n: usize) -> NormalEquations {
             m += 1;
         }
     }
-    let light = Light {
-        l: SMatrix::<f64, 2, 6>::from_fn(|k, c| t.light_l[2 * c + k]),
-        c: Matrix2::new(t.light_c[0], t.light_c[1], t.light_c[1], t.light_c[2]),
-    };
-    NormalEquations { h: hm, g: Vector6::from(t.g), cost: t.cost, grad2: t.grad2, n, light }
+    NormalEquations { h: hm, g: Vector6::from(t.g), cost: t.cost, grad2: t.grad2, n }
 }
 
 /// The sums of [`accumulate_weighted`] over `rows` of the ROI.
@@ -334,15 +296,12 @@ fn accumulate_rows(
             let mut xs = [0f32; LANES];
             let mut dz = [0f32; LANES];
             let mut e = [0f32; LANES];
-            let (mut ld, mut l1) = ([0f32; LANES], [0f32; LANES]);
             for l in 0..LANES {
                 xs[l] = x0 + (i as f32 + offs[l]) * dx;
                 dz[l] = da * xs[l] + dc;
                 e[l] = (cc[l] - cd[l]) * cw[l];
                 cgx[l] *= cw[l];
                 cgy[l] *= cw[l];
-                l1[l] = if i + l < n { cw[l] } else { 0.0 };
-                ld[l] = cd[l] * l1[l];
             }
             // Lanes past the row's end have zero gradient and error: they add nothing.
             let cdz = rdz.map(|d| {
@@ -352,7 +311,7 @@ fn accumulate_rows(
                 }
                 c
             });
-            acc.add(perspective, p, &cgx, &cgy, &xs, y as f32, &dz, &e, cdz.as_ref(), (&ld, &l1));
+            acc.add(perspective, p, &cgx, &cgy, &xs, y as f32, &dz, &e, cdz.as_ref());
             i += LANES;
         }
         out.add_row(&acc);

@@ -18,9 +18,8 @@
 //! J_sᵀ e = -Mᵀ g_L.
 //!
 //! What lives where: the interaction rows (eq. 13) and their defocus term, the normal equations
-//! and the photometric model's share of them ([`NormalEquations`]), L_I as six planes
-//! ([`fill_planes`]) and the desired image's stored rows ([`DesiredRows`]) here; the lane-wise
-//! accumulation over a ROI in [`accumulate`].
+//! ([`NormalEquations`]), L_I as six planes ([`fill_planes`]) and the desired image's stored
+//! rows ([`DesiredRows`]) here; the lane-wise accumulation over a ROI in [`accumulate`].
 
 // Lane loops index several arrays in step: that form is what the compiler vectorises.
 #![allow(clippy::needless_range_loop)]
@@ -28,7 +27,7 @@
 use crate::camera::{CameraModel, DepthField, Projection};
 use crate::filters::Roi;
 use crate::image::ImageF32;
-use nalgebra::{Matrix2, Matrix6, SMatrix, Vector6};
+use nalgebra::{Matrix6, Vector6};
 
 pub mod accumulate;
 
@@ -80,60 +79,11 @@ pub struct NormalEquations {
     pub grad2: f64,
     /// Number of pixels accumulated.
     pub n: usize,
-    /// The photometric model's share ([`Light`]).
-    pub light: Light,
 }
 
 impl Default for NormalEquations {
     fn default() -> Self {
-        NormalEquations {
-            h: Matrix6::zeros(),
-            g: Vector6::zeros(),
-            cost: 0.0,
-            grad2: 0.0,
-            n: 0,
-            light: Light::default(),
-        }
-    }
-}
-
-/// What the photometric model I ≈ a I* + b shares with the pose, over the same weighted pixels:
-/// the light's two regressors r = (I*, 1) against L_I, L = Σ w r L_I (2 × 6), and against
-/// themselves, C = Σ w r rᵀ (2 × 2), I* the desired image as the accumulation was given it.
-///
-/// The servo fits a and b on every image before the step ([`crate::photometric`]), so the step
-/// solves for the pose with the light's two directions taken out of the error. The pose's
-/// normal matrix with a and b estimated beside it is the Schur complement of the joint one,
-/// H_L − Lᵀ C⁻¹ L ([`NormalEquations::h_light_fitted`]): wherever a motion changes the image
-/// the way a gain or an offset does (a zoom on a specimen brighter at its centre), H_L alone
-/// counts information the fit has already spent. A step with H_L then falls short along that
-/// direction and the stop rule ends it there, on one side; a bound from H_L promises what the
-/// estimate cannot give.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Light {
-    pub l: SMatrix<f64, 2, 6>,
-    pub c: Matrix2<f64>,
-}
-
-impl Light {
-    /// Lᵀ C⁻¹ L: the information about the pose the light's fit takes (zero when C is
-    /// singular: an image of one grey level, where the fit takes only the offset, is treated as
-    /// no fit at all).
-    pub fn spent(&self) -> Matrix6<f64> {
-        let det = self.c.determinant();
-        if !(det > 1e-12 * self.c[(0, 0)] * self.c[(1, 1)]) {
-            return Matrix6::zeros();
-        }
-        let inv = self.c.try_inverse().unwrap_or_else(Matrix2::zeros);
-        self.l.transpose() * inv * self.l
-    }
-}
-
-impl NormalEquations {
-    /// H_L − Lᵀ C⁻¹ L: the pose's normal matrix with the light's gain and offset fitted beside
-    /// it ([`Light`]).
-    pub fn h_light_fitted(&self) -> Matrix6<f64> {
-        self.h - self.light.spent()
+        NormalEquations { h: Matrix6::zeros(), g: Vector6::zeros(), cost: 0.0, grad2: 0.0, n: 0 }
     }
 }
 

@@ -9,6 +9,9 @@
 //! takes them. Every basis image D_H[u] ⊗ D_W[v] has unit norm and they are orthogonal, so
 //! white pixel noise of variance σ² gives each coefficient variance σ².
 //!
+//! The same separable form with the discrete Tchebichef polynomials for D ([`super::tchebichef`],
+//! [`Dct::tchebichef`]) gives Tchebichef moments: the same zigzag, the same two passes.
+//!
 //! Only the rows of D_H and D_W the k coefficients use are stored, and the transform is done
 //! in two passes: T[u][j] = Σ_i D_H[u][i] P[i][j] for the U rows used (one pass over the
 //! pixels, U multiply-adds each), then C[u][v] = Σ_j T[u][j] D_W[v][j].
@@ -44,7 +47,7 @@ pub fn zigzag(h: usize, w: usize, k: usize) -> Vec<(usize, usize)> {
     out
 }
 
-/// The DCT feature of an `h` × `w` region ([module doc](self)).
+/// The DCT feature of an `h` × `w` region, or its Tchebichef counterpart ([module doc](self)).
 #[derive(Clone, Debug)]
 pub struct Dct {
     h: usize,
@@ -61,14 +64,25 @@ pub struct Dct {
 }
 
 impl Dct {
-    /// The first `k` coefficients of an `h` × `w` region (1 ≤ k ≤ h w).
+    /// The first `k` DCT coefficients of an `h` × `w` region (1 ≤ k ≤ h w).
     pub fn new(h: usize, w: usize, k: usize) -> Self {
+        Self::with_rows(h, w, k, |n, rows| (0..rows).flat_map(|u| (0..n).map(move |i| dct_basis(n, u, i))).collect())
+    }
+
+    /// The first `k` Tchebichef moments of an `h` × `w` region, t_u(i) t_v(j) in zigzag order
+    /// ([`super::tchebichef`]).
+    pub fn tchebichef(h: usize, w: usize, k: usize) -> Self {
+        Self::with_rows(h, w, k, super::tchebichef::rows)
+    }
+
+    /// The first `k` products of an orthonormal 1-D basis whose first `rows` rows of size `n`
+    /// `basis(n, rows)` gives (row-major).
+    fn with_rows(h: usize, w: usize, k: usize, basis: impl Fn(usize, usize) -> Vec<f64>) -> Self {
         assert!(k >= 1, "at least one coefficient");
         let pairs = zigzag(h, w, k);
         let rows_used = pairs.iter().map(|p| p.0).max().unwrap_or(0) + 1;
         let cols_used = pairs.iter().map(|p| p.1).max().unwrap_or(0) + 1;
-        let dh = (0..rows_used).flat_map(|u| (0..h).map(move |i| dct_basis(h, u, i))).collect();
-        let dw = (0..cols_used).flat_map(|v| (0..w).map(move |j| dct_basis(w, v, j))).collect();
+        let (dh, dw) = (basis(h, rows_used), basis(w, cols_used));
         Dct { h, w, pairs, dh, dw, rows_used, t: vec![0.0; rows_used * w] }
     }
 

@@ -4,7 +4,8 @@
 //! eq. 14 (`vpLuminanceDCT::interaction`, `vpLuminancePCA::interaction`), and the law is the
 //! seed's eq. 3 / 15 on e = s − s* in place of e = I − I*.
 //!
-//! What lives where: the DCT's lowest frequencies in zigzag order ([`dct`]); a basis learned
+//! What lives where: the DCT's lowest frequencies in zigzag order ([`dct`]), and in the same
+//! form the lowest Tchebichef moments, whose 1-D basis is in [`tchebichef`]; a basis learned
 //! from images around the desired pose ([`pca`]); photometric moments, whose features are a
 //! nonlinear function of eleven linear ones ([`moments`]); photometric
 //! Gaussian mixtures, the image smoothed at a schedule of extensions ([`pgm`]); here the choice
@@ -21,6 +22,7 @@ pub mod dct;
 pub mod moments;
 pub mod pca;
 pub mod pgm;
+pub mod tchebichef;
 
 use crate::feature::NormalEquations;
 use crate::filters::Roi;
@@ -343,7 +345,6 @@ impl Mapped {
                 cost: e.norm_squared(),
                 grad2: 0.0,
                 n: 6,
-                light: Default::default(),
             };
         }
         let mut g = Vector6::zeros();
@@ -355,7 +356,7 @@ impl Mapped {
                 *gi += l * e;
             }
         }
-        NormalEquations { h: normal_of(&self.ls), g, cost, grad2: 0.0, n: self.ls.len(), light: Default::default() }
+        NormalEquations { h: normal_of(&self.ls), g, cost, grad2: 0.0, n: self.ls.len() }
     }
 }
 

@@ -6,21 +6,12 @@ use crate::precision;
 use nalgebra::Matrix6;
 
 impl Servo {
-    /// J_sᵀJ_s at the desired image and pose, full resolution (pose units): of the pixels (with
-    /// the light's share taken out, [`Self::desired_pixel_h`]), or L_s*ᵀL_s* for a mapped
-    /// feature.
+    /// J_sᵀJ_s at the desired image and pose, full resolution (pose units): of the pixels, or
+    /// L_s*ᵀL_s* for a mapped feature.
     pub fn desired_hessian(&self) -> Matrix6<f64> {
         let m = self.geometry.eye.camera_twist_from_pose_rate(&self.desired_pose);
-        let h = self.mapped.as_ref().map_or_else(|| self.desired_pixel_h(), |mp| mp.desired_h());
+        let h = self.mapped.as_ref().map_or(self.levels[0].desired_normal.h, |mp| mp.desired_h());
         m.transpose() * h * m
-    }
-
-    /// H_L at the desired image (camera-twist units), with the light's share taken out when the
-    /// photometric model fits it beside the pose ([`crate::feature::Light`]): the estimate's
-    /// information about the pose is what the fit leaves.
-    fn desired_pixel_h(&self) -> Matrix6<f64> {
-        let n = &self.levels[0].desired_normal;
-        if self.params.photometric { n.h_light_fitted() } else { n.h }
     }
 
     /// J_sᵀJ_s at the desired image as the noise-free image would give it: the desired image's
@@ -36,7 +27,7 @@ impl Servo {
         if self.mapped.is_some() {
             return Some(self.desired_hessian());
         }
-        let h = self.noise.denoised(&self.desired_pixel_h(), self.params.gradient, variance, &[1.0])?;
+        let h = self.noise.denoised(&self.levels[0].desired_normal.h, self.params.gradient, variance, &[1.0])?;
         let m = self.geometry.eye.camera_twist_from_pose_rate(&self.desired_pose);
         Some(m.transpose() * h * m)
     }

@@ -105,6 +105,7 @@ impl Servo {
         let mapping = match params.feature {
             Feature::Luminance => None,
             Feature::Dct { size } => Some(Mapping::Dct(Dct::new(roi.y1 - roi.y0, roi.x1 - roi.x0, size))),
+            Feature::Tchebichef { size } => Some(Mapping::Dct(Dct::tchebichef(roi.y1 - roi.y0, roi.x1 - roi.x0, size))),
             Feature::Pca { .. } => panic!("a PCA feature needs its learned basis: Servo::new_mapped"),
             Feature::Moments => {
                 let z_star = match geometry.camera.projection {
@@ -343,15 +344,6 @@ impl Servo {
                 let didz = defocus.is_some().then_some(&lev.didz);
                 accumulate_defocused(&lev.cam, &depth, &lev.roi, &lev.gx, &lev.gy, didz, cur, des, w, &mut ne);
             }
-        }
-        // The light's gain and offset were fitted on this image: the pose's normal matrix is the
-        // joint one's Schur complement (feature::Light). The desired-image law's matrix is the
-        // desired one scaled by the gain, and so is the light's share of it.
-        if photometric && self.mapped.is_none() {
-            ne.h = match self.params.matrix {
-                MatrixAt::Desired => ne.h - lev.desired_normal.light.spent() * (gain * gain),
-                _ => ne.h_light_fitted(),
-            };
         }
         // A mapped feature: L_I's planes where the matrix was taken (the gradient just written,
         // or L* stored), projected; the pixels' H_L and Σ|∇I|² above give the image motion.

@@ -67,7 +67,10 @@ impl NoiseModel {
     }
 
     /// `h` − f v_g G with v_g for an image of noise `variance`, for the largest f of
-    /// `fractions` that leaves it positive definite; None when none does.
+    /// `fractions` that leaves it positive definite; None when none does. A camera axis that
+    /// no pixel observes (a zero row of `h`: depth under parallel projection) has no noise
+    /// term either, stays zero and is left out of the test: it makes the others' bound no
+    /// worse.
     pub(super) fn denoised(
         &self,
         h: &Matrix6<f64>,
@@ -76,7 +79,15 @@ impl NoiseModel {
         fractions: &[f64],
     ) -> Option<Matrix6<f64>> {
         let noise = self.geometry * (gradient.noise_gain() * variance);
-        fractions.iter().map(|f| h - noise * *f).find(|d| d.cholesky().is_some())
+        let unseen: Vec<usize> = (0..6).filter(|&i| h[(i, i)] == 0.0 && noise[(i, i)] == 0.0).collect();
+        let definite = |d: &Matrix6<f64>| {
+            let mut t = *d;
+            for &i in &unseen {
+                t[(i, i)] = 1.0;
+            }
+            t.cholesky().is_some()
+        };
+        fractions.iter().map(|f| h - noise * *f).find(definite)
     }
 
     /// The noise variance of the image a step's matrix is taken at, with photometric `gain`:

@@ -33,6 +33,8 @@ pub enum Feature {
     Luminance,
     /// The first `size` DCT coefficients in zigzag order ([`crate::mapping::dct`]).
     Dct { size: usize },
+    /// The first `size` Tchebichef moments in zigzag order ([`crate::mapping::tchebichef`]).
+    Tchebichef { size: usize },
     /// `size` principal components learned from images around the desired pose
     /// ([`crate::mapping::pca`]); the basis is given to [`super::Servo::new_mapped`].
     Pca { size: usize },
