@@ -32,9 +32,14 @@ pub const QUANTISATION_VARIANCE: f64 = 1.0 / 12.0;
 /// included), see the module doc.
 pub fn mean_variance(sigma: f64, frames: u32) -> f64 {
     let n = frames.max(1) as f64;
-    let q2 = QUANTISATION_VARIANCE.min(sigma * sigma);
-    let s2 = sigma * sigma - q2;
+    let (q2, s2) = quantisation_and_sensor(sigma);
     s2 / n + q2 / n.min(1.0 + 4.0 * s2)
+}
+
+/// σ² split into its quantisation q² (at most 1/12) and the sensor's s² = σ² − q².
+fn quantisation_and_sensor(sigma: f64) -> (f64, f64) {
+    let q2 = QUANTISATION_VARIANCE.min(sigma * sigma);
+    (q2, sigma * sigma - q2)
 }
 
 /// The part of v(n) that another frame of the same scene does not share: v(n) less the
@@ -42,8 +47,7 @@ pub fn mean_variance(sigma: f64, frames: u32) -> f64 {
 /// plate at the same pose carry that floor alike (too little noise to dither the rounding, they
 /// round alike), so it is no error of one against the other.
 pub fn independent_variance(sigma: f64, frames: u32) -> f64 {
-    let q2 = QUANTISATION_VARIANCE.min(sigma * sigma);
-    let s2 = sigma * sigma - q2;
+    let (q2, s2) = quantisation_and_sensor(sigma);
     (mean_variance(sigma, frames) - q2 / (1.0 + 4.0 * s2)).max(0.0)
 }
 

@@ -726,7 +726,7 @@ class ServoConfig1(BaseModel):
     """
     feature: FeatureName | None = None
     """
-    The feature the law drives to zero: luminance, dct, pca, moments or pgm.
+    The feature the law drives to zero: luminance, dct, tchebichef, pca, moments or pgm.
     """
     feature_size: Annotated[int | None, Field(ge=1, le=1024)] = None
     """
@@ -1007,7 +1007,7 @@ class ServoConfig(BaseModel):
     """
     feature: FeatureName | None = None
     """
-    The feature the law drives to zero: luminance, dct, pca, moments or pgm.
+    The feature the law drives to zero: luminance, dct, tchebichef, pca, moments or pgm.
     """
     feature_size: Annotated[int | None, Field(ge=1, le=1024)] = None
     """

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 pub struct ServoConfig {
     /// The preset the other fields override (a scenario's top-level `method` when absent).
     pub method: Option<Method>,
-    /// The feature the law drives to zero: luminance, dct, pca, moments or pgm.
+    /// The feature the law drives to zero: luminance, dct, tchebichef, pca, moments or pgm.
     pub feature: Option<FeatureName>,
     /// Coefficients of a dct, tchebichef or pca feature (32).
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]

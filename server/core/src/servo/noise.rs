@@ -79,10 +79,10 @@ impl NoiseModel {
         fractions: &[f64],
     ) -> Option<Matrix6<f64>> {
         let noise = self.geometry * (gradient.noise_gain() * variance);
-        let unseen: Vec<usize> = (0..6).filter(|&i| h[(i, i)] == 0.0 && noise[(i, i)] == 0.0).collect();
+        let unseen: [bool; 6] = std::array::from_fn(|i| h[(i, i)] == 0.0 && noise[(i, i)] == 0.0);
         let definite = |d: &Matrix6<f64>| {
             let mut t = *d;
-            for &i in &unseen {
+            for i in (0..6).filter(|&i| unseen[i]) {
                 t[(i, i)] = 1.0;
             }
             t.cholesky().is_some()
