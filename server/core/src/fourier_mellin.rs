@@ -47,9 +47,18 @@ impl Similarity {
 
     /// S⁻¹(p): where the content seen at `p` in the current image sits in the reference.
     pub fn inverse_apply(&self, c: (f64, f64), p: (f64, f64)) -> (f64, f64) {
-        let (du, dv) = (p.0 - c.0 - self.tu, p.1 - c.1 - self.tv);
+        let a = self.inverse_affine(c);
+        (a[0][0] * p.0 + a[0][1] * p.1 + a[0][2], a[1][0] * p.0 + a[1][1] * p.1 + a[1][2])
+    }
+
+    /// S⁻¹ as the affine map of pixel coordinates it is, rows (x, y) of [a b t]:
+    /// S⁻¹(p) = R(α)ᵀ (p − c − t) / s + c. Formed once, so that a loop over pixels takes no
+    /// trigonometry.
+    pub fn inverse_affine(&self, c: (f64, f64)) -> [[f64; 3]; 2] {
         let (sn, cs) = self.angle.sin_cos();
-        ((cs * du + sn * dv) / self.scale + c.0, (-sn * du + cs * dv) / self.scale + c.1)
+        let (a, b) = (cs / self.scale, sn / self.scale);
+        let (ou, ov) = (c.0 + self.tu, c.1 + self.tv);
+        [[a, b, c.0 - a * ou - b * ov], [-b, a, c.1 + b * ou - a * ov]]
     }
 }
 
@@ -59,6 +68,10 @@ pub struct FourierMellin {
     buf: Vec<C>,
     /// The centred, compressed, high-passed magnitude spectrum, n x n.
     mag: Vec<f32>,
+    /// The high-pass weight (1 − X)(2 − X) at each frequency, in the FFT's own order.
+    high_pass: Vec<f32>,
+    /// Where each log-polar sample (u: θ, v: ln ρ) reads the centred spectrum, n x n.
+    lp_at: Vec<(f64, f64)>,
     /// Its log-polar resampling (u: θ, v: ln ρ), n x n.
     lp: ImageF32,
     log_polar: PhaseCorrelator,
@@ -66,7 +79,6 @@ pub struct FourierMellin {
     /// The current image warped back by the estimated rotation and scale.
     warped: ImageF32,
     reference: ImageF32,
-    ln_r_min: f64,
     d_ln_r: f64,
 }
 
@@ -76,17 +88,39 @@ impl FourierMellin {
         let n = fft.n;
         let r_min = 2.0f64;
         let r_max = n as f64 / 2.0 - 1.0;
+        let (ln_r_min, d_ln_r) = (r_min.ln(), (r_max / r_min).ln() / n as f64);
+        let h = n / 2;
+        let pi = std::f64::consts::PI;
+        let mut high_pass = vec![0f32; n * n];
+        for j in 0..n {
+            let eta = ((j + h) % n) as f64 / n as f64 - 0.5;
+            for i in 0..n {
+                let xi = ((i + h) % n) as f64 / n as f64 - 0.5;
+                let x = (pi * xi).cos() * (pi * eta).cos();
+                high_pass[j * n + i] = ((1.0 - x) * (2.0 - x)) as f32;
+            }
+        }
+        let c = h as f64;
+        let mut lp_at = vec![(0.0, 0.0); n * n];
+        for j in 0..n {
+            let r = (ln_r_min + j as f64 * d_ln_r).exp();
+            for i in 0..n {
+                let (s, co) = (pi * i as f64 / n as f64).sin_cos();
+                lp_at[j * n + i] = (c + r * co, c + r * s);
+            }
+        }
         let mut fm = FourierMellin {
             fft,
             buf: vec![C::default(); n * n],
             mag: vec![0.0; n * n],
+            high_pass,
+            lp_at,
             lp: ImageF32::new(n, n),
             log_polar: PhaseCorrelator::new(&ImageF32::new(n, n)),
             translation: PhaseCorrelator::new(reference),
             warped: ImageF32::new(reference.width, reference.height),
             reference: reference.clone(),
-            ln_r_min: r_min.ln(),
-            d_ln_r: (r_max / r_min).ln() / n as f64,
+            d_ln_r,
         };
         fm.log_polar_spectrum(reference);
         fm.log_polar = PhaseCorrelator::new(&fm.lp);
@@ -100,22 +134,14 @@ impl FourierMellin {
         self.fft.run(&mut self.buf, false);
         let h = n / 2;
         for j in 0..n {
-            let eta = ((j + h) % n) as f64 / n as f64 - 0.5;
             for i in 0..n {
-                let xi = ((i + h) % n) as f64 / n as f64 - 0.5;
-                let x = (std::f64::consts::PI * xi).cos() * (std::f64::consts::PI * eta).cos();
-                let hp = ((1.0 - x) * (2.0 - x)) as f32;
                 // Frequency (i, j) goes to the centred position (i + n/2, j + n/2) mod n.
-                self.mag[((j + h) % n) * n + (i + h) % n] = (1.0 + self.buf[j * n + i].norm()).ln() * hp;
+                let k = j * n + i;
+                self.mag[((j + h) % n) * n + (i + h) % n] = (1.0 + self.buf[k].norm()).ln() * self.high_pass[k];
             }
         }
-        let c = h as f64;
-        for j in 0..n {
-            let r = (self.ln_r_min + j as f64 * self.d_ln_r).exp();
-            for i in 0..n {
-                let (s, co) = (std::f64::consts::PI * i as f64 / n as f64).sin_cos();
-                self.lp.data[j * n + i] = bilinear(&self.mag, n, n, c + r * co, c + r * s);
-            }
+        for (out, &(x, y)) in self.lp.data.iter_mut().zip(&self.lp_at) {
+            *out = bilinear(&self.mag, n, n, x, y);
         }
     }
 
@@ -163,24 +189,39 @@ impl FourierMellin {
     /// perfect match. Used to choose among hypotheses (identity, translation, similarity).
     pub fn score(&self, current: &ImageF32, s: &Similarity) -> f64 {
         let (w, h) = (current.width, current.height);
-        let c = centre(w, h);
-        let (mut n, mut sa, mut sb, mut saa, mut sbb, mut sab) = (0f64, 0f64, 0f64, 0f64, 0f64, 0f64);
-        for v in 0..h {
-            for u in 0..w {
-                let (x, y) = s.inverse_apply(c, (u as f64, v as f64));
-                if x < 0.0 || y < 0.0 || x > (w - 1) as f64 || y > (h - 1) as f64 {
-                    continue;
+        let m = s.inverse_affine(centre(w, h));
+        let (maxx, maxy) = ((w - 1) as f64, (h - 1) as f64);
+        // Sums n, Σa, Σb, Σa², Σb², Σab per band of rows, added in band order (crate::par).
+        let parts = crate::par::map_bands(0..h, &|rows| {
+            let mut acc = [0f64; 6];
+            for v in rows {
+                let vf = v as f64;
+                let row = &current.data[v * w..(v + 1) * w];
+                for (u, &a) in row.iter().enumerate() {
+                    let uf = u as f64;
+                    let x = m[0][0] * uf + m[0][1] * vf + m[0][2];
+                    let y = m[1][0] * uf + m[1][1] * vf + m[1][2];
+                    if x < 0.0 || y < 0.0 || x > maxx || y > maxy {
+                        continue;
+                    }
+                    let (a, b) = (a as f64, bilinear(&self.reference.data, w, h, x, y) as f64);
+                    acc[0] += 1.0;
+                    acc[1] += a;
+                    acc[2] += b;
+                    acc[3] += a * a;
+                    acc[4] += b * b;
+                    acc[5] += a * b;
                 }
-                let a = current.data[v * w + u] as f64;
-                let b = bilinear(&self.reference.data, w, h, x, y) as f64;
-                n += 1.0;
-                sa += a;
-                sb += b;
-                saa += a * a;
-                sbb += b * b;
-                sab += a * b;
+            }
+            acc
+        });
+        let mut t = [0f64; 6];
+        for p in &parts {
+            for (t, p) in t.iter_mut().zip(p) {
+                *t += p;
             }
         }
+        let [n, sa, sb, saa, sbb, sab] = t;
         if n < 16.0 {
             return -1.0;
         }

@@ -91,9 +91,9 @@ pub struct Servo {
     noise: noise::NoiseModel,
     /// The mapped feature's work, when the feature is not the luminance ([`crate::mapping`]).
     mapped: Option<Box<Mapped>>,
-    /// The refinement's images at the global step's level, when the global steps are refined
-    /// ([`virtual_step`]).
-    virtual_work: Option<Box<virtual_step::VirtualWork>>,
+    /// The refinement's images, coarsest first: the level under the global step's and the
+    /// global step's own, when the global steps are refined ([`virtual_step`]); empty else.
+    virtual_work: Vec<virtual_step::VirtualWork>,
 }
 
 impl Servo {
@@ -170,10 +170,17 @@ impl Servo {
             let g = levels.iter().position(|l| l.cam.width <= 256).unwrap_or(levels.len() - 1);
             (Box::new(FourierMellin::new(&levels[g].des_raw)), g)
         });
-        let virtual_work = global.as_ref().filter(|_| params.global_refine && mapped.is_none()).map(|(_, g)| {
-            let cam = &levels[*g].cam;
-            Box::new(virtual_step::VirtualWork::new(cam.width, cam.height, *g))
-        });
+        let virtual_work = match &global {
+            Some((_, g)) if params.global_refine && mapped.is_none() => {
+                let coarser = (*g + 1 < levels.len()).then_some(*g + 1);
+                coarser
+                    .into_iter()
+                    .chain([*g])
+                    .map(|l| virtual_step::VirtualWork::new(levels[l].cam.width, levels[l].cam.height, l))
+                    .collect()
+            }
+            _ => Vec::new(),
+        };
         Servo {
             params,
             geometry,
@@ -248,7 +255,13 @@ impl Servo {
             }
         }
         // The global step's level only while global steps remain.
-        let global_level = if self.global_left > 0 { self.global.as_ref().map_or(0, |g| g.1) } else { 0 };
+        // (and the level under it, where the refinement starts).
+        let global_level = if self.global_left > 0 {
+            let g = self.global.as_ref().map_or(0, |g| g.1);
+            self.virtual_work.first().map_or(g, |w| w.level.max(g))
+        } else {
+            0
+        };
         let deepest = self.active.max(global_level);
         for l in 1..=deepest {
             let (fine, coarse) = self.levels.split_at_mut(l);

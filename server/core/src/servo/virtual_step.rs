@@ -9,8 +9,10 @@
 //! move the image, and the desired image's matrix alone converged on them slowly), then moves q_c from where the global similarity put it to where the warped image best
 //! matches the desired one, on all six axes: the tilts, which the similarity cannot see, travel
 //! in the same move as the translation. Pixels the warp takes out of the current view are
-//! given the desired image's value (no error) and no weight. The refinement is kept only when it lowers the
-//! warped image's error well below the similarity's, and the real iterations after it correct
+//! given the desired image's value (no error) and no weight. It runs coarse to fine: first at
+//! the level under the global step's, then at the global step's own from there. The
+//! refinement is kept only when it lowers the first level's warped error well below the
+//! similarity's, and the real iterations after it correct
 //! what the model misses (defocus, relief, vignetting fixed in the image, lens distortion).
 //! Perspective projection only.
 
@@ -39,7 +41,7 @@ const MAX_TILT: f64 = 2.5 * std::f64::consts::PI / 180.0;
 /// of the 5-point gradient, and half a pixel for the interpolation.
 const SEEN_MARGIN: f64 = 2.5;
 
-/// The refinement's images at the global step's level, allocated once, and that level.
+/// The refinement's images at one level, allocated once, and that level.
 pub(super) struct VirtualWork {
     pub level: usize,
     warped: ImageF32,
@@ -74,18 +76,37 @@ impl Servo {
         if self.geometry.camera.projection != crate::camera::Projection::Perspective {
             return None;
         }
-        let mut vw = self.virtual_work.take()?;
-        let refined = self.refine_with(&mut vw, current, q, start);
-        self.virtual_work = Some(vw);
+        // Coarse to fine: the level under the global step's takes the step most of the way at a
+        // quarter of the cost per virtual iteration, the global step's own level finishes it
+        // from there in a few (measured from the Fig. 5 start: 9 virtual iterations at 256²
+        // alone; the 128² level alone left 3.3 µm in x, the dense law's first step then too
+        // little to reach the fine correction's range).
+        let mut works = std::mem::take(&mut self.virtual_work);
+        let mut refined: Option<Vector6<f64>> = None;
+        for (k, vw) in works.iter_mut().enumerate() {
+            // The first level must beat the similarity well; a finer one need only not lose
+            // what the coarser found.
+            let from = refined.unwrap_or(*start);
+            let keep_below = if k == 0 { KEEP_BELOW } else { 1.0 };
+            match self.refine_with(vw, current, q, (start, &from), keep_below) {
+                Some(step) => refined = Some(step),
+                None if k == 0 => break,
+                None => {}
+            }
+        }
+        self.virtual_work = works;
         refined
     }
 
+    /// One level's virtual iterations from `start`; the step when its best error is within
+    /// `keep_below` of its first and it tilts at most [`MAX_TILT`] beyond `similarity`.
     fn refine_with(
         &mut self,
         vw: &mut VirtualWork,
         current: &ImageF32,
         q: &Pose,
-        start: &Vector6<f64>,
+        (similarity, start): (&Vector6<f64>, &Vector6<f64>),
+        keep_below: f64,
     ) -> Option<Vector6<f64>> {
         let g = vw.level;
         let photometric = self.params.photometric;
@@ -132,8 +153,9 @@ impl Servo {
         }
         let first = first?;
         let step = best.1.minus(q).to_vector();
-        let tilt = (step[3] - start[3]).abs().max((step[4] - start[4]).abs());
-        (best.0 < KEEP_BELOW * first && tilt <= MAX_TILT).then_some(step)
+        // The tilt the refinement adds to the similarity's step, over every level.
+        let tilt = (step[3] - similarity[3]).abs().max((step[4] - similarity[4]).abs());
+        (best.0 <= keep_below * first && tilt <= MAX_TILT).then_some(step)
     }
 }
 
