@@ -81,17 +81,19 @@ impl Servo {
         // from there in a few (measured from the Fig. 5 start: 9 virtual iterations at 256²
         // alone; the 128² level alone left 3.3 µm in x, the dense law's first step then too
         // little to reach the fine correction's range).
+        // A level refused (the real bench's noise and optics at 128²: 8 of 20 real-fig8 runs
+        // then took a second global step) leaves the next level to start from the similarity.
         let mut works = std::mem::take(&mut self.virtual_work);
         let mut refined: Option<Vector6<f64>> = None;
-        for (k, vw) in works.iter_mut().enumerate() {
-            // The first level must beat the similarity well; a finer one need only not lose
-            // what the coarser found.
-            let from = refined.unwrap_or(*start);
-            let keep_below = if k == 0 { KEEP_BELOW } else { 1.0 };
-            match self.refine_with(vw, current, q, (start, &from), keep_below) {
-                Some(step) => refined = Some(step),
-                None if k == 0 => break,
-                None => {}
+        for vw in works.iter_mut() {
+            // From the similarity a level must beat it well; from a coarser level's step it
+            // need only not lose what that found.
+            let (from, keep_below) = match refined {
+                Some(r) => (r, 1.0),
+                None => (*start, KEEP_BELOW),
+            };
+            if let Some(step) = self.refine_with(vw, current, q, (start, &from), keep_below) {
+                refined = Some(step);
             }
         }
         self.virtual_work = works;
