@@ -354,8 +354,9 @@ fn bad_scenario_files_fail_naming_the_field() {
 }
 
 /// Each iteration's time is measured phase by phase, and the phases agree with the physics of
-/// a paced lab (a 30 fps camera, a stage at 5 mm/s and 20°/s): every move's motion phase lasts
-/// at least the commanded step's length over the stage's speed (the step read from the
+/// a paced lab (a 30 fps camera, a stage at 5 mm/s and 20°/s): every move's command and motion
+/// phases together last at least the commanded step's length over the stage's speed (the
+/// stage starts moving when it takes the command; the step read from the
 /// reported poses of consecutive iterations), every acquisition at least its frames' periods
 /// after the first (the camera paces frame to frame), and the phases add up to no more than the
 /// iteration. Within them: every acquisition lasts at least an exposure and a readout (10 and
@@ -403,11 +404,14 @@ fn a_paced_runs_timeline_follows_its_camera_and_its_stage() {
             let lin_mm = (d("x_um").powi(2) + d("y_um").powi(2) + d("z_um").powi(2)).sqrt() * 1e-3;
             let ang = d("rx_deg").abs().max(d("ry_deg").abs()).max(d("rz_deg").abs());
             let travel_ms = (lin_mm / 5.0).max(ang / 20.0) * 1e3;
+            // The stage starts the move when it takes the command, inside the command phase: a
+            // move of a few tens of µs can be done by the time the command returns (seen on a
+            // clean clone: 0.008 ms of motion after a 0.09 ms move's command).
+            let moving = r[col("command_ms")] + r[col("motion_ms")];
             assert!(
-                r[col("motion_ms")] >= 0.95 * travel_ms,
-                "iteration {}: motion {} ms for a {travel_ms} ms move",
-                k + 1,
-                r[col("motion_ms")]
+                moving >= 0.95 * travel_ms,
+                "iteration {}: command and motion {moving} ms for a {travel_ms} ms move",
+                k + 1
             );
         }
     }
