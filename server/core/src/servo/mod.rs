@@ -254,8 +254,8 @@ impl Servo {
                 self.mu = sw.mu;
             }
         }
-        // The global step's level only while global steps remain.
-        // (and the level under it, where the refinement starts).
+        // The global step's level (and the level under it, where its refinement starts) only
+        // while global steps remain.
         let global_level = if self.global_left > 0 {
             let g = self.global.as_ref().map_or(0, |g| g.1);
             self.virtual_work.first().map_or(g, |w| w.level.max(g))
