@@ -1,10 +1,12 @@
 //! Robust per-pixel weights against dust, glints and clipped pixels (iteratively reweighted
 //! least squares: the servo recomputes them from each iteration's residual).
 //!
-//! - Tukey's biweight, stored as sqrt(w) = 1 − (e/c)² for |e| < c (0 beyond), with
-//!   c = 4.685 · max(1.4826 · median|e|, 0.5 grey level): the residual's scale from its median
-//!   absolute deviation (on every 7th pixel of evenly spaced rows: about 12 000 samples at
-//!   512², at most about 16 000 at any size), floored at the quantisation level.
+//! - Tukey's biweight beyond the rounding, stored as sqrt(w) = 1 − (r/c)² for r < c (0 beyond),
+//!   r = max(|e| − q, 0), where q is how far two 8-bit images of one scene differ by rounding
+//!   alone ([`rounding_reach`]), and c = 4.685 · max(1.4826 · median|e|, 0.5 grey level): the
+//!   residual's scale from its median absolute deviation (on every 7th pixel of evenly spaced
+//!   rows: about 12 000 samples at 512², at most about 16 000 at any size), floored at the
+//!   quantisation level.
 //! - A pixel clipped by the 8-bit sensor (0 or 255, in the current or the desired image) gets
 //!   weight 0: it says nothing about the pose or the light.
 //! - At full resolution, every pixel within [`REJECT_REACH`] of a rejected one is rejected too:
@@ -26,6 +28,19 @@ const MAD_SAMPLES: usize = 16_000;
 /// How far (pixels) a rejected pixel also rejects its neighbours: the reach of the 5-point
 /// gradient.
 pub const REJECT_REACH: usize = 2;
+
+/// How far (grey levels) two 8-bit images of one scene can differ by their rounding alone, for
+/// the residual `cur − (gain · reference + offset)`: half a level from each image, the
+/// reference's scaled by the gain, q = (1 + |gain|) / 2. Residuals within q are weighted 1.
+///
+/// Without it the weights shortened every step near the goal: a sub-pixel motion changes the
+/// pixels that carry it by −1, 0 or +1 level, and Tukey's c ≈ 2.3 at the scale's floor gave the
+/// ±1 ones √w ≈ 0.85 against 1 for the 0 ones, so the weighted step fell a fifth short
+/// (`tests/robust_step.rs`). A weight may depend on the residual only where the residual says
+/// something beyond the rounding.
+pub fn rounding_reach(gain: f32) -> f32 {
+    0.5 * (1.0 + gain.abs())
+}
 
 /// The weights' buffers, allocated once per pyramid level.
 pub struct RobustWeights {
@@ -91,13 +106,14 @@ impl RobustWeights {
         };
         let c = 4.685 * (1.4826 * med).max(0.5);
         let inv = 1.0 / c;
+        let quantum = rounding_reach(g);
         let ok = |x: f32| (SATURATION.0..=SATURATION.1).contains(&x);
         let h = self.sqrt_w.height;
         crate::par::for_each_band_mut(&mut self.sqrt_w.data, w, h, &|_, rows, out| {
             let px = rows.start * w..rows.end * w;
             let (c, refd) = (&cur.data[px.clone()], &reference.data[px]);
             for ((out, &a), &d) in out.iter_mut().zip(c).zip(refd) {
-                let r = (a - (g * d + o)) * inv;
+                let r = ((a - (g * d + o)).abs() - quantum).max(0.0) * inv;
                 *out = if r.abs() < 1.0 && ok(a) && ok(d) { 1.0 - r * r } else { 0.0 };
             }
         });
