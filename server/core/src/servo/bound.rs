@@ -27,7 +27,7 @@ impl Servo {
         if self.mapped.is_some() {
             return Some(self.desired_hessian());
         }
-        let h = self.noise.denoised(&self.levels[0].desired_normal.h, self.params.gradient, variance, &[1.0])?;
+        let h = self.noise.denoised(&self.levels[0].desired_normal.h, self.params.gradient, variance, &[1.0], 0.0)?;
         let m = self.geometry.eye.camera_twist_from_pose_rate(&self.desired_pose);
         Some(m.transpose() * h * m)
     }

@@ -392,11 +392,13 @@ impl Servo {
         // The noise of the gradients inflates H_L (most on a noisy low-contrast specimen), which
         // shrinks every step: the law then stopped short of the goal, from the side it came,
         // as the step fell under the stop rule's threshold. Taken out at full resolution, as
-        // far as H_L stays positive definite (robust weights make the noise's share smaller).
+        // far as H_L keeps a tenth of itself in every direction ([`noise::STEP_KEEP`]; robust
+        // weights make the noise's share smaller).
         if active == 0 {
             let v = self.noise.step_variance(self.params.matrix, gain);
             if v > 0.0 {
-                if let Some(h) = self.noise.denoised(&ne.h, self.params.gradient, v, &[1.0, 0.5, 0.25]) {
+                let fractions = [1.0, 0.5, 0.25];
+                if let Some(h) = self.noise.denoised(&ne.h, self.params.gradient, v, &fractions, noise::STEP_KEEP) {
                     ne.h = h;
                 }
             }

@@ -13,6 +13,16 @@ use crate::precision;
 use crate::servo::MatrixAt;
 use nalgebra::Matrix6;
 
+/// The share of H_L a step's noise correction must leave in every direction (see
+/// [`NoiseModel::denoised`]). Where the gradient's noise is nearly all of H_L (a low-contrast
+/// specimen under heavy noise), H_L − v_g G is a small difference of two large matrices, its
+/// own noise far above what is left, and the step it gives amplifies that noise: on retina at
+/// contrast 0.15 and σ 4 the full correction left 4-26 % of H_L's diagonal and the runs ended
+/// 20-40 bounds off; keeping a tenth (the correction halved there) gives RMS(error / bound)
+/// 2.2-3.4, what the halved correction gave before (that cell is not yet honest: issue 28).
+/// Corrections that leave more than a tenth are taken whole, as before.
+pub(super) const STEP_KEEP: f64 = 0.1;
+
 #[derive(Clone, Debug)]
 pub(super) struct NoiseModel {
     /// G at full resolution.
@@ -67,7 +77,8 @@ impl NoiseModel {
     }
 
     /// `h` − f v_g G with v_g for an image of noise `variance`, for the largest f of
-    /// `fractions` that leaves it positive definite; None when none does. A camera axis that
+    /// `fractions` that leaves it positive definite with `keep` h to spare (`h` − f v_g G −
+    /// `keep` h positive definite); None when none does. A camera axis that
     /// no pixel observes (a zero row of `h`: depth under parallel projection) has no noise
     /// term either, stays zero and is left out of the test: it makes the others' bound no
     /// worse.
@@ -77,6 +88,7 @@ impl NoiseModel {
         gradient: Gradient,
         variance: f64,
         fractions: &[f64],
+        keep: f64,
     ) -> Option<Matrix6<f64>> {
         let noise = self.geometry * (gradient.noise_gain() * variance);
         let unseen: [bool; 6] = std::array::from_fn(|i| h[(i, i)] == 0.0 && noise[(i, i)] == 0.0);
@@ -87,7 +99,7 @@ impl NoiseModel {
             }
             t.cholesky().is_some()
         };
-        fractions.iter().map(|f| h - noise * *f).find(definite)
+        fractions.iter().map(|f| h - noise * *f).find(|d| definite(&(d - h * keep)))
     }
 
     /// The noise variance of the image a step's matrix is taken at, with photometric `gain`:
@@ -100,5 +112,35 @@ impl NoiseModel {
             MatrixAt::Current => cur,
             MatrixAt::Desired => des,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The closed form on diagonal matrices: with H = 10 I and the noise term v_g G = k I, the
+    /// correction f = 1 leaves 10 − k; it is taken whole when that is more than a tenth of H,
+    /// halved when halving leaves more, and with no margin (the bound's use) whole as long as
+    /// anything is left.
+    #[test]
+    fn the_steps_noise_correction_leaves_a_tenth_of_h_in_every_direction() {
+        let nm = NoiseModel {
+            geometry: Matrix6::identity(),
+            sigma: None,
+            desired: None,
+            desired_independent: 0.0,
+            current: 0.0,
+        };
+        let g = Gradient::FivePoint;
+        let h = Matrix6::identity() * 10.0;
+        let fractions = [1.0, 0.5, 0.25];
+        let left = |k: f64, keep: f64| nm.denoised(&h, g, k / g.noise_gain(), &fractions, keep).map(|d| d[(0, 0)]);
+        let near = |a: Option<f64>, b: f64| a.is_some_and(|a| (a - b).abs() < 1e-9);
+        assert!(near(left(8.5, STEP_KEEP), 1.5), "15 % left: whole");
+        assert!(near(left(9.5, STEP_KEEP), 10.0 - 4.75), "5 % left: halved");
+        assert!(near(left(9.5, 0.0), 0.5), "no margin: whole");
+        assert!(near(left(19.0, STEP_KEEP), 10.0 - 4.75), "the half leaves 5 % too: quartered");
+        assert_eq!(left(50.0, STEP_KEEP), None, "even a quarter leaves too little");
     }
 }
