@@ -19,7 +19,7 @@ use nalgebra::Matrix6;
 /// own noise far above what is left, and the step it gives amplifies that noise: on retina at
 /// contrast 0.15 and σ 4 the full correction left 4-26 % of H_L's diagonal and the runs ended
 /// 20-40 bounds off; keeping a tenth (the correction halved there) gives RMS(error / bound)
-/// 2.2-3.4, what the halved correction gave before (that cell is not yet honest: issue 28).
+/// 2.2-3.7, what the halved correction gave before (that cell is not yet honest: issue 28).
 /// Corrections that leave more than a tenth are taken whole, as before.
 pub(super) const STEP_KEEP: f64 = 0.1;
 
