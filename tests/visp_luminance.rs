@@ -23,7 +23,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use photoservo_core::feature::{DesiredRows, NormalEquations, accumulate_weighted};
 use photoservo_core::filters::{Gradient, Roi, gradient_with};
 use photoservo_core::render::render;
-use photoservo_core::{CameraModel, DepthField, Intrinsics, Projection};
+use photoservo_core::{CameraModel, DepthField, ImageU8, Intrinsics, Projection};
 use photoservo_core::{ImageF32, control};
 use std::path::{Path, PathBuf};
 
@@ -47,19 +47,27 @@ fn camera() -> CameraModel {
     }
 }
 
-/// An 8-bit view of Klimt (printed 0.5 m wide) from `camera_from_specimen`.
-fn view(camera_from_specimen: &Isometry3<f64>) -> ImageF32 {
+/// An 8-bit view of Klimt (printed 0.5 m wide) from `camera_from_specimen`: the render rounded
+/// as the simulated camera rounds it, and the same bytes.
+fn view(camera_from_specimen: &Isometry3<f64>) -> (ImageF32, ImageU8) {
     let tex = photoservo_hw::texture::from_file(Path::new(KLIMT), 0.5, 0.5).expect("Klimt from visp-images-data");
     let mut img = ImageF32::new(W, H);
     render(&camera(), camera_from_specimen, &tex, 128.0, &mut img);
-    img.data.iter_mut().for_each(|v| *v = v.round().clamp(0.0, 255.0));
-    img
+    let mut bytes = ImageU8::new(W, H);
+    img.to_u8_into(&mut bytes);
+    img.data.iter_mut().zip(&bytes.data).for_each(|(v, &b)| *v = b as f32);
+    (img, bytes)
 }
 
-fn write_pgm(path: &Path, img: &ImageF32) {
-    let mut bytes = format!("P5\n{} {}\n255\n", img.width, img.height).into_bytes();
-    bytes.extend(img.data.iter().map(|&v| v as u8));
-    std::fs::write(path, bytes).unwrap();
+/// A binary PGM (P5), by the `image` crate's PNM encoder.
+fn write_pgm(path: &Path, img: &ImageU8) {
+    use image::ImageEncoder;
+    use image::codecs::pnm::{PnmEncoder, PnmSubtype, SampleEncoding};
+    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    PnmEncoder::new(file)
+        .with_subtype(PnmSubtype::Graymap(SampleEncoding::Binary))
+        .write_image(&img.data, img.width as u32, img.height as u32, image::ExtendedColorType::L8)
+        .unwrap();
 }
 
 fn read_f64s(path: &Path) -> Vec<f64> {
@@ -84,12 +92,12 @@ fn the_luminance_feature_matches_visp() {
         Translation3::new(2e-3, -1e-3, 0.0),
         UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3f64.to_radians()),
     );
-    let (des, cur) = (view(&desired_pose), view(&(desired_pose * off)));
+    let ((des, des_u8), (cur, cur_u8)) = (view(&desired_pose), view(&(desired_pose * off)));
     let dir = std::env::temp_dir().join(format!("photoservo-visp-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let (dp, cp, out) = (dir.join("desired.pgm"), dir.join("current.pgm"), dir.join("visp.bin"));
-    write_pgm(&dp, &des);
-    write_pgm(&cp, &cur);
+    write_pgm(&dp, &des_u8);
+    write_pgm(&cp, &cur_u8);
     let k = camera().intrinsics;
     let args: Vec<String> = [k.px, k.py, k.u0, k.v0, Z, LAMBDA, MU].iter().map(|v| format!("{v:.17e}")).collect();
     let status = std::process::Command::new(&prog).arg(&dp).arg(&cp).args(&args).arg(&out).status().unwrap();

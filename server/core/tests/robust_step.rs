@@ -18,8 +18,9 @@ use photoservo_core::{ImageF32, PivotMode, Pose, Projection};
 
 const SIZE: usize = 256;
 
+/// Rounded to 8 bits as a camera rounds (`image::quantize`), kept as grey levels.
 fn quantized(img: &mut ImageF32) {
-    img.data.iter_mut().for_each(|v| *v = v.round().clamp(0.0, 255.0));
+    img.data.iter_mut().for_each(|v| *v = photoservo_core::image::quantize(*v) as f32);
 }
 
 /// The desired and current images, both 8-bit, of the same texture at the zero pose and at `q`.
