@@ -65,16 +65,28 @@ impl Sampler {
         let first = window.first()?;
         window.iter().find(|(_, p)| *p != first.1).map(|(t, p)| (t.duration_since(from), first.1, *p))
     }
-    /// The start times of the true motion's episodes (a change after a rest of 20 ms or more).
+    /// The longest time between two samples in [from, to].
+    fn longest_gap(&self, from: Instant, to: Instant) -> Duration {
+        let s = self.samples.lock().unwrap();
+        let window: Vec<_> = s.iter().filter(|(t, _)| *t >= from && *t <= to).map(|(t, _)| *t).collect();
+        window.windows(2).map(|w| w[1].duration_since(w[0])).max().unwrap_or_default()
+    }
+    /// The start times of the true motion's episodes: a change after a rest of 20 ms or more,
+    /// a rest being samples that saw the same pose over that long. A gap in the sampling (the
+    /// sampler's thread not scheduled for 20 ms on a loaded machine) is no rest: a pose that
+    /// changed across it was moving through it, and counting it as a new episode would ask the
+    /// stream to announce a move nobody commanded.
     fn motion_starts(&self) -> Vec<Instant> {
         let s = self.samples.lock().unwrap();
-        let (mut out, mut last_change): (Vec<Instant>, Option<Instant>) = (Vec::new(), None);
+        let mut out = Vec::new();
+        // The first sample of the current run of equal poses.
+        let mut rest_since = s.first().map(|(t, _)| *t);
         for w in s.windows(2) {
             if w[0].1 != w[1].1 {
-                if last_change.is_none_or(|t| w[1].0.duration_since(t) > Duration::from_millis(20)) {
+                if rest_since.is_some_and(|t| w[0].0.duration_since(t) >= Duration::from_millis(20)) {
                     out.push(w[0].0);
                 }
-                last_change = Some(w[1].0);
+                rest_since = Some(w[1].0);
             }
         }
         out
@@ -107,6 +119,7 @@ impl Lcg {
 /// within 200 ms of its start.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn whatever_the_requests_a_refusal_never_moves_and_a_halt_always_stops() {
+    let start = Instant::now();
     let d = TempDir::new("safety-invariant");
     let (lab, truth, addr) = lab_on_socket("slow.toml", d.path()).await;
     let sampler = Sampler::start(truth);
@@ -229,7 +242,20 @@ async fn whatever_the_requests_a_refusal_never_moves_and_a_halt_always_stops() {
         let seen = announced.iter().any(|(t, m)| {
             *m > before && *t >= *t0 - Duration::from_millis(50) && *t <= *t0 + Duration::from_millis(200)
         });
-        assert!(seen, "a motion at {:?} was never announced on the stream", t0.elapsed());
+        if !seen {
+            let near: Vec<_> = announced
+                .iter()
+                .filter(|(t, _)| *t + Duration::from_secs(1) >= *t0 && *t <= *t0 + Duration::from_secs(1))
+                .map(|(t, m)| (t.duration_since(start).as_secs_f64(), *m))
+                .collect();
+            panic!(
+                "a motion at {:.3} s was never announced on the stream (moves {before} before it; \
+                 the sampler's longest gap in the 100 ms before it {:?}; stage messages within 1 s, \
+                 at s and with moves: {near:?})",
+                t0.duration_since(start).as_secs_f64(),
+                sampler.longest_gap(*t0 - Duration::from_millis(100), *t0 + Duration::from_millis(5)),
+            );
+        }
     }
     let (_, st) = json(addr, "GET", "/api/state", None).await;
     let (_, metrics) = common::http(addr, "GET", "/metrics", None, None).await;
