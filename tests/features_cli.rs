@@ -112,3 +112,18 @@ fn bad_mixture_settings_fail_naming_the_field() {
     fails_naming(&pgm("wide.toml", "pgm_lambda_px = 200\n"), "pgm_lambda_px");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A Krawtchouk p outside (0, 1) or a Hahn parameter at or below −1 (where the weight is not
+/// summable) stops the scenario before it starts, naming the field, whichever feature is chosen.
+#[test]
+fn bad_discrete_moment_settings_fail_naming_the_field() {
+    let dir = std::env::temp_dir().join(format!("photoservo-moments-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let with = |name: &str, body: &str| write(&dir, name, &format!("[servo]\n{body}"));
+    fails_naming(&with("p0.toml", "feature = \"krawtchouk\"\nkrawtchouk_p = 0\n"), "servo.krawtchouk_p");
+    fails_naming(&with("p1.toml", "feature = \"krawtchouk\"\nkrawtchouk_p = 1\n"), "servo.krawtchouk_p");
+    fails_naming(&with("alpha.toml", "feature = \"hahn\"\nhahn_alpha = -1\n"), "servo.hahn_alpha");
+    fails_naming(&with("beta.toml", "feature = \"hahn\"\nhahn_beta = 1e9\n"), "servo.hahn_beta");
+    fails_naming(&with("unused.toml", "feature = \"luminance\"\nkrawtchouk_p = 2\n"), "servo.krawtchouk_p");
+    std::fs::remove_dir_all(&dir).ok();
+}

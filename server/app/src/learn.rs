@@ -68,7 +68,14 @@ pub fn check_feature(
     }
     let (field, need) = match params.feature {
         Feature::Luminance => return Ok(()),
-        Feature::Dct { size } | Feature::Tchebichef { size } if pixels > 0 => ("feature_size", size),
+        Feature::Dct { size }
+        | Feature::Tchebichef { size }
+        | Feature::Krawtchouk { size, .. }
+        | Feature::Hahn { size, .. }
+            if pixels > 0 =>
+        {
+            ("feature_size", size)
+        }
         Feature::Moments if pixels > 0 => ("border_px", ORDERS_NEEDED),
         _ => ("border_px", 1),
     };

@@ -188,10 +188,12 @@ fn bench_features(c: &mut Criterion) {
     let pca = Mapping::Pca(Pca::learn(&training, 32).expect("a basis"));
     // A mixture at one extension (a schedule of one level): its first, 24 px, and its last, 1 px.
     let pgm = |lambda: f64| Feature::Pgm { lambda_px: Some(lambda), lambda_min_px: lambda, levels: 1, switch_after: 0 };
-    let cases: [(&str, Feature, Option<Mapping>); 7] = [
+    let cases: [(&str, Feature, Option<Mapping>); 9] = [
         ("luminance", Feature::Luminance, None),
         ("dct 32", Feature::Dct { size: 32 }, None),
         ("tchebichef 32", Feature::Tchebichef { size: 32 }, None),
+        ("krawtchouk 32", Feature::Krawtchouk { size: 32, p: 0.5 }, None),
+        ("hahn 32", Feature::Hahn { size: 32, alpha: 4.0, beta: 4.0 }, None),
         ("pca 32", Feature::Pca { size: 32 }, Some(pca)),
         ("moments", Feature::Moments, None),
         ("pgm 24 px", pgm(24.0), None),

@@ -27,7 +27,8 @@ fn image(g: &Geometry, tex: &Texture, q: &Pose) -> ImageF32 {
 
 /// Each column of −L_s M (the mapped feature's Jacobian in pose space, L_s from the image's
 /// gradient at q0) against the central difference of s over rendered images at q0 ± h e_i,
-/// for the DCT's 32 coefficients, 32 Tchebichef moments, a PCA basis of 12, the ten weighted
+/// for the DCT's 32 coefficients, 32 Tchebichef, Krawtchouk (p ½) and Hahn (α = β = 4)
+/// moments, a PCA basis of 12, the ten weighted
 /// raw moments with the region's brightness, and Gaussian mixtures of extension 2.5 px (dense
 /// samples) and 9 px (every 4 pixels).
 #[test]
@@ -50,6 +51,8 @@ fn the_mapped_interaction_matrix_matches_finite_differences() {
     let mappings = [
         ("dct", Mapping::Dct(Dct::new(roi.y1 - roi.y0, roi.x1 - roi.x0, 32))),
         ("tchebichef", Mapping::Dct(Dct::tchebichef(roi.y1 - roi.y0, roi.x1 - roi.x0, 32))),
+        ("krawtchouk", Mapping::Dct(Dct::krawtchouk(roi.y1 - roi.y0, roi.x1 - roi.x0, 32, 0.5))),
+        ("hahn", Mapping::Dct(Dct::hahn(roi.y1 - roi.y0, roi.x1 - roi.x0, 32, 4.0, 4.0))),
         ("pca", Mapping::Pca(Pca::learn(&training, 12).unwrap())),
         ("moments", Mapping::Moments(Moments::new(&g.camera, &roi, g.surface_depth_on_axis(&Pose::ZERO)))),
         ("pgm 2.5", Mapping::Pgm(Pgm::new(roi.y1 - roi.y0, roi.x1 - roi.x0, vec![2.5]))),
@@ -114,8 +117,13 @@ fn converge(
 }
 
 /// Gauss-Newton on each mapped feature, the matrix at the current image (ViSP's choice),
-/// from 15 µm, 0.2° off: each (DCT, Tchebichef, PCA, mixtures) reaches the desired pose within
-/// 2 nm and 2 µrad, as the luminance does, on noise-free images.
+/// from 15 µm, 0.2° off: each (DCT, Tchebichef, Hahn, PCA, mixtures) reaches the desired pose
+/// within 2 nm and 2 µrad, as the luminance does, on noise-free images. The Krawtchouk moments
+/// (p ½) see the central ~50 pixels of this 108-pixel region, through which a tilt is 12 times
+/// less observable than through the whole image (its bound 6·10⁴ µrad per grey level against
+/// the luminance's 5·10³): they reach the pose within 50 nm and 40 µrad, where the gradient's
+/// error leaves their noise-free end dithering (measured: 1.5-26 µrad about x and y over
+/// iterations 5-60, x, y under 10 nm).
 #[test]
 fn the_servo_converges_on_each_mapped_feature() {
     let (g, tex) = bench();
@@ -130,6 +138,7 @@ fn the_servo_converges_on_each_mapped_feature() {
         ("luminance", ServoParams { feature: Feature::Luminance, ..base }, None),
         ("dct", ServoParams { feature: Feature::Dct { size: 32 }, ..base }, None),
         ("tchebichef", ServoParams { feature: Feature::Tchebichef { size: 32 }, ..base }, None),
+        ("hahn", ServoParams { feature: Feature::Hahn { size: 32, alpha: 4.0, beta: 4.0 }, ..base }, None),
         (
             "pca",
             ServoParams { feature: Feature::Pca { size: 24 }, ..base },
@@ -148,6 +157,9 @@ fn the_servo_converges_on_each_mapped_feature() {
         let (q, its, _) = converge(params, mapping, &g, &tex, START, (2e-9, 2e-6));
         assert!(its < 60, "{name}: not converged in 60 iterations, at {q:?}");
     }
+    let krawtchouk = ServoParams { feature: Feature::Krawtchouk { size: 32, p: 0.5 }, ..base };
+    let (q, its, _) = converge(krawtchouk, None, &g, &tex, START, (50e-9, 40e-6));
+    assert!(its < 60, "krawtchouk: not converged in 60 iterations, at {q:?}");
 }
 
 /// The moments' set from [`START`]: the servo reaches the desired pose the images were drawn

@@ -4,7 +4,7 @@
     tests/studies/features/table.py DIR    (DIR: tests/output/features or features-real)
 
 One row per axis and displacement, one column per method and one for each feature under the
-default law (moments, pgm, tchebichef): success rate and median iterations; "—" where a cell was not swept.
+default law (moments, pgm, tchebichef, krawtchouk, hahn): success rate and median iterations; "—" where a cell was not swept.
 """
 import csv
 import os
@@ -12,14 +12,21 @@ import sys
 
 AXES = [("x_um", "x, µm"), ("z_um", "z, µm"), ("rx_deg", "θx, °"), ("rz_deg", "θz, °")]
 METHODS = ["default", "seed", "visp", "visp-dct", "visp-pca", "pgm"]
-# (file suffix, column): the default law on moments, on mixtures and on Tchebichef moments, the
-# mixtures' law on pixels.
+# (file suffix, column): the default law on moments, on mixtures and on Tchebichef, Krawtchouk and
+# Hahn moments, the mixtures' law on pixels.
 VARIANTS = [
     ("moments", '`default`, `feature = "moments"`'),
     ("pgm", '`default`, `feature = "pgm"`'),
     ("tchebichef", '`default`, `feature = "tchebichef"`'),
+    ("krawtchouk", '`default`, `feature = "krawtchouk"`'),
+    ("hahn", '`default`, `feature = "hahn"`'),
     ("pgm-pixels", '`pgm`, `feature = "luminance"`'),
 ]
+
+
+def read(path):
+    """A sweep's rows, none when it was not run (VARIANTS chose others)."""
+    return list(csv.DictReader(open(path))) if os.path.exists(path) else []
 
 
 def cell(row):
@@ -32,13 +39,10 @@ def main(d):
     print(head)
     print("|" + "---|" * (2 + len(METHODS) + len(VARIANTS)))
     for axis, label in AXES:
-        rows = list(csv.DictReader(open(f"{d}/{axis}.csv")))
-        by_feature = {}
-        for f, _ in VARIANTS:
-            path = f"{d}/{axis}-{f}.csv"
-            by_feature[f] = list(csv.DictReader(open(path))) if os.path.exists(path) else []
+        rows = read(f"{d}/{axis}.csv")
+        by_feature = {f: read(f"{d}/{axis}-{f}.csv") for f, _ in VARIANTS}
         values = []
-        for r in rows:
+        for r in rows + [r for f in by_feature.values() for r in f]:
             if r[f"initial.{axis}"] not in values:
                 values.append(r[f"initial.{axis}"])
         for v in values:

@@ -294,12 +294,14 @@ class ErrorBody(BaseModel):
 
 class FeatureName(StrEnum):
     """
-    What the law drives to zero ([`photoservo_core::mapping`]). `luminance`: The pixels' intensities (eq. 8). `dct`: The lowest `feature_size` DCT coefficients in zigzag order. `tchebichef`: The lowest `feature_size` Tchebichef moments (discrete orthogonal polynomials) in zigzag order. `pca`: `feature_size` principal components of `pca_images` images around the desired pose. `moments`: Photometric moments' decoupled set: x, y, z and θz from the centroid, area and orientation, θx and θy from the third-order tilt invariants. `pgm`: Photometric Gaussian mixtures at a schedule of extensions, `pgm_lambda_px` down.
+    What the law drives to zero ([`photoservo_core::mapping`]). `luminance`: The pixels' intensities (eq. 8). `dct`: The lowest `feature_size` DCT coefficients in zigzag order. `tchebichef`: The lowest `feature_size` Tchebichef moments (discrete orthogonal polynomials) in zigzag order. `krawtchouk`: The lowest `feature_size` weighted Krawtchouk moments in zigzag order, centred at `krawtchouk_p` of the region (local). `hahn`: The lowest `feature_size` weighted Hahn moments in zigzag order, weight parameters `hahn_alpha`, `hahn_beta`. `pca`: `feature_size` principal components of `pca_images` images around the desired pose. `moments`: Photometric moments' decoupled set: x, y, z and θz from the centroid, area and orientation, θx and θy from the third-order tilt invariants. `pgm`: Photometric Gaussian mixtures at a schedule of extensions, `pgm_lambda_px` down.
     """
 
     luminance = "luminance"
     dct = "dct"
     tchebichef = "tchebichef"
+    krawtchouk = "krawtchouk"
+    hahn = "hahn"
     pca = "pca"
     moments = "moments"
     pgm = "pgm"
@@ -726,11 +728,12 @@ class ServoConfig1(BaseModel):
     """
     feature: FeatureName | None = None
     """
-    The feature the law drives to zero: luminance, dct, tchebichef, pca, moments or pgm.
+    The feature the law drives to zero: luminance, dct, tchebichef, krawtchouk, hahn, pca,
+    moments or pgm.
     """
     feature_size: Annotated[int | None, Field(ge=1, le=1024)] = None
     """
-    Coefficients of a dct, tchebichef or pca feature (32). (1 to 1024, coefficients; for pca fewer than pca_images)
+    Coefficients of a dct, tchebichef, krawtchouk, hahn or pca feature (32). (1 to 1024, coefficients; for pca fewer than pca_images)
     """
     frames: Annotated[int | None, Field(ge=1, le=1000)] = None
     """
@@ -756,6 +759,21 @@ class ServoConfig1(BaseModel):
     Global first steps (x, y from phase correlation) before the dense law (2 / 0). (0 to 10)
     """
     gradient: GradientName | None = None
+    hahn_alpha: Annotated[float | None, Field(gt=-1.0, le=200.0)] = None
+    """
+    A hahn feature's weight parameters α and β, the weight about x^α (N − x)^β on each axis
+    (4 and 4: a window over the whole region falling to zero at its edges; 0 and 0 give the
+    Tchebichef moments). (greater than -1 and at most 200)
+    """
+    hahn_beta: Annotated[float | None, Field(gt=-1.0, le=200.0)] = None
+    """
+    hahn_beta (greater than -1 and at most 200)
+    """
+    krawtchouk_p: Annotated[float | None, Field(ge=0.01, le=0.99)] = None
+    """
+    A krawtchouk feature's p, where its functions centre on each axis as a fraction of the
+    region (0.5, the middle; Yap et al. 2003). (0.01 to 0.99, a fraction of the region)
+    """
     lambda_: Annotated[float | None, Field(alias="lambda", gt=0.0, le=100.0)] = None
     """
     lambda (greater than 0 and at most 100)
@@ -1007,11 +1025,12 @@ class ServoConfig(BaseModel):
     """
     feature: FeatureName | None = None
     """
-    The feature the law drives to zero: luminance, dct, tchebichef, pca, moments or pgm.
+    The feature the law drives to zero: luminance, dct, tchebichef, krawtchouk, hahn, pca,
+    moments or pgm.
     """
     feature_size: Annotated[int | None, Field(ge=1, le=1024)] = None
     """
-    Coefficients of a dct, tchebichef or pca feature (32). (1 to 1024, coefficients; for pca fewer than pca_images)
+    Coefficients of a dct, tchebichef, krawtchouk, hahn or pca feature (32). (1 to 1024, coefficients; for pca fewer than pca_images)
     """
     frames: Annotated[int | None, Field(ge=1, le=1000)] = None
     """
@@ -1037,6 +1056,21 @@ class ServoConfig(BaseModel):
     Global first steps (x, y from phase correlation) before the dense law (2 / 0). (0 to 10)
     """
     gradient: GradientName | None = None
+    hahn_alpha: Annotated[float | None, Field(gt=-1.0, le=200.0)] = None
+    """
+    A hahn feature's weight parameters α and β, the weight about x^α (N − x)^β on each axis
+    (4 and 4: a window over the whole region falling to zero at its edges; 0 and 0 give the
+    Tchebichef moments). (greater than -1 and at most 200)
+    """
+    hahn_beta: Annotated[float | None, Field(gt=-1.0, le=200.0)] = None
+    """
+    hahn_beta (greater than -1 and at most 200)
+    """
+    krawtchouk_p: Annotated[float | None, Field(ge=0.01, le=0.99)] = None
+    """
+    A krawtchouk feature's p, where its functions centre on each axis as a fraction of the
+    region (0.5, the middle; Yap et al. 2003). (0.01 to 0.99, a fraction of the region)
+    """
     lambda_: Annotated[float | None, Field(alias="lambda", gt=0.0, le=100.0)] = None
     """
     lambda (greater than 0 and at most 100)

@@ -88,6 +88,10 @@ pub enum FeatureName {
     Dct,
     /// The lowest `feature_size` Tchebichef moments (discrete orthogonal polynomials) in zigzag order.
     Tchebichef,
+    /// The lowest `feature_size` weighted Krawtchouk moments in zigzag order, centred at `krawtchouk_p` of the region (local).
+    Krawtchouk,
+    /// The lowest `feature_size` weighted Hahn moments in zigzag order, weight parameters `hahn_alpha`, `hahn_beta`.
+    Hahn,
     /// `feature_size` principal components of `pca_images` images around the desired pose.
     Pca,
     /// Photometric moments' decoupled set: x, y, z and θz from the centroid, area and orientation, θx and θy from the third-order tilt invariants.

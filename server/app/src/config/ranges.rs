@@ -125,6 +125,9 @@ pub const BORDER_PX: Range = Range::int("border_px", 0, 64);
 pub const FEATURE_SIZE: Range =
     Range::int("feature_size", 1, 1024).with_rule("coefficients; for pca fewer than pca_images");
 pub const PCA_IMAGES: Range = Range::int("pca_images", 2, 2000);
+pub const KRAWTCHOUK_P: Range = Range::real("krawtchouk_p", 0.01, 0.99).with_rule("a fraction of the region");
+pub const HAHN_ALPHA: Range = Range::above("hahn_alpha", -1.0, 200.0);
+pub const HAHN_BETA: Range = Range::above("hahn_beta", -1.0, 200.0);
 pub const PGM_LAMBDA_PX: Range = Range::real("pgm_lambda_px", 0.3, 256.0).with_rule("pixels");
 pub const PGM_LAMBDA_MIN_PX: Range =
     Range::real("pgm_lambda_min_px", 0.3, 256.0).with_rule("pixels, at most pgm_lambda_px");
@@ -180,6 +183,9 @@ pub const SERVO: &[Range] = &[
     BORDER_PX,
     FEATURE_SIZE,
     PCA_IMAGES,
+    KRAWTCHOUK_P,
+    HAHN_ALPHA,
+    HAHN_BETA,
     PGM_LAMBDA_PX,
     PGM_LAMBDA_MIN_PX,
     PGM_LEVELS,

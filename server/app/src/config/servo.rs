@@ -18,9 +18,10 @@ use serde::{Deserialize, Serialize};
 pub struct ServoConfig {
     /// The preset the other fields override (a scenario's top-level `method` when absent).
     pub method: Option<Method>,
-    /// The feature the law drives to zero: luminance, dct, tchebichef, pca, moments or pgm.
+    /// The feature the law drives to zero: luminance, dct, tchebichef, krawtchouk, hahn, pca,
+    /// moments or pgm.
     pub feature: Option<FeatureName>,
-    /// Coefficients of a dct, tchebichef or pca feature (32).
+    /// Coefficients of a dct, tchebichef, krawtchouk, hahn or pca feature (32).
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
     pub feature_size: Option<usize>,
     /// Images a pca feature learns its basis from, taken around the desired pose (200).
@@ -30,6 +31,14 @@ pub struct ServoConfig {
     /// eighth of the field of view in x, y and z, 2° about x and y, 10° about z: ViSP's
     /// example's spread scaled to the field of view).
     pub pca_spread: Option<PoseUmDeg>,
+    /// A krawtchouk feature's p, where its functions centre on each axis as a fraction of the
+    /// region (0.5, the middle; Yap et al. 2003).
+    pub krawtchouk_p: Option<f64>,
+    /// A hahn feature's weight parameters α and β, the weight about x^α (N − x)^β on each axis
+    /// (4 and 4: a window over the whole region falling to zero at its edges; 0 and 0 give the
+    /// Tchebichef moments).
+    pub hahn_alpha: Option<f64>,
+    pub hahn_beta: Option<f64>,
     /// A pgm feature's first extension λ_g, pixels (default: 3/64 of the image's width, the
     /// authors' example's 5 pixels on a 640-pixel camera reduced six times; 24 on 512).
     pub pgm_lambda_px: Option<f64>,
@@ -177,6 +186,9 @@ impl ServoConfig {
             feature_size,
             pca_images,
             pca_spread,
+            krawtchouk_p,
+            hahn_alpha,
+            hahn_beta,
             pgm_lambda_px,
             pgm_lambda_min_px,
             pgm_levels,
@@ -300,10 +312,15 @@ impl ServoConfig {
         let pgm_levels = int(self.pgm_levels, 16, r::PGM_LEVELS, &f("pgm_levels"))?;
         let pgm_switch_after =
             int(self.pgm_switch_after, p.pgm_switch_after, r::PGM_SWITCH_AFTER, &f("pgm_switch_after"))?;
+        let krawtchouk_p = real(self.krawtchouk_p, 0.5, r::KRAWTCHOUK_P, &f("krawtchouk_p"))?;
+        let hahn_alpha = real(self.hahn_alpha, 4.0, r::HAHN_ALPHA, &f("hahn_alpha"))?;
+        let hahn_beta = real(self.hahn_beta, 4.0, r::HAHN_BETA, &f("hahn_beta"))?;
         let feature = match self.feature.unwrap_or(p.feature) {
             FeatureName::Luminance => Feature::Luminance,
             FeatureName::Dct => Feature::Dct { size: feature_size },
             FeatureName::Tchebichef => Feature::Tchebichef { size: feature_size },
+            FeatureName::Krawtchouk => Feature::Krawtchouk { size: feature_size, p: krawtchouk_p },
+            FeatureName::Hahn => Feature::Hahn { size: feature_size, alpha: hahn_alpha, beta: hahn_beta },
             FeatureName::Pca => {
                 if feature_size >= pca_images {
                     return err(

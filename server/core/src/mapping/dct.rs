@@ -10,7 +10,9 @@
 //! white pixel noise of variance σ² gives each coefficient variance σ².
 //!
 //! The same separable form with the discrete Tchebichef polynomials for D ([`super::tchebichef`],
-//! [`Dct::tchebichef`]) gives Tchebichef moments: the same zigzag, the same two passes.
+//! [`Dct::tchebichef`]) gives Tchebichef moments, and with the weighted Krawtchouk or Hahn
+//! polynomials ([`Dct::krawtchouk`], [`Dct::hahn`]) their moments: the same zigzag, the same two
+//! passes.
 //!
 //! Only the rows of D_H and D_W the k coefficients use are stored, and the transform is done
 //! in two passes: T[u][j] = Σ_i D_H[u][i] P[i][j] for the U rows used (one pass over the
@@ -73,6 +75,18 @@ impl Dct {
     /// ([`super::tchebichef`]).
     pub fn tchebichef(h: usize, w: usize, k: usize) -> Self {
         Self::with_rows(h, w, k, super::tchebichef::rows)
+    }
+
+    /// The first `k` Krawtchouk moments of an `h` × `w` region, K̄_u(i; p) K̄_v(j; p) in zigzag
+    /// order ([`super::krawtchouk`]; the same p on both axes centres them alike).
+    pub fn krawtchouk(h: usize, w: usize, k: usize, p: f64) -> Self {
+        Self::with_rows(h, w, k, |n, rows| super::krawtchouk::rows(n, rows, p))
+    }
+
+    /// The first `k` Hahn moments of an `h` × `w` region, h̄_u(i; α, β) h̄_v(j; α, β) in zigzag
+    /// order ([`super::hahn`]).
+    pub fn hahn(h: usize, w: usize, k: usize, alpha: f64, beta: f64) -> Self {
+        Self::with_rows(h, w, k, |n, rows| super::hahn::rows(n, rows, alpha, beta))
     }
 
     /// The first `k` products of an orthonormal 1-D basis whose first `rows` rows of size `n`

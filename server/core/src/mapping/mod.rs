@@ -5,7 +5,8 @@
 //! seed's eq. 3 / 15 on e = s − s* in place of e = I − I*.
 //!
 //! What lives where: the DCT's lowest frequencies in zigzag order ([`dct`]), and in the same
-//! form the lowest Tchebichef moments, whose 1-D basis is in [`tchebichef`]; a basis learned
+//! form the lowest discrete orthogonal moments, whose 1-D bases are in [`tchebichef`],
+//! [`krawtchouk`] and [`hahn`] (the last two weighted, normalised by [`weighted`]); a basis learned
 //! from images around the desired pose ([`pca`]); photometric moments, whose features are a
 //! nonlinear function of eleven linear ones ([`moments`]); photometric
 //! Gaussian mixtures, the image smoothed at a schedule of extensions ([`pgm`]); here the choice
@@ -19,10 +20,13 @@
 //! the k coefficients keep only part of the image's information.
 
 pub mod dct;
+pub mod hahn;
+pub mod krawtchouk;
 pub mod moments;
 pub mod pca;
 pub mod pgm;
 pub mod tchebichef;
+pub mod weighted;
 
 use crate::feature::NormalEquations;
 use crate::filters::Roi;

@@ -106,6 +106,12 @@ impl Servo {
             Feature::Luminance => None,
             Feature::Dct { size } => Some(Mapping::Dct(Dct::new(roi.y1 - roi.y0, roi.x1 - roi.x0, size))),
             Feature::Tchebichef { size } => Some(Mapping::Dct(Dct::tchebichef(roi.y1 - roi.y0, roi.x1 - roi.x0, size))),
+            Feature::Krawtchouk { size, p } => {
+                Some(Mapping::Dct(Dct::krawtchouk(roi.y1 - roi.y0, roi.x1 - roi.x0, size, p)))
+            }
+            Feature::Hahn { size, alpha, beta } => {
+                Some(Mapping::Dct(Dct::hahn(roi.y1 - roi.y0, roi.x1 - roi.x0, size, alpha, beta)))
+            }
             Feature::Pca { .. } => panic!("a PCA feature needs its learned basis: Servo::new_mapped"),
             Feature::Moments => {
                 let z_star = match geometry.camera.projection {

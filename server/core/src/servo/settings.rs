@@ -35,6 +35,12 @@ pub enum Feature {
     Dct { size: usize },
     /// The first `size` Tchebichef moments in zigzag order ([`crate::mapping::tchebichef`]).
     Tchebichef { size: usize },
+    /// The first `size` weighted Krawtchouk moments in zigzag order, centred at p of the region
+    /// on each axis ([`crate::mapping::krawtchouk`]).
+    Krawtchouk { size: usize, p: f64 },
+    /// The first `size` weighted Hahn moments in zigzag order, weight parameters α, β
+    /// ([`crate::mapping::hahn`]).
+    Hahn { size: usize, alpha: f64, beta: f64 },
     /// `size` principal components learned from images around the desired pose
     /// ([`crate::mapping::pca`]); the basis is given to [`super::Servo::new_mapped`].
     Pca { size: usize },
