@@ -688,7 +688,10 @@ class RecordMethod(StrEnum):
 
 class ServoConfig1(BaseModel):
     """
-    Servo settings; absent fields take the `method` preset's value.
+    Servo settings; absent fields take the `method` preset's value. What the server writes of
+    them (a run record's `params`) leaves the absent fields out rather than writing them null, so
+    a client that knows fewer fields, and refuses unknown ones in the request it sends, still
+    reads every record that does not use the fields it lacks.
     """
 
     model_config = ConfigDict(
@@ -985,7 +988,10 @@ class ErrorMessage(BaseModel):
 
 class ServoConfig(BaseModel):
     """
-    Servo settings; absent fields take the `method` preset's value.
+    Servo settings; absent fields take the `method` preset's value. What the server writes of
+    them (a run record's `params`) leaves the absent fields out rather than writing them null, so
+    a client that knows fewer fields, and refuses unknown ones in the request it sends, still
+    reads every record that does not use the fields it lacks.
     """
 
     model_config = ConfigDict(

@@ -12,116 +12,167 @@ use photoservo_core::filters::Gradient;
 use photoservo_core::servo::{DepthModel, Feature, MatrixAt, ServoParams};
 use serde::{Deserialize, Serialize};
 
-/// Servo settings; absent fields take the `method` preset's value.
+/// Servo settings; absent fields take the `method` preset's value. What the server writes of
+/// them (a run record's `params`) leaves the absent fields out rather than writing them null, so
+/// a client that knows fewer fields, and refuses unknown ones in the request it sends, still
+/// reads every record that does not use the fields it lacks.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ServoConfig {
     /// The preset the other fields override (a scenario's top-level `method` when absent).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub method: Option<Method>,
     /// The feature the law drives to zero: luminance, dct, tchebichef, krawtchouk, hahn, pca,
     /// moments or pgm.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub feature: Option<FeatureName>,
     /// Coefficients of a dct, tchebichef, krawtchouk, hahn or pca feature (32).
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub feature_size: Option<usize>,
     /// Images a pca feature learns its basis from, taken around the desired pose (200).
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub pca_images: Option<usize>,
     /// The box around the desired pose those images are drawn from, uniformly (default: an
     /// eighth of the field of view in x, y and z, 2° about x and y, 10° about z: ViSP's
     /// example's spread scaled to the field of view).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub pca_spread: Option<PoseUmDeg>,
     /// A krawtchouk feature's p, where its functions centre on each axis as a fraction of the
     /// region (0.5, the middle; Yap et al. 2003).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub krawtchouk_p: Option<f64>,
     /// A hahn feature's weight parameters α and β, the weight about x^α (N − x)^β on each axis
     /// (4 and 4: a window over the whole region falling to zero at its edges; 0 and 0 give the
     /// Tchebichef moments).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub hahn_alpha: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub hahn_beta: Option<f64>,
     /// A pgm feature's first extension λ_g, pixels (default: 3/64 of the image's width, the
     /// authors' example's 5 pixels on a 640-pixel camera reduced six times; 24 on 512).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub pgm_lambda_px: Option<f64>,
     /// Its last extension, pixels (1, the authors' code's minimum).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub pgm_lambda_min_px: Option<f64>,
     /// Its extensions at most: λ_g, λ_g/2, … then the minimum (all that the halving allows).
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub pgm_levels: Option<usize>,
     /// Iterations of a run before the authors' rule may move a pgm feature to its next
     /// extension (60 for the pgm method, 0 otherwise).
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub pgm_switch_after: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub law: Option<LawName>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub mu: Option<f64>,
     /// μ from iteration `mu_switch_after` + 1 on (ViSP's schedule: 0.01, then 1e-4).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub mu_final: Option<f64>,
     /// Iterations run with `mu` before μ becomes `mu_final`.
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub mu_switch_after: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub mu_adaptive: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub matrix: Option<MatrixName>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub lambda: Option<f64>,
     /// Frames averaged per current image (n, eq. 16) and for the desired image (n*).
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub frames: Option<u32>,
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub desired_frames: Option<u32>,
     /// Frames averaged per current image once the predicted image motion is under a pixel at
     /// full resolution: few frames far from the goal, more near it.
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub frames_fine: Option<u32>,
     /// Median window w (odd, 3..9; 0 or 1 = off).
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub median_window: Option<usize>,
     /// Gaussian filter σ, pixels (0 = off).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub gaussian_sigma: Option<f64>,
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub pyramid_levels: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub level_switch_px: Option<f64>,
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub level_max_iterations: Option<usize>,
     /// Gaussian σ applied at the coarse pyramid levels, in their pixels (0 = none).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub coarse_blur_sigma: Option<f64>,
     /// Global first steps (x, y from phase correlation) before the dense law (2 / 0).
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub global_steps: Option<usize>,
     /// Carry each global step on the current image before the stage moves: the servo on it
     /// warped by the specimen plane's homography, on all six axes, so that the tilts travel in
     /// the same move as the translation (true).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub global_refine: Option<bool>,
     /// Fit gain and offset of the illumination at each iteration (true / false).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub photometric: Option<bool>,
     /// Robust weights against dust and glints (true / false).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub robust: Option<bool>,
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub border_px: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub depth: Option<DepthName>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub damping: Option<DampingName>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub gradient: Option<GradientName>,
     /// Model the defocus blur in the interaction matrix, with the believed numerical aperture
     /// and focus offset: z is then observed through blur (false).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub defocus: Option<bool>,
     /// Take the image noise's own biases out (true): the desired image's noise from the
     /// photometric gain, the gradients' noise from J_sᵀJ_s in the step and the precision bound
     /// (when the images are unfiltered and σ is known). False: the raw least squares, as before
     /// issue 28 (the honesty study's "before").
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub noise_model: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub max_step: Option<PoseUmDeg>,
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub max_iterations: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub step_threshold: Option<PoseUmDeg>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub bound_factor: Option<f64>,
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub consecutive: Option<usize>,
     /// Image error RMS per pixel below which the run stops.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub cost_threshold: Option<f64>,
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub rising_iterations: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub allowed_box: Option<PoseUmDeg>,
     /// Per-frame noise σ assumed by the precision bound (default: the simulated sensor's σ with
     /// 8-bit quantisation, sqrt(σ² + 1/12)).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub noise_sigma: Option<f64>,
     /// Nominal control period Δt, seconds: velocities are steps / Δt.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub period_s: Option<f64>,
 }
 
@@ -452,5 +503,19 @@ mod tests {
         }
         assert_eq!(serde_json::to_value(base.overlay(&over)).unwrap(), want);
         assert_eq!(over.overlay(&ServoConfig::default()), over, "an empty overlay changes nothing");
+    }
+
+    /// A config is written with the fields it sets and no others (no nulls), and reads back
+    /// equal: an older client, which knows neither `krawtchouk_p` nor any field added after it,
+    /// reads a record of a run that set only fields it knows.
+    #[test]
+    fn a_config_writes_only_what_it_sets() {
+        assert_eq!(serde_json::to_string(&ServoConfig::default()).unwrap(), "{}");
+        let text = r#"{"method":"seed","lambda":0.5,"max_step":{"x_um":1,"y_um":2,"z_um":3,"rx_deg":4,"ry_deg":5,"rz_deg":6}}"#;
+        let c: ServoConfig = serde_json::from_str(text).unwrap();
+        let written = serde_json::to_value(&c).unwrap();
+        let keys: Vec<&String> = written.as_object().unwrap().keys().collect();
+        assert_eq!(keys, ["lambda", "max_step", "method"], "{written}");
+        assert_eq!(serde_json::from_value::<ServoConfig>(written).unwrap(), c);
     }
 }
