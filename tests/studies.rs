@@ -164,8 +164,11 @@ fn a_sweep_runs_every_combination_as_the_scenario_would() {
     };
     let mut report = c["report"].clone();
     let mut expect: Value = serde_json::from_str(&with_lambda_1).unwrap();
+    assert_eq!(report["seed"], 11, "the combination's seed is the file's: {}", report["seed"]);
     report["scenario"] = Value::Null;
     expect["scenario"] = Value::Null;
+    report["seed"] = Value::Null;
+    expect["seed"] = Value::Null;
     assert_eq!(without_timings(&report.to_string()), without_timings(&expect.to_string()));
     let row: Vec<&str> = rows[4].split(',').collect();
     assert_eq!(row[2].parse::<f64>().unwrap(), expect["success_rate"].as_f64().unwrap());
@@ -186,6 +189,31 @@ fn a_sweep_runs_every_combination_as_the_scenario_would() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success() && err.contains(named), "{set}: {err}");
     }
+}
+
+/// Two combinations of the same values draw the same trials (the same starts, noise and
+/// landings: the same final errors), unless `--seed-per-combination` gives combination k the
+/// file's seed + k: then each reports its own seed and its trials end elsewhere.
+#[test]
+fn a_seed_per_combination_makes_the_combinations_independent() {
+    let finals = |extra: &[&str]| -> Vec<(Value, Value)> {
+        let mut args = vec!["sweep", STUDY, "--set", "servo.lambda=1,1", "--json"];
+        args.extend_from_slice(extra);
+        let v: Value = serde_json::from_str(&ok(&args)).unwrap();
+        v["combinations"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| (c["report"]["seed"].clone(), c["report"]["final_error"].clone()))
+            .collect()
+    };
+    let shared = finals(&[]);
+    assert_eq!((&shared[0].0, &shared[1].0), (&Value::from(11), &Value::from(11)));
+    assert_eq!(shared[0].1, shared[1].1, "the same seed, the same trials");
+    let own = finals(&["--seed-per-combination"]);
+    assert_eq!((&own[0].0, &own[1].0), (&Value::from(11), &Value::from(12)));
+    assert_eq!(own[0].1, shared[0].1, "combination 0 keeps the file's seed");
+    assert_ne!(own[0].1, own[1].1, "combination 1 draws its own trials: {:?}", own);
 }
 
 #[test]

@@ -143,6 +143,11 @@ enum Command {
         /// (repeat for a product).
         #[arg(long, value_name = "FIELD=V1,V2,...")]
         set: Vec<String>,
+        /// Give each combination its own seed (the scenario's plus the combination's index), so
+        /// that no two combinations share starts, noise or stage landings: their statistics are
+        /// then independent samples (each combination's report says its seed).
+        #[arg(long)]
+        seed_per_combination: bool,
         #[command(flatten)]
         out: Outputs,
         #[command(flatten)]
@@ -167,7 +172,9 @@ fn main() -> ExitCode {
         Some(Command::Scenario { file, json, csv, overrides, plot, frames, at, study }) => {
             study_cmd::scenario(file, json, csv, overrides, Figures { plot, frames, at }, study)
         }
-        Some(Command::Sweep { file, set, out, overrides, study }) => study_cmd::sweep(file, set, overrides, study, out),
+        Some(Command::Sweep { file, set, seed_per_combination, out, overrides, study }) => {
+            study_cmd::sweep(file, set, seed_per_combination, overrides, study, out)
+        }
         Some(Command::Merge { files, out }) => study_cmd::merge(files, out),
         Some(Command::Serve { config, listen, listen_fd, static_dir, data_dir }) => {
             let listen = match listen_fd {

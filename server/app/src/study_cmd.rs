@@ -241,8 +241,16 @@ pub fn scenario(
 }
 
 /// `photoservo sweep FILE --set a=1,2 --set b=x,y`: the scenario over every combination (or,
-/// with `--shard I/N`, over the I-th slice of them, printed as JSON for `photoservo merge`).
-pub fn sweep(file: PathBuf, set: Vec<String>, o: Overrides, study_args: StudyArgs, out: Outputs) -> anyhow::Result<()> {
+/// with `--shard I/N`, over the I-th slice of them, printed as JSON for `photoservo merge`);
+/// with `seed_per_combination`, combination k draws its trials from the scenario's seed + k.
+pub fn sweep(
+    file: PathBuf,
+    set: Vec<String>,
+    seed_per_combination: bool,
+    o: Overrides,
+    study_args: StudyArgs,
+    out: Outputs,
+) -> anyhow::Result<()> {
     anyhow::ensure!(
         !set.is_empty(),
         "sweep: name what to sweep with --set FIELD=V1,V2,... (e.g. --set servo.lambda=0.3,1,3)"
@@ -254,10 +262,13 @@ pub fn sweep(file: PathBuf, set: Vec<String>, o: Overrides, study_args: StudyArg
     anyhow::ensure!(combos.len() <= 10_000, "sweep: {} combinations, more than 10000", combos.len());
     // Every combination judged before any runs: a bad name or value is said at once.
     let mut scenarios = Vec::with_capacity(combos.len());
-    for c in &combos {
-        let (sc, name) = load(&file, o.clone(), c).with_context(|| {
+    for (k, c) in combos.iter().enumerate() {
+        let (mut sc, name) = load(&file, o.clone(), c).with_context(|| {
             format!("--set {}", c.iter().map(|(n, v)| format!("{n}={}", study::cell(v))).collect::<Vec<_>>().join(" "))
         })?;
+        if seed_per_combination {
+            sc.seed = sc.seed.wrapping_add(k as u64);
+        }
         scenarios.push((sc, name));
     }
     let opts = study_args.options(out.json)?;
@@ -277,7 +288,8 @@ pub fn sweep(file: PathBuf, set: Vec<String>, o: Overrides, study_args: StudyArg
             let said = c.iter().map(|(n, v)| format!("{n}={}", study::cell(v))).collect::<Vec<_>>().join(" ");
             eprintln!("combination {}/{}: {said}", k + 1, combos.len());
         }
-        let report = scenario::run_with(sc, name, &[], scenario::initial_poses(sc), trial_opts)?.json();
+        let mut report = scenario::run_with(sc, name, &[], scenario::initial_poses(sc), trial_opts)?.json();
+        report["seed"] = sc.seed.into();
         results.push((k, c.clone(), report));
     }
     if let Some(s) = opts.shard {

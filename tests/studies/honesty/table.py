@@ -22,7 +22,6 @@ vignetting; a cell gives the largest RMS and |mean| over the six axes, the perce
 bounds, and the test's p-value, or how many trials converged when not all did."""
 import json, math, pathlib, random, sys
 
-out = pathlib.Path(sys.argv[1])
 AXES = ["x_um", "y_um", "z_um", "rx_deg", "ry_deg", "rz_deg"]
 SPECIMENS = ["ihc", "retina", "brick", "klimt"]
 LEVEL = 0.01
@@ -127,22 +126,27 @@ def summary(res):
     return f"{goal} / {twice} / {honest} of {len(judged)}, worst {worst:.2f}"
 
 
-tables = {}
-for s in SPECIMENS:
-    now, before = out / f"{s}-true.json", out / f"{s}-false.json"
-    if now.exists():
-        tables[s] = (cells(before) if before.exists() else {}, cells(now))
-trials = sorted({c[4] for _, n in tables.values() for c in n.values()})
-for n in trials:
-    print(f"A perfect bound meets the goal in {100 * null_goal_rate(n):.0f} % of cells at {n} trials a cell.")
-print()
-print("| specimen | before: cells at the goal / within twice it / consistent with an honest bound (p ≥ 0.01), of all converged | now |")
-print("|---|---|---|")
-for s, (b, n) in tables.items():
-    print(f"| {s} | {summary(b) if b else '—'} | {summary(n)} |")
-print()
-print("| specimen | σ | contrast | vignetting | before: RMS / \\|mean\\| / within 3 / p | now: RMS / \\|mean\\| / within 3 / p |")
-print("|---|---|---|---|---|---|")
-for s, (b, n) in tables.items():
-    for key in n:
-        print(f"| {s} | {key[0]} | {key[1]} | {key[2]} | {text(b.get(key))} | {text(n[key])} |")
+def main(out):
+    tables = {}
+    for s in SPECIMENS:
+        now, before = out / f"{s}-true.json", out / f"{s}-false.json"
+        if now.exists():
+            tables[s] = (cells(before) if before.exists() else {}, cells(now))
+    trials = sorted({c[4] for _, n in tables.values() for c in n.values()})
+    for n in trials:
+        print(f"A perfect bound meets the goal in {100 * null_goal_rate(n):.0f} % of cells at {n} trials a cell.")
+    print()
+    print("| specimen | before: cells at the goal / within twice it / consistent with an honest bound (p ≥ 0.01), of all converged | now |")
+    print("|---|---|---|")
+    for s, (b, n) in tables.items():
+        print(f"| {s} | {summary(b) if b else '—'} | {summary(n)} |")
+    print()
+    print("| specimen | σ | contrast | vignetting | before: RMS / \\|mean\\| / within 3 / p | now: RMS / \\|mean\\| / within 3 / p |")
+    print("|---|---|---|---|---|---|")
+    for s, (b, n) in tables.items():
+        for key in n:
+            print(f"| {s} | {key[0]} | {key[1]} | {key[2]} | {text(b.get(key))} | {text(n[key])} |")
+
+
+if __name__ == "__main__":
+    main(pathlib.Path(sys.argv[1]))
