@@ -110,14 +110,8 @@ mod tests {
     #[test]
     fn the_rows_are_orthonormal() {
         for (n, order, a, b) in [(512, 24, 0.0, 0.0), (512, 24, 4.0, 4.0), (512, 24, 20.0, 5.0), (1024, 16, 4.0, 4.0)] {
-            let h = rows(n, order, a, b);
-            for i in 0..order {
-                for j in 0..=i {
-                    let dot: f64 = (0..n).map(|x| h[i * n + x] * h[j * n + x]).sum();
-                    let want = if i == j { 1.0 } else { 0.0 };
-                    assert!((dot - want).abs() < 1e-9, "n {n} α {a} β {b}: <h̄{i}, h̄{j}> = {dot}");
-                }
-            }
+            let worst = weighted::orthonormality_error(&rows(n, order, a, b), n, order);
+            assert!(worst < 1e-9, "n {n} α {a} β {b}: off by {worst:e}");
         }
     }
 

@@ -102,14 +102,8 @@ mod tests {
     #[test]
     fn the_rows_are_orthonormal() {
         for (n, order, p) in [(101, 40, 0.5), (512, 24, 0.5), (512, 24, 0.25), (1024, 16, 0.7)] {
-            let k = rows(n, order, p);
-            for a in 0..order {
-                for b in 0..=a {
-                    let dot: f64 = (0..n).map(|i| k[a * n + i] * k[b * n + i]).sum();
-                    let want = if a == b { 1.0 } else { 0.0 };
-                    assert!((dot - want).abs() < 1e-9, "n {n} p {p}: <K̄{a}, K̄{b}> = {dot}");
-                }
-            }
+            let worst = weighted::orthonormality_error(&rows(n, order, p), n, order);
+            assert!(worst < 1e-9, "n {n} p {p}: off by {worst:e}");
         }
     }
 

@@ -52,14 +52,8 @@ mod tests {
     #[test]
     fn the_polynomials_are_orthonormal() {
         for (n, k) in [(5, 5), (64, 20), (501, 32), (1024, 40)] {
-            let t = rows(n, k);
-            for a in 0..k {
-                for b in 0..k {
-                    let dot: f64 = (0..n).map(|i| t[a * n + i] * t[b * n + i]).sum();
-                    let want = if a == b { 1.0 } else { 0.0 };
-                    assert!((dot - want).abs() < 1e-9, "n {n}: <t{a}, t{b}> = {dot}");
-                }
-            }
+            let worst = super::super::weighted::orthonormality_error(&rows(n, k), n, k);
+            assert!(worst < 1e-9, "n {n}: off by {worst:e}");
         }
     }
 

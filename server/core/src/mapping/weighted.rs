@@ -38,6 +38,20 @@ pub fn ln_binomial_up(a: f64, n: usize) -> Vec<f64> {
     out
 }
 
+/// The largest |⟨r_a, r_b⟩ − δ_ab| over the first `k` rows of size `n` (row-major): how far
+/// a family's rows are from orthonormal (the families' tests bound it).
+#[cfg(test)]
+pub(crate) fn orthonormality_error(rows: &[f64], n: usize, k: usize) -> f64 {
+    let mut worst = 0.0f64;
+    for a in 0..k {
+        for b in 0..=a {
+            let dot: f64 = (0..n).map(|i| rows[a * n + i] * rows[b * n + i]).sum();
+            worst = worst.max((dot - if a == b { 1.0 } else { 0.0 }).abs());
+        }
+    }
+    worst
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
