@@ -689,9 +689,9 @@ class RecordMethod(StrEnum):
 class ServoConfig1(BaseModel):
     """
     Servo settings; absent fields take the `method` preset's value. What the server writes of
-    them (a run record's `params`) leaves the absent fields out rather than writing them null, so
-    a client that knows fewer fields, and refuses unknown ones in the request it sends, still
-    reads every record that does not use the fields it lacks.
+    them (a run record's `params`, with its `method` always) leaves the absent fields out rather
+    than writing them null, so a client that knows fewer fields, and refuses unknown ones in the
+    request it sends, still reads every record that does not use the fields it lacks.
     """
 
     model_config = ConfigDict(
@@ -989,9 +989,9 @@ class ErrorMessage(BaseModel):
 class ServoConfig(BaseModel):
     """
     Servo settings; absent fields take the `method` preset's value. What the server writes of
-    them (a run record's `params`) leaves the absent fields out rather than writing them null, so
-    a client that knows fewer fields, and refuses unknown ones in the request it sends, still
-    reads every record that does not use the fields it lacks.
+    them (a run record's `params`, with its `method` always) leaves the absent fields out rather
+    than writing them null, so a client that knows fewer fields, and refuses unknown ones in the
+    request it sends, still reads every record that does not use the fields it lacks.
     """
 
     model_config = ConfigDict(
@@ -1632,9 +1632,10 @@ class RunInfo(BaseModel):
 class RunParams(RootModel[ServoConfig | CalibrateConfig]):
     root: ServoConfig | CalibrateConfig
     """
-    A record's settings: a run's servo settings as merged over the server's defaults (every
-    field present, null where the method's preset applies), or a calibration's moves (method
-    "calibration"). Read by the record's method; a client tells them apart by their fields.
+    A record's settings: a run's servo settings as merged over the server's defaults (the fields
+    set, always with its `method`; an absent field took the method's preset), or a calibration's
+    moves (method "calibration": every field present, null where the default applies). Read by
+    the record's method; a client tells them apart by their fields (`method` against `box_um`).
     """
 
 

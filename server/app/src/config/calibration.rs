@@ -13,21 +13,16 @@ use std::time::Duration;
 #[serde(deny_unknown_fields, default)]
 pub struct CalibrateConfig {
     /// Half-width of the translation moves about the current pose, µm (50).
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub box_um: Option<f64>,
     /// Half-width of the rotation moves, degrees (0.3).
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub box_deg: Option<f64>,
     /// Frames averaged per image (8).
     #[serde(default, deserialize_with = "crate::config::ranges::opt_int")]
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub frames: Option<u32>,
     /// Then measure the optics' flat field (vignetting) over a 3 × 3 grid of moves, with the
     /// fitted geometry ([`crate::flat`]; false).
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub flat_field: Option<bool>,
     /// The flat field's grid step, image pixels (1/12 of the image width).
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub flat_step_px: Option<f64>,
 }
 

@@ -13,9 +13,9 @@ use photoservo_core::servo::{DepthModel, Feature, MatrixAt, ServoParams};
 use serde::{Deserialize, Serialize};
 
 /// Servo settings; absent fields take the `method` preset's value. What the server writes of
-/// them (a run record's `params`) leaves the absent fields out rather than writing them null, so
-/// a client that knows fewer fields, and refuses unknown ones in the request it sends, still
-/// reads every record that does not use the fields it lacks.
+/// them (a run record's `params`, with its `method` always) leaves the absent fields out rather
+/// than writing them null, so a client that knows fewer fields, and refuses unknown ones in the
+/// request it sends, still reads every record that does not use the fields it lacks.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ServoConfig {

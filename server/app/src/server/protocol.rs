@@ -345,9 +345,10 @@ pub struct RunRecord {
     pub end_check: Option<EndCheckInfo>,
 }
 
-/// A record's settings: a run's servo settings as merged over the server's defaults (every
-/// field present, null where the method's preset applies), or a calibration's moves (method
-/// "calibration"). Read by the record's method; a client tells them apart by their fields.
+/// A record's settings: a run's servo settings as merged over the server's defaults (the fields
+/// set, always with its `method`; an absent field took the method's preset), or a calibration's
+/// moves (method "calibration": every field present, null where the default applies). Read by
+/// the record's method; a client tells them apart by their fields (`method` against `box_um`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(untagged)]
 pub enum RunParams {

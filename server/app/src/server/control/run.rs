@@ -145,7 +145,10 @@ impl Thread {
     /// The request judged first (a bad field is named whatever the lab's state), then the
     /// preconditions, the run's images and bounds, and its record.
     pub(super) fn prepare_run(&mut self, order: &RunOrder) -> Result<Prepared, CommandError> {
-        let merged = self.p.servo_defaults.overlay(&order.request);
+        let mut merged = self.p.servo_defaults.overlay(&order.request);
+        // The record names the preset the run took, set or not (and so tells a run's settings
+        // from a calibration's moves by their fields).
+        merged.method = Some(merged.method_or(Method::Default));
         let settings = merged
             .resolve(merged.method_or(Method::Default), "")
             .and_then(|s| s.check_bench(&self.p.lab.believed, "").map(|()| s))
