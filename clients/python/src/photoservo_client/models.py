@@ -770,7 +770,7 @@ class ServoConfig1(BaseModel):
     """
     hahn_beta: Annotated[float | None, Field(gt=-1.0, le=200.0)] = None
     """
-    hahn_beta (greater than -1 and at most 200)
+    β, the weight's exponent at the region's far edge (4; see `hahn_alpha`). (greater than -1 and at most 200)
     """
     krawtchouk_p: Annotated[float | None, Field(ge=0.01, le=0.99)] = None
     """
@@ -1070,7 +1070,7 @@ class ServoConfig(BaseModel):
     """
     hahn_beta: Annotated[float | None, Field(gt=-1.0, le=200.0)] = None
     """
-    hahn_beta (greater than -1 and at most 200)
+    β, the weight's exponent at the region's far edge (4; see `hahn_alpha`). (greater than -1 and at most 200)
     """
     krawtchouk_p: Annotated[float | None, Field(ge=0.01, le=0.99)] = None
     """

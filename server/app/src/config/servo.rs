@@ -48,6 +48,7 @@ pub struct ServoConfig {
     /// Tchebichef moments).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hahn_alpha: Option<f64>,
+    /// β, the weight's exponent at the region's far edge (4; see `hahn_alpha`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hahn_beta: Option<f64>,
     /// A pgm feature's first extension λ_g, pixels (default: 3/64 of the image's width, the
