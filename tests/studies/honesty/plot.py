@@ -7,6 +7,9 @@ quantile of its mean). Cells whose trials did not all converge are drawn hollow.
     python3 tests/studies/honesty/plot.py DIR OUT.svg"""
 import json, math, pathlib, sys
 
+sys.path.insert(0, str(pathlib.Path(__file__).parent))
+from table import chi2_sf  # noqa: E402  (the study's test; table.py runs only as a script)
+
 AXES = ["x_um", "y_um", "z_um", "rx_deg", "ry_deg", "rz_deg"]
 SPECIMENS = ["ihc", "retina", "brick", "klimt"]
 COLOURS = {0.15: "#d62728", 0.35: "#ff7f0e", 1.0: "#1f77b4"}
@@ -15,9 +18,6 @@ W, H, LEFT, TOP, PW, PH, GAP = 980, 520, 60, 40, 200, 170, 36
 
 def chi2_quantile(p, k):
     """The p quantile of χ²(k) by bisection on table.py's survival function."""
-    sys.path.insert(0, str(pathlib.Path(__file__).parent))
-    from table import chi2_sf  # noqa: E402  (table.py reads its argv only when run)
-
     lo, hi = 0.0, 10.0 * k + 100
     for _ in range(200):
         mid = (lo + hi) / 2

@@ -148,9 +148,10 @@ impl Thread {
         let mut merged = self.p.servo_defaults.overlay(&order.request);
         // The record names the preset the run took, set or not (and so tells a run's settings
         // from a calibration's moves by their fields).
-        merged.method = Some(merged.method_or(Method::Default));
+        let method = merged.method_or(Method::Default);
+        merged.method = Some(method);
         let settings = merged
-            .resolve(merged.method_or(Method::Default), "")
+            .resolve(method, "")
             .and_then(|s| s.check_bench(&self.p.lab.believed, "").map(|()| s))
             .map_err(CommandError::from)?;
         let desired: Desired = match &order.link.target {
