@@ -29,7 +29,20 @@ async fn the_server_captures_and_maps_noise_through_the_fake_genicam_camera() {
     assert_eq!(s, 200);
     assert!(st["desired"]["frames"] == 4, "{st}");
     assert!(st["noise"].is_object(), "{st}");
-    let (s, cur) = http_bytes(addr, "GET", "/api/images/current.png", None, None).await;
-    assert_eq!(s, 200);
-    assert!(!cur.is_empty());
+    // The live view is the idle loop's, encoded on its own thread at `image_rate_hz`: the first
+    // frame can still be encoding when the noise map answers (a debug build on a loaded machine
+    // takes most of a second a PNG), so it is awaited, within a bound, rather than assumed.
+    let t0 = std::time::Instant::now();
+    let cur = loop {
+        let (s, cur) = http_bytes(addr, "GET", "/api/images/current.png", None, None).await;
+        if s == 200 {
+            break cur;
+        }
+        assert_eq!(s, 404, "the live view is either there or not yet");
+        assert!(t0.elapsed() < std::time::Duration::from_secs(20), "no live view from the camera within 20 s");
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    };
+    eprintln!("live view after {:?}", t0.elapsed());
+    let cur = image::load_from_memory(&cur).unwrap();
+    assert_eq!((cur.width(), cur.height()), (512, 512), "the live view is the camera's region of interest");
 }
