@@ -2,7 +2,10 @@
 //! averaged for the current image and n* for the desired one, the error e = I - I* has variance
 //! σ_eff² = v(n) + v(n*) per pixel, and any unbiased estimate of the pose from that pair has
 //! covariance at least σ_eff² (J_sᵀ J_s)⁻¹ (the Cramér-Rao bound of the linearised model). Its
-//! square-rooted diagonal is the best accuracy per axis that one image pair supports.
+//! square-rooted diagonal is the best accuracy per axis that one image pair supports. The servo's
+//! interaction matrix is taken from noisy gradients, which spreads the end further by
+//! v(n) v(n*) H⁻¹ v_g G H⁻¹ ([`sandwich_diagonal`], [`BoundModel::with_crossed`]; the servo's
+//! `bound_model` derives it).
 //!
 //! σ includes the 8-bit quantisation (q² = 1/12 grey level²): σ² = σ_s² + q² with σ_s the
 //! sensor's own noise. The sensor part averages as 1/n; the quantisation part only as far as
@@ -51,6 +54,31 @@ pub fn independent_variance(sigma: f64, frames: u32) -> f64 {
     (mean_variance(sigma, frames) - q2 / (1.0 + 4.0 * s2)).max(0.0)
 }
 
+/// diag(H⁻¹ G H⁻¹), the variance a noise of covariance G in the normal equations' right-hand
+/// side adds to their solution (SI², +∞ where H cannot observe the axis), with the same Jacobi
+/// scaling as [`bound`].
+pub fn sandwich_diagonal(h: &Matrix6<f64>, g: &Matrix6<f64>) -> [f64; 6] {
+    let d: [f64; 6] = std::array::from_fn(|i| if h[(i, i)] > 0.0 { 1.0 / h[(i, i)].sqrt() } else { 0.0 });
+    let mut out = [f64::INFINITY; 6];
+    if d.contains(&0.0) {
+        return out;
+    }
+    let s = Matrix6::from_fn(|i, j| h[(i, j)] * d[i] * d[j]);
+    let Some(inv) = s.try_inverse() else {
+        return out;
+    };
+    // H⁻¹ = D S⁻¹ D, so H⁻¹ G H⁻¹ = D S⁻¹ (D G D) S⁻¹ D.
+    let gs = Matrix6::from_fn(|i, j| g[(i, j)] * d[i] * d[j]);
+    let k = inv * gs * inv;
+    for (i, o) in out.iter_mut().enumerate() {
+        let v = k[(i, i)] * d[i] * d[i];
+        if v.is_finite() && v >= 0.0 && inv[(i, i)] < 1e12 {
+            *o = v;
+        }
+    }
+    out
+}
+
 /// sqrt(diag(σ_eff² H⁻¹)) in SI units (metres, radians), H = J_sᵀ J_s. An axis that H cannot
 /// observe gets +∞.
 pub fn bound(h: &Matrix6<f64>, sigma_eff2: f64) -> [f64; 6] {
@@ -90,7 +118,9 @@ pub fn stage_spread(repeatability_m: f64, repeatability_rad: f64, backlash_m: f6
 /// quadrature, [`BoundParts::total`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BoundParts {
-    /// The current images' noise, √v(n) √diag(H⁻¹): new at every iteration and every visit.
+    /// The current images' noise, √(v(n) diag(H⁻¹) + v(n) v(n*) diag(H⁻¹ v_g G H⁻¹)): new at
+    /// every iteration and every visit. The second term is the noisy interaction matrix's
+    /// ([`BoundModel::with_crossed`]).
     pub current: [f64; 6],
     /// The desired image's noise, √v(n*) √diag(H⁻¹): the same at every iteration and on every
     /// visit to that desired image or stored target, so the visits' spread cannot show it.
@@ -117,6 +147,9 @@ impl BoundParts {
 pub struct BoundModel {
     /// √diag(H⁻¹), SI per unit grey level (∞ where H cannot observe the axis).
     unit: [f64; 6],
+    /// diag(H⁻¹ v_g G H⁻¹), SI² per unit grey level⁴: the noisy interaction matrix's term (0
+    /// until [`BoundModel::with_crossed`]).
+    crossed: [f64; 6],
     sigma: f64,
     desired_frames: u32,
     stage: [f64; 6],
@@ -136,18 +169,28 @@ pub enum FramesFor {
 impl BoundModel {
     /// From H = J_sᵀJ_s (pose units, as [`bound`] takes it).
     pub fn new(h: &Matrix6<f64>, sigma: f64, desired_frames: u32, stage: [f64; 6]) -> Self {
-        BoundModel { unit: bound(h, 1.0), sigma, desired_frames, stage }
+        BoundModel { unit: bound(h, 1.0), crossed: [0.0; 6], sigma, desired_frames, stage }
     }
     /// A desired image nothing can be estimated from (every axis ∞).
     pub fn unobservable(sigma: f64, desired_frames: u32, stage: [f64; 6]) -> Self {
-        BoundModel { unit: [f64::INFINITY; 6], sigma, desired_frames, stage }
+        BoundModel { unit: [f64::INFINITY; 6], crossed: [0.0; 6], sigma, desired_frames, stage }
+    }
+    /// With the noisy interaction matrix's term: `crossed` = diag(H⁻¹ v_g G H⁻¹), G the
+    /// gradients' geometry (the servo's `bound_model` says where it comes from). Each current
+    /// image's noise then spreads the end by v(n) v(n*) times it more, per axis.
+    pub fn with_crossed(mut self, crossed: [f64; 6]) -> Self {
+        self.crossed = crossed;
+        self
     }
     /// The parts with n-frame current images.
     pub fn parts(&self, frames: u32) -> BoundParts {
-        let (c, d) = (mean_variance(self.sigma, frames).sqrt(), mean_variance(self.sigma, self.desired_frames).sqrt());
+        let (vc, vd) = (mean_variance(self.sigma, frames), mean_variance(self.sigma, self.desired_frames));
         BoundParts {
-            current: self.unit.map(|u| u * c),
-            desired: self.unit.map(|u| u * d),
+            current: std::array::from_fn(|i| {
+                let u = self.unit[i];
+                if u.is_finite() { (u * u * vc + self.crossed[i] * vc * vd).sqrt() } else { u }
+            }),
+            desired: self.unit.map(|u| u * vd.sqrt()),
             stage: self.stage.map(|s| std::f64::consts::SQRT_2 * s),
         }
     }
@@ -357,6 +400,38 @@ mod tests {
         let s = stage_spread(3.0, 4.0, 8.0, &[12f64.sqrt(); 6]);
         assert!((s[0] - (9.0f64 + 1.0 + 16.0).sqrt()).abs() < 1e-12);
         assert!((s[3] - (16.0f64 + 1.0).sqrt()).abs() < 1e-12);
+    }
+
+    /// diag(H⁻¹ G H⁻¹) against the explicit inverse, and on a diagonal H the closed form
+    /// g_ii / h_ii²; the noisy matrix's term adds v(n) v(n*) of it to the current part's
+    /// square and leaves the desired part alone.
+    #[test]
+    fn the_noisy_matrix_term_is_the_sandwich_scaled_by_both_variances() {
+        let h = Matrix6::from_fn(|i, j| if i == j { 4.0 + i as f64 } else { 0.5 });
+        let g = Matrix6::from_fn(|i, j| if i == j { 1.0 + 0.3 * i as f64 } else { 0.1 });
+        let inv = h.try_inverse().unwrap();
+        let k = inv * g * inv;
+        let s = sandwich_diagonal(&h, &g);
+        for i in 0..6 {
+            assert!((s[i] - k[(i, i)]).abs() < 1e-12 * k[(i, i)], "{i}: {} against {}", s[i], k[(i, i)]);
+        }
+        let d = Matrix6::from_diagonal(&nalgebra::Vector6::new(2.0, 3.0, 4.0, 5.0, 6.0, 7.0));
+        let s = sandwich_diagonal(&d, &g);
+        for i in 0..6 {
+            assert!((s[i] - g[(i, i)] / d[(i, i)].powi(2)).abs() < 1e-12);
+        }
+        let mut singular = h;
+        singular[(2, 2)] = 0.0;
+        assert!(sandwich_diagonal(&singular, &g).iter().all(|v| v.is_infinite()));
+        let sigma = 2.0;
+        let plain = BoundModel::new(&h, sigma, 4, [0.0; 6]).parts(2);
+        let crossed = BoundModel::new(&h, sigma, 4, [0.0; 6]).with_crossed(s).parts(2);
+        let (vc, vd) = (mean_variance(sigma, 2), mean_variance(sigma, 4));
+        for (i, si) in s.iter().enumerate() {
+            let want = (plain.current[i].powi(2) + si * vc * vd).sqrt();
+            assert!((crossed.current[i] - want).abs() < 1e-12 * want);
+            assert_eq!(crossed.desired[i], plain.desired[i]);
+        }
     }
 
     /// The frames a desired image needs for an accuracy are the least n* whose part is within

@@ -6,7 +6,9 @@
 //!   2.7 bounds off in z for it);
 //! - the noise of the desired image's gradient adds v_g Σ (p_x² L_xᵀL_x + p_y² L_yᵀL_y) to
 //!   J_sᵀJ_s in expectation, and `desired_hessian_denoised` takes exactly that out: its mean
-//!   over noisy desired images is the noise-free image's H, where the raw H is inflated.
+//!   over noisy desired images is the noise-free image's H, where the raw H is inflated;
+//! - the noisy interaction matrix spreads the end by v(n) v(n*) H⁻¹ v_g G H⁻¹ more than the
+//!   images' noise alone, and the bound counts it.
 
 mod common;
 use photoservo_core::filters::Roi;
@@ -139,6 +141,68 @@ fn the_rounding_two_frames_share_does_not_attenuate_the_gain() {
         assert!((mean - 1.0).abs() < 4.0 * se + 1e-4, "sensor σ {sensor}: gain {mean} ± {se}");
         if sensor == 0.1 {
             assert!(whole - 1.0 > 10.0 * (se + 1e-4), "the whole variance's bias: {whole}");
+        }
+    }
+}
+
+/// The end's spread against the bound, by Monte Carlo: at the goal, each noisy desired image
+/// with its own noisy current image, the step's correction from the goal is where the servo
+/// ends, to first order (the mean matrix, the photometric model, the gradient's noise taken out
+/// of H, as the product does). Its variance per axis over 256 pairs (standard error about 9 %),
+/// against the bound model's σ² at a perfect stage (each pair's own desired image's model,
+/// averaged):
+/// - on a noisier, lower-contrast view (σ 2, contrast 0.7) the gradients' noise is a good part
+///   of H: the bound with the noisy matrix's term is met on every axis (0.75-1.3, 3 standard
+///   errors), where without it the ends spread 1.2-1.4 bound² (the term is 15 % of the
+///   variance at least on every axis);
+/// - on a quiet textured view (σ 0.5, contrast 1) the term is negligible and both agree.
+///
+/// (Lower contrast at this 128-pixel view puts the tilts' bound beyond the linear model's reach:
+/// the honesty study measures that corner on the full camera, `tests/studies/honesty`.)
+#[test]
+fn the_bound_counts_the_noisy_interaction_matrix() {
+    let params = ServoParams { border: 10, photometric: true, ..ServoParams::default() };
+    for (contrast, sigma, seed, noisy) in [(0.7f32, 2.0f64, 5u64, true), (1.0, 0.5, 9, false)] {
+        let (g, clean) = view(contrast);
+        let mut rng = common::Lcg(seed);
+        let pairs = 256;
+        let (mut ends, mut with, mut without) = ([0.0f64; 6], [0.0; 6], [0.0; 6]);
+        for _ in 0..pairs {
+            let des = add_noise(&clean, sigma, &mut rng);
+            let cur = add_noise(&clean, sigma, &mut rng);
+            let mut s = Servo::new(params, g, &des, Pose::ZERO);
+            s.set_desired_noise(sigma, 1);
+            s.set_current_frames(1);
+            let c = s.step(&cur, &Pose::ZERO).correction;
+            let model = s.bound_model(sigma, 1, [0.0; 6]).total(1);
+            let plain = photoservo_core::precision::BoundModel::new(
+                &s.desired_hessian_denoised(mean_variance(sigma, 1)).unwrap(),
+                sigma,
+                1,
+                [0.0; 6],
+            )
+            .total(1);
+            for i in 0..6 {
+                ends[i] += c[i] * c[i] / pairs as f64;
+                with[i] += model[i].powi(2) / pairs as f64;
+                without[i] += plain[i].powi(2) / pairs as f64;
+            }
+        }
+        for i in 0..6 {
+            let (rw, ro) = (ends[i] / with[i], ends[i] / without[i]);
+            eprintln!(
+                "contrast {contrast}, σ {sigma}, axis {i}: the end's variance over the bound² {rw:.2}, without the term {ro:.2}"
+            );
+        }
+        for i in 0..6 {
+            let (rw, ro) = (ends[i] / with[i], ends[i] / without[i]);
+            assert!((0.75..1.3).contains(&rw), "axis {i}: the end's variance is {rw:.2} bound²");
+            if noisy {
+                assert!(ro > 1.15 * rw, "axis {i}: the term is material here ({rw:.2} against {ro:.2} without)");
+                assert!(ro > 1.2, "axis {i}: without the term the bound is optimistic ({ro:.2})");
+            } else {
+                assert!((rw / ro - 1.0).abs() < 0.05, "axis {i}: the term is negligible here");
+            }
         }
     }
 }

@@ -19,7 +19,8 @@ use nalgebra::Matrix6;
 /// own noise far above what is left, and the step it gives amplifies that noise: on retina at
 /// contrast 0.15 and σ 4 the full correction left 4-26 % of H_L's diagonal and the runs ended
 /// 20-40 bounds off; keeping a tenth (the correction halved there) gives RMS(error / bound)
-/// 2.2-3.7, what the halved correction gave before (that cell is not yet honest: issue 28).
+/// 2.2-3.7, what the halved correction gave before; with the noisy matrix's term in the bound
+/// (`Servo::bound_model`) it reads 1.74, the one cell without vignetting still inconsistent.
 /// Corrections that leave more than a tenth are taken whole, as before.
 pub(super) const STEP_KEEP: f64 = 0.1;
 
@@ -63,6 +64,12 @@ impl NoiseModel {
         if let Some(s) = self.sigma {
             self.current = precision::mean_variance(s, frames);
         }
+    }
+
+    /// v_g G at full resolution for unit noise variance, camera units: what unit white noise
+    /// adds to H through the `gradient` kernel.
+    pub(super) fn unit_noise(&self, gradient: Gradient) -> Matrix6<f64> {
+        self.geometry * gradient.noise_gain()
     }
 
     /// The desired image's noise variance, when known.
