@@ -237,8 +237,12 @@ async fn whatever_the_requests_a_refusal_never_moves_and_a_halt_always_stops() {
     let starts = sampler.motion_starts();
     assert!(starts.len() >= accepted, "{} motion episodes for {accepted} accepted moves", starts.len());
     for t0 in &starts {
-        // The count before the motion began, and a message with a larger one soon after.
-        let before = announced.iter().filter(|(t, _)| *t <= *t0).map(|(_, m)| *m).max().unwrap_or(0);
+        // The count before the motion began, and a message with a larger one soon after. The
+        // motion's own announcement is sent when the move is commanded, so it can come before
+        // the sampler sees the plate move (3.5 µs before it once): the count before is the one
+        // announced before the window a motion's announcement may take, 50 ms.
+        let before =
+            announced.iter().filter(|(t, _)| *t + Duration::from_millis(50) < *t0).map(|(_, m)| *m).max().unwrap_or(0);
         let seen = announced.iter().any(|(t, m)| {
             *m > before && *t >= *t0 - Duration::from_millis(50) && *t <= *t0 + Duration::from_millis(200)
         });

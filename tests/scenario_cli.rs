@@ -193,6 +193,27 @@ fn seed_fig5_noise_ends_within_three_bounds() {
     assert!(v["success_rate"].as_f64().is_some() && v["iterations_median"].as_f64().is_some());
 }
 
+/// The end check is calibrated against the simulated sensor's noise: over 30 noisy trials from
+/// the seed's Fig. 5 start (σ 0.5, drawn by the simulator, not by the bound), every trial is
+/// checked (its last fine iterations and its fine frames one by one), and per axis the mean of
+/// its squared spread ratio is 1 within the sampling (each trial 3-8 degrees of freedom, so
+/// about 120 an axis: a standard error near 0.13; 0.55-1.6 allows four of them on the low side
+/// and the rounding a frame shares on the high one).
+#[test]
+fn the_end_check_spreads_as_its_bound_predicts_over_noisy_trials() {
+    let v = scenario("configs/scenarios/seed-fig5.toml", &["--noise-sigma", "0.5", "--trials", "30", "--seed", "3"]);
+    let trials = v["per_trial"].as_array().unwrap();
+    let checks: Vec<&serde_json::Value> = trials.iter().filter_map(|t| t.get("end_check")).collect();
+    assert_eq!(checks.len(), trials.len(), "every trial checked");
+    assert!(checks.iter().all(|c| c["frames"].as_u64().unwrap() >= 4), "the fine frames count");
+    for a in ["x", "y", "z", "rx", "ry", "rz"] {
+        let r2: Vec<f64> = checks.iter().map(|c| c["spread_over_expected"][a].as_f64().unwrap().powi(2)).collect();
+        let mean = r2.iter().sum::<f64>() / r2.len() as f64;
+        eprintln!("{a}: mean squared spread ratio {mean:.2}");
+        assert!((0.55..1.6).contains(&mean), "{a}: {mean}");
+    }
+}
+
 /// Calibration error changes the path, not the end: the fixed point is I = I*.
 #[test]
 fn calibration_error_still_reaches_the_desired_pose() {

@@ -277,8 +277,11 @@ async fn a_calibration_shows_its_progress_and_can_be_reverted() {
 }
 
 /// A converged run's record says whether its end agrees with its bound (`end_check`): made over
-/// at least three fine iterations, a verdict, a ratio per observable axis, in words; on the
-/// simulated lab (its noise what the bound assumes) it is consistent.
+/// its last fine iterations and its fine frames one by one (two squared ratios at least: two
+/// innovations, or one and a fine image's frames), a verdict, a ratio per observable axis, in
+/// words; the verdict is what the ratios say (optimistic exactly when one exceeds 2), and none is
+/// far off (an honest axis passes 2 by chance in about 0.3 % of runs at 4 degrees of freedom, so
+/// one run's verdict is no test of the calibration: `scenario_cli.rs` checks that over 30 trials).
 #[tokio::test]
 async fn a_run_checks_its_end_against_its_bound() {
     let d = common::TempDir::new("router-end-check");
@@ -299,13 +302,20 @@ async fn a_run_checks_its_end_against_its_bound() {
     };
     assert_eq!(run["state"], "converged", "{run}");
     let c = &run["end_check"];
-    assert!(c["iterations"].as_u64().is_some_and(|n| n >= 3), "{run}");
-    assert_eq!(c["verdict"], "consistent", "{run}");
-    assert!(c["detail"].as_str().unwrap().starts_with("consistent"), "{run}");
-    for a in ["x", "y", "rz"] {
-        let r = c["spread_over_expected"][a].as_f64().unwrap();
-        assert!((0.0..=2.0).contains(&r), "{a}: {r}");
+    let (n, frames) = (c["iterations"].as_u64().unwrap(), c["frames"].as_u64().unwrap());
+    assert!(n >= 3 || (n >= 1 && frames >= 3), "{run}");
+    if frames > 0 {
+        assert!(c["detail"].as_str().unwrap().contains(&format!("{frames} fine frames one by one")), "{run}");
     }
+    let ratios: Vec<f64> =
+        ["x", "y", "z", "rx", "ry", "rz"].iter().map(|a| c["spread_over_expected"][a].as_f64().unwrap()).collect();
+    let optimistic = ratios.iter().any(|r| *r > 2.0);
+    assert_eq!(c["verdict"], if optimistic { "optimistic" } else { "consistent" }, "{run}");
+    assert!(
+        c["detail"].as_str().unwrap().starts_with(if optimistic { "the bound looks optimistic" } else { "consistent" }),
+        "{run}"
+    );
+    assert!(ratios.iter().all(|r| (0.0..4.0).contains(r)), "{run}");
 }
 
 /// Quadrature of the parts, per axis of a `BoundUmDeg`.

@@ -205,9 +205,13 @@ pub fn run_trial(
     // The last fine, full-resolution iterations' corrections (as control/run.rs keeps them).
     // The trial's end against its bound, from the telemetry as the server's loop pushes it.
     let mut window = photoservo_core::precision::EndWindow::default();
+    let frame_spread = model.frame_spread();
     for i in &telemetry {
         let current = model.parts(i.frames).current;
         window.push(i.report.level, i.report.correction.as_slice(), i.report.step.as_slice(), &current, &bound);
+        if let Some(f) = &i.frame_spread {
+            window.push_frames(f, &frame_spread);
+        }
     }
     let end_check = window.check(&parts.stage);
     Ok(TrialResult {

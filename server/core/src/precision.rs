@@ -194,6 +194,18 @@ impl BoundModel {
             stage: self.stage.map(|s| std::f64::consts::SQRT_2 * s),
         }
     }
+    /// How far one frame's correction strays from the mean of several taken at one pose, SI
+    /// per axis: one frame's current part with the noise a frame does not share
+    /// ([`independent_variance`]: frames of one scene round alike), √(v₁ diag(H⁻¹) +
+    /// v₁ v(n*) diag(H⁻¹ v_g G H⁻¹)). The desired image's noise and the stage's landing are
+    /// common to the frames and do not spread them.
+    pub fn frame_spread(&self) -> [f64; 6] {
+        let (v1, vd) = (independent_variance(self.sigma, 1), mean_variance(self.sigma, self.desired_frames));
+        std::array::from_fn(|i| {
+            let u = self.unit[i];
+            if u.is_finite() { (u * u * v1 + self.crossed[i] * v1 * vd).sqrt() } else { u }
+        })
+    }
     /// [`BoundParts::total`] with n-frame current images.
     pub fn total(&self, frames: u32) -> [f64; 6] {
         self.parts(frames).total()
@@ -238,13 +250,79 @@ pub type EndSample = ([f64; 6], [f64; 6], [f64; 6]);
 /// with variance current_k² + current_{k+1}² + stage² per axis ([`BoundParts::stage`] is
 /// already the 2σ_st² of two landings). A spread well above that says
 /// the bound promises more than the images and the stage hold.
+///
+/// The fine frames add their own evidence, at rest: a fine image's frames, each corrected alone
+/// ([`FrameSpread`]), scatter about their mean by one frame's part of the bound
+/// ([`BoundModel::frame_spread`]) with the desired image's noise and the stage's landing
+/// common to all of them, so n frames give n − 1 more squared ratios. A run that reaches its
+/// end in two iterations (the fine correction and its confirmation) is checked on one
+/// innovation and its fine frames' three.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EndCheck {
     /// The iterations it was made over.
     pub iterations: usize,
-    /// Per axis, the RMS of the innovations each over its expected standard deviation (NaN
-    /// where the bound is infinite): about 1 when the bound is honest.
+    /// The fine frames corrected one by one that it counts (0 without).
+    pub frames: usize,
+    /// Per axis, the RMS of the innovations and the frames' deviations, each over its expected
+    /// standard deviation (NaN where the bound is infinite): about 1 when the bound is honest.
     pub spread_over_expected: [f64; 6],
+}
+
+/// One fine image's frames, each corrected alone at the same pose ([`crate::servo::Servo::correction_of`]):
+/// their count, mean and Σ (c_j − c̄)² per axis, SI (Welford's running sums: nothing
+/// allocates).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FrameSpread {
+    pub frames: usize,
+    mean: [f64; 6],
+    sum_sq: [f64; 6],
+}
+
+impl FrameSpread {
+    /// One more frame's correction.
+    pub fn add(&mut self, c: &[f64]) {
+        self.frames += 1;
+        let n = self.frames as f64;
+        for ((m, ss), &ci) in self.mean.iter_mut().zip(self.sum_sq.iter_mut()).zip(c) {
+            let d = ci - *m;
+            *m += d / n;
+            *ss += d * (ci - *m);
+        }
+    }
+    /// c̄ per axis, the frames' mean correction.
+    pub fn mean(&self) -> [f64; 6] {
+        self.mean
+    }
+    /// Σ (c_j − c̄)² per axis.
+    pub fn sum_sq(&self) -> [f64; 6] {
+        self.sum_sq
+    }
+}
+
+/// The fine frames' squared deviations over their expectation, summed over a window's fine
+/// images, with their degrees of freedom (frames less one per image).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FrameTerms {
+    dof: usize,
+    frames: usize,
+    ratio_sq: [f64; 6],
+}
+
+impl FrameTerms {
+    /// A fine image's spread against one frame's expected deviation `expected` (SI per axis,
+    /// [`BoundModel::frame_spread`]); an unobservable axis (infinite) is left NaN. Frames that
+    /// cannot differ (an expectation of zero: noiseless frames round alike) are no evidence, and
+    /// the image is not counted.
+    pub fn add(&mut self, spread: &FrameSpread, expected: &[f64; 6]) {
+        if spread.frames < 2 || expected.iter().any(|e| *e <= 0.0) {
+            return;
+        }
+        self.dof += spread.frames - 1;
+        self.frames += spread.frames;
+        for ((r, &e), ss) in self.ratio_sq.iter_mut().zip(expected).zip(spread.sum_sq) {
+            *r += if e.is_finite() && e > 0.0 { ss / (e * e) } else { f64::NAN };
+        }
+    }
 }
 
 /// The ratio above which an axis's spread calls its bound optimistic: the RMS of k honest
@@ -256,11 +334,14 @@ pub const OPTIMISTIC_SPREAD: f64 = 2.0;
 pub const NEAR_BOUNDS: f64 = 10.0;
 
 impl EndCheck {
-    /// From the last iterations in order (at least three) and the bound's stage part
-    /// ([`BoundParts::stage`], SI).
-    pub fn new(last: &[EndSample], stage: &[f64; 6]) -> Option<EndCheck> {
+    /// From the last iterations in order, the bound's stage part ([`BoundParts::stage`], SI)
+    /// and their fine frames' terms: None with fewer than two squared ratios in all (two
+    /// iterations without frames give one innovation only).
+    pub fn new(last: &[EndSample], stage: &[f64; 6], frames: &FrameTerms) -> Option<EndCheck> {
         let n = last.len();
-        if n < 3 {
+        let innovations = n.saturating_sub(1);
+        let dof = innovations + frames.dof;
+        if n == 0 || dof < 2 {
             return None;
         }
         let mut out = [f64::NAN; 6];
@@ -275,9 +356,10 @@ impl EndCheck {
                     d * d / (w[0].2[i].powi(2) + w[1].2[i].powi(2) + stage[i].powi(2))
                 })
                 .sum();
-            *o = (ss / (n - 1) as f64).sqrt();
+            let fs = if frames.dof > 0 { frames.ratio_sq[i] } else { 0.0 };
+            *o = ((ss + fs) / dof as f64).sqrt();
         }
-        Some(EndCheck { iterations: n, spread_over_expected: out })
+        Some(EndCheck { iterations: n, frames: frames.frames, spread_over_expected: out })
     }
 
     /// Whether an iteration's correction is near enough the goal for the check (within
@@ -306,11 +388,13 @@ pub struct EndWindow {
     ring: [EndSample; END_WINDOW],
     /// Iterations near the goal in a row, the latest last.
     run: usize,
+    /// The fine frames of those iterations ([`Self::push_frames`]).
+    frames: FrameTerms,
 }
 
 impl Default for EndWindow {
     fn default() -> Self {
-        EndWindow { ring: [([0.0; 6], [0.0; 6], [0.0; 6]); END_WINDOW], run: 0 }
+        EndWindow { ring: [([0.0; 6], [0.0; 6], [0.0; 6]); END_WINDOW], run: 0, frames: FrameTerms::default() }
     }
 }
 
@@ -321,6 +405,7 @@ impl EndWindow {
     pub fn push(&mut self, level: usize, correction: &[f64], step: &[f64], current: &[f64; 6], bound: &[f64; 6]) {
         if level != 0 || !EndCheck::near(correction, bound) {
             self.run = 0;
+            self.frames = FrameTerms::default();
             return;
         }
         self.ring[self.run % END_WINDOW] =
@@ -328,15 +413,23 @@ impl EndWindow {
         self.run += 1;
     }
 
-    /// The check over the window, oldest first, with the bound's stage part; None with fewer
-    /// than three iterations.
+    /// The fine frames of the iteration just pushed, against one frame's expected deviation
+    /// ([`BoundModel::frame_spread`]); counted only when that iteration was near the goal.
+    pub fn push_frames(&mut self, spread: &FrameSpread, expected: &[f64; 6]) {
+        if self.run > 0 {
+            self.frames.add(spread, expected);
+        }
+    }
+
+    /// The check over the window, oldest first, with the bound's stage part and the window's
+    /// fine frames; None with fewer than two squared ratios ([`EndCheck::new`]).
     pub fn check(&self, stage: &[f64; 6]) -> Option<EndCheck> {
         let n = self.run.min(END_WINDOW);
         let mut ordered = [([0.0; 6], [0.0; 6], [0.0; 6]); END_WINDOW];
         for (o, k) in ordered.iter_mut().zip(self.run - n..self.run) {
             *o = self.ring[k % END_WINDOW];
         }
-        EndCheck::new(&ordered[..n], stage)
+        EndCheck::new(&ordered[..n], stage, &self.frames)
     }
 }
 
@@ -475,13 +568,14 @@ mod tests {
             clean.push(([c; 6], [c / 2.0; 6], current));
             c /= 2.0;
         }
-        let k = EndCheck::new(&clean, &none).unwrap();
+        let no = FrameTerms::default();
+        let k = EndCheck::new(&clean, &none, &no).unwrap();
         assert!(k.spread_over_expected[..5].iter().all(|&r| r.abs() < 1e-12), "{k:?}");
         // Noise ±s alternating, no motion: innovations ±2s against √(2 f²): s = f/√2 reads 1.
         let s = f / 2f64.sqrt();
         let noisy: Vec<EndSample> =
             [-s, s, -s, s].iter().map(|&d| ([d, d, d, d, 3.0 * d, d], [0.0; 6], current)).collect();
-        let k = EndCheck::new(&noisy, &none).unwrap();
+        let k = EndCheck::new(&noisy, &none, &no).unwrap();
         assert!((k.spread_over_expected[0] - 1.0).abs() < 1e-9, "{k:?}");
         assert!((k.spread_over_expected[4] - 3.0).abs() < 1e-9, "{k:?}");
         assert!(k.spread_over_expected[5].is_nan());
@@ -489,10 +583,58 @@ mod tests {
         // θy's innovations of 6s = √(2f² + stage²) with stage² = 16 f²: 1 again.
         let mut stage = none;
         stage[4] = 4.0 * f;
-        let k = EndCheck::new(&noisy, &stage).unwrap();
+        let k = EndCheck::new(&noisy, &stage, &no).unwrap();
         assert!((k.spread_over_expected[4] - 1.0).abs() < 1e-9, "{k:?}");
         assert!(k.optimistic().is_empty());
-        assert!(EndCheck::new(&noisy[..2], &none).is_none());
+        assert!(EndCheck::new(&noisy[..2], &none, &no).is_none(), "one innovation alone is not judged");
+    }
+
+    /// The fine frames' deviations count as n − 1 more squared ratios: four frames at ±s about
+    /// their mean, against an expected deviation e, add 4 s² / e² over 3 degrees of freedom;
+    /// with them two iterations (one innovation) are judged, and the pooled ratio is the RMS
+    /// of all four terms. Welford's sums are the two-pass ones.
+    #[test]
+    fn the_fine_frames_add_their_spread_at_rest() {
+        let mut fs = FrameSpread::default();
+        let cs = [
+            [1.0, 2.0, 0.0, 0.0, 0.0, 0.0],
+            [3.0, 2.0, 0.0, 0.0, 0.0, 0.0],
+            [1.0, 6.0, 0.0, 0.0, 0.0, 0.0],
+            [3.0, 2.0, 0.0, 0.0, 0.0, 0.0],
+        ];
+        for c in &cs {
+            fs.add(c);
+        }
+        for i in 0..2 {
+            let m: f64 = cs.iter().map(|c| c[i]).sum::<f64>() / 4.0;
+            let two_pass: f64 = cs.iter().map(|c| (c[i] - m).powi(2)).sum();
+            assert!((fs.sum_sq()[i] - two_pass).abs() < 1e-12, "axis {i}");
+        }
+        // x: ±1 about 2, Σ = 4; expected 1: ratio² 4 over 3 dof.
+        let mut terms = FrameTerms::default();
+        terms.add(&fs, &[1.0, 2.0, 1.0, 1.0, 1.0, f64::INFINITY]);
+        let two = [([0.0; 6], [0.0; 6], [1.0; 6]), ([2f64.sqrt(); 6], [0.0; 6], [1.0; 6])];
+        let k = EndCheck::new(&two, &[0.0; 6], &terms).unwrap();
+        assert_eq!((k.iterations, k.frames), (2, 4));
+        // The innovation √2 against √2: ratio² 1; with the frames' 4: (1 + 4) / 4.
+        assert!((k.spread_over_expected[0] - (5.0f64 / 4.0).sqrt()).abs() < 1e-12, "{k:?}");
+        assert!(k.spread_over_expected[5].is_nan(), "an unobservable axis is not judged");
+        assert!(EndCheck::new(&two, &[0.0; 6], &FrameTerms::default()).is_none());
+        assert!(EndCheck::new(&two[..1], &[0.0; 6], &terms).is_some(), "three frame terms suffice");
+        let mut noiseless = FrameTerms::default();
+        noiseless.add(&fs, &[0.0; 6]);
+        assert!(EndCheck::new(&two[..1], &[0.0; 6], &noiseless).is_none(), "frames that cannot differ are no evidence");
+        // The window counts frames only for an iteration near the goal, and forgets them when
+        // the run leaves it.
+        let mut w = EndWindow::default();
+        w.push_frames(&fs, &[1.0; 6]);
+        w.push(0, &[0.0; 6], &[0.0; 6], &[1.0; 6], &[1.0; 6]);
+        assert!(w.check(&[0.0; 6]).is_none(), "frames pushed before any near iteration do not count");
+        w.push_frames(&fs, &[1.0; 6]);
+        assert_eq!(w.check(&[0.0; 6]).map(|k| k.frames), Some(4));
+        w.push(0, &[50.0; 6], &[0.0; 6], &[1.0; 6], &[1.0; 6]);
+        w.push(0, &[0.0; 6], &[0.0; 6], &[1.0; 6], &[1.0; 6]);
+        assert!(w.check(&[0.0; 6]).is_none(), "a far iteration starts the window and its frames again");
     }
 
     /// The window keeps the last eight iterations near the goal, oldest first, and starts again
@@ -515,6 +657,6 @@ mod tests {
             w.push(0, &c, &s, &f, &bound);
         }
         let last: Vec<_> = (4..12).map(it).collect();
-        assert_eq!(w.check(&stage), EndCheck::new(&last, &stage));
+        assert_eq!(w.check(&stage), EndCheck::new(&last, &stage, &FrameTerms::default()));
     }
 }

@@ -1420,6 +1420,11 @@ class EndCheckInfo(BaseModel):
     """
     In an operator's words.
     """
+    frames: Annotated[int | None, Field(ge=0)] = 0
+    """
+    The fine frames it counts one by one, their spread at rest beside the iterations' (0:
+    none; absent in records made before they were counted).
+    """
     iterations: Annotated[int, Field(ge=0)]
     """
     The fine iterations it was made over.

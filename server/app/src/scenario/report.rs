@@ -51,7 +51,12 @@ fn trial_json(t: &TrialResult) -> Value {
             .zip(c.spread_over_expected)
             .map(|(k, r)| (k.to_string(), if r.is_finite() { json!(r) } else { Value::Null }))
             .collect();
-        v["end_check"] = json!({ "optimistic": !c.optimistic().is_empty(), "spread_over_expected": spread });
+        v["end_check"] = json!({
+            "optimistic": !c.optimistic().is_empty(),
+            "iterations": c.iterations,
+            "frames": c.frames,
+            "spread_over_expected": spread,
+        });
     }
     v
 }

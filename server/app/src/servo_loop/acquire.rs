@@ -62,6 +62,42 @@ impl Processor {
         }
         Ok(g)
     }
+    /// As [`Self::grab`], and each used frame, filtered as the mean will be, handed to `each`
+    /// as it arrives, before the next is grabbed: a triggered camera cannot start the next
+    /// exposure before its frame period is out, so the time `each` takes hides in it (the
+    /// fine frames' corrections one by one, [`photoservo_core::precision::FrameSpread`]).
+    /// `each` returning false ends the acquisition there: the mean is of the frames so far
+    /// ([`FrameAverager::count`] of them, [`Self::frames_grabbed`]).
+    pub fn grab_each(
+        &mut self,
+        cam: &mut dyn Camera,
+        n: u32,
+        fresh_after: Option<Instant>,
+        each: &mut dyn FnMut(&ImageF32) -> bool,
+    ) -> Result<Grabbed, CameraError> {
+        self.avg.clear();
+        let mut g = Grabbed::default();
+        for _ in 0..n.max(1) {
+            let exposure = grab_fresh(cam, &mut self.frame, fresh_after, &mut g.stale)?;
+            if let Some(e) = exposure {
+                g.first.get_or_insert(e.start);
+                g.last = Some(e.end);
+            }
+            self.avg.add(&self.frame);
+            // `a` and `b` are free until the mean is taken into them.
+            for (d, s) in self.a.data.iter_mut().zip(&self.frame.data) {
+                *d = *s as f32;
+            }
+            if !each(self.process_in_place()) {
+                break;
+            }
+        }
+        Ok(g)
+    }
+    /// The frames the last grab averaged.
+    pub fn frames_grabbed(&self) -> u32 {
+        self.avg.count()
+    }
     /// Once the stage is at rest (`settled`: the instant it was seen settled), drops what the
     /// camera exposed before, then grabs and filters `n` fresh frames (captures, calibration).
     pub fn acquire_after(

@@ -16,10 +16,14 @@
 //! delivers whose exposure began before that instant ([`Camera::last_exposure`]) is refused and
 //! grabbed again; a camera that keeps delivering stale frames fails the run.
 //!
-//! Frames by need: n = `frames` while far from the goal; n = `frames_fine` once, at full
-//! resolution, the previous step predicted less than [`FINE_MOTION_PX`] of image motion or the
+//! Frames by need: n = `frames` while far from the goal; n = `frames_fine` once the previous
+//! step predicted less than [`FINE_MOTION_PX`] of image motion in full-resolution pixels (at
+//! full resolution, or at a coarse level when the servo goes on at full resolution) or the
 //! monitor found its correction small, where the noise, not the distance, limits the accuracy.
-//! The precision bound the stop criterion uses is the one for the n of each iteration.
+//! The precision bound the stop criterion uses is the one for the n of each iteration. The fine
+//! frames are also corrected one by one as they arrive ([`Servo::correction_of`]; a triggered
+//! camera's frame period hides the time): their spread at rest is the end check's evidence
+//! beside the last iterations' innovations ([`photoservo_core::precision::EndCheck`]).
 //!
 //! The end, when `frames_fine` > `frames`: a fine correction within [`FINAL_OVER_SMALL`] ×
 //! `bound_factor` bounds (4 at the default) is the last. It is commanded (computed from the
@@ -46,6 +50,7 @@ pub use acquire::{Grabbed, MAX_STALE, Processing, Processor, grab_fresh};
 pub use timing::Timing;
 
 use photoservo_core::criteria::{Monitor, Observation, StopReason, Verdict};
+use photoservo_core::precision::FrameSpread;
 use photoservo_core::servo::{Servo, StepReport};
 use photoservo_core::{ImageF32, Pose};
 use photoservo_hw::stage::{MotionState, poll_while};
@@ -67,6 +72,15 @@ pub const FINAL_OVER_SMALL: f64 = 2.0;
 /// `bound_factor`: 3 σ at its default 2. With `bound_factor` 0 both rules keep the step
 /// thresholds alone, as the small-step rule does.
 pub const CONFIRM_OVER_SMALL: f64 = 1.5;
+
+/// The allowance for one image's noise, in σ of `frames` frames per `bound_factor` (1 σ at its
+/// default 2), beyond which the first frames of a fine image end its acquisition: their
+/// correction says the pose is too far for a last fine correction, and the other frames would
+/// be spent on an ordinary iteration. Measured in the paced lab (release, this machine): with no
+/// allowance the seed's Fig. 5 fine image stopped at its first frame (5 iterations, 1.83 × the
+/// limit); with 3 σ the domain-3x starts let through fine images that were not the last (2.33 ×
+/// where 2.28 ×); 1 σ gives 1.73 × and 2.28 ×.
+pub const BY_NEED_NOISE: f64 = 0.5;
 
 /// Confirmations refused in a run after which the confirming images average `frames_fine` frames.
 pub const CONFIRM_REFUSALS: usize = 2;
@@ -101,6 +115,9 @@ pub struct Iteration {
     pub timing: Timing,
     /// Frames refused because their exposure began before the stage settled.
     pub stale_frames: u32,
+    /// A fine image's frames corrected one by one at rest, when the servo could
+    /// ([`Servo::correction_of`]): the end check's evidence from one image.
+    pub frame_spread: Option<FrameSpread>,
 }
 
 /// How a run ended.
@@ -210,15 +227,44 @@ pub fn run(
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
         let q = stage.pose()?;
         let t_pose = Instant::now();
-        let this = next;
+        let mut this = next;
         let slow_confirm = refused >= CONFIRM_REFUSALS;
-        let (frames, bound) = match this {
+        let (mut frames, mut bound) = match this {
             Next::Confirm if slow_confirm => (cfg.frames_fine, &cfg.bound_fine),
             Next::Fine => (cfg.frames_fine, &cfg.bound_fine),
             Next::Coarse | Next::Confirm => (cfg.frames, &cfg.bound),
         };
         servo.set_current_frames(frames);
-        let grabbed = proc.grab(cam, frames, fresh_after)?;
+        // A fine image's frames, each corrected alone while the next one is exposed; once
+        // `frames` of them say the pose is further than a last fine correction may start from
+        // (beyond FINAL_OVER_SMALL × `bound_factor` fine bounds and BY_NEED_NOISE ×
+        // `bound_factor` σ of their own noise on some axis), the rest are not taken: the image
+        // is an ordinary one of `frames` frames.
+        let mut spread = FrameSpread::default();
+        let factor = monitor.stop.bound_factor;
+        let floor = monitor.stop.step_threshold;
+        let far = |c: &[f64; 6]| {
+            (0..6).any(|i| {
+                let reach = FINAL_OVER_SMALL * factor * cfg.bound_fine[i] + BY_NEED_NOISE * factor * cfg.bound[i];
+                cfg.bound_fine[i].is_finite() && c[i].abs() > floor[i].max(reach)
+            })
+        };
+        let by_need = this == Next::Fine && confirming && factor > 0.0;
+        let grabbed = if frames > 1 && frames == cfg.frames_fine && servo.active_level() == 0 {
+            proc.grab_each(cam, frames, fresh_after, &mut |f| {
+                if let Some(c) = servo.correction_of(f, &q, 1) {
+                    spread.add(c.as_slice());
+                }
+                !(by_need && spread.frames == cfg.frames.max(1) as usize && far(&spread.mean()))
+            })?
+        } else {
+            proc.grab(cam, frames, fresh_after)?
+        };
+        if proc.frames_grabbed() < frames {
+            (this, frames, bound) = (Next::Coarse, proc.frames_grabbed(), &cfg.bound);
+            servo.set_current_frames(frames);
+        }
+        let frame_spread = (spread.frames > 1).then_some(spread);
         let t_acquired = Instant::now();
         let (wait_ms, exposure_ms, readout_ms) = grabbed.split(t_pose, t_acquired);
         let img = proc.process_grabbed();
@@ -256,9 +302,13 @@ pub fn run(
         let within = |k: f64, b: &[f64; 6]| {
             (0..6).all(|i| correction[i].abs() <= floor[i].max(if b[i].is_finite() { k * b[i] } else { 0.0 }))
         };
-        // Near: the step barely moved the image, or the monitor already finds it small.
+        // Near: the step barely moved the image, or the monitor already finds it small; or a
+        // coarse level's step moved it less than a full-resolution pixel and the servo goes on
+        // at full resolution (where the noise, not the distance, is then what is left).
         let small = monitor.small_streak() > 0;
-        let near = report.level == 0 && (report.motion_px < FINE_MOTION_PX || small);
+        let full_px = report.motion_px * f64::from(1u32 << report.level.min(16));
+        let near = (report.level == 0 && (report.motion_px < FINE_MOTION_PX || small))
+            || (report.level > 0 && servo.active_level() == 0 && full_px < FINE_MOTION_PX);
         // What this iteration does next: command its step or hold, and how the next image is
         // taken (see the module doc).
         let ordinary = (true, if near { Next::Fine } else { Next::Coarse });
@@ -319,6 +369,7 @@ pub fn run(
             report,
             timing,
             stale_frames: grabbed.stale,
+            frame_spread,
         };
         if let Some(o) = end {
             it.timing.total_ms = ms(t0, Instant::now());

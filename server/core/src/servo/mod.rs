@@ -412,6 +412,23 @@ impl Servo {
         self.solve(ne, None, rms, q)
     }
 
+    /// The correction one image alone predicts at full resolution (averaging `frames`
+    /// frames), the servo left exactly as it was: its iteration count, level schedule, damping
+    /// and noise model (the work buffers it overwrites are rewritten by every step). The
+    /// loop's evidence from the fine frames one by one, at rest ([`crate::precision::EndCheck`]).
+    /// None away from full resolution, while global steps remain, or for a mapped feature
+    /// (whose schedule a step advances).
+    pub fn correction_of(&mut self, current: &ImageF32, q: &Pose, frames: u32) -> Option<Vector6<f64>> {
+        if self.active != 0 || self.global_left > 0 || self.mapped.is_some() {
+            return None;
+        }
+        let kept = (self.iterations, self.level_iterations, self.mu, self.last_cost, self.noise.clone());
+        self.noise.set_current_frames(frames);
+        let correction = self.step(current, q).correction;
+        (self.iterations, self.level_iterations, self.mu, self.last_cost, self.noise) = kept;
+        Some(correction)
+    }
+
     /// The law on normal equations `ne` (camera-twist space): the step, its correction and
     /// predicted image motion, the level schedule. `pixel`: the pixels' own H_L and Σ|∇I|²
     /// for the motion when `ne` is a mapped feature's.

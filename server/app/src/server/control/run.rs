@@ -54,6 +54,9 @@ pub(super) struct Prepared {
     /// The bound's parts with `frames` and with `frames_fine` per image (their current part is
     /// what `precision::EndCheck` expects of each iteration), when σ is known.
     parts: Option<(BoundParts, BoundParts)>,
+    /// One frame's expected deviation among a fine image's frames
+    /// (`precision::BoundModel::frame_spread`), when σ is known.
+    frame_spread: Option<[f64; 6]>,
 }
 
 /// What the loop left behind.
@@ -182,6 +185,7 @@ impl Thread {
         }
         let model = sigma.map(|s| servo.bound_model(s, desired_frames, self.p.lab.stage_spread()));
         let parts = model.map(|m| (m.parts(settings.frames), m.parts(settings.frames_fine)));
+        let frame_spread = model.map(|m| m.frame_spread());
         // The run is held to the bound of its final, finely averaged images.
         let initial_pose = self.p.stage.pose().map_err(stage_error)?;
         let initial_img = proc.acquire(self.p.camera.as_mut(), settings.frames).map_err(camera_error)?.clone();
@@ -205,7 +209,19 @@ impl Thread {
         };
         let link = order.link.clone();
         let reference = desired.info.clone();
-        Ok(Prepared { id, link, settings, proc, servo, desired: des, reference, q_star, initial_pose, parts })
+        Ok(Prepared {
+            id,
+            link,
+            settings,
+            proc,
+            servo,
+            desired: des,
+            reference,
+            q_star,
+            initial_pose,
+            parts,
+            frame_spread,
+        })
     }
 
     /// The servo loop, with every iteration recorded, published and offered to the encoder.
@@ -240,11 +256,15 @@ impl Thread {
         let desired = &r.desired;
         let mut end = photoservo_core::precision::EndWindow::default();
         let frames_fine = r.settings.frames_fine;
+        let frame_spread = r.frame_spread;
         let (far, fine) = r.parts.map(|(f, n)| (f.current, n.current)).unwrap_or(([0.0; 6], [0.0; 6]));
         let mut hook = |it: &servo_loop::Iteration, img: &ImageF32| {
             let current = if it.frames == frames_fine { &fine } else { &far };
             let (c, s) = (&it.report.correction, &it.report.step);
             end.push(it.report.level, c.as_slice(), s.as_slice(), current, &bound_fine);
+            if let (Some(f), Some(e)) = (&it.frame_spread, &frame_spread) {
+                end.push_frames(f, e);
+            }
             // The step took this iteration's wall time (image, computation, motion).
             let dt = (it.timing.total_ms * 1e-3).max(1e-6);
             totals.push(it.timing.total_ms);

@@ -11,6 +11,10 @@ pub struct EndCheckInfo {
     pub verdict: EndVerdict,
     /// The fine iterations it was made over.
     pub iterations: u32,
+    /// The fine frames it counts one by one, their spread at rest beside the iterations' (0:
+    /// none; absent in records made before they were counted).
+    #[serde(default)]
+    pub frames: u32,
     /// Per axis, that spread over the bound's prediction: about 1 when the bound is honest,
     /// null where the axis is unobservable.
     pub spread_over_expected: AxisRatios,
@@ -43,20 +47,22 @@ impl EndCheckInfo {
         let r = c.spread_over_expected.map(|v| v.is_finite().then_some(v));
         let names = ["x", "y", "z", "θx", "θy", "θz"];
         let bad = c.optimistic();
+        let over = if c.frames > 0 {
+            format!("the last {} corrections and {} fine frames one by one", c.iterations, c.frames)
+        } else {
+            format!("the last {} corrections", c.iterations)
+        };
         let detail = if bad.is_empty() {
-            format!("consistent: the last {} corrections spread as the bound predicts", c.iterations)
+            format!("consistent: {over} spread as the bound predicts")
         } else {
             let axes: Vec<String> =
                 bad.iter().map(|&i| format!("{} ({:.1}×)", names[i], c.spread_over_expected[i])).collect();
-            format!(
-                "the bound looks optimistic on {}: the last {} corrections spread more than it predicts",
-                axes.join(", "),
-                c.iterations
-            )
+            format!("the bound looks optimistic on {}: {over} spread more than it predicts", axes.join(", "))
         };
         EndCheckInfo {
             verdict: if bad.is_empty() { EndVerdict::Consistent } else { EndVerdict::Optimistic },
             iterations: c.iterations as u32,
+            frames: c.frames as u32,
             spread_over_expected: AxisRatios { x: r[0], y: r[1], z: r[2], rx: r[3], ry: r[4], rz: r[5] },
             detail,
         }
