@@ -54,53 +54,47 @@ pub fn independent_variance(sigma: f64, frames: u32) -> f64 {
     (mean_variance(sigma, frames) - q2 / (1.0 + 4.0 * s2)).max(0.0)
 }
 
+/// H = D S D with D = diag(H)^(-1/2) (Jacobi scaling, for conditioning): D's diagonal and S⁻¹,
+/// so that H⁻¹ = D S⁻¹ D; None when an axis has no information or S is singular.
+fn jacobi_inverse(h: &Matrix6<f64>) -> Option<([f64; 6], Matrix6<f64>)> {
+    let d: [f64; 6] = std::array::from_fn(|i| if h[(i, i)] > 0.0 { 1.0 / h[(i, i)].sqrt() } else { 0.0 });
+    if d.contains(&0.0) {
+        return None;
+    }
+    Matrix6::from_fn(|i, j| h[(i, j)] * d[i] * d[j]).try_inverse().map(|inv| (d, inv))
+}
+
+/// Whether axis i of a Jacobi-scaled inverse is observed: its variance v finite and
+/// non-negative, and S⁻¹'s diagonal not beyond 1e12 (a direction the image cannot resolve).
+fn observed(v: f64, inv: &Matrix6<f64>, i: usize) -> bool {
+    v.is_finite() && v >= 0.0 && inv[(i, i)] < 1e12
+}
+
 /// diag(H⁻¹ G H⁻¹), the variance a noise of covariance G in the normal equations' right-hand
 /// side adds to their solution (SI², +∞ where H cannot observe the axis), with the same Jacobi
 /// scaling as [`bound`].
 pub fn sandwich_diagonal(h: &Matrix6<f64>, g: &Matrix6<f64>) -> [f64; 6] {
-    let d: [f64; 6] = std::array::from_fn(|i| if h[(i, i)] > 0.0 { 1.0 / h[(i, i)].sqrt() } else { 0.0 });
-    let mut out = [f64::INFINITY; 6];
-    if d.contains(&0.0) {
-        return out;
-    }
-    let s = Matrix6::from_fn(|i, j| h[(i, j)] * d[i] * d[j]);
-    let Some(inv) = s.try_inverse() else {
-        return out;
+    let Some((d, inv)) = jacobi_inverse(h) else {
+        return [f64::INFINITY; 6];
     };
-    // H⁻¹ = D S⁻¹ D, so H⁻¹ G H⁻¹ = D S⁻¹ (D G D) S⁻¹ D.
-    let gs = Matrix6::from_fn(|i, j| g[(i, j)] * d[i] * d[j]);
-    let k = inv * gs * inv;
-    for (i, o) in out.iter_mut().enumerate() {
+    // H⁻¹ G H⁻¹ = D S⁻¹ (D G D) S⁻¹ D.
+    let k = inv * Matrix6::from_fn(|i, j| g[(i, j)] * d[i] * d[j]) * inv;
+    std::array::from_fn(|i| {
         let v = k[(i, i)] * d[i] * d[i];
-        if v.is_finite() && v >= 0.0 && inv[(i, i)] < 1e12 {
-            *o = v;
-        }
-    }
-    out
+        if observed(v, &inv, i) { v } else { f64::INFINITY }
+    })
 }
 
 /// sqrt(diag(σ_eff² H⁻¹)) in SI units (metres, radians), H = J_sᵀ J_s. An axis that H cannot
 /// observe gets +∞.
 pub fn bound(h: &Matrix6<f64>, sigma_eff2: f64) -> [f64; 6] {
-    // Jacobi-scale for conditioning, then invert: (D S D)⁻¹ = D⁻¹ S⁻¹ D⁻¹.
-    let mut d = [0f64; 6];
-    for (i, di) in d.iter_mut().enumerate() {
-        let hii = h[(i, i)];
-        *di = if hii > 0.0 { 1.0 / hii.sqrt() } else { 0.0 };
-    }
-    let mut out = [f64::INFINITY; 6];
-    if d.contains(&0.0) {
-        return out;
-    }
-    let s = Matrix6::from_fn(|i, j| h[(i, j)] * d[i] * d[j]);
-    let Some(inv) = s.try_inverse() else {
-        return out;
+    let Some((d, inv)) = jacobi_inverse(h) else {
+        return [f64::INFINITY; 6];
     };
-    for i in 0..6 {
+    std::array::from_fn(|i| {
         let v = inv[(i, i)] * d[i] * d[i] * sigma_eff2;
-        out[i] = if v.is_finite() && v >= 0.0 && inv[(i, i)] < 1e12 { v.sqrt() } else { f64::INFINITY };
-    }
-    out
+        if observed(v, &inv, i) { v.sqrt() } else { f64::INFINITY }
+    })
 }
 
 /// σ per axis of where a stage lands against where it was sent (SI: metres for x, y, z, radians

@@ -58,3 +58,33 @@ fn the_judged_correction_is_the_undamped_gauss_newton_step() {
         assert!(off > 0.1, "{damping:?}: step / λ within {off} of the correction");
     }
 }
+
+/// A correction probed on one image (`Servo::correction_of`, the fine frames one by one) leaves
+/// the servo as it was: under an adaptive μ (which the cost of every step moves) and the μ
+/// schedule (which counts iterations), the steps after probes are those of a servo that never
+/// probed, bit for bit; and the probe's correction is what a fresh servo's first step on that
+/// image predicts.
+#[test]
+fn a_probed_correction_changes_nothing_the_next_steps_see() {
+    use photoservo_core::control::AdaptiveMu;
+    let q = Pose::from_array([2e-6, -1.5e-6, 3e-6, 1e-4, -1e-4, 3e-4]);
+    let (g, des, cur) = images(&q);
+    let law = Law::LevenbergMarquardt {
+        mu: 0.01,
+        adaptive: Some(AdaptiveMu { min: 1e-6, max: 1.0, factor: 3.0 }),
+        switch: Some(MuSwitch { after: 2, mu: 1e-3 }),
+    };
+    let p = params(law, 0.5, Damping::Pose);
+    let (mut plain, mut probed) = (Servo::new(p, g, &des, Pose::ZERO), Servo::new(p, g, &des, Pose::ZERO));
+    let (mut qa, mut qb) = (q, q);
+    for k in 0..4 {
+        let c = probed.correction_of(&cur, &qb, 1).expect("full resolution, pixels");
+        let first = Servo::new(p, g, &des, Pose::ZERO).step(&cur, &qb).correction;
+        assert_eq!(c, first, "iteration {k}: the probe is a first step's correction");
+        probed.correction_of(&des, &qb, 4);
+        let (a, b) = (plain.step(&cur, &qa), probed.step(&cur, &qb));
+        assert_eq!(a, b, "iteration {k}");
+        qa = qa.plus(&a.step);
+        qb = qb.plus(&b.step);
+    }
+}

@@ -50,30 +50,29 @@ impl Processor {
     /// Grabs `n` frames and averages them (the acquisition alone, timed apart by the loop).
     /// With `fresh_after`, frames exposed (in part) before it are refused ([`grab_fresh`]).
     pub fn grab(&mut self, cam: &mut dyn Camera, n: u32, fresh_after: Option<Instant>) -> Result<Grabbed, CameraError> {
-        self.avg.clear();
-        let mut g = Grabbed::default();
-        for _ in 0..n.max(1) {
-            let exposure = grab_fresh(cam, &mut self.frame, fresh_after, &mut g.stale)?;
-            if let Some(e) = exposure {
-                g.first.get_or_insert(e.start);
-                g.last = Some(e.end);
-            }
-            self.avg.add(&self.frame);
-        }
-        Ok(g)
+        self.grab_frames(cam, n, fresh_after, None)
     }
     /// As [`Self::grab`], and each used frame, filtered as the mean will be, handed to `each`
     /// as it arrives, before the next is grabbed: a triggered camera cannot start the next
     /// exposure before its frame period is out, so the time `each` takes hides in it (the
     /// fine frames' corrections one by one, [`photoservo_core::precision::FrameSpread`]).
     /// `each` returning false ends the acquisition there: the mean is of the frames so far
-    /// ([`FrameAverager::count`] of them, [`Self::frames_grabbed`]).
+    /// ([`Self::frames_grabbed`] of them).
     pub fn grab_each(
         &mut self,
         cam: &mut dyn Camera,
         n: u32,
         fresh_after: Option<Instant>,
         each: &mut dyn FnMut(&ImageF32) -> bool,
+    ) -> Result<Grabbed, CameraError> {
+        self.grab_frames(cam, n, fresh_after, Some(each))
+    }
+    fn grab_frames(
+        &mut self,
+        cam: &mut dyn Camera,
+        n: u32,
+        fresh_after: Option<Instant>,
+        mut each: Option<&mut dyn FnMut(&ImageF32) -> bool>,
     ) -> Result<Grabbed, CameraError> {
         self.avg.clear();
         let mut g = Grabbed::default();
@@ -84,12 +83,14 @@ impl Processor {
                 g.last = Some(e.end);
             }
             self.avg.add(&self.frame);
-            // `a` and `b` are free until the mean is taken into them.
-            for (d, s) in self.a.data.iter_mut().zip(&self.frame.data) {
-                *d = *s as f32;
-            }
-            if !each(self.process_in_place()) {
-                break;
+            if let Some(each) = each.as_mut() {
+                // `a` and `b` are free until the mean is taken into them.
+                for (d, s) in self.a.data.iter_mut().zip(&self.frame.data) {
+                    *d = *s as f32;
+                }
+                if !each(self.process_in_place()) {
+                    break;
+                }
             }
         }
         Ok(g)
@@ -233,6 +234,42 @@ mod tests {
         let mut fresh = Stamped { at: settled, grabs: 0 };
         assert!(grab_fresh(&mut fresh, &mut frame, Some(settled), &mut stale).unwrap().is_some());
         assert_eq!(fresh.grabs, 1);
+    }
+
+    /// A camera whose k-th frame is grey level 10 k everywhere.
+    struct Counting(u8);
+    impl Camera for Counting {
+        fn size(&self) -> (usize, usize) {
+            (4, 4)
+        }
+        fn grab(&mut self, out: &mut ImageU8) -> Result<(), CameraError> {
+            self.0 += 1;
+            out.data.iter_mut().for_each(|v| *v = 10 * self.0);
+            Ok(())
+        }
+    }
+
+    /// `grab_each` hands each frame to its callee as it arrives, before the next is grabbed, and
+    /// ends where the callee says: told to stop at the second of four, the camera gave two
+    /// frames and the mean is theirs (15); told nothing, all four (25), as `grab` gives.
+    #[test]
+    fn frames_one_by_one_end_where_the_callee_says() {
+        let mut p = Processor::new(4, 4, Processing { median_window: None, gaussian_sigma: None });
+        let mut cam = Counting(0);
+        let mut seen = Vec::new();
+        p.grab_each(&mut cam, 4, None, &mut |f| {
+            seen.push(f.data[0]);
+            seen.len() < 2
+        })
+        .unwrap();
+        assert_eq!((seen, cam.0, p.frames_grabbed()), (vec![10.0, 20.0], 2, 2));
+        assert_eq!(p.process_grabbed().data[0], 15.0);
+        let mut cam = Counting(0);
+        p.grab_each(&mut cam, 4, None, &mut |_| true).unwrap();
+        assert_eq!((cam.0, p.frames_grabbed(), p.process_grabbed().data[0]), (4, 4, 25.0));
+        let mut cam = Counting(0);
+        p.grab(&mut cam, 4, None).unwrap();
+        assert_eq!(p.process_grabbed().data[0], 25.0);
     }
 
     /// An acquisition's parts add up to it, and a camera that does not say when it exposed has
