@@ -298,7 +298,6 @@ pub fn run(
         // Within k bounds on every axis, or the step threshold where that is larger (an axis the
         // image does not observe, its bound infinite, has the threshold alone), as the monitor
         // judges a small step.
-        let (floor, factor) = (monitor.stop.step_threshold, monitor.stop.bound_factor);
         let within = |k: f64, b: &[f64; 6]| {
             (0..6).all(|i| correction[i].abs() <= floor[i].max(if b[i].is_finite() { k * b[i] } else { 0.0 }))
         };

@@ -186,10 +186,7 @@ impl BoundModel {
     pub fn parts(&self, frames: u32) -> BoundParts {
         let (vc, vd) = (mean_variance(self.sigma, frames), mean_variance(self.sigma, self.desired_frames));
         BoundParts {
-            current: std::array::from_fn(|i| {
-                let u = self.unit[i];
-                if u.is_finite() { (u * u * vc + self.crossed[i] * vc * vd).sqrt() } else { u }
-            }),
+            current: self.current_for(vc, vd),
             desired: self.unit.map(|u| u * vd.sqrt()),
             stage: self.stage.map(|s| std::f64::consts::SQRT_2 * s),
         }
@@ -200,10 +197,14 @@ impl BoundModel {
     /// v₁ v(n*) diag(H⁻¹ v_g G H⁻¹)). The desired image's noise and the stage's landing are
     /// common to the frames and do not spread them.
     pub fn frame_spread(&self) -> [f64; 6] {
-        let (v1, vd) = (independent_variance(self.sigma, 1), mean_variance(self.sigma, self.desired_frames));
+        self.current_for(independent_variance(self.sigma, 1), mean_variance(self.sigma, self.desired_frames))
+    }
+    /// √(v diag(H⁻¹) + v v* diag(H⁻¹ v_g G H⁻¹)) per axis for a current image's noise variance v
+    /// and the desired image's v* (∞ where the axis is unobservable).
+    fn current_for(&self, v: f64, v_desired: f64) -> [f64; 6] {
         std::array::from_fn(|i| {
             let u = self.unit[i];
-            if u.is_finite() { (u * u * v1 + self.crossed[i] * v1 * vd).sqrt() } else { u }
+            if u.is_finite() { (u * u * v + self.crossed[i] * v * v_desired).sqrt() } else { u }
         })
     }
     /// [`BoundParts::total`] with n-frame current images.
