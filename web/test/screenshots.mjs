@@ -59,7 +59,7 @@ try {
       await page.waitForFunction(() => document.getElementById("msg-move")?.textContent === "At the target.", null, { timeout: 30_000 });
       await shot("moved");
       await page.click("#btn-start");
-      await page.waitForFunction(() => Number(document.getElementById("plot-err-t")?.dataset.points ?? 0) >= 5, null, { timeout: 30_000 });
+      await page.waitForFunction(() => Number(document.getElementById("plot-err-t")?.dataset.points ?? 0) >= 3, null, { timeout: 30_000 });
       await shot("run-in-flight");
       if (width !== 1920) {
         // What the screen shows, not the whole page: at 1440 × 900 the plots are in view.
